@@ -1,0 +1,1 @@
+"""The ``fly`` session: pose sources, the real-time loop, failsafes, logs."""
