@@ -1,0 +1,189 @@
+"""The SITL plant against closed forms and an independent integration of eq. (1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from gameflight.core.quat import quat_exp_step, quat_from_yaw, quat_normalize, xi_matrix, z_body
+from gameflight.core.state import G_STANDARD, Command, State
+from gameflight.sim.disturbances import (
+    Disturbance,
+    DisturbanceConfig,
+    DragConfig,
+    RateBiasConfig,
+    build_disturbance,
+    preset,
+)
+from gameflight.sim.plant import Plant, PlantConfig
+from gameflight.vehicle import Vehicle
+
+G = G_STANDARD
+FREE = PlantConfig(ground=False)
+
+
+def fly_const(plant: Plant, command: Command, duration: float, dt: float = 0.005) -> State:
+    for _ in range(int(round(duration / dt))):
+        plant.step(command, dt)
+    return plant.state
+
+
+def test_hover_with_tau_g_stays_put():
+    start = State.at_rest((0.3, -0.2, 1.5), yaw=0.7)
+    plant = Plant(FREE, start)
+    end = fly_const(plant, Command(G, np.zeros(3)), 5.0)
+    assert np.allclose(end.p, start.p, atol=1e-12)
+    assert np.allclose(end.v, 0.0, atol=1e-12)
+    assert np.allclose(end.q, start.q, atol=1e-14)
+    assert plant.t == pytest.approx(5.0)
+
+
+def test_free_fall_closed_form():
+    v0 = np.array([1.0, -2.0, 3.0])
+    start = State(p=np.array([0.0, 0.0, 10.0]), v=v0, q=np.array([1.0, 0, 0, 0]))
+    plant = Plant(FREE, start)
+    t = 2.5
+    end = fly_const(plant, Command(0.0, np.zeros(3)), t, dt=0.01)
+    expect_p = start.p + v0 * t - 0.5 * G * t**2 * np.array([0, 0, 1.0])
+    assert np.allclose(end.p, expect_p, atol=1e-10)
+    assert np.allclose(end.v, v0 - G * t * np.array([0, 0, 1.0]), atol=1e-10)
+
+
+def test_ground_stops_sinking_without_bounce():
+    plant = Plant(PlantConfig(), State.at_rest((0.0, 0.0, 0.2)))
+    end = fly_const(plant, Command(0.0, np.zeros(3)), 1.0)
+    assert end.p[2] == 0.0
+    assert end.v[2] == 0.0
+
+
+def test_pure_rotation_matches_exponential_map():
+    q0 = quat_normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+    omega = np.array([0.7, -0.4, 1.1])
+    plant = Plant(FREE, State(p=np.zeros(3), v=np.zeros(3), q=q0))
+    end = fly_const(plant, Command(0.0, omega), 3.0)
+    expect = quat_exp_step(q0, omega, 3.0)
+    assert np.allclose(end.q, expect, atol=1e-11)
+    assert np.linalg.norm(end.q) == pytest.approx(1.0, abs=1e-14)
+
+
+def _reference_rhs(disturbance: Disturbance, tau: float, omega: np.ndarray):
+    """Eq. (1) written again with the quaternion helpers, numpy, for solve_ivp."""
+
+    def rhs(t, x):
+        q = x[6:10]
+        a = -G * np.array([0, 0, 1.0]) + (tau + disturbance.thrust_bias_m_s2) * z_body(q)
+        a = a + disturbance.acceleration(t, x[3:6], q)
+        qd = 0.5 * xi_matrix(q) @ (omega + np.asarray(disturbance.rate_bias_rad_s))
+        return np.concatenate([x[3:6], a, qd])
+
+    return rhs
+
+
+def test_rk4_against_solve_ivp_on_smooth_command_with_every_disturbance():
+    rng = np.random.default_rng(7)
+    config = DisturbanceConfig(
+        drag=DragConfig(),
+        body_rate_bias=RateBiasConfig(rad_s=(0.02, -0.01, 0.03)),
+        thrust_bias_m_s2=0.3,
+    )
+    dist = build_disturbance(config) + build_disturbance(preset("wind"), rng=rng)
+    start = State(p=np.array([0.0, 0.0, 2.0]), v=np.array([0.5, -0.3, 0.1]), q=quat_from_yaw(0.4))
+    plant = Plant(FREE, start, disturbance=dist)
+    c = rng.normal(size=(4, 3))
+    dt = 0.01
+    x = start.as_vector()
+    for k in range(300):
+        t = k * dt
+        tau = G + 0.5 * np.sin(1.3 * t + c[0, 0])
+        omega = 0.6 * np.sin(np.array([0.9, 1.4, 0.5]) * t + c[1])
+        cmd = Command(tau, omega)
+        plant.step(cmd, dt)
+        sol = solve_ivp(_reference_rhs(dist, tau, omega), (t, t + dt), x, method="DOP853", rtol=1e-12, atol=1e-13)
+        x = sol.y[:, -1]
+        x[6:10] /= np.linalg.norm(x[6:10])
+    got = plant.state.as_vector()
+    assert np.max(np.abs(got - x)) < 1e-9
+    assert np.linalg.norm(got[:3] - start.p) > 1.0  # the vehicle did move: the comparison is not trivial
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_drag_closed_form_level_flight(yaw):
+    d = (0.544, 0.386, 0.0)
+    v0 = np.array([1.2, -0.8, 0.0])
+    start = State(p=np.zeros(3) + [0, 0, 5.0], v=v0, q=quat_from_yaw(yaw))
+    plant = Plant(FREE, start, disturbance=Disturbance(drag_d_per_s=d))
+    t = 2.0
+    end = fly_const(plant, Command(G, np.zeros(3)), t)
+    # level: body x along world (cos yaw, sin yaw); yaw = pi/2 swaps the coefficients of world x and y
+    dw = np.array([d[0], d[1]]) if yaw == 0.0 else np.array([d[1], d[0]])
+    expect_v = v0[:2] * np.exp(-dw * t)
+    expect_p = v0[:2] / dw * (1 - np.exp(-dw * t))
+    assert np.allclose(end.v[:2], expect_v, atol=1e-10)
+    assert np.allclose(end.p[:2], expect_p, atol=1e-10)
+
+
+def test_wind_drives_velocity_to_wind():
+    d = 0.5
+    wind = np.array([2.0, -1.0, 0.0])
+    dist = Disturbance(drag_d_per_s=(d, d, 0.0), wind_m_s=tuple(wind))
+    plant = Plant(FREE, State.at_rest((0, 0, 5.0)), disturbance=dist)
+    t = 3.0
+    end = fly_const(plant, Command(G, np.zeros(3)), t)
+    assert np.allclose(end.v[:2], wind[:2] * (1 - np.exp(-d * t)), atol=1e-10)
+
+
+def test_rate_lag_step_response():
+    tc = 0.05
+    plant = Plant(PlantConfig(ground=False, rate_time_constant_s=tc), State.at_rest((0, 0, 5.0)))
+    w = 1.0
+    for t_end in (0.02, 0.05, 0.2):
+        fly_const(plant, Command(G, np.array([w, 0.0, 0.0])), t_end - plant.t, dt=0.001)
+        assert plant.omega_body[0] == pytest.approx(w * (1 - np.exp(-t_end / tc)), abs=1e-9)
+    # the roll angle is the integral of the lagged rate
+    angle = 2 * np.arctan2(plant.state.q[1], plant.state.q[0])
+    t = plant.t
+    assert angle == pytest.approx(w * (t - tc * (1 - np.exp(-t / tc))), abs=1e-9)
+
+
+def test_thrust_lag_step_response():
+    tc = 0.03
+    plant = Plant(PlantConfig(ground=False, thrust_time_constant_s=tc), State.at_rest((0, 0, 5.0)))
+    step = 2.0
+    t = 0.1
+    fly_const(plant, Command(G + step, np.zeros(3)), t, dt=0.001)
+    # RK4 at h / T = 1/30 is accurate to a few 1e-9 on an exponential
+    assert plant.tau_actual == pytest.approx(G + step * (1 - np.exp(-t / tc)), abs=1e-8)
+    assert plant.state.v[2] == pytest.approx(step * (t - tc * (1 - np.exp(-t / tc))), abs=1e-8)
+
+
+def test_biases_act_on_rate_and_thrust():
+    bias = np.array([0.01, -0.02, 0.005])
+    dist = Disturbance(rate_bias_rad_s=tuple(bias), thrust_bias_m_s2=0.4)
+    plant = Plant(FREE, State.at_rest((0, 0, 5.0)), disturbance=dist)
+    end = fly_const(plant, Command(G, np.zeros(3)), 0.5)
+    assert np.allclose(plant.omega_body, bias)
+    assert np.allclose(end.q, quat_exp_step(np.array([1.0, 0, 0, 0]), bias, 0.5), atol=1e-12)
+
+
+def test_saturation_clips_and_counts_time():
+    vehicle = Vehicle(name="t", mass_kg=1.0, max_body_rate_rad_s=(1.0, 1.0, 0.5))
+    lo, hi = vehicle.thrust.tau_limits(G)
+    plant = Plant(FREE, State.at_rest((0, 0, 5.0)), vehicle=vehicle)
+    fly_const(plant, Command(100.0, np.array([0.0, 0.0, -3.0])), 0.4)
+    assert plant.state.v[2] == pytest.approx((hi - G) * 0.4, abs=1e-9)
+    assert plant.omega_body[2] == pytest.approx(-0.5)
+    assert plant.saturation_time_s["tau_high"] == pytest.approx(0.4)
+    assert plant.saturation_time_s["rate_z"] == pytest.approx(0.4)
+    assert plant.saturation_time_s["rate_x"] == 0.0
+    fly_const(plant, Command(G, np.zeros(3)), 0.2)
+    assert plant.saturation_time_s["tau_high"] == pytest.approx(0.4)
+    assert plant.saturated == (False,) * 5
+
+
+def test_rate_bias_fraction_of_peak_uses_each_axis_peak():
+    u_nom = np.zeros((5, 4))
+    u_nom[:, 1] = [0.0, 0.05, -0.08, 0.02, 0.0]
+    u_nom[:, 3] = [0.001, -0.003, 0.0, 0.0, 0.0]
+    dist = build_disturbance(DisturbanceConfig(body_rate_bias=RateBiasConfig(fraction_of_peak=0.1)), u_nom=u_nom)
+    assert np.allclose(dist.rate_bias_rad_s, [0.008, 0.0, 0.0003])
