@@ -1,0 +1,371 @@
+"""The one pymavlink adapter: a MAVLink 2 connection opened from a URL.
+
+Everything in gameflight that touches pymavlink goes through this module;
+pymavlink is imported here (lazily, on first use) with ``MAVLINK20=1`` set
+first, so the wire protocol is MAVLink 2 from the first byte.
+
+URLs (pymavlink's forms, plus MAVSDK's ``scheme://`` spelling)::
+
+    udpin:HOST:PORT      listen on HOST:PORT, reply to whoever sent (udpin://0.0.0.0:14540 too)
+    udpout:HOST:PORT     send to HOST:PORT (PX4 SITL's offboard port is 14540)
+    udp:HOST:PORT        same as udpin
+    tcp:HOST:PORT        TCP client;  tcpin:HOST:PORT  TCP server (one client)
+    /dev/ttyACM0[:BAUD]  serial device (also /dev/ttyUSB0,921600 and serial:///dev/ttyACM0:57600)
+
+A connection counts what it sent and received, can verify and sign messages
+(MAVLink 2 signing, a 32-byte key), and can write a telemetry log (``.tlog``:
+each message preceded by its 64-bit big-endian time in microseconds since
+the Unix epoch, both directions, as MAVProxy writes it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+from gameflight.errors import LinkError
+from gameflight.link import px4
+
+__all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase"]
+
+_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin", "serial")
+_DEFAULT_BAUD = 57600
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed connection URL."""
+
+    scheme: str  #: one of udpin, udpout, tcp, tcpin, serial
+    host: str = ""  #: IP address or name (network schemes)
+    port: int = 0  #: UDP/TCP port (network schemes)
+    device: str = ""  #: serial device path (serial)
+    baud: int = _DEFAULT_BAUD  #: serial baud rate
+
+    @property
+    def pymavlink_device(self) -> str:
+        """The device string pymavlink's ``mavlink_connection`` takes."""
+        if self.scheme == "serial":
+            return self.device
+        return f"{self.scheme}:{self.host}:{self.port}"
+
+    def __str__(self) -> str:
+        if self.scheme == "serial":
+            return f"{self.device}:{self.baud}"
+        return f"{self.scheme}:{self.host}:{self.port}"
+
+
+def parse_url(url: str) -> Endpoint:
+    """Parse a connection URL (see the module docstring); raise :class:`LinkError` if it is not one.
+
+    Log files and other pymavlink device kinds are refused on purpose: a
+    typo must not silently open a file.
+    """
+    text = str(url).strip()
+    if not text:
+        raise LinkError("empty connection URL")
+    m = re.match(r"^([a-z]+):(?://)?(.*)$", text)
+    if m and m.group(1) in _SCHEMES:
+        scheme, rest = m.group(1), m.group(2)
+    elif text.startswith("/dev/") or re.match(r"^COM\d+", text):
+        scheme, rest = "serial", text
+    else:
+        raise LinkError(
+            f"unsupported connection URL {text!r}: use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+            "tcpin:HOST:PORT or a serial device such as /dev/ttyACM0:57600"
+        )
+    if scheme == "serial":
+        sm = re.match(r"^(.+?)(?:[:,](\d+))?$", rest)
+        if not sm or not sm.group(1):
+            raise LinkError(f"bad serial device in {text!r}")
+        return Endpoint("serial", device=sm.group(1), baud=int(sm.group(2) or _DEFAULT_BAUD))
+    if scheme == "udp":
+        scheme = "udpin"
+    hm = re.match(r"^([A-Za-z0-9_.\-]+):(\d{1,5})$", rest)
+    if not hm or not (0 <= int(hm.group(2)) <= 65535):
+        raise LinkError(f"bad address in connection URL {text!r}: expected {scheme}:HOST:PORT")
+    return Endpoint(scheme, host=hm.group(1), port=int(hm.group(2)))
+
+
+def mavlink_module():
+    """pymavlink's ``mavutil`` with the MAVLink 2 dialect loaded (imports it on first call)."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":
+        mavutil.set_dialect(mavutil.current_dialect)
+    return mavutil
+
+
+def signing_key_from_passphrase(passphrase: str) -> bytes:
+    """A 32-byte signing key from a passphrase, SHA-256 as MAVProxy's ``signing setup`` does."""
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def _tlog_stamp() -> bytes:
+    return struct.pack(">Q", int(time.time() * 1e6))
+
+
+@dataclass
+class LinkStats:
+    """Counters of one connection."""
+
+    sent: int = 0  #: messages sent
+    received: int = 0  #: valid messages received
+    bad: int = 0  #: undecodable data or rejected signatures
+    by_type: dict[str, int] = field(default_factory=dict)  #: received messages per type
+
+
+class MavConnection:
+    """A MAVLink 2 link (pymavlink underneath) with counters, optional signing and tlog.
+
+    Parameters
+    ----------
+    url : str
+        See :func:`parse_url`.
+    source_system, source_component : int
+        Our own ids in every message sent (the flyer defaults to 255/191, the
+        simulated PX4 vehicle uses 1/1).
+    signing_key : bytes, optional
+        32-byte secret: outgoing messages are signed, incoming ones checked.
+    allow_unsigned : bool
+        With a signing key, still accept unsigned incoming messages.
+    tlog : path, optional
+        Write a telemetry log of both directions.
+
+    Attributes
+    ----------
+    mav : pymavlink MAVLink object; ``conn.mav.<message>_send(...)`` and
+        ``conn.mav.<message>_encode(...)`` build and send messages.
+    stats : :class:`LinkStats`
+    listeners : list of callables, each called with every valid received message.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int = 255,
+        source_component: int = px4.MAV_COMP_ID_ONBOARD_COMPUTER,
+        signing_key: bytes | None = None,
+        allow_unsigned: bool = False,
+        tlog: str | os.PathLike | None = None,
+    ):
+        self.endpoint = parse_url(url)
+        self.url = str(url)
+        self._mavutil = mavlink_module()
+        try:
+            if self.endpoint.scheme == "serial":
+                self._master = self._mavutil.mavlink_connection(
+                    self.endpoint.device, baud=self.endpoint.baud, source_system=source_system, source_component=source_component
+                )
+            else:
+                self._master = self._mavutil.mavlink_connection(
+                    self.endpoint.pymavlink_device, source_system=source_system, source_component=source_component
+                )
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {self.endpoint}: {exc}") from exc
+        self.mav = self._master.mav
+        self.mav.robust_parsing = True
+        self.stats = LinkStats()
+        self.listeners: list[Callable[[Any], None]] = []
+        self._tlog = None
+        self._tlog_flushed = 0.0
+        self.mav.set_send_callback(self._on_sent)
+        if signing_key is not None:
+            self.setup_signing(signing_key, allow_unsigned=allow_unsigned)
+        if tlog is not None:
+            self.open_tlog(tlog)
+
+    # --- plumbing -------------------------------------------------------------------
+    @property
+    def mavlink(self):
+        """The generated MAVLink 2 dialect module (message classes, enums)."""
+        return self._mavutil.mavlink
+
+    @property
+    def local_port(self) -> int | None:
+        """The local UDP/TCP port (useful after binding port 0), or None."""
+        sock = getattr(self._master, "port", None) or getattr(self._master, "listen", None)
+        try:
+            return int(sock.getsockname()[1])
+        except Exception:
+            return None
+
+    def fileno(self) -> int | None:
+        """The file descriptor to ``select`` on (None when there is none)."""
+        return getattr(self._master, "fd", None)
+
+    def setup_signing(self, key: bytes, *, allow_unsigned: bool = False, link_id: int = 0) -> None:
+        """Sign outgoing messages with a 32-byte key and reject unsigned or badly signed input (unless allowed)."""
+        key = bytes(key)
+        if len(key) != 32:
+            raise LinkError(f"a MAVLink 2 signing key has 32 bytes, got {len(key)}")
+        self._master.setup_signing(
+            key, sign_outgoing=True, allow_unsigned_callback=(lambda _mav, _msg_id: bool(allow_unsigned)), link_id=link_id
+        )
+
+    def open_tlog(self, path: str | os.PathLike) -> None:
+        """Start a telemetry log of both directions (flushed at least every second and on close)."""
+        self.close_tlog()
+        self._tlog = open(path, "wb")
+        self._tlog_flushed = time.monotonic()
+
+    def close_tlog(self) -> None:
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+    def _log(self, msg) -> None:
+        if self._tlog is None:
+            return
+        buf = msg.get_msgbuf()
+        if buf:
+            self._tlog.write(_tlog_stamp() + bytes(buf))
+        now = time.monotonic()
+        if now - self._tlog_flushed >= 1.0:
+            self._tlog.flush()
+            self._tlog_flushed = now
+
+    def _on_sent(self, msg) -> None:
+        self.stats.sent += 1
+        self._log(msg)
+
+    # --- sending ---------------------------------------------------------------------
+    def send(self, msg) -> None:
+        """Send one pymavlink message object (from ``conn.mav.<name>_encode(...)``)."""
+        self.mav.send(msg)
+
+    def send_heartbeat(self, type_: int = px4.MAV_TYPE_ONBOARD_CONTROLLER, autopilot: int = px4.MAV_AUTOPILOT_INVALID) -> None:
+        """Our own HEARTBEAT (a companion computer by default)."""
+        self.mav.heartbeat_send(type_, autopilot, 0, 0, px4.MAV_STATE_ACTIVE)
+
+    def command_long_send(self, target_system: int, target_component: int, command: int, *params: float, confirmation: int = 0) -> None:
+        """Send a COMMAND_LONG with up to seven params (missing ones are 0)."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        if len(p) != 7:
+            raise ValueError("COMMAND_LONG takes at most seven params")
+        self.mav.command_long_send(target_system, target_component, command, confirmation, *p)
+
+    def command_long(
+        self,
+        target_system: int,
+        target_component: int,
+        command: int,
+        *params: float,
+        timeout: float = 1.0,
+        retries: int = 3,
+    ) -> int:
+        """Send a COMMAND_LONG and wait for its COMMAND_ACK; return the MAV_RESULT.
+
+        Other messages that arrive meanwhile go to the listeners as usual.
+        Retries with an increasing ``confirmation`` like MAVSDK; raises
+        :class:`LinkError` when no ACK came after ``retries`` tries of
+        ``timeout`` seconds each.
+        """
+        for attempt in range(max(1, retries)):
+            self.command_long_send(target_system, target_component, command, *params, confirmation=attempt)
+            ack = self.recv_match("COMMAND_ACK", timeout=timeout, condition=lambda m: m.command == command)
+            if ack is not None:
+                return int(ack.result)
+        raise LinkError(f"no COMMAND_ACK for command {command} after {retries} tries of {timeout:g} s")
+
+    # --- receiving -------------------------------------------------------------------
+    def recv(self, timeout: float = 0.0):
+        """The next valid message, waiting up to ``timeout`` s; None if none came.
+
+        BAD_DATA and messages with rejected signatures are counted in
+        ``stats.bad`` and skipped.
+        """
+        deadline = time.monotonic() + max(0.0, timeout)
+        while True:
+            try:
+                msg = self._master.recv_msg()
+            except OSError as exc:
+                raise LinkError(f"link {self.endpoint} failed: {exc}") from exc
+            except Exception:  # pymavlink's MAVError: a rejected signature, a bad CRC (bytes consumed)
+                self.stats.bad += 1
+                if time.monotonic() > deadline:
+                    return None
+                continue
+            if msg is not None:
+                mtype = msg.get_type()
+                if mtype == "BAD_DATA":
+                    self.stats.bad += 1
+                    continue
+                self.stats.received += 1
+                self.stats.by_type[mtype] = self.stats.by_type.get(mtype, 0) + 1
+                self._log(msg)
+                for listener in self.listeners:
+                    listener(msg)
+                return msg
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            self._master.select(remaining)
+
+    def drain(self, limit: int = 10_000) -> list:
+        """Every message available now, without waiting (at most ``limit``)."""
+        out = []
+        for _ in range(limit):
+            msg = self.recv(0.0)
+            if msg is None:
+                break
+            out.append(msg)
+        return out
+
+    def recv_match(self, types: str | Iterable[str] | None = None, *, timeout: float = 1.0, condition: Callable[[Any], bool] | None = None):
+        """The first message of one of ``types`` (and satisfying ``condition``) within ``timeout`` s, else None."""
+        wanted = {types} if isinstance(types, str) else (set(types) if types is not None else None)
+        deadline = time.monotonic() + max(0.0, timeout)
+        while True:
+            remaining = deadline - time.monotonic()
+            msg = self.recv(max(0.0, remaining))
+            if msg is not None:
+                if (wanted is None or msg.get_type() in wanted) and (condition is None or condition(msg)):
+                    return msg
+                continue
+            if remaining <= 0:
+                return None
+
+    def wait_heartbeat(self, timeout: float = 5.0, *, component: int | None = px4.MAV_COMP_ID_AUTOPILOT1, autopilot_only: bool = True):
+        """Wait for an autopilot's HEARTBEAT; raise :class:`LinkError` after ``timeout`` s.
+
+        ``autopilot_only`` skips heartbeats whose autopilot is MAV_AUTOPILOT_INVALID
+        (ground stations, companions). The returned message's source ids are
+        the target ids to use.
+        """
+
+        def ok(m) -> bool:
+            if component is not None and m.get_srcComponent() != component:
+                return False
+            return not (autopilot_only and m.autopilot == px4.MAV_AUTOPILOT_INVALID)
+
+        hb = self.recv_match("HEARTBEAT", timeout=timeout, condition=ok)
+        if hb is None:
+            raise LinkError(f"no autopilot heartbeat on {self.endpoint} within {timeout:g} s")
+        return hb
+
+    # --- lifetime --------------------------------------------------------------------
+    def close(self) -> None:
+        self.close_tlog()
+        try:
+            self._master.close()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "MavConnection":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def open_connection(url: str, **kwargs) -> MavConnection:
+    """Open a :class:`MavConnection` (see its parameters)."""
+    return MavConnection(url, **kwargs)
