@@ -1,0 +1,214 @@
+"""Linearised error dynamics and the linear-quadratic game (paper sections III.B and IV).
+
+Error dynamics (eq. 17), with e = X - X*, u = U - U*::
+
+    e_dot = A(t) e + B(t) u + B(t) u_Delta
+
+    A = [[0, I, 0], [0, 0, d(tau z_B)/dq = 2 tau* A_v], [0, 0, 1/2 Omega(w*)]]
+    B = [[0, 0], [z_B(q*), 0], [0, 1/2 [Q^T; W](q*)]]
+
+(NOTES.md items 2 and 3). The game (eqs. 18-19) minimises over u and maximises
+over u_Delta the cost  int e^T e + alpha u^T u - beta u_Delta^T u_Delta.
+Its saddle point (eqs. 21-23, in the ordinary form of NOTES.md item 6) is::
+
+    -P_dot = A^T P + P A - (1/alpha - 1/beta) P B B^T P + I,   P(t_f) = 0
+    u = -K e,  K = (1/alpha) B^T P
+
+beta = inf is the LQR case. For alpha < beta the quadratic term is negative
+definite and P stays finite (an LQR with weight alpha beta / (beta - alpha));
+for alpha > beta it is positive and P can escape to infinity in finite time,
+which :func:`solve_game_riccati` detects and refuses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from gameflight.core import quat
+from gameflight.core.state import N_INPUT, N_STATE
+from gameflight.errors import GameEscapeError, InputError
+
+__all__ = [
+    "linearize",
+    "game_weight",
+    "RiccatiSolution",
+    "solve_game_riccati",
+    "riccati_rhs",
+    "gains",
+    "ESCAPE_NORM",
+]
+
+#: ||P||_max above which the solution is taken to have escaped to infinity
+ESCAPE_NORM = 1e9
+
+
+def linearize(x_nom: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A(t), B(t) of eq. (17) along a nominal, shapes (N, 10, 10) and (N, 10, 4).
+
+    Parameters
+    ----------
+    x_nom : (N, 10) nominal states [p, v, q] (paper frames)
+    u_nom : (N, 4) nominal inputs [tau (m/s^2), w (rad/s)]
+    """
+    x_nom = np.atleast_2d(x_nom)
+    u_nom = np.atleast_2d(u_nom)
+    n = x_nom.shape[0]
+    q = x_nom[:, 6:10]
+    tau = u_nom[:, 0]
+    w, x, y, z = q.T
+    a = np.zeros((n, N_STATE, N_STATE))
+    a[:, 0, 3] = a[:, 1, 4] = a[:, 2, 5] = 1.0
+    # d z_B / d q (NOTES item 3: equals 2 A_v = 2 [W J3, -Q])
+    dz = np.empty((n, 3, 4))
+    dz[:, 0] = np.stack([y, z, w, x], axis=1)
+    dz[:, 1] = np.stack([-x, -w, z, y], axis=1)
+    dz[:, 2] = np.stack([w, -x, -y, z], axis=1)
+    a[:, 3:6, 6:10] = 2.0 * tau[:, None, None] * dz
+    a[:, 6:10, 6:10] = 0.5 * quat.omega_matrix(u_nom[:, 1:4])
+    b = np.zeros((n, N_STATE, N_INPUT))
+    b[:, 3:6, 0] = quat.z_body(q)
+    b[:, 6:10, 1:4] = 0.5 * quat.xi_matrix(q)
+    return a, b
+
+
+def game_weight(alpha: float, beta: float) -> float:
+    """s = 1/alpha - 1/beta, the weight of the quadratic term of the game Riccati equation."""
+    if not (alpha > 0 and math.isfinite(alpha)):
+        raise InputError(f"game.alpha must be a positive finite number, got {alpha!r}")
+    if not (beta > 0) or math.isnan(beta):
+        raise InputError(f"game.beta must be positive (inf allowed), got {beta!r}")
+    return 1.0 / alpha - (0.0 if math.isinf(beta) else 1.0 / beta)
+
+
+def riccati_rhs(p: np.ndarray, a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
+    """dP/d(tau) in backward time tau = t_f - t: A^T P + P A - s P B B^T P + I (NOTES.md item 6)."""
+    return a.T @ p + p @ a - s * (p @ b) @ (b.T @ p) + np.eye(p.shape[0])
+
+
+@dataclass(frozen=True)
+class RiccatiSolution:
+    """The game Riccati solution on the schedule grid."""
+
+    t: np.ndarray  #: (N,) s
+    P: np.ndarray  #: (N, 10, 10), symmetric
+    substeps: int  #: Magnus steps per grid interval
+    cond_max: float  #: largest condition number of X met in P = Y X^-1 (grows towards an escape)
+
+
+_C1 = 0.5 - math.sqrt(3.0) / 6.0  # Gauss-Legendre nodes on [0, 1]
+_C2 = 0.5 + math.sqrt(3.0) / 6.0
+
+
+def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
+    """H = [[-A, s B B^T], [I, A^T]] (backward time), shape (M, 20, 20)."""
+    m = a.shape[0]
+    h = np.zeros((m, 2 * N_STATE, 2 * N_STATE))
+    h[:, :N_STATE, :N_STATE] = -a
+    h[:, :N_STATE, N_STATE:] = s * np.einsum("nik,njk->nij", b, b)
+    h[:, N_STATE:, :N_STATE] = np.eye(N_STATE)
+    h[:, N_STATE:, N_STATE:] = np.transpose(a, (0, 2, 1))
+    return h
+
+
+def solve_game_riccati(
+    t: np.ndarray,
+    linearization: "Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]",
+    alpha: float,
+    beta: float,
+    substeps: int = 1,
+    chunk: int = 4000,
+) -> RiccatiSolution:
+    """Integrate the game Riccati equation backward from P(t_f) = 0.
+
+    In backward time tau = t_f - t, P solves dP/dtau = A^T P + P A - s P B B^T P + I
+    (s = 1/alpha - 1/beta). With P = Y X^-1 this is the linear Hamiltonian system::
+
+        d/dtau [X; Y] = H [X; Y],   H = [[-A, s B B^T], [I, A^T]],   X(0) = I, Y(0) = 0
+
+    which is propagated over each step of length h by the fourth-order Magnus
+    exponential exp(h/2 (H1 + H2) + sqrt(3)/12 h^2 [H2, H1]) (H at the two Gauss
+    points), restarting from [I; P] after every step so X stays well conditioned.
+    The exponentials are computed for a whole chunk at once (vectorised); only the
+    10x10 update P <- (Phi21 + Phi22 P)(Phi11 + Phi12 P)^-1 runs step by step. Fast
+    modes are integrated exactly, so the step is set by the time variation of A and B
+    along the reference, not by the gains.
+
+    Parameters
+    ----------
+    t : (N,) uniform schedule grid, t[-1] = t_f
+    linearization : function of a 1-D array of times returning A (M, 10, 10) and B (M, 10, 4)
+        there (eq. 17); called on chunks, so memory stays bounded for long horizons.
+    alpha, beta : game parameters (beta may be inf)
+    substeps : Magnus steps per grid interval
+    chunk : steps per call of ``linearization``
+
+    Returns
+    -------
+    RiccatiSolution with P on the grid t.
+
+    Raises
+    ------
+    GameEscapeError
+        If P leaves the finite range (||P||_max > ESCAPE_NORM, X singular, or not finite):
+        the game has no saddle point on [t, t_f] for these alpha and beta.
+    """
+    from scipy.linalg import expm
+
+    s = game_weight(alpha, beta)
+    t = np.asarray(t, dtype=float)
+    n = len(t)
+    if n < 2:
+        raise ValueError("the schedule grid needs at least two times")
+    substeps = int(substeps)
+    dt = (t[-1] - t[0]) / (n - 1)
+    h = dt / substeps
+    p_grid = np.zeros((n, N_STATE, N_STATE))
+    p = np.zeros((N_STATE, N_STATE))
+    cond_max = 1.0
+    steps_total = (n - 1) * substeps
+    hi = steps_total  # step index of the chunk's end (step k covers [t0 + k h, t0 + (k+1) h])
+    while hi > 0:
+        lo = max(0, hi - chunk)
+        k = np.arange(lo, hi)
+        t_start = t[0] + h * k
+        # H1 is met first in backward time: the later Gauss point of each step
+        a1, b1 = linearization(t_start + _C2 * h)
+        a2, b2 = linearization(t_start + _C1 * h)
+        h1 = _hamiltonians(a1, b1, s)
+        h2 = _hamiltonians(a2, b2, s)
+        omega = (0.5 * h) * (h1 + h2) + (math.sqrt(3.0) / 12.0 * h * h) * (h2 @ h1 - h1 @ h2)
+        phi = expm(omega)
+        p11 = phi[:, :N_STATE, :N_STATE]
+        p12 = phi[:, :N_STATE, N_STATE:]
+        p21 = phi[:, N_STATE:, :N_STATE]
+        p22 = phi[:, N_STATE:, N_STATE:]
+        for j in range(hi - lo - 1, -1, -1):
+            x = p11[j] + p12[j] @ p
+            y = p21[j] + p22[j] @ p
+            try:
+                p = np.linalg.solve(x.T, y.T).T
+            except np.linalg.LinAlgError:
+                p = np.full_like(p, np.inf)
+            p = 0.5 * (p + p.T)
+            step = lo + j
+            if not (np.abs(p).max() <= ESCAPE_NORM):  # also catches NaN
+                raise GameEscapeError(
+                    alpha,
+                    beta,
+                    float(t[0] + h * step),
+                    detail=f"||P|| passed {ESCAPE_NORM:.0e} (horizon end t_f = {t[-1]:.3f} s)",
+                )
+            if step % substeps == 0:
+                p_grid[step // substeps] = p
+        cond_max = max(cond_max, float(np.linalg.cond(x)))
+        hi = lo
+    return RiccatiSolution(t=t, P=p_grid, substeps=substeps, cond_max=cond_max)
+
+
+def gains(p: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
+    """K = (1/alpha) B^T P (eq. 21 in ordinary form), shape (N, 4, 10); u = -K e."""
+    return np.einsum("nji,njk->nik", b, p) / alpha

@@ -1,0 +1,248 @@
+"""The offline planner: reference -> flatness -> linearisation -> game Riccati -> gain schedule.
+
+``plan(mission)`` is the library entry point behind ``gameflight plan``;
+:func:`plan_reference` does the same for a reference built in Python.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+import gameflight
+from gameflight.core import game
+from gameflight.core.flatness import check_feasible, nominal_trajectory
+from gameflight.core.references import Reference
+from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, Schedule
+from gameflight.core.state import G_STANDARD
+
+__all__ = ["plan", "plan_reference", "PlanSummary", "Limits", "linearization_along", "critical_beta"]
+
+@dataclass(frozen=True)
+class Limits:
+    """Vehicle limits a reference must respect: specific thrust band (m/s^2) and body rates (rad/s)."""
+
+    tau_min: float
+    tau_max: float
+    omega_max: tuple[float, float, float]
+    margin: float = 1.0
+
+    @classmethod
+    def from_vehicle(cls, vehicle, g: float) -> "Limits":
+        lo, hi = vehicle.thrust.tau_limits(g)
+        return cls(lo, hi, tuple(vehicle.max_body_rate_rad_s), vehicle.feasibility_margin)
+
+
+@dataclass(frozen=True)
+class PlanSummary:
+    """What the planner computed (printed by ``gameflight plan``, stored in the schedule's meta)."""
+
+    horizon_s: float
+    reference_end_s: float
+    terminal_hold_s: float
+    samples: int
+    rate_hz: float
+    substeps: int
+    cond_max: float
+    solve_time_s: float
+    alpha: float
+    beta: float
+    game_weight: float  #: s = 1/alpha - 1/beta
+    solvability: str
+    gain_max_abs: float
+    gain_norm_min: float
+    gain_norm_max: float
+    p_norm_max: float
+    tau_min_m_s2: float
+    tau_max_m_s2: float
+    omega_max_abs_rad_s: tuple[float, float, float]
+    heading_sine_min: float
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["beta"] = "inf" if math.isinf(self.beta) else self.beta
+        d["omega_max_abs_rad_s"] = list(self.omega_max_abs_rad_s)
+        return d
+
+
+def linearization_along(reference: Reference, g: float, q_grid: np.ndarray | None = None, t_grid: np.ndarray | None = None):
+    """A function t -> (A(t), B(t)) along the reference (eq. 17), q* aligned in sign with a grid.
+
+    The nominal quaternion is only defined up to sign; samples between grid points
+    are flipped to the hemisphere of the nearest grid sample so that A and B are
+    continuous in time.
+    """
+
+    def lin(t: np.ndarray):
+        nom = nominal_trajectory(reference.sample(t), g)
+        x = nom.x
+        if q_grid is not None:
+            dt = t_grid[1] - t_grid[0]
+            k = np.clip(np.rint((t - t_grid[0]) / dt).astype(int), 0, len(t_grid) - 1)
+            flip = np.einsum("ij,ij->i", x[:, 6:10], q_grid[k]) < 0
+            x = x.copy()
+            x[flip, 6:10] *= -1.0
+        return game.linearize(x, nom.u)
+
+    return lin
+
+
+def _solvability_note(alpha: float, beta: float, s: float) -> str:
+    if math.isinf(beta):
+        return "beta = inf: the LQR case, solvable for every horizon"
+    if alpha < beta:
+        r_eff = alpha * beta / (beta - alpha)
+        return (
+            f"alpha/beta = {alpha / beta:.3g} < 1: the game is an LQR with effective control weight "
+            f"alpha*beta/(beta-alpha) = {r_eff:.3g}, solvable for every horizon"
+        )
+    if alpha == beta:
+        return "alpha = beta: the Riccati equation is linear (a Lyapunov equation), solvable for every horizon"
+    return (
+        f"alpha/beta = {alpha / beta:.3g} > 1: the quadratic term is destabilising (s = {s:.3g}); "
+        "solved on this horizon without escape, but longer horizons or lower beta may have no saddle point"
+    )
+
+
+def plan_reference(
+    reference: Reference,
+    *,
+    alpha: float,
+    beta: float,
+    rate_hz: float = 200.0,
+    g: float = G_STANDARD,
+    horizon_s: float | None = None,
+    limits: Limits | None = None,
+    substeps: int | None = None,
+    meta: dict | None = None,
+) -> tuple[Schedule, PlanSummary]:
+    """Plan a gain schedule for a reference.
+
+    Parameters
+    ----------
+    reference : position path and yaw policy (its duration is the horizon unless ``horizon_s``)
+    alpha, beta : game parameters (eq. 18); beta may be ``math.inf``
+    rate_hz : schedule sample rate (Hz)
+    g : gravity (m/s^2)
+    limits : vehicle limits; the reference is refused if it needs more (eqs. 9, 12-16)
+    substeps : RK4 steps per sample; default chosen from the stiffness of the equation
+
+    Raises
+    ------
+    InfeasibleReference, GameEscapeError
+    """
+    t0 = time.perf_counter()
+    horizon = float(horizon_s if horizon_s is not None else reference.duration)
+    n = int(round(horizon * rate_hz)) + 1
+    t = np.linspace(0.0, (n - 1) / rate_hz, n)
+    s = game.game_weight(alpha, beta)
+
+    nom = nominal_trajectory(reference.sample(t), g)
+    if limits is not None:
+        check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, limits.margin)
+    a_grid, b_grid = game.linearize(nom.x, nom.u)
+    lin = linearization_along(reference, g, q_grid=nom.x[:, 6:10], t_grid=t)
+
+    sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
+    k = game.gains(sol.P, b_grid, alpha)
+    solve_time = time.perf_counter() - t0
+
+    knorm = np.linalg.norm(k, axis=(1, 2))
+    end_s = float(getattr(reference, "reference_end_s", horizon))
+    summary = PlanSummary(
+        horizon_s=horizon,
+        reference_end_s=min(end_s, horizon),
+        terminal_hold_s=max(0.0, horizon - end_s) if hasattr(reference, "reference_end_s") else 0.0,
+        samples=n,
+        rate_hz=float(rate_hz),
+        substeps=int(sol.substeps),
+        cond_max=sol.cond_max,
+        solve_time_s=solve_time,
+        alpha=float(alpha),
+        beta=float(beta),
+        game_weight=s,
+        solvability=_solvability_note(alpha, beta, s),
+        gain_max_abs=float(np.abs(k).max()),
+        gain_norm_min=float(knorm.min()),
+        gain_norm_max=float(knorm.max()),
+        p_norm_max=float(np.abs(sol.P).max()),
+        tau_min_m_s2=float(nom.tau.min()),
+        tau_max_m_s2=float(nom.tau.max()),
+        omega_max_abs_rad_s=tuple(float(x) for x in np.abs(nom.omega).max(axis=0)),
+        heading_sine_min=float(nom.heading_sine.min()),
+    )
+    full_meta = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "gameflight_version": gameflight.__version__,
+        "alpha": float(alpha),
+        "beta": "inf" if math.isinf(beta) else float(beta),
+        "rate_hz": float(rate_hz),
+        "gravity_m_s2": float(g),
+        "horizon_s": horizon,
+        "frames": {
+            "world": "paper world frame, z up (gameflight takes it as ENU: x east, y north, z up)",
+            "body": "z along the thrust (FLU: x forward, y left, z up)",
+            "quaternion": "[w, x, y, z], body to world",
+        },
+        "units": {"t": "s", "p": "m", "v": "m/s", "q": "1", "tau": "m/s^2", "omega": "rad/s"},
+        "layout": {"x_nom": ["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz"], "u_nom": ["tau", "wx", "wy", "wz"], "K": "u = -K e, e = X - X*"},
+        "plan": summary.as_dict(),
+    }
+    full_meta.update(meta or {})
+    sched = Schedule(t=t, K=k, x_nom=nom.x, u_nom=nom.u, meta=full_meta)
+    return sched, summary
+
+
+def plan(mission) -> Schedule:
+    """Plan the gain schedule of a loaded mission (``gameflight.load_mission``)."""
+    reference = mission.build_reference()
+    vehicle = mission.vehicle_config
+    limits = Limits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
+    sched, _ = plan_reference(
+        reference,
+        alpha=mission.game.alpha,
+        beta=mission.game.beta,
+        rate_hz=mission.rate_hz,
+        g=mission.g,
+        horizon_s=reference.duration,
+        limits=limits,
+        meta={
+            "mission": mission.name,
+            "mission_sha256": mission.source_sha256,
+            "mission_file": mission.source_path,
+            "vehicle": vehicle.name if vehicle is not None else None,
+        },
+    )
+    return sched
+
+
+def critical_beta(reference: Reference, *, alpha: float, rate_hz: float, g: float = G_STANDARD, iterations: int = 14) -> float:
+    """The smallest beta for which the game keeps a saddle point on this horizon (bisection).
+
+    Below it the Riccati solution escapes to infinity (eq. 20's solvability limit,
+    C found numerically). Always below alpha, since alpha < beta is always solvable.
+    """
+    from gameflight.errors import GameEscapeError
+
+    lo, hi = alpha * 1e-6, alpha  # hi is solvable (alpha = beta: Lyapunov)
+    # find an unsolvable lo
+    def solvable(beta: float) -> bool:
+        try:
+            plan_reference(reference, alpha=alpha, beta=beta, rate_hz=rate_hz, g=g)
+            return True
+        except GameEscapeError:
+            return False
+
+    if solvable(lo):
+        return lo
+    for _ in range(iterations):
+        mid = math.sqrt(lo * hi)
+        if solvable(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
