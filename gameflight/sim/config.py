@@ -1,8 +1,34 @@
-"""Typed configuration of the ``sitl:`` section of a mission (placeholder, extended by the sim)."""
+"""Typed configuration of the ``sitl:`` section of a mission.
+
+Every field has a default, so a mission without a ``sitl:`` section flies the
+paper's simulation case 1 (no disturbance, perfect state, at rest at the
+origin). The full form, with the defaults (documented in docs/paper-reproduction.md)::
+
+    sitl:
+      initial_state: {position: [0, 0, 0], velocity: [0, 0, 0], quaternion: [1, 0, 0, 0]}
+      disturbance: none            # a preset name, or a section:
+      # disturbance:
+      #   drag: {d_per_s: [0.544, 0.386, 0.0]}
+      #   body_rate_bias: {fraction_of_peak: 0.1}   # or {rad_s: [wx, wy, wz]}
+      #   thrust_bias_m_s2: 0.0
+      #   wind: {velocity_m_s: [1, 0, 0], gusts: {rms_m_s: 0.5, modes: 6, min_hz: 0.05, max_hz: 1.0}}
+      plant: {physics_rate_hz: 1000, rate_time_constant_s: 0, thrust_time_constant_s: 0, ground: true, saturate: true}
+      sensors: {pose_noise_m: 0, attitude_noise_rad: 0, velocity_noise_m_s: 0, latency_s: 0,
+                velocity_from_pose: false, mocap_rate_hz: 240, savgol_window: 9, savgol_polyorder: 2}
+      duration_s: null             # default: the schedule's horizon
+      seed: 0                      # seeds gusts and sensor noise (overridden by --seed)
+      metrics: {window_s: [6.0, null], convergence_tol_m: 0.05}   # null: t_end - 2 s
+"""
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict
+import math
+from typing import Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from gameflight.sim.disturbances import PRESETS, DisturbanceConfig
+from gameflight.sim.plant import PlantConfig
 
 
 class _Strict(BaseModel):
@@ -16,8 +42,80 @@ class InitialState(_Strict):
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: m/s
     quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  #: [w, x, y, z] body->world
 
+    @field_validator("quaternion")
+    @classmethod
+    def _unit(cls, q):
+        n = math.sqrt(sum(c * c for c in q))
+        if not (math.isfinite(n) and abs(n - 1.0) < 1e-3):
+            raise ValueError(f"quaternion must have unit norm (has {n:.6g})")
+        return q
+
+
+class SensorConfig(_Strict):
+    """What the controller sees (all off by default: the true state at each controller tick).
+
+    With any option on, the pose is sampled at ``mocap_rate_hz`` (the paper's
+    experiment: 240 Hz), noise is added, and the controller gets the newest
+    sample older than ``latency_s``. ``velocity_from_pose`` replaces the
+    velocity by a Savitzky-Golay derivative of the last ``savgol_window``
+    noisy positions (the paper's experiment); otherwise the true velocity plus
+    ``velocity_noise_m_s`` noise is used.
+    """
+
+    pose_noise_m: float = Field(0.0, ge=0.0, description="position noise std per axis, m")
+    attitude_noise_rad: float = Field(0.0, ge=0.0, description="attitude noise std per body axis, rad")
+    velocity_noise_m_s: float = Field(0.0, ge=0.0, description="velocity noise std per axis, m/s")
+    latency_s: float = Field(0.0, ge=0.0, le=1.0, description="age of the pose when the controller uses it, s")
+    velocity_from_pose: bool = False
+    mocap_rate_hz: float = Field(240.0, gt=0.0, le=10000.0)
+    savgol_window: int = Field(9, ge=3, le=101)
+    savgol_polyorder: int = Field(2, ge=1, le=5)
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.savgol_polyorder >= self.savgol_window:
+            raise ValueError("savgol_polyorder must be below savgol_window")
+        return self
+
+    @property
+    def active(self) -> bool:
+        return (
+            self.pose_noise_m > 0
+            or self.attitude_noise_rad > 0
+            or self.velocity_noise_m_s > 0
+            or self.latency_s > 0
+            or self.velocity_from_pose
+        )
+
+
+class MetricsConfig(_Strict):
+    """How a flight is scored (see gameflight.sim.metrics)."""
+
+    #: [start, end] of the after-convergence window, s; end null means 2 s before the end of the flight
+    window_s: tuple[float, Optional[float]] = (6.0, None)
+    #: convergence time: first time after which the position error stays below this, m
+    convergence_tol_m: float = Field(0.05, gt=0.0)
+
 
 class SitlConfig(_Strict):
     """What ``gameflight sitl`` flies against."""
 
     initial_state: InitialState = InitialState()
+    #: a preset name (none, drag, rate_bias, paper, wind, thrust_bias) or a disturbance section
+    disturbance: Union[str, DisturbanceConfig] = "none"
+    plant: PlantConfig = PlantConfig()
+    sensors: SensorConfig = SensorConfig()
+    duration_s: Optional[float] = Field(None, gt=0.0, description="flight length, s (default: the schedule's horizon)")
+    seed: int = Field(0, ge=0)
+    metrics: MetricsConfig = MetricsConfig()
+
+    @field_validator("disturbance")
+    @classmethod
+    def _known_preset(cls, v):
+        if isinstance(v, str) and v not in PRESETS:
+            raise ValueError(f"unknown disturbance {v!r}; presets: {', '.join(PRESETS)}")
+        return v
+
+    def disturbance_config(self) -> DisturbanceConfig:
+        """The disturbance section, a preset resolved."""
+        return PRESETS[self.disturbance] if isinstance(self.disturbance, str) else self.disturbance

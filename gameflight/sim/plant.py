@@ -156,7 +156,8 @@ class Plant:
         self._tau_bias = float(d.thrust_bias_m_s2)
         self._rate_bias = tuple(float(c) for c in d.rate_bias_rad_s)
 
-    def _saturate(self, command: Command) -> tuple[float, float, float, float, tuple[bool, ...]]:
+    def clip(self, command: Command) -> tuple[float, float, float, float, tuple[bool, ...]]:
+        """The command after the vehicle's limits: (tau, wx, wy, wz, flags per saturation channel)."""
         tau = float(command.tau)
         w = command.omega
         wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
@@ -187,7 +188,7 @@ class Plant:
         dt = float(dt)
         if not dt > 0.0:
             return self.state
-        tau_c, wxc, wyc, wzc, flags = self._saturate(command)
+        tau_c, wxc, wyc, wzc, flags = self.clip(command)
         for name, hit in zip(SATURATION_CHANNELS, flags):
             if hit:
                 self.saturation_time_s[name] += dt

@@ -1,0 +1,269 @@
+"""Closed-loop SITL flights: a controller at its own rate, the plant at 1 kHz, zero-order hold.
+
+:func:`simulate` flies a schedule (the ``gameflight plan`` output) with the
+controller object that ``gameflight fly`` uses (:class:`GameController` by
+default, or a baseline of :mod:`gameflight.sim.baselines`) against the plant of
+:mod:`gameflight.sim.plant` with the mission's disturbance and sensors.
+
+Timing: ticks ``t_k = k / rate_hz``, k = 0..N with ``N = round(duration * rate_hz)``.
+At tick k the controller gets the measurement (the true state unless sensors
+are configured), its command is recorded and held for one period. The
+recorded series are on the ticks: true state X(t_k), reference X*(t_k), command
+U_k, nominal U*(t_k), and which saturation channels clipped U_k.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from gameflight.core.quat import yaw_of
+from gameflight.core.schedule import Schedule
+from gameflight.core.state import State
+from gameflight.errors import InputError
+from gameflight.sim.config import SitlConfig
+from gameflight.sim.disturbances import Disturbance, DisturbanceConfig, build_disturbance, preset
+from gameflight.sim.metrics import FlightSummary, score
+from gameflight.sim.plant import SATURATION_CHANNELS, Plant
+
+__all__ = ["FlightResult", "simulate", "sample_schedule", "resolve_disturbance"]
+
+Progress = Callable[[float, float], None]
+
+
+@dataclass
+class FlightResult:
+    """The time series of one flight, on the controller's ticks (see module docstring).
+
+    Shapes: t (N,), x and x_ref (N, 10) = [p, v, q], u and u_ref (N, 4) =
+    [tau, wx, wy, wz], saturated (N, 5) booleans in the order of
+    :data:`~gameflight.sim.plant.SATURATION_CHANNELS`. Paper frames, SI.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    x_ref: np.ndarray
+    u: np.ndarray
+    u_ref: np.ndarray
+    saturated: np.ndarray
+    meta: dict = field(default_factory=dict)
+    #: scoring options (window, tolerance) the summary uses by default
+    window_s: tuple[float, Optional[float]] = (6.0, None)
+    convergence_tol_m: float = 0.05
+    wall_time_s: float = math.nan
+
+    @property
+    def p(self) -> np.ndarray:
+        return self.x[:, 0:3]
+
+    @property
+    def p_ref(self) -> np.ndarray:
+        return self.x_ref[:, 0:3]
+
+    @property
+    def yaw(self) -> np.ndarray:
+        return yaw_of(self.x[:, 6:10])
+
+    @property
+    def yaw_ref(self) -> np.ndarray:
+        return yaw_of(self.x_ref[:, 6:10])
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """||p - p*|| at each tick, m, shape (N,)."""
+        return np.linalg.norm(self.p - self.p_ref, axis=1)
+
+    def summary(self, window: tuple[float, Optional[float]] | None = None, tol_m: float | None = None) -> FlightSummary:
+        """The scores of :func:`gameflight.sim.metrics.score` for this flight."""
+        return score(
+            self.t,
+            self.p,
+            self.p_ref,
+            self.yaw,
+            self.yaw_ref,
+            self.u,
+            self.u_ref,
+            self.saturated,
+            window=self.window_s if window is None else window,
+            tol_m=self.convergence_tol_m if tol_m is None else tol_m,
+        )
+
+    def saturation_time_by_channel(self) -> dict[str, float]:
+        dt = np.diff(self.t)
+        return {name: float(np.sum(dt[self.saturated[:-1, i]])) for i, name in enumerate(SATURATION_CHANNELS)}
+
+
+def sample_schedule(schedule: Schedule, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """X*(t) (N, 10) and U*(t) (N, 4) at many times, as :meth:`Schedule.at` (linear, q* renormalised)."""
+    t = np.asarray(t, dtype=float)
+    x = (t - schedule.t[0]) / schedule.dt
+    n1 = len(schedule) - 1
+    i = np.clip(np.floor(x).astype(int), 0, n1 - 1)
+    w = np.clip(x - i, 0.0, 1.0)[:, None]
+    xn = schedule.x_nom[i] + w * (schedule.x_nom[i + 1] - schedule.x_nom[i])
+    xn[:, 6:10] /= np.linalg.norm(xn[:, 6:10], axis=1, keepdims=True)
+    un = schedule.u_nom[i] + w * (schedule.u_nom[i + 1] - schedule.u_nom[i])
+    return xn, un
+
+
+def resolve_disturbance(
+    sitl: SitlConfig,
+    schedule: Schedule,
+    rng: np.random.Generator,
+    override: str | DisturbanceConfig | Disturbance | None = None,
+) -> Disturbance:
+    """The mission's disturbance (or an override: a preset name, a section, or a resolved Disturbance)."""
+    if isinstance(override, Disturbance):
+        return override
+    if isinstance(override, str):
+        config = preset(override)
+    elif isinstance(override, DisturbanceConfig):
+        config = override
+    else:
+        config = sitl.disturbance_config()
+    return build_disturbance(config, u_nom=schedule.u_nom, rng=rng)
+
+
+def make_controller(name: str, schedule: Schedule, mission=None):
+    """A controller by name: ``game`` (eq. 23), ``geometric`` or ``cascade`` (baselines)."""
+    if name == "game":
+        from gameflight.core.controller import GameController
+
+        return GameController(schedule)
+    if name in ("geometric", "cascade"):
+        from gameflight.sim import baselines
+
+        g = mission.g if mission is not None else None
+        cls = baselines.GeometricController if name == "geometric" else baselines.CascadeController
+        return cls(schedule, g=g) if g is not None else cls(schedule)
+    raise InputError(f"unknown controller {name!r}; choose game, geometric or cascade")
+
+
+def simulate(
+    mission,
+    schedule: Schedule,
+    controller=None,
+    *,
+    duration: float | None = None,
+    rng: np.random.Generator | None = None,
+    progress: Optional[Progress] = None,
+    disturbance: str | DisturbanceConfig | Disturbance | None = None,
+    sitl: SitlConfig | None = None,
+) -> FlightResult:
+    """Fly ``schedule`` in closed loop against the SITL plant.
+
+    Parameters
+    ----------
+    mission : a loaded mission (its ``rate_hz``, ``g``, ``vehicle_config``, ``sitl`` are used).
+    schedule : the gain schedule the controller flies (and the reference that is scored).
+    controller : object with ``command(t, p, v, q) -> Command``; default a
+        :class:`~gameflight.core.controller.GameController` on the schedule.
+    duration : flight length, s; default ``sitl.duration_s`` or the schedule's horizon.
+    rng : Generator for gusts and sensor noise; default ``default_rng(sitl.seed)``.
+    progress : called as ``progress(t_sim, duration)`` about every simulated second.
+    disturbance : overrides the mission's disturbance (preset name, section or resolved).
+    sitl : overrides the mission's ``sitl`` section.
+
+    Returns
+    -------
+    FlightResult
+    """
+    sitl = sitl if sitl is not None else mission.sitl
+    rng = rng if rng is not None else np.random.default_rng(sitl.seed)
+    if controller is None:
+        controller = make_controller("game", schedule, mission)
+    rate = float(mission.rate_hz)
+    duration = float(duration or sitl.duration_s or schedule.horizon)
+    n = int(round(duration * rate))
+    if n < 1:
+        raise InputError(f"flight of {duration} s is shorter than one controller period")
+    dt = 1.0 / rate
+    dist = resolve_disturbance(sitl, schedule, rng, disturbance)
+    init = sitl.initial_state
+    start = State(p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float))
+    plant = Plant(sitl.plant, start, g=mission.g, vehicle=mission.vehicle_config, disturbance=dist, rng=rng)
+    if hasattr(controller, "reset"):
+        controller.reset()
+
+    t = np.arange(n + 1) * dt
+    xs = np.empty((n + 1, 10))
+    us = np.empty((n + 1, 4))
+    sat = np.zeros((n + 1, len(SATURATION_CHANNELS)), dtype=bool)
+    every = max(1, int(round(rate)))
+    wall0 = time.perf_counter()
+
+    sensor = None
+    if sitl.sensors.active:
+        from gameflight.sim.sensors import PoseSensor
+
+        sensor = PoseSensor(sitl.sensors, rng)
+        mocap_period = 1.0 / sitl.sensors.mocap_rate_hz
+        j = 0  # next mocap sample index
+
+    command_fn = controller.command
+    for k in range(n + 1):
+        tk = t[k]
+        if sensor is None:
+            x = plant._x
+            p, v, q = np.array(x[0:3]), np.array(x[3:6]), np.array(x[6:10])
+        else:
+            while j * mocap_period <= tk + 1e-12:
+                plant_step_to(plant, j * mocap_period, last_cmd if k else None)
+                sensor.sample(j * mocap_period, plant.state)
+                j += 1
+            plant_step_to(plant, tk, last_cmd if k else None)
+            p, v, q = sensor.measure(tk)
+        xs[k, 0:10] = plant._x[0:10]
+        cmd = command_fn(tk, p, v, q)
+        us[k, 0] = cmd.tau
+        us[k, 1:4] = cmd.omega
+        if not cmd.is_finite():
+            raise InputError(f"the controller returned a non-finite command at t = {tk:.3f} s")
+        sat[k] = plant.clip(cmd)[4]
+        if k < n:
+            if sensor is None:
+                plant.step(cmd, dt)
+            last_cmd = cmd
+        if progress is not None and k % every == 0:
+            progress(tk, duration)
+    if progress is not None:
+        progress(duration, duration)
+    wall = time.perf_counter() - wall0
+
+    x_ref, u_ref = sample_schedule(schedule, t)
+    meta = {
+        "mission": getattr(mission, "name", None),
+        "controller": getattr(controller, "name", type(controller).__name__),
+        "alpha": schedule.meta.get("alpha"),
+        "beta": schedule.meta.get("beta"),
+        "disturbance": dist.describe(),
+        "rate_hz": rate,
+        "physics_rate_hz": sitl.plant.physics_rate_hz,
+        "duration_s": duration,
+        "seed": sitl.seed,
+        "sensors": sitl.sensors.model_dump() if sensor is not None else None,
+    }
+    return FlightResult(
+        t=t,
+        x=xs,
+        x_ref=x_ref,
+        u=us,
+        u_ref=u_ref,
+        saturated=sat,
+        meta=meta,
+        window_s=sitl.metrics.window_s,
+        convergence_tol_m=sitl.metrics.convergence_tol_m,
+        wall_time_s=wall,
+    )
+
+
+def plant_step_to(plant: Plant, t_target: float, command) -> None:
+    """Advance the plant to t_target holding command (nothing before the first command)."""
+    h = t_target - plant.t
+    if command is None or h <= 1e-12:
+        return
+    plant.step(command, h)

@@ -1,0 +1,136 @@
+"""Scores of a flight (simulated or logged): the figures of the paper's section V.
+
+All inputs are time series on the controller's ticks ``t`` (N,), s:
+
+- ISE, the integral of the squared position error (trapezoid rule), m^2 s::
+
+      ISE = int_0^T ||p(t) - p*(t)||^2 dt
+
+- control effort, the integral of u^T u with u = U - U* the deviation of the
+  command from the nominal input (the paper's Fig. 5 axis). The command is
+  held over each tick (zero-order hold), so the integral is the exact sum
+  ``sum_k u_k^T u_k (t_{k+1} - t_k)``; units mixed as in the paper
+  ((m/s^2)^2 s + (rad/s)^2 s);
+- RMS and max of ||p - p*|| (m) and max |psi - psi*| (deg) over the
+  after-convergence window [t_a, t_b] (default [6 s, T - 2 s]);
+- convergence time: the first tick after which ||p - p*|| stays below
+  ``tol`` (default 0.05 m) up to the end of the window; None if it never does;
+- time in saturation: held time of the ticks whose command the plant
+  clipped (any channel), s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import numpy as np
+
+__all__ = ["FlightSummary", "score", "wrap_angle", "resolve_window", "DEFAULT_WINDOW_S", "DEFAULT_TOL_M"]
+
+DEFAULT_WINDOW_S: tuple[float, Optional[float]] = (6.0, None)
+DEFAULT_TOL_M = 0.05
+
+
+@dataclass(frozen=True)
+class FlightSummary:
+    """The scores of one flight (see the module docstring for definitions)."""
+
+    duration_s: float
+    ise_m2s: float
+    effort: float
+    rms_error_m: float
+    max_error_m: float
+    max_yaw_error_deg: float
+    convergence_time_s: Optional[float]
+    saturation_time_s: float
+    final_error_m: float
+    window_s: tuple[float, float]
+    convergence_tol_m: float
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["window_s"] = list(self.window_s)
+        return d
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap angles (rad) to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def resolve_window(window: tuple[float, Optional[float]] | None, t_end: float) -> tuple[float, float]:
+    """The window [t_a, t_b] in s; t_b None means t_end - 2 s."""
+    a, b = window if window is not None else DEFAULT_WINDOW_S
+    b = t_end - 2.0 if b is None else b
+    return float(a), float(b)
+
+
+def score(
+    t: np.ndarray,
+    p: np.ndarray,
+    p_ref: np.ndarray,
+    yaw: np.ndarray,
+    yaw_ref: np.ndarray,
+    u: np.ndarray,
+    u_ref: np.ndarray,
+    saturated: np.ndarray | None = None,
+    *,
+    window: tuple[float, Optional[float]] | None = None,
+    tol_m: float = DEFAULT_TOL_M,
+) -> FlightSummary:
+    """Score a flight.
+
+    Parameters
+    ----------
+    t : (N,) tick times, s, increasing.
+    p, p_ref : (N, 3) position and reference position, m, world z up.
+    yaw, yaw_ref : (N,) yaw and reference yaw, rad.
+    u, u_ref : (N, 4) command [tau, wx, wy, wz] and nominal input U*.
+    saturated : (N,) or (N, C) booleans, the command of tick k was clipped.
+    window : after-convergence window (t_a, t_b or None), s.
+    tol_m : convergence tolerance, m.
+    """
+    t = np.asarray(t, dtype=float)
+    err = np.linalg.norm(np.asarray(p) - np.asarray(p_ref), axis=1)
+    dt_hold = np.diff(t)
+    ise = float(np.sum(0.5 * (err[1:] ** 2 + err[:-1] ** 2) * dt_hold))
+    du = np.asarray(u) - np.asarray(u_ref)
+    effort = float(np.sum(np.einsum("ij,ij->i", du[:-1], du[:-1]) * dt_hold))
+    a, b = resolve_window(window, float(t[-1]))
+    in_win = (t >= a - 1e-9) & (t <= b + 1e-9)
+    yaw_err = np.abs(wrap_angle(np.asarray(yaw) - np.asarray(yaw_ref)))
+    if np.any(in_win):
+        rms = float(np.sqrt(np.mean(err[in_win] ** 2)))
+        emax = float(np.max(err[in_win]))
+        ymax = float(np.degrees(np.max(yaw_err[in_win])))
+    else:
+        rms = emax = ymax = math.nan
+    upto = t <= b + 1e-9
+    bad = np.nonzero((err >= tol_m) & upto)[0]
+    if len(bad) == 0:
+        conv: Optional[float] = float(t[0])
+    elif bad[-1] + 1 < len(t) and upto[bad[-1] + 1]:
+        conv = float(t[bad[-1] + 1])
+    else:
+        conv = None
+    sat_time = 0.0
+    if saturated is not None:
+        s = np.asarray(saturated, dtype=bool)
+        if s.ndim == 2:
+            s = np.any(s, axis=1)
+        sat_time = float(np.sum(dt_hold[s[:-1]]))
+    return FlightSummary(
+        duration_s=float(t[-1] - t[0]),
+        ise_m2s=ise,
+        effort=effort,
+        rms_error_m=rms,
+        max_error_m=emax,
+        max_yaw_error_deg=ymax,
+        convergence_time_s=conv,
+        saturation_time_s=sat_time,
+        final_error_m=float(err[-1]),
+        window_s=(a, b),
+        convergence_tol_m=float(tol_m),
+    )
