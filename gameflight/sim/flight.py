@@ -137,9 +137,8 @@ def make_controller(name: str, schedule: Schedule, mission=None):
     if name in ("geometric", "cascade"):
         from gameflight.sim import baselines
 
-        g = mission.g if mission is not None else None
         cls = baselines.GeometricController if name == "geometric" else baselines.CascadeController
-        return cls(schedule, g=g) if g is not None else cls(schedule)
+        return cls(schedule)
     raise InputError(f"unknown controller {name!r}; choose game, geometric or cascade")
 
 

@@ -1,0 +1,243 @@
+"""CSV flight logs (docs/flight-log.md is the contract), written by ``sitl`` and ``fly``.
+
+A log is a UTF-8 CSV file: an optional first line ``# gameflight-log {json}``
+holding metadata, a header row, then one row per controller tick. Values are
+in the paper's frames (world ENU z up, body FLU) and SI units, floats written
+with ``repr`` (17 significant digits), so a log re-read gives back the exact
+numbers and scores the same as the flight that wrote it.
+
+Required columns (:data:`BASE_COLUMNS`)::
+
+    t, x, y, z, yaw, x_ref, y_ref, z_ref, yaw_ref, tau, wx, wy, wz
+
+The SITL log adds :data:`SITL_COLUMNS` (velocity, attitude, reference
+velocity and attitude, nominal input, saturation flags).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Mapping, Optional
+
+import numpy as np
+
+from gameflight.errors import InputError
+
+__all__ = [
+    "BASE_COLUMNS",
+    "SITL_COLUMNS",
+    "CsvLogWriter",
+    "FlightLog",
+    "read_log",
+    "write_flight_log",
+    "score_log",
+    "LOG_MAGIC",
+]
+
+LOG_MAGIC = "# gameflight-log"
+
+#: the columns every gameflight flight log has (paper frames, SI; yaw in rad)
+BASE_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z", "yaw", "x_ref", "y_ref", "z_ref", "yaw_ref", "tau", "wx", "wy", "wz")
+
+#: the extra columns of a SITL log
+SITL_COLUMNS: tuple[str, ...] = (
+    "vx", "vy", "vz", "qw", "qx", "qy", "qz",
+    "vx_ref", "vy_ref", "vz_ref", "qw_ref", "qx_ref", "qy_ref", "qz_ref",
+    "tau_ref", "wx_ref", "wy_ref", "wz_ref",
+    "sat_tau_low", "sat_tau_high", "sat_rate_x", "sat_rate_y", "sat_rate_z",
+)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return repr(f) if math.isfinite(f) else ("nan" if math.isnan(f) else ("inf" if f > 0 else "-inf"))
+    if v is None:
+        return ""
+    return str(v)
+
+
+class CsvLogWriter:
+    """Streaming CSV flight-log writer (a context manager).
+
+    Parameters
+    ----------
+    path : file to write (parent folders are created).
+    extra_columns : columns after :data:`BASE_COLUMNS`, in order.
+    meta : optional JSON-serialisable dict written on the first line.
+    flush_every : rows between automatic flushes (the ``fly`` loop may call :meth:`flush` itself).
+
+    ``write_row(mapping)`` takes a mapping column -> value; a missing column is
+    written empty, an unknown column is an error.
+    """
+
+    def __init__(self, path: str | os.PathLike, extra_columns: Iterable[str] = (), *, meta: Mapping | None = None, flush_every: int = 200):
+        self.path = Path(path)
+        self.columns = tuple(BASE_COLUMNS) + tuple(c for c in extra_columns if c not in BASE_COLUMNS)
+        self._known = set(self.columns)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._fh = open(self.path, "w", encoding="utf-8", newline="")
+        except OSError as exc:
+            raise InputError(f"cannot write the log {self.path}: {exc.strerror}") from None
+        if meta is not None:
+            self._fh.write(f"{LOG_MAGIC} {json.dumps(dict(meta), sort_keys=True, default=str)}\n")
+        self._writer = csv.writer(self._fh, lineterminator="\n")
+        self._writer.writerow(self.columns)
+        self.rows = 0
+        self._flush_every = max(1, int(flush_every))
+
+    def write_row(self, row: Mapping) -> None:
+        unknown = set(row) - self._known
+        if unknown:
+            raise KeyError(f"unknown log columns: {sorted(unknown)}")
+        self._writer.writerow([_fmt(row.get(c)) for c in self.columns])
+        self.rows += 1
+        if self.rows % self._flush_every == 0:
+            self._fh.flush()
+
+    def write_rows(self, array: np.ndarray) -> None:
+        """Write many rows at once from an (N, len(columns)) array in column order."""
+        for r in array:
+            self._writer.writerow([_fmt(v) for v in r])
+        self.rows += len(array)
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.flush()
+            self._fh.close()
+
+    def __enter__(self) -> "CsvLogWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class FlightLog:
+    """A log read back: ``columns`` maps each column name to a float array (N,)."""
+
+    columns: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+    path: Optional[Path] = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def stack(self, *names: str) -> np.ndarray:
+        return np.stack([self.columns[n] for n in names], axis=-1)
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+
+def read_log(path: str | os.PathLike) -> FlightLog:
+    """Read a gameflight CSV log (any extra columns kept); empty cells become NaN."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"no such log file: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the log {path}: {exc}") from None
+    meta: dict = {}
+    if text.startswith(LOG_MAGIC):
+        first, _, text = text.partition("\n")
+        try:
+            meta = json.loads(first[len(LOG_MAGIC):].strip() or "{}")
+        except json.JSONDecodeError:
+            raise InputError(f"{path}: the metadata line is not valid JSON") from None
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise InputError(f"{path}: empty log (no header row)") from None
+    missing = [c for c in BASE_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{path}: not a gameflight log, missing columns {', '.join(missing)}")
+    rows = [r for r in reader if r]
+    try:
+        data = np.array([[float(v) if v != "" else math.nan for v in r] for r in rows], dtype=float).reshape(-1, len(header))
+    except ValueError as exc:
+        raise InputError(f"{path}: a cell is not a number ({exc})") from None
+    return FlightLog(columns={name: data[:, i].copy() for i, name in enumerate(header)}, meta=meta, path=path)
+
+
+def write_flight_log(result, path: str | os.PathLike) -> Path:
+    """Write a :class:`~gameflight.sim.flight.FlightResult` as a SITL log (BASE + SITL columns)."""
+    arr = np.column_stack(
+        [
+            result.t,
+            result.p,
+            result.yaw,
+            result.p_ref,
+            result.yaw_ref,
+            result.u,
+            result.x[:, 3:10],
+            result.x_ref[:, 3:10],
+            result.u_ref,
+            result.saturated.astype(float),
+        ]
+    )
+    meta = dict(result.meta)
+    meta["format"] = "gameflight-log"
+    meta["format_version"] = 1
+    meta["window_s"] = list(result.window_s)
+    meta["convergence_tol_m"] = result.convergence_tol_m
+    with CsvLogWriter(path, SITL_COLUMNS, meta=meta) as w:
+        sat_cols = [w.columns.index(c) for c in SITL_COLUMNS if c.startswith("sat_")]
+        text_rows = []
+        for r in arr:
+            cells = [repr(float(v)) for v in r]
+            for i in sat_cols:
+                cells[i] = "1" if r[i] else "0"
+            text_rows.append(",".join(cells))
+        w._fh.write("\n".join(text_rows) + "\n")
+        w.rows += len(arr)
+    return Path(path)
+
+
+def score_log(log: FlightLog, window=None, tol_m: float | None = None):
+    """Score a log with :func:`gameflight.sim.metrics.score` (same definitions as a live flight).
+
+    ``u_ref`` comes from the ``*_ref`` input columns when present (SITL logs), else zeros
+    (then the effort is the integral of U^T U). Saturation from the ``sat_*`` columns when present.
+    """
+    from gameflight.sim.metrics import score
+
+    u_ref_cols = ("tau_ref", "wx_ref", "wy_ref", "wz_ref")
+    n = len(log)
+    u_ref = log.stack(*u_ref_cols) if all(c in log.columns for c in u_ref_cols) else np.zeros((n, 4))
+    sat_cols = [c for c in log.columns if c.startswith("sat_")]
+    sat = log.stack(*sat_cols) > 0.5 if sat_cols else None
+    if window is None:
+        w = log.meta.get("window_s")
+        window = tuple(w) if w is not None else None
+    if tol_m is None:
+        tol_m = log.meta.get("convergence_tol_m", 0.05)
+    return score(
+        log["t"],
+        log.stack("x", "y", "z"),
+        log.stack("x_ref", "y_ref", "z_ref"),
+        log["yaw"],
+        log["yaw_ref"],
+        log.stack("tau", "wx", "wy", "wz"),
+        u_ref,
+        sat,
+        window=window,
+        tol_m=tol_m,
+    )
