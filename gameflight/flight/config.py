@@ -8,7 +8,7 @@ Times are in seconds, rates in Hz.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -33,8 +33,8 @@ class VelocityFilter(_Strict):
 class FlyConfig(_Strict):
     """How ``gameflight fly`` flies the schedule on a real autopilot."""
 
-    #: control loop rate (Hz): one SET_ATTITUDE_TARGET per period, monotonic deadlines
-    rate_hz: float = Field(200.0, ge=2.0, le=1000.0)
+    #: control loop rate (Hz): one SET_ATTITUDE_TARGET per period, monotonic deadlines; default: the mission's rate_hz
+    rate_hz: Optional[float] = Field(None, ge=2.0, le=1000.0)
     #: ``clock``: compute at each deadline with the newest pose; ``pose``: at each deadline wait
     #: (up to one period) for a fresh pose and compute the moment it arrives (lowest latency)
     trigger: Literal["clock", "pose"] = "clock"

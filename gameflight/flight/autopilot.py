@@ -1,0 +1,185 @@
+"""The flyer's side of the MAVLink link: set-up requests, event dispatch, setpoints out.
+
+Built on :class:`gameflight.link.connection.MavConnection` (the one pymavlink
+adapter). :class:`AutopilotLink` is what :func:`gameflight.flight.session.run_flight`
+drives: ``poll()`` reads everything pending and hands heartbeats, ACKs and
+telemetry poses to the session; ``send_setpoint`` sends SET_ATTITUDE_TARGET
+(type_mask 128: body rates FRD rad/s and normalised thrust, q identity).
+The blocking set-up steps that precede the real-time loop live here too:
+waiting for the heartbeat, SET_MESSAGE_INTERVAL, reading MPC_THR_HOVER.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from gameflight import frames
+from gameflight.errors import LinkError
+from gameflight.flight.failsafe import Setpoint
+from gameflight.flight.pose import MavlinkPoseSource, Pose
+from gameflight.link import px4
+
+__all__ = ["AutopilotLink", "TELEMETRY_MESSAGES"]
+
+#: message ids whose rate is asked for each ``mavlink_pose`` mode
+TELEMETRY_MESSAGES = {
+    "local_position": (px4.MSG_ID_LOCAL_POSITION_NED, px4.MSG_ID_ATTITUDE_QUATERNION),
+    "odometry": (px4.MSG_ID_ODOMETRY,),
+}
+
+
+class AutopilotLink:
+    """One autopilot behind a :class:`MavConnection`.
+
+    Parameters
+    ----------
+    conn : MavConnection
+    session_events : object with ``on_heartbeat(now, base_mode, custom_mode)``,
+        ``on_ack(now, command, result)`` (a :class:`~gameflight.flight.session.Session`),
+        attached with :meth:`attach` once it exists.
+    mavlink_pose : MavlinkPoseSource, optional
+        Fed with the autopilot's telemetry when the pose comes from MAVLink.
+    """
+
+    def __init__(self, conn, mavlink_pose: MavlinkPoseSource | None = None, clock=time.monotonic):
+        self.conn = conn
+        self.mavlink_pose = mavlink_pose
+        self.clock = clock
+        self.target: tuple[int, int] | None = None
+        self.events = None
+        self.last_heartbeat = None
+        self.t_boot = clock()
+        self.forwarded = 0
+        self._last_forward = -math.inf
+        conn.listeners.append(self._dispatch)
+
+    def attach(self, events) -> None:
+        self.events = events
+        if self.last_heartbeat is not None:
+            t, hb = self.last_heartbeat
+            events.on_heartbeat(t, hb.base_mode, hb.custom_mode)
+
+    # ------------------------------------------------------------------ receiving
+    def _from_autopilot(self, msg) -> bool:
+        return self.target is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == self.target
+
+    def _dispatch(self, msg) -> None:
+        now = self.clock()
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if self._from_autopilot(msg):
+                self.last_heartbeat = (now, msg)
+                if self.events is not None:
+                    self.events.on_heartbeat(now, msg.base_mode, msg.custom_mode)
+            return
+        if self.target is not None and msg.get_srcSystem() != self.target[0]:
+            return
+        if kind == "COMMAND_ACK":
+            if self.events is not None:
+                self.events.on_ack(now, msg.command, msg.result)
+        elif self.mavlink_pose is not None:
+            self.mavlink_pose.feed(msg, now)
+
+    def fileno(self) -> int | None:
+        return self.conn.fileno()
+
+    def poll(self) -> None:
+        """Read and dispatch every message pending now."""
+        self.conn.drain()
+
+    # ------------------------------------------------------------------ set-up (blocking, before the loop)
+    def wait_heartbeat(self, timeout_s: float):
+        """Wait for the autopilot (component 1) and take its ids as the target; :class:`LinkError` on timeout."""
+        hb = self.conn.wait_heartbeat(timeout=timeout_s)
+        self.target = (hb.get_srcSystem(), hb.get_srcComponent())
+        self.last_heartbeat = (self.clock(), hb)
+        return hb
+
+    def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int = 3) -> int:
+        """COMMAND_LONG and wait for its ACK (blocking): the MAV_RESULT."""
+        return self.conn.command_long(self.target[0], self.target[1], command, *params, timeout=timeout_s, retries=retries)
+
+    def set_message_rate(self, msg_id: int, rate_hz: float, timeout_s: float = 0.5, retries: int = 3) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL(msg_id, 1e6 / rate_hz microseconds)."""
+        return self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / float(rate_hz), timeout_s=timeout_s, retries=retries)
+
+    def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """PARAM_REQUEST_READ by name; the PARAM_VALUE's float, or :class:`LinkError`."""
+        for _ in range(max(1, retries)):
+            self.conn.mav.param_request_read_send(self.target[0], self.target[1], name.encode("ascii"), -1)
+
+            def match(m):
+                pid = m.param_id.decode("ascii", "ignore") if isinstance(m.param_id, bytes) else m.param_id
+                return pid.rstrip("\x00") == name
+
+            msg = self.conn.recv_match("PARAM_VALUE", timeout=timeout_s, condition=match)
+            if msg is not None:
+                value = float(msg.param_value)
+                if not math.isfinite(value):
+                    raise LinkError(f"the autopilot reported {name} = {value}")
+                return value
+        raise LinkError(f"the autopilot did not answer PARAM_REQUEST_READ {name} ({retries} tries of {timeout_s:g} s)")
+
+    # ------------------------------------------------------------------ sending
+    def time_boot_ms(self) -> int:
+        return int((self.clock() - self.t_boot) * 1e3) & 0xFFFFFFFF
+
+    def send_setpoint(self, sp: Setpoint, target: tuple[int, int] | None = None) -> None:
+        """SET_ATTITUDE_TARGET, type_mask 128 (ATTITUDE_IGNORE): body rates FRD (rad/s) + thrust (0..1)."""
+        if not sp.is_finite():  # the shaper already refused these; never let one out
+            raise ValueError("refusing to send a non-finite setpoint")
+        tsys, tcomp = target or self.target
+        w = sp.omega_frd
+        self.conn.mav.set_attitude_target_send(
+            self.time_boot_ms(), tsys, tcomp, px4.TYPE_MASK_BODY_RATES_THRUST, [1.0, 0.0, 0.0, 0.0], float(w[0]), float(w[1]), float(w[2]), float(sp.thrust_norm)
+        )
+
+    def send_command(self, request, target: tuple[int, int] | None = None) -> None:
+        tsys, tcomp = target or self.target
+        self.conn.command_long_send(tsys, tcomp, request.command, *request.params, confirmation=request.attempt)
+
+    def send_heartbeat(self) -> None:
+        self.conn.send_heartbeat()
+
+    def forward_pose(self, pose: Pose, rate_hz: float) -> None:
+        """ODOMETRY (#331) with estimator type VISION, so the autopilot's EKF sees the external pose.
+
+        frame_id LOCAL_NED, child_frame_id BODY_FRD; position NED, attitude
+        FRD->NED, velocity rotated into the body (FRD) as PX4 reads it with a
+        BODY_FRD child frame; covariances unknown (NaN first element).
+        """
+        now = self.clock()
+        if now - self._last_forward < 1.0 / rate_hz:
+            return
+        self._last_forward = now
+        from gameflight.core.quat import quat_to_rot
+
+        p_ned = frames.enu_to_ned(pose.p)
+        q_ned_frd = frames.q_enu_flu_to_ned_frd(pose.q)
+        v_frd = frames.flu_to_frd(quat_to_rot(pose.q).T @ pose.v)
+        cov = [math.nan] + [0.0] * 20
+        tsys, tcomp = self.target
+        self.conn.mav.odometry_send(
+            int(pose.t * 1e6),
+            px4.MAV_FRAME_LOCAL_NED,
+            px4.MAV_FRAME_BODY_FRD,
+            *map(float, p_ned),
+            [float(x) for x in q_ned_frd],
+            *map(float, v_frd),
+            math.nan,
+            math.nan,
+            math.nan,
+            cov,
+            cov,
+            0,
+            px4.MAV_ESTIMATOR_TYPE_VISION,
+            0,
+        )
+        self.forwarded += 1
+
+    def stats_dict(self) -> dict:
+        s = self.conn.stats
+        return {"sent": s.sent, "received": s.received, "bad": s.bad, "forwarded": self.forwarded}

@@ -1,0 +1,531 @@
+"""The ``fly`` session: a pure state machine (:class:`Session`) and the real-time loop that drives a link.
+
+Phases (:class:`Phase`)::
+
+    PRESTREAM -> [ARMING | WAIT_ARMED] -> SWITCHING -> TRACKING -> FINAL_HOLD -> HANDOVER -> DONE
+                        any failure after the switch is asked ----------------> HANDOVER (hold)
+
+- PRESTREAM: stream the *safe setpoint* (hover thrust, zero body rates) for
+  ``prestream_s`` and until a pose is there. PX4 wants a setpoint stream
+  (>= 2 Hz) before it accepts OFFBOARD; it ignores the rates until it is in
+  OFFBOARD, so this stream only matters in the instant of the switch, where
+  hover thrust with zero rates is the least surprising thing to hold (no
+  rotation, about the weight) until the first tracking setpoint, one period later.
+- ARMING (``--arm``): MAV_CMD_COMPONENT_ARM_DISARM(1); WAIT_ARMED (without
+  ``--arm``): wait ``arm_wait_s`` for someone else to arm.
+- SWITCHING: MAV_CMD_DO_SET_MODE(CUSTOM_MODE_ENABLED | SAFETY_ARMED, 6, 0).
+  The schedule clock starts at the arrival of its ACCEPTED ACK.
+- TRACKING: U = GameController.command(t, p, v, q), shaped and checked
+  (:class:`~gameflight.flight.failsafe.SetpointShaper`); failsafes checked
+  every period (:class:`~gameflight.flight.failsafe.FailsafeMonitor`).
+- FINAL_HOLD: past the schedule's horizon keep commanding its final sample
+  (a planned terminal hold is part of the schedule, so it is flown closed
+  loop in TRACKING; the final sample itself has gains near zero because
+  P(t_f) = 0) for ``hold_s``.
+- HANDOVER: MAV_CMD_DO_SET_MODE AUTO.LOITER (Hold), or AUTO.LAND after a
+  completed flight with ``--land``; the stream goes on until it is ACKed.
+  A failsafe always asks for Hold. When the autopilot itself left OFFBOARD
+  (a pilot took over) nothing is asked: the pilot's choice stands.
+
+:class:`Session` does no I/O: it is fed heartbeats, ACKs and poses with their
+arrival times and answers each :meth:`Session.tick` with a setpoint to send
+and, at times, a command to send. :func:`run_flight` is the loop around it.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import signal
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from gameflight import frames
+from gameflight.core.quat import yaw_of
+from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, Setpoint, SetpointShaper
+from gameflight.flight.pose import MavlinkPoseSource, Pose
+from gameflight.link import px4
+
+__all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "LoopStats"]
+
+
+class Phase(Enum):
+    PRESTREAM = "prestream"
+    ARMING = "arming"
+    WAIT_ARMED = "wait armed"
+    SWITCHING = "switching"
+    TRACKING = "tracking"
+    FINAL_HOLD = "final hold"
+    HANDOVER = "handover"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class CommandRequest:
+    """A COMMAND_LONG the session wants sent (to the autopilot's system and component)."""
+
+    name: str  #: arm, offboard, hold, land
+    command: int  #: MAV_CMD
+    params: tuple[float, ...]
+    attempt: int = 0  #: 0 for the first send (COMMAND_LONG.confirmation)
+
+
+@dataclass
+class TickOutput:
+    """What one period produced."""
+
+    setpoint: Setpoint | None  #: to send now (None: nothing, e.g. DONE)
+    command: CommandRequest | None = None  #: to send now, if any
+    t_flight: float | None = None  #: schedule time (s) when tracking
+    x_nom: np.ndarray | None = None  #: X*(t) used, (10,)
+    tau: float | None = None  #: command sent, m/s^2 (after clipping)
+    omega_flu: np.ndarray | None = None  #: command sent, rad/s FLU (after clipping)
+    pose: Pose | None = None  #: pose the command was computed from
+
+
+@dataclass
+class _Pending:
+    request: CommandRequest
+    sent_at: float
+
+
+class Session:
+    """The flight's state machine (see the module docstring). No I/O, no clock of its own.
+
+    Parameters
+    ----------
+    controller : object with ``command(t, p, v, q) -> Command`` (paper frames)
+    horizon : float
+        Last time of the schedule (s).
+    shaper : SetpointShaper
+    monitor : FailsafeMonitor
+    config : gameflight.flight.config.FlyConfig
+    arm : bool
+        Arm the vehicle (``--arm``); otherwise wait for it to be armed.
+    land : bool
+        End a completed flight with AUTO.LAND instead of Hold.
+    now : float
+        Monotonic time (s) the session starts (PRESTREAM begins).
+    arm_wait_s : float
+        How long to wait for someone else to arm without ``--arm``.
+    """
+
+    def __init__(self, controller, horizon: float, shaper: SetpointShaper, monitor: FailsafeMonitor, config, *, arm: bool, land: bool, now: float, arm_wait_s: float = 30.0):
+        self.controller, self.horizon = controller, float(horizon)
+        self.shaper, self.monitor, self.config = shaper, monitor, config
+        self.arm, self.land, self.arm_wait_s = bool(arm), bool(land), float(arm_wait_s)
+        self.phase = Phase.PRESTREAM
+        self.phase_since = now
+        self.t0: float | None = None  #: monotonic time of the OFFBOARD ACK (schedule time 0)
+        self.reason: EndReason | None = None
+        self.detail = ""
+        self.handover_mode: str | None = None  #: mode asked at the end (AUTO.LOITER / AUTO.LAND) or None
+        self.handover_acked: bool | None = None
+        self.armed = False
+        self.offboard: bool | None = None
+        self.last_heartbeat_t: float | None = None
+        self.last_mode_t: float | None = None  #: arrival of the newest heartbeat (mode known since)
+        self.pose: Pose | None = None
+        self.stop_signal: str | None = None
+        self._pending: _Pending | None = None
+        self._last_setpoint: Setpoint = shaper.hover()
+
+    # ------------------------------------------------------------------ events
+    def on_heartbeat(self, now: float, base_mode: int, custom_mode: int) -> None:
+        self.last_heartbeat_t = now
+        self.last_mode_t = now
+        self.armed = px4.is_armed(base_mode)
+        self.offboard = px4.is_offboard(custom_mode)
+
+    def on_pose(self, pose: Pose) -> None:
+        self.pose = pose
+
+    def on_ack(self, now: float, command: int, result: int) -> None:
+        pend = self._pending
+        if pend is None or pend.request.command != command:
+            return
+        name = pend.request.name
+        if result == px4.MAV_RESULT_IN_PROGRESS:
+            return
+        self._pending = None
+        ok = result == px4.MAV_RESULT_ACCEPTED
+        if name == "arm":
+            if ok:
+                self.armed = True
+                self._enter(Phase.SWITCHING, now)
+            else:
+                self._end(now, EndReason.ARM_REFUSED, f"arm: {px4.result_name(result)}", ask_hold=False)
+        elif name == "offboard":
+            if ok:
+                self.t0 = now
+                self.offboard = True
+                self.last_mode_t = None  # the next heartbeat must confirm OFFBOARD; older ones do not count
+                self._enter(Phase.TRACKING, now)
+            elif result == px4.MAV_RESULT_TEMPORARILY_REJECTED and pend.request.attempt + 1 < self.config.command_retries:
+                self._pending = _Pending(pend.request, now - self.config.ack_timeout_s)  # retry at once, counted
+            else:
+                self._end(now, EndReason.OFFBOARD_REFUSED, f"DO_SET_MODE OFFBOARD: {px4.result_name(result)}", ask_hold=True)
+        elif name in ("hold", "land"):
+            self.handover_acked = ok
+            if not ok:
+                self.detail += f"; {name} answered {px4.result_name(result)}"
+            self._enter(Phase.DONE, now)
+
+    def request_stop(self, signame: str) -> None:
+        """A signal arrived: end with hold at the next tick."""
+        self.stop_signal = signame
+
+    # ------------------------------------------------------------------ helpers
+    def _enter(self, phase: Phase, now: float) -> None:
+        self.phase, self.phase_since = phase, now
+
+    def _end(self, now: float, reason: EndReason, detail: str = "", ask_hold: bool = True) -> None:
+        if self.phase in (Phase.HANDOVER, Phase.DONE):
+            return
+        self.reason = reason
+        self.detail = detail or reason.message
+        self._pending = None
+        if not ask_hold:
+            self._enter(Phase.DONE, now)
+            return
+        use_land = self.land and reason is EndReason.COMPLETED
+        self.handover_mode = "AUTO.LAND" if use_land else "AUTO.LOITER"
+        self._enter(Phase.HANDOVER, now)
+
+    def _mode_request(self, name: str, mode: px4.Px4Mode) -> CommandRequest:
+        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        return CommandRequest(name, px4.MAV_CMD_DO_SET_MODE, (float(base), float(mode.main), float(mode.sub)))
+
+    def _want(self, now: float, request: CommandRequest) -> CommandRequest | None:
+        """Send ``request`` now if nothing is pending; re-send after the ACK timeout; give up after the retries."""
+        pend = self._pending
+        if pend is None or pend.request.name != request.name:
+            self._pending = _Pending(request, now)
+            return request
+        if now - pend.sent_at < self.config.ack_timeout_s:
+            return None
+        attempt = pend.request.attempt + 1
+        if attempt >= self.config.command_retries:
+            self._pending = None
+            self._give_up(now, request.name)
+            return None
+        retry = CommandRequest(request.name, request.command, request.params, attempt)
+        self._pending = _Pending(retry, now)
+        return retry
+
+    def _give_up(self, now: float, name: str) -> None:
+        tries = self.config.command_retries
+        if name == "arm":
+            self._end(now, EndReason.ARM_REFUSED, f"no ACK to the arm command after {tries} tries", ask_hold=False)
+        elif name == "offboard":
+            self._end(now, EndReason.OFFBOARD_REFUSED, f"no ACK to DO_SET_MODE OFFBOARD after {tries} tries")
+        else:
+            self.handover_acked = False
+            self.detail += f"; no ACK to {name} after {tries} tries (the autopilot's offboard-loss failsafe takes over)"
+            self._enter(Phase.DONE, now)
+
+    def _pose_fresh(self, now: float) -> bool:
+        return self.pose is not None and now - self.pose.t <= self.monitor.pose_timeout_s
+
+    def _track(self, now: float, t: float) -> TickOutput:
+        pose = self.pose
+        cmd = self.controller.command(t, pose.p, pose.v, pose.q)
+        sp = self.shaper.shape(cmd)  # NonFiniteCommand propagates to the caller
+        self._last_setpoint = sp
+        _, x_nom, _ = self.controller.schedule.at(t) if hasattr(self.controller, "schedule") else (None, None, None)
+        tau = float(self.shaper.thrust.throttle_to_tau(sp.thrust_norm, self.shaper.g, self.shaper.hover_override))
+        return TickOutput(sp, None, t, x_nom, tau, frames.frd_to_flu(sp.omega_frd), pose)
+
+    # ------------------------------------------------------------------ the period
+    def tick(self, now: float) -> TickOutput:
+        """One loop period at monotonic time ``now``: the setpoint (and maybe a command) to send."""
+        if self.stop_signal is not None and self.phase not in (Phase.HANDOVER, Phase.DONE):
+            ask = self.phase in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD)
+            self._end(now, EndReason.INTERRUPTED, f"stopped by {self.stop_signal}", ask_hold=ask)
+        ph = self.phase
+        cfg = self.config
+        if ph in (Phase.PRESTREAM, Phase.ARMING, Phase.WAIT_ARMED, Phase.SWITCHING):
+            if self.last_heartbeat_t is None or now - self.last_heartbeat_t > self.monitor.heartbeat_timeout_s:
+                self._end(now, EndReason.HEARTBEAT_LOST, ask_hold=ph is Phase.SWITCHING)
+                return self.tick(now) if self.phase is Phase.HANDOVER else TickOutput(None)
+        if ph is Phase.PRESTREAM:
+            if now - self.phase_since >= cfg.prestream_s and self._pose_fresh(now):
+                if self.armed:
+                    self._enter(Phase.SWITCHING, now)
+                elif self.arm:
+                    self._enter(Phase.ARMING, now)
+                else:
+                    self._enter(Phase.WAIT_ARMED, now)
+                return self.tick(now)
+            if now - self.phase_since > cfg.prestream_s + cfg.connect_timeout_s:
+                self._end(now, EndReason.NO_POSE, f"no pose from the pose source within {cfg.connect_timeout_s:g} s", ask_hold=False)
+                return TickOutput(None)
+            return TickOutput(self.shaper.hover())
+        if ph is Phase.ARMING:
+            req = self._want(now, CommandRequest("arm", px4.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)))
+            if self.phase is Phase.DONE:
+                return TickOutput(None)
+            return TickOutput(self.shaper.hover(), req)
+        if ph is Phase.WAIT_ARMED:
+            if self.armed:
+                self._enter(Phase.SWITCHING, now)
+                return self.tick(now)
+            if now - self.phase_since > self.arm_wait_s:
+                self._end(now, EndReason.NOT_ARMED, ask_hold=False)
+                return TickOutput(None)
+            return TickOutput(self.shaper.hover())
+        if ph is Phase.SWITCHING:
+            req = self._want(now, self._mode_request("offboard", px4.OFFBOARD))
+            if self.phase is Phase.HANDOVER:
+                return self.tick(now)
+            return TickOutput(self.shaper.hover(), req)
+        if ph in (Phase.TRACKING, Phase.FINAL_HOLD):
+            offboard = self.offboard if self.last_mode_t is not None else None
+            reason = self.monitor.check(now, self.pose.t if self.pose else None, self.last_heartbeat_t, offboard)
+            if reason is not None:
+                detail = reason.message
+                if reason is EndReason.POSE_TIMEOUT and self.pose is not None:
+                    detail = f"newest pose is {1e3 * (now - self.pose.t):.0f} ms old (timeout {1e3 * self.monitor.pose_timeout_s:.0f} ms)"
+                self._end(now, reason, detail, ask_hold=reason is not EndReason.LEFT_OFFBOARD)
+                return self.tick(now) if self.phase is Phase.HANDOVER else TickOutput(None)
+            t = now - self.t0
+            if ph is Phase.TRACKING and t >= self.horizon:
+                self._enter(Phase.FINAL_HOLD, now)
+            if self.phase is Phase.FINAL_HOLD and now - self.phase_since >= cfg.hold_s:
+                self._end(now, EndReason.COMPLETED)
+                return self.tick(now)
+            try:
+                return self._track(now, min(t, self.horizon))
+            except NonFiniteCommand as exc:
+                self._end(now, EndReason.NON_FINITE, str(exc))
+                return self.tick(now)
+        if ph is Phase.HANDOVER:
+            mode = px4.LAND if self.handover_mode == "AUTO.LAND" else px4.HOLD
+            req = self._want(now, self._mode_request("land" if mode is px4.LAND else "hold", mode))
+            sp = self.shaper.hover()
+            if self.reason is EndReason.COMPLETED and self._pose_fresh(now) and self.t0 is not None:
+                try:  # keep the final point under control until the autopilot takes over
+                    sp = self._track(now, self.horizon).setpoint
+                except NonFiniteCommand:
+                    sp = self.shaper.hover()
+            if self.phase is Phase.DONE:
+                return TickOutput(None, req)
+            return TickOutput(sp, req)
+        return TickOutput(None)
+
+    @property
+    def done(self) -> bool:
+        return self.phase is Phase.DONE
+
+
+# ============================================================================ the loop
+
+
+@dataclass
+class LoopStats:
+    """Timing of the real-time loop (monotonic clock)."""
+
+    ticks: int = 0
+    overruns: int = 0  #: deadlines missed by more than a period (skipped, not bursted)
+    period_errors: list[float] = field(default_factory=list)  #: actual minus nominal period between sends (s)
+    latencies: list[float] = field(default_factory=list)  #: setpoint send time minus pose arrival (s), fresh poses only
+    compute: list[float] = field(default_factory=list)  #: time spent computing and sending per tick (s)
+
+    def summary(self) -> dict:
+        def pct(a, q):
+            return float(np.percentile(np.abs(a) if q != "raw" else a, q)) if len(a) else math.nan
+
+        out = {"ticks": self.ticks, "overruns": self.overruns}
+        if self.period_errors:
+            e = np.abs(np.asarray(self.period_errors))
+            out.update(period_err_p50_ms=1e3 * float(np.percentile(e, 50)), period_err_p99_ms=1e3 * float(np.percentile(e, 99)))
+        if self.latencies:
+            lat = np.asarray(self.latencies)
+            out.update(latency_p50_ms=1e3 * float(np.percentile(lat, 50)), latency_p99_ms=1e3 * float(np.percentile(lat, 99)))
+        return out
+
+
+@dataclass
+class FlightResult:
+    """How a flight went."""
+
+    reason: EndReason
+    detail: str
+    handover_mode: str | None
+    handover_acked: bool | None
+    duration_s: float  #: schedule time flown (s)
+    max_error_m: float  #: max position error over the tracking phase (m)
+    loop: LoopStats
+    saturation: dict
+    pose_stats: dict
+    link_stats: dict
+    hover_throttle: float
+    log_paths: dict = field(default_factory=dict)
+
+
+class _Signals:
+    """SIGINT/SIGTERM handlers that tell the session to stop (restored on exit)."""
+
+    def __init__(self, session: Session):
+        self.session = session
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread
+                pass
+        return self
+
+    def _handle(self, signum, _frame):
+        self.session.request_stop(signal.Signals(signum).name)
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], csv_log=None, on_tick=None, clock=time.monotonic) -> FlightResult:
+    """Drive ``session`` at the configured rate over ``link`` until it is done.
+
+    Parameters
+    ----------
+    link : gameflight.flight.link.AutopilotLink (or the MAVSDK backend's link)
+        ``poll() -> list`` of events already dispatched to the session,
+        ``fileno()``, ``send_setpoint(Setpoint)``, ``send_command(CommandRequest)``,
+        ``send_heartbeat()``.
+    pose_source : a :class:`gameflight.flight.pose.PoseSource`
+    session : Session
+    target : (system, component) of the autopilot
+    csv_log : a CsvLogWriter (sim/log.py) or None; one row per tracking period
+    on_tick : callable(session, TickOutput, LoopStats) for the dashboard, or None
+
+    Deadlines are ``t_start + k / rate_hz`` on the monotonic clock (no drift);
+    between deadlines the loop sleeps in ``select`` on the link's and the pose
+    source's descriptors, so messages are read (and stamped) as they arrive.
+    With ``trigger: pose`` each period waits, after its deadline, up to one
+    period for a fresh pose and computes the moment it arrives.
+    """
+    cfg = session.config
+    period = 1.0 / cfg.rate_hz
+    stats = LoopStats()
+    fds = [fd for fd in (link.fileno(), pose_source.fileno()) if fd is not None]
+    max_err = 0.0
+    last_hb_sent = -math.inf
+    last_send: float | None = None
+    last_pose_used: Pose | None = None
+    fresh_pose = False
+    forward_hz = cfg.forward_odometry_hz if not isinstance(pose_source, MavlinkPoseSource) else 0.0
+
+    def pump(stop_on_pose: bool, deadline: float) -> None:
+        nonlocal fresh_pose
+        while True:
+            link.poll()
+            got = pose_source.poll()
+            if got is not None:
+                session.on_pose(got)
+                fresh_pose = True
+                if forward_hz > 0:
+                    link.forward_pose(got, forward_hz)
+                if stop_on_pose:
+                    return
+            remaining = deadline - clock()
+            if remaining <= 0:
+                return
+            if fds:
+                select.select(fds, [], [], remaining)
+            else:
+                time.sleep(min(remaining, 0.001))
+
+    with _Signals(session):
+        t_start = clock()
+        k = 0
+        while not session.done:
+            deadline = t_start + k * period
+            pump(False, deadline)
+            now = clock()
+            if now - deadline > period:  # late by more than a period: skip the missed deadlines
+                skipped = int((now - deadline) / period)
+                stats.overruns += skipped
+                k += skipped
+            if cfg.trigger == "pose" and session.phase in (Phase.TRACKING, Phase.FINAL_HOLD) and not fresh_pose:
+                pump(True, deadline + period)
+            k += 1
+            now = clock()
+            if now - last_hb_sent >= 1.0:
+                link.send_heartbeat()
+                last_hb_sent = now
+            out = session.tick(now)
+            if out.command is not None:
+                link.send_command(out.command, target)
+            if out.setpoint is not None:
+                link.send_setpoint(out.setpoint, target)
+                t_sent = clock()
+                stats.ticks += 1
+                stats.compute.append(t_sent - now)
+                if last_send is not None:
+                    stats.period_errors.append((t_sent - last_send) - period)
+                last_send = t_sent
+                if out.pose is not None and out.pose is not last_pose_used:
+                    stats.latencies.append(t_sent - out.pose.t)
+                    last_pose_used = out.pose
+            fresh_pose = False
+            if out.t_flight is not None and out.pose is not None:
+                err = float(np.linalg.norm(out.pose.p - out.x_nom[0:3]))
+                max_err = max(max_err, err)
+                if csv_log is not None:
+                    _write_row(csv_log, out, now, session)
+            if on_tick is not None:
+                on_tick(session, out, stats)
+    t_flown = (session.phase_since - session.t0) if session.t0 is not None else 0.0
+    return FlightResult(
+        reason=session.reason or EndReason.COMPLETED,
+        detail=session.detail,
+        handover_mode=session.handover_mode,
+        handover_acked=session.handover_acked,
+        duration_s=float(t_flown),
+        max_error_m=max_err,
+        loop=stats,
+        saturation=session.shaper.counts.as_dict(),
+        pose_stats={"received": pose_source.stats.received, "dropped": dict(pose_source.stats.dropped)},
+        link_stats=link.stats_dict(),
+        hover_throttle=session.shaper.hover_throttle,
+    )
+
+
+#: extra CSV columns of a fly log beyond the sitl ones (docs/flying.md)
+FLY_EXTRA_COLUMNS = ("thrust_norm", "vx", "vy", "vz", "pose_age_s", "t_mono", "saturated", "phase")
+
+
+def _write_row(csv_log, out: TickOutput, now: float, session: Session) -> None:
+    pose, x_nom = out.pose, out.x_nom
+    yaw_ref = float(yaw_of(x_nom[6:10]))
+    csv_log.write_row(
+        {
+            "t": out.t_flight,
+            "x": pose.p[0],
+            "y": pose.p[1],
+            "z": pose.p[2],
+            "yaw": float(yaw_of(pose.q)),
+            "x_ref": x_nom[0],
+            "y_ref": x_nom[1],
+            "z_ref": x_nom[2],
+            "yaw_ref": yaw_ref,
+            "tau": out.tau,
+            "wx": out.omega_flu[0],
+            "wy": out.omega_flu[1],
+            "wz": out.omega_flu[2],
+            "thrust_norm": out.setpoint.thrust_norm,
+            "vx": pose.v[0],
+            "vy": pose.v[1],
+            "vz": pose.v[2],
+            "pose_age_s": now - pose.t,
+            "t_mono": now,
+            "saturated": int(session.shaper.last_saturated),
+            "phase": 1 if session.phase is Phase.TRACKING else 2,
+        }
+    )
