@@ -51,6 +51,7 @@ __all__ = [
     "yaw_enu_to_ned",
     "yaw_ned_to_enu",
     "wrap_pi",
+    "euler_ned_frd",
 ]
 
 #: Rotation matrix taking ENU coordinates to NED coordinates (its own inverse and transpose).
@@ -180,3 +181,28 @@ def yaw_enu_to_ned(yaw_enu: np.ndarray | float) -> np.ndarray | float:
 def yaw_ned_to_enu(yaw_ned: np.ndarray | float) -> np.ndarray | float:
     """Heading NED -> ENU: ``yaw_enu = pi/2 - yaw_ned``, wrapped to (-pi, pi] (rad)."""
     return wrap_pi(np.pi / 2 - np.asarray(yaw_ned, dtype=float))
+
+
+def euler_ned_frd(q_ned_frd: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad) of a body-FRD-to-NED attitude, the MAVLink ATTITUDE convention.
+
+    Intrinsic Z-Y-X (yaw about NED down, then pitch about the new right axis,
+    then roll about forward): ``R = Rz(yaw) Ry(pitch) Rx(roll)``. Positive roll
+    is right wing down, positive pitch nose up, yaw from north towards east.
+
+    Parameters
+    ----------
+    q_ned_frd : array, shape (4,) or (N, 4), [w, x, y, z].
+
+    Returns
+    -------
+    euler : array, shape (3,) or (N, 3), [roll, pitch, yaw] in rad.
+    """
+    q = np.asarray(q_ned_frd, dtype=float)
+    if q.shape[-1] != 4:
+        raise ValueError(f"expected a quaternion of shape (4,) or (N, 4), got shape {q.shape}")
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=-1)

@@ -91,6 +91,8 @@ def test_pymavlink_euler_reads_our_quaternion_as_mavlink_means_it():
     assert euler[0] == pytest.approx(roll, abs=1e-9)
     assert euler[1] == pytest.approx(pitch, abs=1e-9)
     assert euler[2] == pytest.approx(frames.yaw_enu_to_ned(yaw_enu), abs=1e-9)
+    # and our own euler extraction agrees with pymavlink's
+    assert np.allclose(frames.euler_ned_frd(q_ned_frd), euler, atol=1e-9)
 
 
 def test_quaternion_matches_matrix_composition_vectorised():
