@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Tuple
 
 import typer
 
@@ -73,6 +73,72 @@ def fly(
         hold_s=hold_s,
         heartbeat_timeout=heartbeat_timeout,
         no_dashboard=no_dashboard,
+        console=_console(),
+    )
+
+
+@app.command()
+def sitl(
+    mission: Path = typer.Argument(..., help="Mission YAML file."),
+    controller: str = typer.Option("game", "--controller", help="game (eq. 23), geometric (Lee 2010) or cascade (PX4-style)."),
+    disturbance: Optional[str] = typer.Option(None, "--disturbance", help="Override the mission's disturbance: none, drag, rate_bias, paper (drag + 10 % rate bias), wind, thrust_bias."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout instead of a table."),
+    log: Optional[Path] = typer.Option(None, "--log", help="Write the flight to this CSV log (docs/flight-log.md)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the 3D path and the errors to this PNG file."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of gusts and sensor noise (default: sitl.seed of the mission)."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="Override the mission's alpha (control penalty)."),
+    beta: Optional[float] = typer.Option(None, "--beta", help="Override the mission's beta (disturbance penalty; inf allowed)."),
+    window: Optional[Tuple[float, float]] = typer.Option(None, "--window", help="Score window START END in s (default: sitl.metrics.window_s, 6 s to 2 s before the end)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Flight length in s (default: the schedule's horizon)."),
+    schedule: Optional[Path] = typer.Option(None, "--schedule", help="Fly this planned schedule (.npz) instead of planning the mission now."),
+    mavlink: Optional[str] = typer.Option(None, "--mavlink", help="Serve the simulated vehicle as a PX4-like autopilot on this MAVLink URL instead (for `gameflight fly`)."),
+) -> None:
+    """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
+    from gameflight.sim.command import sitl_command
+
+    sitl_command(
+        mission=mission,
+        controller=controller,
+        disturbance=disturbance,
+        json_out=json_out,
+        log=log,
+        plot=plot,
+        seed=seed,
+        alpha=alpha,
+        beta=beta,
+        window=window,
+        duration=duration,
+        schedule=schedule,
+        mavlink=mavlink,
+        console=_console(),
+    )
+
+
+@app.command()
+def sweep(
+    mission: Path = typer.Argument(..., help="Mission YAML file."),
+    alphas: Optional[str] = typer.Option(None, "--alpha", help="alpha values: 1e-4,1e-3,1e-2 or logspace:1e-4:1:9 (default: the mission's)."),
+    betas: Optional[str] = typer.Option(None, "--beta", help="beta values, same forms, inf allowed (default: the mission's)."),
+    seeds: int = typer.Option(1, "--seeds", help="Flights per (alpha, beta), seeds sitl.seed, sitl.seed + 1, ..."),
+    disturbance: Optional[str] = typer.Option(None, "--disturbance", help="Override the mission's disturbance (a preset name)."),
+    controller: str = typer.Option("game", "--controller", help="game, geometric or cascade."),
+    output: Path = typer.Option(Path("sweep"), "-o", "--output", help="Folder for sweep.csv, pareto.png and alpha_beta.png."),
+    workers: int = typer.Option(2, "--workers", help="Parallel worker processes."),
+    json_out: bool = typer.Option(False, "--json", help="Print the rows as JSON on stdout."),
+) -> None:
+    """Fly a grid of alpha x beta (x seeds) in parallel; write a CSV, the Pareto front (Fig. 5) and the alpha/beta map (Figs. 6-7)."""
+    from gameflight.sim.command import sweep_command
+
+    sweep_command(
+        mission=mission,
+        alphas=alphas,
+        betas=betas,
+        seeds=seeds,
+        disturbance=disturbance,
+        controller=controller,
+        output=output,
+        workers=workers,
+        json_out=json_out,
         console=_console(),
     )
 
