@@ -153,7 +153,7 @@ def solve_game_riccati(
     Raises
     ------
     GameEscapeError
-        If P leaves the finite range (||P||_max > ESCAPE_NORM, X singular, or not finite):
+        If P leaves the finite range (||P||_max > ESCAPE_NORM, P indefinite after a pole, or not finite):
         the game has no saddle point on [t, t_f] for these alpha and beta.
     """
     from scipy.linalg import expm
@@ -169,6 +169,7 @@ def solve_game_riccati(
     p_grid = np.zeros((n, N_STATE, N_STATE))
     p = np.zeros((N_STATE, N_STATE))
     cond_max = 1.0
+    escape_possible = s < 0.0  # alpha > beta: the quadratic term pushes P up
     steps_total = (n - 1) * substeps
     hi = steps_total  # step index of the chunk's end (step k covers [t0 + k h, t0 + (k+1) h])
     while hi > 0:
@@ -194,6 +195,12 @@ def solve_game_riccati(
             except np.linalg.LinAlgError:
                 p = np.full_like(p, np.inf)
             p = 0.5 * (p + p.T)
+            if escape_possible and np.isfinite(p).all():
+                # P = Y X^-1 can pass through a pole inside one step (tan-like escape) and come
+                # out finite but indefinite; while it exists, P is a cost-to-go and stays >= 0.
+                lam = np.linalg.eigvalsh(p)
+                if lam[0] < -1e-9 * max(1.0, lam[-1]):
+                    p = np.full_like(p, np.inf)
             step = lo + j
             if not (np.abs(p).max() <= ESCAPE_NORM):  # also catches NaN
                 raise GameEscapeError(
