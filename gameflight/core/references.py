@@ -1,14 +1,21 @@
 """Position and yaw references Gamma(t) = [x*, y*, z*, psi*] (paper section II).
 
 A :class:`Reference` couples a :class:`PositionPath` (position and its first
-three derivatives, world frame z up, SI units) with a :class:`YawPolicy` (yaw
+four derivatives, world frame z up, SI units) with a :class:`YawPolicy` (yaw
 and yaw rate, rad and rad/s, about world z, measured from world x). Every
 ``sample`` call is vectorised over a 1-D array of times (s) and returns a
 :class:`RefSample` with arrays of shape (N, 3) or (N,).
 
 The flatness map (:mod:`gameflight.core.flatness`) needs position up to jerk
-and yaw up to its rate; paths also give snap where they can (used to check
-smoothness), else zeros.
+and yaw up to its rate; every path here also gives snap in closed form.
+
+Paths: :class:`Viviani` (Table 1), :class:`Circle` (or helix),
+:class:`FigureEight`, :class:`Hover`, :class:`Line`, :class:`Waypoints`
+(minimum snap) and :class:`SampledPath` (:func:`load_csv_reference`). Outside
+[0, duration] the periodic curves continue their closed form and the
+rest-to-rest paths hold their end points with zero derivatives. Yaw policies:
+:class:`ConstantYaw`, :class:`GivenYaw`, :class:`VelocityYaw`.
+:func:`with_terminal_hold` brakes a reference to rest and appends a hover.
 """
 
 from __future__ import annotations
@@ -806,7 +813,8 @@ def load_csv_reference(path) -> Reference:
             raise _csv_error(name, "unknown column (expected t, x, y, z and yaw or yaw_deg)", head_line, col)
     for col in _CSV_REQUIRED:
         if col not in header:
-            raise _csv_error(name, "missing column (the header must name t, x, y, z and yaw or yaw_deg)", head_line, col)
+            msg = "missing column (the header must name t, x, y, z and yaw or yaw_deg)"
+            raise _csv_error(name, msg, head_line, col)
     yaw_cols = [c for c in _CSV_YAW if c in header]
     if len(yaw_cols) != 1:
         msg = "missing column (give yaw in rad or yaw_deg)" if not yaw_cols else "give either yaw or yaw_deg, not both"
@@ -906,7 +914,6 @@ class _BrakedYaw(YawPolicy):
     """The base yaw policy up to end_s, then a degree-6 polynomial that brakes the yaw rate, then constant."""
 
     base: YawPolicy
-    base_path: PositionPath
     end_s: float
     brake_s: float
     coeffs: np.ndarray | None  #: (7, 1), yaw change from psi(end_s), in tau = (t - end_s) / brake_s
@@ -1034,7 +1041,6 @@ def with_terminal_hold(
     )
     policy = _BrakedYaw(
         base=reference.yaw_policy,
-        base_path=reference.path,
         end_s=end,
         brake_s=brake,
         coeffs=yaw_coeffs,
