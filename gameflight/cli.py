@@ -92,8 +92,16 @@ def sitl(
     duration: Optional[float] = typer.Option(None, "--duration", help="Flight length in s (default: the schedule's horizon)."),
     schedule: Optional[Path] = typer.Option(None, "--schedule", help="Fly this planned schedule (.npz) instead of planning the mission now."),
     mavlink: Optional[str] = typer.Option(None, "--mavlink", help="Serve the simulated vehicle as a PX4-like autopilot on this MAVLink URL instead (for `gameflight fly`)."),
+    hover_throttle: Optional[float] = typer.Option(None, "--hover-throttle", help="With --mavlink: the simulated vehicle's TRUE hover throttle (default: the vehicle file's), to test a thrust-model mismatch."),
+    signing_key: Optional[str] = typer.Option(None, "--signing-key", help="With --mavlink: MAVLink 2 signing key (64 hex digits or a passphrase); unsigned input is then dropped."),
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
+    if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
+        from gameflight.link.vehicle_sim import serve_command
+
+        serve_command(mission=mission, url=mavlink, console=_console(), disturbance=disturbance, seed=seed,
+                      duration=duration, true_hover_throttle=hover_throttle, signing_key=signing_key)
+        return
     from gameflight.sim.command import sitl_command
 
     sitl_command(
