@@ -220,7 +220,7 @@ def simulate(
         cmd = command_fn(tk, p, v, q)
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega
-        if not cmd.is_finite():
+        if not math.isfinite(us[k, 0] + us[k, 1] + us[k, 2] + us[k, 3]):
             raise InputError(f"the controller returned a non-finite command at t = {tk:.3f} s")
         sat[k] = plant.clip(cmd)[4]
         if k < n:

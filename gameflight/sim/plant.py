@@ -217,6 +217,10 @@ class Plant:
             x[10], x[11], x[12] = wxc, wyc, wzc
         if not lag_t:
             x[13] = tau_c
+        if not (lag_w or lag_t):
+            self._x = self._rk4_held(x, n, h, tau_c + tb, wxc + bx, wyc + by, wzc + bz)
+            self.t = self.t + dt
+            return self.state
 
         def f(t, x):
             (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wxa, wya, wza, taua) = x
@@ -291,3 +295,102 @@ class Plant:
         self._x = x
         self.t = self.t + dt
         return self.state
+
+    def _rk4_held(self, x: list, n: int, h: float, tau: float, wx: float, wy: float, wz: float) -> list:
+        """RK4 substeps for a held thrust and body rate (no lags): the same scheme as the general
+        path, with the constant input folded in and every stage on local floats."""
+        g = self.g
+        drag = self._drag
+        wind = self._wind
+        gust = self._gust
+        ground = self.config.ground
+        sin = math.sin
+        ox, oy, oz = 0.5 * wx, 0.5 * wy, 0.5 * wz  # half body rates: q' = 1/2 [Q^T; W] omega
+
+        def acc(t, vx, vy, vz, qw, qx, qy, qz):
+            r02 = 2.0 * (qx * qz + qw * qy)
+            r12 = 2.0 * (qy * qz - qw * qx)
+            r22 = qw * qw - qx * qx - qy * qy + qz * qz
+            ax = tau * r02
+            ay = tau * r12
+            az = tau * r22 - g
+            if drag is not None:
+                ux, uy, uz = vx - wind[0], vy - wind[1], vz - wind[2]
+                if gust is not None:
+                    for amp, om, ph in gust[0]:
+                        ux -= amp * sin(om * t + ph)
+                    for amp, om, ph in gust[1]:
+                        uy -= amp * sin(om * t + ph)
+                    for amp, om, ph in gust[2]:
+                        uz -= amp * sin(om * t + ph)
+                r00 = qw * qw + qx * qx - qy * qy - qz * qz
+                r01 = 2.0 * (qx * qy - qw * qz)
+                r10 = 2.0 * (qx * qy + qw * qz)
+                r11 = qw * qw - qx * qx + qy * qy - qz * qz
+                r20 = 2.0 * (qx * qz - qw * qy)
+                r21 = 2.0 * (qy * qz + qw * qx)
+                b0 = drag[0] * (r00 * ux + r10 * uy + r20 * uz)
+                b1 = drag[1] * (r01 * ux + r11 * uy + r21 * uz)
+                b2 = drag[2] * (r02 * ux + r12 * uy + r22 * uz)
+                ax -= r00 * b0 + r01 * b1 + r02 * b2
+                ay -= r10 * b0 + r11 * b1 + r12 * b2
+                az -= r20 * b0 + r21 * b1 + r22 * b2
+            return ax, ay, az
+
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz = x[0:10]
+        t = self.t
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        for _ in range(n):
+            # stage 1
+            a1x, a1y, a1z = acc(t, vx, vy, vz, qw, qx, qy, qz)
+            d1w = -qx * ox - qy * oy - qz * oz
+            d1x = qw * ox - qz * oy + qy * oz
+            d1y = qz * ox + qw * oy - qx * oz
+            d1z = -qy * ox + qx * oy + qw * oz
+            # stage 2
+            v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
+            q2w, q2x, q2y, q2z = qw + h2 * d1w, qx + h2 * d1x, qy + h2 * d1y, qz + h2 * d1z
+            a2x, a2y, a2z = acc(t + h2, v2x, v2y, v2z, q2w, q2x, q2y, q2z)
+            d2w = -q2x * ox - q2y * oy - q2z * oz
+            d2x = q2w * ox - q2z * oy + q2y * oz
+            d2y = q2z * ox + q2w * oy - q2x * oz
+            d2z = -q2y * ox + q2x * oy + q2w * oz
+            # stage 3
+            v3x, v3y, v3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
+            q3w, q3x, q3y, q3z = qw + h2 * d2w, qx + h2 * d2x, qy + h2 * d2y, qz + h2 * d2z
+            a3x, a3y, a3z = acc(t + h2, v3x, v3y, v3z, q3w, q3x, q3y, q3z)
+            d3w = -q3x * ox - q3y * oy - q3z * oz
+            d3x = q3w * ox - q3z * oy + q3y * oz
+            d3y = q3z * ox + q3w * oy - q3x * oz
+            d3z = -q3y * ox + q3x * oy + q3w * oz
+            # stage 4
+            v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+            q4w, q4x, q4y, q4z = qw + h * d3w, qx + h * d3x, qy + h * d3y, qz + h * d3z
+            a4x, a4y, a4z = acc(t + h, v4x, v4y, v4z, q4w, q4x, q4y, q4z)
+            d4w = -q4x * ox - q4y * oy - q4z * oz
+            d4x = q4w * ox - q4z * oy + q4y * oz
+            d4y = q4z * ox + q4w * oy - q4x * oz
+            d4z = -q4y * ox + q4x * oy + q4w * oz
+            # combine (p' = v at each stage)
+            px += h6 * (vx + 2.0 * (v2x + v3x) + v4x)
+            py += h6 * (vy + 2.0 * (v2y + v3y) + v4y)
+            pz += h6 * (vz + 2.0 * (v2z + v3z) + v4z)
+            vx += h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
+            vy += h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
+            vz += h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
+            qw += h6 * (d1w + 2.0 * (d2w + d3w) + d4w)
+            qx += h6 * (d1x + 2.0 * (d2x + d3x) + d4x)
+            qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
+            qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
+            qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw *= qn
+            qx *= qn
+            qy *= qn
+            qz *= qn
+            if ground and pz < 0.0:
+                pz = 0.0
+                if vz < 0.0:
+                    vz = 0.0
+            t += h
+        return [px, py, pz, vx, vy, vz, qw, qx, qy, qz] + x[10:14]
