@@ -295,7 +295,14 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
 def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple = ()) -> list[Problem]:
     problems = []
     for err in exc.errors(include_url=False):
-        loc = tuple(x for x in err["loc"] if not (isinstance(x, str) and x in _UNION_TAGS))
+        raw_loc = err["loc"]
+        # pydantic puts the tag of a discriminated union into the location (reference.viviani.a):
+        # drop it where it follows a union field, keep real fields of the same name
+        loc = tuple(
+            x for i, x in enumerate(raw_loc) if not (i > 0 and raw_loc[i - 1] in _UNION_FIELDS and x in _UNION_TAGS)
+        )
+        if err["type"] == "union_tag_invalid":
+            loc = loc + ("kind",)
         # the line of the deepest path that exists in the file
         line = None
         for k in range(len(loc), -1, -1):
@@ -322,6 +329,7 @@ def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple 
     return problems
 
 
+_UNION_FIELDS = {"reference", "yaw"}
 _UNION_TAGS = {
     "viviani", "circle", "figure_eight", "hover", "line", "waypoints", "csv", "constant", "velocity", "given",
 }

@@ -1,0 +1,26 @@
+# The paper's experiment (section V.B): the Viviani curve with a = 0.75, yaw 0,
+# flown at 200 Hz with small alpha and beta on a 690 g quadcopter. A 3 s terminal
+# hold keeps the gains alive at the end of the curve (P(t_f) = 0 otherwise makes
+# the last second nearly open loop).
+version: 1
+name: viviani_experiment
+description: Section V.B experiment, Viviani curve a = 0.75, alpha = 0.0005, beta = 0.001, 3 s terminal hold
+reference:
+  kind: viviani
+  a: 0.75
+  z0: 1.5
+  period_s: 16.0
+yaw:
+  kind: constant
+  yaw_deg: 0.0
+game:
+  alpha: 0.0005
+  beta: 0.001
+rate_hz: 200
+terminal_hold_s: 3.0
+vehicle: ../configs/vehicles/quad_690g.yaml
+sitl:
+  initial_state:
+    position: [0.0, 0.0, 0.0]
+    velocity: [0.0, 0.0, 0.0]
+    quaternion: [1.0, 0.0, 0.0, 0.0]
