@@ -1,0 +1,304 @@
+"""``gameflight fly`` against the simulated PX4 vehicle: real processes, real UDP on loopback.
+
+The vehicle is ``gameflight sitl MISSION --mavlink udpout:127.0.0.1:P`` (sending
+to the flyer, as PX4 SITL sends to an offboard app on 14540) and the flyer is
+``gameflight fly MISSION --connection udpin:127.0.0.1:P``. What is checked comes
+from outside the flyer's own summary: its CSV log against the reference's
+closed form, its tlog read back with pymavlink, the vehicle's HEARTBEATs read
+on the flyer's port once the flyer is gone, exit codes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "viviani.yaml"
+GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
+
+pytestmark = pytest.mark.slow
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _sitl_declared() -> bool:
+    from gameflight.cli import app
+
+    return any(c.name == "sitl" or (c.callback and c.callback.__name__ == "sitl") for c in app.registered_commands)
+
+
+def start_vehicle(port: int, duration: float, *extra: str) -> subprocess.Popen:
+    url = f"udpout:127.0.0.1:{port}"
+    if _sitl_declared():
+        cmd = GAMEFLIGHT + ["sitl", str(MISSION), "--mavlink", url, "--duration", str(duration), *extra]
+    else:  # until the sitl command declares --mavlink: the same serve function it calls
+        code = f"from rich.console import Console; from gameflight.link.vehicle_sim import serve_command; serve_command({str(MISSION)!r}, {url!r}, Console(), duration={duration})"
+        cmd = [sys.executable, "-c", code]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def start_fly(port: int, log_dir: Path, *extra: str) -> subprocess.Popen:
+    cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir), "--no-dashboard", *extra]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stop(*procs: subprocess.Popen) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        try:
+            p.communicate(timeout=5)
+        except Exception:
+            pass
+
+
+def wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> list[str]:
+    """Read the process's output until a line contains ``text``; fail on timeout or exit."""
+    import selectors
+
+    lines: list[str] = []
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not sel.select(timeout=0.2):
+            if proc.poll() is not None:
+                break
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if text in line:
+            return lines
+    raise AssertionError(f"{text!r} not seen within {timeout} s; output so far:\n{''.join(lines)}")
+
+
+def tlog_messages(path: Path) -> list:
+    from gameflight.link.connection import mavlink_module
+
+    mavutil = mavlink_module()
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while True:
+        m = log.recv_match()
+        if m is None:
+            break
+        out.append(m)
+    return out
+
+
+def vehicle_modes_on(port: int, seconds: float) -> list[tuple[float, str, bool]]:
+    """Listen on the flyer's port (the vehicle sends there) and decode the vehicle's heartbeats."""
+    from gameflight.link import px4
+    from gameflight.link.connection import MavConnection
+
+    conn = MavConnection(f"udpin:127.0.0.1:{port}")
+    modes = []
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            m = conn.recv_match("HEARTBEAT", timeout=0.5)
+            if m is not None and m.get_srcComponent() == 1:
+                modes.append((time.monotonic() - t0, px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode)))
+    finally:
+        conn.close()
+    return modes
+
+
+# --------------------------------------------------------------------------- the Viviani flight
+
+
+def _check_viviani_log(log_dir: Path) -> float:
+    """Max position error over [6, 14] s after the switch, from the fly CSV against the closed-form reference."""
+    from gameflight.mission import load_mission
+    from gameflight.sim.log import read_log
+
+    log = read_log(log_dir / "flight.csv")
+    t = log["t"]
+    assert t[0] < 0.05 and t[-1] >= 14.0
+    # the pose logged at schedule time t was sampled pose_age_s earlier: compare with the reference then
+    t_pose = t - log["pose_age_s"]
+    ref = load_mission(MISSION).build_reference()
+    pos_ref = ref.path.derivatives(t_pose)[0]
+    p = log.stack("x", "y", "z")
+    window = (t_pose >= 6.0) & (t_pose <= 14.0)
+    assert window.sum() > 0.9 * 8.0 * 200  # a 200 Hz log covers the window
+    err = np.linalg.norm(p[window] - pos_ref[window], axis=1)
+    # the schedule's own reference agrees with the closed form
+    np.testing.assert_allclose(log.stack("x_ref", "y_ref", "z_ref")[window], ref.path.derivatives(t[window])[0], atol=2e-3)
+    return float(err.max())
+
+
+def _check_tlog(log_dir: Path, vehicle) -> None:
+    msgs = tlog_messages(log_dir / "flight.tlog")
+    kinds = {m.get_type() for m in msgs}
+    assert {"HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_ACK", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"} <= kinds
+    sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(sp) > 16 * 200 * 0.95
+    assert all(m.type_mask == 128 for m in sp)
+    thrust = np.array([m.thrust for m in sp])
+    rates = np.array([[m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate] for m in sp])
+    assert np.all(np.isfinite(thrust)) and np.all(np.isfinite(rates))
+    lo, hi = vehicle.thrust.min_throttle, vehicle.thrust.max_throttle
+    assert thrust.min() >= lo - 1e-6 and thrust.max() <= hi + 1e-6
+    assert np.all(np.abs(rates) <= np.asarray(vehicle.max_body_rate_rad_s) + 1e-6)
+    # the stream came before the switch was asked: PX4 would refuse it otherwise
+    first_sp = next(i for i, m in enumerate(msgs) if m.get_type() == "SET_ATTITUDE_TARGET")
+    switch = [i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6]
+    assert switch and first_sp < switch[0]
+    n_before = sum(1 for m in msgs[: switch[0]] if m.get_type() == "SET_ATTITUDE_TARGET")
+    assert n_before >= 100  # one second at 200 Hz, far above PX4's 2 Hz
+    # the end: Hold asked and acknowledged
+    hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+    assert hold
+    acks = [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == 176]
+    assert len(acks) >= 2 and acks[-1].result == 0
+    hb = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+    from gameflight.link import px4
+
+    modes = [px4.Px4Mode.from_custom_mode(m.custom_mode).name for m in hb]
+    assert "OFFBOARD" in modes
+
+
+def test_viviani_end_to_end(tmp_path):
+    from gameflight.mission import load_mission
+
+    port = free_udp_port()
+    veh = start_vehicle(port, 45)
+    fly = None
+    try:
+        fly = start_fly(port, tmp_path, "--arm", "--hold-s", "0.5")
+        out, _ = fly.communicate(timeout=60)
+        assert fly.returncode == 0, out
+        max_err = _check_viviani_log(tmp_path)
+        assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
+        _check_tlog(tmp_path, load_mission(MISSION).vehicle_config)
+        summary = json.loads((tmp_path / "summary.json").read_text())
+        assert summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LOITER" and summary["handover_acked"]
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_viviani_with_the_mavsdk_backend(tmp_path):
+    from gameflight.mission import load_mission
+
+    port = free_udp_port()
+    veh = start_vehicle(port, 45)
+    fly = None
+    try:
+        fly = start_fly(port, tmp_path, "--arm", "--hold-s", "0.5", "--backend", "mavsdk")
+        out, _ = fly.communicate(timeout=60)
+        assert fly.returncode == 0, out
+        max_err = _check_viviani_log(tmp_path)
+        assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
+        summary = json.loads((tmp_path / "summary.json").read_text())
+        assert summary["reason"] == "completed" and summary["backend"] == "mavsdk"
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))
+
+
+# --------------------------------------------------------------------------- failsafes
+
+
+def test_no_heartbeat_is_a_clear_link_error(tmp_path):
+    port = free_udp_port()
+    fly = start_fly(port, tmp_path, "--heartbeat-timeout", "0.5")
+    out, _ = fly.communicate(timeout=30)
+    assert fly.returncode == 3, out
+    assert "no autopilot heartbeat" in out and "Traceback" not in out
+
+
+def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
+    from gameflight.flight.pose import pack_pose_packet
+
+    port, pose_port = free_udp_port(), free_udp_port()
+    veh = start_vehicle(port, 30)
+    fly = None
+    try:
+        fly = start_fly(port, tmp_path, "--arm", "--pose", f"udp://127.0.0.1:{pose_port}")
+        # feed 200 Hz poses at the reference's start point (NED flag off: ENU), through the offboard switch, then stop
+        t0 = time.monotonic()
+        seq = 0
+        last_wall = None
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            while time.monotonic() - t0 < 3.5:
+                s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)), ("127.0.0.1", pose_port))
+                last_wall = time.time()
+                seq += 1
+                time.sleep(0.005)
+        out, _ = fly.communicate(timeout=20)
+        assert fly.returncode == 4, out
+        assert "pose timeout" in out
+        msgs = tlog_messages(tmp_path / "flight.tlog")
+        switch = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6]
+        assert switch, "the flight never reached offboard"
+        hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        assert hold
+        reaction = hold[0]._timestamp - last_wall
+        assert 0.1 <= reaction + 0.005 and reaction < 0.2, f"hold asked {1e3 * reaction:.0f} ms after the last pose"
+        acks = [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == 176]
+        assert acks[-1].result == 0
+        summary = json.loads((tmp_path / "summary.json").read_text())
+        assert summary["reason"] == "pose timeout"
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_killed_fly_leaves_the_vehicle_holding(tmp_path):
+    port = free_udp_port()
+    veh = start_vehicle(port, 30)
+    fly = None
+    try:
+        fly = start_fly(port, tmp_path, "--arm")
+        wait_for_line(fly, "tracking", timeout=20)
+        time.sleep(0.5)
+        fly.send_signal(signal.SIGKILL)
+        fly.wait(timeout=5)
+        modes = vehicle_modes_on(port, 3.5)  # COM_OF_LOSS_T = 1 s, heartbeats at 1 Hz
+        assert modes, "no heartbeat from the vehicle after the flyer died"
+        assert modes[-1][1] == "AUTO.LOITER" and modes[-1][2], modes
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
+    from gameflight.sim.log import read_log
+
+    port = free_udp_port()
+    veh = start_vehicle(port, 30)
+    fly = None
+    try:
+        fly = start_fly(port, tmp_path, "--arm")
+        wait_for_line(fly, "tracking", timeout=20)
+        time.sleep(1.0)
+        fly.send_signal(sig)
+        out, _ = fly.communicate(timeout=10)
+        assert fly.returncode == 4, out
+        assert "interrupted" in out and "Traceback" not in out
+        msgs = tlog_messages(tmp_path / "flight.tlog")
+        hold = [i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        assert hold
+        assert any(m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[hold[0]:])
+        log = read_log(tmp_path / "flight.csv")  # complete rows only, closed properly
+        assert 0.5 < log["t"][-1] < 5.0 and np.all(np.isfinite(log.stack("x", "y", "z", "tau")))
+        modes = vehicle_modes_on(port, 1.5)
+        assert modes and modes[-1][1] == "AUTO.LOITER"
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))
