@@ -672,8 +672,8 @@ class SimulatedPx4:
 def build_vehicle_sim(mission, options: VehicleSimOptions, mav, *, disturbance: str | None = None, rng=None) -> SimulatedPx4:
     """A :class:`SimulatedPx4` for a loaded mission: its vehicle, gravity, plant options, initial state and disturbance.
 
-    The plant saturates at the vehicle's limits computed with the TRUE hover
-    throttle. A disturbance given as a fraction of the nominal peak rates
+    The plant saturates at thrust 0..1 (PX4 clips there) mapped with the TRUE
+    hover throttle, and at the vehicle file's body-rate limits. A disturbance given as a fraction of the nominal peak rates
     needs the schedule, so the mission is planned for it.
     """
     from gameflight.sim.disturbances import build_disturbance, preset
@@ -685,7 +685,8 @@ def build_vehicle_sim(mission, options: VehicleSimOptions, mav, *, disturbance: 
     g = mission.g
     hover_assumed = vehicle.thrust.hover()
     hover_true = options.true_hover_throttle or hover_assumed
-    true_thrust = vehicle.thrust.model_copy(update={"hover_throttle": float(hover_true)})
+    # physical limits: motors off to full thrust (the vehicle file's min/max throttle bound what a flyer sends)
+    true_thrust = vehicle.thrust.model_copy(update={"hover_throttle": float(hover_true), "min_throttle": 0.0, "max_throttle": 1.0})
     true_vehicle = vehicle.model_copy(update={"thrust": true_thrust})
     sitl = mission.sitl
     dcfg = preset(disturbance) if disturbance else sitl.disturbance_config()
