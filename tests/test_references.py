@@ -455,6 +455,7 @@ def test_velocity_yaw_rate_on_a_figure_eight():
     f = FigureEight(center=(0, 0, 1), size_x_m=4.0, size_y_m=2.0, period_s=12.0)
     t = np.linspace(0.0, 12.0, 97)
     assert_yaw_rate_consistent(VelocityYaw(), t, path=f, rtol=1e-5)
+    assert_yaw_rate_consistent(Reference(f, VelocityYaw()).bound_yaw_policy, t, path=f, rtol=1e-5)
     s = Reference(f, VelocityYaw()).sample(np.linspace(0, 12, 1201))
     assert np.max(np.abs(np.diff(s.yaw))) < 0.1  # continuous along the samples
     assert s.yaw_rate.min() < -0.1 < 0.1 < s.yaw_rate.max()  # it turns both ways
@@ -562,16 +563,49 @@ def test_terminal_hold_brake_time_rule():
 
 
 def test_velocity_yaw_holds_first_and_last_heading_of_a_turning_path():
+    """Slow stretches hold the heading of the instant the speed crosses min_speed (found here by brentq)."""
+    from scipy.optimize import brentq
+
     wp = Waypoints(times_s=[0.0, 2.0, 4.0], positions=[(0, 0, 1), (2, 0, 1), (2, 2, 1)])
+    ref = Reference(wp, VelocityYaw(min_speed_m_s=0.1))
+
+    def excess(tt):
+        v = wp.derivatives(np.array([tt]))[1][0]
+        return np.hypot(v[0], v[1]) - 0.1
+
+    def heading(tt):
+        v = wp.derivatives(np.array([tt]))[1][0]
+        return np.arctan2(v[1], v[0])
+
+    t_go, t_stop = brentq(excess, 0.0, 1.0, xtol=1e-14), brentq(excess, 3.0, 4.0, xtol=1e-14)
     t = np.linspace(-0.5, 4.5, 1001)
-    s = Reference(wp, VelocityYaw(min_speed_m_s=0.1)).sample(t)
+    s = ref.sample(t)
     fast = np.linalg.norm(s.vel[:, :2], axis=1) > 0.1
-    first, last = np.flatnonzero(fast)[[0, -1]]
-    np.testing.assert_array_equal(s.yaw[:first], s.yaw[first])  # before it moves: where it will go
-    np.testing.assert_array_equal(s.yaw[last + 1:], s.yaw[last])  # after it stops: where it went
+    np.testing.assert_allclose(s.yaw[t < t_go], heading(t_go), atol=1e-9)  # before it moves: where it will go
+    np.testing.assert_allclose(wrap(s.yaw[t > t_stop] - heading(t_stop)), 0.0, atol=1e-9)  # after: where it went
     np.testing.assert_array_equal(s.yaw_rate[~fast], 0.0)
-    assert abs(wrap(s.yaw[0] - s.yaw[-1])) > 0.5  # the two headings differ
+    assert abs(wrap(heading(t_go) - heading(t_stop))) > 0.5  # the two headings differ
     np.testing.assert_allclose(wrap(s.yaw[fast] - np.arctan2(s.vel[fast, 1], s.vel[fast, 0])), 0.0, atol=1e-12)
+    assert np.max(np.abs(np.diff(s.yaw))) < 0.05  # continuous through both switches
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        Waypoints(times_s=[0.0, 3.0, 6.0], positions=[(0, 0, 1), (2, 2, 1), (4, 0, 1)]),
+        Viviani(),
+        FigureEight(center=(0, 0, 1), size_x_m=4.0, size_y_m=2.0, period_s=12.0, turns=2),
+    ],
+)
+def test_velocity_yaw_in_a_reference_is_a_function_of_time(path):
+    """One call over a grid, one call per time, and a shuffled call give the same yaw (no 2 pi or hold drift)."""
+    ref = Reference(path, VelocityYaw())
+    t = np.linspace(0.0, path.duration, 241)
+    together = ref.sample(t).yaw
+    one_by_one = np.array([ref.sample(ti).yaw[0] for ti in t])
+    np.testing.assert_array_equal(together, one_by_one)
+    perm = np.random.default_rng(1).permutation(t.size)
+    np.testing.assert_array_equal(ref.sample(t[perm]).yaw, together[perm])
 
 
 def test_terminal_hold_matches_yaw_acceleration():
@@ -587,3 +621,17 @@ def test_terminal_hold_matches_yaw_acceleration():
     assert right == pytest.approx(left, rel=1e-3)
     assert_continuous_at(held, end)
     assert_continuous_at(held, end + held.brake_s)
+
+
+def test_velocity_yaw_called_directly_holds_sample_values():
+    """Unbound (called with samples only) the holds come from the neighbouring fast samples."""
+    wp = Waypoints(times_s=[0.0, 2.0, 4.0], positions=[(0, 0, 1), (2, 0, 1), (2, 2, 1)])
+    t = np.linspace(-0.5, 4.5, 501)
+    _, vel, acc, _, _ = wp.derivatives(t)
+    yaw, rate = VelocityYaw(min_speed_m_s=0.1).yaw(t, vel, acc)
+    fast = np.linalg.norm(vel[:, :2], axis=1) > 0.1
+    first, last = np.flatnonzero(fast)[[0, -1]]
+    np.testing.assert_array_equal(yaw[:first], yaw[first])
+    np.testing.assert_array_equal(yaw[last + 1:], yaw[last])
+    np.testing.assert_array_equal(rate[~fast], 0.0)
+    assert abs(wrap(yaw[first] - yaw[last])) > 0.5

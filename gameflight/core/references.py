@@ -84,6 +84,16 @@ class YawPolicy(ABC):
     def yaw(self, t: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Yaw (rad) and yaw rate (rad/s) at times t (N,), given the path's vel and acc (N, 3)."""
 
+    def bind(self, path: "PositionPath") -> "YawPolicy":
+        """The policy to apply along ``path``; :class:`Reference` calls this once.
+
+        The default is the policy itself. A policy whose value depends on more
+        than the current sample (:class:`VelocityYaw` holding its heading while
+        slow) returns a copy bound to the path, so that its yaw is a function of
+        time alone, the same whichever times one call asks for.
+        """
+        return self
+
 
 @dataclass(frozen=True)
 class ConstantYaw(YawPolicy):
@@ -103,14 +113,22 @@ class Reference:
     path: PositionPath
     yaw_policy: YawPolicy = ConstantYaw()
 
+    def __post_init__(self):
+        object.__setattr__(self, "_bound_yaw", self.yaw_policy.bind(self.path))
+
     @property
     def duration(self) -> float:
         return float(self.path.duration)
 
+    @property
+    def bound_yaw_policy(self) -> YawPolicy:
+        """The yaw policy as applied along this path (``yaw_policy.bind(path)``)."""
+        return self._bound_yaw
+
     def sample(self, t: np.ndarray | float) -> RefSample:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         pos, vel, acc, jerk, snap = self.path.derivatives(t)
-        yaw, yaw_rate = self.yaw_policy.yaw(t, vel, acc)
+        yaw, yaw_rate = self._bound_yaw.yaw(t, vel, acc)
         return RefSample(t=t, pos=pos, vel=vel, acc=acc, jerk=jerk, snap=snap, yaw=yaw, yaw_rate=yaw_rate)
 
 
@@ -710,8 +728,16 @@ class VelocityYaw(YawPolicy):
     the yaw is ``offset_rad``. The yaw is unwrapped over the samples of one
     call, in time order: between consecutive fast samples the 2 pi branch is the
     one nearest the trapezoidal integral of the rate, across a slow stretch the
-    one nearest the held value (the smallest turn). The values are continuous
-    within one call; two separate calls may differ by a multiple of 2 pi.
+    one nearest the held value (the smallest turn).
+
+    Called directly, ``yaw`` only knows the samples it is given, so two calls
+    may differ by 2 pi or in the held values. Inside a :class:`Reference` the
+    policy is bound to its path (:meth:`bind`) and the yaw is a function of
+    time alone: the path is scanned once at 200 Hz (see :class:`_PathVelocityYaw`),
+    each slow stretch holds the yaw at the exact instant (bisection) the speed
+    fell to ``min_speed_m_s`` (or, for a path that starts slow, the instant it
+    first exceeds it), and every fast sample takes the 2 pi branch nearest the
+    scanned yaw.
     """
 
     offset_rad: float = 0.0
@@ -752,6 +778,110 @@ class VelocityYaw(YawPolicy):
         yaw = np.empty(t.shape)
         yaw[order] = unwrapped[which]
         return yaw, rate
+
+    def bind(self, path: PositionPath) -> YawPolicy:
+        return _PathVelocityYaw.scan(self, path)
+
+
+#: time step (s) of the scan that binds a VelocityYaw to its path, and the most points it may take
+_SCAN_DT_S = 5e-3
+_SCAN_MAX_POINTS = 200_001
+
+
+@dataclass(frozen=True, eq=False)
+class _PathVelocityYaw(YawPolicy):
+    """:class:`VelocityYaw` bound to a path: yaw as a function of time alone.
+
+    Built by :meth:`scan`: the path is sampled on a grid over
+    [min(0, start), duration] (step 5 ms, at most 200 001 points), unwrapped as
+    :meth:`VelocityYaw.yaw` does, and every change between slow and fast is
+    located by bisection on |v_xy|^2 - min_speed^2 (60 halvings). A slow
+    stretch [lo, hi] holds ``hold`` (the yaw at lo, or at hi for a path that
+    starts slow); a fast sample takes atan2(v_y, v_x) + offset on the 2 pi
+    branch nearest the scanned yaw (linearly interpolated, and extrapolated at
+    the end rate beyond the grid).
+    """
+
+    policy: VelocityYaw
+    grid_t: np.ndarray  #: (G,) s
+    grid_yaw: np.ndarray  #: (G,) rad, unwrapped, holds included
+    grid_rate: np.ndarray  #: (G,) rad/s
+    slow_lo: np.ndarray  #: (S,) s, start of each slow stretch (-inf if the grid starts slow)
+    slow_hi: np.ndarray  #: (S,) s, end of each slow stretch (+inf if the grid ends slow)
+    slow_hold: np.ndarray  #: (S,) rad, the yaw held over each slow stretch
+
+    @classmethod
+    def scan(cls, policy: VelocityYaw, path: PositionPath) -> "_PathVelocityYaw":
+        lo = min(0.0, float(getattr(path, "start_s", 0.0)))
+        hi = max(float(path.duration), lo + _SCAN_DT_S)
+        n = int(min(_SCAN_MAX_POINTS, max(2, np.ceil((hi - lo) / _SCAN_DT_S) + 1)))
+        grid = np.linspace(lo, hi, n)
+        _, vel, acc, _, _ = path.derivatives(grid)
+        yaw, rate = policy.yaw(grid, vel, acc)
+        v2_min = policy.min_speed_m_s**2
+
+        def is_fast(v):
+            return v[:, 0] ** 2 + v[:, 1] ** 2 > v2_min
+
+        fast = is_fast(vel)
+        if not np.any(fast):
+            inf = np.array([np.inf])
+            return cls(policy, _frozen(grid), _frozen(yaw), _frozen(rate), -inf, inf, _frozen([policy.offset_rad]))
+        change = np.flatnonzero(fast[1:] != fast[:-1])  # a switch between grid[i] and grid[i+1]
+        a, b = grid[change].copy(), grid[change + 1].copy()
+        fast_at_a = fast[change]
+        for _ in range(60):
+            mid = 0.5 * (a + b)
+            same = is_fast(path.derivatives(mid)[1]) == fast_at_a
+            a, b = np.where(same, mid, a), np.where(same, b, mid)
+        edge_fast = np.where(fast_at_a, a, b)  # the fast side of each switch, within ~1e-18 s of it
+        _, v_e, a_e, _, _ = path.derivatives(edge_fast)
+        # the yaw at the switch, on the branch of the neighbouring fast grid sample
+        near = np.where(fast_at_a, yaw[change], yaw[change + 1])
+        raw = np.arctan2(v_e[:, 1], v_e[:, 0]) + policy.offset_rad
+        at_edge = raw + 2.0 * np.pi * np.round((near - raw) / (2.0 * np.pi))
+        # slow stretches: from a fast->slow switch (or -inf) to the next slow->fast switch (or +inf)
+        starts = list(edge_fast[fast_at_a])
+        start_yaw = list(at_edge[fast_at_a])
+        ends = list(edge_fast[~fast_at_a])
+        end_yaw = list(at_edge[~fast_at_a])
+        if not fast[0]:
+            starts.insert(0, -np.inf)
+            start_yaw.insert(0, end_yaw[0])  # starts slow: hold where it will go
+        if not fast[-1]:
+            ends.append(np.inf)
+        hold = np.array(start_yaw)
+        slow_lo, slow_hi = np.array(starts), np.array(ends)
+        # the scanned yaw with these exact holds
+        for s_lo, s_hi, value in zip(slow_lo, slow_hi, hold):
+            yaw[(grid >= s_lo) & (grid <= s_hi) & ~fast] = value
+        return cls(policy, _frozen(grid), _frozen(yaw), _frozen(rate), _frozen(slow_lo), _frozen(slow_hi), _frozen(hold))
+
+    def _scanned(self, t: np.ndarray) -> np.ndarray:
+        g, y, r = self.grid_t, self.grid_yaw, self.grid_rate
+        out = np.interp(t, g, y)
+        out = np.where(t > g[-1], y[-1] + r[-1] * (t - g[-1]), out)
+        return np.where(t < g[0], y[0] + r[0] * (t - g[0]), out)
+
+    def yaw(self, t, vel, acc):
+        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
+        vel = np.asarray(vel, dtype=float).reshape(-1, 3)
+        acc = np.asarray(acc, dtype=float).reshape(-1, 3)
+        vx, vy, ax, ay = vel[:, 0], vel[:, 1], acc[:, 0], acc[:, 1]
+        speed2 = vx**2 + vy**2
+        fast = speed2 > self.policy.min_speed_m_s**2
+        rate = np.where(fast, (vx * ay - vy * ax) / np.where(fast, speed2, 1.0), 0.0)
+        near = self._scanned(t)
+        raw = np.arctan2(vy, vx) + self.policy.offset_rad
+        yaw = raw + 2.0 * np.pi * np.round((near - raw) / (2.0 * np.pi))
+        # slow: the hold of the stretch that contains t (else, at a switch, the scanned value)
+        slow_yaw = near
+        if self.slow_lo.shape[0]:
+            j = np.searchsorted(self.slow_lo, t, side="right") - 1
+            jc = np.clip(j, 0, self.slow_lo.shape[0] - 1)
+            inside = (j >= 0) & (t <= self.slow_hi[jc])
+            slow_yaw = np.where(inside, self.slow_hold[jc], near)
+        return np.where(fast, yaw, slow_yaw), rate
 
 
 # ----------------------------------------------------------------------------
@@ -1040,7 +1170,7 @@ def with_terminal_hold(
         base=reference.path, end_s=end, brake_s=brake, hold_s=hold, coeffs=coeffs, final_position=final
     )
     policy = _BrakedYaw(
-        base=reference.yaw_policy,
+        base=reference.bound_yaw_policy,
         end_s=end,
         brake_s=brake,
         coeffs=yaw_coeffs,
