@@ -23,3 +23,8 @@ sitl:
     position: [0.0, 0.0, 0.0]
     velocity: [0.0, 0.0, 0.0]
     quaternion: [1.0, 0.0, 0.0, 0.0]
+  # section V.A.2: rotor drag a = -R D R^T v (Faessler et al. 2018, rpg fpv values)
+  # plus a constant body-rate bias of 10 % of each axis's peak nominal |w*|
+  disturbance:
+    drag: {d_per_s: [0.544, 0.386, 0.0]}   # 1/s about body x, y, z
+    body_rate_bias: {fraction_of_peak: 0.1}

@@ -1,0 +1,98 @@
+"""SITL speed: wall time per simulated second of one flight, and a 100-flight sweep on 2 cores.
+
+Targets (issue 3): one 16 s flight at least 50x faster than real time; a
+100-flight sweep in under 30 s with 2 worker processes.
+
+Run:  .venv/bin/python benchmarks/bench_sitl.py [--repeats 5] [--workers 2]
+
+The single flight is the game controller on missions/viviani.yaml (no
+disturbance) and on missions/viviani_drag.yaml (drag + rate bias), controller
+200 Hz, plant RK4 at 1 kHz; the plan is made once, outside the timing, and the
+best and median of the repeats are printed. The sweep flies
+missions/viviani_drag.yaml over 10 alphas x 10 betas (100 distinct (alpha, beta)
+pairs, each planned in its worker: planning is part of the sweep time), the
+whole sweep timed from submission to the last row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bench_flight(mission_file: str, repeats: int) -> dict:
+    from gameflight.mission import load_mission
+    from gameflight.planner import plan
+    from gameflight.sim.flight import simulate
+
+    m = load_mission(ROOT / "missions" / mission_file)
+    s = plan(m)
+    simulate(m, s, duration=1.0)  # warm caches
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        r = simulate(m, s)
+        walls.append(time.perf_counter() - t0)
+    dur = float(r.t[-1])
+    return {
+        "mission": mission_file,
+        "sim_s": dur,
+        "best_wall_s": min(walls),
+        "median_wall_s": statistics.median(walls),
+        "best_speed": dur / min(walls),
+        "median_speed": dur / statistics.median(walls),
+        "max_error_6_14_cm": r.summary(window=(6.0, 14.0)).max_error_m * 100,
+    }
+
+
+def bench_sweep(workers: int) -> dict:
+    from gameflight.sim.sweep import SweepSpec, run_sweep
+
+    alphas = tuple(float(a) for a in np.logspace(-3.5, 0, 10))
+    betas = (math.inf,) + tuple(float(b) for b in np.logspace(-2.5, 1, 9))
+    spec = SweepSpec(mission_path=str(ROOT / "missions" / "viviani_drag.yaml"), alphas=alphas, betas=betas)
+    t0 = time.perf_counter()
+    rows = run_sweep(spec, workers=workers)
+    wall = time.perf_counter() - t0
+    ok = [r for r in rows if r["status"] == "ok"]
+    return {
+        "flights": len(rows),
+        "flown": len(ok),
+        "refused": len(rows) - len(ok),
+        "wall_s": wall,
+        "workers": workers,
+        "mean_plan_s": statistics.mean(r["plan_time_s"] for r in ok) if ok else math.nan,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-sweep", action="store_true")
+    args = ap.parse_args()
+    for f in ("viviani.yaml", "viviani_drag.yaml"):
+        b = bench_flight(f, args.repeats)
+        print(
+            f"one flight {b['mission']}: {b['sim_s']:.1f} s simulated in {b['best_wall_s']:.3f} s best / "
+            f"{b['median_wall_s']:.3f} s median wall -> {b['best_speed']:.0f}x / {b['median_speed']:.0f}x real time "
+            f"({b['best_wall_s'] / b['sim_s'] * 1e3:.2f} ms wall per simulated s; target >= 50x); "
+            f"max error [6, 14] s {b['max_error_6_14_cm']:.3f} cm"
+        )
+    if not args.no_sweep:
+        s = bench_sweep(args.workers)
+        print(
+            f"sweep: {s['flights']} flights ({s['flown']} flown, {s['refused']} refused: no saddle point) over 10 alpha x 10 beta "
+            f"on {s['workers']} workers in {s['wall_s']:.1f} s wall (target < 30 s); mean plan time {s['mean_plan_s']:.3f} s"
+        )
+
+
+if __name__ == "__main__":
+    main()
