@@ -59,11 +59,15 @@ def sitl_command(
     mavlink: Optional[str] = None,
     console,
 ) -> None:
-    """``gameflight sitl MISSION``: fly the mission in the built-in plant and print the scores."""
+    """``gameflight sitl MISSION``: fly the mission in the built-in plant and print the scores.
+
+    With ``mavlink`` the simulated PX4 vehicle of :mod:`gameflight.link.vehicle_sim`
+    is served on that URL instead (the CLI calls it directly with its extra options).
+    """
     if mavlink is not None:
         from gameflight.link.vehicle_sim import serve_command
 
-        serve_command(mission=mission, url=mavlink, console=console, disturbance=disturbance, seed=seed)
+        serve_command(mission=mission, url=mavlink, console=console, disturbance=disturbance, seed=seed, duration=duration)
         return
     _check_suffix(log, ".csv", "--log")
     _check_suffix(plot, ".png", "--plot")
