@@ -294,6 +294,20 @@ def test_waypoints_minimum_snap_property():
             assert np.all(perturbed > cost_p)
 
 
+def test_waypoints_with_uneven_segments():
+    """Neighbouring segments 100 times apart in length still solve exactly (the KKT system is equilibrated)."""
+    times = [0.0, 0.1, 10.0, 10.1]
+    points = [(0, 0, 1), (0.01, 0, 1), (2, 1, 1), (2, 1.01, 1)]
+    wp = Waypoints(times_s=times, positions=points)
+    np.testing.assert_allclose(wp.derivatives(np.array(times))[0], points, atol=1e-10)
+    for tk in times[1:-1]:
+        left, right = wp.derivatives(np.array([tk - 1e-11])), wp.derivatives(np.array([tk + 1e-11]))
+        for k in range(5):
+            np.testing.assert_allclose(left[k], right[k], atol=1e-6 * max(1.0, np.max(np.abs(left[k]))))
+    with pytest.raises(InputError, match="ill-conditioned"):
+        Waypoints(times_s=[0.0, 0.001, 100.0], positions=[(0, 0, 0), (1, 0, 0), (2, 1, 0)])
+
+
 @pytest.mark.parametrize(
     "times, points, words",
     [

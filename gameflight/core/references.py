@@ -445,10 +445,18 @@ def _cost_hessian(degree: int, order: int) -> np.ndarray:
     return q
 
 
+#: sweeps of the symmetric (Ruiz) equilibration of a KKT matrix
+_RUIZ_SWEEPS = 12
+
+
 def _solve_kkt(hessian: np.ndarray, a_eq: np.ndarray, b_eq: np.ndarray, what: str) -> np.ndarray:
     """Minimise 1/2 x^T H x subject to A x = b, exactly, by the KKT system.
 
     ``[[H, A^T], [A, 0]] [x; lambda] = [0; b]``, with one column of b per axis.
+    The KKT matrix is first equilibrated symmetrically (Ruiz: D K D with D from
+    the row maxima, 12 sweeps), which leaves the solution unchanged and keeps
+    segments of very different lengths solvable; a solution whose constraint
+    residual exceeds 1e-9 of the rows' scale is refused.
     """
     n, m = hessian.shape[0], a_eq.shape[0]
     kkt = np.zeros((n + m, n + m))
@@ -457,13 +465,22 @@ def _solve_kkt(hessian: np.ndarray, a_eq: np.ndarray, b_eq: np.ndarray, what: st
     kkt[n:, :n] = a_eq
     rhs = np.zeros((n + m, b_eq.shape[1]))
     rhs[n:] = b_eq
+    d = np.ones(n + m)
+    magnitude = np.abs(kkt)
+    for _ in range(_RUIZ_SWEEPS):
+        row_max = np.sqrt(np.max(magnitude * d[None, :], axis=1) * d)
+        d = d / np.where(row_max > 0.0, row_max, 1.0)
     try:
-        sol = np.linalg.solve(kkt, rhs)
+        y = np.linalg.solve(kkt * d[:, None] * d[None, :], rhs * d[:, None])
     except np.linalg.LinAlgError:
         raise InputError(f"{what}: the polynomial fit is singular (check the times)") from None
-    x = sol[:n]
-    if not np.all(np.isfinite(x)) or np.max(np.abs(a_eq @ x - b_eq)) > 1e-8 * max(1.0, np.max(np.abs(b_eq))):
-        raise InputError(f"{what}: the polynomial fit is ill-conditioned (waypoint times too uneven?)")
+    x = (y * d[:, None])[:n]
+    scale = np.abs(a_eq) @ np.abs(x) + np.abs(b_eq)
+    if not np.all(np.isfinite(x)) or np.any(np.abs(a_eq @ x - b_eq) > 1e-9 * np.maximum(scale, 1.0)):
+        raise InputError(
+            f"{what}: the polynomial fit is ill-conditioned (segment durations differ too much; "
+            "make neighbouring segments closer in length)"
+        )
     return x
 
 
