@@ -98,6 +98,11 @@ def run_sweep(spec: SweepSpec, *, workers: int = 2, progress: Optional[Callable[
             if progress:
                 progress(len(rows), total)
     else:
+        # load the mission and the heavy modules once here: forked workers inherit them
+        import gameflight.planner  # noqa: F401
+        import gameflight.sim.flight  # noqa: F401
+
+        _mission(spec.mission_path)
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = [pool.submit(fly_pair, spec, a, b) for a, b in spec.pairs]
             for fut in as_completed(futures):
