@@ -8,7 +8,7 @@ offboard application meets on a PX4 SITL's port 14540 (details, and what is
 - HEARTBEAT at 1 Hz: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base_mode
   CUSTOM_MODE_ENABLED (| SAFETY_ARMED), custom_mode ``main << 16 | sub << 24``,
   system_status STANDBY (disarmed) or ACTIVE (armed);
-- ATTITUDE_QUATERNION, LOCAL_POSITION_NED and ODOMETRY at 50 Hz (NED/FRD,
+- ATTITUDE_QUATERNION, ATTITUDE, LOCAL_POSITION_NED and ODOMETRY at 50 Hz (NED/FRD,
   converted from the plant's ENU/FLU by :mod:`gameflight.frames`),
   EXTENDED_SYS_STATE and SYS_STATUS at 1 Hz; rates set by
   MAV_CMD_SET_MESSAGE_INTERVAL (up to 250 Hz, -1 off, 0 default);
@@ -205,7 +205,7 @@ class SimulatedPx4:
         self.default_interval: dict[int, Optional[float]] = {
             px4.MSG_ID_HEARTBEAT: 1.0 / options.heartbeat_rate_hz,
             px4.MSG_ID_SYS_STATUS: st,
-            px4.MSG_ID_ATTITUDE: None,
+            px4.MSG_ID_ATTITUDE: tel,  # PX4 streams it too; MAVSDK's attitude_euler reads it
             px4.MSG_ID_ATTITUDE_QUATERNION: tel,
             px4.MSG_ID_LOCAL_POSITION_NED: tel,
             px4.MSG_ID_ATTITUDE_TARGET: None,
