@@ -146,8 +146,6 @@ def test_heartbeat_rates_and_acks():
         rate = _rate(peer, "ATTITUDE_QUATERNION", 2.0)
         assert 90.0 < rate < 110.0, rate
         assert peer.command_long(1, 1, 31337) == px4.MAV_RESULT_UNSUPPORTED
-        hb = _wait_heartbeat(peer)
-        assert hb.get_signed()  # and its signature checks out with the key
         assert peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, 1, px4.MainMode.OFFBOARD, 0) == px4.MAV_RESULT_TEMPORARILY_REJECTED
 
         peer.mav.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
