@@ -209,6 +209,15 @@ def test_viviani_with_the_mavsdk_backend(tmp_path):
         assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
         summary = json.loads((tmp_path / "summary.json").read_text())
         assert summary["reason"] == "completed" and summary["backend"] == "mavsdk"
+        # the tlog holds the vehicle's messages as MAVSDK received them and what was handed to MAVSDK
+        from gameflight.link import px4
+
+        msgs = tlog_messages(tmp_path / "flight.tlog")
+        sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+        assert len(sp) > 16 * 200 * 0.95 and all(m.type_mask == 128 for m in sp)
+        modes = [px4.Px4Mode.from_custom_mode(m.custom_mode).name for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+        assert "OFFBOARD" in modes
+        assert sum(m.get_type() == "LOCAL_POSITION_NED" for m in msgs) > 16 * 150
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
 

@@ -163,7 +163,7 @@ def fly_command(
     if backend == "mavsdk":
         from gameflight.flight.mavsdk_backend import fly_mavsdk
 
-        result = fly_mavsdk(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, console=console)
+        result = fly_mavsdk(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, console=console, dashboard=dashboard)
     else:
         result = _fly_pymavlink(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, dashboard=dashboard, console=console)
     summary = {

@@ -1,0 +1,365 @@
+"""``gameflight fly --backend mavsdk``: the same flight through MAVSDK 4.x's plugins.
+
+The session (:class:`gameflight.flight.session.Session`) and the loop
+(:func:`gameflight.flight.session.run_flight`) are the pymavlink backend's; only the
+link differs. :class:`MavsdkLink` runs MAVSDK's asyncio API (``mavsdk.asyncio``,
+embedded core, no ``mavsdk_server``) on an event loop in a background thread:
+
+- setpoints: ``OffboardAsync.set_attitude_rate(AttitudeRate(roll_deg_s,
+  pitch_deg_s, yaw_deg_s, thrust_value))``, body FRD deg/s (converted from the
+  shaper's FRD rad/s) and normalised thrust. MAVSDK sends SET_ATTITUDE_TARGET
+  with type_mask 128 at once and re-sends the last one at 20 Hz by itself.
+- commands: arm ``ActionAsync.arm()``, offboard ``OffboardAsync.start()``
+  (MAVSDK refuses it before a setpoint was set), Hold ``ActionAsync.hold()``,
+  Land ``ActionAsync.land()``. A plugin call that returns is an ACCEPTED ACK
+  for the session; a failed ``start()`` counts as TEMPORARILY_REJECTED (the
+  session retries), any other failure as DENIED.
+- telemetry: rates asked with ``TelemetryAsync.set_rate_position_velocity_ned``
+  and ``set_rate_attitude_quaternion`` (or ``set_rate_odometry``); the messages
+  themselves (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ODOMETRY) come
+  raw through ``MavlinkDirectAsync.subscribe_message`` so the same
+  :class:`~gameflight.flight.pose.MavlinkPoseSource` and heartbeat logic apply.
+  Each is stamped with ``time.monotonic()`` when MAVSDK's callback fires.
+- MPC_THR_HOVER: ``ParamAsync.get_param_float``.
+- tlog: MAVSDK gets a second connection, ``udpout`` to a local tap socket with
+  forwarding on: everything it receives from the vehicle, and its own broadcast
+  messages (HEARTBEAT, PING), arrive there and are written to the tlog as
+  received. MAVSDK routes targeted messages only to the vehicle's connection,
+  so the SET_ATTITUDE_TARGET and COMMAND_LONG it sends for us never reach the
+  tap: those are written as re-encoded copies of what was handed to MAVSDK
+  (type_mask 128, q zeros as MAVSDK sends, rates in rad/s; the command with
+  its params), from MAVSDK's own ids. They are the content, not MAVSDK's bytes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import queue
+import socket
+import struct
+import threading
+import time
+
+from gameflight.errors import LinkError
+from gameflight.flight.failsafe import Setpoint
+from gameflight.link import px4
+
+__all__ = ["MavsdkLink", "fly_mavsdk", "mavsdk_url"]
+
+
+def mavsdk_url(url: str) -> str:
+    """A pymavlink-style URL in MAVSDK's spelling: ``udpin:H:P`` -> ``udpin://H:P``, serial -> ``serial://DEV:BAUD``."""
+    from gameflight.link.connection import parse_url
+
+    ep = parse_url(url)
+    if ep.scheme == "serial":
+        return f"serial://{ep.device}:{ep.baud}"
+    scheme = {"udpin": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpin": "tcpin"}[ep.scheme]
+    return f"{scheme}://{ep.host}:{ep.port}"
+
+
+class _Msg:
+    """A MAVLink message decoded from MAVSDK's JSON, with the pymavlink accessors the flyer uses."""
+
+    def __init__(self, raw):
+        self.__dict__.update(json.loads(raw.fields_json))
+        self._type = raw.message_name
+        self._src = (int(raw.system_id), int(raw.component_id))
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_srcSystem(self) -> int:
+        return self._src[0]
+
+    def get_srcComponent(self) -> int:
+        return self._src[1]
+
+
+class MavsdkLink:
+    """The link interface of :func:`run_flight` over MAVSDK (see the module docstring)."""
+
+    def __init__(self, url: str, *, tlog_path=None, mavlink_pose=None, connect_timeout_s: float = 10.0, clock=time.monotonic):
+        from gameflight.link.connection import MavConnection
+
+        self.url = mavsdk_url(url)
+        self.clock = clock
+        self.mavlink_pose = mavlink_pose
+        self.events = None
+        self.target = (px4.PX4_SYSTEM_ID, px4.MAV_COMP_ID_AUTOPILOT1)
+        self.last_heartbeat = None
+        self.sent = 0
+        self.received = 0
+        self.failed_setpoints = 0
+        self.forwarded = 0
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._rx, self._tx = socket.socketpair()
+        self._rx.setblocking(False)
+        self._tx.setblocking(False)
+        self._inflight: set[str] = set()
+        self._tasks: list = []
+        self._tap = MavConnection("udpin:127.0.0.1:0")
+        self._tlog = open(tlog_path, "wb") if tlog_path is not None else None
+        self._tlog_flushed = clock()
+        self._enc = self._tap.mavlink.MAVLink(None, srcSystem=1, srcComponent=195)  # MAVSDK's companion ids
+        self._t_boot = clock()
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk", daemon=True)
+        self._thread.start()
+        try:
+            self._run(self._connect(connect_timeout_s), connect_timeout_s + 5.0)
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ event-loop plumbing
+    def _run(self, coro, timeout: float):
+        fut = asyncio.run_coroutine_threadsafe(coro, self._loop)
+        try:
+            return fut.result(timeout)
+        except TimeoutError:
+            fut.cancel()
+            raise LinkError(f"MAVSDK did not answer within {timeout:g} s") from None
+
+    async def _connect(self, timeout_s: float):
+        from mavsdk.asyncio import ComponentType, Configuration, ForwardingOption, Mavsdk
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._md = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        await self._md.__aenter__()
+        try:
+            await self._md.add_any_connection(self.url, ForwardingOption.ON)
+            await self._md.add_any_connection(f"udpout://127.0.0.1:{self._tap.local_port}", ForwardingOption.ON)
+        except Exception as exc:
+            raise LinkError(f"MAVSDK cannot open {self.url}: {exc}") from None
+        system = await self._md.first_autopilot(timeout_s=timeout_s)
+        if system is None:
+            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s (MAVSDK)")
+        self.system = system
+        self.offboard = OffboardAsync(system)
+        self.action = ActionAsync(system)
+        self.telemetry = TelemetryAsync(system)
+        self.param = ParamAsync(system)
+        self.direct = MavlinkDirectAsync(system)
+        kinds = ["HEARTBEAT"] + (list(self.mavlink_pose.message_types()) if self.mavlink_pose is not None else [])
+        for kind in kinds:
+            self._tasks.append(asyncio.ensure_future(self._subscribe(kind)))
+
+    async def _subscribe(self, kind: str):
+        async for raw in self.direct.subscribe_message(kind):
+            self._queue.put(("msg", self.clock(), raw))
+            try:
+                self._tx.send(b"\x01")
+            except OSError:
+                pass
+
+    # ------------------------------------------------------------------ the link interface
+    def attach(self, events) -> None:
+        self.events = events
+        if self.last_heartbeat is not None:
+            t, hb = self.last_heartbeat
+            events.on_heartbeat(t, hb.base_mode, hb.custom_mode)
+
+    def fileno(self) -> int:
+        return self._rx.fileno()
+
+    def _write_tlog(self, buf: bytes) -> None:
+        if self._tlog is None:
+            return
+        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+        now = self.clock()
+        if now - self._tlog_flushed >= 1.0:
+            self._tlog.flush()
+            self._tlog_flushed = now
+
+    def _write_sent(self, msg) -> None:
+        if self._tlog is not None:
+            self._write_tlog(msg.pack(self._enc))
+
+    def poll(self) -> None:
+        for m in self._tap.drain():
+            self._write_tlog(m.get_msgbuf())
+        try:
+            while self._rx.recv(4096):
+                pass
+        except (BlockingIOError, InterruptedError, OSError):
+            pass
+        while True:
+            try:
+                kind, t, item = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "ack":
+                if self.events is not None:
+                    self.events.on_ack(t, item[0], item[1])
+                continue
+            self.received += 1
+            msg = _Msg(item)
+            if msg.get_type() == "HEARTBEAT":
+                if (msg.get_srcSystem(), msg.get_srcComponent()) == self.target:
+                    self.last_heartbeat = (t, msg)
+                    if self.events is not None:
+                        self.events.on_heartbeat(t, msg.base_mode, msg.custom_mode)
+            elif self.mavlink_pose is not None and msg.get_srcSystem() == self.target[0]:
+                self.mavlink_pose.feed(msg, t)
+
+    def wait_heartbeat(self, timeout_s: float):
+        deadline = self.clock() + timeout_s
+        while self.last_heartbeat is None and self.clock() < deadline:
+            self.poll()
+            time.sleep(0.01)
+        if self.last_heartbeat is None:
+            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s")
+        return self.last_heartbeat[1]
+
+    def send_setpoint(self, sp: Setpoint, target=None) -> None:
+        from mavsdk.asyncio.plugins.offboard import AttitudeRate
+
+        if not sp.is_finite():
+            raise ValueError("refusing to send a non-finite setpoint")
+        roll, pitch, yaw = sp.deg_s
+        fut = asyncio.run_coroutine_threadsafe(self.offboard.set_attitude_rate(AttitudeRate(roll, pitch, yaw, float(sp.thrust_norm))), self._loop)
+        fut.add_done_callback(self._count_setpoint)
+        ms = int((self.clock() - self._t_boot) * 1e3) & 0xFFFFFFFF
+        w = sp.omega_frd
+        self._write_sent(self._enc.set_attitude_target_encode(ms, self.target[0], self.target[1], px4.TYPE_MASK_BODY_RATES_THRUST, [0.0] * 4, float(w[0]), float(w[1]), float(w[2]), float(sp.thrust_norm)))
+
+    def _count_setpoint(self, fut) -> None:
+        if fut.cancelled() or fut.exception() is not None:
+            self.failed_setpoints += 1
+        else:
+            self.sent += 1
+
+    def send_command(self, request, target=None) -> None:
+        if request.name in self._inflight:  # MAVSDK retries on its own; one call per command at a time
+            return
+        calls = {"arm": self.action.arm, "offboard": self.offboard.start, "hold": self.action.hold, "land": self.action.land}
+        call = calls[request.name]
+        self._inflight.add(request.name)
+        p = [float(x) for x in request.params] + [0.0] * (7 - len(request.params))
+        self._write_sent(self._enc.command_long_encode(self.target[0], self.target[1], request.command, 0, *p))
+
+        async def run():
+            try:
+                await call()
+                result = px4.MAV_RESULT_ACCEPTED
+            except Exception:
+                result = px4.MAV_RESULT_TEMPORARILY_REJECTED if request.name == "offboard" else px4.MAV_RESULT_DENIED
+            finally:
+                self._inflight.discard(request.name)
+            self._queue.put(("ack", self.clock(), (request.command, result)))
+            try:
+                self._tx.send(b"\x01")
+            except OSError:
+                pass
+
+        asyncio.run_coroutine_threadsafe(run(), self._loop)
+
+    def send_heartbeat(self) -> None:
+        pass  # MAVSDK sends our HEARTBEAT at 1 Hz itself
+
+    def forward_pose(self, pose, rate_hz: float) -> None:
+        pass  # not offered on this backend (docs/flying.md)
+
+    def set_telemetry_rate(self, mode: str, rate_hz: float) -> None:
+        async def go():
+            if mode == "odometry":
+                await self.telemetry.set_rate_odometry(rate_hz)
+            else:
+                await self.telemetry.set_rate_position_velocity_ned(rate_hz)
+                await self.telemetry.set_rate_attitude_quaternion(rate_hz)
+
+        self._run(go(), 5.0)
+
+    def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
+        async def go():
+            return await self.param.get_param_float(name)
+
+        try:
+            value = float(self._run(go(), timeout_s * retries + 2.0))
+        except LinkError:
+            raise
+        except Exception as exc:
+            raise LinkError(f"the autopilot did not give {name} through MAVSDK: {exc}") from None
+        if not math.isfinite(value):
+            raise LinkError(f"the autopilot reported {name} = {value}")
+        return value
+
+    def stats_dict(self) -> dict:
+        return {"sent": self.sent, "received": self.received, "bad": self.failed_setpoints, "forwarded": self.forwarded}
+
+    def close(self) -> None:
+        async def shutdown():
+            for task in self._tasks:
+                task.cancel()
+            md = getattr(self, "_md", None)
+            if md is not None:
+                await md.__aexit__(None, None, None)
+
+        if self._loop.is_running():
+            try:
+                asyncio.run_coroutine_threadsafe(shutdown(), self._loop).result(5.0)
+            except Exception:
+                pass
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(timeout=5.0)
+        try:
+            self._tap.drain()
+        except Exception:
+            pass
+        self._tap.close()
+        if self._tlog is not None:
+            self._tlog.close()
+        self._rx.close()
+        self._tx.close()
+
+
+def fly_mavsdk(setup, connection: str, *, arm: bool, heartbeat_timeout, console, dashboard=None):
+    """The ``--backend mavsdk`` flight: the same session and loop over :class:`MavsdkLink`."""
+    from gameflight.core.controller import GameController
+    from gameflight.flight.command import _open_pose_source
+    from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
+    from gameflight.flight.pose import MavlinkPoseSource
+    from gameflight.flight.session import FLY_EXTRA_COLUMNS, Session, run_flight
+    from gameflight.sim.log import CsvLogWriter
+
+    cfg, mission = setup.config, setup.mission
+    vehicle = mission.vehicle_config
+    pose_source = _open_pose_source(cfg, cfg.mavlink_pose)
+    link = None
+    try:
+        wait = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
+        console.print(f"fly: MAVSDK {mavsdk_url(connection)}, waiting for an autopilot ({wait:g} s)")
+        link = MavsdkLink(connection, tlog_path=setup.tlog_path, mavlink_pose=pose_source if isinstance(pose_source, MavlinkPoseSource) else None, connect_timeout_s=wait)
+        link.wait_heartbeat(wait)
+        console.print(f"fly: autopilot system {link.target[0]} component {link.target[1]} (MAVSDK)")
+        if isinstance(pose_source, MavlinkPoseSource):
+            link.set_telemetry_rate(cfg.mavlink_pose, cfg.telemetry_rate_hz)
+        hover_override = None
+        if vehicle.thrust.hover_throttle == "auto":
+            hover_override = link.read_param("MPC_THR_HOVER", cfg.ack_timeout_s * 2, cfg.command_retries)
+            console.print(f"fly: hover throttle MPC_THR_HOVER = {hover_override:.3f}")
+        shaper = SetpointShaper(vehicle, hover_override, mission.g)
+        monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
+        session = Session(GameController(setup.schedule), setup.schedule.horizon, shaper, monitor, cfg, arm=arm, land=cfg.end_action == "land", now=time.monotonic())
+        link.attach(session)
+        meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz, "backend": "mavsdk", "hover_throttle": shaper.hover_throttle}
+        with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
+            if dashboard is None:
+                from gameflight.flight.dashboard import PhasePrinter
+
+                on_tick_ctx = PhasePrinter(console)
+            else:
+                on_tick_ctx = dashboard(link, pose_source)
+            with on_tick_ctx as on_tick:
+                return run_flight(link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick)
+    finally:
+        pose_source.close()
+        if link is not None:
+            link.close()
