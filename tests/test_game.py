@@ -192,3 +192,18 @@ def test_critical_beta_brackets_the_escape():
 def test_bad_game_parameters_are_refused(alpha, beta):
     with pytest.raises(ValueError, match="game.(alpha|beta)"):
         game.game_weight(alpha, beta)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.1, 0.3, 0.6, 1.5, 4.0, 40.0])
+def test_batched_expm_matches_scipy_on_every_branch(scale):
+    """Taylor (small norms), Pade 3-9 and scaling-and-squaring all agree with scipy.linalg.expm."""
+    from scipy.linalg import expm
+
+    from gameflight.core.expm import expm_stack
+
+    rng = np.random.default_rng(7)
+    a = rng.standard_normal((6, 20, 20))
+    a *= scale / np.abs(a).sum(axis=-2).max()
+    ours = expm_stack(a)
+    ref = np.stack([expm(x) for x in a])
+    np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-13 * np.abs(ref).max())

@@ -29,6 +29,7 @@ from typing import Callable
 import numpy as np
 
 from gameflight.core import quat
+from gameflight.core.expm import expm_stack
 from gameflight.core.state import N_INPUT, N_STATE
 from gameflight.errors import GameEscapeError, InputError
 
@@ -103,15 +104,27 @@ _C1 = 0.5 - math.sqrt(3.0) / 6.0  # Gauss-Legendre nodes on [0, 1]
 _C2 = 0.5 + math.sqrt(3.0) / 6.0
 
 
-def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    """H = [[-A, s B B^T], [I, A^T]] (backward time), shape (M, 20, 20)."""
+def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0) -> np.ndarray:
+    """H = [[-A, s B B^T], [I, A^T]] (backward time), balanced as D^-1 H D, D = diag(I, k I).
+
+    Shape (M, 20, 20). exp(H) = D exp(D^-1 H D) D^-1: with k = 1/sqrt(|s| ||B B^T||)
+    the off-diagonal blocks have the same size, so the exponential needs a low Pade
+    degree (k = 1 gives H itself).
+    """
     m = a.shape[0]
     h = np.zeros((m, 2 * N_STATE, 2 * N_STATE))
     h[:, :N_STATE, :N_STATE] = -a
-    h[:, :N_STATE, N_STATE:] = s * np.einsum("nik,njk->nij", b, b)
-    h[:, N_STATE:, :N_STATE] = np.eye(N_STATE)
+    h[:, :N_STATE, N_STATE:] = (s * k) * np.einsum("nik,njk->nij", b, b)
+    h[:, N_STATE:, :N_STATE] = np.eye(N_STATE) / k
     h[:, N_STATE:, N_STATE:] = np.transpose(a, (0, 2, 1))
     return h
+
+
+def _solve_or_inf(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.solve(x, y)
+    except np.linalg.LinAlgError:
+        return np.full_like(y, np.inf)
 
 
 def solve_game_riccati(
@@ -120,7 +133,7 @@ def solve_game_riccati(
     alpha: float,
     beta: float,
     substeps: int = 1,
-    chunk: int = 4000,
+    chunk: int = 1024,
 ) -> RiccatiSolution:
     """Integrate the game Riccati equation backward from P(t_f) = 0.
 
@@ -156,8 +169,6 @@ def solve_game_riccati(
         If P leaves the finite range (||P||_max > ESCAPE_NORM, P indefinite after a pole, or not finite):
         the game has no saddle point on [t, t_f] for these alpha and beta.
     """
-    from scipy.linalg import expm
-
     s = game_weight(alpha, beta)
     t = np.asarray(t, dtype=float)
     n = len(t)
@@ -170,6 +181,7 @@ def solve_game_riccati(
     p = np.zeros((N_STATE, N_STATE))
     cond_max = 1.0
     escape_possible = s < 0.0  # alpha > beta: the quadratic term pushes P up
+    eye_n = np.eye(N_STATE)
     steps_total = (n - 1) * substeps
     hi = steps_total  # step index of the chunk's end (step k covers [t0 + k h, t0 + (k+1) h])
     while hi > 0:
@@ -179,39 +191,70 @@ def solve_game_riccati(
         # H1 is met first in backward time: the later Gauss point of each step
         a1, b1 = linearization(t_start + _C2 * h)
         a2, b2 = linearization(t_start + _C1 * h)
-        h1 = _hamiltonians(a1, b1, s)
-        h2 = _hamiltonians(a2, b2, s)
+        bbt = max(float(np.abs(np.einsum("nik,njk->nij", b1, b1)).sum(axis=2).max()), 1e-300)
+        kb = 1.0 / math.sqrt(abs(s) * bbt) if s != 0.0 else 1.0
+        h1 = _hamiltonians(a1, b1, s, kb)
+        h2 = _hamiltonians(a2, b2, s, kb)
         omega = (0.5 * h) * (h1 + h2) + (math.sqrt(3.0) / 12.0 * h * h) * (h2 @ h1 - h1 @ h2)
-        phi = expm(omega)
-        p11 = phi[:, :N_STATE, :N_STATE]
-        p12 = phi[:, :N_STATE, N_STATE:]
-        p21 = phi[:, N_STATE:, :N_STATE]
-        p22 = phi[:, N_STATE:, N_STATE:]
-        for j in range(hi - lo - 1, -1, -1):
-            x = p11[j] + p12[j] @ p
-            y = p21[j] + p22[j] @ p
+        phi = expm_stack(omega)  # the balancing is a similarity, so it commutes with the Magnus terms
+        phi[:, :N_STATE, N_STATE:] /= kb  # undo it: exp(H) = D exp(D^-1 H D) D^-1
+        phi[:, N_STATE:, :N_STATE] *= kb
+        # Steps compose as Moebius maps of P, i.e. as products of the Phi: propagate
+        # Z = [X; Y] from [I; P] through a block of steps with matmuls only, restarting
+        # from [I; Y X^-1] at each block end so X stays well conditioned (growth bound
+        # e^(||Omega|| m) ~ 100 over a block). P = Y X^-1 after every step is recovered
+        # afterwards by one batched solve for the whole chunk.
+        om_norm = float(np.abs(omega).sum(axis=1).max())
+        block = int(max(1, min(64, math.floor(4.6 / max(om_norm, 1e-12)))))
+        m_chunk = hi - lo
+        zs = np.empty((m_chunk, 2 * N_STATE, N_STATE))
+        z = np.vstack([eye_n, p])
+        broken = -1  # local index at which the restart failed (X singular): escape
+        for j in range(m_chunk - 1, -1, -1):
+            z = phi[j] @ z
+            zs[j] = z
+            if j % block == 0 and j > 0:
+                try:
+                    p_end = np.linalg.solve(z[:N_STATE].T, z[N_STATE:].T).T
+                except np.linalg.LinAlgError:
+                    broken = j
+                    break
+                if not np.isfinite(p_end).all():
+                    broken = j
+                    break
+                z = np.vstack([eye_n, 0.5 * (p_end + p_end.T)])
+        first = broken if broken >= 0 else 0
+        xs = np.transpose(zs[first:, :N_STATE], (0, 2, 1))
+        ys = np.transpose(zs[first:, N_STATE:], (0, 2, 1))
+        with np.errstate(all="ignore"):
             try:
-                p = np.linalg.solve(x.T, y.T).T
-            except np.linalg.LinAlgError:
-                p = np.full_like(p, np.inf)
-            p = 0.5 * (p + p.T)
-            if escape_possible and np.isfinite(p).all():
-                # P = Y X^-1 can pass through a pole inside one step (tan-like escape) and come
-                # out finite but indefinite; while it exists, P is a cost-to-go and stays >= 0.
-                lam = np.linalg.eigvalsh(p)
-                if lam[0] < -1e-9 * max(1.0, lam[-1]):
-                    p = np.full_like(p, np.inf)
-            step = lo + j
-            if not (np.abs(p).max() <= ESCAPE_NORM):  # also catches NaN
-                raise GameEscapeError(
-                    alpha,
-                    beta,
-                    float(t[0] + h * step),
-                    detail=f"||P|| passed {ESCAPE_NORM:.0e} (horizon end t_f = {t[-1]:.3f} s)",
-                )
-            if step % substeps == 0:
-                p_grid[step // substeps] = p
-        cond_max = max(cond_max, float(np.linalg.cond(x)))
+                ps = np.linalg.solve(xs, ys)
+            except np.linalg.LinAlgError:  # some X singular: find which one by one
+                ps = np.stack([_solve_or_inf(x, y) for x, y in zip(xs, ys)])
+            ps = 0.5 * (ps + np.transpose(ps, (0, 2, 1)))
+        bad = ~(np.abs(ps).reshape(len(ps), -1).max(axis=1) <= ESCAPE_NORM)  # also NaN
+        if escape_possible:
+            # P = Y X^-1 can pass through a pole inside one step (tan-like escape) and come
+            # out finite but indefinite; while it exists, P is a cost-to-go and stays >= 0.
+            ok = ~bad
+            lam = np.full((len(ps), N_STATE), -np.inf)
+            lam[ok] = np.linalg.eigvalsh(ps[ok])
+            bad |= lam[:, 0] < -1e-9 * np.maximum(1.0, lam[:, -1])
+        if broken >= 0:
+            bad[0] = True
+        if np.any(bad):
+            step = lo + first + int(np.nonzero(bad)[0].max())  # backward in time: the latest escapes first
+            raise GameEscapeError(
+                alpha,
+                beta,
+                float(t[0] + h * step),
+                detail=f"||P|| passed {ESCAPE_NORM:.0e} (horizon end t_f = {t[-1]:.3f} s)",
+            )
+        steps = lo + np.arange(m_chunk)
+        on_grid = steps % substeps == 0
+        p_grid[steps[on_grid] // substeps] = ps[on_grid]
+        p = ps[0]
+        cond_max = max(cond_max, float(np.linalg.cond(zs[0, :N_STATE])))
         hi = lo
     return RiccatiSolution(t=t, P=p_grid, substeps=substeps, cond_max=cond_max)
 

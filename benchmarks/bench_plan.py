@@ -1,0 +1,105 @@
+"""Plan-time benchmark (issue 2): gameflight's solver beside a straightforward baseline, same run.
+
+Baseline: scipy solve_ivp (LSODA, rtol 1e-8) on the full 100-element Riccati
+equation, A(t) and B(t) evaluated from the reference at every call, gains
+taken on the same grid. Both solve the Viviani mission's game (alpha = 0.01,
+beta = inf) for horizons of 16, 64 and 256 s at 200 Hz; the gains must agree
+to 1e-6 (relative to the largest gain). Then the whole `gameflight plan`
+process is timed for missions/viviani.yaml.
+
+Run:  python benchmarks/bench_plan.py [--quick]
+(--quick skips the 256 s baseline, which takes minutes.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gameflight.core import game  # noqa: E402
+from gameflight.core.flatness import nominal_trajectory  # noqa: E402
+from gameflight.core.references import Reference  # noqa: E402
+from gameflight.mission import load_mission  # noqa: E402
+from gameflight.planner import plan_reference  # noqa: E402
+from gameflight.reference_builder import WithDuration  # noqa: E402
+
+
+def baseline_gains(ref, alpha, beta, horizon, rate_hz, g):
+    s = 1.0 / alpha - (0.0 if math.isinf(beta) else 1.0 / beta)
+
+    def rhs(tau, y):
+        nom = nominal_trajectory(ref.sample(np.array([horizon - tau])), g)
+        a, b = game.linearize(nom.x, nom.u)
+        return game.riccati_rhs(y.reshape(10, 10), a[0], b[0], s).ravel()
+
+    n = int(round(horizon * rate_hz)) + 1
+    t = np.linspace(0.0, horizon, n)
+    sol = solve_ivp(rhs, (0.0, horizon), np.zeros(100), method="LSODA", rtol=1e-8, atol=1e-10, t_eval=(horizon - t)[::-1])
+    p = sol.y.T[::-1].reshape(n, 10, 10)
+    nom = nominal_trajectory(ref.sample(t), g)
+    _, b = game.linearize(nom.x, nom.u)
+    return game.gains(p, b, alpha), sol.nfev
+
+
+def best_of(fn, repeat):
+    times = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), statistics.median(times), out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="skip the 256 s baseline")
+    args = ap.parse_args()
+    mission = load_mission(ROOT / "missions" / "viviani.yaml")
+    base_ref = mission.build_reference()
+    alpha, beta, rate, g = mission.game.alpha, mission.game.beta, mission.rate_hz, mission.g
+    plan_reference(base_ref, alpha=alpha, beta=beta, rate_hz=rate, g=g)  # warm-up (imports)
+
+    print(f"{'horizon':>8} {'gameflight':>12} {'per sim-s':>10} {'baseline':>10} {'nfev':>7} {'speed-up':>9} {'max rel dK':>11}")
+    rows = []
+    for horizon in (16.0, 64.0, 256.0):
+        ref = Reference(WithDuration(base_ref.path, horizon), base_ref.yaw_policy)
+        best, _, (sched, _) = best_of(lambda: plan_reference(ref, alpha=alpha, beta=beta, rate_hz=rate, g=g), 3)
+        if args.quick and horizon > 64:
+            print(f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {'(skipped)':>10}")
+            continue
+        t0 = time.perf_counter()
+        k_base, nfev = baseline_gains(ref, alpha, beta, horizon, rate, g)
+        t_base = time.perf_counter() - t0
+        rel = float(np.abs(sched.K - k_base).max() / np.abs(k_base).max())
+        rows.append((horizon, best, t_base))
+        print(f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {t_base:9.2f}s {nfev:7d} {t_base / best:8.1f}x {rel:11.2e}")
+    if len(rows) >= 2:
+        (h0, t0_, _), (h1, t1_, _) = rows[0], rows[-1]
+        print(f"growth: {h1 / h0:.0f}x the horizon costs {t1_ / t0_:.1f}x the time (linear would be {h1 / h0:.0f}x)")
+
+    # the whole process, as a user runs it
+    exe = Path(sys.executable).parent / "gameflight"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "gameflight.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        def run():
+            subprocess.run(cmd + ["plan", str(ROOT / "missions" / "viviani.yaml"), "-o", f"{tmp}/v.npz"], check=True, capture_output=True)
+
+        best, med, _ = best_of(run, 5)
+    print(f"`gameflight plan missions/viviani.yaml` whole process: best {best:.3f} s, median {med:.3f} s (target < 1 s)")
+
+
+if __name__ == "__main__":
+    main()
