@@ -25,12 +25,13 @@ sitl:
     velocity: [0.0, 0.0, 0.0]
     quaternion: [1.0, 0.0, 0.0, 0.0]
   # section V.B in simulation: rotor drag, and the controller sees a mocap-like pose
-  # (240 Hz, 1 mm noise, 5 ms latency) with velocity from a Savitzky-Golay filter
+  # (240 Hz, 0.2 mm / 0.2 mrad noise: "sub-millimetre", 5 ms latency) with velocity
+  # from a Savitzky-Golay filter (docs/paper-reproduction.md shows the noise sensitivity)
   disturbance:
     drag: {d_per_s: [0.544, 0.386, 0.0]}
   sensors:
-    pose_noise_m: 0.001
-    attitude_noise_rad: 0.001
+    pose_noise_m: 0.0002
+    attitude_noise_rad: 0.0002
     latency_s: 0.005
     velocity_from_pose: true
     mocap_rate_hz: 240
