@@ -424,3 +424,13 @@ def test_hold_holds_and_land_lands(h):
     assert h.sim.landed and h.sim.armed
     h.run(2.1)  # COM_DISARM_LAND
     assert not h.sim.armed and h.heartbeat().system_status == px4.MAV_STATE_STANDBY
+
+
+def test_a_mission_starting_in_the_air_boots_armed_and_holding(mavutil, mission):
+    from gameflight.sim.config import InitialState
+
+    airborne = mission.model_copy(update={"sitl": mission.sitl.model_copy(update={"initial_state": InitialState(position=(0.0, 0.0, 2.0))})})
+    h = Harness(mavutil, airborne)
+    assert h.sim.armed and not h.sim.landed and h.sim.mode == px4.HOLD
+    h.run(3.0)
+    assert np.linalg.norm(h.sim.state.p - [0.0, 0.0, 2.0]) < 1e-3  # hovering where it started

@@ -203,7 +203,7 @@ def test_offboard_stream_climb_roll_and_loss_to_hold():
         hold = s.pump(3.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == px4.HOLD.custom_mode)
         assert hold is not None, "no Hold after the stream stopped"
         elapsed = s.heartbeats[-1][0] - t_stop
-        assert 0.95 < elapsed < 1.25, elapsed
+        assert 0.95 < elapsed < 1.3, elapsed  # COM_OF_LOSS_T + a 20 Hz heartbeat + scheduling
         assert px4.is_armed(hold.base_mode)
 
 

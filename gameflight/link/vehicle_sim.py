@@ -180,9 +180,13 @@ class SimulatedPx4:
         self._thrust_to_tau = thrust_to_tau
         self.plant = plant_factory(initial)
         self.t_phys = 0.0
+        self.events: list[tuple[float, str]] = []
         self.armed = False
         self.mode: px4.Px4Mode = px4.HOLD
         self.landed = bool(initial.p[2] <= 1e-6)
+        if not self.landed:  # a mission that starts in the air: armed and holding there
+            self.armed = True
+            self._event(0.0, f"starts in the air at {initial.p[2]:.2f} m: armed, holding")
         self._land_touchdown_t: Optional[float] = None
         self._hold_p = np.array(initial.p, dtype=float)
         self._hold_yaw = float(yaw_of(initial.q))
@@ -191,7 +195,6 @@ class SimulatedPx4:
         self._command = Command(tau=0.0, omega=np.zeros(3))
         self._next_control = 0.0
         self.stats = SimStats()
-        self.events: list[tuple[float, str]] = []
         self.params: dict[str, _Param] = {
             "MPC_THR_HOVER": _Param(options.reported_hover_throttle or hover_throttle),
             "COM_OF_LOSS_T": _Param(options.com_of_loss_t_s),
