@@ -1,0 +1,150 @@
+"""Reproduce the paper's section V in SITL: the figures and numbers of docs/paper-reproduction.md
+and the comparison table of docs/controllers.md.
+
+Run:  .venv/bin/python -m gameflight.sim.reproduce [OUTDIR]   (default docs/figures)
+
+Prints Markdown tables (the numbers quoted in the docs) and writes PNG
+figures. Glue only: every number comes from :func:`gameflight.sim.flight.simulate`
+and :mod:`gameflight.sim.metrics`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "missions"
+
+
+def _fmt_beta(b: float) -> str:
+    return "inf" if math.isinf(b) else f"{b:g}"
+
+
+def _row(label, s) -> str:
+    conv = f"{s.convergence_time_s:.2f}" if s.convergence_time_s is not None else "never"
+    return (
+        f"| {label} | {s.ise_m2s:.4f} | {s.effort:.4g} | {s.rms_error_m * 100:.3f} | {s.max_error_m * 100:.3f} | "
+        f"{s.max_yaw_error_deg:.4f} | {conv} | {s.saturation_time_s:.3f} |"
+    )
+
+
+HEADER = (
+    "| case | ISE (m^2 s) | effort | RMS err (cm) | max err (cm) | max yaw err (deg) | convergence (s) | saturated (s) |\n"
+    "|---|---|---|---|---|---|---|---|"
+)
+
+
+def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
+    from gameflight.mission import load_mission
+    from gameflight.planner import plan
+    from gameflight.report.flight_plots import plot_error_comparison, plot_flight, plot_sweep
+    from gameflight.sim.command import with_game
+    from gameflight.sim.flight import make_controller, simulate
+    from gameflight.sim.sweep import SweepSpec, run_sweep
+
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    win = (6.0, 14.0)
+
+    # ---- case 1: no disturbance, beta = inf (Figs. 3-4)
+    m1 = load_mission(MISSIONS / "viviani.yaml")
+    print("## Case 1: no disturbance, beta = inf, window [6, 14] s\n")
+    print(HEADER)
+    res1 = []
+    for a in (0.01, 1.0):
+        m = with_game(m1, a, math.inf)
+        r = simulate(m, plan(m))
+        res1.append(r)
+        print(_row(f"alpha = {a:g}", r.summary(window=win)))
+    plot_flight(res1[0], out / "case1_alpha0.01.png", window=win)
+    plot_error_comparison(res1, ["alpha = 0.01", "alpha = 1"], out / "fig4_alpha.png", title="Case 1 (no disturbance, beta = inf): effect of alpha")
+
+    # ---- Fig. 5: Pareto front over alpha
+    alphas = tuple(float(a) for a in np.logspace(-3, 1, 9))
+    rows = run_sweep(SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,)), workers=2)
+    pareto_dir = out / "fig5"
+    plot_sweep(rows, pareto_dir)
+    print("\n## Fig. 5: Pareto front (no disturbance, beta = inf, whole flight)\n")
+    print("| alpha | ISE (m^2 s) | effort |\n|---|---|---|")
+    for r in rows:
+        print(f"| {r['alpha']:.4g} | {r['ise_m2s']:.4f} | {r['effort']:.4g} |")
+
+    # ---- case 2: drag + 10 % rate bias (Figs. 6-7)
+    m2 = load_mission(MISSIONS / "viviani_drag.yaml")
+    print("\n## Case 2: drag + 10 % body-rate bias, window [6, 14] s\n")
+    print(HEADER)
+    res2, labels2 = [], []
+    for a, b in ((1.0, math.inf), (1.0, 10.0), (1.0, 2.0), (1.0, 1.1), (0.0005, math.inf), (0.0005, 0.001)):
+        m = with_game(m2, a, b)
+        r = simulate(m, plan(m))
+        res2.append(r)
+        labels2.append(f"alpha = {a:g}, beta = {_fmt_beta(b)}")
+        print(_row(labels2[-1], r.summary(window=win)))
+    m = with_game(m1, 1.0, math.inf)
+    r = simulate(m, plan(m))
+    print(_row("alpha = 1, beta = inf, no disturbance (reference)", r.summary(window=win)))
+    pick = [0, 3, 5]
+    plot_error_comparison([res2[i] for i in pick], [labels2[i] for i in pick], out / "fig7_alpha_beta.png",
+                          title="Case 2 (drag + 10 % rate bias): effect of alpha and beta")
+    plot_flight(res2[5], out / "case2_alpha0.0005_beta0.001.png", window=win)
+    plot_flight(res2[0], out / "case2_alpha1_betainf.png", window=win)
+    grid = run_sweep(
+        SweepSpec(
+            mission_path=str(MISSIONS / "viviani_drag.yaml"),
+            alphas=tuple(float(a) for a in np.logspace(-3.3, 0, 7)),
+            betas=(math.inf,) + tuple(float(b) for b in np.logspace(-3, 1, 6)),
+            window_s=win,
+        ),
+        workers=2,
+    )
+    plot_sweep(grid, out / "fig6")
+
+    # ---- experiment (section V.B in SITL)
+    m3 = load_mission(MISSIONS / "viviani_experiment.yaml")
+    s3 = plan(m3)
+    print("\n## Experiment mission in SITL (a = 0.75, drag, mocap-like sensors), window [4, t_end - 2] s\n")
+    print(HEADER)
+    r3 = simulate(m3, s3)
+    print(_row("game, sensors as in the mission", r3.summary(window=(4.0, None))))
+    clean = m3.sitl.model_copy(update={"sensors": type(m3.sitl.sensors)()})
+    r3c = simulate(m3, s3, sitl=clean)
+    print(_row("game, perfect state", r3c.summary(window=(4.0, None))))
+    print(f"(initial error {r3.position_error[0]:.3f} m)")
+    from gameflight.sim.config import SensorConfig
+
+    print("\n## Experiment mission: sensitivity to the pose feed (240 Hz, 5 ms latency, Savitzky-Golay velocity)\n")
+    print(HEADER)
+    for noise in (0.0, 0.0002, 0.0005, 0.001):
+        sens = SensorConfig(pose_noise_m=noise, attitude_noise_rad=noise, latency_s=0.005, velocity_from_pose=True)
+        r = simulate(m3, s3, sitl=m3.sitl.model_copy(update={"sensors": sens}))
+        print(_row(f"noise {noise * 1e3:g} mm / {noise * 1e3:g} mrad", r.summary(window=(4.0, None))))
+    plot_flight(r3, out / "experiment_sitl.png", window=r3.summary(window=(4.0, None)).window_s)
+
+    # ---- controllers (docs/controllers.md)
+    print("\n## Controllers on the same plant, window [6, 14] s (experiment: [4, t_end - 2] s)\n")
+    print(HEADER)
+    for mf, w in (("viviani.yaml", win), ("viviani_drag.yaml", win), ("viviani_experiment.yaml", (4.0, None))):
+        m = load_mission(MISSIONS / mf)
+        s = plan(m)
+        for c in ("game", "geometric", "cascade"):
+            r = simulate(m, s, make_controller(c, s, m))
+            print(_row(f"{m.name}: {c}", r.summary(window=w)))
+    # internal dynamics (the paper's future work): a 30 ms body-rate lag and a 20 ms thrust lag
+    print("\n## Internal dynamics: body-rate lag 30 ms, thrust lag 20 ms (case 2 mission), window [6, 14] s\n")
+    print(HEADER)
+    lagged = m2.sitl.model_copy(update={"plant": m2.sitl.plant.model_copy(update={"rate_time_constant_s": 0.03, "thrust_time_constant_s": 0.02})})
+    s2 = plan(m2)
+    for c in ("game", "geometric", "cascade"):
+        r = simulate(m2, s2, make_controller(c, s2, m2), sitl=lagged)
+        print(_row(f"{c}, lagged", r.summary(window=win)))
+    print(f"\n(all of the above in {time.perf_counter() - t0:.1f} s wall)")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:2])
