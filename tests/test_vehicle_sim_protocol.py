@@ -332,6 +332,21 @@ def test_positive_frd_roll_rate_rolls_right(h):
     assert p1[0] < p0[0]
 
 
+def test_positive_frd_pitch_rate_raises_the_nose(h):
+    h.take_off_in_offboard(0.5)
+    h.run(0.5, thrust=0.5)
+    p0, _ = h.p_ned()
+    forward0 = quat_to_rot(h.q_ned_frd())[:, 0]  # FRD +x (nose) in NED
+    h.setpoint(0.5, (0.0, 0.5, 0.0))
+    t0 = h.t
+    h.run(0.4, thrust=0.5, rates_frd=(0.0, 0.5, 0.0))
+    roll, pitch, yaw = frames.euler_ned_frd(h.q_ned_frd())
+    assert pitch == pytest.approx(0.5 * (h.t - t0), abs=1e-7) and roll == pytest.approx(0.0, abs=1e-9)
+    h.run(0.5, thrust=0.5)
+    p1, _ = h.p_ned()
+    assert (p1 - p0) @ forward0 < -0.01  # nose up tilts the thrust backwards: it drifts back (west)
+
+
 def test_positive_frd_yaw_rate_turns_clockwise(h):
     h.take_off_in_offboard(0.5)
     h.setpoint(0.5, (0.0, 0.0, 0.5))
