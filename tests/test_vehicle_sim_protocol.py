@@ -156,6 +156,9 @@ def test_every_command_long_gets_one_ack(h):
     assert h.ack(px4.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 10000) == px4.MAV_RESULT_FAILED  # no such stream, as PX4
     assert h.ack(px4.MAV_CMD_DO_SET_MODE, 1, px4.MainMode.POSCTL, 0) == px4.MAV_RESULT_DENIED
     assert h.ack(px4.MAV_CMD_DO_SET_MODE, 0, px4.MainMode.AUTO, px4.AutoSubMode.LOITER) == px4.MAV_RESULT_DENIED
+    # COMMAND_INT is answered the same way
+    (ack,) = h._deliver(h.peer.command_int_encode(1, 1, 0, 12345, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert (ack.command, ack.result) == (12345, px4.MAV_RESULT_UNSUPPORTED)
     # broadcast component is ours; another system's command is not answered at all
     assert h.ack(12345, target=(1, 0)) == px4.MAV_RESULT_UNSUPPORTED
     assert h.command(12345, target=(7, 1)) == []
@@ -180,6 +183,13 @@ def test_offboard_lost_after_com_of_loss_t_goes_to_hold(h):
     assert h.sim.mode == px4.HOLD
     assert 1.0 < h.t - t_last <= 1.0 + 0.0015
     assert h.heartbeat().custom_mode == 0x03040000
+
+
+def test_a_late_setpoint_does_not_revive_a_lost_offboard(h):
+    h.take_off_in_offboard(thrust=0.4)
+    h.t += 1.5  # the clock jumps (no update in between), then a setpoint arrives
+    h.setpoint(0.4)
+    assert h.sim.mode == px4.HOLD
 
 
 def test_param_com_of_loss_t_can_be_set(h):

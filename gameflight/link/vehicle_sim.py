@@ -12,7 +12,7 @@ offboard application meets on a PX4 SITL's port 14540 (details, and what is
   converted from the plant's ENU/FLU by :mod:`gameflight.frames`),
   EXTENDED_SYS_STATE and SYS_STATUS at 1 Hz; rates set by
   MAV_CMD_SET_MESSAGE_INTERVAL (up to 250 Hz, -1 off, 0 default);
-- a COMMAND_ACK for every COMMAND_LONG addressed to it (UNSUPPORTED when
+- a COMMAND_ACK for every COMMAND_LONG (and COMMAND_INT) addressed to it (UNSUPPORTED when
   unknown): arm/disarm (21196 forces), DO_SET_MODE into OFFBOARD (only while
   a setpoint stream of at least 2 Hz is alive, otherwise
   TEMPORARILY_REJECTED), Hold (AUTO.LOITER), Land (AUTO.LAND), NAV_LAND,
@@ -191,7 +191,7 @@ class SimulatedPx4:
         self._hold_p = np.array(initial.p, dtype=float)
         self._hold_yaw = float(yaw_of(initial.q))
         self._setpoint: Optional[_Setpoint] = None
-        self._sp_times: deque[float] = deque(maxlen=64)
+        self._sp_times: deque[float] = deque(maxlen=2048)
         self._command = Command(tau=0.0, omega=np.zeros(3))
         self._next_control = 0.0
         self.stats = SimStats()
@@ -283,7 +283,6 @@ class SimulatedPx4:
             self.t_phys = now
 
     def _physics_step(self, command: Command, h: float) -> None:
-        st = self.state
         if self.landed:
             # on the ground: stays put until the vertical thrust beats gravity
             if not self.armed or command.tau <= self.g:
@@ -322,7 +321,7 @@ class SimulatedPx4:
             if sp.yaw_rate_ignored:  # PX4 makes yaw NaN: the current yaw rate is kept
                 omega[2] = float(self.plant.omega_body[2])
             return Command(tau=tau, omega=omega)
-        if self.mode in (px4.HOLD, px4.LAND) or self.mode == px4.OFFBOARD:
+        if self.mode in (px4.HOLD, px4.LAND, px4.OFFBOARD):  # (OFFBOARD before any setpoint: hold)
             if self.landed:
                 return Command(tau=0.0, omega=np.zeros(3))  # idle on the ground
             return self._position_control(st, descend=(self.mode == px4.LAND))
@@ -478,13 +477,18 @@ class SimulatedPx4:
     def handle(self, msg, now: float) -> list:
         """Process one received message at ``now``; return the replies."""
         self._advance(now)  # the old command held until this message arrived
+        self._mode_logic(now)  # (an offboard loss is decided before a late setpoint can refresh it)
         self.stats.received += 1
         mtype = msg.get_type()
         if mtype == "SET_ATTITUDE_TARGET":
             self._handle_set_attitude_target(msg, now)
             return []
         if mtype == "COMMAND_LONG":
-            return self._handle_command_long(msg, now)
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+            return self._handle_command(int(msg.command), msg.target_system, msg.target_component, p, msg, now)
+        if mtype == "COMMAND_INT":  # the same commands; x, y, z stand in for params 5..7
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
+            return self._handle_command(int(msg.command), msg.target_system, msg.target_component, p, msg, now)
         if mtype == "SET_MODE":
             if msg.target_system not in (0, self.options.system_id):
                 return []
@@ -571,15 +575,14 @@ class SimulatedPx4:
         self.stats.by_result[name] = self.stats.by_result.get(name, 0) + 1
         return self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
-    def _handle_command_long(self, msg, now: float) -> list:
-        cmd = int(msg.command)
+    def _handle_command(self, cmd: int, target_system: int, target_component: int, p: list, msg, now: float) -> list:
+        """One COMMAND_LONG (or COMMAND_INT) addressed to this vehicle: act, and answer with one COMMAND_ACK."""
         o = self.options
         if cmd == px4.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            if msg.target_system not in (0, o.system_id):
+            if target_system not in (0, o.system_id):
                 return []
-        elif not self._for_me(msg.target_system, msg.target_component):
+        elif not self._for_me(target_system, target_component):
             return []
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         extra: list = []
         if cmd == px4.MAV_CMD_COMPONENT_ARM_DISARM:
             result = self._arm_disarm(now, p[0], p[1])
