@@ -116,6 +116,9 @@ def test_heartbeat_rates_and_acks():
         assert (hb.type, hb.autopilot) == (px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4)
         assert hb.base_mode == px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert px4.Px4Mode.from_custom_mode(hb.custom_mode) == px4.HOLD
+        from gameflight.link.connection import mavlink_module
+
+        assert mavlink_module().interpret_px4_mode(hb.base_mode, hb.custom_mode) == "LOITER"  # pymavlink's decoder
         assert hb.system_status == px4.MAV_STATE_STANDBY
         assert peer.mavlink.WIRE_PROTOCOL_VERSION == "2.0"
 
@@ -219,3 +222,6 @@ def test_signed_link_drops_unsigned_input():
         assert peer.command_long(1, 1, 31337) == px4.MAV_RESULT_UNSUPPORTED
         hb = _wait_heartbeat(peer)
         assert hb.get_signed()  # and its signature checks out with the key
+        proc.send_signal(signal.SIGTERM)  # a clean exit on SIGTERM too
+        out, _ = proc.communicate(timeout=10)
+        assert proc.returncode == 0 and "stopped (signal)" in out, out
