@@ -42,7 +42,8 @@ class PlanSummary:
 
     horizon_s: float
     reference_end_s: float
-    terminal_hold_s: float
+    terminal_hold_s: float  #: braking + hover after the reference, s
+    brake_s: float  #: the braking part of the terminal hold, s
     samples: int
     rate_hz: float
     substeps: int
@@ -156,6 +157,7 @@ def plan_reference(
         horizon_s=horizon,
         reference_end_s=min(end_s, horizon),
         terminal_hold_s=max(0.0, horizon - end_s) if hasattr(reference, "reference_end_s") else 0.0,
+        brake_s=float(getattr(reference, "brake_s", 0.0)),
         samples=n,
         rate_hz=float(rate_hz),
         substeps=int(sol.substeps),
@@ -220,16 +222,19 @@ def plan(mission) -> Schedule:
     return sched
 
 
-def critical_beta(reference: Reference, *, alpha: float, rate_hz: float, g: float = G_STANDARD, iterations: int = 14) -> float:
-    """The smallest beta for which the game keeps a saddle point on this horizon (bisection).
+def critical_beta(
+    reference: Reference, *, alpha: float, rate_hz: float, g: float = G_STANDARD, iterations: int = 14
+) -> float:
+    """The smallest beta (to ~1 % for the default iterations) for which the game keeps a saddle point.
 
-    Below it the Riccati solution escapes to infinity (eq. 20's solvability limit,
-    C found numerically). Always below alpha, since alpha < beta is always solvable.
+    Below it the Riccati solution escapes to infinity on this horizon (eq. 20's
+    solvability limit, C found numerically). Always below alpha, since
+    alpha <= beta is always solvable. Bisection in log(beta) on [alpha 1e-6, alpha].
     """
     from gameflight.errors import GameEscapeError
 
-    lo, hi = alpha * 1e-6, alpha  # hi is solvable (alpha = beta: Lyapunov)
-    # find an unsolvable lo
+    lo, hi = alpha * 1e-6, alpha  # hi is solvable (alpha = beta: a Lyapunov equation)
+
     def solvable(beta: float) -> bool:
         try:
             plan_reference(reference, alpha=alpha, beta=beta, rate_hz=rate_hz, g=g)

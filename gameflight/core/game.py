@@ -232,7 +232,9 @@ def solve_game_riccati(
             except np.linalg.LinAlgError:  # some X singular: find which one by one
                 ps = np.stack([_solve_or_inf(x, y) for x, y in zip(xs, ys)])
             ps = 0.5 * (ps + np.transpose(ps, (0, 2, 1)))
-        bad = ~(np.abs(ps).reshape(len(ps), -1).max(axis=1) <= ESCAPE_NORM)  # also NaN
+        peak = np.abs(ps).reshape(len(ps), -1).max(axis=1)
+        # alpha <= beta: P cannot escape (only grow, polynomially at worst); only non-finite is fatal
+        bad = ~(peak <= ESCAPE_NORM) if escape_possible else ~np.isfinite(peak)
         if escape_possible:
             # P = Y X^-1 can pass through a pole inside one step (tan-like escape) and come
             # out finite but indefinite; while it exists, P is a cost-to-go and stays >= 0.
