@@ -1,6 +1,6 @@
 """Timing of the simulated PX4 vehicle (`gameflight sitl MISSION --mavlink URL`) over loopback UDP.
 
-Flies the vehicle in OFFBOARD with a 200 Hz SET_ATTITUDE_TARGET stream (hover
+Flies the vehicle in OFFBOARD with a 200 Hz (``--setpoint-hz``) SET_ATTITUDE_TARGET stream (hover
 thrust, the yaw rate's sign flipped on every setpoint) and ATTITUDE_QUATERNION
 at 250 Hz, then prints:
 
@@ -10,7 +10,7 @@ at 250 Hz, then prints:
   whose yaw rate shows it (bounded below by the 4 ms telemetry period);
 - the vehicle process's CPU use over the window (share of one core).
 
-Usage: ``.venv/bin/python benchmarks/bench_vehicle_sim.py [--seconds 10]``
+Usage: ``.venv/bin/python benchmarks/bench_vehicle_sim.py [--seconds 10] [--setpoint-hz 200]``
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ def _cpu_seconds(pid: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--setpoint-hz", type=float, default=200.0, help="rate of the SET_ATTITUDE_TARGET stream")
     args = ap.parse_args()
     peer = MavConnection("udpin:127.0.0.1:0")
     port = peer.local_port
@@ -81,8 +82,8 @@ def main() -> None:
                 sign = -sign
                 send_sp(sign)
                 pending = (time.monotonic(), sign)
-                next_sp += 0.005
-            m = peer.recv(max(0.0, min(next_sp - time.monotonic(), 0.005)))
+                next_sp += 1.0 / args.setpoint_hz
+            m = peer.recv(max(0.0, min(next_sp - time.monotonic(), 0.001)))
             if m is not None and m.get_type() == "ATTITUDE_QUATERNION":
                 t = time.monotonic()
                 arrivals.append(t)
@@ -106,7 +107,7 @@ def main() -> None:
           f"p99 {1e3 * np.percentile(np.abs(snd - 0.004), 99):.3f} ms (1 ms resolution)")
     print(f"setpoint -> telemetry reaction ({len(lat)} samples): p50 {1e3 * np.percentile(lat, 50):.2f} ms, "
           f"p99 {1e3 * np.percentile(lat, 99):.2f} ms")
-    print(f"vehicle process CPU while flying: {100 * cpu:.1f} % of one core")
+    print(f"vehicle process CPU while flying with {args.setpoint_hz:g} Hz setpoints: {100 * cpu:.1f} % of one core")
     text = " ".join(out.split())
     print("vehicle:", text[text.find("stopped"):] if "stopped" in text else "(no summary)")
 
