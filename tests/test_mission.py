@@ -181,3 +181,19 @@ def test_cli_plan_table_and_plot(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "alpha = 0.0005, beta = 0.001" in res.stdout and "solvable for every horizon" in res.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_plan_margin_reports_the_solvability_limit(tmp_path):
+    """--margin bisects for the smallest solvable beta; a short hover horizon leaves room below alpha."""
+    m = write(
+        tmp_path,
+        GOOD.replace("  kind: viviani\n  a: 1.0\n", "  kind: hover\n  position: [0, 0, 1]\n  duration_s: 0.25\n").replace(
+            "  alpha: 0.01", "  alpha: 1.0"
+        ).replace("  beta: .inf", "  beta: 2.0"),
+    )
+    res = run_gameflight("plan", m, "-o", tmp_path / "h.npz", "--json", "--margin")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    # the escape on this hover takes ~0.34 s at beta = 0.1 (tests/test_game.py), so on 0.25 s beta can go lower
+    assert 0.0 < s["beta_min"] < 0.1
+    assert s["beta_over_beta_min"] == pytest.approx(2.0 / s["beta_min"])
