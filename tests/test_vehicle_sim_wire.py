@@ -225,3 +225,17 @@ def test_signed_link_drops_unsigned_input():
         proc.send_signal(signal.SIGTERM)  # a clean exit on SIGTERM too
         out, _ = proc.communicate(timeout=10)
         assert proc.returncode == 0 and "stopped (signal)" in out, out
+
+
+@pytest.mark.parametrize(
+    "args, code, text",
+    [
+        (["--mavlink", "udpout:127.0.0.1:9", "--hover-throttle", "1.5"], 2, "true_hover_throttle"),
+        (["--mavlink", "flight.tlog"], 3, "unsupported connection URL"),
+    ],
+)
+def test_bad_options_exit_with_a_clear_error(args, code, text):
+    res = subprocess.run([sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml", *args, "--duration", "1"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60, env={**os.environ, "COLUMNS": "200"})
+    assert res.returncode == code
+    assert text in res.stderr and "Traceback" not in res.stderr + res.stdout

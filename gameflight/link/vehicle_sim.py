@@ -865,10 +865,16 @@ def serve_command(mission, url: str, console, **options) -> ServeSummary:
     unknown = set(sim_fields) - set(VehicleSimOptions.model_fields)
     if unknown:
         raise InputError(f"unknown simulated-vehicle option(s): {', '.join(sorted(unknown))}")
+    from pydantic import ValidationError
+
+    from gameflight.link.connection import parse_url
+
+    parse_url(url)  # a bad URL is refused before anything is printed
     try:
         sim_options = VehicleSimOptions(**sim_fields)
-    except Exception as exc:  # pydantic ValidationError -> a user-facing message
-        raise InputError(f"bad simulated-vehicle option: {exc}") from None
+    except ValidationError as exc:
+        details = "; ".join(f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors())
+        raise InputError(f"bad simulated-vehicle option: {details}") from None
 
     hover = sim_options.true_hover_throttle or mission.vehicle_config.thrust.hover()
     console.print(
