@@ -119,7 +119,7 @@ def test_prestream_arm_switch_track_hold_handover():
     out = s.tick(0.56)
     assert s.phase is Phase.TRACKING
     assert out.t_flight == pytest.approx(0.01)  # the schedule clock starts at the ACK
-    assert out.tau == pytest.approx(G + 2.0 * 0.1)  # u* - K e with e_z = -0.1
+    assert s.describe(out).tau == pytest.approx(G + 2.0 * 0.1)  # u* - K e with e_z = -0.1
     outs = run(s, 0.57, 1.56, heartbeat_mode=OFFBOARD)
     assert s.phase is Phase.FINAL_HOLD
     outs = run(s, 1.56, 1.80, heartbeat_mode=OFFBOARD, until=lambda s: s.phase is Phase.HANDOVER)

@@ -57,6 +57,11 @@ class FlyConfig(_Strict):
     telemetry_rate_hz: float = Field(200.0, gt=0.0, le=1000.0)
     #: which MAVLink message(s) give the pose when ``pose: mavlink``
     mavlink_pose: Literal["local_position", "odometry"] = "local_position"
+    #: Linux SCHED_FIFO priority of the flying process during the loop (1..99; 0: normal scheduling).
+    #: Needs CAP_SYS_NICE (root); refused silently otherwise (the summary says which was used)
+    realtime_priority: int = Field(0, ge=0, le=99)
+    #: busy-wait this long before each deadline instead of sleeping (s): trades CPU for less wake-up jitter
+    spin_s: float = Field(0.0, ge=0.0, le=0.002)
     #: pose source: ``mavlink``, ``udp://HOST:PORT``, ``mocap:TYPE://HOST`` (docs/pose-feed.md)
     pose: str = "mavlink"
     #: rigid body name for a mocap source (default: the only body, or the first one seen)

@@ -235,9 +235,16 @@ class Session:
         cmd = self.controller.command(t, pose.p, pose.v, pose.q)
         sp = self.shaper.shape(cmd)  # NonFiniteCommand propagates to the caller
         self._last_setpoint = sp
-        _, x_nom, _ = self.controller.schedule.at(t) if hasattr(self.controller, "schedule") else (None, None, None)
-        tau = float(self.shaper.thrust.throttle_to_tau(sp.thrust_norm, self.shaper.g, self.shaper.hover_override))
-        return TickOutput(sp, None, t, x_nom, tau, frames.frd_to_flu(sp.omega_frd), pose)
+        return TickOutput(sp, None, t, pose=pose)
+
+    def describe(self, out: TickOutput) -> TickOutput:
+        """Fill in the logging fields of a tracking output (X*, tau and omega FLU as sent); done after the send."""
+        if out.t_flight is not None and out.x_nom is None:
+            out.x_nom = self.controller.schedule.at(out.t_flight)[1]
+            sp = out.setpoint
+            out.tau = float(self.shaper.thrust.throttle_to_tau(sp.thrust_norm, self.shaper.g, self.shaper.hover_override))
+            out.omega_flu = frames.frd_to_flu(sp.omega_frd)
+        return out
 
     # ------------------------------------------------------------------ the period
     def tick(self, now: float) -> TickOutput:
@@ -333,12 +340,13 @@ class LoopStats:
     period_errors: list[float] = field(default_factory=list)  #: actual minus nominal period between sends (s)
     latencies: list[float] = field(default_factory=list)  #: setpoint send time minus pose arrival (s), fresh poses only
     compute: list[float] = field(default_factory=list)  #: time spent computing and sending per tick (s)
+    realtime: bool = False  #: SCHED_FIFO was in force
 
     def summary(self) -> dict:
-        def pct(a, q):
-            return float(np.percentile(np.abs(a) if q != "raw" else a, q)) if len(a) else math.nan
-
-        out = {"ticks": self.ticks, "overruns": self.overruns}
+        out = {"ticks": self.ticks, "overruns": self.overruns, "realtime": self.realtime}
+        if self.compute:
+            c = np.asarray(self.compute)
+            out.update(compute_p50_ms=1e3 * float(np.percentile(c, 50)), compute_p99_ms=1e3 * float(np.percentile(c, 99)))
         if self.period_errors:
             e = np.abs(np.asarray(self.period_errors))
             out.update(period_err_p50_ms=1e3 * float(np.percentile(e, 50)), period_err_p99_ms=1e3 * float(np.percentile(e, 99)))
@@ -364,6 +372,46 @@ class FlightResult:
     link_stats: dict
     hover_throttle: float
     log_paths: dict = field(default_factory=dict)
+
+
+class _Realtime:
+    """During the loop: the garbage collector off (no pauses; the loop makes no reference cycles) and,
+    if asked and allowed, SCHED_FIFO scheduling. Both restored on exit."""
+
+    def __init__(self, priority: int):
+        self.priority = int(priority)
+        self.applied = False
+        self._old = None
+
+    def __enter__(self):
+        import gc
+        import os
+
+        self._gc = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        if self.priority > 0 and hasattr(os, "sched_setscheduler"):
+            try:
+                self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+                self.applied = True
+            except (OSError, PermissionError):
+                self._old = None
+        return self
+
+    def __exit__(self, *exc):
+        import gc
+        import os
+
+        if self.applied and self._old is not None:
+            try:
+                os.sched_setscheduler(0, self._old[0], self._old[1])
+            except OSError:
+                pass
+        gc.unfreeze()
+        if self._gc:
+            gc.enable()
 
 
 class _Signals:
@@ -421,8 +469,10 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     fresh_pose = False
     forward_hz = cfg.forward_odometry_hz if not isinstance(pose_source, MavlinkPoseSource) else 0.0
 
-    def pump(stop_on_pose: bool, deadline: float) -> None:
+    def pump(deadline: float, pose_after: float | None = None) -> None:
+        """Read everything until ``deadline``; with ``pose_after``, return early on a pose that arrived after it."""
         nonlocal fresh_pose
+        spin = cfg.spin_s
         while True:
             link.poll()
             got = pose_source.poll()
@@ -431,34 +481,35 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 fresh_pose = True
                 if forward_hz > 0:
                     link.forward_pose(got, forward_hz)
-                if stop_on_pose:
+                if pose_after is not None and got.t >= pose_after:
                     return
             remaining = deadline - clock()
             if remaining <= 0:
                 return
+            if remaining <= spin:
+                continue  # busy-wait the last stretch
+            wait = remaining - spin
             if fds:
-                select.select(fds, [], [], remaining)
+                select.select(fds, [], [], wait)
             else:
-                time.sleep(min(remaining, 0.001))
+                time.sleep(min(wait, 0.001))
 
-    with _Signals(session):
+    rt = _Realtime(cfg.realtime_priority)
+    with _Signals(session), rt:
         t_start = clock()
         k = 0
         while not session.done:
             deadline = t_start + k * period
-            pump(False, deadline)
+            pump(deadline)
             now = clock()
             if now - deadline > period:  # late by more than a period: skip the missed deadlines
                 skipped = int((now - deadline) / period)
                 stats.overruns += skipped
                 k += skipped
-            if cfg.trigger == "pose" and session.phase in (Phase.TRACKING, Phase.FINAL_HOLD) and not fresh_pose:
-                pump(True, deadline + period)
+            if cfg.trigger == "pose" and session.phase in (Phase.TRACKING, Phase.FINAL_HOLD):
+                pump(deadline + period, pose_after=deadline)  # compute on the first pose after the deadline
             k += 1
             now = clock()
-            if now - last_hb_sent >= 1.0:
-                link.send_heartbeat()
-                last_hb_sent = now
             out = session.tick(now)
             if out.command is not None:
                 link.send_command(out.command, target)
@@ -474,13 +525,18 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                     stats.latencies.append(t_sent - out.pose.t)
                     last_pose_used = out.pose
             fresh_pose = False
+            if now - last_hb_sent >= 1.0:
+                link.send_heartbeat()
+                last_hb_sent = now
             if out.t_flight is not None and out.pose is not None:
+                session.describe(out)
                 err = float(np.linalg.norm(out.pose.p - out.x_nom[0:3]))
                 max_err = max(max_err, err)
                 if csv_log is not None:
                     _write_row(csv_log, out, now, session)
             if on_tick is not None:
                 on_tick(session, out, stats)
+    stats.realtime = rt.applied
     t_flown = (session.phase_since - session.t0) if session.t0 is not None else 0.0
     return FlightResult(
         reason=session.reason or EndReason.COMPLETED,
