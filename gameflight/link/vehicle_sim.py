@@ -400,9 +400,7 @@ class SimulatedPx4:
             base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
             status = px4.MAV_STATE_ACTIVE if self.armed else px4.MAV_STATE_STANDBY
             return mav.heartbeat_encode(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status, 3)
-        q_ned_frd = frames.q_enu_flu_to_ned_frd(st.q)
-        if q_ned_frd[0] < 0:  # same attitude; PX4's estimator reports w >= 0
-            q_ned_frd = -q_ned_frd
+        q_ned_frd = frames.q_enu_flu_to_ned_frd(st.q)  # continuous in time, as the plant's q
         omega_frd = frames.flu_to_frd(self.plant.omega_body)
         if msg_id == px4.MSG_ID_ATTITUDE_QUATERNION:
             w, x, y, z = (float(c) for c in q_ned_frd)
