@@ -9,9 +9,9 @@ The single flight is the game controller on missions/viviani.yaml (no
 disturbance) and on missions/viviani_drag.yaml (drag + rate bias), controller
 200 Hz, plant RK4 at 1 kHz; the plan is made once, outside the timing, and the
 best and median of the repeats are printed. The sweep flies
-missions/viviani_drag.yaml over 10 alphas x 10 betas (100 distinct (alpha, beta)
-pairs, each planned in its worker: planning is part of the sweep time), the
-whole sweep timed from submission to the last row.
+missions/viviani_drag.yaml over 10 alphas (3e-4 to 0.1) x 10 betas (inf, 0.3 to 100):
+100 distinct (alpha, beta) pairs, all solvable, each planned in its worker
+(planning is part of the sweep time), timed from submission to the last row.
 """
 
 from __future__ import annotations
@@ -55,8 +55,9 @@ def bench_flight(mission_file: str, repeats: int) -> dict:
 def bench_sweep(workers: int) -> dict:
     from gameflight.sim.sweep import SweepSpec, run_sweep
 
-    alphas = tuple(float(a) for a in np.logspace(-3.5, 0, 10))
-    betas = (math.inf,) + tuple(float(b) for b in np.logspace(-2.5, 1, 9))
+    # every pair has beta > alpha, so all 100 are planned and flown (none refused)
+    alphas = tuple(float(a) for a in np.logspace(-3.5, -1, 10))
+    betas = (math.inf,) + tuple(float(b) for b in np.logspace(-0.5, 2, 9))
     spec = SweepSpec(mission_path=str(ROOT / "missions" / "viviani_drag.yaml"), alphas=alphas, betas=betas)
     t0 = time.perf_counter()
     rows = run_sweep(spec, workers=workers)

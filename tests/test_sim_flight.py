@@ -135,3 +135,24 @@ def test_noisy_late_sensors_still_fly_and_are_seeded(case1):
     s = a.summary(window=(6.0, 8.0))
     assert s.max_error_m < 0.05
     assert s.max_error_m > clean.summary(window=(6.0, 8.0)).max_error_m  # noise and delay cost something
+
+
+def test_mission_disturbance_section_is_typed(tmp_path):
+    from gameflight.errors import MissionError
+
+    text = (MISSIONS / "viviani_drag.yaml").read_text().replace("body_rate_bias: {fraction_of_peak: 0.1}", "body_rate_bias: {fraction_of_peek: 0.1}")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("../configs/", str(MISSIONS.parent / "configs") + "/"))
+    with pytest.raises(MissionError) as err:
+        load_mission(bad)
+    assert "sitl.disturbance" in str(err.value) and "fraction_of_peek" in str(err.value)
+
+
+def test_wind_preset_flies_and_depends_on_the_seed(case1):
+    mission, schedule, _ = case1
+    short = mission.sitl.model_copy(update={"duration_s": 8.0})
+    a = simulate(mission, schedule, disturbance="wind", sitl=short, rng=np.random.default_rng(1))
+    b = simulate(mission, schedule, disturbance="wind", sitl=short, rng=np.random.default_rng(2))
+    assert "gusts" in a.meta["disturbance"]
+    assert not np.array_equal(a.x, b.x)
+    assert a.summary(window=(6.0, 8.0)).max_error_m < 0.5

@@ -187,3 +187,40 @@ def test_rate_bias_fraction_of_peak_uses_each_axis_peak():
     u_nom[:, 3] = [0.001, -0.003, 0.0, 0.0, 0.0]
     dist = build_disturbance(DisturbanceConfig(body_rate_bias=RateBiasConfig(fraction_of_peak=0.1)), u_nom=u_nom)
     assert np.allclose(dist.rate_bias_rad_s, [0.008, 0.0, 0.0003])
+
+
+def test_gusts_are_seeded_and_have_the_configured_rms():
+    from gameflight.sim.disturbances import GustConfig, realise_gusts
+
+    cfg = GustConfig(rms_m_s=0.5, modes=8, min_hz=0.05, max_hz=1.0)
+    a = realise_gusts(cfg, np.random.default_rng(11))
+    b = realise_gusts(cfg, np.random.default_rng(11))
+    c = realise_gusts(cfg, np.random.default_rng(12))
+    t = np.linspace(0.0, 2000.0, 400_001)
+    np.testing.assert_array_equal(a.velocity(t[:100]), b.velocity(t[:100]))
+    assert not np.allclose(a.velocity(t[:100]), c.velocity(t[:100]))
+    # one frequency per log band: distinct and inside the configured band
+    assert np.all(np.diff(a.freq) > 0) and a.freq[0] >= 0.05 and a.freq[-1] <= 1.0
+    # a sum of K sinusoids of amplitude A has mean square K A^2 / 2 = rms^2; over 2000 s the
+    # cross terms of the closest frequencies have not quite averaged out, hence 10 %
+    assert np.sum(a.amp**2, axis=1) / 2 == pytest.approx([0.25, 0.25, 0.25], rel=1e-12)
+    assert np.sqrt(np.mean(a.velocity(t) ** 2, axis=0)) == pytest.approx([0.5, 0.5, 0.5], rel=0.1)
+
+
+def test_gusts_in_the_plant_match_the_vectorised_field():
+    """The plant's unrolled gust sum against GustField.velocity, through the drag closed form."""
+    from gameflight.sim.disturbances import GustConfig, realise_gusts
+
+    gust = realise_gusts(GustConfig(rms_m_s=1.0, modes=3), np.random.default_rng(5))
+    d = 0.4
+    dist = Disturbance(drag_d_per_s=(d, d, d), gust=gust)
+    plant = Plant(FREE, State.at_rest((0, 0, 5.0)), disturbance=dist)
+    # level, hovering: v' = -d (v - w(t)), so v(T) = int_0^T d e^{-d (T - s)} w(s) ds
+    t_end = 4.0
+    fly_const(plant, Command(G, np.zeros(3)), t_end, dt=0.01)
+    s = np.linspace(0.0, t_end, 40_001)
+    integrand = d * np.exp(-d * (t_end - s))[:, None] * gust.velocity(s)
+    from scipy.integrate import simpson
+
+    expect = simpson(integrand, x=s, axis=0)
+    np.testing.assert_allclose(plant.state.v, expect, atol=1e-8)

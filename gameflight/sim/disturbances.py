@@ -238,12 +238,15 @@ def preset(name: str) -> DisturbanceConfig:
 
 
 def realise_gusts(config: GustConfig, rng: np.random.Generator) -> GustField:
-    """Draw a gust field: log-spaced frequencies, random phases, equal-energy modes scaled to ``rms_m_s``.
+    """Draw a gust field: one frequency in each of K log-spaced bands of [min_hz, max_hz]
+    (log-uniform within its band), random phases, equal-energy modes scaled to ``rms_m_s``.
 
-    A sum of K sinusoids of amplitude A has RMS A sqrt(K/2), so A = rms sqrt(2/K).
+    A sum of K sinusoids of distinct frequencies and amplitude A has RMS A sqrt(K/2)
+    (over a long time), so A = rms sqrt(2/K).
     """
     k = config.modes
-    freq = np.exp(rng.uniform(np.log(config.min_hz), np.log(config.max_hz), size=k))
+    edges = np.linspace(np.log(config.min_hz), np.log(config.max_hz), k + 1)
+    freq = np.exp(rng.uniform(edges[:-1], edges[1:]))
     phase = rng.uniform(0.0, 2 * np.pi, size=(3, k))
     amp = np.full((3, k), config.rms_m_s * np.sqrt(2.0 / k))
     return GustField(amp=amp, freq=freq, phase=phase)
