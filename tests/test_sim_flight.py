@@ -156,3 +156,12 @@ def test_wind_preset_flies_and_depends_on_the_seed(case1):
     assert "gusts" in a.meta["disturbance"]
     assert not np.array_equal(a.x, b.x)
     assert a.summary(window=(6.0, 8.0)).max_error_m < 0.5
+
+
+def test_attitude_noise_rotation_matches_exponential_map():
+    from gameflight.core.quat import quat_exp_step, quat_normalize
+    from gameflight.sim.sensors import _rotate_body
+
+    q = quat_normalize(np.array([0.8, -0.2, 0.5, 0.1]))
+    r = np.array([0.003, -0.001, 0.002])
+    np.testing.assert_allclose(_rotate_body(q, *r), quat_exp_step(q, r, 1.0), atol=1e-15)

@@ -13,16 +13,34 @@ samples so far is used (zero with one sample).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
 from scipy.signal import savgol_coeffs
 
-from gameflight.core.quat import quat_exp_step
 from gameflight.core.state import State
 from gameflight.sim.config import SensorConfig
 
 __all__ = ["PoseSensor"]
+
+
+def _rotate_body(q: np.ndarray, rx: float, ry: float, rz: float) -> np.ndarray:
+    """q (x) exp([rx, ry, rz] / 2): q rotated by a body-frame rotation vector (rad); as quat_exp_step, for one q."""
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if angle < 1e-15:
+        return np.array(q, dtype=float)
+    c, k = math.cos(0.5 * angle), math.sin(0.5 * angle) / angle
+    bx, by, bz = rx * k, ry * k, rz * k
+    aw, ax, ay, az = (float(v) for v in q)
+    return np.array(
+        [
+            aw * c - ax * bx - ay * by - az * bz,
+            aw * bx + ax * c + ay * bz - az * by,
+            aw * by - ax * bz + ay * c + az * bx,
+            aw * bz + ax * by - ay * bx + az * c,
+        ]
+    )
 
 
 class PoseSensor:
@@ -40,19 +58,31 @@ class PoseSensor:
         self.period = 1.0 / config.mocap_rate_hz
         keep = max(config.savgol_window, 2) + int(np.ceil(config.latency_s / self.period)) + 2
         self._samples: deque = deque(maxlen=keep)  # (stamp, p, v, q)
+        self._block = np.empty((0, 9))
+        self._block_i = 0
         self._coeffs = savgol_coeffs(
             config.savgol_window, config.savgol_polyorder, deriv=1, delta=self.period, pos=config.savgol_window - 1, use="dot"
         )
 
+    def _noise(self) -> np.ndarray:
+        """Nine standard normal numbers (position, attitude, velocity), drawn in blocks of 512 samples."""
+        if self._block_i >= len(self._block):
+            self._block = self.rng.standard_normal((512, 9))
+            self._block_i = 0
+        row = self._block[self._block_i]
+        self._block_i += 1
+        return row
+
     def sample(self, t: float, state: State) -> None:
         """Take one pose sample of the true state at time t (s)."""
         c = self.config
-        p = state.p + (self.rng.normal(0.0, c.pose_noise_m, 3) if c.pose_noise_m > 0 else 0.0)
+        n = self._noise()
+        p = state.p + c.pose_noise_m * n[0:3]
         q = state.q
         if c.attitude_noise_rad > 0:
-            q = quat_exp_step(q, self.rng.normal(0.0, c.attitude_noise_rad, 3), 1.0)
-        v = state.v + (self.rng.normal(0.0, c.velocity_noise_m_s, 3) if c.velocity_noise_m_s > 0 else 0.0)
-        self._samples.append((t, np.asarray(p, dtype=float), np.asarray(v, dtype=float), np.asarray(q, dtype=float)))
+            q = _rotate_body(q, c.attitude_noise_rad * n[3], c.attitude_noise_rad * n[4], c.attitude_noise_rad * n[5])
+        v = state.v + c.velocity_noise_m_s * n[6:9]
+        self._samples.append((t, p, v, np.asarray(q, dtype=float)))
 
     def measure(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, v, q) the controller sees at time t: the newest sample no younger than the latency."""
