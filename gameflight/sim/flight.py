@@ -207,8 +207,8 @@ def simulate(
     for k in range(n + 1):
         tk = t[k]
         if sensor is None:
-            x = plant._x
-            p, v, q = np.array(x[0:3]), np.array(x[3:6]), np.array(x[6:10])
+            x = plant.x
+            p, v, q = x[0:3], x[3:6], x[6:10]
         else:
             while j * mocap_period <= tk + 1e-12:
                 plant_step_to(plant, j * mocap_period, last_cmd if k else None)
@@ -216,7 +216,8 @@ def simulate(
                 j += 1
             plant_step_to(plant, tk, last_cmd if k else None)
             p, v, q = sensor.measure(tk)
-        xs[k, 0:10] = plant._x[0:10]
+            x = plant.x
+        xs[k] = x
         cmd = command_fn(tk, p, v, q)
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega

@@ -123,6 +123,11 @@ class Plant:
         return State(p=np.array(x[0:3]), v=np.array(x[3:6]), q=np.array(x[6:10]))
 
     @property
+    def x(self) -> np.ndarray:
+        """The true state as one array X = [p, v, q], shape (10,) (a copy)."""
+        return np.array(self._x[0:10])
+
+    @property
     def omega_body(self) -> np.ndarray:
         b = self.disturbance.rate_bias_rad_s
         x = self._x
