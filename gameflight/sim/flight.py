@@ -92,6 +92,12 @@ class FlightResult:
             tol_m=self.convergence_tol_m if tol_m is None else tol_m,
         )
 
+    def plot(self, path, *, window: tuple[float, float] | None = None):
+        """Draw the flight to a PNG (:func:`gameflight.report.flight_plots.plot_flight`); drawing only."""
+        from gameflight.report.flight_plots import plot_flight
+
+        return plot_flight(self, path, window=window if window is not None else self.summary().window_s)
+
     def saturation_time_by_channel(self) -> dict[str, float]:
         dt = np.diff(self.t)
         return {name: float(np.sum(dt[self.saturated[:-1, i]])) for i, name in enumerate(SATURATION_CHANNELS)}
