@@ -76,13 +76,7 @@ fly:
 
 
 def start_vehicle(mission: Path, port: int, duration: float) -> subprocess.Popen:
-    from gameflight.cli import app
-
-    url = f"udpout:127.0.0.1:{port}"
-    if any(c.name == "sitl" or (c.callback and c.callback.__name__ == "sitl") for c in app.registered_commands):
-        cmd = [PY, "-m", "gameflight.cli", "sitl", str(mission), "--mavlink", url, "--duration", str(duration)]
-    else:  # the same serve function, until the sitl command declares --mavlink
-        cmd = [PY, "-c", f"from rich.console import Console; from gameflight.link.vehicle_sim import serve_command; serve_command({str(mission)!r}, {url!r}, Console(), duration={duration})"]
+    cmd = [PY, "-m", "gameflight.cli", "sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", str(duration)]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 

@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -36,24 +37,27 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def _sitl_declared() -> bool:
-    from gameflight.cli import app
-
-    return any(c.name == "sitl" or (c.callback and c.callback.__name__ == "sitl") for c in app.registered_commands)
-
-
 def start_vehicle(port: int, duration: float, *extra: str) -> subprocess.Popen:
-    url = f"udpout:127.0.0.1:{port}"
-    if _sitl_declared():
-        cmd = GAMEFLIGHT + ["sitl", str(MISSION), "--mavlink", url, "--duration", str(duration), *extra]
-    else:  # until the sitl command declares --mavlink: the same serve function it calls
-        code = f"from rich.console import Console; from gameflight.link.vehicle_sim import serve_command; serve_command({str(MISSION)!r}, {url!r}, Console(), duration={duration})"
-        cmd = [sys.executable, "-c", code]
+    cmd = GAMEFLIGHT + ["sitl", str(MISSION), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", str(duration), *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def viviani_schedule(tmp_path_factory):
+    """Plan once with ``gameflight plan``; every flight below loads it with ``--schedule``."""
+    global SCHEDULE
+    path = tmp_path_factory.mktemp("schedule") / "viviani.npz"
+    done = subprocess.run(GAMEFLIGHT + ["plan", str(MISSION), "-o", str(path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    SCHEDULE = path
+    yield path
+
+
+SCHEDULE: Path | None = None
+
+
 def start_fly(port: int, log_dir: Path, *extra: str) -> subprocess.Popen:
-    cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir), "--no-dashboard", *extra]
+    cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir), "--no-dashboard", "--schedule", str(SCHEDULE), *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -241,16 +245,28 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
     fly = None
     try:
         fly = start_fly(port, tmp_path, "--arm", "--pose", f"udp://127.0.0.1:{pose_port}")
-        # feed 200 Hz poses at the reference's start point (NED flag off: ENU), through the offboard switch, then stop
-        t0 = time.monotonic()
-        seq = 0
-        last_wall = None
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            while time.monotonic() - t0 < 3.5:
-                s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)), ("127.0.0.1", pose_port))
-                last_wall = time.time()
-                seq += 1
-                time.sleep(0.005)
+        # feed 200 Hz poses at the reference's start point (ENU) until 0.5 s into tracking, then stop
+        stop_feed = threading.Event()
+        last_wall = [None]
+
+        def feed():
+            seq = 0
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                while not stop_feed.is_set():
+                    s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)), ("127.0.0.1", pose_port))
+                    last_wall[0] = time.time()
+                    seq += 1
+                    time.sleep(0.005)
+
+        feeder = threading.Thread(target=feed, daemon=True)
+        feeder.start()
+        try:
+            wait_for_line(fly, "tracking", timeout=30)
+            time.sleep(0.5)
+        finally:
+            stop_feed.set()
+            feeder.join(timeout=2)
+        last_wall = last_wall[0]
         out, _ = fly.communicate(timeout=20)
         assert fly.returncode == 4, out
         assert "pose timeout" in out
