@@ -301,7 +301,7 @@ def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple 
         loc = tuple(
             x for i, x in enumerate(raw_loc) if not (i > 0 and raw_loc[i - 1] in _UNION_FIELDS and x in _UNION_TAGS)
         )
-        if err["type"] == "union_tag_invalid":
+        if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
             loc = loc + ("kind",)
         # the line of the deepest path that exists in the file
         line = None
@@ -320,6 +320,8 @@ def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple 
         elif err["type"] == "union_tag_invalid":
             ctx = err.get("ctx", {})
             msg = f"unknown kind {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"
+        elif err["type"] == "union_tag_not_found":
+            msg = "required key is missing (it says which kind of " + str(loc[0] if loc else "value") + " this is)"
         if "input" in err and err["type"] not in ("missing", "extra_forbidden") and not isinstance(err["input"], (dict, list)):
             shown = repr(err["input"])
             if len(shown) > 60:
@@ -344,6 +346,17 @@ def _resolve_vehicle(name: str, base: Path) -> Path:
         if c.is_file():
             return c
     raise FileNotFoundError(name)
+
+
+def _natural_duration(spec) -> tuple[float, tuple] | None:
+    """(seconds, field path) of a path's own duration (one period of a curve), None for a CSV (not read yet)."""
+    if spec.kind in ("viviani", "circle", "figure_eight"):
+        return float(spec.period_s), ("reference", "period_s")
+    if spec.kind in ("hover", "line"):
+        return float(spec.duration_s), ("reference", "duration_s")
+    if spec.kind == "waypoints":
+        return float(spec.waypoints[-1].t), ("reference", "waypoints")
+    return None
 
 
 def load_vehicle(path: str | Path) -> Vehicle:
@@ -381,13 +394,22 @@ def load_mission(path: str | Path) -> Mission:
         ) from None
     vehicle = load_vehicle(vpath)
     digest = hashlib.sha256(raw + b"\0" + vpath.read_bytes()).hexdigest()
-    horizon = mission.horizon_s
     rate = mission.rate_hz
     problems = []
-    if horizon is not None and (horizon + mission.terminal_hold_s) * rate > MAX_SCHEDULE_SAMPLES:
-        problems.append(
-            Problem(path="horizon_s", message=f"horizon x rate_hz is {(horizon + mission.terminal_hold_s) * rate:.0f} schedule samples, more than {MAX_SCHEDULE_SAMPLES}", line=lines.get(("horizon_s",)), file=fname)
-        )
+    # the horizon flown: horizon_s, else the path's natural duration (a CSV's is known only once it is read)
+    span = (mission.horizon_s, ("horizon_s",)) if mission.horizon_s is not None else _natural_duration(mission.reference)
+    if span is not None:
+        horizon, where = span
+        samples = (horizon + mission.terminal_hold_s) * rate
+        field_path = ".".join(where)
+        if samples > MAX_SCHEDULE_SAMPLES:
+            problems.append(
+                Problem(path=field_path, message=f"a horizon of {horizon:g} s at rate_hz {rate:g} is {samples:.3g} schedule samples, more than {MAX_SCHEDULE_SAMPLES}", line=lines.get(where), file=fname)
+            )
+        elif horizon * rate < 1.0:
+            problems.append(
+                Problem(path=field_path, message=f"a horizon of {horizon:g} s is shorter than one schedule period at rate_hz {rate:g} (1/rate = {1.0 / rate:g} s)", line=lines.get(where), file=fname)
+            )
     if problems:
         raise MissionError(problems, file=fname)
     return mission.model_copy(update={"vehicle_config": vehicle, "source_path": str(path.resolve()), "source_sha256": digest})

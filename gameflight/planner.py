@@ -18,6 +18,7 @@ from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, Schedule
 from gameflight.core.state import G_STANDARD
+from gameflight.errors import InputError
 
 __all__ = ["plan", "plan_reference", "PlanSummary", "Limits", "linearization_along", "critical_beta"]
 
@@ -137,6 +138,13 @@ def plan_reference(
     """
     t0 = time.perf_counter()
     horizon = float(horizon_s if horizon_s is not None else reference.duration)
+    from gameflight.mission import MAX_SCHEDULE_SAMPLES
+
+    if not (math.isfinite(horizon) and horizon * rate_hz >= 1.0 and horizon * rate_hz <= MAX_SCHEDULE_SAMPLES):
+        raise InputError(
+            f"a horizon of {horizon:g} s at {rate_hz:g} Hz gives {horizon * rate_hz:.3g} schedule periods: "
+            f"at least 1 and at most {MAX_SCHEDULE_SAMPLES} are needed"
+        )
     n = int(round(horizon * rate_hz)) + 1
     t = np.linspace(0.0, (n - 1) / rate_hz, n)
     s = game.game_weight(alpha, beta)
