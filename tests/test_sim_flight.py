@@ -165,3 +165,40 @@ def test_attitude_noise_rotation_matches_exponential_map():
     q = quat_normalize(np.array([0.8, -0.2, 0.5, 0.1]))
     r = np.array([0.003, -0.001, 0.002])
     np.testing.assert_allclose(_rotate_body(q, *r), quat_exp_step(q, r, 1.0), atol=1e-15)
+
+
+class _RecordingController:
+    """A real controller object (not a mock): a smooth open-loop command, and the times it was asked."""
+
+    name = "recording"
+
+    def __init__(self):
+        self.times = []
+
+    def command(self, t, p, v, q):
+        from gameflight.core.state import G_STANDARD, Command
+
+        self.times.append(t)
+        return Command(G_STANDARD + 0.3 * np.sin(t), np.array([0.2 * np.cos(2 * t), -0.1, 0.05 * t]))
+
+
+def test_controller_runs_at_the_mission_rate_with_zero_order_hold(case1):
+    from gameflight.sim.plant import Plant
+
+    mission, schedule, _ = case1
+    sitl = mission.sitl.model_copy(update={"duration_s": 1.0})
+    ctrl = _RecordingController()
+    result = simulate(mission, schedule, ctrl, sitl=sitl)
+    n = int(mission.rate_hz)  # 1 s
+    np.testing.assert_allclose(ctrl.times, np.arange(n + 1) / mission.rate_hz, atol=1e-12)
+    # the same commands held by hand on a fresh plant give the same states
+    init = sitl.initial_state
+    plant = Plant(sitl.plant, State(np.array(init.position, float), np.array(init.velocity, float), np.array(init.quaternion, float)),
+                  g=mission.g, vehicle=mission.vehicle_config)
+    ref = _RecordingController()
+    for k in range(n):
+        s = plant.state
+        np.testing.assert_array_equal(result.x[k], s.as_vector())
+        plant.step(ref.command(k / mission.rate_hz, s.p, s.v, s.q), 1.0 / mission.rate_hz)
+    np.testing.assert_array_equal(result.x[n], plant.state.as_vector())
+    assert result.u[3, 0] == pytest.approx(9.80665 + 0.3 * np.sin(3 / mission.rate_hz))

@@ -126,6 +126,18 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
         print(_row(f"noise {noise * 1e3:g} mm / {noise * 1e3:g} mrad", r.summary(window=(4.0, None))))
     plot_flight(r3, out / "experiment_sitl.png", window=r3.summary(window=(4.0, None)).window_s)
 
+    seeds = range(10)
+    stats = []
+    for seed in seeds:
+        r = simulate(m3, s3, sitl=m3.sitl.model_copy(update={"seed": seed}))
+        stats.append(r.summary(window=(4.0, None)))
+    mx = np.array([x.max_error_m for x in stats]) * 100
+    yw = np.array([x.max_yaw_error_deg for x in stats])
+    print(
+        f"\nOver seeds 0-9 (mission sensors): max position error {mx.min():.2f} to {mx.max():.2f} cm (mean {mx.mean():.2f}); "
+        f"max yaw error {yw.min():.3f} to {yw.max():.3f} deg (mean {yw.mean():.3f})"
+    )
+
     # ---- controllers (docs/controllers.md)
     print("\n## Controllers on the same plant, window [6, 14] s (experiment: [4, t_end - 2] s)\n")
     print(HEADER)
