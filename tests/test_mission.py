@@ -197,3 +197,14 @@ def test_cli_plan_margin_reports_the_solvability_limit(tmp_path):
     # the escape on this hover takes ~0.34 s at beta = 0.1 (tests/test_game.py), so on 0.25 s beta can go lower
     assert 0.0 < s["beta_min"] < 0.1
     assert s["beta_over_beta_min"] == pytest.approx(2.0 / s["beta_min"])
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "missions").glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_mission_plans_within_its_vehicle_limits(path):
+    """Each example a user may copy loads, passes the feasibility checks and gives finite gains."""
+    from gameflight.planner import plan
+
+    m = load_mission(path)
+    sched = plan(m)
+    assert np.all(np.isfinite(sched.K)) and sched.horizon >= m.build_reference().duration - 1e-9
+    assert sched.meta["mission"] == m.name
