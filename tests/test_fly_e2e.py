@@ -191,6 +191,7 @@ def test_viviani_end_to_end(tmp_path):
         out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 0, out
         max_err = _check_viviani_log(tmp_path)
+        print(f"\n[pymavlink] max position error over [6, 14] s: {100 * max_err:.2f} cm")
         assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
         _check_tlog(tmp_path, load_mission(MISSION).vehicle_config)
         summary = json.loads((tmp_path / "summary.json").read_text())
@@ -210,6 +211,7 @@ def test_viviani_with_the_mavsdk_backend(tmp_path):
         out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 0, out
         max_err = _check_viviani_log(tmp_path)
+        print(f"\n[mavsdk] max position error over [6, 14] s: {100 * max_err:.2f} cm")
         assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
         summary = json.loads((tmp_path / "summary.json").read_text())
         assert summary["reason"] == "completed" and summary["backend"] == "mavsdk"
@@ -276,6 +278,7 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
         hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
         assert hold
         reaction = hold[0]._timestamp - last_wall
+        print(f"\nhold asked {1e3 * reaction:.1f} ms after the last pose was sent")
         assert 0.1 <= reaction + 0.005 and reaction < 0.2, f"hold asked {1e3 * reaction:.0f} ms after the last pose"
         acks = [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == 176]
         assert acks[-1].result == 0
@@ -297,6 +300,7 @@ def test_killed_fly_leaves_the_vehicle_holding(tmp_path):
         fly.wait(timeout=5)
         modes = vehicle_modes_on(port, 3.5)  # COM_OF_LOSS_T = 1 s, heartbeats at 1 Hz
         assert modes, "no heartbeat from the vehicle after the flyer died"
+        print(f"\nvehicle modes after SIGKILL: {modes}")
         assert modes[-1][1] == "AUTO.LOITER" and modes[-1][2], modes
     finally:
         stop(*(p for p in (fly, veh) if p is not None))

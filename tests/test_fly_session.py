@@ -240,3 +240,40 @@ def test_without_arm_waits_for_someone_to_arm():
     s.on_heartbeat(0.6, ARMED, POSCTL)
     out = s.tick(0.61)
     assert s.phase is Phase.SWITCHING and out.command.name == "offboard"
+
+
+def test_a_failing_pose_source_ends_in_hold():
+    s = make_session()
+    start_tracking(s)
+    s.pose_failed(0.61, "SDK gone")
+    out = s.tick(0.61)
+    assert s.reason is EndReason.POSE_SOURCE_FAILED and out.command.params[1:] == (4.0, 3.0)
+
+
+def test_dashboard_renders_the_flight_state():
+    import io
+
+    from rich.console import Console
+
+    from gameflight.flight.dashboard import Dashboard
+    from gameflight.flight.pose import PoseStats
+    from gameflight.flight.session import LoopStats
+
+    class _Link:
+        def stats_dict(self):
+            return {"sent": 10, "received": 20, "bad": 0, "forwarded": 0}
+
+    class _Src:
+        name = "udp://127.0.0.1:5005"
+        stats = PoseStats(received=7, dropped={"length": 2})
+
+    buf = io.StringIO()
+    console = Console(file=buf, force_terminal=True, width=100)
+    s = make_session()
+    start_tracking(s)
+    s.on_pose(pose_at(0.61, p=(0.0, 0.03, 1.0)))
+    out = s.describe(s.tick(0.61))
+    with Dashboard(console, "test flight", _Link(), _Src()) as dash:
+        dash(s, out, LoopStats(ticks=5))
+    text = buf.getvalue()
+    assert "tracking" in text and "3.0 cm" in text and "7 ok, 2 dropped" in text and "sent 10" in text

@@ -174,6 +174,11 @@ class Session:
                 self.detail += f"; {name} answered {px4.result_name(result)}"
             self._enter(Phase.DONE, now)
 
+    def pose_failed(self, now: float, detail: str) -> None:
+        """The pose source raised: end (in hold once offboard was asked)."""
+        ask = self.phase in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD)
+        self._end(now, EndReason.POSE_SOURCE_FAILED, detail, ask_hold=ask)
+
     def request_stop(self, signame: str) -> None:
         """A signal arrived: end with hold at the next tick."""
         self.stop_signal = signame
@@ -414,6 +419,28 @@ class _Realtime:
             gc.enable()
 
 
+class _HoldOnError:
+    """An unexpected exception in the loop (a socket error, a bug): ask for Hold before it propagates."""
+
+    def __init__(self, link, session: Session, target):
+        self.link, self.session, self.target = link, session, target
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None or self.session.phase not in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD, Phase.HANDOVER):
+            return False
+        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.session.armed else 0)
+        hold = CommandRequest("hold", px4.MAV_CMD_DO_SET_MODE, (float(base), float(px4.HOLD.main), float(px4.HOLD.sub)))
+        for attempt in range(3):
+            try:
+                self.link.send_command(CommandRequest(hold.name, hold.command, hold.params, attempt), self.target)
+            except Exception:
+                break
+        return False
+
+
 class _Signals:
     """SIGINT/SIGTERM handlers that tell the session to stop (restored on exit)."""
 
@@ -475,7 +502,11 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
         spin = cfg.spin_s
         while True:
             link.poll()
-            got = pose_source.poll()
+            try:
+                got = pose_source.poll()
+            except Exception as exc:  # a mocap SDK that died: end in hold like any other failure
+                session.pose_failed(clock(), str(exc))
+                return
             if got is not None:
                 session.on_pose(got)
                 fresh_pose = True
@@ -495,7 +526,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 time.sleep(min(wait, 0.001))
 
     rt = _Realtime(cfg.realtime_priority)
-    with _Signals(session), rt:
+    with _Signals(session), rt, _HoldOnError(link, session, target):
         t_start = clock()
         k = 0
         while not session.done:
