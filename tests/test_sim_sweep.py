@@ -17,7 +17,7 @@ from gameflight.planner import plan
 from gameflight.sim.baselines import attitude_from_force
 from gameflight.sim.flight import make_controller, simulate
 from gameflight.sim.log import read_log, score_log
-from gameflight.sim.sweep import SweepSpec, fly_pair, run_sweep, write_sweep_csv
+from gameflight.sim.sweep import SweepSpec, run_sweep, write_sweep_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
