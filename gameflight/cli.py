@@ -138,6 +138,7 @@ def sweep(
     controller: str = typer.Option("game", "--controller", help="game, geometric or cascade."),
     output: Path = typer.Option(Path("sweep"), "-o", "--output", help="Folder for sweep.csv, pareto.png and alpha_beta.png."),
     workers: int = typer.Option(2, "--workers", help="Parallel worker processes."),
+    window: Optional[Tuple[float, float]] = typer.Option(None, "--window", help="Score window START END in s (default: sitl.metrics.window_s)."),
     json_out: bool = typer.Option(False, "--json", help="Print the rows as JSON on stdout."),
 ) -> None:
     """Fly a grid of alpha x beta (x seeds) in parallel; write a CSV, the Pareto front (Fig. 5) and the alpha/beta map (Figs. 6-7)."""
@@ -152,6 +153,7 @@ def sweep(
         controller=controller,
         output=output,
         workers=workers,
+        window=window,
         json_out=json_out,
         console=_console(),
     )

@@ -202,6 +202,7 @@ def sweep_command(
     controller: str = "game",
     output: Path,
     workers: int = 2,
+    window: Optional[tuple[float, float]] = None,
     json_out: bool = False,
     console,
 ) -> None:
@@ -223,6 +224,7 @@ def sweep_command(
         seeds=tuple(range(m.sitl.seed, m.sitl.seed + seeds)),
         disturbance=disturbance,
         controller=controller,
+        window_s=tuple(window) if window is not None else None,
     )
     output.mkdir(parents=True, exist_ok=True)
     if json_out:
