@@ -88,6 +88,9 @@ def sitl_command(
         if alpha is not None or beta is not None:
             raise InputError("--schedule flies a planned schedule: --alpha/--beta cannot change it")
         sched = Schedule.load(schedule)
+        planned_for = sched.meta.get("mission_sha256")
+        if planned_for is not None and planned_for != m.source_sha256:
+            raise InputError(f"schedule {schedule} was planned for another version of the mission (plan it again)")
     else:
         sched = plan(m)
     sitl = _sitl_with_seed(m, seed)
