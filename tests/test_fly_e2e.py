@@ -331,3 +331,44 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
         assert modes and modes[-1][1] == "AUTO.LOITER"
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_hover_throttle_auto_is_read_from_the_autopilot(tmp_path):
+    """x500's vehicle file says ``hover_throttle: auto`` (assumed 0.6); the vehicle's true (and reported) one is 0.45.
+
+    Flying on the assumed 0.6 would command a third too much thrust; reading
+    MPC_THR_HOVER makes the hover at 1 m settle.
+    """
+    from gameflight.sim.log import read_log
+
+    mission = tmp_path / "hover_x500.yaml"
+    mission.write_text(
+        f"""version: 1
+name: hover-x500
+reference: {{kind: hover, position: [0.0, 0.0, 1.0], duration_s: 8.0}}
+game: {{alpha: 0.01}}
+vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
+"""
+    )
+    port = free_udp_port()
+    veh = subprocess.Popen(GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "30", "--hover-throttle", "0.45"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    fly = None
+    try:
+        fly = subprocess.Popen(
+            GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--hold-s", "0", "--log-dir", str(tmp_path / "log"), "--no-dashboard"],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        out, _ = fly.communicate(timeout=60)
+        assert fly.returncode == 0, out
+        assert "MPC_THR_HOVER = 0.450" in out
+        summary = json.loads((tmp_path / "log" / "summary.json").read_text())
+        assert summary["hover_throttle"] == pytest.approx(0.45)
+        log = read_log(tmp_path / "log" / "flight.csv")
+        late = (log["t"] >= 5.5) & (log["t"] <= 7.0)  # converged, before the gains fade towards t_f
+        err = np.linalg.norm(log.stack("x", "y", "z")[late] - np.array([0.0, 0.0, 1.0]), axis=1)
+        print(f"\nx500 hover with MPC_THR_HOVER read: max error over [5.5, 7] s {100 * err.max():.2f} cm, thrust_norm {log['thrust_norm'][late].mean():.4f}")
+        assert err.max() < 0.03
+        # steady hover: the normalised thrust sent is the vehicle's true hover throttle
+        assert log["thrust_norm"][late].mean() == pytest.approx(0.45, abs=0.01)
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))
