@@ -202,3 +202,17 @@ def test_controller_runs_at_the_mission_rate_with_zero_order_hold(case1):
         plant.step(ref.command(k / mission.rate_hz, s.p, s.v, s.q), 1.0 / mission.rate_hz)
     np.testing.assert_array_equal(result.x[n], plant.state.as_vector())
     assert result.u[3, 0] == pytest.approx(9.80665 + 0.3 * np.sin(3 / mission.rate_hz))
+
+
+def test_non_finite_command_ends_the_flight_with_exit_4(case1):
+    from gameflight.core.state import Command
+    from gameflight.errors import FlightAborted
+
+    class Broken:
+        def command(self, t, p, v, q):
+            return Command(float("nan") if t > 0.1 else 9.8, np.zeros(3))
+
+    mission, schedule, _ = case1
+    with pytest.raises(FlightAborted) as err:
+        simulate(mission, schedule, Broken(), duration=1.0)
+    assert err.value.exit_code == 4 and "t = 0.105 s" in str(err.value)

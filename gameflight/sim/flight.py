@@ -24,7 +24,7 @@ import numpy as np
 from gameflight.core.quat import yaw_of
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
-from gameflight.errors import InputError
+from gameflight.errors import FlightAborted, InputError
 from gameflight.sim.config import SitlConfig
 from gameflight.sim.disturbances import Disturbance, DisturbanceConfig, build_disturbance, preset
 from gameflight.sim.metrics import FlightSummary, score
@@ -228,7 +228,7 @@ def simulate(
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega
         if not math.isfinite(us[k, 0] + us[k, 1] + us[k, 2] + us[k, 3]):
-            raise InputError(f"the controller returned a non-finite command at t = {tk:.3f} s")
+            raise FlightAborted(f"the controller returned a non-finite command at t = {tk:.3f} s", action="stop the simulation")
         sat[k] = plant.clip(cmd)[4]
         if k < n:
             if sensor is None:

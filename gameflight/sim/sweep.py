@@ -61,7 +61,7 @@ def _mission(path: str):
 
 def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     """Plan one (alpha, beta) and fly it for every seed of the spec; one row per flight."""
-    from gameflight.errors import GameEscapeError
+    from gameflight.errors import FlightAborted, GameEscapeError
     from gameflight.planner import plan
     from gameflight.sim.command import with_game
     from gameflight.sim.flight import make_controller, simulate
@@ -78,7 +78,11 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     for seed in spec.seeds:
         sitl = mission.sitl.model_copy(update={"seed": seed})
         w0 = time.perf_counter()
-        result = simulate(mission, schedule, make_controller(spec.controller, schedule, mission), disturbance=spec.disturbance, sitl=sitl)
+        try:
+            result = simulate(mission, schedule, make_controller(spec.controller, schedule, mission), disturbance=spec.disturbance, sitl=sitl)
+        except FlightAborted:
+            rows.append(dict(base, seed=seed, status="diverged", disturbance=spec.disturbance or "", plan_time_s=plan_time))
+            continue
         s = result.summary(window=spec.window_s)
         row = dict(base, seed=seed, status="ok", disturbance=result.meta["disturbance"])
         row.update({k: v for k, v in s.as_dict().items() if k in SWEEP_COLUMNS})
