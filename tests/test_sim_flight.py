@@ -216,3 +216,19 @@ def test_non_finite_command_ends_the_flight_with_exit_4(case1):
     with pytest.raises(FlightAborted) as err:
         simulate(mission, schedule, Broken(), duration=1.0)
     assert err.value.exit_code == 4 and "t = 0.105 s" in str(err.value)
+
+
+def test_streaming_log_writer_round_trips_rows_and_refuses_unknown_columns(tmp_path):
+    from gameflight.sim.log import CsvLogWriter
+
+    path = tmp_path / "s.csv"
+    with CsvLogWriter(path, ("thrust_norm", "sat"), meta={"mission": "m"}, flush_every=1) as w:
+        w.write_row({"t": 0.1, "x": 1 / 3, "thrust_norm": 0.35, "sat": True})
+        assert read_log(path)["x"][0] == 1 / 3  # flushed: readable while the flight goes on
+        w.write_row({"t": 0.2, "x": -2.5e-17})
+        with pytest.raises(KeyError):
+            w.write_row({"t": 0.3, "bogus": 1.0})
+    log = read_log(path)
+    assert log.meta == {"mission": "m"}
+    assert list(log["t"]) == [0.1, 0.2] and log["x"][1] == -2.5e-17
+    assert log["sat"][0] == 1.0 and math.isnan(log["sat"][1]) and math.isnan(log["y"][0])
