@@ -51,7 +51,7 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def write_mission(folder: Path, rate_hz: float, seconds: float, trigger: str, pose_port: int, priority: int, spin_s: float) -> Path:
+def write_mission(folder: Path, rate_hz: float, seconds: float, trigger: str, pose_port: int, priority: int, spin_s: float, lead_s: float = 0.0) -> Path:
     vehicle = ROOT / "configs" / "vehicles" / "quad_690g.yaml"
     text = f"""version: 1
 name: bench-hover
@@ -69,6 +69,7 @@ fly:
   prestream_s: 0.5
   realtime_priority: {priority}
   spin_s: {spin_s}
+  send_lead_s: {lead_s}
 """
     path = folder / f"hover_{int(rate_hz)}_{trigger}.yaml"
     path.write_text(text)
@@ -97,14 +98,14 @@ def pose_sender(port: int, rate_hz: float, stop: threading.Event) -> int:
     return n
 
 
-def run_case(rate_hz: float, trigger: str, seconds: float, priority: int = 0, spin_s: float = 0.0) -> dict:
+def run_case(rate_hz: float, trigger: str, seconds: float, priority: int = 0, spin_s: float = 0.0, lead_s: float = 0.0) -> dict:
     from gameflight.sim.log import read_log
 
     pose_hz = 240.0 if rate_hz <= 240 else float(rate_hz)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         port, pose_port = free_udp_port(), free_udp_port()
-        mission = write_mission(tmp, rate_hz, seconds, trigger, pose_port, priority, spin_s)
+        mission = write_mission(tmp, rate_hz, seconds, trigger, pose_port, priority, spin_s, lead_s)
         veh = start_vehicle(mission, port, seconds + 30)
         stop = threading.Event()
         sender = threading.Thread(target=pose_sender, args=(pose_port, pose_hz, stop), daemon=True)
@@ -146,6 +147,7 @@ def run_case(rate_hz: float, trigger: str, seconds: float, priority: int = 0, sp
         "compute_p99_ms": loop.get("compute_p99_ms"),
         "realtime": loop.get("realtime"),
         "spin_ms": 1e3 * spin_s,
+        "lead_ms": 1e3 * lead_s,
         "pose_dropped": summary["pose"]["dropped"],
     }
 
@@ -156,18 +158,19 @@ def main() -> None:
     ap.add_argument("--cases", default="200:clock,200:pose,1000:clock,1000:pose", help="comma-separated RATE:TRIGGER")
     ap.add_argument("--realtime-priority", type=int, default=0, help="fly.realtime_priority (SCHED_FIFO, needs root; 0: off)")
     ap.add_argument("--spin-ms", type=float, default=0.0, help="fly.spin_s in ms (busy-wait before each deadline)")
+    ap.add_argument("--lead-ms", type=float, default=0.0, help="fly.send_lead_s in ms (compute ahead, send on the deadline; clock trigger)")
     ap.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = ap.parse_args()
     rows = []
     for case in args.cases.split(","):
         rate, trigger = case.split(":")
-        rows.append(run_case(float(rate), trigger, args.seconds, args.realtime_priority, args.spin_ms * 1e-3))
+        rows.append(run_case(float(rate), trigger, args.seconds, args.realtime_priority, args.spin_ms * 1e-3, args.lead_ms * 1e-3))
         r = rows[-1]
         print(
             f"{r['rate_hz']:6.0f} Hz {r['trigger']:5s} (poses {r['pose_hz']:.0f} Hz): {r['setpoints']} setpoints, {r['overruns']} overruns | "
             f"period error p50 {r['period_p50_ms']:.3f} ms p99 {r['period_p99_ms']:.3f} ms (ticks p99 {r['tick_p99_ms']:.3f} ms) | "
             f"latency p50 {r['latency_p50_ms']:.3f} ms p99 {r['latency_p99_ms']:.3f} ms | compute p99 {r['compute_p99_ms']:.3f} ms"
-            f" | SCHED_FIFO {r['realtime']}, spin {r['spin_ms']:.2f} ms",
+            f" | SCHED_FIFO {r['realtime']}, spin {r['spin_ms']:.2f} ms, lead {r['lead_ms'] if r['trigger'] == 'clock' else 0:.2f} ms",
             flush=True,
         )
     if args.json:

@@ -62,6 +62,9 @@ class FlyConfig(_Strict):
     realtime_priority: int = Field(0, ge=0, le=99)
     #: busy-wait this long before each deadline instead of sleeping (s): trades CPU for less wake-up jitter
     spin_s: float = Field(0.0, ge=0.0, le=0.002)
+    #: with ``trigger: clock``: compute each setpoint this long before its deadline and send it on the
+    #: deadline (s), so the compute time's jitter stays off the wire; the pose used is that much older
+    send_lead_s: float = Field(0.0, ge=0.0, le=0.002)
     #: pose source: ``mavlink``, ``udp://HOST:PORT``, ``mocap:TYPE://HOST`` (docs/pose-feed.md)
     pose: str = "mavlink"
     #: rigid body name for a mocap source (default: the only body, or the first one seen)

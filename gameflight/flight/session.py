@@ -344,7 +344,7 @@ class LoopStats:
     overruns: int = 0  #: deadlines missed by more than a period (skipped, not bursted)
     period_errors: list[float] = field(default_factory=list)  #: actual minus nominal period between sends (s)
     latencies: list[float] = field(default_factory=list)  #: setpoint send time minus pose arrival (s), fresh poses only
-    compute: list[float] = field(default_factory=list)  #: time spent computing and sending per tick (s)
+    compute: list[float] = field(default_factory=list)  #: time spent in Session.tick per period (s)
     realtime: bool = False  #: SCHED_FIFO was in force
 
     def summary(self) -> dict:
@@ -494,6 +494,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     last_send: float | None = None
     last_pose_used: Pose | None = None
     fresh_pose = False
+    lead = cfg.send_lead_s if cfg.trigger == "clock" else 0.0
     forward_hz = cfg.forward_odometry_hz if not isinstance(pose_source, MavlinkPoseSource) else 0.0
 
     def pump(deadline: float, pose_after: float | None = None) -> None:
@@ -531,7 +532,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
         k = 0
         while not session.done:
             deadline = t_start + k * period
-            pump(deadline)
+            pump(deadline - lead)
             now = clock()
             if now - deadline > period:  # late by more than a period: skip the missed deadlines
                 skipped = int((now - deadline) / period)
@@ -541,14 +542,18 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 pump(deadline + period, pose_after=deadline)  # compute on the first pose after the deadline
             k += 1
             now = clock()
-            out = session.tick(now)
+            # with a lead, the setpoint is computed for its deadline and released on it
+            out = session.tick(max(now, deadline) if lead > 0 else now)
+            t_computed = clock()
+            while lead > 0 and clock() < deadline:
+                pass  # at most `lead` seconds
             if out.command is not None:
                 link.send_command(out.command, target)
             if out.setpoint is not None:
                 link.send_setpoint(out.setpoint, target)
                 t_sent = clock()
                 stats.ticks += 1
-                stats.compute.append(t_sent - now)
+                stats.compute.append(t_computed - now)
                 if last_send is not None:
                     stats.period_errors.append((t_sent - last_send) - period)
                 last_send = t_sent
