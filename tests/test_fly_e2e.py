@@ -372,3 +372,37 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         assert log["thrust_norm"][late].mean() == pytest.approx(0.45, abs=0.01)
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_mocap_mock_pose_source_flies_and_is_forwarded_as_vision_odometry(tmp_path):
+    """``--pose mocap:mock://...`` in the real flyer, with ``forward_odometry_hz``: VISION ODOMETRY goes to the vehicle."""
+    text = MISSION.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}")
+    assert str(ROOT) in text
+    mission = tmp_path / "viviani_mocap.yaml"
+    mission.write_text(text + "fly:\n  forward_odometry_hz: 50\n")
+    port = free_udp_port()
+    veh = start_vehicle(port, 30)
+    fly = None
+    try:
+        pose = "mocap:mock://?rigid_bodies=cf1(2,0,1.5,1,0,0,0)&frequency=200&rigid_body=cf1"
+        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"), "--no-dashboard", "--arm", "--pose", pose]
+        fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        wait_for_line(fly, "tracking", timeout=30)
+        time.sleep(1.0)
+        fly.send_signal(signal.SIGTERM)
+        out, _ = fly.communicate(timeout=10)
+        assert fly.returncode == 4 and "interrupted" in out, out
+        from gameflight.sim.log import read_log
+
+        log = read_log(tmp_path / "log" / "flight.csv")
+        np.testing.assert_allclose(log.stack("x", "y", "z"), np.tile([2.0, 0.0, 1.5], (len(log), 1)), atol=1e-6)
+        np.testing.assert_allclose(log.stack("vx", "vy", "vz"), 0.0, atol=1e-9)  # Savitzky-Golay on a body at rest
+        msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
+        odo = [m for m in msgs if m.get_type() == "ODOMETRY" and m.get_srcSystem() == 255]
+        assert odo and all(m.estimator_type == 2 for m in odo)
+        assert (odo[-1].x, odo[-1].y, odo[-1].z) == pytest.approx((0.0, 2.0, -1.5))  # ENU (2, 0, 1.5) in NED
+        span = (odo[-1]._timestamp - odo[0]._timestamp) or 1.0
+        print(f"\nforwarded {len(odo)} VISION ODOMETRY at {(len(odo) - 1) / span:.1f} Hz")
+        assert 45.0 < (len(odo) - 1) / span <= 51.0
+    finally:
+        stop(*(p for p in (fly, veh) if p is not None))

@@ -53,7 +53,7 @@ class AutopilotLink:
         self.last_heartbeat = None
         self.t_boot = clock()
         self.forwarded = 0
-        self._last_forward = -math.inf
+        self._next_forward = -math.inf
         conn.listeners.append(self._dispatch)
 
     def attach(self, events) -> None:
@@ -152,9 +152,10 @@ class AutopilotLink:
         BODY_FRD child frame; covariances unknown (NaN first element).
         """
         now = self.clock()
-        if now - self._last_forward < 1.0 / rate_hz:
+        if now < self._next_forward:
             return
-        self._last_forward = now
+        # next slot on a fixed grid (poses arriving at another rate do not pull the average down)
+        self._next_forward = max(self._next_forward + 1.0 / rate_hz, now - 0.5 / rate_hz) if math.isfinite(self._next_forward) else now + 1.0 / rate_hz
         from gameflight.core.quat import quat_to_rot
 
         p_ned = frames.enu_to_ned(pose.p)
