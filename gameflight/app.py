@@ -71,6 +71,10 @@ def _print_summary(console, s: dict) -> None:
             f"beta can go down to {s['beta_min']:.4g} before the game loses its saddle point on this horizon "
             f"(beta / beta_min = {ratio_txt})",
         )
+    rho = s["sampled_loop_radius"]
+    loop = f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) for a {s['rate_hz']:g} Hz zero-order-hold loop"
+    loop += " (<= 1: stable)"
+    table.add_row("sampled loop", loop)
     table.add_row("solve time", f"{s['solve_time_s'] * 1e3:.1f} ms ({s['substeps']} Magnus step(s) per sample, max cond(X) {s['cond_max']:.3g})")
     table.add_row("gains", f"|K| max {s['gain_max_abs']:.4g}; ||K||_F from {s['gain_norm_min']:.4g} to {s['gain_norm_max']:.4g}")
     table.add_row("P", f"max |P_ij| {s['p_norm_max']:.4g}")

@@ -82,6 +82,18 @@ class GameEscapeError(InputError):
         super().__init__(msg)
 
 
+class SampledLoopUnstable(InputError):
+    """The gains are too fast for the control rate: the zero-order-hold loop is unstable."""
+
+    def __init__(self, alpha: float, beta: float, rate_hz: float, radius: float, t: float):
+        self.alpha, self.beta, self.rate_hz, self.radius, self.t = alpha, beta, rate_hz, radius, t
+        super().__init__(
+            f"the gains for alpha = {alpha:g}, beta = {beta:g} are too fast for a {rate_hz:g} Hz loop: "
+            f"the sampled closed loop has spectral radius {radius:.3g} > 1 at t = {t:.3f} s, so the flight "
+            "would diverge. Raise beta (further from alpha), raise alpha, or raise rate_hz."
+        )
+
+
 class ScheduleError(InputError):
     """A schedule file that is missing, corrupt or not of this format version."""
 

@@ -18,7 +18,14 @@ from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, Schedule
 from gameflight.core.state import G_STANDARD
+from gameflight.errors import SampledLoopUnstable
 from gameflight.errors import InputError
+
+#: the planner refuses gains whose sampled loop has a larger spectral radius. Not exactly 1:
+#: where the gains vanish (near t_f) the error dynamics are a chain of integrators, a
+#: defective eigenvalue 1 that rounding moves by ~(1e-16)^(1/3); 1.001 is growth of
+#: under 0.2 % a second at 200 Hz.
+SAMPLED_LOOP_LIMIT = 1.001
 
 __all__ = ["plan", "plan_reference", "PlanSummary", "Limits", "linearization_along", "critical_beta"]
 
@@ -58,6 +65,8 @@ class PlanSummary:
     gain_norm_min: float
     gain_norm_max: float
     p_norm_max: float
+    sampled_loop_radius: float  #: max over the grid of the spectral radius of the ZOH closed loop at rate_hz (< 1: stable)
+    sampled_loop_worst_t: float  #: where that maximum is, s
     tau_min_m_s2: float
     tau_max_m_s2: float
     omega_max_abs_rad_s: tuple[float, float, float]
@@ -90,6 +99,40 @@ def linearization_along(reference: Reference, g: float, q_grid: np.ndarray | Non
         return game.linearize(x, nom.u)
 
     return lin
+
+
+def sampled_loop_radius(t, x_nom, a, b, k, dt: float, every: int = 10) -> tuple[float, float]:
+    """Largest spectral radius of the zero-order-hold closed loop, frozen in time, and where it is.
+
+    At each sampled time the loop over one control period is
+    ``e+ = (e^(A dt) - Gamma K) e`` with ``Gamma = int_0^dt e^(A s) ds B``, restricted to the
+    9-dimensional subspace of errors with e_q orthogonal to q* (the columns of
+    [Q^T; W](q*) are an orthonormal basis of it; the quaternion's norm direction is
+    uncontrollable and harmless, with modulus 1). A radius of 1 or more means the gains
+    are too fast for the control rate: the continuous-time design, which tolerates any
+    upward scaling of an LQR gain, is then not what a sampled loop flies. The last
+    second of the horizon is left out (the gains fall to zero at t_f by construction).
+    """
+    from gameflight.core import quat
+    from gameflight.core.expm import expm_stack
+
+    end = t[-1] - 1.0 if t[-1] > 2.0 else t[-2]
+    idx = np.arange(0, int(np.searchsorted(t, end, side="right")), every)
+    if len(idx) == 0:
+        idx = np.array([0])
+    n, m = a.shape[1], b.shape[2]
+    aug = np.zeros((len(idx), n + m, n + m))
+    aug[:, :n, :n] = a[idx] * dt
+    aug[:, :n, n:] = b[idx] * dt
+    e = expm_stack(aug)
+    closed = e[:, :n, :n] - e[:, :n, n:] @ k[idx]
+    basis = np.zeros((len(idx), n, n - 1))
+    basis[:, 0:6, 0:6] = np.eye(6)
+    basis[:, 6:10, 6:9] = quat.xi_matrix(x_nom[idx, 6:10])
+    reduced = np.transpose(basis, (0, 2, 1)) @ closed @ basis
+    rho = np.abs(np.linalg.eigvals(reduced)).max(axis=1)
+    j = int(np.argmax(rho))
+    return float(rho[j]), float(t[idx[j]])
 
 
 def _solvability_note(alpha: float, beta: float, s: float) -> str:
@@ -158,6 +201,7 @@ def plan_reference(
     sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
     k = game.gains(sol.P, b_grid, alpha)
     solve_time = time.perf_counter() - t0
+    radius, worst_t = sampled_loop_radius(t, nom.x, a_grid, b_grid, k, 1.0 / rate_hz)
 
     knorm = np.linalg.norm(k, axis=(1, 2))
     end_s = float(getattr(reference, "reference_end_s", horizon))
@@ -179,6 +223,8 @@ def plan_reference(
         gain_norm_min=float(knorm.min()),
         gain_norm_max=float(knorm.max()),
         p_norm_max=float(np.abs(sol.P).max()),
+        sampled_loop_radius=radius,
+        sampled_loop_worst_t=worst_t,
         tau_min_m_s2=float(nom.tau.min()),
         tau_max_m_s2=float(nom.tau.max()),
         omega_max_abs_rad_s=tuple(float(x) for x in np.abs(nom.omega).max(axis=0)),
@@ -208,7 +254,16 @@ def plan_reference(
 
 
 def plan(mission) -> Schedule:
-    """Plan the gain schedule of a loaded mission (``gameflight.load_mission``)."""
+    """Plan the gain schedule of a loaded mission (``gameflight.load_mission``).
+
+    Raises
+    ------
+    InfeasibleReference, GameEscapeError
+        As :func:`plan_reference`.
+    SampledLoopUnstable
+        If the gains are too fast for the mission's control rate (a zero-order-hold loop
+        at ``rate_hz`` with these gains is unstable: the flight would diverge).
+    """
     reference = mission.build_reference()
     vehicle = mission.vehicle_config
     limits = Limits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
@@ -227,6 +282,11 @@ def plan(mission) -> Schedule:
             "vehicle": vehicle.name if vehicle is not None else None,
         },
     )
+    summary = sched.meta["plan"]
+    if summary["sampled_loop_radius"] > SAMPLED_LOOP_LIMIT:
+        raise SampledLoopUnstable(
+            mission.game.alpha, mission.game.beta, mission.rate_hz, summary["sampled_loop_radius"], summary["sampled_loop_worst_t"]
+        )
     return sched
 
 

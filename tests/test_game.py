@@ -207,3 +207,38 @@ def test_batched_expm_matches_scipy_on_every_branch(scale):
     ours = expm_stack(a)
     ref = np.stack([expm(x) for x in a])
     np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-13 * np.abs(ref).max())
+
+
+def test_sampled_loop_radius_matches_an_independent_computation():
+    """At hover (LTI) the ZOH closed loop is exp(A dt) - int exp(A s) ds B K; scipy gives the same radius."""
+    from scipy.integrate import quad_vec
+    from scipy.linalg import expm
+
+    from gameflight.planner import sampled_loop_radius
+
+    ref = Reference(Hover(position=(0.0, 0.0, 1.0), duration_s=30.0))
+    sched, summary = plan_reference(ref, alpha=0.0005, beta=0.001, rate_hz=200.0)
+    nom = nominal_trajectory(ref.sample(np.array([0.0])), G)
+    a, b = game.linearize(nom.x, nom.u)
+    dt = 0.005
+    gamma = quad_vec(lambda s: expm(a[0] * s) @ b[0], 0.0, dt, epsabs=1e-14)[0]
+    closed = expm(a[0] * dt) - gamma @ sched.K[0]
+    keep = [0, 1, 2, 3, 4, 5, 7, 8, 9]  # at hover q* = [1,0,0,0]: the subspace e_q0 = 0
+    rho_ref = np.abs(np.linalg.eigvals(closed[np.ix_(keep, keep)])).max()
+    rho, _ = sampled_loop_radius(sched.t[:1000], sched.x_nom, a.repeat(1000, 0), b.repeat(1000, 0), sched.K[:1000], dt)
+    assert rho == pytest.approx(rho_ref, rel=1e-9)
+    assert rho < 1.0 and summary.sampled_loop_radius < 1.0
+
+
+def test_plan_refuses_gains_too_fast_for_the_control_rate(tmp_path):
+    """alpha = beta: the game term vanishes and the gains (1/alpha) B^T P are far too fast for 200 Hz."""
+    from conftest import ROOT, run_gameflight
+
+    text = (ROOT / "missions" / "viviani.yaml").read_text().replace("beta: .inf", "beta: 0.01")
+    text = text.replace("../configs/vehicles/quad_690g.yaml", (ROOT / "configs/vehicles/quad_690g.yaml").as_posix())
+    m = tmp_path / "eq.yaml"
+    m.write_text(text)
+    res = run_gameflight("plan", m, "-o", tmp_path / "eq.npz")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "too fast for a 200 Hz loop" in res.stderr and "spectral radius" in res.stderr
+    assert not (tmp_path / "eq.npz").exists()

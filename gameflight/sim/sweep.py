@@ -61,7 +61,7 @@ def _mission(path: str):
 
 def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     """Plan one (alpha, beta) and fly it for every seed of the spec; one row per flight."""
-    from gameflight.errors import FlightAborted, GameEscapeError
+    from gameflight.errors import FlightAborted, GameEscapeError, SampledLoopUnstable
     from gameflight.planner import plan
     from gameflight.sim.command import with_game
     from gameflight.sim.flight import make_controller, simulate
@@ -73,6 +73,8 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
         schedule = plan(mission)
     except GameEscapeError:
         return [dict(base, seed=s, status="no saddle point", disturbance=spec.disturbance or "") for s in spec.seeds]
+    except SampledLoopUnstable:
+        return [dict(base, seed=s, status="unstable at rate", disturbance=spec.disturbance or "") for s in spec.seeds]
     plan_time = time.perf_counter() - t0
     rows = []
     for seed in spec.seeds:
