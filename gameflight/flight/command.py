@@ -29,11 +29,43 @@ class FlightSetup:
         self.summary_path = log_dir / "summary.json"
 
 
+_OPTION_OF_FIELD = {"rate_hz": "--rate", "hold_s": "--hold-s", "pose": "--pose", "end_action": "--land"}
+
+
+def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False):
+    """The mission's ``fly:`` section with the command-line overrides, validated (:class:`InputError` by field)."""
+    from pydantic import ValidationError
+
+    from gameflight.flight.config import FlyConfig
+    from gameflight.flight.pose import parse_pose_spec
+
+    merged = mission.fly.model_dump()
+    for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
+        if value is not None:
+            merged[key] = value
+    if land:
+        merged["end_action"] = "land"
+    if merged.get("rate_hz") is None:
+        merged["rate_hz"] = float(mission.rate_hz)
+    try:
+        config = FlyConfig.model_validate(merged)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            field = ".".join(str(x) for x in err["loc"])
+            option = _OPTION_OF_FIELD.get(field)
+            lines.append(f"fly.{field}{f' ({option})' if option else ''}: {err['msg']}")
+        raise InputError("; ".join(lines)) from None
+    parse_pose_spec(config.pose)  # a malformed --pose is an input error, before anything is opened
+    return config
+
+
 def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, hold_s=None, land=False, log_dir=None) -> FlightSetup:
-    """Load the mission, load or plan the schedule, apply the command-line overrides."""
+    """Load the mission, check the options, load or plan the schedule, make the log folder."""
     from gameflight.mission import load_mission
 
     mission = load_mission(mission_path)
+    config = flight_config(mission, pose=pose, rate=rate, hold_s=hold_s, land=land)
     if schedule_path is not None:
         from gameflight.core.schedule import Schedule
 
@@ -46,25 +78,6 @@ def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, ho
         from gameflight.planner import plan
 
         schedule = plan(mission)
-    update = {}
-    if pose is not None:
-        update["pose"] = pose
-    if rate is not None:
-        update["rate_hz"] = float(rate)
-    if hold_s is not None:
-        update["hold_s"] = float(hold_s)
-    if land:
-        update["end_action"] = "land"
-    from gameflight.flight.config import FlyConfig
-
-    merged = mission.fly.model_dump()
-    merged.update(update)
-    if merged.get("rate_hz") is None:
-        merged["rate_hz"] = float(mission.rate_hz)
-    try:
-        config = FlyConfig.model_validate(merged)
-    except Exception as exc:  # pydantic ValidationError: an option out of range
-        raise InputError(f"fly options: {exc}") from None
     if log_dir is None:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         log_dir = Path("flights") / f"{mission.name}-{stamp}"

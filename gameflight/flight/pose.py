@@ -64,6 +64,7 @@ __all__ = [
     "FLAG_VELOCITY",
     "FLAG_NED",
     "make_pose_source",
+    "parse_pose_spec",
 ]
 
 
@@ -536,40 +537,55 @@ class MocapPoseSource:
 # --------------------------------------------------------------------------- factory
 
 
-def make_pose_source(spec: str, config=None, mavlink_mode: str = "local_position"):
-    """Build a pose source from its ``--pose`` text.
-
-    ``mavlink``; ``udp://HOST:PORT``; ``mocap:TYPE://HOST`` (``mock`` accepts
-    ``mocap:mock://?rigid_bodies=cf1(0,0,0.5,1,0,0,0)&frequency=100``: query
-    keys become the connection's config; ``rigid_body=NAME`` picks a body).
-    ``config`` is a :class:`gameflight.flight.config.FlyConfig` (filter window,
-    rigid body, mocap frame).
-    """
-    window = config.velocity_filter.window if config is not None else 9
-    polyorder = config.velocity_filter.polyorder if config is not None else 2
+def parse_pose_spec(spec: str) -> tuple[str, dict]:
+    """Check a ``--pose`` text and split it: ``("mavlink", {})``, ``("udp", {host, port})`` or
+    ``("mocap", {kind, cfg, rigid_body})``; :class:`InputError` when it is none of them."""
     if spec == "mavlink":
-        return MavlinkPoseSource(mavlink_mode)
+        return "mavlink", {}
     if spec.startswith("udp://"):
-        url = urlparse(spec)
-        if not url.hostname or not url.port:
+        try:
+            url = urlparse(spec)
+            host, port = url.hostname, url.port
+        except ValueError:
+            host = port = None
+        if not host or not port:
             raise InputError(f"pose source {spec!r}: expected udp://HOST:PORT")
-        return UdpPoseSource(url.hostname, url.port, window, polyorder)
+        return "udp", {"host": host, "port": port}
     if spec.startswith("mocap:"):
-        rest = spec[len("mocap:") :]
-        kind, sep, tail = rest.partition("://")
+        kind, sep, tail = spec[len("mocap:") :].partition("://")
         if not sep or not kind:
             raise InputError(f"pose source {spec!r}: expected mocap:TYPE://HOST")
+        if kind not in MocapPoseSource.KINDS:
+            raise InputError(f"pose source {spec!r}: mocap type {kind!r} is not one of {', '.join(MocapPoseSource.KINDS)}")
         host, _, query = tail.partition("?")
-        cfg: dict[str, str] = {}
-        if host:
-            cfg["hostname"] = host
-        rigid_body = config.rigid_body if config is not None else None
+        cfg: dict[str, str] = {"hostname": host} if host else {}
+        rigid_body = None
         for item in filter(None, query.split("&")):
             key, _, value = item.partition("=")
             if key == "rigid_body":
                 rigid_body = value
             else:
                 cfg[key] = value
-        frame = config.mocap_frame if config is not None else "enu"
-        return MocapPoseSource(kind, cfg, rigid_body, frame, window, polyorder)
+        return "mocap", {"kind": kind, "cfg": cfg, "rigid_body": rigid_body}
     raise InputError(f"unknown pose source {spec!r}: use mavlink, udp://HOST:PORT or mocap:TYPE://HOST")
+
+
+def make_pose_source(spec: str, config=None, mavlink_mode: str = "local_position"):
+    """Build a pose source from its ``--pose`` text (:func:`parse_pose_spec`).
+
+    ``mocap:mock://?rigid_bodies=cf1(0,0,0.5,1,0,0,0)&frequency=100``: query
+    keys become the connection's config; ``rigid_body=NAME`` picks a body
+    (else ``config.rigid_body``). ``config`` is a
+    :class:`gameflight.flight.config.FlyConfig` (filter window, rigid body,
+    mocap frame).
+    """
+    window = config.velocity_filter.window if config is not None else 9
+    polyorder = config.velocity_filter.polyorder if config is not None else 2
+    kind, args = parse_pose_spec(spec)
+    if kind == "mavlink":
+        return MavlinkPoseSource(mavlink_mode)
+    if kind == "udp":
+        return UdpPoseSource(args["host"], args["port"], window, polyorder)
+    rigid_body = args["rigid_body"] or (config.rigid_body if config is not None else None)
+    frame = config.mocap_frame if config is not None else "enu"
+    return MocapPoseSource(args["kind"], args["cfg"], rigid_body, frame, window, polyorder)

@@ -1,0 +1,64 @@
+"""``gameflight fly`` refuses bad input with exit code 2 and a message, before it opens any link."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "viviani.yaml"
+
+
+def fly(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gameflight.cli", "fly", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture()
+def silent_port():
+    """A bound UDP port nobody sends to: had the flyer got as far as the link, it would wait there."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        yield s.getsockname()[1]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--rate", "5000"], "fly.rate_hz (--rate)"),
+        (["--rate", "1"], "fly.rate_hz (--rate)"),
+        (["--hold-s", "-1"], "fly.hold_s (--hold-s)"),
+        (["--pose", "serial:/dev/null"], "unknown pose source"),
+        (["--pose", "udp://127.0.0.1"], "expected udp://HOST:PORT"),
+        (["--pose", "mocap:nosuch://10.0.0.1"], "mocap type 'nosuch'"),
+        (["--backend", "grpc"], "--backend must be pymavlink or mavsdk"),
+    ],
+)
+def test_bad_options_exit_2_before_connecting(tmp_path, silent_port, extra, message):
+    r = fly(str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path), "--heartbeat-timeout", "30", *extra)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "flight.tlog").exists()
+
+
+def test_a_schedule_planned_for_another_mission_is_refused(tmp_path, silent_port):
+    from gameflight.core.schedule import Schedule
+    from gameflight.mission import load_mission
+    from gameflight.planner import plan
+
+    other = load_mission(ROOT / "missions" / "viviani_drag.yaml")
+    path = plan(other).save(tmp_path / "other.npz")
+    r = fly(str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path / "log"), "--schedule", str(path))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "planned for another version of the mission" in r.stderr
+    assert isinstance(Schedule.load(path).t, np.ndarray)
+
+
+def test_bad_connection_url_is_a_link_error(tmp_path):
+    r = fly(str(MISSION), "--connection", "carrier-pigeon", "--log-dir", str(tmp_path))
+    assert r.returncode == 3, r.stdout + r.stderr
+    assert "unsupported connection URL" in r.stderr
