@@ -62,3 +62,26 @@ def test_bad_connection_url_is_a_link_error(tmp_path):
     r = fly(str(MISSION), "--connection", "carrier-pigeon", "--log-dir", str(tmp_path))
     assert r.returncode == 3, r.stdout + r.stderr
     assert "unsupported connection URL" in r.stderr
+
+
+def test_sigterm_while_waiting_for_the_heartbeat_exits_cleanly(tmp_path, silent_port):
+    import signal
+    import time
+
+    p = subprocess.Popen(
+        [sys.executable, "-m", "gameflight.cli", "fly", str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path), "--heartbeat-timeout", "30", "--no-dashboard"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (tmp_path / "flight.tlog").exists():
+            time.sleep(0.05)
+        time.sleep(0.3)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=10)
+        assert p.returncode == 4, out + err
+        assert "interrupted during the set-up" in err and "Traceback" not in err
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()

@@ -4,7 +4,8 @@ Exit codes (mapped once in :func:`gameflight.cli.main`): 0 the schedule was
 flown and the autopilot took over (Hold or Land); 2 bad input (mission,
 schedule, options); 3 link problems (no heartbeat, no MPC_THR_HOVER, a pose
 source that cannot open); 4 a failsafe ended the flight, Ctrl-C and SIGTERM
-included (the vehicle was told to hold; see docs/flying.md).
+included (the vehicle was told to hold once offboard had been asked; an
+interruption during the set-up commands nothing; see docs/flying.md).
 """
 
 from __future__ import annotations
@@ -172,13 +173,17 @@ def fly_command(
             return Dashboard(console, f"gameflight fly {setup.mission.name}", link, pose_source)
         return PhasePrinter(console)
 
+    _sigterm_interrupts()
     console.print(f"fly: {setup.mission.name}, horizon {setup.schedule.horizon:.2f} s at {setup.config.rate_hz:g} Hz, pose {setup.config.pose}, logs in {setup.log_dir}")
-    if backend == "mavsdk":
-        from gameflight.flight.mavsdk_backend import fly_mavsdk
+    try:
+        if backend == "mavsdk":
+            from gameflight.flight.mavsdk_backend import fly_mavsdk
 
-        result = fly_mavsdk(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, console=console, dashboard=dashboard)
-    else:
-        result = _fly_pymavlink(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, dashboard=dashboard, console=console)
+            result = fly_mavsdk(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, console=console, dashboard=dashboard)
+        else:
+            result = _fly_pymavlink(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, dashboard=dashboard, console=console)
+    except KeyboardInterrupt:  # during the set-up; the loop handles its own signals
+        raise FlightAborted("interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)") from None
     summary = {
         "reason": result.reason.key,
         "detail": result.detail,
@@ -201,6 +206,20 @@ def fly_command(
         if result.handover_mode and result.handover_acked is False:
             action += " (not acknowledged)"
         raise FlightAborted(f"{result.reason.key}: {result.detail}", action=action)
+
+
+def _sigterm_interrupts() -> None:
+    """Until the flight loop takes the signals over, SIGTERM interrupts like Ctrl-C (nothing commanded yet)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def _raise(_signum, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _raise)
 
 
 def _print_summary(console, s: dict) -> None:

@@ -469,10 +469,11 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
 
     Parameters
     ----------
-    link : gameflight.flight.link.AutopilotLink (or the MAVSDK backend's link)
-        ``poll() -> list`` of events already dispatched to the session,
-        ``fileno()``, ``send_setpoint(Setpoint)``, ``send_command(CommandRequest)``,
-        ``send_heartbeat()``.
+    link : gameflight.flight.autopilot.AutopilotLink (or mavsdk_backend.MavsdkLink)
+        ``poll()`` reads what is pending and hands it to the session,
+        ``fileno()``, ``send_setpoint(Setpoint, target)``,
+        ``send_command(CommandRequest, target)``, ``send_heartbeat()``,
+        ``forward_pose(Pose, rate_hz)``, ``stats_dict()``.
     pose_source : a :class:`gameflight.flight.pose.PoseSource`
     session : Session
     target : (system, component) of the autopilot
@@ -483,7 +484,9 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     between deadlines the loop sleeps in ``select`` on the link's and the pose
     source's descriptors, so messages are read (and stamped) as they arrive.
     With ``trigger: pose`` each period waits, after its deadline, up to one
-    period for a fresh pose and computes the moment it arrives.
+    period for a fresh pose and computes the moment it arrives. With
+    ``send_lead_s`` (clock trigger) the setpoint is computed that long before
+    its deadline and released on it. ``spin_s`` busy-waits the last stretch.
     """
     cfg = session.config
     period = 1.0 / cfg.rate_hz
@@ -493,13 +496,11 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     last_hb_sent = -math.inf
     last_send: float | None = None
     last_pose_used: Pose | None = None
-    fresh_pose = False
     lead = cfg.send_lead_s if cfg.trigger == "clock" else 0.0
     forward_hz = cfg.forward_odometry_hz if not isinstance(pose_source, MavlinkPoseSource) else 0.0
 
     def pump(deadline: float, pose_after: float | None = None) -> None:
         """Read everything until ``deadline``; with ``pose_after``, return early on a pose that arrived after it."""
-        nonlocal fresh_pose
         spin = cfg.spin_s
         while True:
             link.poll()
@@ -510,7 +511,6 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 return
             if got is not None:
                 session.on_pose(got)
-                fresh_pose = True
                 if forward_hz > 0:
                     link.forward_pose(got, forward_hz)
                 if pose_after is not None and got.t >= pose_after:
@@ -560,7 +560,6 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 if out.pose is not None and out.pose is not last_pose_used:
                     stats.latencies.append(t_sent - out.pose.t)
                     last_pose_used = out.pose
-            fresh_pose = False
             if now - last_hb_sent >= 1.0:
                 link.send_heartbeat()
                 last_hb_sent = now
