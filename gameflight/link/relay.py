@@ -35,6 +35,7 @@ import math
 import select
 import signal
 import socket
+import struct
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -45,7 +46,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from gameflight.errors import InputError, LinkError
 
-__all__ = ["Blackout", "RelayOptions", "DirectionStats", "RelayStats", "LossyRelay", "parse_blackout", "split_mavlink_frames", "relay_command"]
+__all__ = ["WireFuzzer", "Blackout", "RelayOptions", "DirectionStats", "RelayStats", "LossyRelay", "parse_blackout", "split_mavlink_frames", "relay_command"]
 
 #: a held-back (reordered) datagram leaves at the latest this long after it arrived (s)
 REORDER_MAX_HOLD_S = 0.05
@@ -77,6 +78,8 @@ class RelayOptions(BaseModel):
     delay_ms: float = Field(0.0, ge=0.0, le=10_000.0)
     jitter_ms: float = Field(0.0, ge=0.0, le=10_000.0)
     blackouts: tuple[Blackout, ...] = ()
+    #: time origin of the blackouts: the first datagram, or the first PX4 HEARTBEAT that reports OFFBOARD
+    origin: Literal["first", "offboard"] = "first"
 
 
 def parse_blackout(text: str) -> Blackout:
@@ -123,6 +126,16 @@ def split_mavlink_frames(data: bytes) -> list[tuple[int | None, bytes]]:
     return out
 
 
+def _reports_offboard(data: bytes) -> bool:
+    """Whether a datagram holds a PX4 HEARTBEAT (autopilot 12) whose custom mode's main mode is OFFBOARD (6)."""
+    for msg_id, frame in split_mavlink_frames(data):
+        if msg_id == 0 and frame[0] == _V2_START and frame[1] >= 6:
+            custom_mode, autopilot = struct.unpack_from("<I", frame, 10)[0], frame[15]
+            if autopilot == 12 and (custom_mode >> 16) & 0xFF == 6:
+                return True
+    return False
+
+
 @dataclass
 class DirectionStats:
     """Counters of one direction of the relay (datagrams)."""
@@ -135,16 +148,19 @@ class DirectionStats:
     blacked_out: int = 0  #: dropped whole by a blackout window
     frames_cut: int = 0  #: MAVLink frames removed by an id blackout
     no_peer: int = 0  #: nothing to send back to yet (no datagram seen on the listen side)
+    injected: int = 0  #: datagrams injected (a fuzzer's), not counted in forwarded
 
 
 @dataclass
 class RelayStats:
     forward: DirectionStats = field(default_factory=DirectionStats)  #: from the listen side to the forward side
     back: DirectionStats = field(default_factory=DirectionStats)  #: from the forward side to the listen side
-    first_datagram_s: float | None = None  #: clock time of the first datagram (origin of the blackouts)
+    first_datagram_s: float | None = None  #: clock time of the first datagram
+    origin_s: float | None = None  #: clock time of the blackouts' origin (first datagram, or first OFFBOARD heartbeat)
+    origin_wall_s: float | None = None  #: the same instant on the wall clock (time.time(), as a tlog stamps)
 
     def as_dict(self) -> dict:
-        return {"forward": asdict(self.forward), "back": asdict(self.back)}
+        return {"forward": asdict(self.forward), "back": asdict(self.back), "origin_wall_s": self.origin_wall_s}
 
 
 class LossyRelay:
@@ -174,6 +190,8 @@ class LossyRelay:
             s.setblocking(False)
         self.peer: tuple[str, int] | None = None  #: the listen side's address (last seen)
         self.stats = RelayStats()
+        #: callables ``(direction, data, now)`` shown every datagram as it arrives, before any fault
+        self.observers: list[Callable[[str, bytes, float], None]] = []
         self._queue: list[tuple[float, int, str, bytes]] = []  # (release time, order, direction, data)
         self._order = 0
         self._held: dict[str, tuple[float, bytes] | None] = {"forward": None, "back": None}
@@ -183,10 +201,14 @@ class LossyRelay:
         return self.listen_sock.getsockname()
 
     # ------------------------------------------------------------------ faults
-    def _elapsed(self, now: float) -> float:
-        if self.stats.first_datagram_s is None:
-            self.stats.first_datagram_s = now
-        return now - self.stats.first_datagram_s
+    def _elapsed(self, now: float, data: bytes) -> float | None:
+        """Seconds since the blackouts' origin (None before it)."""
+        st = self.stats
+        if st.first_datagram_s is None:
+            st.first_datagram_s = now
+        if st.origin_s is None and (self.options.origin == "first" or _reports_offboard(data)):
+            st.origin_s, st.origin_wall_s = now, time.time()
+        return None if st.origin_s is None else now - st.origin_s
 
     def _schedule(self, release: float, direction: str, data: bytes) -> None:
         heapq.heappush(self._queue, (release, self._order, direction, data))
@@ -196,9 +218,11 @@ class LossyRelay:
         """One datagram arrived (``forward``: on the listen socket; ``back``: on the forward socket)."""
         o, st = self.options, getattr(self.stats, direction)
         st.received += 1
-        t = self._elapsed(now)
+        for observer in self.observers:
+            observer(direction, data, now)
+        t = self._elapsed(now, data)
         for window in o.blackouts:
-            if not window.active(t, direction):
+            if t is None or not window.active(t, direction):
                 continue
             if window.msg_ids is None:
                 st.blacked_out += 1
@@ -241,6 +265,21 @@ class LossyRelay:
             st.lost += 1  # the kernel refused it: counted as lost on the way
             return
         st.forwarded += 1
+
+    def inject(self, direction: str, data: bytes) -> bool:
+        """Send ``data`` now as if it came from the other side (``forward``: to the forward side); counted as injected."""
+        st = getattr(self.stats, direction)
+        if direction == "back" and self.peer is None:
+            return False
+        try:
+            if direction == "forward":
+                self.forward_sock.sendto(data, self.forward_addr)
+            else:
+                self.listen_sock.sendto(data, self.peer)
+        except OSError:
+            return False
+        st.injected += 1
+        return True
 
     def deliver_due(self, now: float) -> None:
         """Send every queued datagram whose time has come (and held ones past their limit)."""
@@ -295,6 +334,172 @@ class LossyRelay:
                 pass
 
 
+# ----------------------------------------------------------------------------- fuzzing
+#: values a fuzzed float field takes (besides random ones): NaN, infinities, huge, tiny, zero
+_SPECIAL_FLOATS = (math.nan, math.inf, -math.inf, 3.4e38, -3.4e38, 1e-38, 0.0, -0.0)
+_INT_RANGES = {
+    "uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1), "int32_t": (-(2**31), 2**31 - 1), "uint64_t": (0, 2**64 - 1), "int64_t": (-(2**63), 2**63 - 1),
+}
+#: mutation kinds of :class:`WireFuzzer` and their weights
+MAVLINK_MUTATIONS = {"fields": 0.3, "msgid": 0.1, "truncate": 0.15, "bitflip": 0.15, "crc": 0.1, "random": 0.2}
+POSE_MUTATIONS = {"fields": 0.3, "truncate": 0.15, "bitflip": 0.25, "random": 0.15, "header": 0.15}
+
+
+class WireFuzzer:
+    """Mutation-based fuzzing of MAVLink 2 frames and gameflight pose packets (docs/pose-feed.md).
+
+    MAVLink mutations of a real frame (seen on the wire) or of a new message:
+
+    - ``fields``: decoded with pymavlink, 1 to 3 fields set to NaN, +-Inf, +-3.4e38,
+      tiny, zero or a random value of the field's type (ids and targets too),
+      re-encoded: a *valid* frame (correct CRC) carrying bad values;
+    - ``msgid``: the header's message id replaced by another known id, the CRC
+      recomputed with that id's CRC_EXTRA: a valid frame read as the wrong message;
+    - ``truncate``: cut at a random length; ``bitflip``: 1 to 4 bits flipped;
+      ``crc``: the checksum corrupted; ``random``: 1 to 280 random bytes.
+
+    Pose packet mutations: ``fields`` (a well-formed packet with NaN, Inf, huge,
+    non-unit quaternion, zero or far-future/past timestamps), ``header`` (bad
+    magic, version or flags), ``truncate``, ``bitflip``, ``random``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    """
+
+    def __init__(self, rng: np.random.Generator):
+        from gameflight.link.connection import mavlink_module
+
+        self.rng = rng
+        self.mavlink = mavlink_module().mavlink
+        self._parser = self.mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._ids = sorted(self.mavlink.mavlink_map)
+        self.counts: dict[str, int] = {}
+
+    def _pick(self, weights: dict[str, float]) -> str:
+        names = list(weights)
+        p = np.array([weights[n] for n in names])
+        kind = names[int(self.rng.choice(len(names), p=p / p.sum()))]
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        return kind
+
+    def _value(self, ftype: str, old):
+        r = self.rng
+        if ftype in ("float", "double"):
+            return float(_SPECIAL_FLOATS[int(r.integers(len(_SPECIAL_FLOATS)))]) if r.random() < 0.7 else float(r.normal(0.0, 1e3))
+        if ftype in _INT_RANGES:
+            lo, hi = _INT_RANGES[ftype]
+            return int(r.integers(lo, hi, endpoint=True, dtype=np.uint64 if lo == 0 and hi > 2**62 else np.int64))
+        if ftype == "char":
+            return bytes(r.integers(0, 256, int(r.integers(0, 17)), dtype=np.uint8))
+        return old
+
+    def _mutate_fields(self, msg) -> bytes | None:
+        names = [n for n in msg.fieldnames]
+        for _ in range(int(self.rng.integers(1, 4))):
+            i = int(self.rng.integers(len(names)))
+            name, ftype = names[i], msg.fieldtypes[i]
+            old = getattr(msg, name)
+            if isinstance(old, list):
+                old = list(old)
+                j = int(self.rng.integers(len(old)))
+                old[j] = self._value(ftype, old[j])
+                setattr(msg, name, old)
+            else:
+                setattr(msg, name, self._value(ftype, old))
+        src_sys = msg.get_srcSystem() if self.rng.random() < 0.8 else int(self.rng.integers(0, 256))
+        mav = self.mavlink.MAVLink(None, srcSystem=src_sys, srcComponent=msg.get_srcComponent())
+        mav.seq = int(self.rng.integers(0, 256))
+        try:
+            return bytes(msg.pack(mav))
+        except Exception:  # a value pymavlink cannot pack (struct range): fall back to random bytes
+            return None
+
+    def _recrc(self, frame: bytearray) -> bytes:
+        """Recompute a MAVLink 2 frame's CRC for the message id in its header."""
+        msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        n = frame[1]
+        crc = self.mavlink.x25crc(bytes(frame[1 : 10 + n]))
+        crc.accumulate(struct.pack("B", self.mavlink.mavlink_map[msg_id].crc_extra))
+        frame[10 + n : 12 + n] = struct.pack("<H", crc.crc)
+        return bytes(frame)
+
+    def mavlink_frame(self, seed: bytes | None) -> tuple[str, bytes]:
+        """(mutation kind, bytes) of one fuzzed datagram; ``seed`` is a real MAVLink 2 frame or None."""
+        r = self.rng
+        kind = self._pick(MAVLINK_MUTATIONS)
+        frames = split_mavlink_frames(seed) if seed else []
+        frame = bytearray(frames[0][1]) if frames and frames[0][0] is not None and frames[0][1][0] == _V2_START else None
+        if kind == "random" or frame is None:
+            return kind, bytes(r.integers(0, 256, int(r.integers(1, 281)), dtype=np.uint8))
+        if kind == "fields":
+            msgs = self._parser.parse_buffer(bytes(frame)) or []
+            if msgs and msgs[0].get_type() != "BAD_DATA":
+                out = self._mutate_fields(msgs[0])
+                if out is not None:
+                    return kind, out
+            return kind, bytes(r.integers(0, 256, int(r.integers(1, 281)), dtype=np.uint8))
+        if kind == "msgid":
+            new_id = self._ids[int(r.integers(len(self._ids)))]
+            frame[7:10] = bytes((new_id & 0xFF, (new_id >> 8) & 0xFF, (new_id >> 16) & 0xFF))
+            frame[2] &= 0xFE  # no signature: the frame ends at the CRC
+            return kind, self._recrc(frame[: 12 + frame[1]])
+        if kind == "truncate":
+            return kind, bytes(frame[: int(r.integers(0, len(frame)))])
+        if kind == "bitflip":
+            for _ in range(int(r.integers(1, 5))):
+                bit = int(r.integers(len(frame) * 8))
+                frame[bit // 8] ^= 1 << (bit % 8)
+            return kind, bytes(frame)
+        n = frame[1]  # crc
+        frame[10 + n] ^= int(r.integers(1, 256))
+        return kind, bytes(frame)
+
+    def pose_packet(self, seed: bytes) -> tuple[str, bytes]:
+        """(mutation kind, bytes) of one fuzzed pose datagram, from a real packet ``seed``."""
+        from gameflight.flight.pose import pack_pose_packet
+
+        r = self.rng
+        kind = self._pick(POSE_MUTATIONS)
+        data = bytearray(seed)
+        if kind == "random":
+            return kind, bytes(r.integers(0, 256, int(r.integers(1, 80)), dtype=np.uint8))
+        if kind == "truncate":
+            return kind, bytes(data[: int(r.integers(0, len(data)))])
+        if kind == "bitflip":
+            for _ in range(int(r.integers(1, 5))):
+                bit = int(r.integers(len(data) * 8))
+                data[bit // 8] ^= 1 << (bit % 8)
+            return kind, bytes(data)
+        if kind == "header":
+            which = int(r.integers(3))
+            data[which if which < 2 else 2 + int(r.integers(2))] ^= int(r.integers(1, 256))
+            return kind, bytes(data)
+        # fields: a well-formed packet with bad values
+        seq, t_usec = struct.unpack_from("<IQ", seed, 4)
+        p = list(struct.unpack_from("<3f", seed, 16))
+        q = list(struct.unpack_from("<4f", seed, 28))
+        v = list(struct.unpack_from("<3f", seed, 44)) if len(seed) >= 56 else None
+        what = int(r.integers(5))
+        if what == 0:
+            p[int(r.integers(3))] = float(_SPECIAL_FLOATS[int(r.integers(len(_SPECIAL_FLOATS)))])
+        elif what == 1:
+            q = [float(x) for x in r.normal(0.0, 1.0, 4) * (r.random() * 3)]
+        elif what == 2:
+            t_usec = int(r.integers(0, 2**63))  # far future or past
+        elif what == 3 and v is not None:
+            v[int(r.integers(3))] = float(_SPECIAL_FLOATS[int(r.integers(len(_SPECIAL_FLOATS)))])
+        else:
+            p = [float(x) for x in r.normal(0.0, 1e4, 3)]  # finite but far away
+        flags_ned = bool(seed[3] & 0x02)
+        try:
+            return kind, pack_pose_packet(seq, t_usec, p, q, v, ned=flags_ned)
+        except (struct.error, OverflowError):
+            return kind, bytes(data)
+
+
 def _udp_address(url: str, want: str, option: str) -> tuple[str, int]:
     from gameflight.link.connection import parse_url
 
@@ -317,6 +522,7 @@ def relay_command(
     delay_ms: float = 0.0,
     jitter_ms: float = 0.0,
     blackout: list[str] | None = None,
+    origin: str = "first",
     seed: int = 0,
     duration: float | None = None,
     json_out: bool = False,
@@ -327,7 +533,7 @@ def relay_command(
         raise InputError(f"--duration must be a positive number of seconds, not {duration!r}")
     try:
         options = RelayOptions(loss=loss, duplicate=duplicate, reorder=reorder, delay_ms=delay_ms, jitter_ms=jitter_ms,
-                               blackouts=tuple(parse_blackout(b) for b in (blackout or [])))
+                               blackouts=tuple(parse_blackout(b) for b in (blackout or [])), origin=origin)
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
         raise InputError(f"relay option --{'-'.join(str(x) for x in err['loc']).replace('_', '-')}: {err['msg']}") from None
