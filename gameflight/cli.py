@@ -169,6 +169,7 @@ def relay(
     delay_ms: float = typer.Option(0.0, "--delay-ms", help="Fixed delay added to every datagram (ms)."),
     jitter_ms: float = typer.Option(0.0, "--jitter-ms", help="Uniform random extra delay, 0 to this (ms)."),
     blackout: Optional[list[str]] = typer.Option(None, "--blackout", help="START:DURATION[:forward|back|both[:MSG_IDS]] s after the first datagram: drop that direction (or only those MAVLink message ids). Repeatable."),
+    origin: str = typer.Option("first", "--origin", help="Time origin of --blackout: first (the first datagram) or offboard (the first PX4 heartbeat in OFFBOARD)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the fault draws."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until Ctrl-C or SIGTERM)."),
     json_out: bool = typer.Option(False, "--json", help="Print the counters as JSON on stdout at the end."),
