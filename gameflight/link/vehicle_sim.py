@@ -730,6 +730,7 @@ class ServeSummary:
     final_position_enu: tuple[float, float, float]
     stopped_by: str  #: "duration", "signal" or "stop"
     max_loop_lag_ms: float  #: worst lateness of a wakeup against its deadline
+    bad: int = 0  #: datagrams dropped by the link: undecodable (CRC, framing) or failing the signature check
 
 
 def serve(
@@ -817,6 +818,7 @@ def serve(
         final_position_enu=tuple(float(c) for c in st.p),
         stopped_by=stopped_by[0],
         max_loop_lag_ms=max(0.0, max_lag) * 1e3,
+        bad=conn.stats.bad,
     )
 
 
@@ -906,7 +908,7 @@ def serve_command(mission, url: str, console, **options) -> ServeSummary:
     console.print(
         f"stopped ({summary.stopped_by}) after {summary.duration_s:.1f} s: {summary.final_mode}, "
         f"{'armed' if summary.armed else 'disarmed'}, p_enu [{p[0]:.2f} {p[1]:.2f} {p[2]:.2f}] m | "
-        f"received {summary.received}, sent {summary.sent}, setpoints {summary.setpoints} "
+        f"received {summary.received} (dropped undecodable or unsigned {summary.bad}), sent {summary.sent}, setpoints {summary.setpoints} "
         f"(rejected {summary.setpoints_rejected}), commands {summary.commands} | worst loop lag {summary.max_loop_lag_ms:.1f} ms"
     )
     return summary
