@@ -231,3 +231,19 @@ def test_mavlink_source_pairs_position_with_attitude():
     y_left = quat_to_rot(pose.q)[:, 1]
     assert y_left[2] == pytest.approx(math.sin(math.radians(30)), abs=1e-9)
     assert src.poll() is pose and src.poll() is None
+
+
+def test_mavlink_odometry_with_body_velocity_is_rotated_into_the_world():
+    mav = _mav()
+    src = pz.MavlinkPoseSource("odometry")
+    # heading east in NED (yaw +90 deg about NED z) = facing ENU x: identity in ENU/FLU
+    h = math.sqrt(0.5)
+    cov = [math.nan] + [0.0] * 20
+    msg = mav.odometry_encode(5_000_000, 1, 12, 1.0, 2.0, -3.0, [h, 0.0, 0.0, h], 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, cov, cov)
+    pose = src.feed(msg, 2.0)
+    np.testing.assert_allclose(pose.p, [2.0, 1.0, 3.0])
+    np.testing.assert_allclose(pose.q, [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(pose.v, [1.0, 0.0, 0.0], atol=1e-12)  # forward in the body = east = ENU x
+    assert pose.t_source == pytest.approx(5.0)
+    bad = mav.odometry_encode(1, 8, 12, 0, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0, 0, 0, cov, cov)  # MAV_FRAME_BODY_NED
+    assert src.feed(bad, 2.1) is None and src.stats.dropped == {"bad odometry": 1}
