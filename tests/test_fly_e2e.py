@@ -333,11 +333,14 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
         stop(*(p for p in (fly, veh) if p is not None))
 
 
-def test_hover_throttle_auto_is_read_from_the_autopilot(tmp_path):
+def test_hover_throttle_auto_is_read_from_the_autopilot_and_land_ends_it(tmp_path):
     """x500's vehicle file says ``hover_throttle: auto`` (assumed 0.6); the vehicle's true (and reported) one is 0.45.
 
-    Flying on the assumed 0.6 would command a third too much thrust; reading
-    MPC_THR_HOVER makes the hover at 1 m settle.
+    Flying on 0.6 commands a third too much thrust: the controller, which has
+    no integral action, then hovers about 25 cm high (seen once with the
+    vehicle reporting MPC_THR_HOVER = 0.6 over a true 0.45: z = 1.249 m);
+    reading MPC_THR_HOVER makes the hover at 1 m settle. ``--land`` ends the
+    completed flight in AUTO.LAND.
     """
     from gameflight.sim.log import read_log
 
@@ -355,7 +358,7 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
     fly = None
     try:
         fly = subprocess.Popen(
-            GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--hold-s", "0", "--log-dir", str(tmp_path / "log"), "--no-dashboard"],
+            GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--land", "--hold-s", "0", "--log-dir", str(tmp_path / "log"), "--no-dashboard"],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )
         out, _ = fly.communicate(timeout=60)
@@ -370,6 +373,11 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         assert err.max() < 0.03
         # steady hover: the normalised thrust sent is the vehicle's true hover throttle
         assert log["thrust_norm"][late].mean() == pytest.approx(0.45, abs=0.01)
+        assert summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LAND" and summary["handover_acked"]
+        msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
+        assert any(m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER" for m in msgs)
+        land = [i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 6)]
+        assert land and any(m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[land[0]:])
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
 
