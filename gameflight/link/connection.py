@@ -25,6 +25,7 @@ import os
 import re
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
@@ -172,6 +173,9 @@ class MavConnection:
             raise LinkError(f"cannot open {self.endpoint}: {exc}") from exc
         self.mav = self._master.mav
         self.mav.robust_parsing = True
+        #: UDP: each datagram is parsed on its own (a MAVLink frame never spans two datagrams)
+        self._datagrams = self.endpoint.scheme in ("udpin", "udpout")
+        self._parsed: deque = deque()
         self.stats = LinkStats()
         self.listeners: list[Callable[[Any], None]] = []
         self._tlog = None
@@ -285,7 +289,7 @@ class MavConnection:
         deadline = time.monotonic() + max(0.0, timeout)
         while True:
             try:
-                msg = self._master.recv_msg()
+                msg = self._recv_datagram() if self._datagrams else self._master.recv_msg()
             except OSError as exc:
                 raise LinkError(f"link {self.endpoint} failed: {exc}") from exc
             except Exception:  # pymavlink's MAVError: a rejected signature, a bad CRC (bytes consumed)
@@ -308,6 +312,41 @@ class MavConnection:
             if remaining <= 0:
                 return None
             self._master.select(remaining)
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = self.mavlink.HEADER_LEN_V1 + 2
+
+    def _recv_datagram(self):
+        """The next message of a UDP link, each datagram parsed on its own.
+
+        pymavlink's parser is a byte stream: a frame cut short in one datagram
+        (a truncated or corrupt packet) would wait for the bytes of the next
+        datagram and swallow a good frame with them. Over UDP a frame never
+        spans two datagrams, so the parser starts empty at every datagram and
+        what is left of a cut frame is dropped (counted in ``stats.bad``).
+        """
+        if self._parsed:
+            return self._parsed.popleft()
+        master = self._master
+        data = master.recv()
+        if not data:
+            return None
+        if master.first_byte:
+            master.auto_mavlink_version(data)
+        self._reset_parser()
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        finally:
+            if self.mav.buf_len() > 0:
+                self.stats.bad += 1  # the rest of a frame cut short
+            self._reset_parser()
+        for m in msgs:
+            master.post_message(m)
+        self._parsed.extend(msgs)
+        return self._parsed.popleft() if self._parsed else None
 
     def drain(self, limit: int = 10_000) -> list:
         """Every message available now, without waiting (at most ``limit``)."""
