@@ -316,7 +316,13 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
     try:
         fly = start_fly(port, tmp_path, "--arm")
         wait_for_line(fly, "tracking", timeout=20)
-        time.sleep(1.0)
+        time.sleep(2.0)
+        # mid-flight, both logs are on disk up to about a second ago (flushed at least every second)
+        rows = [r for r in (tmp_path / "flight.csv").read_text().splitlines()[2:] if r]
+        t_csv = float(rows[-1].split(",")[0]) if rows else -1.0
+        n_tlog = len(tlog_messages(tmp_path / "flight.tlog"))
+        assert t_csv >= 0.7, f"the CSV on disk ends at t = {t_csv} s, 2 s into tracking"
+        assert n_tlog > 200
         fly.send_signal(sig)
         out, _ = fly.communicate(timeout=10)
         assert fly.returncode == 4, out
@@ -326,7 +332,7 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
         assert hold
         assert any(m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[hold[0]:])
         log = read_log(tmp_path / "flight.csv")  # complete rows only, closed properly
-        assert 0.5 < log["t"][-1] < 5.0 and np.all(np.isfinite(log.stack("x", "y", "z", "tau")))
+        assert 1.5 < log["t"][-1] < 6.0 and np.all(np.isfinite(log.stack("x", "y", "z", "tau")))
         modes = vehicle_modes_on(port, 1.5)
         assert modes and modes[-1][1] == "AUTO.LOITER"
     finally:

@@ -563,6 +563,8 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
             if now - last_hb_sent >= 1.0:
                 link.send_heartbeat()
                 last_hb_sent = now
+                if csv_log is not None:
+                    csv_log.flush()  # at least once a second, rows or not
             if out.t_flight is not None and out.pose is not None:
                 session.describe(out)
                 err = float(np.linalg.norm(out.pose.p - out.x_nom[0:3]))
