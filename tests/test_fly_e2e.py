@@ -420,3 +420,44 @@ def test_mocap_mock_pose_source_flies_and_is_forwarded_as_vision_odometry(tmp_pa
         assert 45.0 < (len(odo) - 1) / span <= 51.0
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
+    """With poses from UDP still flowing, a vehicle that dies (SIGKILL) is noticed by its heartbeat: after
+    ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""
+    from gameflight.flight.pose import pack_pose_packet
+
+    port, pose_port = free_udp_port(), free_udp_port()
+    veh = start_vehicle(port, 30)
+    fly = None
+    stop_feed = threading.Event()
+
+    def feed():
+        seq = 0
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            while not stop_feed.is_set():
+                s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)), ("127.0.0.1", pose_port))
+                seq += 1
+                time.sleep(0.005)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    try:
+        fly = start_fly(port, tmp_path, "--arm", "--pose", f"udp://127.0.0.1:{pose_port}")
+        wait_for_line(fly, "tracking", timeout=30)
+        veh.send_signal(signal.SIGKILL)
+        t_kill = time.time()
+        out, _ = fly.communicate(timeout=20)
+        assert fly.returncode == 4, out
+        assert "heartbeat lost" in out
+        msgs = tlog_messages(tmp_path / "flight.tlog")
+        last_hb = max(m._timestamp for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1)
+        hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        assert hold
+        delay = hold[0]._timestamp - last_hb
+        print(f"\nhold asked {delay:.3f} s after the vehicle's last heartbeat (killed {t_kill - last_hb:.3f} s after it)")
+        assert 3.0 <= delay < 3.2
+    finally:
+        stop_feed.set()
+        feeder.join(timeout=2)
+        stop(*(p for p in (fly, veh) if p is not None))
