@@ -37,11 +37,16 @@ class AutopilotLink:
     Parameters
     ----------
     conn : MavConnection
-    session_events : object with ``on_heartbeat(now, base_mode, custom_mode)``,
-        ``on_ack(now, command, result)`` (a :class:`~gameflight.flight.session.Session`),
-        attached with :meth:`attach` once it exists.
     mavlink_pose : MavlinkPoseSource, optional
         Fed with the autopilot's telemetry when the pose comes from MAVLink.
+    clock : callable
+        Monotonic clock (s) used to stamp every received message.
+
+    The session (an object with ``on_heartbeat(now, base_mode, custom_mode)``
+    and ``on_ack(now, command, result)``, i.e. a
+    :class:`~gameflight.flight.session.Session`) is attached with
+    :meth:`attach` once it exists; only messages from the autopilot's system
+    reach it, and only HEARTBEATs from its component.
     """
 
     def __init__(self, conn, mavlink_pose: MavlinkPoseSource | None = None, clock=time.monotonic):
