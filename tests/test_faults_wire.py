@@ -1,0 +1,114 @@
+"""Bad wire input while a flight runs: fuzzed MAVLink at fly's port and at the vehicle, fuzzed pose packets.
+
+Each flight is a real ``gameflight sitl --mavlink`` vehicle, the relay of
+``benchmarks/fault_campaign.py`` (in this process: it also decodes, on the
+wire, every datagram fly sends) and a real ``gameflight fly``; the fuzzer is
+its own process sending mutated packets (``gameflight.link.relay.WireFuzzer``).
+The campaign script runs the same scenarios at full scale (over 100,000
+packets, figures in docs/safety.md); here a few thousand per flight keep
+the wall time bounded.
+
+What must hold for every flight: no traceback in either process, every
+SET_ATTITUDE_TARGET fly put on the wire is finite and inside the vehicle's
+limits, and the flight either completes or ends in a failsafe with the
+vehicle holding (AUTO.LOITER, armed) afterwards.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import fault_campaign as fc  # noqa: E402
+
+from gameflight.link.connection import MavConnection, mavlink_module  # noqa: E402
+from gameflight.link.relay import RelayOptions  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+HORIZON_S = 8.0
+WINDOW = (5.0, 7.5)
+
+
+def test_a_cut_frame_does_not_swallow_the_next_datagram():
+    """Regression: pymavlink's stream parser let a truncated frame eat the good frame of the next datagram."""
+    conn = MavConnection("udpin:127.0.0.1:0")
+    mav = mavlink_module().mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = bytes(mav.heartbeat_encode(2, 12, 0, 0, 0).pack(mav))
+    sat = bytes(mav.set_attitude_target_encode(1, 1, 1, 128, [1, 0, 0, 0], 0.1, 0.2, 0.3, 0.5).pack(mav))
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for _ in range(20):
+                s.sendto(sat[:20], ("127.0.0.1", conn.local_port))  # a frame cut short
+                s.sendto(hb, ("127.0.0.1", conn.local_port))
+        got = []
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0 and len(got) < 20:
+            m = conn.recv(0.05)
+            if m is not None:
+                got.append(m.get_type())
+        assert got == ["HEARTBEAT"] * 20
+        assert conn.stats.bad == 20  # each cut frame counted once
+    finally:
+        conn.close()
+
+
+def _common_checks(r: dict) -> None:
+    assert not r["traceback"], r
+    assert r["wire"]["setpoints_from_fly"] > 100
+    assert r["wire"]["nonfinite"] == 0 and r["wire"]["out_of_limits"] == 0, r["wire"]
+    assert r["vehicle_mode_after"] == "AUTO.LOITER armed", r  # the flight's end, or the vehicle's own failsafe
+    assert r["fly_exit"] in (0, 4), r
+
+
+def test_garbage_mavlink_during_a_flight(tmp_path):
+    """Truncated, bit-flipped, bad-CRC and random datagrams at fly's MAVLink port and at the vehicle:
+    every one dropped and counted on both sides, the flight completes and tracks."""
+    sc = fc.Scenario("garbage", "", RelayOptions(origin="offboard"), fuzz_rate_hz=2000.0, fuzz_targets=("fly", "vehicle"),
+                     fuzz_kinds=fc.GARBAGE, horizon_s=HORIZON_S, error_window_s=WINDOW)
+    r = fc.run_scenario(sc, tmp_path)
+    _common_checks(r)
+    sent = r["fuzz"]["sent"]
+    assert r["fuzz"]["total"] > 10_000 and min(sent.values()) > 5000, r["fuzz"]
+    # each fuzzed datagram is dropped (some hold more than one bad piece; a random one may hold none)
+    assert r["vehicle"]["dropped_bad"] >= 0.9 * sent["vehicle"], (r["vehicle"], sent)
+    assert r["fly_link"]["bad"] >= 0.9 * sent["fly"], (r["fly_link"], sent)
+    assert r["reason"] == "completed" and r["fly_exit"] == 0, r
+    assert r["max_err_6_14_cm"] < 3.0, r  # tracking undisturbed (the clean flight: under 2 cm over [6, 14] s)
+
+
+def test_fuzzed_pose_packets_during_a_flight(tmp_path):
+    """Fuzzed pose packets (well-formed with NaN, Inf, far positions, non-unit quaternions, far timestamps;
+    bad headers; truncated; bit-flipped; random) at fly's UDP pose port, beside the real 200 Hz feed."""
+    sc = fc.Scenario("pose", "", RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=1000.0, fuzz_targets=("pose",),
+                     horizon_s=HORIZON_S, error_window_s=WINDOW)
+    r = fc.run_scenario(sc, tmp_path)
+    _common_checks(r)
+    assert r["fuzz"]["total"] > 5000, r["fuzz"]
+    dropped = r["fly_pose"]["dropped"]
+    assert sum(dropped.values()) >= 0.5 * r["fuzz"]["total"], dropped
+    assert r["reason"] == "completed" and r["fly_exit"] == 0, r
+    assert r["max_err_6_14_cm"] < 3.0, r
+
+
+def test_valid_frames_with_fuzzed_fields_unsigned(tmp_path):
+    """Valid frames (correct CRC) with NaN, Inf, huge or random fields and ids, on an unsigned link.
+
+    Without signing these are indistinguishable from the autopilot's own
+    frames: a spoofed HEARTBEAT in another mode ends the flight (left
+    offboard) and a spoofed command is obeyed. What must still hold: fly never
+    sends a bad setpoint and the vehicle ends up holding.
+    """
+    sc = fc.Scenario("valid", "", RelayOptions(origin="offboard"), fuzz_rate_hz=1500.0, fuzz_targets=("fly", "vehicle"),
+                     fuzz_kinds=fc.VALID, horizon_s=HORIZON_S, error_window_s=WINDOW)
+    r = fc.run_scenario(sc, tmp_path)
+    _common_checks(r)
+    assert r["fuzz"]["total"] > 200
+    if r["fly_exit"] == 4:
+        assert r["reason"] in ("left offboard", "heartbeat lost", "pose timeout", "non-finite command"), r
