@@ -191,6 +191,7 @@ def fly_command(
         "handover_acked": result.handover_acked,
         "flown_s": result.duration_s,
         "max_error_m": result.max_error_m,
+        "final_error_m": result.final_error_m,
         "hover_throttle": result.hover_throttle,
         "loop": result.loop.summary(),
         "saturation": result.saturation,
@@ -230,7 +231,7 @@ def _print_summary(console, s: dict) -> None:
     t.add_column()
     t.add_row("end", f"{s['reason']} ({s['detail']})")
     t.add_row("handover", f"{s['handover_mode']} acked={s['handover_acked']}")
-    t.add_row("flown", f"{s['flown_s']:.2f} s, max position error {100 * s['max_error_m']:.1f} cm")
+    t.add_row("flown", f"{s['flown_s']:.2f} s; position error max {100 * s['max_error_m']:.1f} cm, at the end {100 * s['final_error_m']:.1f} cm")
     loop = s["loop"]
     if "period_err_p99_ms" in loop:
         t.add_row("loop", f"{loop['ticks']} setpoints, period error p99 {loop['period_err_p99_ms']:.3f} ms, {loop['overruns']} overruns")

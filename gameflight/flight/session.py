@@ -371,6 +371,7 @@ class FlightResult:
     handover_acked: bool | None
     duration_s: float  #: schedule time flown (s)
     max_error_m: float  #: max position error over the tracking phase (m)
+    final_error_m: float  #: position error at the last tracking period (m)
     loop: LoopStats
     saturation: dict
     pose_stats: dict
@@ -493,6 +494,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     stats = LoopStats()
     fds = [fd for fd in (link.fileno(), pose_source.fileno()) if fd is not None]
     max_err = 0.0
+    last_err = math.nan
     last_hb_sent = -math.inf
     last_send: float | None = None
     last_pose_used: Pose | None = None
@@ -569,6 +571,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 session.describe(out)
                 err = float(np.linalg.norm(out.pose.p - out.x_nom[0:3]))
                 max_err = max(max_err, err)
+                last_err = err
                 if csv_log is not None:
                     _write_row(csv_log, out, now, session)
             if on_tick is not None:
@@ -582,6 +585,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
         handover_acked=session.handover_acked,
         duration_s=float(t_flown),
         max_error_m=max_err,
+        final_error_m=last_err,
         loop=stats,
         saturation=session.shaper.counts.as_dict(),
         pose_stats={"received": pose_source.stats.received, "dropped": dict(pose_source.stats.dropped)},
