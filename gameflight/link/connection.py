@@ -27,12 +27,13 @@ import struct
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from gameflight.errors import LinkError
 from gameflight.link import px4
 
-__all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase"]
+__all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase", "load_signing_key", "SIGNING_KEY_FORMAT"]
 
 _SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin", "serial")
 _DEFAULT_BAUD = 57600
@@ -106,6 +107,35 @@ def mavlink_module():
 def signing_key_from_passphrase(passphrase: str) -> bytes:
     """A 32-byte signing key from a passphrase, SHA-256 as MAVProxy's ``signing setup`` does."""
     return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+#: what a signing key file may hold (docs/safety.md)
+SIGNING_KEY_FORMAT = "32 raw bytes, or 64 hexadecimal characters (surrounding whitespace ignored)"
+
+
+def load_signing_key(path: str | os.PathLike) -> bytes:
+    """Read a MAVLink 2 signing key file: 32 raw bytes, or 64 hex characters (a trailing newline is fine).
+
+    Raises
+    ------
+    InputError
+        The file is missing or unreadable, or holds anything else (exit 2).
+    """
+    from gameflight.errors import InputError
+
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"signing key file not found: {path}") from None
+    except OSError as exc:
+        raise InputError(f"cannot read the signing key file {path}: {exc.strerror}") from None
+    if len(raw) == 32:
+        return raw
+    text = raw.strip()
+    if len(text) == 64 and re.fullmatch(rb"[0-9A-Fa-f]{64}", text):
+        return bytes.fromhex(text.decode("ascii"))
+    raise InputError(f"signing key file {path}: {len(raw)} bytes that are not a key; expected {SIGNING_KEY_FORMAT}")
 
 
 def _tlog_stamp() -> bytes:
