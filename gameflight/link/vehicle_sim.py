@@ -832,9 +832,14 @@ def _status_text(sim: SimulatedPx4, now: float) -> str:
 
 
 def _parse_signing_key(key: str | bytes | None) -> bytes | None:
+    """64 hex digits, a key file (the format of ``fly --signing-key``: docs/safety.md), or a passphrase (SHA-256)."""
     if key is None or isinstance(key, bytes):
         return key
     text = str(key).strip()
+    if Path(text).is_file():
+        from gameflight.link.connection import load_signing_key
+
+        return load_signing_key(text)
     if len(text) == 64:
         try:
             return bytes.fromhex(text)
