@@ -388,8 +388,9 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         stop(*(p for p in (fly, veh) if p is not None))
 
 
-def test_mocap_mock_pose_source_flies_and_is_forwarded_as_vision_odometry(tmp_path):
-    """``--pose mocap:mock://...`` in the real flyer, with ``forward_odometry_hz``: VISION ODOMETRY goes to the vehicle."""
+def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometry(tmp_path):
+    """``--pose mocap:mock://...`` in the real flyer at ``--rate 1000``, with ``forward_odometry_hz``:
+    a setpoint per millisecond, VISION ODOMETRY to the vehicle at the asked rate."""
     text = MISSION.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}")
     assert str(ROOT) in text
     mission = tmp_path / "viviani_mocap.yaml"
@@ -399,7 +400,7 @@ def test_mocap_mock_pose_source_flies_and_is_forwarded_as_vision_odometry(tmp_pa
     fly = None
     try:
         pose = "mocap:mock://?rigid_bodies=cf1(2,0,1.5,1,0,0,0)&frequency=200&rigid_body=cf1"
-        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"), "--no-dashboard", "--arm", "--pose", pose]
+        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"), "--no-dashboard", "--arm", "--pose", pose, "--rate", "1000"]
         fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         wait_for_line(fly, "tracking", timeout=30)
         time.sleep(1.0)
@@ -411,6 +412,10 @@ def test_mocap_mock_pose_source_flies_and_is_forwarded_as_vision_odometry(tmp_pa
         log = read_log(tmp_path / "log" / "flight.csv")
         np.testing.assert_allclose(log.stack("x", "y", "z"), np.tile([2.0, 0.0, 1.5], (len(log), 1)), atol=1e-6)
         np.testing.assert_allclose(log.stack("vx", "vy", "vz"), 0.0, atol=1e-9)  # Savitzky-Golay on a body at rest
+        dt = np.diff(log["t_mono"])
+        print(f"\n1 kHz loop: {len(log)} tracking periods, median interval {1e3 * np.median(dt):.3f} ms")
+        assert np.median(dt) == pytest.approx(1e-3, abs=2e-5)
+        assert len(log) >= 0.9 * 1000 * (log["t"][-1] - log["t"][0])
         msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
         odo = [m for m in msgs if m.get_type() == "ODOMETRY" and m.get_srcSystem() == 255]
         assert odo and all(m.estimator_type == 2 for m in odo)
