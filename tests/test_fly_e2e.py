@@ -180,6 +180,34 @@ def _check_tlog(log_dir: Path, vehicle) -> None:
     assert "OFFBOARD" in modes
 
 
+def _viviani_error_from_tlog(log_dir: Path) -> float:
+    """Max position error over [6, 14] s from the tlog alone: the vehicle's LOCAL_POSITION_NED (its true state),
+    at the vehicle's own time_boot_ms, against the closed form.
+
+    Schedule time 0 is the arrival of the OFFBOARD ACK (the flyer starts its
+    clock there). The vehicle's clock is put on the tlog's by the median of
+    (arrival - time_boot_ms) over the messages, i.e. assuming the median
+    loopback delay is nil (it is a fraction of a millisecond); single arrival
+    times would add the scheduling jitter of both processes (up to ~7 ms, ~6 mm
+    at 0.85 m/s) to the error.
+    """
+    from gameflight import frames
+    from gameflight.mission import load_mission
+
+    msgs = tlog_messages(log_dir / "flight.tlog")
+    i_switch = next(i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6)
+    ack = next(m for m in msgs[i_switch:] if m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0)
+    pos = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED" and m._timestamp >= ack._timestamp]
+    arrival = np.array([m._timestamp - ack._timestamp for m in pos])
+    stamp = np.array([m.time_boot_ms * 1e-3 for m in pos])
+    t = stamp + np.median(arrival - stamp)
+    p_enu = frames.ned_to_enu(np.array([[m.x, m.y, m.z] for m in pos]))
+    ref = load_mission(MISSION).build_reference()
+    window = (t >= 6.0) & (t <= 14.0)
+    assert window.sum() > 0.9 * 8.0 * 200  # the 200 Hz asked with SET_MESSAGE_INTERVAL
+    return float(np.linalg.norm(p_enu[window] - ref.path.derivatives(t[window])[0], axis=1).max())
+
+
 def test_viviani_end_to_end(tmp_path):
     from gameflight.mission import load_mission
 
@@ -194,6 +222,9 @@ def test_viviani_end_to_end(tmp_path):
         print(f"\n[pymavlink] max position error over [6, 14] s: {100 * max_err:.2f} cm")
         assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
         _check_tlog(tmp_path, load_mission(MISSION).vehicle_config)
+        tlog_err = _viviani_error_from_tlog(tmp_path)
+        print(f"[pymavlink] the same from the tlog's LOCAL_POSITION_NED (vehicle truth): {100 * tlog_err:.2f} cm")
+        assert tlog_err < 0.02
         summary = json.loads((tmp_path / "summary.json").read_text())
         assert summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LOITER" and summary["handover_acked"]
     finally:
