@@ -11,7 +11,6 @@ on the flyer's port once the flyer is gone, exit codes.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
