@@ -41,7 +41,8 @@ def silent_port():
 def test_bad_options_exit_2_before_connecting(tmp_path, silent_port, extra, message):
     r = fly(str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path), "--heartbeat-timeout", "30", *extra)
     assert r.returncode == 2, r.stdout + r.stderr
-    assert message in r.stderr and "Traceback" not in r.stderr
+    err = " ".join(r.stderr.split())  # the console wraps long lines
+    assert message in err and "Traceback" not in err
     assert not (tmp_path / "flight.tlog").exists()
 
 

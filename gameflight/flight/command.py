@@ -55,7 +55,8 @@ def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False):
         for err in exc.errors():
             field = ".".join(str(x) for x in err["loc"])
             option = _OPTION_OF_FIELD.get(field)
-            lines.append(f"fly.{field}{f' ({option})' if option else ''}: {err['msg']}")
+            msg = err["msg"].removeprefix("Value error, ")
+            lines.append(f"fly.{field}{f' ({option})' if option else ''}: {msg}")
         raise InputError("; ".join(lines)) from None
     parse_pose_spec(config.pose)  # a malformed --pose is an input error, before anything is opened
     return config

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 
 class _Strict(BaseModel):
@@ -74,6 +74,14 @@ class FlyConfig(_Strict):
     #: forward an external pose (udp or mocap) to the autopilot as ODOMETRY (estimator VISION), Hz (0: off)
     forward_odometry_hz: float = Field(0.0, ge=0.0, le=250.0)
     velocity_filter: VelocityFilter = VelocityFilter()
+    @field_validator("pose")
+    @classmethod
+    def _pose_spec(cls, v: str) -> str:
+        from gameflight.flight.pose import parse_pose_spec
+
+        parse_pose_spec(v)  # InputError is a ValueError: pydantic reports it at fly.pose
+        return v
+
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)
     source_component: int = Field(191, ge=0, le=255)
