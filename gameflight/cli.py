@@ -178,7 +178,7 @@ def relay(
     from gameflight.link.relay import relay_command
 
     relay_command(listen=listen, forward=forward, loss=loss, duplicate=duplicate, reorder=reorder, delay_ms=delay_ms,
-                  jitter_ms=jitter_ms, blackout=blackout, seed=seed, duration=duration, json_out=json_out, console=_console())
+                  jitter_ms=jitter_ms, blackout=blackout, origin=origin, seed=seed, duration=duration, json_out=json_out, console=_console())
 
 
 def main() -> None:
