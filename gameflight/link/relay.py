@@ -448,10 +448,9 @@ class WireFuzzer:
             return kind, self._recrc(frame[: 12 + frame[1]])
         if kind == "truncate":
             return kind, bytes(frame[: int(r.integers(0, len(frame)))])
-        if kind == "bitflip":
-            for _ in range(int(r.integers(1, 5))):
-                bit = int(r.integers(len(frame) * 8))
-                frame[bit // 8] ^= 1 << (bit % 8)
+        if kind == "bitflip":  # distinct bits: two flips of one bit would give back the valid frame (a replay)
+            for bit in r.choice(len(frame) * 8, size=min(len(frame) * 8, int(r.integers(1, 5))), replace=False):
+                frame[int(bit) // 8] ^= 1 << (int(bit) % 8)
             return kind, bytes(frame)
         n = frame[1]  # crc
         frame[10 + n] ^= int(r.integers(1, 256))
@@ -469,9 +468,8 @@ class WireFuzzer:
         if kind == "truncate":
             return kind, bytes(data[: int(r.integers(0, len(data)))])
         if kind == "bitflip":
-            for _ in range(int(r.integers(1, 5))):
-                bit = int(r.integers(len(data) * 8))
-                data[bit // 8] ^= 1 << (bit % 8)
+            for bit in r.choice(len(data) * 8, size=min(len(data) * 8, int(r.integers(1, 5))), replace=False):
+                data[int(bit) // 8] ^= 1 << (int(bit) % 8)
             return kind, bytes(data)
         if kind == "header":
             which = int(r.integers(3))
