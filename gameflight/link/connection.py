@@ -313,8 +313,8 @@ class MavConnection:
     def recv(self, timeout: float = 0.0):
         """The next valid message, waiting up to ``timeout`` s; None if none came.
 
-        BAD_DATA and messages with rejected signatures are counted in
-        ``stats.bad`` and skipped.
+        BAD_DATA, messages with rejected signatures and unknown message ids
+        (whose CRC cannot be checked) are counted in ``stats.bad`` and skipped.
         """
         deadline = time.monotonic() + max(0.0, timeout)
         while True:
@@ -329,7 +329,8 @@ class MavConnection:
                 continue
             if msg is not None:
                 mtype = msg.get_type()
-                if mtype == "BAD_DATA":
+                if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):
+                    # an id this dialect does not know has no CRC_EXTRA: its checksum cannot be checked (PX4 drops it too)
                     self.stats.bad += 1
                     continue
                 self.stats.received += 1
