@@ -99,6 +99,7 @@ class WireWatch:
         self.setpoints = 0
         self.nonfinite = 0
         self.out_of_limits = 0
+        self.at_limits = 0  #: setpoints with a value exactly on a limit (clipped by fly)
         self.modes: list[tuple[float, str, bool]] = []  #: (wall time, mode name, armed) of the vehicle's heartbeats
         self.seeds = {"forward": [], "back": []}
         self.pose_addr = pose_addr
@@ -130,6 +131,8 @@ class WireWatch:
                     self.nonfinite += 1
                 elif not (self.thrust_lo - 1e-6 <= m.thrust <= self.thrust_hi + 1e-6) or any(abs(w) > r + 1e-6 for w, r in zip(vals[1:], self.rate_max)):
                     self.out_of_limits += 1
+                elif min(abs(m.thrust - self.thrust_lo), abs(m.thrust - self.thrust_hi)) < 1e-6 or any(abs(abs(w) - r) < 1e-6 for w, r in zip(vals[1:], self.rate_max)):
+                    self.at_limits += 1
             elif direction == "forward" and kind == "HEARTBEAT" and m.get_srcComponent() == 1:
                 self.modes.append((time.time(), px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode)))
             elif direction == "forward" and self.pose_sock is not None:
@@ -275,8 +278,8 @@ def _tlog(log_dir: Path) -> list:
     while True:
         try:
             m = log.recv_match()
-        except Exception:
-            continue
+        except Exception:  # a damaged record: keep what was read
+            return out
         if m is None:
             return out
         out.append(m)
@@ -367,7 +370,7 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
             res["csv_error"] = str(exc)
     res["vehicle"] = _vehicle_counts(veh_out)
     res["vehicle_exit"] = veh.returncode
-    res["wire"] = {"setpoints_from_fly": watch.setpoints, "nonfinite": watch.nonfinite, "out_of_limits": watch.out_of_limits}
+    res["wire"] = {"setpoints_from_fly": watch.setpoints, "nonfinite": watch.nonfinite, "out_of_limits": watch.out_of_limits, "at_limits": watch.at_limits}
     after = [m for m in watch.modes if m[0] > t_end_wall + 1.2]
     res["vehicle_mode_after"] = f"{after[-1][1]} {'armed' if after[-1][2] else 'disarmed'}" if after else None
     res["relay"] = relay.stats.as_dict()
@@ -401,6 +404,8 @@ def scenarios(fuzz_rate_hz: float = 6000.0) -> list[Scenario]:
         Scenario("baseline", "no fault"),
         Scenario("loss10", "10 % loss each way", RelayOptions(loss=0.10)),
         Scenario("loss30", "30 % loss each way", RelayOptions(loss=0.30)),
+        Scenario("loss30_tuned", "30 % loss each way; fly: command_retries 8, heartbeat_timeout_s 6", RelayOptions(loss=0.30),
+                 fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0}),
         Scenario("dup_reorder", "5 % duplicated, 5 % reordered", RelayOptions(duplicate=0.05, reorder=0.05)),
         Scenario("jitter5", "delay jitter U(0, 5 ms)", RelayOptions(jitter_ms=5.0)),
         Scenario("mixed", "10 % loss, 5 % dup, 5 % reorder, 5 ms jitter", RelayOptions(loss=0.1, duplicate=0.05, reorder=0.05, jitter_ms=5.0)),
@@ -450,6 +455,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fuzz-rate", type=float, default=6000.0, help="fuzzed datagrams per second (MAVLink scenario; pose: a third)")
     ap.add_argument("--out", type=Path, help="folder for the logs (default: a temporary one)")
     ap.add_argument("--json", action="store_true", help="print every figure as JSON")
+    ap.add_argument("--save", type=Path, help="also write every figure as JSON to this file")
     ap.add_argument("--fuzz-worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.fuzz_worker:
@@ -470,6 +476,8 @@ def main(argv=None) -> int:
             results.append(r)
             print(f"# {sc.name}: {r.get('reason')} exit {r.get('fly_exit')} | {_cell(r)} | fuzz {r.get('fuzz', {}).get('total', 0)} "
                   f"| vehicle {r['vehicle']} | fly link {r.get('fly_link')} pose {r.get('fly_pose')} | {r['wall_s']:.0f} s", file=sys.stderr, flush=True)
+    if args.save:
+        args.save.write_text(json.dumps(results, indent=2, default=str))
     if args.json:
         print(json.dumps(results, indent=2, default=str))
     else:

@@ -42,9 +42,11 @@ def _clean(r: dict) -> None:
 
 def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
     opts = RelayOptions(loss=0.3, duplicate=0.05, reorder=0.05, jitter_ms=5.0)
-    # 8 tries per command: each try needs the command and its ACK through (0.7^2), so 3 tries fail 13 % of the
-    # time and a set-up request left unanswered ends fly with exit 3 before it arms (docs/safety.md)
-    sc = fc.Scenario("mixed30", "", opts, horizon_s=HORIZON_S, error_window_s=WINDOW, seed=5, fly_config={"command_retries": 8})
+    # Tuned for a 30 % lossy link (docs/safety.md): 8 tries per command (each needs the command and its ACK through,
+    # 0.7^2, so 3 tries fail 13 % of the time and an unanswered set-up request ends fly with exit 3 before it arms),
+    # and a 6 s heartbeat timeout (1 Hz heartbeats: 3 lost in a row, 0.3^3 = 2.7 % per second, would trip the default 3 s)
+    sc = fc.Scenario("mixed30", "", opts, horizon_s=HORIZON_S, error_window_s=WINDOW, seed=5,
+                     fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0})
     r = fc.run_scenario(sc, tmp_path)
     _clean(r)
     assert r["reason"] == "completed" and r["fly_exit"] == 0 and r["handover_acked"], r

@@ -81,6 +81,8 @@ def test_garbage_mavlink_during_a_flight(tmp_path):
     assert r["fly_link"]["bad"] >= 0.9 * sent["fly"], (r["fly_link"], sent)
     assert r["reason"] == "completed" and r["fly_exit"] == 0, r
     assert r["max_err_6_14_cm"] < 3.0, r  # tracking undisturbed (the clean flight: under 2 cm over [6, 14] s)
+    # saturation is counted: what the wire shows on a limit (the start, 2.5 m off the reference) was counted by fly
+    assert 0 < r["wire"]["at_limits"] <= r["saturated"], (r["wire"], r["saturated"])
 
 
 def test_fuzzed_pose_packets_during_a_flight(tmp_path):

@@ -1,0 +1,89 @@
+"""Crashes: what a SIGKILLed ``fly`` leaves behind is readable, and recent.
+
+The vehicle side of a SIGKILL (it holds through its offboard-loss
+failsafe) and SIGINT/SIGTERM (hold asked, logs closed) are pinned in
+tests/test_fly_e2e.py (test_killed_fly_leaves_the_vehicle_holding,
+test_signal_sends_hold_and_closes_the_logs). Here: the logs of a flight
+killed without warning. fly flushes both at least every second, so the
+tlog must parse with pymavlink to its end and reach within about a second
+of the kill, and the CSV must load with ``gameflight.sim.log.read_log``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import fault_campaign as fc  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+
+def _wait_for(proc: subprocess.Popen, text: str, timeout: float) -> None:
+    import selectors
+
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    seen = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sel.select(timeout=0.2):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            seen.append(line)
+            if text in line:
+                return
+        elif proc.poll() is not None:
+            break
+    raise AssertionError(f"{text!r} not seen; output:\n{''.join(seen)}")
+
+
+def test_sigkill_leaves_readable_recent_logs(tmp_path):
+    from gameflight.sim.log import read_log
+
+    mission = fc.write_mission(tmp_path)
+    port = fc.free_udp_port()
+    env = dict(os.environ, COLUMNS="250", NO_COLOR="1")
+    veh = subprocess.Popen(fc.GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "40"],
+                           cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    fly = subprocess.Popen(fc.GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--no-dashboard",
+                                            "--log-dir", str(tmp_path / "logs")], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for(fly, "tracking", timeout=30)
+        time.sleep(3.3)
+        kill_wall = time.time()
+        fly.send_signal(signal.SIGKILL)
+        fly.wait(timeout=5)
+        assert fly.returncode == -signal.SIGKILL
+    finally:
+        for proc in (fly, veh):
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=5)
+    logs = tmp_path / "logs"
+    from gameflight.link.connection import mavlink_module
+
+    reader = mavlink_module().mavlink_connection(str(logs / "flight.tlog"))  # strict: a parse error fails the test
+    msgs = []
+    while (m := reader.recv_match()) is not None:
+        msgs.append(m)
+    assert not any(m.get_type() == "BAD_DATA" for m in msgs)
+    sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(sp) > 200, len(sp)
+    assert np.all(np.isfinite([[m.thrust, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate] for m in sp]))
+    assert kill_wall - msgs[-1]._timestamp < 1.5, kill_wall - msgs[-1]._timestamp  # flushed at least every second
+    log = read_log(logs / "flight.csv")
+    t = log["t"]
+    assert len(t) > 200 and np.all(np.diff(t) > 0)
+    assert 3.3 - 1.5 < t[-1] < 3.3 + 0.5, t[-1]  # rows up to about a second before the kill
+    assert np.all(np.isfinite(log.stack("x", "y", "z", "tau", "wx", "wy", "wz")))
