@@ -120,9 +120,12 @@ def _fly_pymavlink(setup: FlightSetup, connection: str, *, arm: bool, heartbeat_
         console.print(f"fly: autopilot system {link.target[0]} component {link.target[1]}, mode {px4.Px4Mode.from_custom_mode(hb.custom_mode)}")
         if isinstance(pose_source, MavlinkPoseSource):
             for msg_id in TELEMETRY_MESSAGES[cfg.mavlink_pose]:
-                res = link.set_message_rate(msg_id, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries)
-                if res != px4.MAV_RESULT_ACCEPTED:
-                    console.print(f"fly: [yellow]telemetry rate for message {msg_id} not set ({px4.result_name(res)})[/]")
+                try:  # not essential: at the autopilot's own rate the pose is older, and the pose timeout watches it
+                    res = px4.result_name(link.set_message_rate(msg_id, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries))
+                except LinkError as exc:
+                    res = str(exc)
+                if res != px4.result_name(px4.MAV_RESULT_ACCEPTED):
+                    console.print(f"fly: [yellow]telemetry rate for message {msg_id} not set ({res}); flying at the autopilot's rate[/]")
         hover_override = None
         if vehicle.thrust.hover_throttle == "auto":
             hover_override = link.read_param("MPC_THR_HOVER", cfg.ack_timeout_s * 2, cfg.command_retries)
