@@ -495,3 +495,53 @@ def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
         stop_feed.set()
         feeder.join(timeout=2)
         stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal(tmp_path):
+    """A peer that heartbeats and streams telemetry but answers no command (a one-way or lossy uplink):
+    the telemetry-rate requests are only warned about, the pose stream is used, and the unanswered arm
+    command ends the flight with exit 4 and no mode change asked."""
+    from gameflight.link import px4
+    from gameflight.link.connection import MavConnection
+
+    port = free_udp_port()
+    stop_peer = threading.Event()
+    received = []
+
+    def peer():
+        conn = MavConnection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        try:
+            k = 0
+            t0 = time.monotonic()
+            while not stop_peer.is_set():
+                if k % 50 == 0:
+                    conn.mav.heartbeat_send(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.HOLD.custom_mode, px4.MAV_STATE_STANDBY)
+                ms = int((time.monotonic() - t0) * 1e3)
+                conn.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                conn.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                received.extend(m for m in conn.drain() if m.get_type() == "COMMAND_LONG")
+                k += 1
+                time.sleep(0.02)
+        finally:
+            conn.close()
+
+    th = threading.Thread(target=peer, daemon=True)
+    th.start()
+    fly = None
+    try:
+        fly = start_fly(port, tmp_path, "--arm")
+        out, _ = fly.communicate(timeout=40)
+        assert fly.returncode == 4, out
+        text = " ".join(out.split())
+        assert "telemetry rate for message 32 not set" in text and "flying at the autopilot's rate" in text
+        assert "arm refused" in text and "Traceback" not in text
+        cmds = [m.command for m in received]
+        assert cmds.count(px4.MAV_CMD_SET_MESSAGE_INTERVAL) == 6  # two messages, three tries each
+        assert cmds.count(px4.MAV_CMD_COMPONENT_ARM_DISARM) == 3
+        assert px4.MAV_CMD_DO_SET_MODE not in cmds  # never left its mode: nothing to take back
+    finally:
+        stop_peer.set()
+        th.join(timeout=3)
+        if fly is not None and fly.poll() is None:
+            fly.kill()
+            fly.communicate()
