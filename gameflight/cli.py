@@ -182,24 +182,27 @@ def relay(
 
 
 def main() -> None:
-    """Console entry point: runs the app and maps gameflight errors to exit codes."""
+    """Console entry point: runs the app and maps gameflight errors to exit codes.
+
+    Exit codes: 0 done, 1 unexpected error, 2 bad input (usage, mission, vehicle,
+    reference, game), 3 link problem, 4 flight ended by a failsafe, 130 interrupted.
+    """
     from gameflight.errors import GameflightError
 
     try:
-        app(standalone_mode=False)
+        rc = app(standalone_mode=False)  # click returns a typer.Exit's code instead of exiting
     except GameflightError as exc:
         _console(stderr=True).print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, typer.Abort):  # click turns Ctrl-C into Abort
         _console(stderr=True).print("interrupted")
         sys.exit(130)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except typer.Abort:
-        sys.exit(1)
     except typer.TyperException as exc:  # usage errors (unknown option, missing argument, ...)
         exc.show()
         sys.exit(getattr(exc, "exit_code", 2))
+    sys.exit(rc if isinstance(rc, int) else 0)
 
 
 if __name__ == "__main__":

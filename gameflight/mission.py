@@ -242,11 +242,11 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise MissionError(f"{what} file not found: {fname}", file=fname) from None
+        raise MissionError([Problem(path="", message=f"{what} file not found", file=fname)], file=fname) from None
     except IsADirectoryError:
-        raise MissionError(f"{what} file is a directory: {fname}", file=fname) from None
+        raise MissionError([Problem(path="", message=f"{what} file is a directory", file=fname)], file=fname) from None
     except OSError as exc:
-        raise MissionError(f"cannot read {what} file {fname}: {exc.strerror}", file=fname) from None
+        raise MissionError([Problem(path="", message=f"cannot read the {what} file: {exc.strerror}", file=fname)], file=fname) from None
     if len(raw) > MAX_FILE_BYTES:
         raise MissionError(f"{what} file is {len(raw)} bytes, more than the {MAX_FILE_BYTES} allowed", file=fname)
     try:
