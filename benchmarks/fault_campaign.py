@@ -28,6 +28,7 @@ from its own heartbeats, drop counts from the vehicle's and fly's counters.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -398,7 +399,7 @@ GARBAGE = {"truncate": 0.25, "bitflip": 0.25, "crc": 0.25, "random": 0.25}
 VALID = {"fields": 0.75, "msgid": 0.25}
 
 
-def scenarios(fuzz_rate_hz: float = 6000.0) -> list[Scenario]:
+def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
     ids_pose = (LOCAL_POSITION_NED, ATTITUDE_QUATERNION)
     return [
         Scenario("baseline", "no fault"),
@@ -438,13 +439,15 @@ def _cell(r: dict) -> str:
 
 
 def table(results: list[dict]) -> str:
-    rows = ["| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated | wire: bad setpoints |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated | fuzzed sent | dropped: vehicle / fly link / fly pose | wire: bad setpoints |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
+        pose_drops = sum((r.get("fly_pose") or {}).get("dropped", {}).values())
         rows.append(
             f"| {r['scenario']} | {r['fault']} | {r.get('reason', '?')} ({r.get('fly_exit')}) | {_cell(r)} | {r.get('vehicle_mode_after')} | "
-            f"{r.get('saturated', '?')}/{r.get('setpoints_shaped', '?')} | {r['wire']['nonfinite']} non-finite, {r['wire']['out_of_limits']} out of limits "
-            f"of {r['wire']['setpoints_from_fly']} |"
+            f"{r.get('saturated', '?')}/{r.get('setpoints_shaped', '?')} | {r.get('fuzz', {}).get('total', 0)} | "
+            f"{r['vehicle'].get('dropped_bad', '?')} / {(r.get('fly_link') or {}).get('bad', '?')} / {pose_drops} | "
+            f"{r['wire']['nonfinite']} non-finite, {r['wire']['out_of_limits']} out of limits of {r['wire']['setpoints_from_fly']} |"
         )
     return "\n".join(rows)
 
@@ -452,10 +455,11 @@ def table(results: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", help="comma-separated scenario names")
-    ap.add_argument("--fuzz-rate", type=float, default=6000.0, help="fuzzed datagrams per second (MAVLink scenario; pose: a third)")
+    ap.add_argument("--fuzz-rate", type=float, default=7000.0, help="fuzzed datagrams per second in each fuzz scenario")
     ap.add_argument("--out", type=Path, help="folder for the logs (default: a temporary one)")
     ap.add_argument("--json", action="store_true", help="print every figure as JSON")
     ap.add_argument("--save", type=Path, help="also write every figure as JSON to this file")
+    ap.add_argument("--seeds", type=int, default=1, help="fly each scenario this many times (relay seeds 1, 2, ...): outcome rates")
     ap.add_argument("--fuzz-worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.fuzz_worker:
@@ -469,7 +473,10 @@ def main(argv=None) -> int:
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         base = args.out or Path(tmp)
-        for sc in chosen:
+        runs = [(sc, i) for sc in chosen for i in range(args.seeds)]
+        for sc, i in runs:
+            if args.seeds > 1:
+                sc = dataclasses.replace(sc, name=f"{sc.name}#{i + 1}", seed=sc.seed + i)
             t0 = time.monotonic()
             r = run_scenario(sc, base / sc.name)
             r["wall_s"] = time.monotonic() - t0
