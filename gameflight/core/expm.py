@@ -32,7 +32,7 @@ def expm_stack(a: np.ndarray) -> np.ndarray:
     if not math.isfinite(norm):
         return np.full_like(a, np.nan)
     if norm <= _TAYLOR_NORM:
-        return _taylor12(a, eye)
+        return _taylor(a, norm)
     for m in (3, 5, 7, 9):
         if norm <= _THETA[m]:
             return _pade(a, m, eye)
@@ -43,24 +43,40 @@ def expm_stack(a: np.ndarray) -> np.ndarray:
     return r
 
 
-#: ||A||_1 up to which the degree-12 Taylor polynomial is exact to double precision:
-#: the remainder is below ||A||^13 / 13! * (1 + ...) < 1e-17 for ||A|| <= 0.35
+#: ||A||_1 up to which a Taylor polynomial (degree 12 at most) is used instead of Pade
 _TAYLOR_NORM = 0.35
 
 
-def _taylor12(a: np.ndarray, eye: np.ndarray) -> np.ndarray:
-    """sum_{k<=12} A^k / k!, by Paterson-Stockmeyer (6 batched matmuls, no solve)."""
+def _taylor_degree(norm: float) -> int:
+    """Smallest degree m in (4, 8, 12) whose truncation bound norm^(m+1)/(m+1)! is below 2^-53."""
+    for m in (4, 8, 12):
+        if norm ** (m + 1) / math.factorial(m + 1) < 1.1e-16:
+            return m
+    return 12
+
+
+def _taylor(a: np.ndarray, norm: float) -> np.ndarray:
+    """sum_{k<=m} A^k / k! by Paterson-Stockmeyer in blocks of A^4 (batched matmuls, no solve).
+
+    The linear combinations c_k I + c_{k+1} A + c_{k+2} A^2 + c_{k+3} A^3 of all blocks are
+    formed by one tensordot over the stacked powers, with the identity terms added on the
+    diagonal only, so each matrix of the stack is touched a few times rather than per term.
+    """
+    m = _taylor_degree(norm)
+    c = np.array([1.0 / math.factorial(k) for k in range(m + 1)])
     a2 = a @ a
     a3 = a2 @ a
+    blocks = m // 4  # blocks of 4 coefficients: [0..3], [4..7], ...; c_m multiplies A^4 of the last
+    coef = np.array([[c[4 * j + 1], c[4 * j + 2], c[4 * j + 3]] for j in range(blocks)])
+    combos = np.tensordot(coef, np.stack([a, a2, a3]), axes=(1, 0))  # (blocks, M, n, n)
+    diag = np.arange(a.shape[-1])
+    for j in range(blocks):
+        combos[j][..., diag, diag] += c[4 * j]
     a4 = a3 @ a
-    c = [1.0 / math.factorial(k) for k in range(13)]
-
-    def chunk(k):  # c_k I + c_{k+1} A + c_{k+2} A^2 + c_{k+3} A^3
-        return c[k] * eye + c[k + 1] * a + c[k + 2] * a2 + c[k + 3] * a3
-
-    r = c[12] * a4 + chunk(8)
-    r = a4 @ r + chunk(4)
-    return a4 @ r + chunk(0)
+    r = c[m] * a4 + combos[blocks - 1]
+    for j in range(blocks - 2, -1, -1):
+        r = a4 @ r + combos[j]
+    return r
 
 
 def _pade(a: np.ndarray, m: int, eye: np.ndarray) -> np.ndarray:

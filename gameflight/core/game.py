@@ -104,7 +104,7 @@ _C1 = 0.5 - math.sqrt(3.0) / 6.0  # Gauss-Legendre nodes on [0, 1]
 _C2 = 0.5 + math.sqrt(3.0) / 6.0
 
 
-def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0) -> np.ndarray:
+def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0, bbt: np.ndarray | None = None) -> np.ndarray:
     """H = [[-A, s B B^T], [I, A^T]] (backward time), balanced as D^-1 H D, D = diag(I, k I).
 
     Shape (M, 20, 20). exp(H) = D exp(D^-1 H D) D^-1: with k = 1/sqrt(|s| ||B B^T||)
@@ -114,7 +114,9 @@ def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0) -> np.
     m = a.shape[0]
     h = np.zeros((m, 2 * N_STATE, 2 * N_STATE))
     h[:, :N_STATE, :N_STATE] = -a
-    h[:, :N_STATE, N_STATE:] = (s * k) * np.einsum("nik,njk->nij", b, b)
+    if bbt is None:
+        bbt = b @ np.transpose(b, (0, 2, 1))
+    h[:, :N_STATE, N_STATE:] = (s * k) * bbt
     h[:, N_STATE:, :N_STATE] = np.eye(N_STATE) / k
     h[:, N_STATE:, N_STATE:] = np.transpose(a, (0, 2, 1))
     return h
@@ -191,10 +193,12 @@ def solve_game_riccati(
         # H1 is met first in backward time: the later Gauss point of each step
         a1, b1 = linearization(t_start + _C2 * h)
         a2, b2 = linearization(t_start + _C1 * h)
-        bbt = max(float(np.abs(np.einsum("nik,njk->nij", b1, b1)).sum(axis=2).max()), 1e-300)
-        kb = 1.0 / math.sqrt(abs(s) * bbt) if s != 0.0 else 1.0
-        h1 = _hamiltonians(a1, b1, s, kb)
-        h2 = _hamiltonians(a2, b2, s, kb)
+        bbt1 = b1 @ np.transpose(b1, (0, 2, 1))
+        bbt2 = b2 @ np.transpose(b2, (0, 2, 1))
+        bbt_norm = max(float(np.abs(bbt1).sum(axis=2).max()), 1e-300)
+        kb = 1.0 / math.sqrt(abs(s) * bbt_norm) if s != 0.0 else 1.0
+        h1 = _hamiltonians(a1, b1, s, kb, bbt1)
+        h2 = _hamiltonians(a2, b2, s, kb, bbt2)
         omega = (0.5 * h) * (h1 + h2) + (math.sqrt(3.0) / 12.0 * h * h) * (h2 @ h1 - h1 @ h2)
         phi = expm_stack(omega)  # the balancing is a similarity, so it commutes with the Magnus terms
         phi[:, :N_STATE, N_STATE:] /= kb  # undo it: exp(H) = D exp(D^-1 H D) D^-1
