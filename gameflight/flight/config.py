@@ -44,6 +44,17 @@ class FlyConfig(_Strict):
     connect_timeout_s: float = Field(10.0, gt=0.0, le=300.0)
     #: no heartbeat from the autopilot for this long during the flight ends it (s)
     heartbeat_timeout_s: float = Field(3.0, gt=0.0, le=30.0)
+    #: a vehicle farther than this from its reference ends tracking and commands hold (m); armed only once the
+    #: error has been below it, so the initial convergence (2.5 m for the paper's Viviani start) cannot trip it;
+    #: null: off (docs/safety.md)
+    max_position_error_m: Optional[float] = Field(1.5, gt=0.0, le=100.0)
+    #: a pose is refused ("position jump") when it lies farther from the last accepted one than
+    #: this speed times the time between them, plus ``pose_jump_slack_m`` (m/s; udp and mavlink sources)
+    pose_max_speed_m_s: float = Field(20.0, gt=0.0, le=1000.0)
+    pose_jump_slack_m: float = Field(0.5, ge=0.0, le=100.0)
+    #: a pose is refused ("clock jump") when its sender's clock ran ahead of ours by more than this since
+    #: the last accepted one (s): one packet stamped in the future would otherwise make every later one "out of order"
+    pose_max_clock_lead_s: float = Field(0.5, gt=0.0, le=60.0)
     #: setpoints streamed before the mode switch (PX4 wants >= 2 Hz proof of life first) (s)
     prestream_s: float = Field(1.0, ge=0.3, le=10.0)
     #: how long to wait for a COMMAND_ACK before retrying, and how many tries (s, count)

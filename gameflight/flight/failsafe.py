@@ -39,6 +39,7 @@ class EndReason(Enum):
     NO_POSE = ("no pose", "no pose arrived before the flight could start", True)
     INTERRUPTED = ("interrupted", "stopped by a signal (Ctrl-C or SIGTERM)", True)
     POSE_SOURCE_FAILED = ("pose source failed", "the pose source failed", True)
+    TOO_FAR = ("too far", "the vehicle is farther from its reference than fly.max_position_error_m", True)
 
     def __init__(self, key: str, message: str, failsafe: bool):
         self.key, self.message, self.failsafe = key, message, failsafe

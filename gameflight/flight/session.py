@@ -132,6 +132,7 @@ class Session:
         self.stop_signal: str | None = None
         self._pending: _Pending | None = None
         self._last_setpoint: Setpoint = shaper.hover()
+        self.converged = False  #: the position error has been below max_position_error_m (the distance limit is armed)
 
     # ------------------------------------------------------------------ events
     def on_heartbeat(self, now: float, base_mode: int, custom_mode: int) -> None:
@@ -242,6 +243,22 @@ class Session:
         self._last_setpoint = sp
         return TickOutput(sp, None, t, pose=pose)
 
+    def _too_far(self, now: float) -> bool:
+        """The distance limit: True (and the flight ended) when the position error exceeds
+        ``max_position_error_m`` after it has once been below it (docs/safety.md)."""
+        limit = self.config.max_position_error_m
+        e = getattr(self.controller, "last_error", None)
+        if limit is None or e is None:
+            return False
+        err = float(np.linalg.norm(e[0:3]))
+        if err <= limit:
+            self.converged = True
+            return False
+        if not self.converged:
+            return False  # still converging from the start: not armed yet
+        self._end(now, EndReason.TOO_FAR, f"position error {err:.2f} m exceeds fly.max_position_error_m = {limit:g} m")
+        return True
+
     def describe(self, out: TickOutput) -> TickOutput:
         """Fill in the logging fields of a tracking output (X*, tau and omega FLU as sent); done after the send."""
         if out.t_flight is not None and out.x_nom is None:
@@ -310,10 +327,13 @@ class Session:
                 self._end(now, EndReason.COMPLETED)
                 return self.tick(now)
             try:
-                return self._track(now, min(t, self.horizon))
+                out = self._track(now, min(t, self.horizon))
             except NonFiniteCommand as exc:
                 self._end(now, EndReason.NON_FINITE, str(exc))
                 return self.tick(now)
+            if self._too_far(now):  # this setpoint is not sent: Hold instead
+                return self.tick(now)
+            return out
         if ph is Phase.HANDOVER:
             mode = px4.LAND if self.handover_mode == "AUTO.LAND" else px4.HOLD
             req = self._want(now, self._mode_request("land" if mode is px4.LAND else "hold", mode))
