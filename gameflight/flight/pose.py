@@ -51,6 +51,7 @@ __all__ = [
     "Pose",
     "PoseSource",
     "PoseStats",
+    "PoseGate",
     "SavitzkyGolayVelocity",
     "MavlinkPoseSource",
     "UdpPoseSource",
@@ -166,6 +167,55 @@ class SavitzkyGolayVelocity:
         return coef[1] / scale  # d/dt of the fit at s = 0 (the newest sample)
 
 
+# --------------------------------------------------------------------------- plausibility
+
+
+class PoseGate:
+    """Plausibility of a new pose against the last accepted one (udp and mavlink sources; docs/safety.md).
+
+    Refused, with the reason counted as a drop:
+
+    - ``clock jump``: the sender's clock advanced more than ``max_clock_lead_s``
+      beyond ours since the last accepted pose. Without this, one packet
+      stamped far in the future makes every later one "out of order" and
+      blinds the source until the pose timeout ends the flight;
+    - ``position jump``: farther from the last accepted position than
+      ``max_speed_m_s * dt + slack_m`` (dt: arrival time since it), a pose no
+      multicopter can have reached. The gate widens with dt, so after a real
+      jump (a mocap re-labelling) poses are accepted again once it is
+      physically possible, and the distance limit decides.
+
+    Parameters
+    ----------
+    max_speed_m_s : float, m/s
+    slack_m : float, m
+    max_clock_lead_s : float, s
+    """
+
+    def __init__(self, max_speed_m_s: float = 20.0, slack_m: float = 0.5, max_clock_lead_s: float = 0.5):
+        self.max_speed_m_s, self.slack_m, self.max_clock_lead_s = float(max_speed_m_s), float(slack_m), float(max_clock_lead_s)
+        self._last: tuple[float, float | None, np.ndarray] | None = None
+
+    @classmethod
+    def from_config(cls, config) -> "PoseGate":
+        return cls(config.pose_max_speed_m_s, config.pose_jump_slack_m, config.pose_max_clock_lead_s)
+
+    def check(self, t_recv: float, t_source: float | None, p: np.ndarray) -> str | None:
+        """The reason to refuse a pose (arrival ``t_recv`` s, sender time ``t_source`` s, position m), or None."""
+        if self._last is None:
+            return None
+        t0, s0, p0 = self._last
+        dt = max(0.0, t_recv - t0)
+        if t_source is not None and s0 is not None and (t_source - s0) - dt > self.max_clock_lead_s:
+            return "clock jump"
+        if float(np.linalg.norm(np.asarray(p, dtype=float) - p0)) > self.max_speed_m_s * dt + self.slack_m:
+            return "position jump"
+        return None
+
+    def accept(self, t_recv: float, t_source: float | None, p: np.ndarray) -> None:
+        self._last = (float(t_recv), t_source, np.array(p, dtype=float))
+
+
 # --------------------------------------------------------------------------- mavlink
 
 
@@ -182,10 +232,11 @@ class MavlinkPoseSource:
 
     name = "mavlink"
 
-    def __init__(self, mode: str = "local_position"):
+    def __init__(self, mode: str = "local_position", gate: PoseGate | None = None):
         if mode not in ("local_position", "odometry"):
             raise InputError(f"mavlink pose mode must be local_position or odometry, not {mode!r}")
         self.mode = mode
+        self.gate = gate
         self.latest: Pose | None = None
         self.stats = PoseStats()
         self._q_enu_flu: np.ndarray | None = None
@@ -234,6 +285,12 @@ class MavlinkPoseSource:
         if not pose.is_finite():
             self.stats.drop("not finite")
             return None
+        if self.gate is not None:
+            reason = self.gate.check(t_recv, pose.t_source, pose.p)
+            if reason is not None:
+                self.stats.drop(reason)
+                return None
+            self.gate.accept(t_recv, pose.t_source, pose.p)
         self.stats.received += 1
         self.latest = self._fresh = pose
         return pose
@@ -354,8 +411,9 @@ class UdpPoseSource:
     velocity is the Savitzky-Golay estimate over the sender's timestamps.
     """
 
-    def __init__(self, host: str, port: int, window: int = 9, polyorder: int = 2):
+    def __init__(self, host: str, port: int, window: int = 9, polyorder: int = 2, gate: PoseGate | None = None):
         self.name = f"udp://{host}:{port}"
+        self.gate = gate
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
@@ -400,9 +458,15 @@ class UdpPoseSource:
         if self._last_usec is not None and pkt.time_usec <= self._last_usec:
             self.stats.drop("out of order")
             return None
-        self._last_usec = pkt.time_usec
         p, v, q = pkt.to_paper()
         t_src = pkt.time_usec * 1e-6
+        if self.gate is not None:
+            reason = self.gate.check(t_recv, t_src, p)
+            if reason is not None:
+                self.stats.drop(reason)
+                return None
+            self.gate.accept(t_recv, t_src, p)
+        self._last_usec = pkt.time_usec
         measured = v is not None
         if v is None:
             v = self._filter.update(t_src, p)
@@ -582,10 +646,11 @@ def make_pose_source(spec: str, config=None, mavlink_mode: str = "local_position
     window = config.velocity_filter.window if config is not None else 9
     polyorder = config.velocity_filter.polyorder if config is not None else 2
     kind, args = parse_pose_spec(spec)
+    gate = PoseGate.from_config(config) if config is not None else None
     if kind == "mavlink":
-        return MavlinkPoseSource(mavlink_mode)
+        return MavlinkPoseSource(mavlink_mode, gate)
     if kind == "udp":
-        return UdpPoseSource(args["host"], args["port"], window, polyorder)
+        return UdpPoseSource(args["host"], args["port"], window, polyorder, gate)
     rigid_body = args["rigid_body"] or (config.rigid_body if config is not None else None)
     frame = config.mocap_frame if config is not None else "enu"
     return MocapPoseSource(args["kind"], args["cfg"], rigid_body, frame, window, polyorder)
