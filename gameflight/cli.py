@@ -62,6 +62,7 @@ def fly(
     hold_s: Optional[float] = typer.Option(None, "--hold-s", help="Seconds to keep commanding the final point after the schedule ends."),
     heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help="Seconds to wait for the autopilot's first heartbeat (default: fly.connect_timeout_s)."),
     no_dashboard: bool = typer.Option(False, "--no-dashboard", help="No live dashboard (also off when not on a terminal)."),
+    signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink 2 signing key file (32 raw bytes or 64 hex characters): sign what is sent, drop unsigned input (docs/safety.md)."),
 ) -> None:
     """Fly the mission's schedule on a PX4 autopilot over MAVLink offboard (body rates + thrust)."""
     from gameflight.flight.command import fly_command
@@ -79,6 +80,7 @@ def fly(
         hold_s=hold_s,
         heartbeat_timeout=heartbeat_timeout,
         no_dashboard=no_dashboard,
+        signing_key=signing_key,
         console=_console(),
     )
 

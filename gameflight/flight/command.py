@@ -112,7 +112,8 @@ def _fly_pymavlink(setup: FlightSetup, connection: str, *, arm: bool, heartbeat_
     pose_source = _open_pose_source(cfg, cfg.mavlink_pose)
     conn = None
     try:
-        conn = MavConnection(connection, source_system=cfg.source_system, source_component=cfg.source_component, tlog=setup.tlog_path)
+        conn = MavConnection(connection, source_system=cfg.source_system, source_component=cfg.source_component, tlog=setup.tlog_path,
+                             signing_key=getattr(setup, "signing_key", None))
         link = AutopilotLink(conn, pose_source if isinstance(pose_source, MavlinkPoseSource) else None)
         wait = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
         console.print(f"fly: waiting for an autopilot heartbeat on {conn.endpoint} ({wait:g} s)")
@@ -162,12 +163,25 @@ def fly_command(
     hold_s: float | None = None,
     heartbeat_timeout: float | None = None,
     no_dashboard: bool = False,
+    signing_key=None,
     console,
 ) -> None:
-    """Fly a mission's schedule on an autopilot over MAVLink offboard (see docs/flying.md)."""
+    """Fly a mission's schedule on an autopilot over MAVLink offboard (see docs/flying.md).
+
+    ``signing_key``: a key file (32 raw bytes or 64 hex characters, docs/safety.md): everything sent is
+    signed (MAVLink 2) and unsigned or badly signed input is dropped.
+    """
     if backend not in ("pymavlink", "mavsdk"):
         raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
+    key = None
+    if signing_key is not None:
+        from gameflight.link.connection import load_signing_key
+
+        if backend == "mavsdk":
+            raise InputError("--signing-key is supported with --backend pymavlink only")
+        key = load_signing_key(signing_key)
     setup = prepare_flight(mission, schedule_path=schedule, pose=pose, rate=rate, hold_s=hold_s, land=land, log_dir=log_dir)
+    setup.signing_key = key
     use_dashboard = not no_dashboard and console.is_terminal
 
     def dashboard(link, pose_source):
@@ -193,6 +207,7 @@ def fly_command(
         "detail": result.detail,
         "handover_mode": result.handover_mode,
         "handover_acked": result.handover_acked,
+        "signed": key is not None,
         "flown_s": result.duration_s,
         "max_error_m": result.max_error_m,
         "final_error_m": result.final_error_m,
