@@ -103,3 +103,60 @@ def test_signed_vehicle_ignores_unsigned_and_wrongly_signed_setpoints(tmp_path):
     dropped, setpoints = int(m.group(1)), int(m.group(2))
     assert dropped >= bad + 1  # every unsigned or wrongly signed frame (and the unsigned arm)
     assert good - 5 <= setpoints <= good + 5, (setpoints, good)  # only the signed stream (and the last few in flight)
+
+
+# ----------------------------------------------------------------------------- signed flights
+def test_fly_refuses_a_bad_key_file_with_exit_2(tmp_path):
+    bad = tmp_path / "k"
+    bad.write_bytes(b"not a key\n")
+    res = run_gameflight("fly", ROOT / "missions" / "viviani.yaml", "--connection", "udpin:127.0.0.1:0", "--signing-key", bad,
+                         "--log-dir", tmp_path / "logs")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    err = " ".join(res.stderr.split())  # the console wraps long lines
+    assert "signing key file" in err and "64 hexadecimal characters" in err
+
+
+def test_fly_with_the_wrong_key_hears_no_autopilot(tmp_path):
+    """The vehicle's signed heartbeats fail fly's signature check: no autopilot, exit 3, nothing commanded."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import fault_campaign as fc
+
+    right, wrong = tmp_path / "right.key", tmp_path / "wrong.key"
+    right.write_bytes(KEY)
+    wrong.write_text(bytes(32).hex())
+    port = fc.free_udp_port()
+    veh = subprocess.Popen(fc.GAMEFLIGHT + ["sitl", "missions/viviani.yaml", "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "20",
+                                            "--signing-key", str(right)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        res = run_gameflight("fly", "missions/viviani.yaml", "--connection", f"udpin:127.0.0.1:{port}", "--signing-key", wrong,
+                             "--heartbeat-timeout", "3", "--log-dir", tmp_path / "logs", "--arm", timeout=60)
+    finally:
+        veh.kill()
+        veh.wait(timeout=5)
+    assert res.returncode == 3, res.stdout + res.stderr
+    assert "no autopilot heartbeat" in res.stderr
+
+
+def test_signed_flight_under_fuzz_completes(tmp_path):
+    """Signed on both sides, with valid-CRC frames (fuzzed fields) and garbage fuzzed at fly and at the vehicle:
+    none is signed, so all are dropped, and the flight completes (unsigned, the same fuzz ends it:
+    tests/test_faults_wire.py::test_valid_frames_with_fuzzed_fields_unsigned)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import fault_campaign as fc
+    from gameflight.link.relay import RelayOptions
+
+    key = tmp_path / "key"
+    key.write_text(KEY.hex() + "\n")
+    kinds = dict(fc.VALID, **{k: 0.1 for k in fc.GARBAGE})
+    sc = fc.Scenario("signed", "", RelayOptions(origin="offboard"), fuzz_rate_hz=1500.0, fuzz_targets=("fly", "vehicle"), fuzz_kinds=kinds,
+                     horizon_s=8.0, error_window_s=(5.0, 7.5), fly_args=("--hold-s", "0.5", "--signing-key", str(key)),
+                     sitl_args=("--signing-key", str(key)))
+    r = fc.run_scenario(sc, tmp_path / "run")
+    assert not r["traceback"], r
+    assert r["reason"] == "completed" and r["fly_exit"] == 0, r
+    sent = r["fuzz"]["sent"]
+    assert min(sent.values()) > 3000, r["fuzz"]
+    assert r["vehicle"]["dropped_bad"] >= sent["vehicle"] and r["fly_link"]["bad"] >= sent["fly"], (r["vehicle"], r["fly_link"], sent)
+    assert r["vehicle"]["setpoints_rejected"] == 0  # no fuzzed setpoint even got to the vehicle's checks
+    assert r["wire"]["nonfinite"] == 0 and r["wire"]["out_of_limits"] == 0
+    assert r["max_err_6_14_cm"] < 3.0 and r["vehicle_mode_after"] == "AUTO.LOITER armed", r
