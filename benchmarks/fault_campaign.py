@@ -87,7 +87,7 @@ class WireWatch:
     Keeps recent frames of each direction as fuzzing seeds.
     """
 
-    def __init__(self, limits, pose_addr: tuple[str, int] | None = None):
+    def __init__(self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None):
         from gameflight.flight.pose import pack_pose_packet
         from gameflight.link.connection import mavlink_module
 
@@ -110,6 +110,11 @@ class WireWatch:
         self.last_pose_packet: bytes | None = None
         self._q = None
         self.lock = threading.Lock()
+        self.relay = relay
+        #: (start s after the relay's origin, (dx, dy, dz) m NED): the UDP pose feed jumps by this and stays (a mocap glitch)
+        self.pose_offset = pose_offset
+        self.pose_offset_wall: float | None = None
+        self.truth: list[tuple[float, float, float, float]] = []  #: (monotonic s, x, y, z NED) of every vehicle LOCAL_POSITION_NED
 
     def __call__(self, direction: str, data: bytes, now: float) -> None:
         from gameflight.link import px4
@@ -136,11 +141,21 @@ class WireWatch:
                     self.at_limits += 1
             elif direction == "forward" and kind == "HEARTBEAT" and m.get_srcComponent() == 1:
                 self.modes.append((time.time(), px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode)))
+            elif direction == "forward" and kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1 and self.pose_sock is None:
+                self.truth.append((now, m.x, m.y, m.z))
             elif direction == "forward" and self.pose_sock is not None:
+                if kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1:
+                    self.truth.append((now, m.x, m.y, m.z))
                 if kind == "ATTITUDE_QUATERNION":
                     self._q = (m.q1, m.q2, m.q3, m.q4)
                 elif kind == "LOCAL_POSITION_NED" and self._q is not None:
-                    pkt = self._pack(self.pose_seq, int(m.time_boot_ms) * 1000, (m.x, m.y, m.z), self._q, (m.vx, m.vy, m.vz), ned=True)
+                    pos = (m.x, m.y, m.z)
+                    st = self.relay.stats if self.relay is not None else None
+                    if self.pose_offset is not None and st is not None and st.origin_s is not None and now - st.origin_s >= self.pose_offset[0]:
+                        if self.pose_offset_wall is None:
+                            self.pose_offset_wall = time.time()
+                        pos = tuple(a + b for a, b in zip(pos, self.pose_offset[1]))
+                    pkt = self._pack(self.pose_seq, int(m.time_boot_ms) * 1000, pos, self._q, (m.vx, m.vy, m.vz), ned=True)
                     self.pose_seq += 1
                     try:
                         self.pose_sock.sendto(pkt, self.pose_addr)
@@ -248,6 +263,7 @@ class Scenario:
     sitl_args: tuple[str, ...] = ()
     error_window_s: tuple[float, float] = (6.0, 14.0)  #: s of schedule time scored for the tracking error
     fly_config: dict | None = None  #: the mission's fly: section (e.g. command_retries)
+    pose_offset: tuple | None = None  #: (start s, (dx, dy, dz) m NED): the UDP pose feed jumps and stays (pose="udp")
 
 
 def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, float] = (6.0, 14.0)) -> dict:
@@ -269,6 +285,28 @@ def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, floa
     out["csv_rows"] = int(len(t))
     out["csv_finite"] = bool(np.all(np.isfinite(log.stack("x", "y", "z", "tau", "wx", "wy", "wz"))))
     return out
+
+
+def _true_errors(log_dir: Path, mission_path: Path, truth: list, window: tuple[float, float]) -> dict:
+    """The vehicle's own position (its LOCAL_POSITION_NED as sent, seen by the relay before any fault) against the
+    closed-form reference; schedule time from fly's CSV (t_mono - t is the switch instant on the shared monotonic clock)."""
+    from gameflight import frames
+    from gameflight.mission import load_mission
+    from gameflight.sim.log import read_log
+
+    log = read_log(log_dir / "flight.csv")
+    if not len(truth) or not len(log["t"]):
+        return {}
+    t0 = float(np.median(log["t_mono"] - log["t"]))
+    a = np.asarray(truth, dtype=float)
+    t = a[:, 0] - t0
+    w = (t >= window[0]) & (t <= min(window[1], float(log["t"][-1])))
+    if w.sum() < 10:
+        return {}
+    ref = load_mission(mission_path).build_reference()
+    p = np.array([frames.ned_to_enu(row) for row in a[w, 1:4]])
+    err = np.linalg.norm(p - ref.path.derivatives(t[w])[0], axis=1)
+    return {"true_max_err_cm": 100 * float(err.max()), "true_rms_err_cm": 100 * float(np.sqrt(np.mean(err**2)))}
 
 
 def _tlog(log_dir: Path) -> list:
@@ -304,7 +342,7 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     listen, fly_port = free_udp_port(), free_udp_port()
     pose_port = free_udp_port() if sc.pose == "udp" else None
     relay = LossyRelay(("127.0.0.1", listen), ("127.0.0.1", fly_port), sc.options, np.random.default_rng(sc.seed))
-    watch = WireWatch(limits, ("127.0.0.1", pose_port) if pose_port else None)
+    watch = WireWatch(limits, ("127.0.0.1", pose_port) if pose_port else None, relay, sc.pose_offset)
     relay.observers.append(watch)
     stop = threading.Event()
     relay_thread = threading.Thread(target=relay.run, args=(stop,), daemon=True, name="relay")
@@ -367,6 +405,7 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     if (log_dir / "flight.csv").exists():
         try:
             res.update(_viviani_errors(log_dir, mission_path, sc.error_window_s))
+            res.update(_true_errors(log_dir, mission_path, watch.truth, sc.error_window_s))
         except Exception as exc:  # an empty log (the flight never tracked)
             res["csv_error"] = str(exc)
     res["vehicle"] = _vehicle_counts(veh_out)
@@ -381,7 +420,7 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
         res["fuzz"] = json.loads(fuzz_out.strip().splitlines()[-1])
     # time to failsafe: the first Hold (DO_SET_MODE 4/3) or nothing, against the fault's start on the wall clock
     if sc.fault_start_s is not None and relay.stats.origin_wall_s is not None and (log_dir / "flight.tlog").exists():
-        fault_wall = relay.stats.origin_wall_s + sc.fault_start_s
+        fault_wall = watch.pose_offset_wall or (relay.stats.origin_wall_s + sc.fault_start_s)
         msgs = _tlog(log_dir)
         hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
         res["fault_wall"] = fault_wall
@@ -418,6 +457,8 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
                  RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=5.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
         Scenario("setpoints_cut", "everything fly sends cut 3 s at t = 8 s (vehicle offboard loss)",
                  RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=3.0, direction="back"),), origin="offboard"), fault_start_s=8.0),
+        Scenario("pose_jump", "UDP pose feed jumps 2 m north at t = 8 s and stays (a mocap glitch)", RelayOptions(origin="offboard"),
+                 pose="udp", pose_offset=(8.0, (2.0, 0.0, 0.0)), fault_start_s=8.0),
         Scenario("fuzz_garbage", "truncated, bit-flipped, bad-CRC and random MAVLink datagrams at fly's port and at the vehicle",
                  RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=GARBAGE),
         Scenario("fuzz_valid", "valid MAVLink frames (correct CRC) with fuzzed fields or ids, unsigned link",
@@ -428,9 +469,12 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
 
 
 def _cell(r: dict) -> str:
-    if "max_err_6_14_cm" in r and r.get("reason") == "completed":
+    if "true_max_err_cm" in r and r.get("reason") == "completed":
         w = r.get("error_window_s", (6, 14))
-        return f"max {r['max_err_6_14_cm']:.2f} cm, rms {r['rms_err_6_14_cm']:.2f} cm over [{w[0]:g}, {w[1]:g}] s"
+        text = f"max {r['true_max_err_cm']:.2f} cm, rms {r['true_rms_err_cm']:.2f} cm over [{w[0]:g}, {w[1]:g}] s"
+        if r.get("max_err_6_14_cm", 0.0) > 2 * r["true_max_err_cm"] + 1.0:  # fly saw worse than the truth: accepted spoofed poses
+            text += f" (poses fly used: max {r['max_err_6_14_cm']:.1f} cm)"
+        return text
     if "hold_after_fault_ms" in r:
         return f"Hold asked {r['hold_after_fault_ms']:.0f} ms after the fault began"
     if "vehicle_left_offboard_after_fault_s" in r:

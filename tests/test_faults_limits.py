@@ -51,3 +51,110 @@ def test_plan_refuses_free_fall(tmp_path):
     res = run_gameflight("plan", m, "-o", tmp_path / "o.npz")
     assert res.returncode == 2 and "free fall" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o.npz").exists()
+
+
+# ----------------------------------------------------------------------------- the distance limit in flight
+import sys  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gameflight.core.controller import GameController  # noqa: E402
+from gameflight.core.schedule import Schedule  # noqa: E402
+from gameflight.flight.config import FlyConfig  # noqa: E402
+from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper  # noqa: E402
+from gameflight.flight.pose import Pose  # noqa: E402
+from gameflight.flight.session import Phase, Session  # noqa: E402
+from gameflight.link import px4  # noqa: E402
+from gameflight.vehicle import ThrustModel, Vehicle  # noqa: E402
+
+VEH = Vehicle(name="t", mass_kg=0.7, thrust=ThrustModel(hover_throttle=0.35, min_throttle=0.05, max_throttle=0.95))
+ARMED = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
+REF = np.array([0.0, 0.0, 1.0])  #: the schedule's hover point
+
+
+def _session(limit, horizon=6.0):
+    n = 61
+    x = np.zeros((n, 10))
+    x[:, 2], x[:, 6] = 1.0, 1.0
+    u = np.zeros((n, 4))
+    u[:, 0] = G
+    k = np.zeros((n, 4, 10))
+    k[:, 0, 2] = 2.0
+    sched = Schedule(t=np.linspace(0.0, horizon, n), K=k, x_nom=x, u_nom=u)
+    cfg = FlyConfig(rate_hz=100.0, prestream_s=0.5, hold_s=0.2, max_position_error_m=limit)
+    s = Session(GameController(sched), horizon, SetpointShaper(VEH, g=G), FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s),
+                cfg, arm=True, land=False, now=0.0)
+    s.on_heartbeat(0.0, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.POSCTL.custom_mode)
+    return s
+
+
+def _fly(s, t0, t1, offset_of_t):
+    """Tick every 10 ms from t0 to t1 with the pose REF + offset(t) (m, ENU); stop when tracking ends."""
+    t = t0
+    while t < t1 - 1e-9:
+        if abs(t - round(t)) < 0.005:
+            s.on_heartbeat(t, ARMED if s.armed else 1, px4.OFFBOARD.custom_mode if s.t0 is not None else px4.POSCTL.custom_mode)
+        s.on_pose(Pose(t, REF + np.asarray(offset_of_t(t), float), np.zeros(3), np.array([1.0, 0, 0, 0])))
+        out = s.tick(t)
+        if s.phase not in (Phase.PRESTREAM, Phase.ARMING, Phase.SWITCHING, Phase.TRACKING):
+            return t, out
+        if s.phase is Phase.ARMING and out.command is not None:
+            s.on_ack(t + 0.001, out.command.command, px4.MAV_RESULT_ACCEPTED)
+        if s.phase is Phase.SWITCHING and out.command is not None:
+            s.on_ack(t + 0.001, out.command.command, px4.MAV_RESULT_ACCEPTED)
+        t = round(t + 0.01, 9)
+    return t, None
+
+
+def _converging_then(jump_m, t_jump):
+    """2.5 m off at the start (the paper's Viviani start), converging to 0.1 m by t = 2 s, then ``jump_m`` off from ``t_jump``."""
+    def offset(t):
+        if t >= t_jump:
+            return (jump_m, 0.0, 0.0)
+        return (max(0.1, 2.5 - 1.2 * t), 0.0, 0.0)
+    return offset
+
+
+def test_far_after_convergence_holds_at_once():
+    s = _session(1.5)
+    t_end, out = _fly(s, 0.0, 5.0, _converging_then(1.6, 3.0))
+    assert s.reason is EndReason.TOO_FAR and s.phase is Phase.HANDOVER, s.reason
+    assert t_end == pytest.approx(3.0)  # the first period with the far pose
+    assert out.command.params == (float(ARMED), 4.0, 3.0)  # Hold asked
+    assert out.setpoint.thrust_norm == pytest.approx(0.35) and not out.setpoint.omega_frd.any()  # the safe setpoint, not the far one
+    assert "1.60 m exceeds fly.max_position_error_m = 1.5 m" in s.detail
+
+
+def test_the_initial_convergence_does_not_trip_it():
+    """2.5 m off for the whole flight: never below the limit, so it never arms (the pose and heartbeat failsafes still stand)."""
+    s = _session(1.5)
+    t_end, _ = _fly(s, 0.0, 4.0, lambda t: (2.5, 0.0, 0.0))
+    assert s.phase is Phase.TRACKING and s.reason is None and not s.converged
+
+
+def test_just_inside_the_limit_goes_on():
+    s = _session(1.5)
+    t_end, _ = _fly(s, 0.0, 4.5, _converging_then(1.49, 3.0))
+    assert s.phase is Phase.TRACKING and s.converged and s.reason is None
+
+
+def test_the_limit_can_be_switched_off():
+    s = _session(None)
+    t_end, _ = _fly(s, 0.0, 4.5, _converging_then(5.0, 3.0))
+    assert s.phase is Phase.TRACKING and s.reason is None
+
+
+def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path):
+    """The UDP pose feed jumps 2 m and stays (a mocap glitch): the plausibility gate refuses it for
+    (2 - 0.5 m) / 20 m/s = 75 ms, then it is physically possible; the distance limit ends tracking with Hold."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import fault_campaign as fc
+    from gameflight.link.relay import RelayOptions
+
+    sc = fc.Scenario("jump", "", RelayOptions(origin="offboard"), pose="udp", pose_offset=(3.0, (2.0, 0.0, 0.0)), fault_start_s=3.0, horizon_s=8.0)
+    r = fc.run_scenario(sc, tmp_path)
+    assert not r["traceback"] and r["fly_exit"] == 4, r
+    assert r["reason"] == "too far", r
+    assert 60.0 <= r["hold_after_fault_ms"] < 200.0, r
+    assert r["fly_pose"]["dropped"].get("position jump", 0) >= 2, r["fly_pose"]  # 75 ms of the 50 Hz feed refused first
+    assert r["vehicle_mode_after"] == "AUTO.LOITER armed" and r["handover_acked"] is True, r

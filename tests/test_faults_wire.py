@@ -80,7 +80,7 @@ def test_garbage_mavlink_during_a_flight(tmp_path):
     assert r["vehicle"]["dropped_bad"] >= 0.9 * sent["vehicle"], (r["vehicle"], sent)
     assert r["fly_link"]["bad"] >= 0.9 * sent["fly"], (r["fly_link"], sent)
     assert r["reason"] == "completed" and r["fly_exit"] == 0, r
-    assert r["max_err_6_14_cm"] < 3.0, r  # tracking undisturbed (the clean flight: under 2 cm over [6, 14] s)
+    assert r["max_err_6_14_cm"] < 3.0 and r["true_max_err_cm"] < 3.0, r  # undisturbed (clean: under 2 cm over [6, 14] s)
     # saturation is counted: what the wire shows on a limit (the start, 2.5 m off the reference) was counted by fly
     assert 0 < r["wire"]["at_limits"] <= r["saturated"], (r["wire"], r["saturated"])
 
@@ -96,7 +96,9 @@ def test_fuzzed_pose_packets_during_a_flight(tmp_path):
     dropped = r["fly_pose"]["dropped"]
     assert sum(dropped.values()) >= 0.5 * r["fuzz"]["total"], dropped
     assert r["reason"] == "completed" and r["fly_exit"] == 0, r
-    assert r["max_err_6_14_cm"] < 3.0, r
+    # a packet has no checksum and no signature: a fuzzed one that is plausible (within the gate of the last
+    # pose) is used for one period, so the poses fly used may jump; the vehicle's own track barely moves
+    assert r["true_max_err_cm"] < 5.0, r
 
 
 def test_valid_frames_with_fuzzed_fields_unsigned(tmp_path):
