@@ -178,7 +178,10 @@ class PoseGate:
     - ``clock jump``: the sender's clock advanced more than ``max_clock_lead_s``
       beyond ours since the last accepted pose. Without this, one packet
       stamped far in the future makes every later one "out of order" and
-      blinds the source until the pose timeout ends the flight;
+      blinds the source until the pose timeout ends the flight. A lead that
+      persists for more than ``RESYNC_AFTER`` packets in a row is taken as a
+      real gap (a stale burst read after a stall, a restarted sender) and the
+      gate re-anchors on it (counted in ``resyncs``);
     - ``position jump``: farther from the last accepted position than
       ``max_speed_m_s * dt + slack_m`` (dt: arrival time since it), a pose no
       multicopter can have reached. The gate widens with dt, so after a real
@@ -192,9 +195,14 @@ class PoseGate:
     max_clock_lead_s : float, s
     """
 
+    #: consecutive "clock jump" refusals after which the gate re-anchors on the sender's new clock
+    RESYNC_AFTER = 3
+
     def __init__(self, max_speed_m_s: float = 20.0, slack_m: float = 0.5, max_clock_lead_s: float = 0.5):
         self.max_speed_m_s, self.slack_m, self.max_clock_lead_s = float(max_speed_m_s), float(slack_m), float(max_clock_lead_s)
         self._last: tuple[float, float | None, np.ndarray] | None = None
+        self._clock_jumps = 0  #: consecutive refusals for a clock jump
+        self.resyncs = 0  #: times the gate re-anchored on a persistent clock lead
 
     @classmethod
     def from_config(cls, config) -> "PoseGate":
@@ -207,7 +215,16 @@ class PoseGate:
         t0, s0, p0 = self._last
         dt = max(0.0, t_recv - t0)
         if t_source is not None and s0 is not None and (t_source - s0) - dt > self.max_clock_lead_s:
-            return "clock jump"
+            # One future-stamped packet is refused; a lead that persists is a real gap in the
+            # stream (the flyer read a stale burst after a stall, the sender restarted its clock):
+            # re-anchor, or every later pose would be refused until the pose timeout.
+            self._clock_jumps += 1
+            if self._clock_jumps <= self.RESYNC_AFTER:
+                return "clock jump"
+            self.resyncs += 1
+            self._clock_jumps = 0
+            return None
+        self._clock_jumps = 0
         if float(np.linalg.norm(np.asarray(p, dtype=float) - p0)) > self.max_speed_m_s * dt + self.slack_m:
             return "position jump"
         return None
