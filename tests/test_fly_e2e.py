@@ -461,16 +461,22 @@ def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""
     from gameflight.flight.pose import pack_pose_packet
 
+    from gameflight.mission import load_mission
+
     port, pose_port = free_udp_port(), free_udp_port()
     veh = start_vehicle(port, 30)
     fly = None
     stop_feed = threading.Event()
+    t_track = []  # when tracking began: the feed then follows the reference (a pose that stayed put would
+    # fall behind the moving reference and end the flight by the distance limit, fly.max_position_error_m)
+    path = load_mission(MISSION).build_reference().path
 
     def feed():
         seq = 0
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             while not stop_feed.is_set():
-                s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)), ("127.0.0.1", pose_port))
+                p = path.derivatives(np.array([time.monotonic() - t_track[0]]))[0][0] if t_track else (2.0, 0.0, 1.5)
+                s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), p, (1, 0, 0, 0)), ("127.0.0.1", pose_port))
                 seq += 1
                 time.sleep(0.005)
 
@@ -479,6 +485,7 @@ def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     try:
         fly = start_fly(port, tmp_path, "--arm", "--pose", f"udp://127.0.0.1:{pose_port}")
         wait_for_line(fly, "tracking", timeout=30)
+        t_track.append(time.monotonic())
         veh.send_signal(signal.SIGKILL)
         t_kill = time.time()
         out, _ = fly.communicate(timeout=20)
