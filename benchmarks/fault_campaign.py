@@ -191,7 +191,8 @@ def seed_corpus() -> dict[str, list[bytes]]:
     return {"fly": [bytes(m.pack(veh)) for m in to_fly], "vehicle": [bytes(m.pack(fly)) for m in to_vehicle]}
 
 
-def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, duration_s: float, pose_clock_offset_us: int = 0) -> dict:
+def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, duration_s: float, pose_clock_offset_us: int = 0,
+                pose_seed_offset_m: float = 0.0) -> dict:
     """Send ``rate_hz`` fuzzed datagrams a second, round robin over ``targets`` (name -> (host, port)), for ``duration_s``.
 
     ``fly`` and ``vehicle`` get mutated MAVLink frames (of what the vehicle, resp. fly, sends);
@@ -223,7 +224,7 @@ def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, du
             n += 1
             if name == "pose":
                 t_us = int(time.monotonic() * 1e6) + pose_clock_offset_us
-                seed_pkt = pack_pose_packet(n, t_us, rng.normal(0, 1, 3), (1.0, 0.0, 0.0, 0.0), rng.normal(0, 0.5, 3), ned=True)
+                seed_pkt = pack_pose_packet(n, t_us, rng.normal(0, 1, 3) + pose_seed_offset_m, (1.0, 0.0, 0.0, 0.0), rng.normal(0, 0.5, 3), ned=True)
                 _, data = fuzzer.pose_packet(seed_pkt)
             else:
                 pool = corpus[name]
@@ -264,6 +265,7 @@ class Scenario:
     error_window_s: tuple[float, float] = (6.0, 14.0)  #: s of schedule time scored for the tracking error
     fly_config: dict | None = None  #: the mission's fly: section (e.g. command_retries)
     pose_offset: tuple | None = None  #: (start s, (dx, dy, dz) m NED): the UDP pose feed jumps and stays (pose="udp")
+    pose_seed_offset_m: float = 0.0  #: fuzzed pose packets are mutations of poses this far (each axis) from the origin
 
 
 def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, float] = (6.0, 14.0)) -> dict:
@@ -367,7 +369,8 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
                 if watch.last_pose_packet is not None:
                     offset = struct.unpack_from("<Q", watch.last_pose_packet, 8)[0] - int(time.monotonic() * 1e6)
                 spec = {"rate_hz": sc.fuzz_rate_hz, "targets": {t: targets[t] for t in sc.fuzz_targets}, "kinds": sc.fuzz_kinds,
-                        "seed": sc.seed + 100, "duration_s": sc.fuzz_duration_s, "pose_clock_offset_us": offset}
+                        "seed": sc.seed + 100, "duration_s": sc.fuzz_duration_s, "pose_clock_offset_us": offset,
+                        "pose_seed_offset_m": sc.pose_seed_offset_m}
                 fuzz = subprocess.Popen([sys.executable, __file__, "--fuzz-worker", json.dumps(spec)], cwd=ROOT, env=ENV,
                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         fly_out, _ = fly.communicate(timeout=timeout_s)
@@ -453,6 +456,8 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
                  RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=0.5, direction="forward", msg_ids=ids_pose),), origin="offboard"), fault_start_s=8.0),
         Scenario("heartbeat_gap2", "vehicle heartbeat (id 0) cut 2 s at t = 8 s, then back",
                  RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=2.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
+        Scenario("heartbeat_gap1.5", "vehicle heartbeat (id 0) cut 1.5 s at t = 8 s, then back",
+                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=1.5, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
         Scenario("heartbeat_gap5", "vehicle heartbeat (id 0) cut 5 s at t = 8 s, then back",
                  RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=5.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
         Scenario("setpoints_cut", "everything fly sends cut 3 s at t = 8 s (vehicle offboard loss)",
@@ -463,8 +468,11 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
                  RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=GARBAGE),
         Scenario("fuzz_valid", "valid MAVLink frames (correct CRC) with fuzzed fields or ids, unsigned link",
                  RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=VALID),
-        Scenario("fuzz_pose", "fuzzed pose packets at fly's UDP pose port (--pose udp)", RelayOptions(origin="offboard"), pose="udp",
-                 fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",)),
+        Scenario("fuzz_pose", "fuzzed pose packets at fly's UDP pose port (--pose udp), mutated from poses near the vehicle",
+                 RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",)),
+        Scenario("fuzz_pose_1k", "the same at 1000 packets/s", RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=1000.0, fuzz_targets=("pose",)),
+        Scenario("fuzz_pose_far", "fuzzed pose packets mutated from poses 50 m away (implausible when well-formed)",
+                 RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",), pose_seed_offset_m=50.0),
     ]
 
 
