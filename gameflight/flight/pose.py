@@ -202,6 +202,7 @@ class PoseGate:
         self.max_speed_m_s, self.slack_m, self.max_clock_lead_s = float(max_speed_m_s), float(slack_m), float(max_clock_lead_s)
         self._last: tuple[float, float | None, np.ndarray] | None = None
         self._clock_jumps = 0  #: consecutive refusals for a clock jump
+        self._candidate: tuple | None = None  #: (clock offset, arrival, position, count) of the leading packets in a row
         self.resyncs = 0  #: times the gate re-anchored on a persistent clock lead
 
     @classmethod
@@ -217,17 +218,29 @@ class PoseGate:
         if t_source is not None and s0 is not None and (t_source - s0) - dt > self.max_clock_lead_s:
             # One future-stamped packet is refused; a lead that persists is a real gap in the
             # stream (the flyer read a stale burst after a stall, the sender restarted its clock):
-            # re-anchor, or every later pose would be refused until the pose timeout.
-            self._clock_jumps += 1
-            if self._clock_jumps <= self.RESYNC_AFTER:
+            # re-anchor, or every later pose would be refused until the pose timeout. "Persists"
+            # means packets in a row that agree with each other (the same clock offset, positions
+            # reachable from one another): stray packets with random stamps (a fuzzer, a spoofer)
+            # never add up to a resync. The position is checked against the last accepted pose as always.
+            offset = t_source - t_recv
+            cand = self._candidate
+            agrees = cand is not None and abs(offset - cand[0]) <= self.max_clock_lead_s and self._reachable(cand[1], cand[2], t_recv, p)
+            n = cand[3] + 1 if agrees else 1
+            self._candidate = (offset, t_recv, np.array(p, dtype=float), n)
+            self._clock_jumps = n
+            if n <= self.RESYNC_AFTER:
                 return "clock jump"
             self.resyncs += 1
-            self._clock_jumps = 0
-            return None
+        self._candidate = None
         self._clock_jumps = 0
-        if float(np.linalg.norm(np.asarray(p, dtype=float) - p0)) > self.max_speed_m_s * dt + self.slack_m:
+        if not self._reachable(t0, p0, t_recv, p):
             return "position jump"
         return None
+
+    def _reachable(self, t_a: float, p_a: np.ndarray, t_b: float, p_b: np.ndarray) -> bool:
+        """Whether p_b (at arrival t_b) is within max_speed * (t_b - t_a) + slack of p_a."""
+        dt = max(0.0, t_b - t_a)
+        return float(np.linalg.norm(np.asarray(p_b, dtype=float) - p_a)) <= self.max_speed_m_s * dt + self.slack_m
 
     def accept(self, t_recv: float, t_source: float | None, p: np.ndarray) -> None:
         self._last = (float(t_recv), t_source, np.array(p, dtype=float))
