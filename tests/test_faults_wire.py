@@ -20,6 +20,7 @@ import socket
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -116,3 +117,31 @@ def test_valid_frames_with_fuzzed_fields_unsigned(tmp_path):
     assert r["fuzz"]["total"] > 200
     if r["fly_exit"] == 4:
         assert r["reason"] in ("left offboard", "heartbeat lost", "pose timeout", "non-finite command"), r
+
+
+def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
+    """200,000 fuzzed packets mutated from poses 50 m away (7000/s beside a 50 Hz real feed, on a simulated clock):
+    none is accepted, every real pose is. Regression: the resync on a persistent clock lead (the stale-burst fix)
+    accepted the fourth future-stamped packet in a row whatever its position, so random stamps re-anchored the
+    gate 86 m away and the flight ended 'too far'."""
+    from gameflight.flight.pose import PoseGate, UdpPoseSource, pack_pose_packet
+    from gameflight.link.relay import WireFuzzer
+
+    src = UdpPoseSource("127.0.0.1", 0, gate=PoseGate())
+    fuzzer, rng = WireFuzzer(np.random.default_rng(101)), np.random.default_rng(102)
+    truth = np.array([0.2, 0.1, 1.5])  # ENU of the NED (0.1, 0.2, -1.5) below
+    t, n_real, real_ok, spoofs_ok = 0.0, 0, 0, 0
+    try:
+        for i in range(200_000):
+            t += 1 / 7000
+            if i % 140 == 0:
+                real_ok += src.accept(pack_pose_packet(n_real, int(t * 1e6), (0.1, 0.2, -1.5), (1, 0, 0, 0), (0, 0, 0), ned=True), t) is not None
+                n_real += 1
+            seed = pack_pose_packet(i, int(t * 1e6) + 2000, rng.normal(0, 1, 3) + 50.0, (1.0, 0, 0, 0), rng.normal(0, 0.5, 3), ned=True)
+            pose = src.accept(fuzzer.pose_packet(seed)[1], t)
+            spoofs_ok += pose is not None and float(np.linalg.norm(pose.p - truth)) > 1.0
+    finally:
+        src.close()
+    assert spoofs_ok == 0 and real_ok == n_real, (spoofs_ok, real_ok, n_real, src.stats.dropped)
+    assert src.gate.resyncs == 0
+    assert src.stats.dropped["clock jump"] > 10_000 and src.stats.dropped["position jump"] > 10_000
