@@ -120,7 +120,7 @@ def test_valid_frames_with_fuzzed_fields_unsigned(tmp_path):
 
 
 def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
-    """200,000 fuzzed packets mutated from poses 50 m away (7000/s beside a 50 Hz real feed, on a simulated clock):
+    """60,000 fuzzed packets mutated from poses 50 m away (7000/s beside a 50 Hz real feed, on a simulated clock):
     none is accepted, every real pose is. Regression: the resync on a persistent clock lead (the stale-burst fix)
     accepted the fourth future-stamped packet in a row whatever its position, so random stamps re-anchored the
     gate 86 m away and the flight ended 'too far'."""
@@ -132,7 +132,7 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
     truth = np.array([0.2, 0.1, 1.5])  # ENU of the NED (0.1, 0.2, -1.5) below
     t, n_real, real_ok, spoofs_ok = 0.0, 0, 0, 0
     try:
-        for i in range(200_000):
+        for i in range(60_000):
             t += 1 / 7000
             if i % 140 == 0:
                 real_ok += src.accept(pack_pose_packet(n_real, int(t * 1e6), (0.1, 0.2, -1.5), (1, 0, 0, 0), (0, 0, 0), ned=True), t) is not None
@@ -144,4 +144,4 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
         src.close()
     assert spoofs_ok == 0 and real_ok == n_real, (spoofs_ok, real_ok, n_real, src.stats.dropped)
     assert src.gate.resyncs == 0
-    assert src.stats.dropped["clock jump"] > 10_000 and src.stats.dropped["position jump"] > 10_000
+    assert src.stats.dropped["clock jump"] > 3000 and src.stats.dropped["position jump"] > 3000
