@@ -445,6 +445,7 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
     ids_pose = (LOCAL_POSITION_NED, ATTITUDE_QUATERNION)
     return [
         Scenario("baseline", "no fault"),
+        Scenario("baseline_udp", "no fault, pose from the UDP feed (the vehicle's telemetry as a mocap would send it)", pose="udp"),
         Scenario("loss10", "10 % loss each way", RelayOptions(loss=0.10)),
         Scenario("loss30", "30 % loss each way", RelayOptions(loss=0.30)),
         Scenario("loss30_tuned", "30 % loss each way; fly: command_retries 8, heartbeat_timeout_s 6", RelayOptions(loss=0.30),
