@@ -303,3 +303,13 @@ def test_killed_plan_never_leaves_a_partial_schedule(tmp_path):
         else:
             seen["absent"] += 1
     assert seen["absent"] >= 1, seen  # at least one kill landed before the rename
+
+
+def test_a_file_over_the_size_limit_is_refused_before_parsing(tmp_path):
+    from gameflight.mission import MAX_FILE_BYTES, load_mission
+
+    path = tmp_path / "big.yaml"
+    path.write_bytes(b"version: 1\n" + b"# padding\n" * (MAX_FILE_BYTES // 10 + 1))
+    with pytest.raises(MissionError) as info:
+        load_mission(path)
+    assert f"more than the {MAX_FILE_BYTES} allowed" in str(info.value)
