@@ -146,3 +146,18 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
     assert spoofs_ok == 0 and real_ok == n_real, (spoofs_ok, real_ok, n_real, src.stats.dropped)
     assert src.gate.resyncs == 0
     assert src.stats.dropped["clock jump"] > 3000 and src.stats.dropped["position jump"] > 3000
+
+
+def test_a_reordered_telemetry_pose_is_dropped():
+    """A LOCAL_POSITION_NED older (by the autopilot's time_boot_ms) than the one in use is not used: with 5 ms of
+    jitter the relay reorders telemetry, and an older position paired with the newest attitude moved the pose back."""
+    from gameflight.flight.pose import MavlinkPoseSource
+
+    mav = mavlink_module().mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    src = MavlinkPoseSource("local_position")
+    src.feed(mav.attitude_quaternion_encode(100, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0, 0, 0, 0]), 0.100)
+    assert src.feed(mav.local_position_ned_encode(110, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0), 0.111) is not None
+    assert src.feed(mav.local_position_ned_encode(105, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0), 0.112) is None  # late
+    assert src.stats.dropped == {"out of order": 1}
+    assert src.feed(mav.local_position_ned_encode(110, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0), 0.113) is not None  # a duplicate is harmless
+    assert src.latest.p[0] == pytest.approx(0.0) and src.latest.p[1] == pytest.approx(1.0)  # ENU of NED (1, 0, -1)

@@ -267,6 +267,7 @@ class MavlinkPoseSource:
             raise InputError(f"mavlink pose mode must be local_position or odometry, not {mode!r}")
         self.mode = mode
         self.gate = gate
+        self._last_source_t: float | None = None  #: the autopilot's stamp of the newest accepted sample (s)
         self.latest: Pose | None = None
         self.stats = PoseStats()
         self._q_enu_flu: np.ndarray | None = None
@@ -315,12 +316,16 @@ class MavlinkPoseSource:
         if not pose.is_finite():
             self.stats.drop("not finite")
             return None
+        if self._last_source_t is not None and pose.t_source < self._last_source_t:
+            self.stats.drop("out of order")  # a reordered (older) sample: the newer one is already in use
+            return None
         if self.gate is not None:
             reason = self.gate.check(t_recv, pose.t_source, pose.p)
             if reason is not None:
                 self.stats.drop(reason)
                 return None
             self.gate.accept(t_recv, pose.t_source, pose.p)
+        self._last_source_t = pose.t_source
         self.stats.received += 1
         self.latest = self._fresh = pose
         return pose
