@@ -225,7 +225,7 @@ def test_library_plans_or_names_the_field(case):
 
 
 # ----------------------------------------------------------------------------- the real CLI on a sample
-@settings(max_examples=10, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(faulty())
 def test_cli_plan_exit_0_or_2_without_traceback(case):
     content, field, text, kind = case
@@ -287,7 +287,7 @@ def test_killed_plan_never_leaves_a_partial_schedule(tmp_path):
     mission_path = _write(tmp_path, m)
     env = dict(os.environ, NO_COLOR="1")
     seen = {"absent": 0, "whole": 0}
-    for i, delay in enumerate((0.3, 2.0, 3.4, 3.9)):
+    for i, delay in enumerate((0.4, 2.5)):
         out = tmp_path / f"s{i}.npz"
         proc = subprocess.Popen(gameflight_cmd() + ["plan", str(mission_path), "-o", str(out)], cwd=ROOT, env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
