@@ -120,12 +120,20 @@ def plot_sweep(rows: Sequence[dict], outdir: str | Path) -> list[Path]:
         ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas], fontsize=7)
         ax.set_xlabel("beta")
         ax.set_ylabel("alpha")
+        why = {(r["alpha"], r["beta"]): r["status"] for r in rows if r["status"] != "ok"}
+        short = {"no saddle point": "no SP", "unstable at rate": "fast", "diverged": "div"}
         for i in range(len(alphas)):
             for j in range(len(all_betas)):
-                txt = "x" if np.isnan(m[i, j]) else f"{m[i, j] * 100:.2g}"
-                ax.text(j, i, txt, ha="center", va="center", fontsize=6, color="w")
+                if np.isnan(m[i, j]):  # refused or failed: say why, in black on the blank cell
+                    status = why.get((alphas[i], all_betas[j]), "")
+                    ax.text(j, i, short.get(status, status), ha="center", va="center", fontsize=6, color="k")
+                else:
+                    ax.text(j, i, f"{m[i, j] * 100:.2g}", ha="center", va="center", fontsize=6, color="w")
         fig.colorbar(im, ax=ax, label="log10 max position error in window (cm)")
-        ax.set_title("max position error after convergence (x: no saddle point)", fontsize=10)
+        ax.set_title(
+            "max position error after convergence, cm (no SP: no saddle point; fast: gains too fast for the loop rate)",
+            fontsize=8,
+        )
         fig.tight_layout()
         f = outdir / "alpha_beta.png"
         fig.savefig(f, dpi=110)

@@ -39,6 +39,19 @@ HEADER = (
 )
 
 
+def _plot_sweep_as(rows, names: dict) -> None:
+    """Draw a sweep's figures and keep them under the names the docs use (nothing else is left behind)."""
+    import shutil
+    import tempfile
+
+    from gameflight.report.flight_plots import plot_sweep
+
+    with tempfile.TemporaryDirectory() as tmp:
+        plot_sweep(rows, Path(tmp))
+        for produced, target in names.items():
+            shutil.copyfile(Path(tmp) / produced, target)
+
+
 def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
     from gameflight.mission import load_mission
     from gameflight.planner import plan
@@ -68,8 +81,7 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
     # ---- Fig. 5: Pareto front over alpha
     alphas = tuple(float(a) for a in np.logspace(-3, 1, 9))
     rows = run_sweep(SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,)), workers=2)
-    pareto_dir = out / "fig5"
-    plot_sweep(rows, pareto_dir)
+    _plot_sweep_as(rows, {"pareto.png": out / "fig5_pareto.png"})
     print("\n## Fig. 5: Pareto front (no disturbance, beta = inf, whole flight)\n")
     print("| alpha | ISE (m^2 s) | effort |\n|---|---|---|")
     for r in rows:
@@ -103,7 +115,7 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
         ),
         workers=2,
     )
-    plot_sweep(grid, out / "fig6")
+    _plot_sweep_as(grid, {"alpha_beta.png": out / "fig6_alpha_beta_map.png", "pareto.png": out / "fig6_pareto_disturbed.png"})
 
     # ---- experiment (section V.B in SITL)
     m3 = load_mission(MISSIONS / "viviani_experiment.yaml")
