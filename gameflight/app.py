@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from gameflight.errors import InputError
+from gameflight.report import format_beta
 
 
 def default_schedule_path(mission_path: Path) -> Path:
@@ -45,10 +46,6 @@ def plan_command(*, mission: Path, output: Path | None, json_out: bool, plot: Pa
     _print_summary(console, summary)
 
 
-def _fmt_beta(beta) -> str:
-    return "inf" if beta == "inf" or (isinstance(beta, float) and math.isinf(beta)) else f"{beta:g}"
-
-
 def _print_summary(console, s: dict) -> None:
     from rich.table import Table
 
@@ -61,7 +58,7 @@ def _print_summary(console, s: dict) -> None:
         hold += f": braking {s['brake_s']:.3f} s + hover {s['terminal_hold_s'] - s['brake_s']:.3f} s"
     table.add_row("horizon", f"{s['horizon_s']:.3f} s (reference {s['reference_end_s']:.3f} s, {hold})")
     table.add_row("samples", f"{s['samples']} at {s['rate_hz']:g} Hz")
-    table.add_row("game", f"alpha = {s['alpha']:g}, beta = {_fmt_beta(s['beta'])}, s = 1/alpha - 1/beta = {s['game_weight']:.6g}")
+    table.add_row("game", f"alpha = {s['alpha']:g}, beta = {format_beta(s['beta'])}, s = 1/alpha - 1/beta = {s['game_weight']:.6g}")
     table.add_row("solvability", s["solvability"])
     if "beta_min" in s:
         ratio = s["beta_over_beta_min"]

@@ -10,13 +10,13 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from gameflight.core.state import G_STANDARD
-from gameflight.errors import InputError, MissionError, Problem
+from gameflight.errors import MissionError, Problem
 from gameflight.flight.config import FlyConfig
 from gameflight.sim.config import SitlConfig
 from gameflight.vehicle import Vehicle
@@ -332,8 +332,12 @@ def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple 
 
 
 _UNION_FIELDS = {"reference", "yaw"}
+#: every `kind` of the discriminated unions, read off the spec models (so a new kind is never missed)
 _UNION_TAGS = {
-    "viviani", "circle", "figure_eight", "hover", "line", "waypoints", "csv", "constant", "velocity", "given",
+    tag
+    for union in (PathSpec, YawSpec)
+    for model in get_args(get_args(union)[0])
+    for tag in get_args(model.model_fields["kind"].annotation)
 }
 
 

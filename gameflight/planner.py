@@ -14,6 +14,7 @@ import numpy as np
 
 import gameflight
 from gameflight.core import game
+from gameflight.core.controller import CommandLimits
 from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, Schedule
@@ -27,22 +28,7 @@ from gameflight.errors import InputError
 #: under 0.2 % a second at 200 Hz.
 SAMPLED_LOOP_LIMIT = 1.001
 
-__all__ = ["plan", "plan_reference", "PlanSummary", "Limits", "linearization_along", "critical_beta"]
-
-@dataclass(frozen=True)
-class Limits:
-    """Vehicle limits a reference must respect: specific thrust band (m/s^2) and body rates (rad/s)."""
-
-    tau_min: float
-    tau_max: float
-    omega_max: tuple[float, float, float]
-    margin: float = 1.0
-
-    @classmethod
-    def from_vehicle(cls, vehicle, g: float) -> "Limits":
-        lo, hi = vehicle.thrust.tau_limits(g)
-        return cls(lo, hi, tuple(vehicle.max_body_rate_rad_s), vehicle.feasibility_margin)
-
+__all__ = ["plan", "plan_reference", "PlanSummary", "linearization_along", "critical_beta", "sampled_loop_radius"]
 
 @dataclass(frozen=True)
 class PlanSummary:
@@ -160,7 +146,8 @@ def plan_reference(
     rate_hz: float = 200.0,
     g: float = G_STANDARD,
     horizon_s: float | None = None,
-    limits: Limits | None = None,
+    limits: CommandLimits | None = None,
+    margin: float = 1.0,
     substeps: int | None = None,
     meta: dict | None = None,
 ) -> tuple[Schedule, PlanSummary]:
@@ -172,7 +159,9 @@ def plan_reference(
     alpha, beta : game parameters (eq. 18); beta may be ``math.inf``
     rate_hz : schedule sample rate (Hz)
     g : gravity (m/s^2)
-    limits : vehicle limits; the reference is refused if it needs more (eqs. 9, 12-16)
+    limits : vehicle limits (specific thrust band, body rates); the reference is refused if it
+        needs more than ``margin`` times them (eqs. 9, 12-16)
+    margin : fraction of the limits a nominal may use (a vehicle's ``feasibility_margin``)
     substeps : RK4 steps per sample; default chosen from the stiffness of the equation
 
     Raises
@@ -194,7 +183,7 @@ def plan_reference(
 
     nom = nominal_trajectory(reference.sample(t), g)
     if limits is not None:
-        check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, limits.margin)
+        check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, margin)
     a_grid, b_grid = game.linearize(nom.x, nom.u)
     lin = linearization_along(reference, g, q_grid=nom.x[:, 6:10], t_grid=t)
 
@@ -266,7 +255,7 @@ def plan(mission) -> Schedule:
     """
     reference = mission.build_reference()
     vehicle = mission.vehicle_config
-    limits = Limits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
+    limits = CommandLimits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
     sched, _ = plan_reference(
         reference,
         alpha=mission.game.alpha,
@@ -275,6 +264,7 @@ def plan(mission) -> Schedule:
         g=mission.g,
         horizon_s=reference.duration,
         limits=limits,
+        margin=vehicle.feasibility_margin if vehicle is not None else 1.0,
         meta={
             "mission": mission.name,
             "mission_sha256": mission.source_sha256,

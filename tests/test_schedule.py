@@ -112,3 +112,13 @@ def test_limits_clip_and_count(sched):
     assert ctrl.saturation_count == 1 and ctrl.last_saturated
     ctrl.command(0.0, x[0:3], x[3:6], x[6:10])
     assert ctrl.saturation_count == 1 and not ctrl.last_saturated
+
+
+def test_vectorised_sample_equals_at(sched):
+    """Schedule.sample (the plant's reference) is Schedule.at at every time, inside and outside the grid."""
+    times = np.array([-0.5, 0.0, 0.013, 1.2345, sched.horizon - 1e-9, sched.horizon, sched.horizon + 2.0])
+    x, u = sched.sample(times)
+    for k, tk in enumerate(times):
+        _, xk, uk = sched.at(float(tk))
+        np.testing.assert_allclose(x[k], xk, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(u[k], uk, rtol=0, atol=1e-14)

@@ -96,6 +96,17 @@ class Schedule:
         u = self.u_nom[i] + w * (self.u_nom[i + 1] - self.u_nom[i])
         return k, x, u
 
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X* (N, 10) and U* (N, 4) at many times: :meth:`at` vectorised (linear, q* renormalised)."""
+        x = (np.asarray(t, dtype=float) - self.t[0]) / self.dt
+        n1 = len(self) - 1
+        i = np.clip(np.floor(x).astype(int), 0, n1 - 1)
+        w = np.clip(x - i, 0.0, 1.0)[:, None]
+        xn = self.x_nom[i] + w * (self.x_nom[i + 1] - self.x_nom[i])
+        xn[:, 6:10] /= np.linalg.norm(xn[:, 6:10], axis=1, keepdims=True)
+        un = self.u_nom[i] + w * (self.u_nom[i + 1] - self.u_nom[i])
+        return xn, un
+
     # ---- file I/O ---------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
         """Write the ``.npz`` atomically (a temporary file in the same folder, then a rename)."""

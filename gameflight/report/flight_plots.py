@@ -11,7 +11,8 @@
 
 from __future__ import annotations
 
-import math
+from gameflight.report import format_beta
+
 from pathlib import Path
 from typing import Sequence
 
@@ -65,10 +66,6 @@ def plot_flight(result, path: str | Path, *, window: tuple[float, float] | None 
     return path
 
 
-def _fmt_beta(b: float) -> str:
-    return "inf" if math.isinf(b) else f"{b:g}"
-
-
 def plot_sweep(rows: Sequence[dict], outdir: str | Path) -> list[Path]:
     """Sweep figures into ``outdir``: ``pareto.png`` always, ``alpha_beta.png`` for a 2-D grid."""
     plt = _plt()
@@ -89,7 +86,7 @@ def plot_sweep(rows: Sequence[dict], outdir: str | Path) -> list[Path]:
         a_sorted = sorted(pts)
         eff = [np.mean([p[0] for p in pts[a]]) for a in a_sorted]
         ise = [np.mean([p[1] for p in pts[a]]) for a in a_sorted]
-        ax.plot(eff, ise, "o-", color=f"C{i % 10}", label=f"beta = {_fmt_beta(b)}")
+        ax.plot(eff, ise, "o-", color=f"C{i % 10}", label=f"beta = {format_beta(b)}")
         if len(betas) <= 3:
             for a, e, s in zip(a_sorted, eff, ise):
                 ax.annotate(f"{a:g}", (e, s), fontsize=7, xytext=(3, 3), textcoords="offset points")
@@ -116,7 +113,7 @@ def plot_sweep(rows: Sequence[dict], outdir: str | Path) -> list[Path]:
                 m[alphas.index(a), all_betas.index(b)] = np.mean(v)
         fig, ax = plt.subplots(figsize=(7, 5))
         im = ax.imshow(np.log10(m * 100), origin="lower", aspect="auto", cmap="viridis")
-        ax.set_xticks(range(len(all_betas)), [_fmt_beta(b) for b in all_betas], rotation=45, fontsize=7)
+        ax.set_xticks(range(len(all_betas)), [format_beta(b) for b in all_betas], rotation=45, fontsize=7)
         ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas], fontsize=7)
         ax.set_xlabel("beta")
         ax.set_ylabel("alpha")

@@ -30,7 +30,7 @@ from gameflight.sim.disturbances import Disturbance, DisturbanceConfig, build_di
 from gameflight.sim.metrics import FlightSummary, score
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 
-__all__ = ["FlightResult", "simulate", "sample_schedule", "resolve_disturbance"]
+__all__ = ["FlightResult", "simulate", "resolve_disturbance"]
 
 Progress = Callable[[float, float], None]
 
@@ -101,19 +101,6 @@ class FlightResult:
     def saturation_time_by_channel(self) -> dict[str, float]:
         dt = np.diff(self.t)
         return {name: float(np.sum(dt[self.saturated[:-1, i]])) for i, name in enumerate(SATURATION_CHANNELS)}
-
-
-def sample_schedule(schedule: Schedule, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """X*(t) (N, 10) and U*(t) (N, 4) at many times, as :meth:`Schedule.at` (linear, q* renormalised)."""
-    t = np.asarray(t, dtype=float)
-    x = (t - schedule.t[0]) / schedule.dt
-    n1 = len(schedule) - 1
-    i = np.clip(np.floor(x).astype(int), 0, n1 - 1)
-    w = np.clip(x - i, 0.0, 1.0)[:, None]
-    xn = schedule.x_nom[i] + w * (schedule.x_nom[i + 1] - schedule.x_nom[i])
-    xn[:, 6:10] /= np.linalg.norm(xn[:, 6:10], axis=1, keepdims=True)
-    un = schedule.u_nom[i] + w * (schedule.u_nom[i + 1] - schedule.u_nom[i])
-    return xn, un
 
 
 def resolve_disturbance(
@@ -210,6 +197,7 @@ def simulate(
         j = 0  # next mocap sample index
 
     command_fn = controller.command
+    last_cmd = None  # nothing is held before the first controller tick
     for k in range(n + 1):
         tk = t[k]
         if sensor is None:
@@ -217,10 +205,10 @@ def simulate(
             p, v, q = x[0:3], x[3:6], x[6:10]
         else:
             while j * mocap_period <= tk + 1e-12:
-                plant_step_to(plant, j * mocap_period, last_cmd if k else None)
+                plant_step_to(plant, j * mocap_period, last_cmd)
                 sensor.sample(j * mocap_period, plant.state)
                 j += 1
-            plant_step_to(plant, tk, last_cmd if k else None)
+            plant_step_to(plant, tk, last_cmd)
             p, v, q = sensor.measure(tk)
             x = plant.x
         xs[k] = x
@@ -240,7 +228,7 @@ def simulate(
         progress(duration, duration)
     wall = time.perf_counter() - wall0
 
-    x_ref, u_ref = sample_schedule(schedule, t)
+    x_ref, u_ref = schedule.sample(t)
     meta = {
         "mission": getattr(mission, "name", None),
         "controller": getattr(controller, "name", type(controller).__name__),

@@ -10,6 +10,8 @@ and :mod:`gameflight.sim.metrics`.
 
 from __future__ import annotations
 
+from gameflight.report import format_beta
+
 import math
 import sys
 import time
@@ -19,10 +21,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "missions"
-
-
-def _fmt_beta(b: float) -> str:
-    return "inf" if math.isinf(b) else f"{b:g}"
 
 
 def _row(label, s) -> str:
@@ -55,7 +53,7 @@ def _plot_sweep_as(rows, names: dict) -> None:
 def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
     from gameflight.mission import load_mission
     from gameflight.planner import plan
-    from gameflight.report.flight_plots import plot_error_comparison, plot_flight, plot_sweep
+    from gameflight.report.flight_plots import plot_error_comparison, plot_flight
     from gameflight.sim.command import with_game
     from gameflight.sim.flight import make_controller, simulate
     from gameflight.sim.sweep import SweepSpec, run_sweep
@@ -96,7 +94,7 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
         m = with_game(m2, a, b)
         r = simulate(m, plan(m))
         res2.append(r)
-        labels2.append(f"alpha = {a:g}, beta = {_fmt_beta(b)}")
+        labels2.append(f"alpha = {a:g}, beta = {format_beta(b)}")
         print(_row(labels2[-1], r.summary(window=win)))
     m = with_game(m1, 1.0, math.inf)
     r = simulate(m, plan(m))
