@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_flight(mission_file: str, repeats: int) -> dict:
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.planner import plan
     from gameflight.sim.flight import simulate
 

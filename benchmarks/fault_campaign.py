@@ -88,7 +88,7 @@ class WireWatch:
     """
 
     def __init__(self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None):
-        from gameflight.flight.pose import pack_pose_packet
+        from gameflight.pose.sources import pack_pose_packet
         from gameflight.link.connection import mavlink_module
 
         self._pack = pack_pose_packet
@@ -200,7 +200,7 @@ def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, du
     (``time.monotonic()`` in us plus ``pose_clock_offset_us``), so well-formed ones are not simply late.
     Runs in its own process (its own GIL): ``python fault_campaign.py --fuzz-worker JSON``.
     """
-    from gameflight.flight.pose import pack_pose_packet
+    from gameflight.pose.sources import pack_pose_packet
     from gameflight.link import relay
 
     if kinds:
@@ -270,7 +270,7 @@ class Scenario:
 
 def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, float] = (6.0, 14.0)) -> dict:
     """Tracking error from fly's CSV against the closed-form reference (pose compared at its own sample time)."""
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.sim.log import read_log
 
     log = read_log(log_dir / "flight.csv")
@@ -293,7 +293,7 @@ def _true_errors(log_dir: Path, mission_path: Path, truth: list, window: tuple[f
     """The vehicle's own position (its LOCAL_POSITION_NED as sent, seen by the relay before any fault) against the
     closed-form reference; schedule time from fly's CSV (t_mono - t is the switch instant on the shared monotonic clock)."""
     from gameflight import frames
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.sim.log import read_log
 
     log = read_log(log_dir / "flight.csv")
@@ -335,7 +335,7 @@ def _vehicle_counts(text: str) -> dict:
 
 def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     """Fly one scenario; return its figures (see the module docstring)."""
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     folder.mkdir(parents=True, exist_ok=True)
     mission_path = write_mission(folder, sc.horizon_s, sc.fly_config)

@@ -19,7 +19,7 @@ __all__ = ["load_mission", "plan", "Schedule", "GameController", "__version__"]
 
 def __getattr__(name: str):
     if name == "load_mission":
-        from gameflight.mission import load_mission
+        from gameflight.config.mission import load_mission
 
         return load_mission
     if name == "plan":

@@ -15,7 +15,7 @@ def default_schedule_path(mission_path: Path) -> Path:
 
 
 def plan_command(*, mission: Path, output: Path | None, json_out: bool, plot: Path | None, console, margin: bool = False) -> None:
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.planner import plan
 
     if output is not None and output.suffix != ".npz":

@@ -170,7 +170,7 @@ def plan_reference(
     """
     t0 = time.perf_counter()
     horizon = float(horizon_s if horizon_s is not None else reference.duration)
-    from gameflight.mission import MAX_SCHEDULE_SAMPLES
+    from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
 
     if not (math.isfinite(horizon) and horizon * rate_hz >= 1.0 and horizon * rate_hz <= MAX_SCHEDULE_SAMPLES):
         raise InputError(

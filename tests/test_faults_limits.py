@@ -60,12 +60,12 @@ import numpy as np  # noqa: E402
 
 from gameflight.core.controller import GameController  # noqa: E402
 from gameflight.core.schedule import Schedule  # noqa: E402
-from gameflight.flight.config import FlyConfig  # noqa: E402
+from gameflight.config.fly import FlyConfig  # noqa: E402
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper  # noqa: E402
-from gameflight.flight.pose import Pose  # noqa: E402
+from gameflight.pose.sources import Pose  # noqa: E402
 from gameflight.flight.session import Phase, Session  # noqa: E402
 from gameflight.link import px4  # noqa: E402
-from gameflight.vehicle import ThrustModel, Vehicle  # noqa: E402
+from gameflight.config.vehicle import ThrustModel, Vehicle  # noqa: E402
 
 VEH = Vehicle(name="t", mass_kg=0.7, thrust=ThrustModel(hover_throttle=0.35, min_throttle=0.05, max_throttle=0.95))
 ARMED = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED

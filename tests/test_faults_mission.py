@@ -197,7 +197,7 @@ def _named(exc: InputError, field: str) -> bool:
 @settings(max_examples=int(os.environ.get("GF_MISSION_EXAMPLES", "150")), deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(faulty())
 def test_library_plans_or_names_the_field(case):
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.planner import plan
 
     content, field, text, kind = case
@@ -260,7 +260,7 @@ def test_cli_plan_exit_0_or_2_without_traceback(case):
     ],
 )
 def test_natural_horizon_too_long_or_too_short_is_named(tmp_path, reference, field):
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     m = {"version": 1, "name": "n", "reference": reference, "game": {"alpha": 0.01}, "rate_hz": 10.0, "vehicle": VEHICLE}
     with pytest.raises(MissionError) as info:
@@ -269,7 +269,7 @@ def test_natural_horizon_too_long_or_too_short_is_named(tmp_path, reference, fie
 
 
 def test_horizon_shorter_than_one_sample_is_named(tmp_path):
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     m = {"version": 1, "name": "n", "reference": {"kind": "viviani"}, "game": {"alpha": 0.01}, "rate_hz": 10.0, "horizon_s": 0.05, "vehicle": VEHICLE}
     with pytest.raises(MissionError) as info:
@@ -306,7 +306,7 @@ def test_killed_plan_never_leaves_a_partial_schedule(tmp_path):
 
 
 def test_a_file_over_the_size_limit_is_refused_before_parsing(tmp_path):
-    from gameflight.mission import MAX_FILE_BYTES, load_mission
+    from gameflight.config.mission import MAX_FILE_BYTES, load_mission
 
     path = tmp_path / "big.yaml"
     path.write_bytes(b"version: 1\n" + b"# padding\n" * (MAX_FILE_BYTES // 10 + 1))

@@ -48,7 +48,7 @@ def test_bad_options_exit_2_before_connecting(tmp_path, silent_port, extra, mess
 
 def test_a_schedule_planned_for_another_mission_is_refused(tmp_path, silent_port):
     from gameflight.core.schedule import Schedule
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.planner import plan
 
     other = load_mission(ROOT / "missions" / "viviani_drag.yaml")

@@ -128,7 +128,7 @@ def vehicle_modes_on(port: int, seconds: float) -> list[tuple[float, str, bool]]
 
 def _check_viviani_log(log_dir: Path) -> float:
     """Max position error over [6, 14] s after the switch, from the fly CSV against the closed-form reference."""
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.sim.log import read_log
 
     log = read_log(log_dir / "flight.csv")
@@ -190,7 +190,7 @@ def _viviani_error_from_tlog(log_dir: Path) -> float:
     at 0.85 m/s) to the error.
     """
     from gameflight import frames
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     msgs = tlog_messages(log_dir / "flight.tlog")
     i_switch = next(i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6)
@@ -207,7 +207,7 @@ def _viviani_error_from_tlog(log_dir: Path) -> float:
 
 
 def test_viviani_end_to_end(tmp_path):
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     port = free_udp_port()
     veh = start_vehicle(port, 45)
@@ -230,7 +230,7 @@ def test_viviani_end_to_end(tmp_path):
 
 
 def test_viviani_with_the_mavsdk_backend(tmp_path):
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     port = free_udp_port()
     veh = start_vehicle(port, 45)
@@ -269,7 +269,7 @@ def test_no_heartbeat_is_a_clear_link_error(tmp_path):
 
 
 def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
-    from gameflight.flight.pose import pack_pose_packet
+    from gameflight.pose.sources import pack_pose_packet
 
     port, pose_port = free_udp_port(), free_udp_port()
     veh = start_vehicle(port, 30)
@@ -459,9 +459,9 @@ def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometr
 def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     """With poses from UDP still flowing, a vehicle that dies (SIGKILL) is noticed by its heartbeat: after
     ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""
-    from gameflight.flight.pose import pack_pose_packet
+    from gameflight.pose.sources import pack_pose_packet
 
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     port, pose_port = free_udp_port(), free_udp_port()
     veh = start_vehicle(port, 30)

@@ -10,12 +10,12 @@ import pytest
 from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import G_STANDARD, Command
-from gameflight.flight.config import FlyConfig
+from gameflight.config.fly import FlyConfig
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, SetpointShaper
-from gameflight.flight.pose import Pose
+from gameflight.pose.sources import Pose
 from gameflight.flight.session import Phase, Session
 from gameflight.link import px4
-from gameflight.vehicle import ThrustModel, Vehicle
+from gameflight.config.vehicle import ThrustModel, Vehicle
 
 G = G_STANDARD
 HOVER = 0.35
@@ -256,7 +256,7 @@ def test_dashboard_renders_the_flight_state():
     from rich.console import Console
 
     from gameflight.flight.dashboard import Dashboard
-    from gameflight.flight.pose import PoseStats
+    from gameflight.pose.sources import PoseStats
     from gameflight.flight.session import LoopStats
 
     class _Link:

@@ -11,7 +11,7 @@ import pytest
 
 from conftest import ROOT, run_gameflight
 from gameflight.errors import MissionError
-from gameflight.mission import load_mission
+from gameflight.config.mission import load_mission
 
 VEHICLE = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").as_posix()
 

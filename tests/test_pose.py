@@ -12,7 +12,7 @@ import pytest
 from scipy.signal import savgol_coeffs
 
 from gameflight.errors import InputError
-from gameflight.flight import pose as pz
+from gameflight.pose import sources as pz
 
 
 def _send(addr, data: bytes) -> None:

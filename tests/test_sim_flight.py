@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from gameflight.core.state import State
-from gameflight.mission import load_mission
+from gameflight.config.mission import load_mission
 from gameflight.planner import plan
-from gameflight.sim.config import SensorConfig
+from gameflight.config.sitl import SensorConfig
 from gameflight.sim.flight import simulate
 from gameflight.sim.log import BASE_COLUMNS, read_log, score_log, write_flight_log
 from gameflight.sim.metrics import score, wrap_angle
@@ -57,7 +57,7 @@ def test_case2_drag_and_rate_bias_within_5cm_and_03deg(case2):
 def test_case2_disturbance_degrades_lqr_with_alpha_1(case2):
     """Paper V.A.2: alpha = 1, beta = inf under the same disturbance tracks far worse."""
     mission, _, result = case2
-    from gameflight.mission import GameSpec
+    from gameflight.config.mission import GameSpec
 
     weak = mission.model_copy(update={"game": GameSpec(alpha=1.0, beta=math.inf)})
     weak_result = simulate(weak, plan(weak))

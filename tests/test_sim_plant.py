@@ -8,16 +8,11 @@ from scipy.integrate import solve_ivp
 
 from gameflight.core.quat import quat_exp_step, quat_from_yaw, quat_normalize, xi_matrix, z_body
 from gameflight.core.state import G_STANDARD, Command, State
-from gameflight.sim.disturbances import (
-    Disturbance,
-    DisturbanceConfig,
-    DragConfig,
-    RateBiasConfig,
-    build_disturbance,
-    preset,
-)
-from gameflight.sim.plant import Plant, PlantConfig
-from gameflight.vehicle import Vehicle
+from gameflight.config.disturbance import DisturbanceConfig, DragConfig, RateBiasConfig, preset
+from gameflight.sim.disturbances import Disturbance, build_disturbance
+from gameflight.config.plant import PlantConfig
+from gameflight.sim.plant import Plant
+from gameflight.config.vehicle import Vehicle
 
 G = G_STANDARD
 FREE = PlantConfig(ground=False)
@@ -190,7 +185,8 @@ def test_rate_bias_fraction_of_peak_uses_each_axis_peak():
 
 
 def test_gusts_are_seeded_and_have_the_configured_rms():
-    from gameflight.sim.disturbances import GustConfig, realise_gusts
+    from gameflight.config.disturbance import GustConfig
+    from gameflight.sim.disturbances import realise_gusts
 
     cfg = GustConfig(rms_m_s=0.5, modes=8, min_hz=0.05, max_hz=1.0)
     a = realise_gusts(cfg, np.random.default_rng(11))
@@ -209,7 +205,8 @@ def test_gusts_are_seeded_and_have_the_configured_rms():
 
 def test_gusts_in_the_plant_match_the_vectorised_field():
     """The plant's unrolled gust sum against GustField.velocity, through the drag closed form."""
-    from gameflight.sim.disturbances import GustConfig, realise_gusts
+    from gameflight.config.disturbance import GustConfig
+    from gameflight.sim.disturbances import realise_gusts
 
     gust = realise_gusts(GustConfig(rms_m_s=1.0, modes=3), np.random.default_rng(5))
     d = 0.4

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gameflight.mission import load_mission
+from gameflight.config.mission import load_mission
 from gameflight.planner import plan
 from gameflight.sim.baselines import attitude_from_force
 from gameflight.sim.flight import make_controller, simulate

@@ -18,7 +18,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.link import px4
 from gameflight.link.connection import mavlink_module
 from gameflight.link.vehicle_sim import VehicleSimOptions, build_vehicle_sim
-from gameflight.mission import load_mission
+from gameflight.config.mission import load_mission
 
 G = 9.80665
 MISSION = "missions/viviani.yaml"  # quad_690g: hover throttle 0.35, starts on the ground facing east (NED yaw 90 deg)
@@ -452,7 +452,7 @@ def test_hold_holds_and_land_lands(h):
 
 
 def test_a_mission_starting_in_the_air_boots_armed_and_holding(mavutil, mission):
-    from gameflight.sim.config import InitialState
+    from gameflight.config.sitl import InitialState
 
     airborne = mission.model_copy(update={"sitl": mission.sitl.model_copy(update={"initial_state": InitialState(position=(0.0, 0.0, 2.0))})})
     h = Harness(mavutil, airborne)

@@ -18,7 +18,7 @@ import time
 from gameflight import frames
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
-from gameflight.flight.pose import MavlinkPoseSource, Pose
+from gameflight.pose.sources import MavlinkPoseSource, Pose
 from gameflight.link import px4
 
 __all__ = ["AutopilotLink", "TELEMETRY_MESSAGES"]

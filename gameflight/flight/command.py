@@ -37,8 +37,8 @@ def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False):
     """The mission's ``fly:`` section with the command-line overrides, validated (:class:`InputError` by field)."""
     from pydantic import ValidationError
 
-    from gameflight.flight.config import FlyConfig
-    from gameflight.flight.pose import parse_pose_spec
+    from gameflight.config.fly import FlyConfig
+    from gameflight.pose.sources import parse_pose_spec
 
     merged = mission.fly.model_dump()
     for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
@@ -64,7 +64,7 @@ def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False):
 
 def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, hold_s=None, land=False, log_dir=None) -> FlightSetup:
     """Load the mission, check the options, load or plan the schedule, make the log folder."""
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     mission = load_mission(mission_path)
     config = flight_config(mission, pose=pose, rate=rate, hold_s=hold_s, land=land)
@@ -92,7 +92,7 @@ def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, ho
 
 
 def _open_pose_source(config, mavlink_pose_mode):
-    from gameflight.flight.pose import make_pose_source
+    from gameflight.pose.sources import make_pose_source
 
     return make_pose_source(config.pose, config, mavlink_pose_mode)
 
@@ -101,7 +101,7 @@ def _fly_pymavlink(setup: FlightSetup, connection: str, *, arm: bool, heartbeat_
     from gameflight.core.controller import GameController
     from gameflight.flight.autopilot import TELEMETRY_MESSAGES, AutopilotLink
     from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
-    from gameflight.flight.pose import MavlinkPoseSource
+    from gameflight.pose.sources import MavlinkPoseSource
     from gameflight.flight.session import FLY_EXTRA_COLUMNS, Session, run_flight
     from gameflight.link import px4
     from gameflight.link.connection import MavConnection

@@ -98,7 +98,7 @@ class SetpointShaper:
 
     Parameters
     ----------
-    vehicle : gameflight.vehicle.Vehicle
+    vehicle : gameflight.config.vehicle.Vehicle
     hover_override : float, optional
         The hover throttle read from the autopilot (MPC_THR_HOVER).
     g : float

@@ -46,7 +46,7 @@ import numpy as np
 from gameflight import frames
 from gameflight.core.quat import yaw_of
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, Setpoint, SetpointShaper
-from gameflight.flight.pose import MavlinkPoseSource, Pose
+from gameflight.pose.sources import MavlinkPoseSource, Pose
 from gameflight.link import px4
 
 __all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "LoopStats"]
@@ -102,7 +102,7 @@ class Session:
         Last time of the schedule (s).
     shaper : SetpointShaper
     monitor : FailsafeMonitor
-    config : gameflight.flight.config.FlyConfig
+    config : gameflight.config.fly.FlyConfig
     arm : bool
         Arm the vehicle (``--arm``); otherwise wait for it to be armed.
     land : bool
@@ -495,7 +495,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
         ``fileno()``, ``send_setpoint(Setpoint, target)``,
         ``send_command(CommandRequest, target)``, ``send_heartbeat()``,
         ``forward_pose(Pose, rate_hz)``, ``stats_dict()``.
-    pose_source : a :class:`gameflight.flight.pose.PoseSource`
+    pose_source : a :class:`gameflight.pose.sources.PoseSource`
     session : Session
     target : (system, component) of the autopilot
     csv_log : a CsvLogWriter (sim/log.py) or None; one row per tracking period

@@ -680,12 +680,13 @@ def build_vehicle_sim(mission, options: VehicleSimOptions, mav, *, disturbance: 
     hover throttle, and at the vehicle file's body-rate limits. A disturbance given as a fraction of the nominal peak rates
     needs the schedule, so the mission is planned for it.
     """
-    from gameflight.sim.disturbances import build_disturbance, preset
+    from gameflight.config.disturbance import preset
+    from gameflight.sim.disturbances import build_disturbance
     from gameflight.sim.plant import Plant
 
     vehicle = mission.vehicle_config
     if vehicle is None:
-        raise InputError("the mission has no resolved vehicle (load it with gameflight.mission.load_mission)")
+        raise InputError("the mission has no resolved vehicle (load it with gameflight.config.mission.load_mission)")
     g = mission.g
     hover_assumed = vehicle.thrust.hover()
     hover_true = options.true_hover_throttle or hover_assumed
@@ -858,7 +859,7 @@ def serve_command(mission, url: str, console, **options) -> ServeSummary:
     name), and any :class:`VehicleSimOptions` field (e.g.
     ``true_hover_throttle``); unknown or ``None`` options are ignored only when None.
     """
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
 
     if isinstance(mission, (str, Path)):
         mission = load_mission(mission)

@@ -18,7 +18,7 @@ def with_game(mission, alpha: float | None = None, beta: float | None = None):
         return mission
     from pydantic import ValidationError
 
-    from gameflight.mission import GameSpec
+    from gameflight.config.mission import GameSpec
 
     a = mission.game.alpha if alpha is None else alpha
     b = mission.game.beta if beta is None else beta
@@ -76,9 +76,9 @@ def sitl_command(
     if duration is not None and not duration > 0:
         raise InputError(f"--duration {duration}: must be > 0 s")
     from gameflight.core.schedule import Schedule
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.planner import plan
-    from gameflight.sim.disturbances import preset
+    from gameflight.config.disturbance import preset
     from gameflight.sim.flight import make_controller, simulate
 
     if disturbance is not None:
@@ -210,7 +210,7 @@ def sweep_command(
     console,
 ) -> None:
     """``gameflight sweep MISSION``: fly a grid of alpha x beta (x seeds) in parallel, write CSV + figures."""
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.sim.sweep import SweepSpec, run_sweep, write_sweep_csv
 
     m = load_mission(mission)

@@ -25,8 +25,9 @@ from gameflight.core.quat import yaw_of
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
 from gameflight.errors import FlightAborted, InputError
-from gameflight.sim.config import SitlConfig
-from gameflight.sim.disturbances import Disturbance, DisturbanceConfig, build_disturbance, preset
+from gameflight.config.sitl import SitlConfig
+from gameflight.config.disturbance import DisturbanceConfig, preset
+from gameflight.sim.disturbances import Disturbance, build_disturbance
 from gameflight.sim.metrics import FlightSummary, score
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 

@@ -35,28 +35,16 @@ import math
 from typing import Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
+from gameflight.config.plant import PlantConfig
 from gameflight.core.state import G_STANDARD, Command, State
 from gameflight.sim.disturbances import Disturbance
-from gameflight.vehicle import Vehicle
+from gameflight.config.vehicle import Vehicle
 
 __all__ = ["PlantConfig", "Plant", "SATURATION_CHANNELS"]
 
 #: Names of the saturation counters, in order.
 SATURATION_CHANNELS = ("tau_low", "tau_high", "rate_x", "rate_y", "rate_z")
-
-
-class PlantConfig(BaseModel):
-    """Options of the plant (the ``sitl.plant`` section of a mission)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    physics_rate_hz: float = Field(1000.0, gt=0.0, le=1e6, description="RK4 substep rate, Hz")
-    rate_time_constant_s: float = Field(0.0, ge=0.0, description="first-order lag of body rates, s (0 = off)")
-    thrust_time_constant_s: float = Field(0.0, ge=0.0, description="first-order lag of thrust, s (0 = off)")
-    ground: bool = Field(True, description="the vehicle cannot sink below z = 0")
-    saturate: bool = Field(True, description="clip tau and body rates to the vehicle's limits (when a vehicle is given)")
 
 
 class Plant:

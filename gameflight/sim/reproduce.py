@@ -51,7 +51,7 @@ def _plot_sweep_as(rows, names: dict) -> None:
 
 
 def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
-    from gameflight.mission import load_mission
+    from gameflight.config.mission import load_mission
     from gameflight.planner import plan
     from gameflight.report.flight_plots import plot_error_comparison, plot_flight
     from gameflight.sim.command import with_game
@@ -126,7 +126,7 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
     r3c = simulate(m3, s3, sitl=clean)
     print(_row("game, perfect state", r3c.summary(window=(4.0, None))))
     print(f"(initial error {r3.position_error[0]:.3f} m)")
-    from gameflight.sim.config import SensorConfig
+    from gameflight.config.sitl import SensorConfig
 
     print("\n## Experiment mission: sensitivity to the pose feed (240 Hz, 5 ms latency, Savitzky-Golay velocity)\n")
     print(HEADER)

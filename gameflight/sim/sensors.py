@@ -20,7 +20,7 @@ import numpy as np
 from scipy.signal import savgol_coeffs
 
 from gameflight.core.state import State
-from gameflight.sim.config import SensorConfig
+from gameflight.config.sitl import SensorConfig
 
 __all__ = ["PoseSensor"]
 

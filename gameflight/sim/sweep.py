@@ -53,7 +53,7 @@ _MISSIONS: dict = {}
 
 def _mission(path: str):
     if path not in _MISSIONS:
-        from gameflight.mission import load_mission
+        from gameflight.config.mission import load_mission
 
         _MISSIONS[path] = load_mission(path)
     return _MISSIONS[path]

@@ -27,8 +27,8 @@ from typing import Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from gameflight.sim.disturbances import PRESETS, DisturbanceConfig
-from gameflight.sim.plant import PlantConfig
+from gameflight.config.disturbance import PRESETS, DisturbanceConfig
+from gameflight.config.plant import PlantConfig
 
 
 class _Strict(BaseModel):

@@ -675,7 +675,7 @@ def make_pose_source(spec: str, config=None, mavlink_mode: str = "local_position
     ``mocap:mock://?rigid_bodies=cf1(0,0,0.5,1,0,0,0)&frequency=100``: query
     keys become the connection's config; ``rigid_body=NAME`` picks a body
     (else ``config.rigid_body``). ``config`` is a
-    :class:`gameflight.flight.config.FlyConfig` (filter window, rigid body,
+    :class:`gameflight.config.fly.FlyConfig` (filter window, rigid body,
     mocap frame).
     """
     window = config.velocity_filter.window if config is not None else 9

@@ -88,7 +88,7 @@ class FlyConfig(_Strict):
     @field_validator("pose")
     @classmethod
     def _pose_spec(cls, v: str) -> str:
-        from gameflight.flight.pose import parse_pose_spec
+        from gameflight.pose.sources import parse_pose_spec
 
         parse_pose_spec(v)  # InputError is a ValueError: pydantic reports it at fly.pose
         return v

@@ -17,9 +17,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import MissionError, Problem
-from gameflight.flight.config import FlyConfig
-from gameflight.sim.config import SitlConfig
-from gameflight.vehicle import Vehicle
+from gameflight.config.fly import FlyConfig
+from gameflight.config.sitl import SitlConfig
+from gameflight.config.vehicle import Vehicle
 
 __all__ = ["Mission", "load_mission", "load_vehicle", "load_yaml_file", "MAX_FILE_BYTES", "MAX_SCHEDULE_SAMPLES"]
 
@@ -194,7 +194,7 @@ class Mission(_Strict):
 
     def build_reference(self):
         """The :class:`gameflight.core.references.Reference` this mission flies (with its terminal hold)."""
-        from gameflight.reference_builder import build_reference
+        from gameflight.config.reference_builder import build_reference
 
         return build_reference(self)
 
