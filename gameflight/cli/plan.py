@@ -1,0 +1,23 @@
+"""``gameflight plan``: the declaration of the command and one call into the library."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from gameflight.cli.console import console
+
+
+def plan(
+    mission: Path = typer.Argument(..., help="Mission YAML file."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Schedule file to write (.npz). Default: beside the mission, MISSION.schedule.npz."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout instead of a table."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Draw gains and nominal inputs to this PNG file."),
+    margin: bool = typer.Option(False, "--margin", help="Also find the smallest beta that keeps a saddle point on this horizon (bisection, a few seconds)."),
+) -> None:
+    """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""
+    from gameflight.app import plan_command
+
+    plan_command(mission=mission, output=output, json_out=json_out, plot=plot, margin=margin, console=console())
