@@ -85,9 +85,13 @@ def game_weight(alpha: float, beta: float) -> float:
     return 1.0 / alpha - (0.0 if math.isinf(beta) else 1.0 / beta)
 
 
-def riccati_rhs(p: np.ndarray, a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    """dP/d(tau) in backward time tau = t_f - t: A^T P + P A - s P B B^T P + I (NOTES.md item 6)."""
-    return a.T @ p + p @ a - s * (p @ b) @ (b.T @ p) + np.eye(p.shape[0])
+def riccati_rhs(p: np.ndarray, a: np.ndarray, b: np.ndarray, s: float, q_weight: np.ndarray | None = None) -> np.ndarray:
+    """dP/d(tau) in backward time tau = t_f - t: A^T P + P A - s P B B^T P + Q_w (NOTES.md item 6).
+
+    Q_w = I (the paper's weight) unless ``q_weight`` (n, n) is given (augmented systems).
+    """
+    q_w = np.eye(p.shape[0]) if q_weight is None else q_weight
+    return a.T @ p + p @ a - s * (p @ b) @ (b.T @ p) + q_w
 
 
 @dataclass(frozen=True)
@@ -95,7 +99,7 @@ class RiccatiSolution:
     """The game Riccati solution on the schedule grid."""
 
     t: np.ndarray  #: (N,) s
-    P: np.ndarray  #: (N, 10, 10), symmetric
+    P: np.ndarray  #: (N, n, n), symmetric (n = 10 for eq. 17, more for an augmented system)
     substeps: int  #: Magnus steps per grid interval
     cond_max: float  #: largest condition number of X met in P = Y X^-1 (grows towards an escape)
 
@@ -104,21 +108,24 @@ _C1 = 0.5 - math.sqrt(3.0) / 6.0  # Gauss-Legendre nodes on [0, 1]
 _C2 = 0.5 + math.sqrt(3.0) / 6.0
 
 
-def _hamiltonians(a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0, bbt: np.ndarray | None = None) -> np.ndarray:
-    """H = [[-A, s B B^T], [I, A^T]] (backward time), balanced as D^-1 H D, D = diag(I, k I).
+def _hamiltonians(
+    a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0, bbt: np.ndarray | None = None, q_weight: np.ndarray | None = None
+) -> np.ndarray:
+    """H = [[-A, s B B^T], [Q_w, A^T]] (backward time), balanced as D^-1 H D, D = diag(I, k I).
 
-    Shape (M, 20, 20). exp(H) = D exp(D^-1 H D) D^-1: with k = 1/sqrt(|s| ||B B^T||)
+    Shape (M, 2n, 2n), n = A.shape[1] (10 for eq. 17); Q_w = I unless ``q_weight``.
+    exp(H) = D exp(D^-1 H D) D^-1: with k = 1/sqrt(|s| ||B B^T||)
     the off-diagonal blocks have the same size, so the exponential needs a low Pade
     degree (k = 1 gives H itself).
     """
-    m = a.shape[0]
-    h = np.zeros((m, 2 * N_STATE, 2 * N_STATE))
-    h[:, :N_STATE, :N_STATE] = -a
+    m, n = a.shape[0], a.shape[1]
+    h = np.zeros((m, 2 * n, 2 * n))
+    h[:, :n, :n] = -a
     if bbt is None:
         bbt = b @ np.transpose(b, (0, 2, 1))
-    h[:, :N_STATE, N_STATE:] = (s * k) * bbt
-    h[:, N_STATE:, :N_STATE] = np.eye(N_STATE) / k
-    h[:, N_STATE:, N_STATE:] = np.transpose(a, (0, 2, 1))
+    h[:, :n, n:] = (s * k) * bbt
+    h[:, n:, :n] = (np.eye(n) if q_weight is None else q_weight) / k
+    h[:, n:, n:] = np.transpose(a, (0, 2, 1))
     return h
 
 
@@ -136,6 +143,7 @@ def solve_game_riccati(
     beta: float,
     substeps: int = 1,
     chunk: int = 1024,
+    q_weight: np.ndarray | None = None,
 ) -> RiccatiSolution:
     """Integrate the game Riccati equation backward from P(t_f) = 0.
 
@@ -155,11 +163,13 @@ def solve_game_riccati(
     Parameters
     ----------
     t : (N,) uniform schedule grid, t[-1] = t_f
-    linearization : function of a 1-D array of times returning A (M, 10, 10) and B (M, 10, 4)
-        there (eq. 17); called on chunks, so memory stays bounded for long horizons.
+    linearization : function of a 1-D array of times returning A (M, n, n) and B (M, n, m)
+        there (eq. 17: n = 10, m = 4; an augmented system, gameflight.core.augment, has
+        more states); called on chunks, so memory stays bounded for long horizons.
     alpha, beta : game parameters (beta may be inf)
     substeps : Magnus steps per grid interval
     chunk : steps per call of ``linearization``
+    q_weight : (n, n) symmetric state weight Q_w of the cost; None is the paper's I
 
     Returns
     -------
@@ -179,11 +189,10 @@ def solve_game_riccati(
     substeps = int(substeps)
     dt = (t[-1] - t[0]) / (n - 1)
     h = dt / substeps
-    p_grid = np.zeros((n, N_STATE, N_STATE))
-    p = np.zeros((N_STATE, N_STATE))
+    p = p_grid = eye_n = None  # allocated at the first chunk, when the state dimension ns is known
+    ns = 0
     cond_max = 1.0
     escape_possible = s < 0.0  # alpha > beta: the quadratic term pushes P up
-    eye_n = np.eye(N_STATE)
     steps_total = (n - 1) * substeps
     hi = steps_total  # step index of the chunk's end (step k covers [t0 + k h, t0 + (k+1) h])
     while hi > 0:
@@ -193,16 +202,23 @@ def solve_game_riccati(
         # H1 is met first in backward time: the later Gauss point of each step
         a1, b1 = linearization(t_start + _C2 * h)
         a2, b2 = linearization(t_start + _C1 * h)
+        if p is None:
+            ns = int(a1.shape[1])  # 10 for eq. (17)
+            if q_weight is not None and np.shape(q_weight) != (ns, ns):
+                raise ValueError(f"q_weight has shape {np.shape(q_weight)}, the linearisation has {ns} states")
+            p_grid = np.zeros((n, ns, ns))
+            p = np.zeros((ns, ns))
+            eye_n = np.eye(ns)
         bbt1 = b1 @ np.transpose(b1, (0, 2, 1))
         bbt2 = b2 @ np.transpose(b2, (0, 2, 1))
         bbt_norm = max(float(np.abs(bbt1).sum(axis=2).max()), 1e-300)
         kb = 1.0 / math.sqrt(abs(s) * bbt_norm) if s != 0.0 else 1.0
-        h1 = _hamiltonians(a1, b1, s, kb, bbt1)
-        h2 = _hamiltonians(a2, b2, s, kb, bbt2)
+        h1 = _hamiltonians(a1, b1, s, kb, bbt1, q_weight)
+        h2 = _hamiltonians(a2, b2, s, kb, bbt2, q_weight)
         omega = (0.5 * h) * (h1 + h2) + (math.sqrt(3.0) / 12.0 * h * h) * (h2 @ h1 - h1 @ h2)
         phi = expm_stack(omega)  # the balancing is a similarity, so it commutes with the Magnus terms
-        phi[:, :N_STATE, N_STATE:] /= kb  # undo it: exp(H) = D exp(D^-1 H D) D^-1
-        phi[:, N_STATE:, :N_STATE] *= kb
+        phi[:, :ns, ns:] /= kb  # undo it: exp(H) = D exp(D^-1 H D) D^-1
+        phi[:, ns:, :ns] *= kb
         # Steps compose as Moebius maps of P, i.e. as products of the Phi: propagate
         # Z = [X; Y] from [I; P] through a block of steps with matmuls only, restarting
         # from [I; Y X^-1] at each block end so X stays well conditioned (growth bound
@@ -211,7 +227,7 @@ def solve_game_riccati(
         om_norm = float(np.abs(omega).sum(axis=1).max())
         block = int(max(1, min(64, math.floor(4.6 / max(om_norm, 1e-12)))))
         m_chunk = hi - lo
-        zs = np.empty((m_chunk, 2 * N_STATE, N_STATE))
+        zs = np.empty((m_chunk, 2 * ns, ns))
         z = np.vstack([eye_n, p])
         broken = -1  # local index at which the restart failed (X singular): escape
         for j in range(m_chunk - 1, -1, -1):
@@ -219,7 +235,7 @@ def solve_game_riccati(
             zs[j] = z
             if j % block == 0 and j > 0:
                 try:
-                    p_end = np.linalg.solve(z[:N_STATE].T, z[N_STATE:].T).T
+                    p_end = np.linalg.solve(z[:ns].T, z[ns:].T).T
                 except np.linalg.LinAlgError:
                     broken = j
                     break
@@ -228,8 +244,8 @@ def solve_game_riccati(
                     break
                 z = np.vstack([eye_n, 0.5 * (p_end + p_end.T)])
         first = broken if broken >= 0 else 0
-        xs = np.transpose(zs[first:, :N_STATE], (0, 2, 1))
-        ys = np.transpose(zs[first:, N_STATE:], (0, 2, 1))
+        xs = np.transpose(zs[first:, :ns], (0, 2, 1))
+        ys = np.transpose(zs[first:, ns:], (0, 2, 1))
         with np.errstate(all="ignore"):
             try:
                 ps = np.linalg.solve(xs, ys)
@@ -243,7 +259,7 @@ def solve_game_riccati(
             # P = Y X^-1 can pass through a pole inside one step (tan-like escape) and come
             # out finite but indefinite; while it exists, P is a cost-to-go and stays >= 0.
             ok = ~bad
-            lam = np.full((len(ps), N_STATE), -np.inf)
+            lam = np.full((len(ps), ns), -np.inf)
             lam[ok] = np.linalg.eigvalsh(ps[ok])
             bad |= lam[:, 0] < -1e-9 * np.maximum(1.0, lam[:, -1])
         if broken >= 0:
@@ -260,11 +276,11 @@ def solve_game_riccati(
         on_grid = steps % substeps == 0
         p_grid[steps[on_grid] // substeps] = ps[on_grid]
         p = ps[0]
-        cond_max = max(cond_max, float(np.linalg.cond(zs[0, :N_STATE])))
+        cond_max = max(cond_max, float(np.linalg.cond(zs[0, :ns])))
         hi = lo
     return RiccatiSolution(t=t, P=p_grid, substeps=substeps, cond_max=cond_max)
 
 
 def gains(p: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
-    """K = (1/alpha) B^T P (eq. 21 in ordinary form), shape (N, 4, 10); u = -K e."""
+    """K = (1/alpha) B^T P (eq. 21 in ordinary form), shape (N, m, n) (4, 10 for eq. 17); u = -K e."""
     return np.einsum("nji,njk->nik", b, p) / alpha
