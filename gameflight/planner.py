@@ -17,7 +17,7 @@ from gameflight.core import game
 from gameflight.core.controller import CommandLimits
 from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
-from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, Schedule
+from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import SampledLoopUnstable
 from gameflight.errors import InputError
@@ -115,6 +115,7 @@ def sampled_loop_radius(t, x_nom, a, b, k, dt: float, every: int = 10) -> tuple[
     basis = np.zeros((len(idx), n, n - 1))
     basis[:, 0:6, 0:6] = np.eye(6)
     basis[:, 6:10, 6:9] = quat.xi_matrix(x_nom[idx, 6:10])
+    basis[:, 10:, 9:] = np.eye(n - 10)  # augmented states (gameflight.core.augment), if any
     reduced = np.transpose(basis, (0, 2, 1)) @ closed @ basis
     rho = np.abs(np.linalg.eigvals(reduced)).max(axis=1)
     j = int(np.argmax(rho))
@@ -150,6 +151,8 @@ def plan_reference(
     margin: float = 1.0,
     substeps: int | None = None,
     meta: dict | None = None,
+    integral: float | bool | None = None,
+    rate_lag: float | tuple[float, float, float] | None = None,
 ) -> tuple[Schedule, PlanSummary]:
     """Plan a gain schedule for a reference.
 
@@ -163,6 +166,11 @@ def plan_reference(
         needs more than ``margin`` times them (eqs. 9, 12-16)
     margin : fraction of the limits a nominal may use (a vehicle's ``feasibility_margin``)
     substeps : RK4 steps per sample; default chosen from the stiffness of the equation
+    integral : add the integral of the position error (gameflight.core.augment): its weight
+        w_xi, or True for DEFAULT_INTEGRAL_WEIGHT (1.0); None/False: none
+    rate_lag : model the autopilot rate loop as a first-order lag: T (s), one or per axis; None: none.
+        With either, the schedule is format version 2 (docs/schedule-format.md); without, the
+        result is exactly the 10-state schedule of version 1.
 
     Raises
     ------
@@ -187,8 +195,22 @@ def plan_reference(
     a_grid, b_grid = game.linearize(nom.x, nom.u)
     lin = linearization_along(reference, g, q_grid=nom.x[:, 6:10], t_grid=t)
 
-    sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
-    k = game.gains(sol.P, b_grid, alpha)
+    from gameflight.core import augment
+
+    if integral is True:
+        integral = augment.DEFAULT_INTEGRAL_WEIGHT
+    aug = augment.Augmentation(integral_weight=integral if integral is not False else None, rate_lag_s=rate_lag)
+    u_sched, omega_nom = nom.u, None
+    if aug.empty:
+        sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
+        k = game.gains(sol.P, b_grid, alpha)
+    else:
+        sol, k = augment.solve_augmented_game(t, lin, b_grid, alpha, beta, aug, substeps or 1)
+        a_grid, b_grid = augment.augment_linearization(a_grid, b_grid, aug)
+        if aug.rate_lag:  # the command at zero error: omega_c* = omega* + T omega*_dot
+            u_sched = nom.u.copy()
+            u_sched[:, 1:4] = augment.lag_feedforward(t, nom.omega, aug)
+            omega_nom = nom.omega.copy()
     solve_time = time.perf_counter() - t0
     radius, worst_t = sampled_loop_radius(t, nom.x, a_grid, b_grid, k, 1.0 / rate_hz)
 
@@ -221,7 +243,7 @@ def plan_reference(
     )
     full_meta = {
         "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if aug.empty else FORMAT_VERSION_AUGMENTED,
         "gameflight_version": gameflight.__version__,
         "alpha": float(alpha),
         "beta": "inf" if math.isinf(beta) else float(beta),
@@ -237,8 +259,10 @@ def plan_reference(
         "layout": {"x_nom": ["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz"], "u_nom": ["tau", "wx", "wy", "wz"], "K": "u = -K e, e = X - X*"},
         "plan": summary.as_dict(),
     }
+    if not aug.empty:
+        full_meta["augmentation"] = aug.to_meta()
     full_meta.update(meta or {})
-    sched = Schedule(t=t, K=k, x_nom=nom.x, u_nom=nom.u, meta=full_meta)
+    sched = Schedule(t=t, K=k, x_nom=nom.x, u_nom=u_sched, meta=full_meta, omega_nom=omega_nom)
     return sched, summary
 
 

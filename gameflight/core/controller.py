@@ -5,6 +5,15 @@
 The measured quaternion is flipped to the hemisphere of q* before the error is
 formed (q and -q are the same attitude, NOTES.md). The same object serves the
 SITL plant and the MAVLink flight loop.
+
+With an augmented schedule (format version 2, :mod:`gameflight.core.augment`)
+the feedback is ``U = U* - K [e, xi, omega_meas - omega*]`` over the present
+blocks. The integrator state xi (m s, world frame) lives in the controller:
+after each command ``xi += dt e_p`` (forward Euler, dt the controller's period),
+each component clamped to +-integral_limit, and not integrated at all while the
+command was clipped by the limits (conditional integration, anti-windup).
+:meth:`GameController.reset` zeroes it (call it on the switch into offboard).
+A version-1 schedule takes exactly the original path.
 """
 
 from __future__ import annotations
@@ -13,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gameflight.core.augment import augmented_error
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import Command
 
@@ -49,20 +59,35 @@ class GameController:
     schedule : the gain schedule (``gameflight plan`` output)
     limits : optional :class:`CommandLimits`; when given, commands are clipped and
         saturation is counted in :attr:`saturation_count`.
+    dt : control period for the integrator, s (default: the schedule's grid step);
+        used only with the integral block.
+    integral_limit : clamp of each |xi_i|, m s (default: the schedule's
+        ``augmentation.integral_limit_m_s``).
     """
 
     name = "game"
 
-    def __init__(self, schedule: Schedule, limits: CommandLimits | None = None):
+    def __init__(self, schedule: Schedule, limits: CommandLimits | None = None, dt: float | None = None, integral_limit: float | None = None):
         self.schedule = schedule
         self.limits = limits
         self.saturation_count = 0
         self.last_saturated = False
         self.last_error = np.zeros(10)
+        self.augmentation = schedule.augmentation
+        self.dt = float(schedule.dt if dt is None else dt)
+        if not (self.dt > 0.0 and np.isfinite(self.dt)):
+            raise ValueError(f"the controller period dt must be positive, got {dt!r}")
+        self.integral_limit = float(self.augmentation.integral_limit if integral_limit is None else integral_limit)
+        self.xi = np.zeros(3)  #: integral of the position error, m s (integral block only)
+        self.integrator_frozen_count = 0  #: commands after which xi was not integrated (saturated)
+        self.last_augmented_error = np.zeros(self.augmentation.n_state)
 
     def reset(self) -> None:
+        """Clear the counters and the integrator (on the switch into offboard)."""
         self.saturation_count = 0
         self.last_saturated = False
+        self.xi = np.zeros(3)
+        self.integrator_frozen_count = 0
 
     def error(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> np.ndarray:
         """e = X - X*(t) with the measured q flipped to q*'s hemisphere, shape (10,)."""
@@ -80,8 +105,14 @@ class GameController:
         e[6:10] = q - x_nom[6:10]
         return e
 
-    def command(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> Command:
-        """U(t) of eq. (23): specific thrust (m/s^2) and body rates (rad/s, body frame)."""
+    def command(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray, omega: np.ndarray | None = None) -> Command:
+        """U(t) of eq. (23): specific thrust (m/s^2) and body rates (rad/s, body frame).
+
+        ``omega`` is the measured body rate (rad/s, body frame, FLU), needed only with the
+        rate-lag block (ignored otherwise).
+        """
+        if not self.augmentation.empty:
+            return self._command_augmented(t, p, v, q, omega)
         k, x_nom, u_nom = self.schedule.at(t)
         e = self._error(x_nom, p, v, q)
         self.last_error = e
@@ -91,4 +122,28 @@ class GameController:
             tau, omega, sat = self.limits.clip(tau, omega)
             self.last_saturated = sat
             self.saturation_count += int(sat)
+        return Command(tau=tau, omega=omega)
+
+    def _command_augmented(self, t, p, v, q, omega_meas) -> Command:
+        """U = U* - K e_a, e_a = [e, xi, omega_meas - omega*]; then the anti-windup integration of xi."""
+        aug = self.augmentation
+        k, x_nom, u_nom = self.schedule.at(t)
+        e = self._error(x_nom, p, v, q)
+        self.last_error = e
+        omega_nom = self.schedule.omega_at(t) if aug.rate_lag else None
+        e_a = augmented_error(e, self.xi, omega_meas, omega_nom, aug)
+        self.last_augmented_error = e_a
+        u = u_nom - k @ e_a
+        tau, omega = float(u[0]), u[1:4]
+        sat = False
+        if self.limits is not None:
+            tau, omega, sat = self.limits.clip(tau, omega)
+            self.last_saturated = sat
+            self.saturation_count += int(sat)
+        if aug.integral:
+            if sat:
+                self.integrator_frozen_count += 1
+            else:
+                lim = self.integral_limit
+                self.xi = np.clip(self.xi + self.dt * e[0:3], -lim, lim)
         return Command(tau=tau, omega=omega)
