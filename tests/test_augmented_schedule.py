@@ -178,3 +178,29 @@ def test_integral_controller_removes_a_thrust_bias_in_a_nonlinear_flight(blocks)
     assert np.abs(err_aug).max() < 2e-3
     # the integrator holds what cancels the bias: -K_tau,xi_z xi_z + d = 0
     assert aug.K[0][0, 12] * ctrl.xi[2] == pytest.approx(-0.5, rel=1e-2)
+
+
+def test_lag_aware_schedule_flies_the_high_gain_game_where_the_plain_one_diverges():
+    """The SITL plant with a 64 ms first-order rate lag, the Viviani curve with the paper's
+    alpha = 0.0005, beta = 0.001, from 1.5 m off the start. Measured: the 10-state schedule
+    diverges (155 m after 16 s); the lag-aware schedule (fed the plant's actual rates) converges,
+    with a position error under 1.3 cm (rms 2.5 mm) after 4 s."""
+    from gameflight.core.state import State
+    from gameflight.sim.plant import Plant, PlantConfig
+
+    lag = 0.064
+    ref = Reference(Viviani())
+    errors = {}
+    for name, kw in (("plain", {}), ("lag-aware", {"rate_lag": (lag, lag, lag)})):
+        s, _ = plan_reference(ref, alpha=0.0005, beta=0.001, rate_hz=200.0, **kw)
+        plant = Plant(PlantConfig(rate_time_constant_s=lag), State(np.array([1.5, 0.0, 1.2]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+        ctrl = GameController(s)
+        err = []
+        for k in range(len(s) - 1):
+            st = plant.state
+            err.append(np.linalg.norm(st.p - s.x_nom[k, 0:3]))
+            plant.step(ctrl.command(s.t[k], st.p, st.v, st.q, omega=plant.omega_body), s.dt)
+        errors[name] = np.array(err)
+    assert errors["plain"][-1] > 10.0
+    late = errors["lag-aware"][800:]  # after 4 s
+    assert late.max() < 0.015 and np.sqrt(np.mean(late**2)) < 0.004
