@@ -65,7 +65,11 @@ def test_version_2_round_trip_and_layout(sched_v2, tmp_path):
     assert m["layout"][10:] == ["xi_x", "xi_y", "xi_z", "ewx_a", "ewy_a", "ewz_a"]
     # u_nom is the command at zero error: omega_c* = omega* + T omega*_dot (differs from omega* where omega* turns)
     assert np.abs(s.u_nom[:, 1:4] - s.omega_nom).max() > 1e-3
-    np.testing.assert_array_equal(s.u_nom[:, 0], s.u_nom[:, 0])
+    from gameflight.core.flatness import nominal_trajectory
+
+    nom = nominal_trajectory(Reference(Viviani(duration=2.0)).sample(s.t), G)
+    np.testing.assert_array_equal(s.u_nom[:, 0], nom.tau)  # the thrust nominal is untouched
+    np.testing.assert_array_equal(s.omega_nom, nom.omega)
     back = Schedule.load(s.save(tmp_path / "v2.npz"))
     for name in ("t", "K", "x_nom", "u_nom", "omega_nom"):
         np.testing.assert_array_equal(getattr(back, name), getattr(s, name))
