@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from gameflight.sim.disturbances import PRESETS, DisturbanceConfig
 from gameflight.sim.plant import PlantConfig
+from gameflight.sim.rotorpy_plant import PlantSection  # builtin PlantConfig or RotorPyPlantConfig
 
 
 class _Strict(BaseModel):
@@ -103,7 +104,7 @@ class SitlConfig(_Strict):
     initial_state: InitialState = InitialState()
     #: a preset name (none, drag, rate_bias, paper, wind, thrust_bias) or a disturbance section
     disturbance: Union[str, DisturbanceConfig] = "none"
-    plant: PlantConfig = PlantConfig()
+    plant: PlantSection = PlantConfig()
     sensors: SensorConfig = SensorConfig()
     duration_s: Optional[float] = Field(None, gt=0.0, description="flight length, s (default: the schedule's horizon)")
     seed: int = Field(0, ge=0)

@@ -29,6 +29,7 @@ from gameflight.sim.config import SitlConfig
 from gameflight.sim.disturbances import Disturbance, DisturbanceConfig, build_disturbance, preset
 from gameflight.sim.metrics import FlightSummary, score
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
+from gameflight.sim.rotorpy_plant import make_plant
 
 __all__ = ["FlightResult", "simulate", "resolve_disturbance"]
 
@@ -177,7 +178,7 @@ def simulate(
     dist = resolve_disturbance(sitl, schedule, rng, disturbance)
     init = sitl.initial_state
     start = State(p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float))
-    plant = Plant(sitl.plant, start, g=mission.g, vehicle=mission.vehicle_config, disturbance=dist, rng=rng)
+    plant = make_plant(sitl.plant, start, g=mission.g, vehicle=mission.vehicle_config, disturbance=dist, rng=rng)
     if hasattr(controller, "reset"):
         controller.reset()
 
