@@ -35,11 +35,13 @@ Hummingbird). Linearised, the rate loop is::
 
     w / w_cmd = k_w / (tau_m s^2 + s + k_w)
 
-RotorPy's Hummingbird default ``k_w = 1`` gives a 1 s rate time constant (far
-too weak for a tracker commanding rates at 200 Hz; RotorPy's own examples use
-it with its SE3 controller's moments, not with rate commands), and its
-Crazyflie value diverges at 100 Hz steps. We set ``k_w = 1 / T_rate`` with
-``T_rate = rate_time_constant_s`` (default 0.03 s, close to a PX4 rate loop):
+RotorPy's Hummingbird default ``k_w = 1`` is a ~1 s rate loop (measured: a
+1 rad/s step command reaches 0.26 rad/s after 0.3 s), far too weak for a
+tracker that commands rates at 200 Hz; its Crazyflie value ``k_w = 200``
+cannot be sampled at a 5-10 ms step (k_w h >= 1; on this plant k_w = 300
+stepped every 10 ms had not settled after 0.3 s). We set ``k_w = 1 / T_rate``
+with ``T_rate = rate_time_constant_s`` (default 0.03 s, close to a PX4 rate
+loop):
 
 - the lag of the attitude behind a ramp of commanded rate (the integral of
   the step-response error) is exactly ``1 / k_w = T_rate``, the same as the
@@ -47,10 +49,15 @@ Crazyflie value diverges at 100 Hz steps. We set ``k_w = 1 / T_rate`` with
   which is how the two are compared in the tests;
 - with tau_m = 5 ms, k_w = 33.3 /s puts the poles at about -42 /s and -158 /s
   (23.6 ms and 6.3 ms, overdamped);
-- the P loop is sampled once per RotorPy step, so the step must be short
-  against 1 / k_w: the command is held over the control period and the plant
-  takes ``ceil(dt * physics_rate_hz)`` RotorPy steps (1 ms by default,
-  k_w h = 0.033), each re-evaluating the P loop on the current rate.
+- the P loop is sampled once per RotorPy step (the moment is held over the
+  step), so the step must be short against 1 / k_w: the command is held over
+  the control period and the plant takes ``ceil(dt * physics_rate_hz)``
+  RotorPy steps (1 ms by default, k_w h = 0.033), each re-evaluating the P
+  loop on the current rate. Measured on a 1 rad/s step command held 10 ms at
+  a time: with k_w = 33.3 the attitude lags by 29.5 ms at 1 ms steps, 27.5 ms
+  at 5 ms and 25.0 ms at 10 ms steps (no overshoot); with k_w = 100 the rate
+  overshoots by 6 % at 1 ms steps and by 30 % at 10 ms steps. RotorPy's
+  Crazyflie value is k_w = 200.
 
 Parameters: what comes from where
 ---------------------------------
