@@ -215,15 +215,16 @@ def test_game_controller_tracks_viviani_on_rotorpy_aero_off(viviani):
 
 @pytest.mark.slow
 def test_game_controller_on_rotorpy_aero_and_3m_s_wind_stays_bounded(viviani):
-    """Aero on and a 3 m/s wind: the LQR (beta = inf) has no model of it; it must stay within 0.5 m
-    over [6, 14] s (the figure is reported in the RotorPy part of issue 9)."""
+    """Aero on and a 3 m/s wind: the LQR (beta = inf) has no model of it. Measured 23.6 cm max over
+    [6, 14] s (benchmarks/rotorpy_plant_figures.py); it must stay below 30 cm, and above 5 cm, which
+    shows the wind and RotorPy's aerodynamics act at all."""
     from gameflight.sim.flight import simulate
 
     mission, schedule = viviani
     cfg = RotorPyPlantConfig(aero=True, wind_m_s=(3.0, 0.0, 0.0))
     sitl = mission.sitl.model_copy(update={"plant": cfg, "initial_state": _ref_start(schedule)})
     res = simulate(mission, schedule, sitl=sitl)
-    assert _window_max(res) < 0.5, _window_max(res)
+    assert 0.05 < _window_max(res) < 0.30, _window_max(res)
 
 
 # ---------------------------------------------------------------- wind
