@@ -28,7 +28,7 @@ from typing import Optional, Union
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gameflight.config.disturbance import PRESETS, DisturbanceConfig
-from gameflight.config.plant import PlantConfig
+from gameflight.config.plant import PlantConfig, PlantSection
 
 
 class _Strict(BaseModel):
@@ -103,7 +103,7 @@ class SitlConfig(_Strict):
     initial_state: InitialState = InitialState()
     #: a preset name (none, drag, rate_bias, paper, wind, thrust_bias) or a disturbance section
     disturbance: Union[str, DisturbanceConfig] = "none"
-    plant: PlantConfig = PlantConfig()
+    plant: PlantSection = PlantConfig()
     sensors: SensorConfig = SensorConfig()
     duration_s: Optional[float] = Field(None, gt=0.0, description="flight length, s (default: the schedule's horizon)")
     seed: int = Field(0, ge=0)
