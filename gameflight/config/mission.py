@@ -198,6 +198,26 @@ class Mission(_Strict):
 
         return build_reference(self)
 
+    def with_game(self, alpha: float | None = None, beta: float | None = None) -> "Mission":
+        """This mission with the game's alpha and/or beta (eq. 18) replaced, validated like the file.
+
+        ``None`` keeps the mission's value; with both ``None`` the mission itself is returned.
+        Raises :class:`~gameflight.errors.MissionError` with one :class:`~gameflight.errors.Problem`
+        at ``game.alpha`` or ``game.beta`` whose message ends ``(alpha = A, beta = B)``.
+        """
+        if alpha is None and beta is None:
+            return self
+        a = self.game.alpha if alpha is None else alpha
+        b = self.game.beta if beta is None else beta
+        try:
+            game = GameSpec(alpha=a, beta=b)
+        except ValidationError as exc:
+            err = exc.errors(include_url=False)[0]
+            field = ".".join(["game", *(str(p) for p in err["loc"])])
+            problem = Problem(path=field, message=f"{err['msg']} (alpha = {a}, beta = {b})", file=self.source_path)
+            raise MissionError([problem], file=self.source_path) from None
+        return self.model_copy(update={"game": game})
+
 
 # ---- loading ---------------------------------------------------------------------------
 class _LineLoader(yaml.SafeLoader):

@@ -1,26 +1,38 @@
 """Reproduce the paper's section V in SITL: the figures and numbers of docs/paper-reproduction.md
 and the comparison table of docs/controllers.md.
 
-Run:  .venv/bin/python -m gameflight.sim.reproduce [OUTDIR]   (default docs/figures)
+Run:  .venv/bin/python -m gameflight.cli.reproduce [OUTDIR]   (default docs/figures)
 
-Prints Markdown tables (the numbers quoted in the docs) and writes PNG
-figures. Glue only: every number comes from :func:`gameflight.sim.flight.simulate`
-and :mod:`gameflight.sim.metrics`.
+:func:`reproduce` writes PNG figures and returns Markdown tables (the numbers
+quoted in the docs), handing each piece to ``on_text`` as soon as it is known;
+it prints nothing. Glue only: every number comes from
+:func:`gameflight.sim.flight.simulate` and :mod:`gameflight.sim.metrics`.
 """
 
 from __future__ import annotations
 
-from gameflight.report import format_beta
-
 import math
-import sys
+import shutil
+import tempfile
 import time
 from pathlib import Path
+from typing import Callable, Optional
 
 import numpy as np
 
+from gameflight.config.mission import load_mission
+from gameflight.config.sitl import SensorConfig
+from gameflight.planner import plan
+from gameflight.report import format_beta
+from gameflight.report.flight_plots import plot_error_comparison, plot_flight, plot_sweep
+from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.sweep import SweepSpec, run_sweep
+
+__all__ = ["reproduce", "DEFAULT_OUTDIR"]
+
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "missions"
+DEFAULT_OUTDIR = ROOT / "docs" / "figures"
 
 
 def _row(label, s) -> str:
@@ -39,24 +51,25 @@ HEADER = (
 
 def _plot_sweep_as(rows, names: dict) -> None:
     """Draw a sweep's figures and keep them under the names the docs use (nothing else is left behind)."""
-    import shutil
-    import tempfile
-
-    from gameflight.report.flight_plots import plot_sweep
-
     with tempfile.TemporaryDirectory() as tmp:
         plot_sweep(rows, Path(tmp))
         for produced, target in names.items():
             shutil.copyfile(Path(tmp) / produced, target)
 
 
-def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
-    from gameflight.config.mission import load_mission
-    from gameflight.planner import plan
-    from gameflight.report.flight_plots import plot_error_comparison, plot_flight
-    from gameflight.sim.command import with_game
-    from gameflight.sim.flight import make_controller, simulate
-    from gameflight.sim.sweep import SweepSpec, run_sweep
+def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[str], None]] = None) -> str:
+    """Fly section V's cases, write the figures to ``outdir`` and return the Markdown report.
+
+    ``on_text(block)`` is called with each block of the report (a line or a few, no
+    trailing newline) as soon as it is computed; the return value is those blocks
+    joined by newlines.
+    """
+    blocks: list[str] = []
+
+    def emit(block: str) -> None:
+        blocks.append(block)
+        if on_text is not None:
+            on_text(block)
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -65,14 +78,14 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
 
     # ---- case 1: no disturbance, beta = inf (Figs. 3-4)
     m1 = load_mission(MISSIONS / "viviani.yaml")
-    print("## Case 1: no disturbance, beta = inf, window [6, 14] s\n")
-    print(HEADER)
+    emit("## Case 1: no disturbance, beta = inf, window [6, 14] s\n")
+    emit(HEADER)
     res1 = []
     for a in (0.01, 1.0):
-        m = with_game(m1, a, math.inf)
+        m = m1.with_game(a, math.inf)
         r = simulate(m, plan(m))
         res1.append(r)
-        print(_row(f"alpha = {a:g}", r.summary(window=win)))
+        emit(_row(f"alpha = {a:g}", r.summary(window=win)))
     plot_flight(res1[0], out / "case1_alpha0.01.png", window=win)
     plot_error_comparison(res1, ["alpha = 0.01", "alpha = 1"], out / "fig4_alpha.png", title="Case 1 (no disturbance, beta = inf): effect of alpha")
 
@@ -80,25 +93,25 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
     alphas = tuple(float(a) for a in np.logspace(-3, 1, 9))
     rows = run_sweep(SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,)), workers=2)
     _plot_sweep_as(rows, {"pareto.png": out / "fig5_pareto.png"})
-    print("\n## Fig. 5: Pareto front (no disturbance, beta = inf, whole flight)\n")
-    print("| alpha | ISE (m^2 s) | effort |\n|---|---|---|")
+    emit("\n## Fig. 5: Pareto front (no disturbance, beta = inf, whole flight)\n")
+    emit("| alpha | ISE (m^2 s) | effort |\n|---|---|---|")
     for r in rows:
-        print(f"| {r['alpha']:.4g} | {r['ise_m2s']:.4f} | {r['effort']:.4g} |")
+        emit(f"| {r['alpha']:.4g} | {r['ise_m2s']:.4f} | {r['effort']:.4g} |")
 
     # ---- case 2: drag + 10 % rate bias (Figs. 6-7)
     m2 = load_mission(MISSIONS / "viviani_drag.yaml")
-    print("\n## Case 2: drag + 10 % body-rate bias, window [6, 14] s\n")
-    print(HEADER)
+    emit("\n## Case 2: drag + 10 % body-rate bias, window [6, 14] s\n")
+    emit(HEADER)
     res2, labels2 = [], []
     for a, b in ((1.0, math.inf), (1.0, 10.0), (1.0, 2.0), (1.0, 1.1), (0.0005, math.inf), (0.0005, 0.001)):
-        m = with_game(m2, a, b)
+        m = m2.with_game(a, b)
         r = simulate(m, plan(m))
         res2.append(r)
         labels2.append(f"alpha = {a:g}, beta = {format_beta(b)}")
-        print(_row(labels2[-1], r.summary(window=win)))
-    m = with_game(m1, 1.0, math.inf)
+        emit(_row(labels2[-1], r.summary(window=win)))
+    m = m1.with_game(1.0, math.inf)
     r = simulate(m, plan(m))
-    print(_row("alpha = 1, beta = inf, no disturbance (reference)", r.summary(window=win)))
+    emit(_row("alpha = 1, beta = inf, no disturbance (reference)", r.summary(window=win)))
     pick = [0, 3, 5]
     plot_error_comparison([res2[i] for i in pick], [labels2[i] for i in pick], out / "fig7_alpha_beta.png",
                           title="Case 2 (drag + 10 % rate bias): effect of alpha and beta")
@@ -118,22 +131,20 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
     # ---- experiment (section V.B in SITL)
     m3 = load_mission(MISSIONS / "viviani_experiment.yaml")
     s3 = plan(m3)
-    print("\n## Experiment mission in SITL (a = 0.75, drag, mocap-like sensors), window [4, t_end - 2] s\n")
-    print(HEADER)
+    emit("\n## Experiment mission in SITL (a = 0.75, drag, mocap-like sensors), window [4, t_end - 2] s\n")
+    emit(HEADER)
     r3 = simulate(m3, s3)
-    print(_row("game, sensors as in the mission", r3.summary(window=(4.0, None))))
+    emit(_row("game, sensors as in the mission", r3.summary(window=(4.0, None))))
     clean = m3.sitl.model_copy(update={"sensors": type(m3.sitl.sensors)()})
     r3c = simulate(m3, s3, sitl=clean)
-    print(_row("game, perfect state", r3c.summary(window=(4.0, None))))
-    print(f"(initial error {r3.position_error[0]:.3f} m)")
-    from gameflight.config.sitl import SensorConfig
-
-    print("\n## Experiment mission: sensitivity to the pose feed (240 Hz, 5 ms latency, Savitzky-Golay velocity)\n")
-    print(HEADER)
+    emit(_row("game, perfect state", r3c.summary(window=(4.0, None))))
+    emit(f"(initial error {r3.position_error[0]:.3f} m)")
+    emit("\n## Experiment mission: sensitivity to the pose feed (240 Hz, 5 ms latency, Savitzky-Golay velocity)\n")
+    emit(HEADER)
     for noise in (0.0, 0.0002, 0.0005, 0.001):
         sens = SensorConfig(pose_noise_m=noise, attitude_noise_rad=noise, latency_s=0.005, velocity_from_pose=True)
         r = simulate(m3, s3, sitl=m3.sitl.model_copy(update={"sensors": sens}))
-        print(_row(f"noise {noise * 1e3:g} mm / {noise * 1e3:g} mrad", r.summary(window=(4.0, None))))
+        emit(_row(f"noise {noise * 1e3:g} mm / {noise * 1e3:g} mrad", r.summary(window=(4.0, None))))
     plot_flight(r3, out / "experiment_sitl.png", window=r3.summary(window=(4.0, None)).window_s)
 
     seeds = range(10)
@@ -143,30 +154,27 @@ def main(outdir: str | Path = ROOT / "docs" / "figures") -> None:
         stats.append(r.summary(window=(4.0, None)))
     mx = np.array([x.max_error_m for x in stats]) * 100
     yw = np.array([x.max_yaw_error_deg for x in stats])
-    print(
+    emit(
         f"\nOver seeds 0-9 (mission sensors): max position error {mx.min():.2f} to {mx.max():.2f} cm (mean {mx.mean():.2f}); "
         f"max yaw error {yw.min():.3f} to {yw.max():.3f} deg (mean {yw.mean():.3f})"
     )
 
     # ---- controllers (docs/controllers.md)
-    print("\n## Controllers on the same plant, window [6, 14] s (experiment: [4, t_end - 2] s)\n")
-    print(HEADER)
+    emit("\n## Controllers on the same plant, window [6, 14] s (experiment: [4, t_end - 2] s)\n")
+    emit(HEADER)
     for mf, w in (("viviani.yaml", win), ("viviani_drag.yaml", win), ("viviani_experiment.yaml", (4.0, None))):
         m = load_mission(MISSIONS / mf)
         s = plan(m)
         for c in ("game", "geometric", "cascade"):
             r = simulate(m, s, make_controller(c, s, m))
-            print(_row(f"{m.name}: {c}", r.summary(window=w)))
+            emit(_row(f"{m.name}: {c}", r.summary(window=w)))
     # internal dynamics (the paper's future work): a 30 ms body-rate lag and a 20 ms thrust lag
-    print("\n## Internal dynamics: body-rate lag 30 ms, thrust lag 20 ms (case 2 mission), window [6, 14] s\n")
-    print(HEADER)
+    emit("\n## Internal dynamics: body-rate lag 30 ms, thrust lag 20 ms (case 2 mission), window [6, 14] s\n")
+    emit(HEADER)
     lagged = m2.sitl.model_copy(update={"plant": m2.sitl.plant.model_copy(update={"rate_time_constant_s": 0.03, "thrust_time_constant_s": 0.02})})
     s2 = plan(m2)
     for c in ("game", "geometric", "cascade"):
         r = simulate(m2, s2, make_controller(c, s2, m2), sitl=lagged)
-        print(_row(f"{c}, lagged", r.summary(window=win)))
-    print(f"\n(all of the above in {time.perf_counter() - t0:.1f} s wall)")
-
-
-if __name__ == "__main__":
-    main(*sys.argv[1:2])
+        emit(_row(f"{c}, lagged", r.summary(window=win)))
+    emit(f"\n(all of the above in {time.perf_counter() - t0:.1f} s wall)")
+    return "\n".join(blocks)

@@ -18,6 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
+from gameflight.config.mission import load_mission
+from gameflight.errors import FlightAborted, GameEscapeError, SampledLoopUnstable
+from gameflight.planner import plan
+from gameflight.sim.flight import make_controller, simulate
+
 __all__ = ["SweepSpec", "run_sweep", "fly_pair", "write_sweep_csv", "SWEEP_COLUMNS"]
 
 SWEEP_COLUMNS = (
@@ -53,21 +58,17 @@ _MISSIONS: dict = {}
 
 def _mission(path: str):
     if path not in _MISSIONS:
-        from gameflight.config.mission import load_mission
-
         _MISSIONS[path] = load_mission(path)
     return _MISSIONS[path]
 
 
 def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
-    """Plan one (alpha, beta) and fly it for every seed of the spec; one row per flight."""
-    from gameflight.errors import FlightAborted, GameEscapeError, SampledLoopUnstable
-    from gameflight.planner import plan
-    from gameflight.sim.command import with_game
-    from gameflight.sim.flight import make_controller, simulate
+    """Plan one (alpha, beta) and fly it for every seed of the spec; one row per flight.
 
+    A top-level function, so worker processes can run it (it pickles by name).
+    """
     base = {"alpha": alpha, "beta": beta, "controller": spec.controller}
-    mission = with_game(_mission(spec.mission_path), alpha, beta)
+    mission = _mission(spec.mission_path).with_game(alpha, beta)
     t0 = time.perf_counter()
     try:
         schedule = plan(mission)
@@ -104,10 +105,7 @@ def run_sweep(spec: SweepSpec, *, workers: int = 2, progress: Optional[Callable[
             if progress:
                 progress(len(rows), total)
     else:
-        # load the mission and the heavy modules once here: forked workers inherit them
-        import gameflight.planner  # noqa: F401
-        import gameflight.sim.flight  # noqa: F401
-
+        # load the mission once here: forked workers inherit it (and the modules imported above)
         _mission(spec.mission_path)
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = [pool.submit(fly_pair, spec, a, b) for a, b in spec.pairs]
