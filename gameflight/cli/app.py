@@ -13,6 +13,7 @@ import typer
 
 from gameflight.cli import fly, plan, relay, sitl, sweep
 from gameflight.cli.console import console
+from gameflight.errors import GameflightError
 
 app = typer.Typer(
     name="gameflight",
@@ -41,8 +42,6 @@ def main() -> None:
     Exit codes: 0 done, 1 unexpected error, 2 bad input (usage, mission, vehicle,
     reference, game), 3 link problem, 4 flight ended by a failsafe, 130 interrupted.
     """
-    from gameflight.errors import GameflightError
-
     try:
         rc = app(standalone_mode=False)  # click returns a typer.Exit's code instead of exiting
     except GameflightError as exc:

@@ -1,4 +1,4 @@
-"""``gameflight plan``: the declaration of the command and one call into the library."""
+"""``gameflight plan``: the declaration of the command, one call into the library, its renderer."""
 
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ def plan(
     margin: bool = typer.Option(False, "--margin", help="Also find the smallest beta that keeps a saddle point on this horizon (bisection, a few seconds)."),
 ) -> None:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""
-    from gameflight.app import plan_command
+    from gameflight.cli.render import render_plan
+    from gameflight.services.plan import plan_mission
 
-    plan_command(mission=mission, output=output, json_out=json_out, plot=plot, margin=margin, console=console())
+    outcome = plan_mission(mission, output=output, plot=plot, margin=margin)
+    render_plan(outcome, console(), json_out=json_out)

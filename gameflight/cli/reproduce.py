@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import sys
 
+from gameflight.sim.reproduce import DEFAULT_OUTDIR, reproduce
+
 
 def main(argv: list[str] | None = None) -> None:
     """Run the reproduction, printing each block of its report as soon as it is known."""
-    from gameflight.sim.reproduce import DEFAULT_OUTDIR, reproduce
-
     args = sys.argv[1:2] if argv is None else argv[:1]
     reproduce(args[0] if args else DEFAULT_OUTDIR, on_text=lambda block: print(block, flush=True))
 

@@ -1,7 +1,11 @@
-"""``gameflight sitl``: the declaration of the command and one call into the library."""
+"""``gameflight sitl``: the declaration of the command, one call into the library, its renderer.
+
+With ``--mavlink`` the simulated vehicle is served in real time instead (the one branch on it).
+"""
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Optional, Tuple
 
@@ -34,21 +38,23 @@ def sitl(
         serve_command(mission=mission, url=mavlink, console=console(), disturbance=disturbance, seed=seed,
                       duration=duration, true_hover_throttle=hover_throttle, signing_key=signing_key)
         return
-    from gameflight.sim.command import sitl_command
+    from gameflight.cli.render import render_sitl, sitl_progress
+    from gameflight.services.sitl import fly_sitl
 
-    sitl_command(
-        mission=mission,
-        controller=controller,
-        disturbance=disturbance,
-        json_out=json_out,
-        log=log,
-        plot=plot,
-        seed=seed,
-        alpha=alpha,
-        beta=beta,
-        window=window,
-        duration=duration,
-        schedule=schedule,
-        mavlink=mavlink,
-        console=console(),
-    )
+    out = console()
+    with nullcontext(None) if json_out else sitl_progress(out, f"{mission.stem} ({controller})") as on_progress:
+        outcome = fly_sitl(
+            mission,
+            controller=controller,
+            disturbance=disturbance,
+            log=log,
+            plot=plot,
+            seed=seed,
+            alpha=alpha,
+            beta=beta,
+            window=window,
+            duration=duration,
+            schedule=schedule,
+            on_progress=on_progress,
+        )
+    render_sitl(outcome, out, json_out=json_out)

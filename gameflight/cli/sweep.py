@@ -1,13 +1,16 @@
-"""``gameflight sweep``: the declaration of the command and one call into the library."""
+"""``gameflight sweep``: the declaration of the command, one call into the library, its renderer."""
 
 from __future__ import annotations
 
+import math
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Optional, Tuple
 
 import typer
 
 from gameflight.cli.console import console
+from gameflight.errors import InputError
 
 
 def sweep(
@@ -23,18 +26,40 @@ def sweep(
     json_out: bool = typer.Option(False, "--json", help="Print the rows as JSON on stdout."),
 ) -> None:
     """Fly a grid of alpha x beta (x seeds) in parallel; write a CSV, the Pareto front (Fig. 5) and the alpha/beta map (Figs. 6-7)."""
-    from gameflight.sim.command import sweep_command
+    from gameflight.cli.render import render_sweep, sweep_progress
+    from gameflight.services.sweep import sweep_mission
 
-    sweep_command(
-        mission=mission,
-        alphas=alphas,
-        betas=betas,
-        seeds=seeds,
-        disturbance=disturbance,
-        controller=controller,
-        output=output,
-        workers=workers,
-        window=window,
-        json_out=json_out,
-        console=console(),
-    )
+    alpha_values = parse_values(alphas, "--alpha") if alphas else None
+    beta_values = parse_values(betas, "--beta") if betas else None
+    out = console()
+    with nullcontext(None) if json_out else sweep_progress(out, mission.stem) as on_progress:
+        outcome = sweep_mission(
+            mission,
+            alphas=alpha_values,
+            betas=beta_values,
+            seeds=seeds,
+            disturbance=disturbance,
+            controller=controller,
+            output=output,
+            workers=workers,
+            window=window,
+            on_progress=on_progress,
+        )
+    render_sweep(outcome, out, json_out=json_out)
+
+
+def parse_values(text: str, option: str) -> list[float]:
+    """Parse a list of numbers: ``1e-4,1e-3,1e-2`` or a log range ``logspace:1e-4:1:9``; ``inf`` allowed."""
+    text = text.strip()
+    try:
+        if text.startswith("logspace:"):
+            _, lo, hi, n = text.split(":")
+            import numpy as np  # here, not at the top: `gameflight --help` stays fast
+
+            return [float(v) for v in np.logspace(math.log10(float(lo)), math.log10(float(hi)), int(n))]
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"{option} {text!r}: give numbers separated by commas, or logspace:LOW:HIGH:COUNT") from None
+    if not values or any(not (v > 0) for v in values):
+        raise InputError(f"{option} {text!r}: every value must be > 0")
+    return values

@@ -1,0 +1,175 @@
+"""Rich renderers of the command results: the tables and JSON of ``plan``, ``sitl`` and ``sweep``,
+and their progress bars. Imported inside the command bodies (``gameflight --help`` stays fast).
+
+Each ``render_*`` takes the command's result object from :mod:`gameflight.services` and a Rich
+console; JSON goes to stdout as plain text (sorted keys, indent 2) so it can be piped.
+"""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from typing import Callable, Iterator
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from gameflight.report import format_beta
+from gameflight.services.plan import PlanOutcome
+from gameflight.services.sitl import SitlOutcome
+from gameflight.services.sweep import SweepOutcome
+
+__all__ = ["render_plan", "render_sitl", "render_sweep", "sitl_progress", "sweep_progress", "SWEEP_TABLE_ROWS"]
+
+SWEEP_TABLE_ROWS = 40  #: rows shown in the sweep table; the rest are in the CSV
+
+
+# ---- plan ------------------------------------------------------------------------------
+def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = False) -> None:
+    """The plan summary: a table, or with ``json_out`` the summary dict as JSON."""
+    s = outcome.summary
+    if json_out:
+        print(json.dumps(s, indent=2, sort_keys=True))
+        return
+    table = Table(title=f"gameflight plan: {s['mission']}", show_header=False, title_justify="left")
+    table.add_column("quantity", style="bold")
+    table.add_column("value")
+    table.add_row("vehicle", s["vehicle"])
+    hold = f"terminal hold {s['terminal_hold_s']:.3f} s"
+    if s["terminal_hold_s"] > 0:
+        hold += f": braking {s['brake_s']:.3f} s + hover {s['terminal_hold_s'] - s['brake_s']:.3f} s"
+    table.add_row("horizon", f"{s['horizon_s']:.3f} s (reference {s['reference_end_s']:.3f} s, {hold})")
+    table.add_row("samples", f"{s['samples']} at {s['rate_hz']:g} Hz")
+    table.add_row("game", f"alpha = {s['alpha']:g}, beta = {format_beta(s['beta'])}, s = 1/alpha - 1/beta = {s['game_weight']:.6g}")
+    table.add_row("solvability", s["solvability"])
+    if "beta_min" in s:
+        ratio = s["beta_over_beta_min"]
+        ratio_txt = "inf" if ratio == "inf" else f"{ratio:.3g}"
+        table.add_row(
+            "solvability limit",
+            f"beta can go down to {s['beta_min']:.4g} before the game loses its saddle point on this horizon "
+            f"(beta / beta_min = {ratio_txt})",
+        )
+    rho = s["sampled_loop_radius"]
+    loop = f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) for a {s['rate_hz']:g} Hz zero-order-hold loop"
+    loop += " (<= 1: stable)"
+    table.add_row("sampled loop", loop)
+    table.add_row("solve time", f"{s['solve_time_s'] * 1e3:.1f} ms ({s['substeps']} Magnus step(s) per sample, max cond(X) {s['cond_max']:.3g})")
+    table.add_row("gains", f"|K| max {s['gain_max_abs']:.4g}; ||K||_F from {s['gain_norm_min']:.4g} to {s['gain_norm_max']:.4g}")
+    table.add_row("P", f"max |P_ij| {s['p_norm_max']:.4g}")
+    table.add_row("nominal thrust", f"{s['tau_min_m_s2']:.3f} to {s['tau_max_m_s2']:.3f} m/s^2")
+    w = s["omega_max_abs_rad_s"]
+    table.add_row("nominal body rates", f"max |w| = {w[0]:.4f}, {w[1]:.4f}, {w[2]:.4f} rad/s (x, y, z)")
+    table.add_row("schedule file", s["schedule_file"])
+    if "plot_file" in s:
+        table.add_row("figure", s["plot_file"])
+    console.print(table)
+
+
+# ---- sitl ------------------------------------------------------------------------------
+@contextmanager
+def sitl_progress(console: Console, label: str) -> Iterator[Callable[[float, float], None]]:
+    """A transient bar of simulated seconds; yields the ``on_progress(t_sim_s, duration_s)`` to give the service.
+
+    The bar appears at the first report (the service's ``(0, duration)`` just before the flight).
+    """
+    bar = Progress(
+        TextColumn("[bold]sitl[/] {task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.1f} s simulated"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+    with _started_on_first_report(bar, label, float) as on_progress:
+        yield on_progress
+
+
+def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = False) -> None:
+    """The flight's scores: a table, or with ``json_out`` the summary dict as JSON."""
+    s = outcome.summary
+    if json_out:
+        print(json.dumps(s, indent=2, sort_keys=True))
+        return
+    table = Table(title=f"gameflight sitl: {s['mission']}", show_header=False, title_justify="left")
+    table.add_column("quantity", style="bold")
+    table.add_column("value")
+    beta = s["beta"]
+    table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta if beta == 'inf' else format(beta, 'g')})")
+    table.add_row("disturbance", s["disturbance"])
+    table.add_row("flight", f"{s['duration_s']:.2f} s at {s['rate_hz']:g} Hz, plant RK4 at {s['physics_rate_hz']:g} Hz, "
+                  f"{s['wall_time_s']:.2f} s wall ({s['speed_vs_real_time']:.0f}x real time)")
+    a, b = s["window_s"]
+    table.add_row("ISE", f"{s['ise_m2s']:.4f} m^2 s")
+    table.add_row("control effort", f"{s['effort']:.4g} (integral of u^T u, u = U - U*)")
+    table.add_row(f"position error [{a:g}, {b:g}] s", f"RMS {s['rms_error_m'] * 100:.3f} cm, max {s['max_error_m'] * 100:.3f} cm")
+    table.add_row(f"yaw error [{a:g}, {b:g}] s", f"max {s['max_yaw_error_deg']:.4f} deg")
+    conv = s["convergence_time_s"]
+    tol = s["convergence_tol_m"] * 100
+    table.add_row("convergence", f"{conv:.2f} s (error < {tol:g} cm from then on)" if conv is not None else f"never below {tol:g} cm")
+    sat = s["saturation_by_channel_s"]
+    busy = ", ".join(f"{k} {v:.3f} s" for k, v in sat.items() if v > 0) or "none"
+    table.add_row("time in saturation", f"{s['saturation_time_s']:.3f} s ({busy})")
+    table.add_row("final error", f"{s['final_error_m'] * 100:.3f} cm")
+    if "log_file" in s:
+        table.add_row("log", s["log_file"])
+    if "plot_file" in s:
+        table.add_row("figure", s["plot_file"])
+    console.print(table)
+
+
+# ---- sweep -----------------------------------------------------------------------------
+@contextmanager
+def sweep_progress(console: Console, label: str) -> Iterator[Callable[[int, int], None]]:
+    """A transient bar of flights done; yields the ``on_progress(done, total)`` to give the service.
+
+    The bar appears at the first report (the service's ``(0, total)`` just before the flights).
+    """
+    bar = Progress(
+        TextColumn("[bold]sweep[/] " + label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console, transient=True
+    )
+    with _started_on_first_report(bar, "flights", int) as on_progress:
+        yield on_progress
+
+
+def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = False) -> None:
+    """The sweep: the first rows as a table and where the files are, or with ``json_out`` everything as JSON."""
+    if json_out:
+        print(json.dumps(outcome.as_dict(rows=True), indent=2, sort_keys=True, default=str))
+        return
+    rows = outcome.rows
+    table = Table(title=f"gameflight sweep: {outcome.mission_name} ({len(outcome.ok_rows)} of {len(rows)} flights flown)", title_justify="left")
+    for col in ("alpha", "beta", "seed", "status", "ISE m^2 s", "effort", "max err cm", "max yaw deg"):
+        table.add_column(col)
+    for r in rows[:SWEEP_TABLE_ROWS]:
+        if r["status"] == "ok":
+            table.add_row(f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), "ok", f"{r['ise_m2s']:.4f}", f"{r['effort']:.4g}",
+                          f"{r['max_error_m'] * 100:.3f}", f"{r['max_yaw_error_deg']:.4f}")
+        else:
+            table.add_row(f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), f"[red]{r['status']}[/]", "", "", "", "")
+    console.print(table)
+    if len(rows) > SWEEP_TABLE_ROWS:
+        console.print(f"({len(rows) - SWEEP_TABLE_ROWS} more rows in {outcome.csv_path})")
+    figures = [str(f) for f in outcome.figures]
+    console.print(f"CSV: {outcome.csv_path}; figures: {', '.join(figures) or 'none'}")
+
+
+@contextmanager
+def _started_on_first_report(bar: Progress, description: str, kind: type) -> Iterator[Callable]:
+    """An ``on_progress(done, total)`` that starts ``bar`` and adds its task at the first call (the
+    total is known then), and stops the bar on leaving if it was started (nothing is drawn before)."""
+    task = None
+
+    def on_progress(done, total) -> None:
+        nonlocal task
+        if task is None:
+            bar.start()
+            task = bar.add_task(description, total=kind(total))
+        bar.update(task, completed=done, total=kind(total))
+
+    try:
+        yield on_progress
+    finally:
+        if task is not None:
+            bar.stop()

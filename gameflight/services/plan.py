@@ -1,0 +1,74 @@
+"""``gameflight plan`` as a library call: load a mission, solve the game, save the schedule."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+from gameflight.config.mission import load_mission
+from gameflight.core.schedule import Schedule
+from gameflight.errors import InputError
+from gameflight.planner import critical_beta, plan
+from gameflight.report.plan_plots import plot_schedule
+
+__all__ = ["PlanOutcome", "plan_mission", "default_schedule_path"]
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays and dicts: compared by identity
+class PlanOutcome:
+    """What :func:`plan_mission` did: the schedule it saved and its summary."""
+
+    mission_name: str
+    schedule: Schedule
+    schedule_path: Path  #: the .npz written
+    #: the planner's summary (``schedule.meta["plan"]``) plus mission, schedule_file, vehicle and,
+    #: when asked, beta_min, beta_over_beta_min and plot_file: what ``gameflight plan --json`` prints
+    summary: dict[str, Any]
+    plot_path: Optional[Path] = None  #: the PNG of gains and nominal inputs, when asked
+
+
+def default_schedule_path(mission_path: Path) -> Path:
+    """Where a mission's schedule goes by default: beside it, ``MISSION.schedule.npz``."""
+    return mission_path.with_name(mission_path.stem + ".schedule.npz")
+
+
+def plan_mission(
+    mission_path: Path,
+    *,
+    output: Optional[Path] = None,
+    plot: Optional[Path] = None,
+    margin: bool = False,
+) -> PlanOutcome:
+    """Load and validate a mission, solve the game Riccati equation, save the gain schedule.
+
+    Parameters
+    ----------
+    mission_path : the mission YAML file.
+    output : the schedule file (.npz); default :func:`default_schedule_path`.
+    plot : draw the gains and nominal inputs to this PNG file.
+    margin : also find the smallest beta that keeps a saddle point on this horizon
+        (:func:`gameflight.planner.critical_beta`, bisection at up to 50 Hz).
+
+    Raises :class:`~gameflight.errors.InputError` (exit 2) for a bad suffix, mission or game.
+    """
+    if output is not None and output.suffix != ".npz":
+        raise InputError(f"--output {output}: the schedule file must end in .npz")
+    if plot is not None and plot.suffix.lower() != ".png":
+        raise InputError(f"--plot {plot}: the figure must be a .png file")
+    m = load_mission(mission_path)
+    sched = plan(m)
+    out = output or default_schedule_path(mission_path)
+    sched.save(out)
+    summary = dict(sched.meta["plan"])
+    summary.update({"mission": m.name, "schedule_file": str(out), "vehicle": m.vehicle_config.name})
+    if margin:
+        beta_min = critical_beta(m.build_reference(), alpha=m.game.alpha, rate_hz=min(m.rate_hz, 50.0), g=m.g)
+        summary["beta_min"] = beta_min
+        beta = m.game.beta
+        summary["beta_over_beta_min"] = "inf" if math.isinf(beta) else beta / beta_min
+    if plot is not None:
+        plot_schedule(sched, plot)
+        summary["plot_file"] = str(plot)
+    return PlanOutcome(mission_name=m.name, schedule=sched, schedule_path=out, summary=summary, plot_path=plot)

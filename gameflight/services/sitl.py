@@ -1,0 +1,148 @@
+"""``gameflight sitl`` as a library call: fly a mission in the built-in plant, score it, write its files.
+
+(``gameflight sitl --mavlink``, the simulated vehicle served in real time, is a
+different call; the CLI branches to it.)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+from gameflight.config.disturbance import preset
+from gameflight.config.mission import Mission, load_mission
+from gameflight.config.sitl import SitlConfig
+from gameflight.core.schedule import Schedule
+from gameflight.errors import InputError, MissionError
+from gameflight.planner import plan
+from gameflight.report.flight_plots import plot_flight
+from gameflight.sim.flight import FlightResult, make_controller, simulate
+from gameflight.sim.log import write_flight_log
+
+__all__ = ["SitlOutcome", "fly_sitl", "CONTROLLERS"]
+
+CONTROLLERS = ("game", "geometric", "cascade")
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays and dicts: compared by identity
+class SitlOutcome:
+    """What :func:`fly_sitl` did: the flight, its scores and the files written."""
+
+    mission_name: str
+    controller: str  #: game, geometric or cascade
+    result: FlightResult  #: the whole flight (time series, meta)
+    #: the scores (:class:`~gameflight.sim.metrics.FlightSummary` fields) plus mission, controller,
+    #: alpha, beta ("inf" when infinite), disturbance, seed, rates, wall time, speed, saturation
+    #: by channel and, when written, log_file and plot_file: what ``gameflight sitl --json`` prints
+    summary: dict[str, Any]
+    log_path: Optional[Path] = None  #: the CSV flight log (docs/flight-log.md), when asked
+    plot_path: Optional[Path] = None  #: the PNG of path and errors, when asked
+
+
+def _check_suffix(path: Optional[Path], suffix: str, option: str) -> None:
+    if path is not None and path.suffix.lower() != suffix:
+        raise InputError(f"{option} {path}: the file must end in {suffix}")
+
+
+def _sitl_with_seed(mission: Mission, seed: Optional[int]) -> SitlConfig:
+    if seed is None:
+        return mission.sitl
+    if seed < 0:
+        raise InputError(f"--seed {seed}: must be >= 0")
+    return mission.sitl.model_copy(update={"seed": int(seed)})
+
+
+def _with_game_options(mission: Mission, alpha: Optional[float], beta: Optional[float]) -> Mission:
+    try:
+        return mission.with_game(alpha, beta)
+    except MissionError as exc:
+        raise InputError(f"--alpha/--beta: {exc.problems[0].message}") from None
+
+
+def _schedule_for(mission: Mission, schedule: Optional[Path], alpha_or_beta_given: bool) -> Schedule:
+    if schedule is None:
+        return plan(mission)
+    if alpha_or_beta_given:
+        raise InputError("--schedule flies a planned schedule: --alpha/--beta cannot change it")
+    sched = Schedule.load(schedule)
+    planned_for = sched.meta.get("mission_sha256")
+    if planned_for is not None and planned_for != mission.source_sha256:
+        raise InputError(f"schedule {schedule} was planned for another version of the mission (plan it again)")
+    return sched
+
+
+def fly_sitl(
+    mission_path: Path,
+    *,
+    controller: str = "game",
+    disturbance: Optional[str] = None,
+    log: Optional[Path] = None,
+    plot: Optional[Path] = None,
+    seed: Optional[int] = None,
+    alpha: Optional[float] = None,
+    beta: Optional[float] = None,
+    window: Optional[tuple[float, float]] = None,
+    duration: Optional[float] = None,
+    schedule: Optional[Path] = None,
+    on_progress: Optional[Callable[[float, float], None]] = None,
+) -> SitlOutcome:
+    """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
+
+    Parameters
+    ----------
+    mission_path : the mission YAML file.
+    controller : game (eq. 23), geometric (Lee 2010) or cascade (PX4-style).
+    disturbance : a preset name overriding the mission's disturbance.
+    log, plot : write the flight to this CSV log / draw it to this PNG.
+    seed : seed of gusts and sensor noise (default: ``sitl.seed`` of the mission).
+    alpha, beta : override the mission's game (not with ``schedule``).
+    window : score window (start_s, end_s); default ``sitl.metrics.window_s``.
+    duration : flight length in s (default: the schedule's horizon).
+    schedule : fly this planned schedule (.npz) instead of planning the mission now.
+    on_progress : called as ``on_progress(t_sim_s, duration_s)`` once with 0 just before the flight,
+        then about every simulated second.
+
+    Raises :class:`~gameflight.errors.InputError` (exit 2) for bad options, mission or game;
+    :class:`~gameflight.errors.FlightAborted` (exit 4) for a flight that diverges.
+    """
+    _check_suffix(log, ".csv", "--log")
+    _check_suffix(plot, ".png", "--plot")
+    if controller not in CONTROLLERS:
+        raise InputError(f"--controller {controller!r}: choose game, geometric or cascade")
+    if duration is not None and not duration > 0:
+        raise InputError(f"--duration {duration}: must be > 0 s")
+    if disturbance is not None:
+        preset(disturbance)  # fail early on a bad name
+    m = _with_game_options(load_mission(mission_path), alpha, beta)
+    sched = _schedule_for(m, schedule, alpha is not None or beta is not None)
+    sitl = _sitl_with_seed(m, seed)
+    ctrl = make_controller(controller, sched, m)
+    if on_progress is not None:
+        on_progress(0.0, float(duration or sitl.duration_s or sched.horizon))
+    result = simulate(m, sched, ctrl, duration=duration, disturbance=disturbance, sitl=sitl, progress=on_progress)
+    summary = result.summary(window=window)
+    out = summary.as_dict()
+    out.update(
+        {
+            "mission": m.name,
+            "controller": controller,
+            "alpha": m.game.alpha,
+            "beta": "inf" if math.isinf(m.game.beta) else m.game.beta,
+            "disturbance": result.meta["disturbance"],
+            "seed": sitl.seed,
+            "rate_hz": result.meta["rate_hz"],
+            "physics_rate_hz": result.meta["physics_rate_hz"],
+            "wall_time_s": result.wall_time_s,
+            "speed_vs_real_time": summary.duration_s / result.wall_time_s if result.wall_time_s > 0 else None,
+            "saturation_by_channel_s": result.saturation_time_by_channel(),
+        }
+    )
+    if log is not None:
+        write_flight_log(result, log)
+        out["log_file"] = str(log)
+    if plot is not None:
+        plot_flight(result, plot, window=summary.window_s)
+        out["plot_file"] = str(plot)
+    return SitlOutcome(mission_name=m.name, controller=controller, result=result, summary=out, log_path=log, plot_path=plot)
