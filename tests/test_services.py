@@ -51,7 +51,8 @@ def test_plan_mission_saves_the_schedule_and_returns_its_summary(tmp_path, capsy
 def test_fly_sitl_reports_progress_from_zero_and_returns_the_flight(tmp_path, capsys):
     calls = []
     log = tmp_path / "f.csv"
-    outcome = fly_sitl(MISSION, duration=3.0, window=(1.0, 3.0), log=log, on_progress=lambda t, total: calls.append((t, total)))
+    outcome = fly_sitl(MISSION, duration=3.0, window=(1.0, 3.0), log=log,
+                       on_progress=lambda t, total: calls.append((t, total)))
     assert isinstance(outcome, SitlOutcome) and outcome.log_path == log
     assert calls[0] == (0.0, 3.0) and calls[-1] == (3.0, 3.0) and len(calls) >= 4
     s = outcome.result.summary(window=(1.0, 3.0))
@@ -85,7 +86,8 @@ def test_sweep_mission_reports_progress_and_returns_rows_and_files(tmp_path, cap
 def test_plan_and_sitl_commands_draw_their_tables(tmp_path):
     r = run_gameflight("plan", MISSION, "-o", tmp_path / "v.npz")
     assert r.returncode == 0, r.stderr
-    assert "gameflight plan: viviani" in r.stdout and "schedule file" in r.stdout and str(tmp_path / "v.npz") in r.stdout
+    assert "gameflight plan: viviani" in r.stdout and "schedule file" in r.stdout
+    assert str(tmp_path / "v.npz") in r.stdout
     r = run_gameflight("sitl", MISSION, "--schedule", tmp_path / "v.npz", "--duration", "8")
     assert r.returncode == 0, r.stderr
     assert "gameflight sitl: viviani" in r.stdout and "position error [6, 6] s" in r.stdout

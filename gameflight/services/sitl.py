@@ -145,4 +145,5 @@ def fly_sitl(
     if plot is not None:
         plot_flight(result, plot, window=summary.window_s)
         out["plot_file"] = str(plot)
-    return SitlOutcome(mission_name=m.name, controller=controller, result=result, summary=out, log_path=log, plot_path=plot)
+    return SitlOutcome(mission_name=m.name, controller=controller, result=result, summary=out,
+                       log_path=log, plot_path=plot)
