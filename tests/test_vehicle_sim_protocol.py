@@ -17,7 +17,8 @@ from gameflight import frames
 from gameflight.core.quat import quat_to_rot
 from gameflight.link import px4
 from gameflight.link.connection import mavlink_module
-from gameflight.link.vehicle_sim import VehicleSimOptions, build_vehicle_sim
+from gameflight.config.vehicle_sim import VehicleSimOptions
+from gameflight.vehicle_sim.vehicle import build_vehicle_sim
 from gameflight.config.mission import load_mission
 
 G = 9.80665
@@ -177,7 +178,7 @@ def test_offboard_needs_a_live_setpoint_stream(h):
 def test_offboard_lost_after_com_of_loss_t_goes_to_hold(h):
     h.take_off_in_offboard(thrust=0.4)
     h.run(0.5, thrust=0.4)
-    t_last = h.sim._setpoint.t
+    t_last = h.sim.setpoint.t
     while h.sim.mode == px4.OFFBOARD and h.t < t_last + 3.0:
         h.run(0.001)
     assert h.sim.mode == px4.HOLD
@@ -198,7 +199,7 @@ def test_param_com_of_loss_t_can_be_set(h):
     (reply,) = h._deliver(msg)
     assert reply.param_id == "COM_OF_LOSS_T" and reply.param_value == pytest.approx(0.3)
     h.take_off_in_offboard(thrust=0.4)
-    t_last = h.sim._setpoint.t
+    t_last = h.sim.setpoint.t
     while h.sim.mode == px4.OFFBOARD and h.t < t_last + 3.0:
         h.run(0.001)
     assert 0.3 < h.t - t_last <= 0.3015
@@ -435,7 +436,7 @@ def test_hold_holds_and_land_lands(h):
     h.run(1.0, thrust=0.4)
     h.run(1.05)  # stream stops -> Hold
     assert h.sim.mode == px4.HOLD
-    p_hold = h.sim._hold_p.copy()
+    p_hold = h.sim.onboard.p_hold_enu.copy()
     h.run(6.0)
     st = h.sim.state
     assert np.linalg.norm(st.p - p_hold) < 0.02 and np.linalg.norm(st.v) < 0.02

@@ -29,7 +29,7 @@ def sitl(
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
-        from gameflight.link.vehicle_sim import serve_command
+        from gameflight.cli.serve import serve_command
 
         serve_command(mission=mission, url=mavlink, console=console(), disturbance=disturbance, seed=seed,
                       duration=duration, true_hover_throttle=hover_throttle, signing_key=signing_key)

@@ -1,0 +1,1 @@
+"""One library function per command, returning a result object; no printing (progress through callbacks)."""

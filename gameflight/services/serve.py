@@ -1,0 +1,101 @@
+"""Serve the simulated vehicle (``gameflight sitl MISSION --mavlink URL``): options checked, key parsed, loop run.
+
+:func:`serve_vehicle` returns a :class:`~gameflight.vehicle_sim.serve.ServeSummary`
+and prints nothing: what the CLI shows comes through ``on_start`` (before
+the socket opens), ``on_event(t, text)`` and ``on_status(vehicle, now)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+from pydantic import ValidationError
+
+from gameflight.config.mission import load_mission
+from gameflight.config.vehicle_sim import VehicleSimOptions
+from gameflight.errors import InputError
+from gameflight.link.connection import load_signing_key, parse_url, signing_key_from_passphrase
+from gameflight.vehicle_sim.dialect import SimDialect
+from gameflight.vehicle_sim.px4 import PX4
+from gameflight.vehicle_sim.serve import ServeSummary, serve
+from gameflight.vehicle_sim.vehicle import SimulatedVehicle
+
+__all__ = ["ServeStart", "ServeSummary", "parse_signing_key", "serve_vehicle"]
+
+
+@dataclass(frozen=True)
+class ServeStart:
+    """What is about to be served (told to ``on_start`` before the socket opens)."""
+
+    autopilot: str  #: the dialect's name ("PX4")
+    system_id: int
+    component_id: int
+    url: str
+    signed: bool
+    mission_name: str
+    true_hover_throttle: float  #: normalised thrust that holds hover
+    telemetry_rate_hz: float
+    duration_s: Optional[float]  #: None: until a signal
+
+
+def parse_signing_key(key: str | bytes | None) -> bytes | None:
+    """64 hex digits, a key file (the format of ``fly --signing-key``: docs/safety.md), or a passphrase (SHA-256)."""
+    if key is None or isinstance(key, bytes):
+        return key
+    text = str(key).strip()
+    if Path(text).is_file():
+        return load_signing_key(text)
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return signing_key_from_passphrase(text)
+
+
+def serve_vehicle(
+    mission,
+    url: str,
+    *,
+    duration: float | None = None,
+    signing_key: str | bytes | None = None,
+    disturbance: str | None = None,
+    seed: int | None = None,
+    dialect: SimDialect = PX4,
+    on_start: Callable[[ServeStart], None] | None = None,
+    on_event: Callable[[float, str], None] | None = None,
+    on_status: Callable[[SimulatedVehicle, float], None] | None = None,
+    **sim_options,
+) -> ServeSummary:
+    """Serve the simulated vehicle on ``url`` until ``duration`` (s), SIGINT or SIGTERM.
+
+    ``mission`` is a path or a loaded mission; ``signing_key`` 64 hex digits,
+    a key file or a passphrase; ``disturbance`` a preset name; any other
+    keyword is a :class:`VehicleSimOptions` field (e.g. ``true_hover_throttle``),
+    ignored when None. Unknown or invalid options and a bad URL raise
+    :class:`InputError` before ``on_start`` is called.
+    """
+    if isinstance(mission, (str, Path)):
+        mission = load_mission(mission)
+    key = parse_signing_key(signing_key)
+    fields = {k: v for k, v in sim_options.items() if v is not None}
+    unknown = set(fields) - set(VehicleSimOptions.model_fields)
+    if unknown:
+        raise InputError(f"unknown simulated-vehicle option(s): {', '.join(sorted(unknown))}")
+    parse_url(url)  # a bad URL is refused before anything is shown
+    try:
+        options = VehicleSimOptions(**fields)
+    except ValidationError as exc:
+        details = "; ".join(f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors())
+        raise InputError(f"bad simulated-vehicle option: {details}") from None
+    if on_start is not None:
+        on_start(ServeStart(
+            autopilot=dialect.name, system_id=options.system_id, component_id=options.component_id, url=url,
+            signed=key is not None, mission_name=mission.name,
+            true_hover_throttle=float(options.true_hover_throttle or mission.vehicle_config.thrust.hover()),
+            telemetry_rate_hz=options.telemetry_rate_hz, duration_s=duration,
+        ))
+    return serve(mission, url, options=options, dialect=dialect, duration=duration, signing_key=key,
+                 disturbance=disturbance, seed=seed, on_event=on_event, on_status=on_status)
