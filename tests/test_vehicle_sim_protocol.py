@@ -460,3 +460,44 @@ def test_a_mission_starting_in_the_air_boots_armed_and_holding(mavutil, mission)
     assert h.sim.armed and not h.sim.landed and h.sim.mode == px4.HOLD
     h.run(3.0)
     assert np.linalg.norm(h.sim.state.p - [0.0, 0.0, 2.0]) < 1e-3  # hovering where it started
+
+
+# ----------------------------------------------------------------------------- the dialect
+def test_px4_dialect_maps_roles_to_px4_modes_and_their_encoding():
+    from gameflight.vehicle_sim.dialect import Role, SimParam
+    from gameflight.vehicle_sim.px4 import PX4
+
+    assert PX4.heartbeat_custom_mode(PX4.mode_for(Role.EXTERNAL)) == 0x00060000
+    assert PX4.heartbeat_custom_mode(PX4.mode_for(Role.HOLD)) == 0x03040000
+    assert PX4.heartbeat_custom_mode(PX4.mode_for(Role.LAND)) == 0x06040000
+    for role in (Role.EXTERNAL, Role.HOLD, Role.LAND):
+        mode = PX4.mode_for(role)
+        assert PX4.role_of(mode) == role
+        assert PX4.mode_from_custom_mode(PX4.heartbeat_custom_mode(mode)) == mode
+    assert PX4.mode_from_command(6.0, 0.0) == px4.OFFBOARD and PX4.mode_from_command(4.0, 3.0) == px4.HOLD
+    assert PX4.role_of(px4.POSCTL) == Role.OTHER and PX4.mode_name(px4.HOLD) == "AUTO.LOITER"
+    # PX4 sends INT32 parameters bytewise in the float field
+    assert struct.unpack("<i", struct.pack("<f", PX4.param_wire_value(SimParam(5, is_int=True))))[0] == 5
+    assert PX4.param_wire_value(SimParam(0.35)) == 0.35
+
+
+def test_another_dialect_changes_the_rules_without_touching_the_protocol(mavutil, mission):
+    """A GUIDED-like dialect (no proof of life needed to enter, LAND on stream loss) plugs into the same state machine."""
+    from gameflight.config.vehicle_sim import VehicleSimOptions
+    from gameflight.vehicle_sim.dialect import Role
+    from gameflight.vehicle_sim.px4 import Px4SimDialect
+
+    class Guidedish(Px4SimDialect):
+        external_needs_stream = False
+        arm_in_external_needs_stream = False
+        stream_loss_role = Role.LAND
+
+    ml = mavutil.mavlink
+    h = Harness(mavutil, mission)
+    h.sim = build_vehicle_sim(mission, VehicleSimOptions(), ml.MAVLink(None, srcSystem=1, srcComponent=1), dialect=Guidedish())
+    assert h.ack(px4.MAV_CMD_DO_SET_MODE, 1, px4.MainMode.OFFBOARD, 0) == px4.MAV_RESULT_ACCEPTED  # no stream yet
+    assert h.ack(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1) == px4.MAV_RESULT_ACCEPTED
+    h.run(0.5, thrust=0.5)
+    assert h.sim.mode == px4.OFFBOARD and not h.sim.landed
+    h.run(1.2)  # the stream stops: after COM_OF_LOSS_T (1 s) this dialect lands
+    assert h.sim.mode == px4.LAND

@@ -94,6 +94,7 @@ class VehicleProtocol:
         self.setpoint: Optional[Setpoint] = None  #: the last accepted SET_ATTITUDE_TARGET
         self._sp_times: deque[float] = deque(maxlen=2048)
         self._land_touchdown_t: Optional[float] = None
+        self._external_since = 0.0  #: when the EXTERNAL mode was last entered (s)
         self.stats = SimStats()
         self.params: dict[str, SimParam] = dialect.parameters(options, hover_throttle)
         tel = 1.0 / options.telemetry_rate_hz
@@ -140,6 +141,8 @@ class VehicleProtocol:
         d = self.dialect
         if mode != self.mode:
             self._event(now, f"mode {d.mode_name(self.mode)} -> {d.mode_name(mode)}" + (f" ({why})" if why else ""))
+        if mode != self.mode and d.role_of(mode) == Role.EXTERNAL:
+            self._external_since = now
         self.mode = mode
         if d.role_of(mode) in (Role.HOLD, Role.LAND):
             self._on_hold()
@@ -159,7 +162,8 @@ class VehicleProtocol:
     def mode_logic(self, now: float) -> None:
         """The setpoint-stream watchdog (EXTERNAL lost after the timeout) and the auto-disarm after landing."""
         if self.role == Role.EXTERNAL:
-            last = self.setpoint.t if self.setpoint is not None else -math.inf
+            # the last setpoint (PX4 enters only with one); without any, the time of entry (a dialect that needs no stream)
+            last = self.setpoint.t if self.setpoint is not None else self._external_since
             timeout = self.stream_loss_timeout_s
             if now - last > timeout:
                 self._set_mode(now, self.dialect.mode_for(self.dialect.stream_loss_role),
