@@ -54,7 +54,6 @@ def test_plan_refuses_free_fall(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the distance limit in flight
-import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -147,9 +146,8 @@ def test_the_limit_can_be_switched_off():
 def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path):
     """The UDP pose feed jumps 2 m and stays (a mocap glitch): the plausibility gate refuses it for
     (2 - 0.5 m) / 20 m/s = 75 ms, then it is physically possible; the distance limit ends tracking with Hold."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import fault_campaign as fc
-    from gameflight.link.relay import RelayOptions
+    from support import campaign as fc
+    from gameflight.config.relay import RelayOptions
 
     sc = fc.Scenario("jump", "", RelayOptions(origin="offboard"), pose="udp", pose_offset=(3.0, (2.0, 0.0, 0.0)), fault_start_s=3.0, horizon_s=8.0)
     r = fc.run_scenario(sc, tmp_path)

@@ -1,7 +1,7 @@
 """Link faults between ``gameflight fly`` and the simulated vehicle, through the lossy relay.
 
 Real processes on loopback (the vehicle, fly) and the relay of
-``benchmarks/fault_campaign.py`` in this process. The figures of
+``tests/support/campaign.py`` in this process. The figures of
 docs/safety.md come from the same scenarios at full length; here the
 horizon is 8 s and the faults start 3 s after the OFFBOARD switch.
 
@@ -17,16 +17,11 @@ Pinned behaviours (docs/safety.md):
 
 from __future__ import annotations
 
-import sys
-
 import pytest
 
-from conftest import ROOT
+from support import campaign as fc  # noqa: E402
 
-sys.path.insert(0, str(ROOT / "benchmarks"))
-import fault_campaign as fc  # noqa: E402
-
-from gameflight.link.relay import Blackout, RelayOptions  # noqa: E402
+from gameflight.config.relay import Blackout, RelayOptions  # noqa: E402
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -22,8 +21,7 @@ import pytest
 
 from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / "benchmarks"))
-import fault_campaign as fc  # noqa: E402
+from support import campaign as fc  # noqa: E402
 
 pytestmark = pytest.mark.slow
 

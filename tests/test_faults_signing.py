@@ -118,8 +118,7 @@ def test_fly_refuses_a_bad_key_file_with_exit_2(tmp_path):
 
 def test_fly_with_the_wrong_key_hears_no_autopilot(tmp_path):
     """The vehicle's signed heartbeats fail fly's signature check: no autopilot, exit 3, nothing commanded."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import fault_campaign as fc
+    from support import campaign as fc
 
     right, wrong = tmp_path / "right.key", tmp_path / "wrong.key"
     right.write_bytes(KEY)
@@ -141,9 +140,8 @@ def test_signed_flight_under_fuzz_completes(tmp_path):
     """Signed on both sides, with valid-CRC frames (fuzzed fields) and garbage fuzzed at fly and at the vehicle:
     none is signed, so all are dropped, and the flight completes (unsigned, the same fuzz ends it:
     tests/test_faults_wire.py::test_valid_frames_with_fuzzed_fields_unsigned)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import fault_campaign as fc
-    from gameflight.link.relay import RelayOptions
+    from support import campaign as fc
+    from gameflight.config.relay import RelayOptions
 
     key = tmp_path / "key"
     key.write_text(KEY.hex() + "\n")

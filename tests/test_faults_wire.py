@@ -1,9 +1,9 @@
 """Bad wire input while a flight runs: fuzzed MAVLink at fly's port and at the vehicle, fuzzed pose packets.
 
 Each flight is a real ``gameflight sitl --mavlink`` vehicle, the relay of
-``benchmarks/fault_campaign.py`` (in this process: it also decodes, on the
+``tests/support/campaign.py`` (in this process: it also decodes, on the
 wire, every datagram fly sends) and a real ``gameflight fly``; the fuzzer is
-its own process sending mutated packets (``gameflight.link.relay.WireFuzzer``).
+its own process sending mutated packets (``support.fuzz.WireFuzzer``).
 The campaign script runs the same scenarios at full scale (over 100,000
 packets, figures in docs/safety.md); here a few thousand per flight keep
 the wall time bounded.
@@ -17,19 +17,15 @@ vehicle holding (AUTO.LOITER, armed) afterwards.
 from __future__ import annotations
 
 import socket
-import sys
 import time
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
-
-sys.path.insert(0, str(ROOT / "benchmarks"))
-import fault_campaign as fc  # noqa: E402
+from support import campaign as fc  # noqa: E402
 
 from gameflight.link.connection import MavConnection, mavlink_module  # noqa: E402
-from gameflight.link.relay import RelayOptions  # noqa: E402
+from gameflight.config.relay import RelayOptions  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -126,7 +122,7 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
     accepted the fourth future-stamped packet in a row whatever its position, so random stamps re-anchored the
     gate 86 m away and the flight ended 'too far'."""
     from gameflight.pose.sources import PoseGate, UdpPoseSource, pack_pose_packet
-    from gameflight.link.relay import WireFuzzer
+    from support.fuzz import WireFuzzer
 
     src = UdpPoseSource("127.0.0.1", 0, gate=PoseGate())
     fuzzer, rng = WireFuzzer(np.random.default_rng(101)), np.random.default_rng(102)

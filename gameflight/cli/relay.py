@@ -1,12 +1,35 @@
-"""``gameflight relay``: the declaration of the command and one call into the library."""
+"""``gameflight relay``: the declaration of the command, one call into the library, and the rendering of its counters."""
 
 from __future__ import annotations
 
+import json
 from typing import Optional
 
 import typer
 
 from gameflight.cli.console import console
+
+
+def render_start(con, start) -> None:
+    """The banner: listen address, forward URL, the faults, the seed and the number of blackouts."""
+    o = start.options
+    con.print(f"relay: {start.listen_host}:{start.listen_port} <-> {start.forward} | loss {o.loss:g}, duplicate {o.duplicate:g}, "
+              f"reorder {o.reorder:g}, delay {o.delay_ms:g} ms + jitter {o.jitter_ms:g} ms, seed {start.seed}, "
+              f"{len(o.blackouts)} blackout(s)")
+
+
+def render_counters(con, summary: dict) -> None:
+    """The counters of both directions as a table (``summary``: ``RelayStats.as_dict()``)."""
+    from rich.table import Table
+
+    table = Table(title="relay counters (datagrams)")
+    table.add_column("direction")
+    names = list(summary["forward"])
+    for n in names:
+        table.add_column(n.replace("_", " "), justify="right")
+    for d in ("forward", "back"):
+        table.add_row(d, *(str(summary[d][n]) for n in names))
+    con.print(table)
 
 
 def relay(
@@ -24,7 +47,14 @@ def relay(
     json_out: bool = typer.Option(False, "--json", help="Print the counters as JSON on stdout at the end."),
 ) -> None:
     """A lossy UDP relay between `fly` and an autopilot: loss, duplication, reordering, delay jitter, blackouts (docs/safety.md)."""
-    from gameflight.link.relay import relay_command
+    from gameflight.services.relay import run_relay
 
-    relay_command(listen=listen, forward=forward, loss=loss, duplicate=duplicate, reorder=reorder, delay_ms=delay_ms,
-                  jitter_ms=jitter_ms, blackout=blackout, origin=origin, seed=seed, duration=duration, json_out=json_out, console=console())
+    con = console()
+    stats = run_relay(listen=listen, forward=forward, loss=loss, duplicate=duplicate, reorder=reorder, delay_ms=delay_ms,
+                      jitter_ms=jitter_ms, blackout=blackout, origin=origin, seed=seed, duration=duration,
+                      on_start=None if json_out else (lambda start: render_start(con, start)))
+    summary = stats.as_dict()
+    if json_out:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        render_counters(con, summary)

@@ -1,0 +1,520 @@
+"""The fault campaign's machinery (test support): `gameflight fly` against the simulated PX4 vehicle through a faulty link.
+
+Each scenario runs three real things on loopback UDP:
+
+    gameflight sitl MISSION --mavlink udpout:127.0.0.1:L     (the vehicle, sends to the relay)
+    LossyRelay listen L <-> forward P, in this process         (gameflight.link.relay, with the scenario's faults)
+    gameflight fly MISSION --connection udpin:127.0.0.1:P --arm
+
+Blackouts are timed from the first vehicle HEARTBEAT that reports OFFBOARD
+(the relay's ``origin="offboard"``). The relay also watches, on the wire,
+every datagram ``fly`` sends (before any fault or injection): each
+SET_ATTITUDE_TARGET is decoded and checked finite and within the vehicle's
+limits. Fuzz scenarios inject mutated packets (``WireFuzzer``) at fly's
+MAVLink port (a separate socket), at the vehicle (through the relay's listen
+socket) and at fly's UDP pose port (``--pose udp://``, fed from the
+vehicle's own LOCAL_POSITION_NED + ATTITUDE_QUATERNION as a mocap would be).
+
+What each scenario reports comes from outside fly's own claims where it can:
+the tracking error from fly's CSV against the closed-form Viviani
+reference, the time to failsafe from fly's tlog (stamps of the Hold command)
+against the instant the relay started the fault, the vehicle's final mode
+from its own heartbeats, drop counts from the vehicle's and fly's counters.
+
+Used by the fault tests (``from support import campaign``) and by
+``benchmarks/fault_campaign.py``, the script that flies every scenario::
+
+    .venv/bin/python benchmarks/fault_campaign.py                  # every scenario, a Markdown table
+    .venv/bin/python benchmarks/fault_campaign.py --only loss30,fuzz --json
+
+Run as ``python -m support.campaign --fuzz-worker JSON`` (from tests/) it is
+the fuzz worker process of :func:`fuzz_worker`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from gameflight.config.relay import Blackout, RelayOptions
+from gameflight.link.relay import LossyRelay
+from support.fuzz import WireFuzzer
+
+ROOT = Path(__file__).resolve().parents[2]
+GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
+ENV = dict(os.environ, COLUMNS="250", NO_COLOR="1")  # one summary line per line in the children's output
+
+#: MAVLink ids used below
+HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SET_ATTITUDE_TARGET, COMMAND_LONG = 0, 31, 32, 82, 76
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def write_mission(folder: Path, horizon_s: float | None = None, fly: dict | None = None) -> Path:
+    """A copy of missions/viviani.yaml with an absolute vehicle path (and a shorter horizon, a fly section)."""
+    m = yaml.safe_load((ROOT / "missions" / "viviani.yaml").read_text())
+    m["vehicle"] = str((ROOT / "configs" / "vehicles" / "quad_690g.yaml").resolve())
+    if horizon_s is not None:
+        m["horizon_s"] = float(horizon_s)
+    if fly:
+        m["fly"] = dict(fly)
+    path = folder / "mission.yaml"
+    path.write_text(yaml.safe_dump(m, sort_keys=False))
+    return path
+
+
+# ----------------------------------------------------------------------------- watchers on the relay
+class WireWatch:
+    """Observer of the relay: decodes what each side sent, before any fault.
+
+    ``back`` (fly -> vehicle): SET_ATTITUDE_TARGET count, non-finite and out-of-limit ones.
+    ``forward`` (vehicle -> fly): the vehicle's mode from its heartbeats; with a pose port,
+    each LOCAL_POSITION_NED (with the newest ATTITUDE_QUATERNION) is sent on as a pose packet (NED flag).
+    Keeps recent frames of each direction as fuzzing seeds.
+    """
+
+    def __init__(self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None):
+        from gameflight.pose.sources import pack_pose_packet
+        from gameflight.link.connection import mavlink_module
+
+        self._pack = pack_pose_packet
+        mav = mavlink_module().mavlink
+        self._parsers = {d: mav.MAVLink(None) for d in ("forward", "back")}
+        for p in self._parsers.values():
+            p.robust_parsing = True
+        self.thrust_lo, self.thrust_hi, self.rate_max = limits
+        self.setpoints = 0
+        self.nonfinite = 0
+        self.out_of_limits = 0
+        self.at_limits = 0  #: setpoints with a value exactly on a limit (clipped by fly)
+        self.modes: list[tuple[float, str, bool]] = []  #: (wall time, mode name, armed) of the vehicle's heartbeats
+        self.seeds = {"forward": [], "back": []}
+        self.pose_addr = pose_addr
+        self.pose_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if pose_addr else None
+        self.pose_seq = 0
+        self.pose_sent = 0
+        self.last_pose_packet: bytes | None = None
+        self._q = None
+        self.lock = threading.Lock()
+        self.relay = relay
+        #: (start s after the relay's origin, (dx, dy, dz) m NED): the UDP pose feed jumps by this and stays (a mocap glitch)
+        self.pose_offset = pose_offset
+        self.pose_offset_wall: float | None = None
+        self.truth: list[tuple[float, float, float, float]] = []  #: (monotonic s, x, y, z NED) of every vehicle LOCAL_POSITION_NED
+
+    def __call__(self, direction: str, data: bytes, now: float) -> None:
+        from gameflight.link import px4
+
+        seeds = self.seeds[direction]
+        if len(seeds) < 64:
+            seeds.append(data)
+        else:
+            seeds[self.setpoints % 64] = data
+        try:
+            msgs = self._parsers[direction].parse_buffer(data) or []
+        except Exception:
+            return
+        for m in msgs:
+            kind = m.get_type()
+            if direction == "back" and kind == "SET_ATTITUDE_TARGET":
+                self.setpoints += 1
+                vals = [m.thrust, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate]
+                if not all(math.isfinite(v) for v in vals):
+                    self.nonfinite += 1
+                elif not (self.thrust_lo - 1e-6 <= m.thrust <= self.thrust_hi + 1e-6) or any(abs(w) > r + 1e-6 for w, r in zip(vals[1:], self.rate_max)):
+                    self.out_of_limits += 1
+                elif min(abs(m.thrust - self.thrust_lo), abs(m.thrust - self.thrust_hi)) < 1e-6 or any(abs(abs(w) - r) < 1e-6 for w, r in zip(vals[1:], self.rate_max)):
+                    self.at_limits += 1
+            elif direction == "forward" and kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.modes.append((time.time(), px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode)))
+            elif direction == "forward" and kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1 and self.pose_sock is None:
+                self.truth.append((now, m.x, m.y, m.z))
+            elif direction == "forward" and self.pose_sock is not None:
+                if kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1:
+                    self.truth.append((now, m.x, m.y, m.z))
+                if kind == "ATTITUDE_QUATERNION":
+                    self._q = (m.q1, m.q2, m.q3, m.q4)
+                elif kind == "LOCAL_POSITION_NED" and self._q is not None:
+                    pos = (m.x, m.y, m.z)
+                    st = self.relay.stats if self.relay is not None else None
+                    if self.pose_offset is not None and st is not None and st.origin_s is not None and now - st.origin_s >= self.pose_offset[0]:
+                        if self.pose_offset_wall is None:
+                            self.pose_offset_wall = time.time()
+                        pos = tuple(a + b for a, b in zip(pos, self.pose_offset[1]))
+                    pkt = self._pack(self.pose_seq, int(m.time_boot_ms) * 1000, pos, self._q, (m.vx, m.vy, m.vz), ned=True)
+                    self.pose_seq += 1
+                    try:
+                        self.pose_sock.sendto(pkt, self.pose_addr)
+                        self.pose_sent += 1
+                    except OSError:
+                        pass
+                    self.last_pose_packet = pkt
+
+
+_FUZZ_STOP = threading.Event()  #: set by SIGTERM in a fuzz worker process
+
+
+def seed_corpus() -> dict[str, list[bytes]]:
+    """Real MAVLink 2 frames of both sides (pymavlink-encoded) to mutate: what the vehicle and fly send."""
+    from gameflight.link.connection import mavlink_module
+
+    mav = mavlink_module().mavlink
+    veh = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    fly = mav.MAVLink(None, srcSystem=255, srcComponent=191)
+    to_fly = [
+        veh.heartbeat_encode(2, 12, 129 | 128, 6 << 16, 4, 3),
+        veh.local_position_ned_encode(1000, 1.0, 2.0, -1.5, 0.1, 0.2, 0.0),
+        veh.attitude_quaternion_encode(1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0, 0, 0, 0]),
+        veh.command_ack_encode(176, 0, 0, 0, 255, 191),
+        veh.odometry_encode(1000, 1, 12, 1.0, 2.0, -1.5, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20, 0, 0, 0),
+    ]
+    to_vehicle = [
+        fly.set_attitude_target_encode(1000, 1, 1, 128, [1, 0, 0, 0], 0.1, -0.1, 0.0, 0.35),
+        fly.command_long_encode(1, 1, 176, 0, 129, 6, 0, 0, 0, 0, 0),
+        fly.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+        fly.heartbeat_encode(18, 8, 0, 0, 4),
+    ]
+    return {"fly": [bytes(m.pack(veh)) for m in to_fly], "vehicle": [bytes(m.pack(fly)) for m in to_vehicle]}
+
+
+def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, duration_s: float, pose_clock_offset_us: int = 0,
+                pose_seed_offset_m: float = 0.0) -> dict:
+    """Send ``rate_hz`` fuzzed datagrams a second, round robin over ``targets`` (name -> (host, port)), for ``duration_s``.
+
+    ``fly`` and ``vehicle`` get mutated MAVLink frames (of what the vehicle, resp. fly, sends);
+    ``pose`` gets mutated pose packets whose seed carries the feed's clock
+    (``time.monotonic()`` in us plus ``pose_clock_offset_us``), so well-formed ones are not simply late.
+    Runs in its own process (its own GIL): ``python -m support.campaign --fuzz-worker JSON`` (from tests/).
+    """
+    from gameflight.pose.sources import pack_pose_packet
+
+    mutations = ({k: v for k, v in kinds.items() if k != "pose"} or {"random": 1.0}) if kinds else None
+    fuzzer = WireFuzzer(np.random.default_rng(seed), mavlink_mutations=mutations)
+    rng = np.random.default_rng(seed + 1)
+    corpus = seed_corpus()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    names = list(targets)
+    sent = {k: 0 for k in names}
+    errors = 0
+    batch = max(1, int(rate_hz * 0.005))
+    t0 = time.monotonic()
+    n = 0
+    while time.monotonic() - t0 < duration_s and not _FUZZ_STOP.is_set():
+        for _ in range(batch):
+            name = names[n % len(names)]
+            n += 1
+            if name == "pose":
+                t_us = int(time.monotonic() * 1e6) + pose_clock_offset_us
+                seed_pkt = pack_pose_packet(n, t_us, rng.normal(0, 1, 3) + pose_seed_offset_m, (1.0, 0.0, 0.0, 0.0), rng.normal(0, 0.5, 3), ned=True)
+                _, data = fuzzer.pose_packet(seed_pkt)
+            else:
+                pool = corpus[name]
+                _, data = fuzzer.mavlink_frame(pool[int(rng.integers(len(pool)))])
+            try:
+                sock.sendto(data, tuple(targets[name]))
+                sent[name] += 1
+            except OSError:
+                errors += 1
+        try:
+            while sock.recv(65535):  # fly's udpin answers this socket too (it became a client of fly's link)
+                pass
+        except OSError:
+            pass
+        delay = t0 + n / rate_hz - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    sock.close()
+    return {"sent": sent, "total": sum(sent.values()), "send_errors": errors, "kinds": dict(fuzzer.counts), "seconds": time.monotonic() - t0}
+
+
+# ----------------------------------------------------------------------------- one flight
+@dataclass
+class Scenario:
+    name: str
+    what: str  #: the fault, for the table
+    options: RelayOptions = field(default_factory=RelayOptions)
+    pose: str = "mavlink"  #: or "udp" (fed from the vehicle's telemetry through the relay)
+    fuzz_rate_hz: float = 0.0
+    fuzz_targets: tuple[str, ...] = ()
+    fuzz_kinds: dict | None = None  #: MAVLink mutation weights (default: support.fuzz.MAVLINK_MUTATIONS)
+    fuzz_duration_s: float = 30.0  #: the worker stops by itself after this (or when fly ends)
+    fault_start_s: float | None = None  #: s after OFFBOARD when the fault begins (for the time to failsafe)
+    horizon_s: float | None = None
+    seed: int = 1
+    fly_args: tuple[str, ...] = ("--hold-s", "0.5")
+    sitl_args: tuple[str, ...] = ()
+    error_window_s: tuple[float, float] = (6.0, 14.0)  #: s of schedule time scored for the tracking error
+    fly_config: dict | None = None  #: the mission's fly: section (e.g. command_retries)
+    pose_offset: tuple | None = None  #: (start s, (dx, dy, dz) m NED): the UDP pose feed jumps and stays (pose="udp")
+    pose_seed_offset_m: float = 0.0  #: fuzzed pose packets are mutations of poses this far (each axis) from the origin
+
+
+def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, float] = (6.0, 14.0)) -> dict:
+    """Tracking error from fly's CSV against the closed-form reference (pose compared at its own sample time)."""
+    from gameflight.config.mission import load_mission
+    from gameflight.sim.log import read_log
+
+    log = read_log(log_dir / "flight.csv")
+    t = log["t"]
+    t_pose = t - log["pose_age_s"]
+    ref = load_mission(mission_path).build_reference()
+    err = np.linalg.norm(log.stack("x", "y", "z") - ref.path.derivatives(np.clip(t_pose, 0.0, None))[0], axis=1)
+    out = {"t_last_s": float(t[-1]) if len(t) else 0.0}
+    w = (t_pose >= window[0]) & (t_pose <= window[1])
+    if w.sum() > 10:
+        out["max_err_6_14_cm"] = 100 * float(err[w].max())
+        out["rms_err_6_14_cm"] = 100 * float(np.sqrt(np.mean(err[w] ** 2)))
+        out["error_window_s"] = list(window)
+    out["csv_rows"] = int(len(t))
+    out["csv_finite"] = bool(np.all(np.isfinite(log.stack("x", "y", "z", "tau", "wx", "wy", "wz"))))
+    return out
+
+
+def _true_errors(log_dir: Path, mission_path: Path, truth: list, window: tuple[float, float]) -> dict:
+    """The vehicle's own position (its LOCAL_POSITION_NED as sent, seen by the relay before any fault) against the
+    closed-form reference; schedule time from fly's CSV (t_mono - t is the switch instant on the shared monotonic clock)."""
+    from gameflight import frames
+    from gameflight.config.mission import load_mission
+    from gameflight.sim.log import read_log
+
+    log = read_log(log_dir / "flight.csv")
+    if not len(truth) or not len(log["t"]):
+        return {}
+    t0 = float(np.median(log["t_mono"] - log["t"]))
+    a = np.asarray(truth, dtype=float)
+    t = a[:, 0] - t0
+    w = (t >= window[0]) & (t <= min(window[1], float(log["t"][-1])))
+    if w.sum() < 10:
+        return {}
+    ref = load_mission(mission_path).build_reference()
+    p = np.array([frames.ned_to_enu(row) for row in a[w, 1:4]])
+    err = np.linalg.norm(p - ref.path.derivatives(t[w])[0], axis=1)
+    return {"true_max_err_cm": 100 * float(err.max()), "true_rms_err_cm": 100 * float(np.sqrt(np.mean(err**2)))}
+
+
+def _tlog(log_dir: Path) -> list:
+    from gameflight.link.connection import mavlink_module
+
+    log = mavlink_module().mavlink_connection(str(log_dir / "flight.tlog"))
+    out = []
+    while True:
+        try:
+            m = log.recv_match()
+        except Exception:  # a damaged record: keep what was read
+            return out
+        if m is None:
+            return out
+        out.append(m)
+
+
+def _vehicle_counts(text: str) -> dict:
+    m = re.search(r"received (\d+) \(dropped undecodable or unsigned (\d+)\), sent (\d+), setpoints (\d+) \(rejected (\d+)\)", text)
+    if not m:
+        return {}
+    return dict(zip(("received", "dropped_bad", "sent", "setpoints", "setpoints_rejected"), map(int, m.groups())))
+
+
+def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
+    """Fly one scenario; return its figures (see the module docstring)."""
+    from gameflight.config.mission import load_mission
+
+    folder.mkdir(parents=True, exist_ok=True)
+    mission_path = write_mission(folder, sc.horizon_s, sc.fly_config)
+    vehicle = load_mission(mission_path).vehicle_config
+    limits = (vehicle.thrust.min_throttle, vehicle.thrust.max_throttle, tuple(vehicle.max_body_rate_rad_s))
+    listen, fly_port = free_udp_port(), free_udp_port()
+    pose_port = free_udp_port() if sc.pose == "udp" else None
+    relay = LossyRelay(("127.0.0.1", listen), ("127.0.0.1", fly_port), sc.options, np.random.default_rng(sc.seed))
+    watch = WireWatch(limits, ("127.0.0.1", pose_port) if pose_port else None, relay, sc.pose_offset)
+    relay.observers.append(watch)
+    stop = threading.Event()
+    relay_thread = threading.Thread(target=relay.run, args=(stop,), daemon=True, name="relay")
+    relay_thread.start()
+    log_dir = folder / "logs"
+    veh = subprocess.Popen(GAMEFLIGHT + ["sitl", str(mission_path), "--mavlink", f"udpout:127.0.0.1:{listen}", "--duration", str(timeout_s + 30), *sc.sitl_args],
+                           cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    fly_cmd = GAMEFLIGHT + ["fly", str(mission_path), "--connection", f"udpin:127.0.0.1:{fly_port}", "--arm", "--no-dashboard", "--log-dir", str(log_dir), *sc.fly_args]
+    if pose_port:
+        fly_cmd += ["--pose", f"udp://127.0.0.1:{pose_port}"]
+    fly = subprocess.Popen(fly_cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    fuzz = None
+    res: dict = {"scenario": sc.name, "fault": sc.what}
+    try:
+        if sc.fuzz_rate_hz > 0:
+            deadline = time.monotonic() + 30
+            while (relay.stats.origin_s is None or relay.peer is None) and fly.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.02)
+            if relay.stats.origin_s is not None:
+                targets = {"fly": ("127.0.0.1", fly_port), "vehicle": relay.peer, "pose": ("127.0.0.1", pose_port)}
+                offset = 0
+                if watch.last_pose_packet is not None:
+                    offset = struct.unpack_from("<Q", watch.last_pose_packet, 8)[0] - int(time.monotonic() * 1e6)
+                spec = {"rate_hz": sc.fuzz_rate_hz, "targets": {t: targets[t] for t in sc.fuzz_targets}, "kinds": sc.fuzz_kinds,
+                        "seed": sc.seed + 100, "duration_s": sc.fuzz_duration_s, "pose_clock_offset_us": offset,
+                        "pose_seed_offset_m": sc.pose_seed_offset_m}
+                fuzz = subprocess.Popen([sys.executable, "-m", "support.campaign", "--fuzz-worker", json.dumps(spec)], cwd=ROOT / "tests", env=ENV,
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        fly_out, _ = fly.communicate(timeout=timeout_s)
+        t_end_wall = time.time()
+    except subprocess.TimeoutExpired:
+        fly.kill()
+        fly_out, _ = fly.communicate(timeout=5)
+        t_end_wall = time.time()
+        res["timeout"] = True
+    finally:
+        fuzz_out = None
+        if fuzz is not None:
+            if fuzz.poll() is None:
+                fuzz.send_signal(signal.SIGTERM)
+            fuzz_out, _ = fuzz.communicate(timeout=10)
+    time.sleep(2.5)  # the vehicle's own reaction after fly has gone (offboard loss is 1 s, heartbeats 1 Hz)
+    stop.set()
+    relay_thread.join(timeout=5)
+    relay.close()
+    if veh.poll() is None:
+        veh.send_signal(signal.SIGTERM)
+    try:
+        veh_out, _ = veh.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        veh.kill()
+        veh_out, _ = veh.communicate(timeout=5)
+    res["fly_exit"] = fly.returncode
+    res["traceback"] = "Traceback" in fly_out or "Traceback" in veh_out
+    summary_path = log_dir / "summary.json"
+    if summary_path.exists():
+        s = json.loads(summary_path.read_text())
+        res.update(reason=s["reason"], detail=s["detail"], handover=s["handover_mode"], handover_acked=s["handover_acked"],
+                   flown_s=s["flown_s"], saturated=s["saturation"]["saturated"], setpoints_shaped=s["saturation"]["setpoints"],
+                   fly_link=s["link"], fly_pose=s["pose"], loop_overruns=s["loop"].get("overruns"))
+    if (log_dir / "flight.csv").exists():
+        try:
+            res.update(_viviani_errors(log_dir, mission_path, sc.error_window_s))
+            res.update(_true_errors(log_dir, mission_path, watch.truth, sc.error_window_s))
+        except Exception as exc:  # an empty log (the flight never tracked)
+            res["csv_error"] = str(exc)
+    res["vehicle"] = _vehicle_counts(veh_out)
+    res["vehicle_exit"] = veh.returncode
+    res["wire"] = {"setpoints_from_fly": watch.setpoints, "nonfinite": watch.nonfinite, "out_of_limits": watch.out_of_limits, "at_limits": watch.at_limits}
+    after = [m for m in watch.modes if m[0] > t_end_wall + 1.2]
+    res["vehicle_mode_after"] = f"{after[-1][1]} {'armed' if after[-1][2] else 'disarmed'}" if after else None
+    res["relay"] = relay.stats.as_dict()
+    if pose_port:
+        res["pose_feed_sent"] = watch.pose_sent
+    if fuzz_out:
+        res["fuzz"] = json.loads(fuzz_out.strip().splitlines()[-1])
+    # time to failsafe: the first Hold (DO_SET_MODE 4/3) or nothing, against the fault's start on the wall clock
+    if sc.fault_start_s is not None and relay.stats.origin_wall_s is not None and (log_dir / "flight.tlog").exists():
+        fault_wall = watch.pose_offset_wall or (relay.stats.origin_wall_s + sc.fault_start_s)
+        msgs = _tlog(log_dir)
+        hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        res["fault_wall"] = fault_wall
+        if hold:
+            res["hold_after_fault_ms"] = 1e3 * (hold[0]._timestamp - fault_wall)
+        lost = [m for m in watch.modes if m[0] >= fault_wall and m[1] != "OFFBOARD"]
+        if lost:
+            res["vehicle_left_offboard_after_fault_s"] = lost[0][0] - fault_wall  # heartbeat resolution (1 Hz)
+    return res
+
+
+# ----------------------------------------------------------------------------- the scenarios
+#: mutation weights: frames that fail MAVLink's framing or CRC, and frames that pass it
+GARBAGE = {"truncate": 0.25, "bitflip": 0.25, "crc": 0.25, "random": 0.25}
+VALID = {"fields": 0.75, "msgid": 0.25}
+
+
+def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
+    ids_pose = (LOCAL_POSITION_NED, ATTITUDE_QUATERNION)
+    return [
+        Scenario("baseline", "no fault"),
+        Scenario("baseline_udp", "no fault, pose from the UDP feed (the vehicle's telemetry as a mocap would send it)", pose="udp"),
+        Scenario("loss10", "10 % loss each way", RelayOptions(loss=0.10)),
+        Scenario("loss30", "30 % loss each way", RelayOptions(loss=0.30)),
+        Scenario("loss30_tuned", "30 % loss each way; fly: command_retries 8, heartbeat_timeout_s 6", RelayOptions(loss=0.30),
+                 fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0}),
+        Scenario("dup_reorder", "5 % duplicated, 5 % reordered", RelayOptions(duplicate=0.05, reorder=0.05)),
+        Scenario("jitter5", "delay jitter U(0, 5 ms)", RelayOptions(jitter_ms=5.0)),
+        Scenario("mixed", "10 % loss, 5 % dup, 5 % reorder, 5 ms jitter", RelayOptions(loss=0.1, duplicate=0.05, reorder=0.05, jitter_ms=5.0)),
+        Scenario("pose_dropout", "telemetry pose (ids 32, 31) cut 0.5 s at t = 8 s",
+                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=0.5, direction="forward", msg_ids=ids_pose),), origin="offboard"), fault_start_s=8.0),
+        Scenario("heartbeat_gap2", "vehicle heartbeat (id 0) cut 2 s at t = 8 s, then back",
+                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=2.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
+        Scenario("heartbeat_gap1.5", "vehicle heartbeat (id 0) cut 1.5 s at t = 8 s, then back",
+                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=1.5, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
+        Scenario("heartbeat_gap5", "vehicle heartbeat (id 0) cut 5 s at t = 8 s, then back",
+                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=5.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
+        Scenario("setpoints_cut", "everything fly sends cut 3 s at t = 8 s (vehicle offboard loss)",
+                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=3.0, direction="back"),), origin="offboard"), fault_start_s=8.0),
+        Scenario("pose_jump", "UDP pose feed jumps 2 m north at t = 8 s and stays (a mocap glitch)", RelayOptions(origin="offboard"),
+                 pose="udp", pose_offset=(8.0, (2.0, 0.0, 0.0)), fault_start_s=8.0),
+        Scenario("fuzz_garbage", "truncated, bit-flipped, bad-CRC and random MAVLink datagrams at fly's port and at the vehicle",
+                 RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=GARBAGE),
+        Scenario("fuzz_valid", "valid MAVLink frames (correct CRC) with fuzzed fields or ids, unsigned link",
+                 RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=VALID),
+        Scenario("fuzz_pose", "fuzzed pose packets at fly's UDP pose port (--pose udp), mutated from poses near the vehicle",
+                 RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",)),
+        Scenario("fuzz_pose_1k", "the same at 1000 packets/s", RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=1000.0, fuzz_targets=("pose",)),
+        Scenario("fuzz_pose_far", "fuzzed pose packets mutated from poses 50 m away (implausible when well-formed)",
+                 RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",), pose_seed_offset_m=50.0),
+    ]
+
+
+def outcome_cell(r: dict) -> str:
+    if "true_max_err_cm" in r and r.get("reason") == "completed":
+        w = r.get("error_window_s", (6, 14))
+        text = f"max {r['true_max_err_cm']:.2f} cm, rms {r['true_rms_err_cm']:.2f} cm over [{w[0]:g}, {w[1]:g}] s"
+        if r.get("max_err_6_14_cm", 0.0) > 2 * r["true_max_err_cm"] + 1.0:  # fly saw worse than the truth: accepted spoofed poses
+            text += f" (poses fly used: max {r['max_err_6_14_cm']:.1f} cm)"
+        return text
+    if "hold_after_fault_ms" in r:
+        return f"Hold asked {r['hold_after_fault_ms']:.0f} ms after the fault began"
+    if "vehicle_left_offboard_after_fault_s" in r:
+        return f"vehicle left OFFBOARD within {r['vehicle_left_offboard_after_fault_s']:.1f} s (1 Hz heartbeats)"
+    return f"ended at t = {r.get('flown_s', float('nan')):.2f} s"
+
+
+def table(results: list[dict]) -> str:
+    rows = ["| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated | fuzzed sent | dropped: vehicle / fly link / fly pose | wire: bad setpoints |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        pose_drops = sum((r.get("fly_pose") or {}).get("dropped", {}).values())
+        rows.append(
+            f"| {r['scenario']} | {r['fault']} | {r.get('reason', '?')} ({r.get('fly_exit')}) | {outcome_cell(r)} | {r.get('vehicle_mode_after')} | "
+            f"{r.get('saturated', '?')}/{r.get('setpoints_shaped', '?')} | {r.get('fuzz', {}).get('total', 0)} | "
+            f"{r['vehicle'].get('dropped_bad', '?')} / {(r.get('fly_link') or {}).get('bad', '?')} / {pose_drops} | "
+            f"{r['wire']['nonfinite']} non-finite, {r['wire']['out_of_limits']} out of limits of {r['wire']['setpoints_from_fly']} |"
+        )
+    return "\n".join(rows)
+
+
+def _fuzz_worker_main(argv: list[str]) -> int:
+    """``--fuzz-worker JSON``: run :func:`fuzz_worker` with these arguments, print its figures as JSON; SIGTERM stops it."""
+    if len(argv) != 2 or argv[0] != "--fuzz-worker":
+        print("usage: python -m support.campaign --fuzz-worker JSON", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, lambda *_: _FUZZ_STOP.set())
+    print(json.dumps(fuzz_worker(**json.loads(argv[1]))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_fuzz_worker_main(sys.argv[1:]))
