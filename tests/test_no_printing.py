@@ -28,8 +28,6 @@ PENDING = {
     "flight/command.py": "fly glue (the fly branch moves it to services and cli)",
     "flight/dashboard.py": "the live dashboard (moves to gameflight.cli)",
     "flight/mavsdk_backend.py": "prints through the console it is given (the fly branch)",
-    "link/relay.py": "relay_command (the relay branch moves it to services and cli)",
-    "link/vehicle_sim.py": "serve_command (the simulated-vehicle branch moves it to services and cli)",
 }
 
 
