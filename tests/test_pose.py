@@ -1,4 +1,4 @@
-"""Pose sources of ``gameflight fly``: the UDP packet, the Savitzky-Golay velocity, mocap (mock), MAVLink telemetry."""
+"""Pose sources of ``gameflight fly``: the UDP packet, mocap (mock), MAVLink telemetry."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import pytest
-from scipy.signal import savgol_coeffs
 
 from gameflight.errors import InputError
 from gameflight.pose import sources as pz
@@ -79,37 +78,6 @@ def test_nan_velocity_is_refused():
     data = pz.pack_pose_packet(1, 1, (0, 0, 0), (1, 0, 0, 0), v=(0.0, math.nan, 0.0))
     with pytest.raises(pz.PacketError, match="not finite"):
         pz.parse_pose_packet(data)
-
-
-# ----------------------------------------------------------------- velocity
-
-
-def test_savgol_matches_scipy_derivative_filter_on_uniform_samples():
-    rng = np.random.default_rng(4)
-    dt, window, order = 0.01, 9, 2
-    t = np.arange(40) * dt
-    p = rng.normal(size=(40, 3)).cumsum(axis=0)
-    f = pz.SavitzkyGolayVelocity(window, order)
-    est = [f.update(tk, pk) for tk, pk in zip(t, p)]
-    # scipy's coefficients for the derivative evaluated at the last point of the window
-    c = savgol_coeffs(window, order, deriv=1, delta=dt, pos=window - 1, use="dot")
-    for k in range(window - 1, 40):
-        np.testing.assert_allclose(est[k], c @ p[k - window + 1 : k + 1], rtol=1e-9, atol=1e-9)
-
-
-def test_savgol_is_exact_on_constant_acceleration_with_irregular_stamps():
-    rng = np.random.default_rng(5)
-    t = np.cumsum(rng.uniform(0.002, 0.008, size=30))
-    a, v0, p0 = np.array([0.3, -1.0, 2.0]), np.array([1.0, 0.5, -0.2]), np.array([0.1, 0.2, 0.3])
-    f = pz.SavitzkyGolayVelocity(7, 2)
-    for tk in t:
-        v = f.update(tk, p0 + v0 * tk + 0.5 * a * tk**2)
-    np.testing.assert_allclose(v, v0 + a * t[-1], rtol=1e-6)
-
-
-def test_savgol_refuses_bad_orders():
-    with pytest.raises(InputError):
-        pz.SavitzkyGolayVelocity(window=2, polyorder=2)
 
 
 # ----------------------------------------------------------------- udp source

@@ -26,8 +26,9 @@ The three kinds:
   ``motioncapture`` package (vicon, optitrack, qualisys, vrpn, mock), read in a
   thread since its ``waitForNextFrame`` blocks (it releases the GIL).
 
-When a sample carries no velocity, :class:`SavitzkyGolayVelocity` estimates it
-from the recent positions, as the paper's experiment did (section V.B).
+When a sample carries no velocity, :class:`gameflight.core.estimation.SavitzkyGolayVelocity`
+estimates it from the recent positions, as the paper's experiment did (section V.B),
+the estimator the SITL sensor runs too.
 """
 
 from __future__ import annotations
@@ -37,7 +38,6 @@ import socket
 import struct
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Protocol
 from urllib.parse import urlparse
@@ -45,6 +45,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from gameflight import frames
+from gameflight.core.estimation import SavitzkyGolayVelocity
 from gameflight.errors import InputError, LinkError
 
 __all__ = [
@@ -52,7 +53,6 @@ __all__ = [
     "PoseSource",
     "PoseStats",
     "PoseGate",
-    "SavitzkyGolayVelocity",
     "MavlinkPoseSource",
     "UdpPoseSource",
     "MocapPoseSource",
@@ -112,59 +112,6 @@ class PoseSource(Protocol):
     def poll(self) -> Pose | None: ...
 
     def close(self) -> None: ...
-
-
-# --------------------------------------------------------------------------- velocity
-
-
-class SavitzkyGolayVelocity:
-    """Causal Savitzky-Golay differentiator over the last ``window`` positions.
-
-    Fits, by least squares, a polynomial of degree ``polyorder`` to each axis
-    of the recent positions p(t_k) against (t_k - t_last) and returns its
-    derivative at t_last: with uniform samples this is the classic
-    Savitzky-Golay derivative filter evaluated at the window's end; with
-    irregular samples (stamped on arrival) it stays the exact local fit.
-    Until ``polyorder + 1`` samples are in, the estimate is zero.
-
-    Parameters
-    ----------
-    window : int
-        Number of recent samples (>= polyorder + 1).
-    polyorder : int
-        Degree of the local polynomial (2 by default: exact on constant
-        acceleration).
-    """
-
-    def __init__(self, window: int = 9, polyorder: int = 2):
-        if polyorder < 1 or window < polyorder + 1:
-            raise InputError(f"Savitzky-Golay filter needs 1 <= polyorder < window (got {polyorder}, {window})")
-        self.window, self.polyorder = int(window), int(polyorder)
-        self._t: deque[float] = deque(maxlen=self.window)
-        self._p: deque[np.ndarray] = deque(maxlen=self.window)
-
-    def reset(self) -> None:
-        self._t.clear()
-        self._p.clear()
-
-    def update(self, t: float, p: np.ndarray) -> np.ndarray:
-        """Add the sample p(t) (m, shape (3,)) and return the velocity estimate at t (m/s, shape (3,))."""
-        if self._t and t <= self._t[-1]:
-            # a repeated or older stamp adds no information; keep the fit well posed
-            self._t[-1], self._p[-1] = t, np.asarray(p, dtype=float)
-        else:
-            self._t.append(float(t))
-            self._p.append(np.asarray(p, dtype=float))
-        n = len(self._t)
-        if n < self.polyorder + 1:
-            return np.zeros(3)
-        order = min(self.polyorder, n - 1)
-        tt = np.fromiter(self._t, float, n) - self._t[-1]
-        scale = max(-tt[0], 1e-9)  # condition the Vandermonde matrix
-        s = tt / scale
-        vander = np.vander(s, order + 1, increasing=True)  # columns 1, s, s^2, ...
-        coef, *_ = np.linalg.lstsq(vander, np.stack(self._p), rcond=None)
-        return coef[1] / scale  # d/dt of the fit at s = 0 (the newest sample)
 
 
 # --------------------------------------------------------------------------- plausibility

@@ -4,11 +4,11 @@ The pose is sampled from the true state at ``mocap_rate_hz`` (240 Hz in the
 paper's experiment); Gaussian noise is added (position: per world axis, m;
 attitude: a rotation vector per body axis, rad, ``q_meas = q (x) exp(dtheta/2)``);
 the controller receives the newest sample whose stamp is at most
-``t - latency_s``. Velocity is either the true one plus noise, or the
-Savitzky-Golay derivative (scipy.signal.savgol_coeffs, evaluated at the newest
-sample) of the last ``savgol_window`` noisy positions, as in the experiment.
-Until the window is full, the derivative of a straight line through the
-samples so far is used (zero with one sample).
+``t - latency_s``. Velocity is either the true one plus noise, or, as in the
+experiment, the Savitzky-Golay derivative of the last ``savgol_window`` noisy
+positions that the controller may see: the estimator ``gameflight fly`` runs
+on a udp or mocap pose (:class:`gameflight.core.estimation.SavitzkyGolayVelocity`,
+its start-up included), fed each sample once it is old enough.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import math
 from collections import deque
 
 import numpy as np
-from scipy.signal import savgol_coeffs
 
-from gameflight.core.state import State
 from gameflight.config.sitl import SensorConfig
+from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.core.state import State
 
 __all__ = ["PoseSensor"]
 
@@ -60,9 +60,9 @@ class PoseSensor:
         self._samples: deque = deque(maxlen=keep)  # (stamp, p, v, q)
         self._block = np.empty((0, 9))
         self._block_i = 0
-        self._coeffs = savgol_coeffs(
-            config.savgol_window, config.savgol_polyorder, deriv=1, delta=self.period, pos=config.savgol_window - 1, use="dot"
-        )
+        self._velocity = SavitzkyGolayVelocity(config.savgol_window, config.savgol_polyorder)
+        self._v_est = np.zeros(3)  #: the estimator's velocity at the newest sample fed to it (m/s, world)
+        self._t_fed: float | None = None  #: stamp of the newest sample fed to the estimator (s)
 
     def _noise(self) -> np.ndarray:
         """Nine standard normal numbers (position, attitude, velocity), drawn in blocks of 512 samples."""
@@ -92,16 +92,13 @@ class PoseSensor:
             usable = [self._samples[0]]
         _, p, v, q = usable[-1]
         if self.config.velocity_from_pose:
-            v = self._velocity(usable)
+            v = self._estimate(usable)
         return p, v, q
 
-    def _velocity(self, usable: list) -> np.ndarray:
-        w = self.config.savgol_window
-        if len(usable) >= w:
-            pos = np.stack([s[1] for s in usable[-w:]])
-            return self._coeffs @ pos
-        if len(usable) == 1:
-            return np.zeros(3)
-        ts = np.array([s[0] for s in usable])
-        pos = np.stack([s[1] for s in usable])
-        return np.polyfit(ts - ts[-1], pos, 1)[0]
+    def _estimate(self, usable: list) -> np.ndarray:
+        """The velocity estimate at the newest usable sample: each sample is fed once, in stamp order."""
+        for stamp, p, _, _ in usable:
+            if self._t_fed is None or stamp > self._t_fed:
+                self._v_est = self._velocity.update(stamp, p)
+                self._t_fed = stamp
+        return self._v_est.copy()
