@@ -83,7 +83,7 @@ def start_vehicle(mission: Path, port: int, duration: float) -> subprocess.Popen
 
 def pose_sender(port: int, rate_hz: float, stop: threading.Event) -> int:
     """Send a hovering pose (ENU, with velocity) at rate_hz until stop; return the count."""
-    from gameflight.pose.sources import pack_pose_packet
+    from gameflight.link.pose_wire import pack_pose_packet
 
     n = 0
     period = 1.0 / rate_hz

@@ -88,7 +88,7 @@ class WireWatch:
     """
 
     def __init__(self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None):
-        from gameflight.pose.sources import pack_pose_packet
+        from gameflight.link.pose_wire import pack_pose_packet
         from gameflight.link.connection import mavlink_module
 
         self._pack = pack_pose_packet
@@ -200,7 +200,7 @@ def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, du
     (``time.monotonic()`` in us plus ``pose_clock_offset_us``), so well-formed ones are not simply late.
     Runs in its own process (its own GIL): ``python fault_campaign.py --fuzz-worker JSON``.
     """
-    from gameflight.pose.sources import pack_pose_packet
+    from gameflight.link.pose_wire import pack_pose_packet
     from gameflight.link import relay
 
     if kinds:

@@ -1,5 +1,5 @@
-"""The velocity estimator of gameflight.core.estimation, pinned to closed forms and to SciPy, and shared
-with the SITL sensor."""
+"""The velocity estimator of gameflight.core.estimation, pinned to closed forms and to SciPy, and shared:
+the fly pose path and the SITL sensor path give the same velocities bit for bit."""
 
 from __future__ import annotations
 
@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_coeffs
 
+from gameflight.config.fly import FlyConfig
 from gameflight.config.sitl import SensorConfig
 from gameflight.core.estimation import SavitzkyGolayVelocity, savgol_velocity
 from gameflight.core.state import State
 from gameflight.errors import InputError
+from gameflight.link.pose_wire import pack_pose_packet
+from gameflight.pose.udp import UdpPoseSource
 from gameflight.sim.sensors import PoseSensor
 
 
@@ -104,9 +107,41 @@ def test_bad_orders_are_refused():
         SavitzkyGolayVelocity(window=5, polyorder=0)
 
 
+def test_fly_pose_path_and_sitl_sensor_path_give_identical_velocities():
+    """One noisy position stream at 240 Hz, through the udp pose source as `fly` builds its estimator (packets
+    without a velocity) and through the SITL sensor (velocity_from_pose, no latency): the same velocities, bit for
+    bit, start-up included. Positions are float32 (the packet's) and stamps whole microseconds (the packet's)."""
+    rng = np.random.default_rng(11)
+    fly = FlyConfig(velocity_filter={"window": 9, "polyorder": 2})
+    src = UdpPoseSource("127.0.0.1", 0, velocity=fly.velocity_filter.build())
+    cfg = SensorConfig(velocity_from_pose=True, mocap_rate_hz=240.0, savgol_window=9, savgol_polyorder=2)
+    sensor = PoseSensor(cfg, rng)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    try:
+        p_true = np.array([0.0, 0.0, 1.5])
+        v_fly, v_sitl = [], []
+        for k in range(60):
+            usec = round(k * 1e6 / 240.0)
+            t = usec * 1e-6
+            p_true = p_true + rng.normal(0.0, 0.002, 3)
+            p = p_true.astype(np.float32).astype(float)
+            pose = src.accept(pack_pose_packet(k, usec, p, q), t_recv=t)
+            sensor.sample(t, State(p=p, v=np.zeros(3), q=q))
+            _, v, _ = sensor.measure(t)
+            assert not pose.velocity_measured and np.array_equal(pose.p, p)
+            v_fly.append(pose.v)
+            v_sitl.append(v)
+        assert np.array_equal(np.array(v_fly), np.array(v_sitl))
+        assert np.array_equal(v_fly[0], np.zeros(3)) and np.any(v_fly[1] != 0.0)  # the start-up is in the comparison
+    finally:
+        src.close()
+
+
 def test_the_sitl_sensor_estimates_from_the_samples_the_latency_lets_through():
     """With a latency, the velocity is the estimator's at the newest sample old enough to be seen."""
-    cfg = SensorConfig(velocity_from_pose=True, latency_s=0.02, mocap_rate_hz=100.0, savgol_window=5, savgol_polyorder=2)
+    cfg = SensorConfig(
+        velocity_from_pose=True, latency_s=0.02, mocap_rate_hz=100.0, savgol_window=5, savgol_polyorder=2
+    )
     sensor = PoseSensor(cfg, np.random.default_rng(0))
     ref = SavitzkyGolayVelocity(5, 2)
     a = np.array([1.0, -2.0, 0.5])

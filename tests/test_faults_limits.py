@@ -62,7 +62,7 @@ from gameflight.core.controller import GameController  # noqa: E402
 from gameflight.core.schedule import Schedule  # noqa: E402
 from gameflight.config.fly import FlyConfig  # noqa: E402
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper  # noqa: E402
-from gameflight.pose.sources import Pose  # noqa: E402
+from gameflight.pose.base import Pose  # noqa: E402
 from gameflight.flight.session import Phase, Session  # noqa: E402
 from gameflight.link import px4  # noqa: E402
 from gameflight.config.vehicle import ThrustModel, Vehicle  # noqa: E402

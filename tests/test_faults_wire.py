@@ -125,7 +125,9 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
     none is accepted, every real pose is. Regression: the resync on a persistent clock lead (the stale-burst fix)
     accepted the fourth future-stamped packet in a row whatever its position, so random stamps re-anchored the
     gate 86 m away and the flight ended 'too far'."""
-    from gameflight.pose.sources import PoseGate, UdpPoseSource, pack_pose_packet
+    from gameflight.link.pose_wire import pack_pose_packet
+    from gameflight.pose.gate import PoseGate
+    from gameflight.pose.udp import UdpPoseSource
     from gameflight.link.relay import WireFuzzer
 
     src = UdpPoseSource("127.0.0.1", 0, gate=PoseGate())
@@ -151,7 +153,7 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
 def test_a_reordered_telemetry_pose_is_dropped():
     """A LOCAL_POSITION_NED older (by the autopilot's time_boot_ms) than the one in use is not used: with 5 ms of
     jitter the relay reorders telemetry, and an older position paired with the newest attitude moved the pose back."""
-    from gameflight.pose.sources import MavlinkPoseSource
+    from gameflight.pose.mavlink import MavlinkPoseSource
 
     mav = mavlink_module().mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     src = MavlinkPoseSource("local_position")

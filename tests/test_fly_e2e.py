@@ -269,7 +269,7 @@ def test_no_heartbeat_is_a_clear_link_error(tmp_path):
 
 
 def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
-    from gameflight.pose.sources import pack_pose_packet
+    from gameflight.link.pose_wire import pack_pose_packet
 
     port, pose_port = free_udp_port(), free_udp_port()
     veh = start_vehicle(port, 30)
@@ -459,7 +459,7 @@ def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometr
 def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     """With poses from UDP still flowing, a vehicle that dies (SIGKILL) is noticed by its heartbeat: after
     ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""
-    from gameflight.pose.sources import pack_pose_packet
+    from gameflight.link.pose_wire import pack_pose_packet
 
     from gameflight.config.mission import load_mission
 

@@ -11,7 +11,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import Setpoint
 from gameflight.flight.mavsdk_backend import mavsdk_url
-from gameflight.pose.sources import Pose
+from gameflight.pose.base import Pose
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection
 

@@ -12,7 +12,7 @@ from gameflight.core.schedule import Schedule
 from gameflight.core.state import G_STANDARD, Command
 from gameflight.config.fly import FlyConfig
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, SetpointShaper
-from gameflight.pose.sources import Pose
+from gameflight.pose.base import Pose
 from gameflight.flight.session import Phase, Session
 from gameflight.link import px4
 from gameflight.config.vehicle import ThrustModel, Vehicle
@@ -256,7 +256,7 @@ def test_dashboard_renders_the_flight_state():
     from rich.console import Console
 
     from gameflight.flight.dashboard import Dashboard
-    from gameflight.pose.sources import PoseStats
+    from gameflight.pose.base import PoseStats
     from gameflight.flight.session import LoopStats
 
     class _Link:

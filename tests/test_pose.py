@@ -1,4 +1,5 @@
-"""Pose sources of ``gameflight fly``: the UDP packet, mocap (mock), MAVLink telemetry."""
+"""Pose sources of ``gameflight fly``: udp (a real socket), mocap (the package's mock system), MAVLink telemetry,
+and the ``fly.pose`` specs that build them."""
 
 from __future__ import annotations
 
@@ -6,12 +7,18 @@ import math
 import socket
 import struct
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gameflight.errors import InputError
-from gameflight.pose import sources as pz
+from gameflight.config.fly import FlyConfig, MavlinkPoseSpec, MocapPoseSpec, UdpPoseSpec, parse_pose_spec
+from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.errors import InputError, LinkError
+from gameflight.link.pose_wire import pack_pose_packet
+from gameflight.pose.mavlink import MavlinkPoseSource
+from gameflight.pose.mocap import MocapPoseSource
+from gameflight.pose.udp import UdpPoseSource
 
 
 def _send(addr, data: bytes) -> None:
@@ -30,68 +37,18 @@ def _poll_until(src, n_expected: int, timeout: float = 2.0):
     return got
 
 
-# ----------------------------------------------------------------- packet
-
-
-def test_packet_layout_is_the_documented_little_endian_struct():
-    data = pz.pack_pose_packet(7, 123456789, (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0))
-    assert len(data) == 44
-    # docs/pose-feed.md: magic "GF", version, flags, uint32 seq, uint64 time_usec, 3 f32 position, 4 f32 quaternion
-    assert data[:2] == b"GF" and data[2] == 1 and data[3] == 0
-    assert struct.unpack_from("<I", data, 4)[0] == 7
-    assert struct.unpack_from("<Q", data, 8)[0] == 123456789
-    assert struct.unpack_from("<3f", data, 16) == (1.0, 2.0, 3.0)
-    with_v = pz.pack_pose_packet(8, 1, (0, 0, 0), (1, 0, 0, 0), v=(0.5, -0.25, 2.0), ned=True)
-    assert len(with_v) == 56 and with_v[3] == pz.FLAG_VELOCITY | pz.FLAG_NED
-    assert struct.unpack_from("<3f", with_v, 44) == (0.5, -0.25, 2.0)
-
-
-def test_packet_round_trip():
-    pkt = pz.parse_pose_packet(pz.pack_pose_packet(3, 10, (1.5, -2.0, 0.25), (0.5, 0.5, 0.5, 0.5), v=(1, 2, 3)))
-    assert pkt.seq == 3 and pkt.time_usec == 10 and not pkt.ned
-    np.testing.assert_allclose(pkt.p, [1.5, -2.0, 0.25])
-    np.testing.assert_allclose(pkt.q, [0.5, 0.5, 0.5, 0.5])
-    np.testing.assert_allclose(pkt.v, [1, 2, 3])
-
-
-@pytest.mark.parametrize(
-    "mutate, reason",
-    [
-        (lambda d: d[:-1], "length"),
-        (lambda d: d + b"\x00" * 12, "length"),  # 56 bytes without the velocity flag
-        (lambda d: b"XY" + d[2:], "magic"),
-        (lambda d: d[:2] + b"\x02" + d[3:], "version"),
-        (lambda d: d[:3] + b"\x80" + d[4:], "flags"),
-        (lambda d: d[:16] + struct.pack("<f", math.nan) + d[20:], "not finite"),
-        (lambda d: d[:28] + struct.pack("<f", math.inf) + d[32:], "not finite"),
-        (lambda d: d[:28] + struct.pack("<4f", 2.0, 0.0, 0.0, 0.0), "quaternion"),
-    ],
-)
-def test_bad_packets_are_refused_with_their_reason(mutate, reason):
-    good = pz.pack_pose_packet(1, 1000, (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0))
-    with pytest.raises(pz.PacketError) as exc:
-        pz.parse_pose_packet(mutate(good))
-    assert exc.value.reason == reason
-
-
-def test_nan_velocity_is_refused():
-    data = pz.pack_pose_packet(1, 1, (0, 0, 0), (1, 0, 0, 0), v=(0.0, math.nan, 0.0))
-    with pytest.raises(pz.PacketError, match="not finite"):
-        pz.parse_pose_packet(data)
-
-
 # ----------------------------------------------------------------- udp source
 
 
 def test_udp_source_converts_ned_and_counts_drops():
-    src = pz.UdpPoseSource("127.0.0.1", 0)
+    src = UdpPoseSource("127.0.0.1", 0)
     try:
         addr = src.address
         # NED position (1, 2, -3) is ENU (2, 1, 3); level facing north in NED (identity FRD->NED) is yaw +90 deg in ENU
-        _send(addr, pz.pack_pose_packet(1, 1_000, (1, 2, -3), (1, 0, 0, 0), v=(0.5, 0.0, -1.0), ned=True))
+        _send(addr, pack_pose_packet(1, 1_000, (1, 2, -3), (1, 0, 0, 0), v=(0.5, 0.0, -1.0), ned=True))
         _send(addr, b"garbage")
-        _send(addr, pz.pack_pose_packet(2, 900, (0, 0, 0), (1, 0, 0, 0)))  # older stamp
-        bad = bytearray(pz.pack_pose_packet(3, 2_000, (0, 0, 0), (1, 0, 0, 0)))
+        _send(addr, pack_pose_packet(2, 900, (0, 0, 0), (1, 0, 0, 0)))  # older stamp
+        bad = bytearray(pack_pose_packet(3, 2_000, (0, 0, 0), (1, 0, 0, 0)))
         bad[16:20] = struct.pack("<f", math.nan)
         _send(addr, bytes(bad))
         got = _poll_until(src, 4)
@@ -109,12 +66,12 @@ def test_udp_source_converts_ned_and_counts_drops():
 
 
 def test_udp_source_estimates_velocity_when_absent():
-    src = pz.UdpPoseSource("127.0.0.1", 0, window=5, polyorder=1)
+    src = UdpPoseSource("127.0.0.1", 0, velocity=SavitzkyGolayVelocity(window=5, polyorder=1))
     try:
         v_true = np.array([0.4, -0.2, 0.1])
         for k in range(8):
             t = 0.005 * k
-            _send(src.address, pz.pack_pose_packet(k, int(round(t * 1e6)), v_true * t, (1, 0, 0, 0)))
+            _send(src.address, pack_pose_packet(k, int(round(t * 1e6)), v_true * t, (1, 0, 0, 0)))
             time.sleep(0.001)
         _poll_until(src, 8)
         assert src.stats.received == 8
@@ -124,19 +81,11 @@ def test_udp_source_estimates_velocity_when_absent():
         src.close()
 
 
-def test_pose_source_specs():
-    with pytest.raises(InputError):
-        pz.make_pose_source("serial:/dev/null")
-    with pytest.raises(InputError):
-        pz.make_pose_source("udp://127.0.0.1")
-    assert isinstance(pz.make_pose_source("mavlink"), pz.MavlinkPoseSource)
-
-
 # ----------------------------------------------------------------- mocap (mock)
 
 
 def test_mocap_mock_source_gives_the_body_pose_at_its_rate():
-    src = pz.make_pose_source("mocap:mock://?rigid_bodies=cf1(1,2,0.5,1,0,0,0)&frequency=100&rigid_body=cf1")
+    src = parse_pose_spec("mocap:mock://?rigid_bodies=cf1(1,2,0.5,1,0,0,0)&frequency=100&rigid_body=cf1").build()
     try:
         t0 = time.monotonic()
         while src.stats.received < 10 and time.monotonic() - t0 < 3.0:
@@ -155,8 +104,8 @@ def test_mocap_mock_source_gives_the_body_pose_at_its_rate():
 
 
 def test_mocap_mock_in_ned_is_converted_and_missing_body_is_counted():
-    src = pz.MocapPoseSource("mock", {"rigid_bodies": "cf1(1,2,-0.5,1,0,0,0)", "frequency": "200"}, frame="ned")
-    other = pz.MocapPoseSource("mock", {"rigid_bodies": "cf1(0,0,0,1,0,0,0)", "frequency": "200"}, rigid_body="cf9")
+    src = MocapPoseSource("mock", {"rigid_bodies": "cf1(1,2,-0.5,1,0,0,0)", "frequency": "200"}, frame="ned")
+    other = MocapPoseSource("mock", {"rigid_bodies": "cf1(0,0,0,1,0,0,0)", "frequency": "200"}, rigid_body="cf9")
     try:
         t0 = time.monotonic()
         while (src.latest is None or other.stats.dropped_total < 3) and time.monotonic() - t0 < 3.0:
@@ -184,7 +133,7 @@ def _mav():
 
 def test_mavlink_source_pairs_position_with_attitude():
     mav = _mav()
-    src = pz.MavlinkPoseSource("local_position")
+    src = MavlinkPoseSource("local_position")
     pos = mav.local_position_ned_encode(1000, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)
     assert src.feed(pos, 1.0) is None and src.stats.dropped == {"no attitude yet": 1}
     # 30 deg right roll in NED/FRD
@@ -203,7 +152,7 @@ def test_mavlink_source_pairs_position_with_attitude():
 
 def test_mavlink_odometry_with_body_velocity_is_rotated_into_the_world():
     mav = _mav()
-    src = pz.MavlinkPoseSource("odometry")
+    src = MavlinkPoseSource("odometry")
     # heading east in NED (yaw +90 deg about NED z) = facing ENU x: identity in ENU/FLU
     h = math.sqrt(0.5)
     cov = [math.nan] + [0.0] * 20
@@ -215,3 +164,144 @@ def test_mavlink_odometry_with_body_velocity_is_rotated_into_the_world():
     assert pose.t_source == pytest.approx(5.0)
     bad = mav.odometry_encode(1, 8, 12, 0, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0, 0, 0, cov, cov)  # MAV_FRAME_BODY_NED
     assert src.feed(bad, 2.1) is None and src.stats.dropped == {"bad odometry": 1}
+
+
+# ----------------------------------------------------------------- fly.pose specs
+
+
+@pytest.mark.parametrize(
+    "text, typed",
+    [
+        ("mavlink", {"kind": "mavlink"}),
+        ("udp://127.0.0.1:5005", {"kind": "udp", "host": "127.0.0.1", "port": 5005}),
+        ("mocap:vicon://10.0.0.2", {"kind": "mocap", "system": "vicon", "host": "10.0.0.2"}),
+        (
+            "mocap:mock://?rigid_bodies=cf1(1,2,0.5,1,0,0,0)&frequency=100&rigid_body=cf1",
+            {
+                "kind": "mocap",
+                "system": "mock",
+                "options": {"rigid_bodies": "cf1(1,2,0.5,1,0,0,0)", "frequency": 100},
+                "rigid_body": "cf1",
+            },
+        ),
+    ],
+)
+def test_pose_text_and_typed_form_are_the_same_spec(text, typed):
+    spec = parse_pose_spec(text)
+    assert spec == parse_pose_spec(typed) == FlyConfig(pose=typed).pose == FlyConfig(pose=text).pose
+    assert str(spec) == text  # what the flyer prints and logs
+    cfg = FlyConfig(pose=text)
+    assert FlyConfig.model_validate(cfg.model_dump()) == cfg  # flight_config re-validates a dumped section
+    assert parse_pose_spec(spec) is spec
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [  # the messages of parse_pose_spec before the specs were typed (tests/test_fly_cli.py checks them on the CLI)
+        ("serial:/dev/null", "unknown pose source 'serial:/dev/null': use mavlink, udp://HOST:PORT or mocap:TYPE://HOST"),
+        ("MAVLINK", "unknown pose source 'MAVLINK': use mavlink, udp://HOST:PORT or mocap:TYPE://HOST"),
+        ("udp://127.0.0.1", "pose source 'udp://127.0.0.1': expected udp://HOST:PORT"),
+        ("udp://:5005", "pose source 'udp://:5005': expected udp://HOST:PORT"),
+        ("udp://h:0", "pose source 'udp://h:0': expected udp://HOST:PORT"),
+        ("udp://h:70000", "pose source 'udp://h:70000': expected udp://HOST:PORT"),
+        ("mocap://h", "pose source 'mocap://h': expected mocap:TYPE://HOST"),
+        ("mocap:vicon:h", "pose source 'mocap:vicon:h': expected mocap:TYPE://HOST"),
+        (
+            "mocap:nosuch://10.0.0.1",
+            "pose source 'mocap:nosuch://10.0.0.1': mocap type 'nosuch' is not one of "
+            "vicon, optitrack, optitrack_closed_source, qualisys, vrpn, motionanalysis, nokov, fzmotion, mock",
+        ),
+    ],
+)
+def test_bad_pose_texts_keep_their_messages(text, message):
+    with pytest.raises(InputError) as exc:
+        parse_pose_spec(text)
+    assert str(exc.value) == message
+    with pytest.raises(ValueError) as exc:
+        FlyConfig(pose=text)
+    (err,) = exc.value.errors()
+    assert err["loc"] == ("pose",) and err["msg"] == f"Value error, {message}"
+
+
+@pytest.mark.parametrize(
+    "typed, where",
+    [
+        ({"kind": "udp", "host": "127.0.0.1", "port": 0}, "udp.port"),
+        ({"kind": "udp", "port": 5005}, "udp.host"),
+        ({"kind": "mocap", "system": "nosuch"}, "mocap.system"),
+        ({"kind": "serial"}, "does not match any of the expected tags: 'mavlink', 'udp', 'mocap'"),
+        ({"kind": "mavlink", "port": 1}, "mavlink.port"),  # extra keys are refused
+    ],
+)
+def test_bad_typed_pose_is_refused_by_field(typed, where):
+    with pytest.raises(InputError, match=where):
+        parse_pose_spec(typed)
+
+
+def test_a_mission_file_reports_the_pose_problem_at_its_line(tmp_path):
+    from gameflight.config.mission import load_mission
+    from gameflight.errors import MissionError
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "missions" / "viviani.yaml").read_text().replace("../configs/", str(root / "configs") + "/")
+    assert "\nfly:" not in text
+    line = text.count("\n") + 2
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text + 'fly:\n  pose: "udp://127.0.0.1"\n')
+    with pytest.raises(MissionError) as exc:
+        load_mission(bad)
+    assert str(exc.value) == (
+        f"{bad}:{line}: fly.pose: Value error, pose source 'udp://127.0.0.1': expected udp://HOST:PORT (got 'udp://127.0.0.1')"
+    )
+    good = tmp_path / "typed.yaml"
+    good.write_text(text + "fly:\n  pose:\n    kind: udp\n    host: 0.0.0.0\n    port: 5005\n")
+    assert load_mission(good).fly.pose == UdpPoseSpec(host="0.0.0.0", port=5005)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_each_spec_builds_its_source_with_the_sections_settings():
+    limits = {"pose_max_speed_m_s": 7.0, "pose_jump_slack_m": 0.25, "pose_max_clock_lead_s": 0.2}
+    vf = {"window": 5, "polyorder": 1}
+    mav = FlyConfig(pose="mavlink", mavlink_pose="odometry", **limits).build_pose_source()
+    try:
+        assert isinstance(mav, MavlinkPoseSource) and mav.mode == "odometry" and mav.feeds_on_autopilot_link
+        assert (mav.gate.max_speed_m_s, mav.gate.slack_m, mav.gate.max_clock_lead_s) == (7.0, 0.25, 0.2)
+        assert mav.message_types() == ("ODOMETRY",)
+    finally:
+        mav.close()
+    port = _free_udp_port()
+    udp = FlyConfig(pose=f"udp://127.0.0.1:{port}", velocity_filter=vf, **limits).build_pose_source()
+    try:
+        assert isinstance(udp, UdpPoseSource) and not udp.feeds_on_autopilot_link
+        assert udp.address == ("127.0.0.1", port) and udp.name == f"udp://127.0.0.1:{port}"
+        assert udp.gate.max_speed_m_s == 7.0 and (udp._filter.window, udp._filter.polyorder) == (5, 1)
+    finally:
+        udp.close()
+    mock = "mocap:mock://?rigid_bodies=cf1(1,2,-0.5,1,0,0,0)&frequency=200"
+    mocap = FlyConfig(pose=mock, rigid_body="cf1", mocap_frame="ned", velocity_filter=vf).build_pose_source()
+    try:
+        assert isinstance(mocap, MocapPoseSource) and not mocap.feeds_on_autopilot_link
+        assert (mocap.kind, mocap.rigid_body, mocap.frame) == ("mock", "cf1", "ned")
+        assert (mocap._filter.window, mocap._filter.polyorder) == (5, 1)
+    finally:
+        mocap.close()
+    # the body named in the spec wins over fly.rigid_body
+    spec = MocapPoseSpec(system="mock", options={"rigid_bodies": "cf2(0,0,0,1,0,0,0)"}, rigid_body="cf2")
+    src = spec.build(rigid_body="cf1")
+    try:
+        assert src.rigid_body == "cf2"
+    finally:
+        src.close()
+    assert MavlinkPoseSpec().build().gate is None  # no section, no gate (as before)
+
+
+def test_a_port_in_use_is_a_link_error():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        with pytest.raises(LinkError, match="cannot listen for poses"):
+            UdpPoseSpec(host="127.0.0.1", port=s.getsockname()[1]).build()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gameflight.pose.sources import PoseGate
+from gameflight.pose.gate import PoseGate
 
 
 def _feed(gate, t_recv, t_src, p=np.zeros(3)):

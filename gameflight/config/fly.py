@@ -4,13 +4,44 @@ Every field has a default, so a mission without a ``fly:`` section flies with
 these values; command-line options of ``gameflight fly`` override a few of
 them (``--rate``, ``--hold-s``, ``--heartbeat-timeout``, ``--pose``, ``--land``).
 Times are in seconds, rates in Hz.
+
+``fly.pose`` names the pose source (docs/pose-feed.md), as its ``--pose`` text
+or in the typed form; either way it becomes one spec of the discriminated union
+:data:`PoseSpec`, which builds its source (``spec.build(...)``):
+
+========================================  ==================================================
+text                                      typed form
+========================================  ==================================================
+``mavlink``                               ``{kind: mavlink}``
+``udp://HOST:PORT``                       ``{kind: udp, host: HOST, port: PORT}``
+``mocap:TYPE://HOST?KEY=VALUE&...``       ``{kind: mocap, system: TYPE, host: HOST,``
+(``rigid_body=NAME`` picks the body)      ``options: {KEY: VALUE}, rigid_body: NAME}``
+========================================  ==================================================
+
+``str(spec)`` gives the text back. A new kind of source is one spec class
+here, added to :data:`PoseSpec`.
 """
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Annotated, ClassVar, Literal, Optional, Union, get_args
+from urllib.parse import urlparse
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator,
+)
+
+from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.errors import InputError
+from gameflight.pose.base import PoseSource
+from gameflight.pose.gate import PoseGate
+from gameflight.pose.mavlink import MavlinkPoseSource
+from gameflight.pose.mocap import MOCAP_KINDS, MocapPoseSource
+from gameflight.pose.udp import UdpPoseSource
+
+__all__ = [
+    "VelocityFilter", "MavlinkPoseSpec", "UdpPoseSpec", "MocapPoseSpec", "PoseSpec", "parse_pose_spec", "FlyConfig",
+]
 
 
 class _Strict(BaseModel):
@@ -28,6 +59,198 @@ class VelocityFilter(_Strict):
         if self.polyorder >= self.window:
             raise ValueError(f"polyorder ({self.polyorder}) must be below window ({self.window})")
         return self
+
+    def build(self) -> SavitzkyGolayVelocity:
+        """A fresh estimator with this window and order."""
+        return SavitzkyGolayVelocity(self.window, self.polyorder)
+
+
+# --------------------------------------------------------------------------- pose source specs
+#
+# Each spec: ``kind`` (the union's tag), ``TEXT_FORM`` (for the error listing the forms),
+# ``fields_from_text(text)`` (the fields of its text form, None when the text is not of this
+# kind, InputError when it is but malformed), ``__str__`` (the text form) and ``build(...)``.
+# The build arguments are the same for every spec; each uses those that concern it.
+
+
+class MavlinkPoseSpec(_Strict):
+    """The autopilot's own estimate, read off the MAVLink link (``mavlink``; the messages: ``fly.mavlink_pose``)."""
+
+    kind: Literal["mavlink"] = "mavlink"
+
+    TEXT_FORM: ClassVar[str] = "mavlink"
+
+    @classmethod
+    def fields_from_text(cls, text: str) -> dict | None:
+        return {"kind": "mavlink"} if text == "mavlink" else None
+
+    def __str__(self) -> str:
+        return "mavlink"
+
+    def build(
+        self,
+        *,
+        gate: PoseGate | None = None,
+        velocity_filter: VelocityFilter = VelocityFilter(),
+        mavlink_mode: str = "local_position",
+        rigid_body: str | None = None,
+        mocap_frame: str = "enu",
+    ) -> MavlinkPoseSource:
+        """The source, fed by the flight loop with ``mavlink_mode``'s messages (``local_position`` or ``odometry``)."""
+        return MavlinkPoseSource(mavlink_mode, gate)
+
+
+class UdpPoseSpec(_Strict):
+    """The pose packet of docs/pose-feed.md on a UDP socket bound to host:port (``udp://HOST:PORT``)."""
+
+    kind: Literal["udp"] = "udp"
+    host: str = Field(min_length=1)  #: address to bind (an interface's, or 0.0.0.0)
+    port: int = Field(ge=1, le=65535)  #: UDP port to bind
+
+    TEXT_FORM: ClassVar[str] = "udp://HOST:PORT"
+
+    @classmethod
+    def fields_from_text(cls, text: str) -> dict | None:
+        if not text.startswith("udp://"):
+            return None
+        try:
+            url = urlparse(text)
+            host, port = url.hostname, url.port
+        except ValueError:
+            host = port = None
+        if not host or not port:
+            raise InputError(f"pose source {text!r}: expected udp://HOST:PORT")
+        return {"kind": "udp", "host": host, "port": port}
+
+    def __str__(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"udp://{host}:{self.port}"
+
+    def build(
+        self,
+        *,
+        gate: PoseGate | None = None,
+        velocity_filter: VelocityFilter = VelocityFilter(),
+        mavlink_mode: str = "local_position",
+        rigid_body: str | None = None,
+        mocap_frame: str = "enu",
+    ) -> UdpPoseSource:
+        """The bound socket source (:class:`LinkError` if it cannot bind).
+
+        A packet without a velocity gets ``velocity_filter``'s estimate.
+        """
+        return UdpPoseSource(self.host, self.port, velocity=velocity_filter.build(), gate=gate)
+
+
+class MocapPoseSpec(_Strict):
+    """A motion-capture system through the ``motioncapture`` package (``mocap:TYPE://HOST?KEY=VALUE&...``).
+
+    ``motioncapture.connect(system, {"hostname": host, **options})``; ``mock``
+    takes its own options (``rigid_bodies``, ``frequency``).
+    """
+
+    kind: Literal["mocap"] = "mocap"
+    system: Literal[MOCAP_KINDS]  #: which SDK (the text's TYPE)
+    host: str = ""  #: the system's address ("" for none: ``mock``)
+    #: further keys of the connection's configuration (the text's query, but ``rigid_body``)
+    options: dict[str, str] = {}
+    #: the rigid body to follow (default: ``fly.rigid_body``, else the first by name)
+    rigid_body: Optional[str] = None
+
+    TEXT_FORM: ClassVar[str] = "mocap:TYPE://HOST"
+
+    @field_validator("options", mode="before")
+    @classmethod
+    def _scalars_as_text(cls, v):
+        """YAML numbers and booleans (``frequency: 100``) are given to the SDK as text, as the query would be."""
+        if isinstance(v, dict):
+            return {k: str(x) if isinstance(x, (int, float, bool)) else x for k, x in v.items()}
+        return v
+
+    @classmethod
+    def fields_from_text(cls, text: str) -> dict | None:
+        if not text.startswith("mocap:"):
+            return None
+        system, sep, tail = text[len("mocap:") :].partition("://")
+        if not sep or not system:
+            raise InputError(f"pose source {text!r}: expected mocap:TYPE://HOST")
+        if system not in MOCAP_KINDS:
+            raise InputError(f"pose source {text!r}: mocap type {system!r} is not one of {', '.join(MOCAP_KINDS)}")
+        host, _, query = tail.partition("?")
+        options: dict[str, str] = {}
+        rigid_body = None
+        for item in filter(None, query.split("&")):
+            key, _, value = item.partition("=")
+            if key == "rigid_body":
+                rigid_body = value
+            else:
+                options[key] = value
+        return {"kind": "mocap", "system": system, "host": host, "options": options, "rigid_body": rigid_body}
+
+    def __str__(self) -> str:
+        query = [f"{k}={v}" for k, v in self.options.items()]
+        if self.rigid_body is not None:
+            query.append(f"rigid_body={self.rigid_body}")
+        return f"mocap:{self.system}://{self.host}" + ("?" + "&".join(query) if query else "")
+
+    def build(
+        self,
+        *,
+        gate: PoseGate | None = None,
+        velocity_filter: VelocityFilter = VelocityFilter(),
+        mavlink_mode: str = "local_position",
+        rigid_body: str | None = None,
+        mocap_frame: str = "enu",
+    ) -> MocapPoseSource:
+        """The connected source (:class:`LinkError` if the SDK refuses); ``rigid_body``: the default body.
+
+        No gate: the stamps are arrival times (the SDK gives none) and a mocap position is trusted.
+        """
+        cfg = ({"hostname": self.host} if self.host else {}) | dict(self.options)
+        body = self.rigid_body or rigid_body
+        return MocapPoseSource(self.system, cfg, body, mocap_frame, velocity=velocity_filter.build())
+
+
+def _pose_fields_from_text(value):
+    """A ``fly.pose`` text -> the fields of the spec it names; anything else passes on to the union."""
+    if not isinstance(value, str):
+        return value
+    for spec in _POSE_SPECS:
+        fields = spec.fields_from_text(value)
+        if fields is not None:
+            return fields
+    forms = [spec.TEXT_FORM for spec in _POSE_SPECS]
+    raise InputError(f"unknown pose source {value!r}: use {', '.join(forms[:-1])} or {forms[-1]}")
+
+
+#: a ``fly.pose`` entry: its text, or a mapping of the typed form, made the spec its ``kind`` names
+PoseSpec = Annotated[
+    Union[MavlinkPoseSpec, UdpPoseSpec, MocapPoseSpec],
+    Field(discriminator="kind"),
+    BeforeValidator(_pose_fields_from_text),
+]
+_POSE_SPECS = get_args(get_args(PoseSpec)[0])
+_POSE_ADAPTER: TypeAdapter = TypeAdapter(PoseSpec)
+
+
+def parse_pose_spec(value) -> MavlinkPoseSpec | UdpPoseSpec | MocapPoseSpec:
+    """The spec of a ``fly.pose`` entry (a ``--pose`` text, a mapping of the typed form, or a spec).
+
+    Raises
+    ------
+    InputError
+        With the message ``fly.pose`` reports (for a text: ``unknown pose source ...``,
+        ``expected udp://HOST:PORT``, ``mocap type ... is not one of ...``).
+    """
+    try:
+        return _POSE_ADAPTER.validate_python(value)
+    except ValidationError as exc:
+        parts = []
+        for err in exc.errors(include_url=False):
+            where = ".".join(str(x) for x in err["loc"])
+            msg = err["msg"].removeprefix("Value error, ")
+            parts.append(f"{where}: {msg}" if where else msg)
+        raise InputError("; ".join(parts)) from None
 
 
 class FlyConfig(_Strict):
@@ -76,8 +299,8 @@ class FlyConfig(_Strict):
     #: with ``trigger: clock``: compute each setpoint this long before its deadline and send it on the
     #: deadline (s), so the compute time's jitter stays off the wire; the pose used is that much older
     send_lead_s: float = Field(0.0, ge=0.0, le=0.002)
-    #: pose source: ``mavlink``, ``udp://HOST:PORT``, ``mocap:TYPE://HOST`` (docs/pose-feed.md)
-    pose: str = "mavlink"
+    #: pose source: ``mavlink``, ``udp://HOST:PORT``, ``mocap:TYPE://HOST``, or the typed form (docs/pose-feed.md)
+    pose: PoseSpec = MavlinkPoseSpec()
     #: rigid body name for a mocap source (default: the only body, or the first one seen)
     rigid_body: str | None = None
     #: world frame of a mocap system: ``enu`` (z up, the usual mocap set-up) or ``ned``
@@ -85,14 +308,25 @@ class FlyConfig(_Strict):
     #: forward an external pose (udp or mocap) to the autopilot as ODOMETRY (estimator VISION), Hz (0: off)
     forward_odometry_hz: float = Field(0.0, ge=0.0, le=250.0)
     velocity_filter: VelocityFilter = VelocityFilter()
-    @field_validator("pose")
-    @classmethod
-    def _pose_spec(cls, v: str) -> str:
-        from gameflight.pose.sources import parse_pose_spec
-
-        parse_pose_spec(v)  # InputError is a ValueError: pydantic reports it at fly.pose
-        return v
 
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)
     source_component: int = Field(191, ge=0, le=255)
+
+    def pose_gate(self) -> PoseGate:
+        """A fresh plausibility gate with this section's limits (``pose_max_speed_m_s``, ``pose_jump_slack_m``,
+        ``pose_max_clock_lead_s``)."""
+        return PoseGate(self.pose_max_speed_m_s, self.pose_jump_slack_m, self.pose_max_clock_lead_s)
+
+    def build_pose_source(self, mavlink_mode: str | None = None) -> PoseSource:
+        """Open the pose source ``pose`` names, with this section's gate, velocity filter, rigid body and mocap frame.
+
+        ``mavlink_mode``: the MAVLink messages of a ``mavlink`` source (default ``mavlink_pose``).
+        """
+        return self.pose.build(
+            gate=self.pose_gate(),
+            velocity_filter=self.velocity_filter,
+            mavlink_mode=mavlink_mode or self.mavlink_pose,
+            rigid_body=self.rigid_body,
+            mocap_frame=self.mocap_frame,
+        )

@@ -18,7 +18,8 @@ import time
 from gameflight import frames
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
-from gameflight.pose.sources import MavlinkPoseSource, Pose
+from gameflight.pose.base import Pose
+from gameflight.pose.mavlink import MavlinkPoseSource
 from gameflight.link import px4
 
 __all__ = ["AutopilotLink", "TELEMETRY_MESSAGES"]

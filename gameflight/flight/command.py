@@ -38,7 +38,7 @@ def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False):
     from pydantic import ValidationError
 
     from gameflight.config.fly import FlyConfig
-    from gameflight.pose.sources import parse_pose_spec
+    from gameflight.config.fly import parse_pose_spec
 
     merged = mission.fly.model_dump()
     for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
@@ -92,16 +92,14 @@ def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, ho
 
 
 def _open_pose_source(config, mavlink_pose_mode):
-    from gameflight.pose.sources import make_pose_source
-
-    return make_pose_source(config.pose, config, mavlink_pose_mode)
+    return config.build_pose_source(mavlink_pose_mode)
 
 
 def _fly_pymavlink(setup: FlightSetup, connection: str, *, arm: bool, heartbeat_timeout, dashboard, console):
     from gameflight.core.controller import GameController
     from gameflight.flight.autopilot import TELEMETRY_MESSAGES, AutopilotLink
     from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
-    from gameflight.pose.sources import MavlinkPoseSource
+    from gameflight.pose.mavlink import MavlinkPoseSource
     from gameflight.flight.session import FLY_EXTRA_COLUMNS, Session, run_flight
     from gameflight.link import px4
     from gameflight.link.connection import MavConnection

@@ -18,7 +18,7 @@ embedded core, no ``mavsdk_server``) on an event loop in a background thread:
   and ``set_rate_attitude_quaternion`` (or ``set_rate_odometry``); the messages
   themselves (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ODOMETRY) come
   raw through ``MavlinkDirectAsync.subscribe_message`` so the same
-  :class:`~gameflight.pose.sources.MavlinkPoseSource` and heartbeat logic apply.
+  :class:`~gameflight.pose.mavlink.MavlinkPoseSource` and heartbeat logic apply.
   Each is stamped with ``time.monotonic()`` when MAVSDK's callback fires.
 - MPC_THR_HOVER: ``ParamAsync.get_param_float``.
 - tlog: MAVSDK gets a second connection, ``udpout`` to a local tap socket with
@@ -325,7 +325,7 @@ def fly_mavsdk(setup, connection: str, *, arm: bool, heartbeat_timeout, console,
     from gameflight.core.controller import GameController
     from gameflight.flight.command import _open_pose_source
     from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
-    from gameflight.pose.sources import MavlinkPoseSource
+    from gameflight.pose.mavlink import MavlinkPoseSource
     from gameflight.flight.session import FLY_EXTRA_COLUMNS, Session, run_flight
     from gameflight.sim.log import CsvLogWriter
 

@@ -46,7 +46,8 @@ import numpy as np
 from gameflight import frames
 from gameflight.core.quat import yaw_of
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, Setpoint, SetpointShaper
-from gameflight.pose.sources import MavlinkPoseSource, Pose
+from gameflight.pose.base import Pose
+from gameflight.pose.mavlink import MavlinkPoseSource
 from gameflight.link import px4
 
 __all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "LoopStats"]
@@ -495,7 +496,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
         ``fileno()``, ``send_setpoint(Setpoint, target)``,
         ``send_command(CommandRequest, target)``, ``send_heartbeat()``,
         ``forward_pose(Pose, rate_hz)``, ``stats_dict()``.
-    pose_source : a :class:`gameflight.pose.sources.PoseSource`
+    pose_source : a :class:`gameflight.pose.base.PoseSource`
     session : Session
     target : (system, component) of the autopilot
     csv_log : a CsvLogWriter (sim/log.py) or None; one row per tracking period

@@ -458,7 +458,7 @@ class WireFuzzer:
 
     def pose_packet(self, seed: bytes) -> tuple[str, bytes]:
         """(mutation kind, bytes) of one fuzzed pose datagram, from a real packet ``seed``."""
-        from gameflight.pose.sources import pack_pose_packet
+        from gameflight.link.pose_wire import pack_pose_packet
 
         r = self.rng
         kind = self._pick(POSE_MUTATIONS)

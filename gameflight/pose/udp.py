@@ -1,0 +1,101 @@
+"""Pose packets on a UDP socket as a pose source (``fly.pose: udp://HOST:PORT``).
+
+The packet (its layout, encoding and validation) is :mod:`gameflight.link.pose_wire`;
+this module owns the socket, the ordering and plausibility checks and the
+velocity estimate of packets that carry none.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+
+from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.errors import LinkError
+from gameflight.link.pose_wire import PacketError, parse_pose_packet
+from gameflight.pose.base import Pose, PoseStats
+from gameflight.pose.gate import PoseGate
+
+__all__ = ["UdpPoseSource"]
+
+
+class UdpPoseSource:
+    """Pose packets (docs/pose-feed.md) received on a UDP socket bound to HOST:PORT.
+
+    Packets that fail :func:`parse_pose_packet` or come out of order (a
+    sender timestamp not newer than the last accepted one) are dropped and
+    counted by reason in ``stats``. Without a velocity in the packet, the
+    velocity is ``velocity``'s estimate over the sender's timestamps (default:
+    a :class:`SavitzkyGolayVelocity` of window 9, order 2).
+    """
+
+    feeds_on_autopilot_link = False
+
+    def __init__(
+        self, host: str, port: int, *, velocity: SavitzkyGolayVelocity | None = None, gate: PoseGate | None = None
+    ):
+        self.name = f"udp://{host}:{port}"
+        self.gate = gate
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"cannot listen for poses on {host}:{port}: {exc}") from exc
+        self.sock.setblocking(False)
+        self.latest: Pose | None = None
+        self.stats = PoseStats()
+        self._filter = velocity if velocity is not None else SavitzkyGolayVelocity()
+        self._last_usec: int | None = None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def fileno(self) -> int | None:
+        return self.sock.fileno()
+
+    def poll(self) -> Pose | None:
+        fresh = None
+        while True:
+            try:
+                data = self.sock.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            t_recv = time.monotonic()
+            pose = self.accept(data, t_recv)
+            if pose is not None:
+                fresh = pose
+        return fresh
+
+    def accept(self, data: bytes, t_recv: float) -> Pose | None:
+        """Validate one datagram received at ``t_recv``; return the pose or None (counted as a drop)."""
+        try:
+            pkt = parse_pose_packet(data)
+        except PacketError as exc:
+            self.stats.drop(exc.reason)
+            return None
+        if self._last_usec is not None and pkt.time_usec <= self._last_usec:
+            self.stats.drop("out of order")
+            return None
+        p, v, q = pkt.to_paper()
+        t_src = pkt.time_usec * 1e-6
+        if self.gate is not None:
+            reason = self.gate.check(t_recv, t_src, p)
+            if reason is not None:
+                self.stats.drop(reason)
+                return None
+            self.gate.accept(t_recv, t_src, p)
+        self._last_usec = pkt.time_usec
+        measured = v is not None
+        if v is None:
+            v = self._filter.update(t_src, p)
+        pose = Pose(t_recv, p, v, q, t_src, measured)
+        self.stats.received += 1
+        self.latest = pose
+        return pose
+
+    def close(self) -> None:
+        self.sock.close()
