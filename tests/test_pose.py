@@ -269,7 +269,7 @@ def test_each_spec_builds_its_source_with_the_sections_settings():
     vf = {"window": 5, "polyorder": 1}
     mav = FlyConfig(pose="mavlink", mavlink_pose="odometry", **limits).build_pose_source()
     try:
-        assert isinstance(mav, MavlinkPoseSource) and mav.mode == "odometry" and mav.feeds_on_autopilot_link
+        assert isinstance(mav, MavlinkPoseSource) and mav.mode == "odometry" and mav.feeds_on_link
         assert (mav.gate.max_speed_m_s, mav.gate.slack_m, mav.gate.max_clock_lead_s) == (7.0, 0.25, 0.2)
         assert mav.message_types() == ("ODOMETRY",)
     finally:
@@ -277,7 +277,7 @@ def test_each_spec_builds_its_source_with_the_sections_settings():
     port = _free_udp_port()
     udp = FlyConfig(pose=f"udp://127.0.0.1:{port}", velocity_filter=vf, **limits).build_pose_source()
     try:
-        assert isinstance(udp, UdpPoseSource) and not udp.feeds_on_autopilot_link
+        assert isinstance(udp, UdpPoseSource) and not udp.feeds_on_link
         assert udp.address == ("127.0.0.1", port) and udp.name == f"udp://127.0.0.1:{port}"
         assert udp.gate.max_speed_m_s == 7.0 and (udp._filter.window, udp._filter.polyorder) == (5, 1)
     finally:
@@ -285,7 +285,7 @@ def test_each_spec_builds_its_source_with_the_sections_settings():
     mock = "mocap:mock://?rigid_bodies=cf1(1,2,-0.5,1,0,0,0)&frequency=200"
     mocap = FlyConfig(pose=mock, rigid_body="cf1", mocap_frame="ned", velocity_filter=vf).build_pose_source()
     try:
-        assert isinstance(mocap, MocapPoseSource) and not mocap.feeds_on_autopilot_link
+        assert isinstance(mocap, MocapPoseSource) and not mocap.feeds_on_link
         assert (mocap.kind, mocap.rigid_body, mocap.frame) == ("mock", "cf1", "ned")
         assert (mocap._filter.window, mocap._filter.polyorder) == (5, 1)
     finally:
@@ -298,6 +298,8 @@ def test_each_spec_builds_its_source_with_the_sections_settings():
     finally:
         src.close()
     assert MavlinkPoseSpec().build().gate is None  # no section, no gate (as before)
+    # a spec says, before its source is opened, what the source will say
+    assert [spec.feeds_on_link for spec in (MavlinkPoseSpec, UdpPoseSpec, MocapPoseSpec)] == [True, False, False]
 
 
 def test_a_port_in_use_is_a_link_error():

@@ -68,6 +68,7 @@ class VelocityFilter(_Strict):
 # --------------------------------------------------------------------------- pose source specs
 #
 # Each spec: ``kind`` (the union's tag), ``TEXT_FORM`` (for the error listing the forms),
+# ``feeds_on_link`` (whether its source feeds on the autopilot link: known before it is opened),
 # ``fields_from_text(text)`` (the fields of its text form, None when the text is not of this
 # kind, InputError when it is but malformed), ``__str__`` (the text form) and ``build(...)``.
 # The build arguments are the same for every spec; each uses those that concern it.
@@ -79,6 +80,8 @@ class MavlinkPoseSpec(_Strict):
     kind: Literal["mavlink"] = "mavlink"
 
     TEXT_FORM: ClassVar[str] = "mavlink"
+    #: its source is fed by the flight loop with the autopilot's messages (as ``MavlinkPoseSource.feeds_on_link``)
+    feeds_on_link: ClassVar[bool] = MavlinkPoseSource.feeds_on_link
 
     @classmethod
     def fields_from_text(cls, text: str) -> dict | None:
@@ -108,6 +111,7 @@ class UdpPoseSpec(_Strict):
     port: int = Field(ge=1, le=65535)  #: UDP port to bind
 
     TEXT_FORM: ClassVar[str] = "udp://HOST:PORT"
+    feeds_on_link: ClassVar[bool] = UdpPoseSource.feeds_on_link
 
     @classmethod
     def fields_from_text(cls, text: str) -> dict | None:
@@ -158,6 +162,7 @@ class MocapPoseSpec(_Strict):
     rigid_body: Optional[str] = None
 
     TEXT_FORM: ClassVar[str] = "mocap:TYPE://HOST"
+    feeds_on_link: ClassVar[bool] = MocapPoseSource.feeds_on_link
 
     @field_validator("options", mode="before")
     @classmethod

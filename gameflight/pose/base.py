@@ -8,7 +8,7 @@ A source offers:
   :class:`Pose` or ``None`` if nothing new arrived;
 - ``latest``: the newest pose so far; ``stats``: counters (received, dropped
   by reason);
-- ``feeds_on_autopilot_link``: True when the flight loop must hand it the
+- ``feeds_on_link``: True when the flight loop must hand it the
   autopilot's MAVLink messages (``message_types()`` and ``feed(msg, t_recv)``)
   rather than it reading a transport of its own;
 - ``close()``.
@@ -63,7 +63,7 @@ class PoseSource(Protocol):
     name: str
     #: True: fed by the flight loop with the autopilot's MAVLink messages (the loop asks for their rate and
     #: does not forward this pose back as ODOMETRY); False: it reads its own socket or thread
-    feeds_on_autopilot_link: bool
+    feeds_on_link: bool
 
     def fileno(self) -> int | None: ...
 

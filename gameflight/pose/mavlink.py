@@ -27,7 +27,7 @@ class MavlinkPoseSource:
 
     name = "mavlink"
     #: the flight loop hands this source the autopilot's messages (``message_types``, ``feed``)
-    feeds_on_autopilot_link = True
+    feeds_on_link = True
 
     def __init__(self, mode: str = "local_position", gate: PoseGate | None = None):
         if mode not in ("local_position", "odometry"):

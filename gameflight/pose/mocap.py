@@ -39,7 +39,7 @@ class MocapPoseSource:
     window 9, order 2).
     """
 
-    feeds_on_autopilot_link = False
+    feeds_on_link = False
 
     KINDS = MOCAP_KINDS
 

@@ -29,7 +29,7 @@ class UdpPoseSource:
     a :class:`SavitzkyGolayVelocity` of window 9, order 2).
     """
 
-    feeds_on_autopilot_link = False
+    feeds_on_link = False
 
     def __init__(
         self, host: str, port: int, *, velocity: SavitzkyGolayVelocity | None = None, gate: PoseGate | None = None
