@@ -92,7 +92,7 @@ class WireWatch:
     """
 
     def __init__(self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None):
-        from gameflight.pose.sources import pack_pose_packet
+        from gameflight.link.pose_wire import pack_pose_packet
         from gameflight.link.connection import mavlink_module
 
         self._pack = pack_pose_packet
@@ -204,7 +204,7 @@ def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, du
     (``time.monotonic()`` in us plus ``pose_clock_offset_us``), so well-formed ones are not simply late.
     Runs in its own process (its own GIL): ``python -m support.campaign --fuzz-worker JSON`` (from tests/).
     """
-    from gameflight.pose.sources import pack_pose_packet
+    from gameflight.link.pose_wire import pack_pose_packet
 
     mutations = ({k: v for k, v in kinds.items() if k != "pose"} or {"random": 1.0}) if kinds else None
     fuzzer = WireFuzzer(np.random.default_rng(seed), mavlink_mutations=mutations)

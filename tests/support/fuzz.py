@@ -14,7 +14,7 @@ import numpy as np
 
 from gameflight.link.connection import mavlink_module
 from gameflight.link.relay import split_mavlink_frames
-from gameflight.pose.sources import pack_pose_packet
+from gameflight.link.pose_wire import pack_pose_packet
 
 __all__ = ["WireFuzzer", "MAVLINK_MUTATIONS", "POSE_MUTATIONS"]
 
