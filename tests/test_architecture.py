@@ -1,0 +1,99 @@
+"""The layered house of docs/architecture.md, enforced.
+
+The contracts live in pyproject.toml ([tool.importlinter]); import-linter (grimp) reads every import
+statement of the package, at module top or inside a function, so a lazy import cannot hide an
+upward dependency. A second check forbids lazy imports of gameflight's own modules outside the
+CLI's command bodies and the package's lazy public API (gameflight/__init__.py).
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "gameflight"
+
+
+def _lint(root: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(root))
+    script = (
+        "import sys; from importlinter.cli import lint_imports; "
+        "sys.exit(lint_imports(config_filenames=('pyproject.toml',), no_cache=True))"
+    )
+    return subprocess.run([sys.executable, "-c", script], cwd=root, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_import_contracts_hold():
+    r = _lint(ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "BROKEN" not in r.stdout
+    assert "KEPT" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "victim, planted, message",
+    [
+        ("core/quat.py", "from gameflight.cli import app  # planted\n", "gameflight.core is not allowed to import gameflight.cli"),
+        ("config/vehicle.py", "def _lazy():\n    import gameflight.sim.plant  # planted, lazily\n",
+         "gameflight.config is not allowed to import gameflight.sim"),
+        ("core/game.py", "import rich  # planted\n", "gameflight.core is not allowed to import rich"),
+    ],
+)
+def test_an_upward_import_breaks_the_contract(tmp_path, victim, planted, message):
+    """The checker is not vacuous: a copy of the package with one upward import fails it, naming it."""
+    shutil.copytree(PACKAGE, tmp_path / "gameflight", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    target = tmp_path / "gameflight" / victim
+    target.write_text(target.read_text() + "\n" + planted)
+    r = _lint(tmp_path)
+    assert r.returncode != 0, r.stdout
+    assert "BROKEN" in r.stdout
+    assert message in " ".join(r.stdout.split()), r.stdout
+
+
+def _lazy_gameflight_imports(path: Path) -> list[str]:
+    """Function-level imports of gameflight modules in one file (module-top imports are fine)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    top = {id(node) for node in tree.body}
+    found = []
+    for node in ast.walk(tree):
+        if id(node) in top or not isinstance(node, (ast.Import, ast.ImportFrom)):
+            continue
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+        if isinstance(node, ast.ImportFrom) and node.level:
+            names = ["gameflight (relative)"]
+        for name in names:
+            if name == "gameflight" or name.startswith("gameflight"):
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name} lazily")
+    return found
+
+
+def _allowed_lazy(path: Path) -> bool:
+    rel = path.relative_to(PACKAGE).as_posix()
+    return rel.startswith("cli/") or rel == "__init__.py"
+
+
+def test_no_lazy_imports_of_gameflight_modules_outside_the_cli():
+    offenders = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if not _allowed_lazy(path):
+            offenders += _lazy_gameflight_imports(path)
+    assert offenders == [], "\n".join(offenders)
+
+
+def test_the_lazy_import_check_finds_a_planted_one(tmp_path):
+    planted = tmp_path / "planted.py"
+    planted.write_text("import numpy\n\ndef f():\n    from gameflight.core import quat\n    return quat\n")
+    shutil.copy(planted, ROOT / "gameflight" / "core" / "_planted_lazy_test.py")
+    try:
+        found = [f for f in _lazy_gameflight_imports(ROOT / "gameflight" / "core" / "_planted_lazy_test.py")]
+    finally:
+        (ROOT / "gameflight" / "core" / "_planted_lazy_test.py").unlink()
+    assert found == ["gameflight/core/_planted_lazy_test.py:4 imports gameflight.core lazily"]
