@@ -83,7 +83,7 @@ def _session(limit, horizon=6.0):
     sched = Schedule(t=np.linspace(0.0, horizon, n), K=k, x_nom=x, u_nom=u)
     cfg = FlyConfig(rate_hz=100.0, prestream_s=0.5, hold_s=0.2, max_position_error_m=limit)
     s = Session(GameController(sched), horizon, SetpointShaper(VEH, g=G), FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s),
-                cfg, arm=True, land=False, now=0.0)
+                cfg, arm=True, land=False, now=0.0, dialect=px4.Px4Dialect())
     s.on_heartbeat(0.0, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.POSCTL.custom_mode)
     return s
 

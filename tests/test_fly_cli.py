@@ -86,3 +86,43 @@ def test_sigterm_while_waiting_for_the_heartbeat_exits_cleanly(tmp_path, silent_
         if p.poll() is None:
             p.kill()
             p.communicate()
+
+
+def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
+    """A heartbeat-only ArduCopter on a loopback socket: ``fly --arm`` exits 2 naming the autopilot type it
+    heard, and the autopilot never receives a command (no arm, no mode change) nor a setpoint (issue 13)."""
+    import threading
+    import time
+
+    from gameflight.link import px4
+    from gameflight.link.connection import MavConnection
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ardupilot = MavConnection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    received: list = []
+    stop = threading.Event()
+
+    def play():
+        while not stop.is_set():  # ArduCopter in STABILIZE (custom mode 0), disarmed
+            ardupilot.send_heartbeat(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_ARDUPILOTMEGA)
+            received.extend(ardupilot.drain())
+            time.sleep(0.1)
+
+    thread = threading.Thread(target=play, daemon=True)
+    thread.start()
+    try:
+        r = fly(str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path), "--arm", "--no-dashboard",
+                "--heartbeat-timeout", "20")
+    finally:
+        stop.set()
+        thread.join(5)
+        received.extend(ardupilot.drain())
+        ardupilot.close()
+    assert r.returncode == 2, r.stdout + r.stderr
+    err = " ".join(r.stderr.split())
+    assert "MAV_AUTOPILOT_ARDUPILOTMEGA (3)" in err and "Traceback" not in err
+    kinds = {m.get_type() for m in received}
+    assert not kinds & {"COMMAND_LONG", "COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_MODE"}, kinds
+    assert (tmp_path / "flight.tlog").exists()  # it did get as far as the link

@@ -1,4 +1,5 @@
-"""The flyer's MAVLink side on a real loopback socket: what SET_ATTITUDE_TARGET and the forwarded ODOMETRY carry."""
+"""The flyer's MAVLink side on a real loopback socket (what SET_ATTITUDE_TARGET and the forwarded ODOMETRY carry),
+and the autopilot dialect against pymavlink's own PX4 tables."""
 
 from __future__ import annotations
 
@@ -8,12 +9,15 @@ import numpy as np
 import pytest
 
 from gameflight.core.quat import quat_to_rot
+from gameflight.errors import InputError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import Setpoint
 from gameflight.flight.mavsdk_backend import mavsdk_url
 from gameflight.pose.sources import Pose
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection
+from gameflight.link.dialect import AutopilotDialect, CommandResult, command_result_name
+from gameflight.link.dialects import MAV_AUTOPILOT_NAMES, dialect_for
 
 
 @pytest.fixture()
@@ -79,3 +83,101 @@ def test_forwarded_pose_is_vision_odometry_in_ned(pair):
 )
 def test_mavsdk_url_spelling(url, expected):
     assert mavsdk_url(url) == expected
+
+
+# ------------------------------------------------------------------ the autopilot dialect
+
+
+@pytest.fixture(scope="module")
+def mavutil():
+    from gameflight.link.connection import mavlink_module
+
+    return mavlink_module()
+
+
+def _pymavlink_name(px4_name: str) -> str:
+    """pymavlink's spelling of a PX4 mode name (``AUTO.LOITER`` -> ``LOITER``, FOLLOW_TARGET -> FOLLOWME)."""
+    return {"AUTO.FOLLOW_TARGET": "FOLLOWME"}.get(px4_name, px4_name.removeprefix("AUTO."))
+
+
+def test_px4_dialect_decodes_every_mode_as_pymavlink_does(mavutil):
+    dialect = px4.Px4Dialect()
+    assert mavutil.px4_map, "pymavlink's PX4 mode map is empty"
+    for name, (base, main, sub) in mavutil.px4_map.items():
+        custom = px4.Px4Mode(main, sub).custom_mode
+        assert mavutil.interpret_px4_mode(base, custom) == name
+        mode = dialect.decode_mode(custom)
+        assert (mode.main, mode.sub) == (main, sub) and mode.custom_mode == custom
+        assert _pymavlink_name(mode.name) == name
+        assert dialect.in_offboard(custom) == (name == "OFFBOARD")
+
+
+@pytest.mark.parametrize("key", ["OFFBOARD", "LOITER", "LAND"])
+def test_px4_dialect_mode_requests_match_pymavlink_px4_map(mavutil, key):
+    dialect = px4.Px4Dialect()
+    mode = {"OFFBOARD": dialect.offboard_mode, "LOITER": dialect.hold_mode, "LAND": dialect.land_mode}[key]
+    _, main, sub = mavutil.px4_map[key]
+    for armed in (False, True):
+        spec = dialect.mode_request(mode, armed)
+        assert spec.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE
+        base = mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        assert spec.params == (float(base), float(main), float(sub))
+    assert dialect.decode_mode(mode.custom_mode) == mode
+
+
+def test_px4_dialect_arm_disarm_and_parameters(mavutil):
+    dialect = px4.Px4Dialect()
+    assert dialect.autopilot_type == mavutil.mavlink.MAV_AUTOPILOT_PX4 == 12
+    arm, disarm = dialect.arm_request(), dialect.force_disarm_request()
+    assert arm.command == disarm.command == mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    assert arm.params == (1.0,) and disarm.params == (0.0, 21196.0)
+    assert (dialect.hover_param.name, dialect.hover_param.low, dialect.hover_param.high) == ("MPC_THR_HOVER", 0.1, 0.8)
+    assert dialect.hover_param.contains(0.45) and not dialect.hover_param.contains(0.85)
+    assert dialect.offboard_loss_param == "COM_OF_LOSS_T" and dialect.stream_before_switch
+    assert dialect.is_armed(mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1) and not dialect.is_armed(1)
+    assert dialect.target_ids(7, 1) == (7, 1)
+    assert isinstance(dialect, AutopilotDialect)
+
+
+def test_mavlink_common_numbers_of_the_dialect_layer_are_pymavlinks(mavutil):
+    for r in CommandResult:
+        assert int(r) == getattr(mavutil.mavlink, f"MAV_RESULT_{r.name}")
+    assert command_result_name(99) == "MAV_RESULT(99)"
+    for value, entry in mavutil.mavlink.enums["MAV_AUTOPILOT"].items():
+        if value in MAV_AUTOPILOT_NAMES:
+            assert MAV_AUTOPILOT_NAMES[value] == entry.name
+
+
+class _Heartbeat:
+    def __init__(self, autopilot):
+        self.autopilot = autopilot
+
+
+def test_dialect_for_chooses_px4_and_refuses_ardupilot_naming_it():
+    assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4)), px4.Px4Dialect)
+    with pytest.raises(InputError) as err:
+        dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    assert err.value.exit_code == 2
+    assert "MAV_AUTOPILOT_ARDUPILOTMEGA (3)" in str(err.value) and "nothing was commanded" in str(err.value)
+    with pytest.raises(InputError, match=r"MAV_AUTOPILOT \(99\)"):
+        dialect_for(_Heartbeat(99))
+
+
+def test_the_session_holds_no_px4_names():
+    """Modes, mode numbers and parameters are the dialect's: none of PX4's in the session's code."""
+    import ast
+    import inspect
+
+    from gameflight.flight import session
+
+    tree = ast.parse(inspect.getsource(session))
+    code_strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
+    docstrings = {ast.get_docstring(n, clean=False) for n in ast.walk(tree) if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef))}
+    literals = [s for s in code_strings if s not in docstrings]
+    for word in ("OFFBOARD", "AUTO.", "LOITER", "MPC_", "COM_OF"):
+        assert not any(word in s for s in literals), word
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    assert "px4" not in names and not any(n.startswith("MAV_") for n in names)
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names} | {
+        n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert not any("px4" in (m or "") for m in imported)

@@ -81,7 +81,7 @@ def test_nan_guard_refuses_non_finite_commands(tau, omega):
 def make_session(cfg=None, arm=True, land=False, horizon=1.0):
     cfg = cfg or FlyConfig(rate_hz=100.0, prestream_s=0.5, hold_s=0.2)
     ctrl = GameController(hover_schedule(horizon))
-    s = Session(ctrl, horizon, SetpointShaper(VEH, g=G), FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s), cfg, arm=arm, land=land, now=0.0)
+    s = Session(ctrl, horizon, SetpointShaper(VEH, g=G), FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s), cfg, arm=arm, land=land, now=0.0, dialect=px4.Px4Dialect())
     s.on_heartbeat(0.0, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL)
     return s
 
@@ -255,7 +255,7 @@ def test_dashboard_renders_the_flight_state():
 
     from rich.console import Console
 
-    from gameflight.flight.dashboard import Dashboard
+    from gameflight.cli.fly_dashboard import Dashboard
     from gameflight.pose.sources import PoseStats
     from gameflight.flight.session import LoopStats
 

@@ -1,13 +1,20 @@
-"""``gameflight fly``: the declaration of the command and one call into the library."""
+"""``gameflight fly``: the declaration of the command, one call into the library
+(:func:`gameflight.services.fly.fly`), and its rendering: the set-up messages, the live
+dashboard (:mod:`gameflight.cli.fly_dashboard`) or one line per phase, the summary table.
+
+Exit codes are those of :mod:`gameflight.services.fly` (mapped once in :func:`gameflight.cli.app.main`).
+"""
 
 from __future__ import annotations
 
+import signal
+import threading
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from gameflight.cli.console import console
+from gameflight.cli.console import console as make_console
 
 
 def fly(
@@ -26,21 +33,29 @@ def fly(
     signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink 2 signing key file (32 raw bytes or 64 hex characters): sign what is sent, drop unsigned input (docs/safety.md)."),
 ) -> None:
     """Fly the mission's schedule on a PX4 autopilot over MAVLink offboard (body rates + thrust)."""
-    from gameflight.flight.command import fly_command
+    from gameflight.cli.fly_render import FlyRenderer
+    from gameflight.services.fly import fly as fly_flight
+    from gameflight.services.fly import prepare_flight
 
-    fly_command(
-        mission=mission,
-        connection=connection,
-        schedule=schedule,
-        arm=arm,
-        land=land,
-        pose=pose,
-        backend=backend,
-        log_dir=log_dir,
-        rate=rate,
-        hold_s=hold_s,
-        heartbeat_timeout=heartbeat_timeout,
-        no_dashboard=no_dashboard,
-        signing_key=signing_key,
-        console=console(),
-    )
+    console = make_console()
+    setup = prepare_flight(mission, schedule_path=schedule, pose=pose, rate=rate, hold_s=hold_s, land=land, log_dir=log_dir,
+                           backend=backend, signing_key=signing_key)
+    render = FlyRenderer(console, setup, dashboard=not no_dashboard and console.is_terminal)
+    _sigterm_interrupts()
+    render.start()
+    result = fly_flight(setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, on_event=render.event, live=render.live)
+    render.summary(result.summary)
+    error = result.failsafe_error()
+    if error is not None:
+        raise error
+
+
+def _sigterm_interrupts() -> None:
+    """Until the flight loop takes the signals over, SIGTERM interrupts like Ctrl-C (nothing commanded yet)."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def _raise(_signum, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _raise)

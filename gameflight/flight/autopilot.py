@@ -6,7 +6,12 @@ drives: ``poll()`` reads everything pending and hands heartbeats, ACKs and
 telemetry poses to the session; ``send_setpoint`` sends SET_ATTITUDE_TARGET
 (type_mask 128: body rates FRD rad/s and normalised thrust, q identity).
 The blocking set-up steps that precede the real-time loop live here too:
-waiting for the heartbeat, SET_MESSAGE_INTERVAL, reading MPC_THR_HOVER.
+waiting for the heartbeat, SET_MESSAGE_INTERVAL, reading a parameter (the
+dialect names it: PX4's MPC_THR_HOVER).
+
+:class:`AutopilotLink` and :class:`gameflight.flight.mavsdk_backend.MavsdkLink`
+have the same interface; :mod:`gameflight.services.fly` assembles a flight
+over either.
 """
 
 from __future__ import annotations
@@ -14,12 +19,12 @@ from __future__ import annotations
 import math
 import time
 
-
 from gameflight import frames
+from gameflight.core.quat import quat_to_rot
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
-from gameflight.pose.sources import MavlinkPoseSource, Pose
 from gameflight.link import px4
+from gameflight.pose.sources import MavlinkPoseSource, Pose
 
 __all__ = ["AutopilotLink", "TELEMETRY_MESSAGES"]
 
@@ -47,6 +52,9 @@ class AutopilotLink:
     :meth:`attach` once it exists; only messages from the autopilot's system
     reach it, and only HEARTBEATs from its component.
     """
+
+    #: appended to the set-up messages that name the autopilot ("" here, " (MAVSDK)" there)
+    tag = ""
 
     def __init__(self, conn, mavlink_pose: MavlinkPoseSource | None = None, clock=time.monotonic):
         self.conn = conn
@@ -110,6 +118,23 @@ class AutopilotLink:
         """MAV_CMD_SET_MESSAGE_INTERVAL(msg_id, 1e6 / rate_hz microseconds)."""
         return self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / float(rate_hz), timeout_s=timeout_s, retries=retries)
 
+    def request_telemetry(self, mode: str, rate_hz: float, timeout_s: float = 0.5, retries: int = 3) -> list[str]:
+        """Ask for the pose messages of ``mode`` (:data:`TELEMETRY_MESSAGES`) at ``rate_hz``.
+
+        Not essential (at the autopilot's own rate the pose is older, and the
+        pose timeout watches it): returns one warning per message whose rate
+        was not set, instead of raising.
+        """
+        warnings = []
+        for msg_id in TELEMETRY_MESSAGES[mode]:
+            try:
+                res = px4.result_name(self.set_message_rate(msg_id, rate_hz, timeout_s, retries))
+            except LinkError as exc:
+                res = str(exc)
+            if res != px4.result_name(px4.MAV_RESULT_ACCEPTED):
+                warnings.append(f"telemetry rate for message {msg_id} not set ({res}); flying at the autopilot's rate")
+        return warnings
+
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
         """PARAM_REQUEST_READ by name; the PARAM_VALUE's float, or :class:`LinkError`."""
         for _ in range(max(1, retries)):
@@ -160,8 +185,6 @@ class AutopilotLink:
             return
         # next slot on a fixed grid (poses arriving at another rate do not pull the average down)
         self._next_forward = max(self._next_forward + 1.0 / rate_hz, now - 0.5 / rate_hz) if math.isfinite(self._next_forward) else now + 1.0 / rate_hz
-        from gameflight.core.quat import quat_to_rot
-
         p_ned = frames.enu_to_ned(pose.p)
         q_ned_frd = frames.q_enu_flu_to_ned_frd(pose.q)
         v_frd = frames.flu_to_frd(quat_to_rot(pose.q).T @ pose.v)
@@ -188,3 +211,7 @@ class AutopilotLink:
     def stats_dict(self) -> dict:
         s = self.conn.stats
         return {"sent": s.sent, "received": s.received, "bad": s.bad, "forwarded": self.forwarded}
+
+    def close(self) -> None:
+        """Close the connection (and its tlog)."""
+        self.conn.close()

@@ -20,7 +20,13 @@ embedded core, no ``mavsdk_server``) on an event loop in a background thread:
   raw through ``MavlinkDirectAsync.subscribe_message`` so the same
   :class:`~gameflight.pose.sources.MavlinkPoseSource` and heartbeat logic apply.
   Each is stamped with ``time.monotonic()`` when MAVSDK's callback fires.
-- MPC_THR_HOVER: ``ParamAsync.get_param_float``.
+- parameters (the dialect's hover thrust, PX4: MPC_THR_HOVER): ``ParamAsync.get_param_float``.
+- target: the (system, component) of the first autopilot HEARTBEAT (component 1,
+  not MAV_AUTOPILOT_INVALID) that reaches us; the set-up then asks the dialect.
+- pose forwarding (``forward_odometry_hz``) is not offered: MAVSDK's Mocap
+  plugin sends ODOMETRY with its own frame spelling (MOCAP_NED or LOCAL_FRD),
+  not the LOCAL_NED / BODY_FRD / VISION message the pymavlink backend sends,
+  so the set-up (:mod:`gameflight.services.fly`) refuses the option (exit 2).
 - tlog: MAVSDK gets a second connection, ``udpout`` to a local tap socket with
   forwarding on: everything it receives from the vehicle, and its own broadcast
   messages (HEARTBEAT, PING), arrive there and are written to the tlog as
@@ -43,16 +49,17 @@ import threading
 import time
 
 from gameflight.errors import LinkError
+from gameflight.flight.autopilot import TELEMETRY_MESSAGES
 from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
+from gameflight.link.connection import MavConnection, parse_url
+from gameflight.link.dialect import CommandResult
 
-__all__ = ["MavsdkLink", "fly_mavsdk", "mavsdk_url"]
+__all__ = ["MavsdkLink", "mavsdk_url"]
 
 
 def mavsdk_url(url: str) -> str:
     """A pymavlink-style URL in MAVSDK's spelling: ``udpin:H:P`` -> ``udpin://H:P``, serial -> ``serial://DEV:BAUD``."""
-    from gameflight.link.connection import parse_url
-
     ep = parse_url(url)
     if ep.scheme == "serial":
         return f"serial://{ep.device}:{ep.baud}"
@@ -81,14 +88,15 @@ class _Msg:
 class MavsdkLink:
     """The link interface of :func:`run_flight` over MAVSDK (see the module docstring)."""
 
-    def __init__(self, url: str, *, tlog_path=None, mavlink_pose=None, connect_timeout_s: float = 10.0, clock=time.monotonic):
-        from gameflight.link.connection import MavConnection
+    #: appended to the set-up messages that name the autopilot
+    tag = " (MAVSDK)"
 
+    def __init__(self, url: str, *, tlog_path=None, mavlink_pose=None, connect_timeout_s: float = 10.0, clock=time.monotonic):
         self.url = mavsdk_url(url)
         self.clock = clock
         self.mavlink_pose = mavlink_pose
         self.events = None
-        self.target = (px4.PX4_SYSTEM_ID, px4.MAV_COMP_ID_AUTOPILOT1)
+        self.target: tuple[int, int] | None = None  #: the autopilot's ids, from its first heartbeat
         self.last_heartbeat = None
         self.sent = 0
         self.received = 0
@@ -202,11 +210,14 @@ class MavsdkLink:
             self.received += 1
             msg = _Msg(item)
             if msg.get_type() == "HEARTBEAT":
-                if (msg.get_srcSystem(), msg.get_srcComponent()) == self.target:
+                src = (msg.get_srcSystem(), msg.get_srcComponent())
+                if self.target is None and src[1] == px4.MAV_COMP_ID_AUTOPILOT1 and getattr(msg, "autopilot", None) != px4.MAV_AUTOPILOT_INVALID:
+                    self.target = src
+                if src == self.target:
                     self.last_heartbeat = (t, msg)
                     if self.events is not None:
                         self.events.on_heartbeat(t, msg.base_mode, msg.custom_mode)
-            elif self.mavlink_pose is not None and msg.get_srcSystem() == self.target[0]:
+            elif self.mavlink_pose is not None and self.target is not None and msg.get_srcSystem() == self.target[0]:
                 self.mavlink_pose.feed(msg, t)
 
     def wait_heartbeat(self, timeout_s: float):
@@ -248,9 +259,9 @@ class MavsdkLink:
         async def run():
             try:
                 await call()
-                result = px4.MAV_RESULT_ACCEPTED
+                result = CommandResult.ACCEPTED
             except Exception:
-                result = px4.MAV_RESULT_TEMPORARILY_REJECTED if request.name == "offboard" else px4.MAV_RESULT_DENIED
+                result = CommandResult.TEMPORARILY_REJECTED if request.name == "offboard" else CommandResult.DENIED
             finally:
                 self._inflight.discard(request.name)
             self._queue.put(("ack", self.clock(), (request.command, result)))
@@ -265,9 +276,14 @@ class MavsdkLink:
         pass  # MAVSDK sends our HEARTBEAT at 1 Hz itself
 
     def forward_pose(self, pose, rate_hz: float) -> None:
-        pass  # not offered on this backend (docs/flying.md)
+        pass  # not offered on this backend: the set-up refuses forward_odometry_hz (module docstring)
 
-    def set_telemetry_rate(self, mode: str, rate_hz: float) -> None:
+    def request_telemetry(self, mode: str, rate_hz: float, timeout_s: float = 0.5, retries: int = 3) -> list[str]:
+        """Ask MAVSDK's Telemetry plugin for the pose messages of ``mode`` at ``rate_hz``.
+
+        As on the pymavlink link, not essential: a refusal is returned as a warning.
+        """
+
         async def go():
             if mode == "odometry":
                 await self.telemetry.set_rate_odometry(rate_hz)
@@ -275,7 +291,12 @@ class MavsdkLink:
                 await self.telemetry.set_rate_position_velocity_ned(rate_hz)
                 await self.telemetry.set_rate_attitude_quaternion(rate_hz)
 
-        self._run(go(), 5.0)
+        try:
+            self._run(go(), 5.0)
+        except Exception as exc:
+            ids = ", ".join(str(i) for i in TELEMETRY_MESSAGES[mode])
+            return [f"telemetry rate for message {ids} not set ({exc}); flying at the autopilot's rate"]
+        return []
 
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
         async def go():
@@ -318,48 +339,3 @@ class MavsdkLink:
             self._tlog.close()
         self._rx.close()
         self._tx.close()
-
-
-def fly_mavsdk(setup, connection: str, *, arm: bool, heartbeat_timeout, console, dashboard=None):
-    """The ``--backend mavsdk`` flight: the same session and loop over :class:`MavsdkLink`."""
-    from gameflight.core.controller import GameController
-    from gameflight.flight.command import _open_pose_source
-    from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
-    from gameflight.pose.sources import MavlinkPoseSource
-    from gameflight.flight.session import FLY_EXTRA_COLUMNS, Session, run_flight
-    from gameflight.sim.log import CsvLogWriter
-
-    cfg, mission = setup.config, setup.mission
-    vehicle = mission.vehicle_config
-    pose_source = _open_pose_source(cfg, cfg.mavlink_pose)
-    link = None
-    try:
-        wait = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
-        console.print(f"fly: MAVSDK {mavsdk_url(connection)}, waiting for an autopilot ({wait:g} s)")
-        link = MavsdkLink(connection, tlog_path=setup.tlog_path, mavlink_pose=pose_source if isinstance(pose_source, MavlinkPoseSource) else None, connect_timeout_s=wait)
-        link.wait_heartbeat(wait)
-        console.print(f"fly: autopilot system {link.target[0]} component {link.target[1]} (MAVSDK)")
-        if isinstance(pose_source, MavlinkPoseSource):
-            link.set_telemetry_rate(cfg.mavlink_pose, cfg.telemetry_rate_hz)
-        hover_override = None
-        if vehicle.thrust.hover_throttle == "auto":
-            hover_override = link.read_param("MPC_THR_HOVER", cfg.ack_timeout_s * 2, cfg.command_retries)
-            console.print(f"fly: hover throttle MPC_THR_HOVER = {hover_override:.3f}")
-        shaper = SetpointShaper(vehicle, hover_override, mission.g)
-        monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
-        session = Session(GameController(setup.schedule), setup.schedule.horizon, shaper, monitor, cfg, arm=arm, land=cfg.end_action == "land", now=time.monotonic())
-        link.attach(session)
-        meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz, "backend": "mavsdk", "hover_throttle": shaper.hover_throttle}
-        with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
-            if dashboard is None:
-                from gameflight.flight.dashboard import PhasePrinter
-
-                on_tick_ctx = PhasePrinter(console)
-            else:
-                on_tick_ctx = dashboard(link, pose_source)
-            with on_tick_ctx as on_tick:
-                return run_flight(link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick)
-    finally:
-        pose_source.close()
-        if link is not None:
-            link.close()

@@ -5,15 +5,21 @@ Phases (:class:`Phase`)::
     PRESTREAM -> [ARMING | WAIT_ARMED] -> SWITCHING -> TRACKING -> FINAL_HOLD -> HANDOVER -> DONE
                         any failure after the switch is asked ----------------> HANDOVER (hold)
 
+Everything autopilot-specific (modes, their encoding, the commands that ask
+for them, arming) comes from the session's dialect
+(:class:`gameflight.link.dialect.AutopilotDialect`, chosen from the heartbeat);
+the PX4 names below are what :class:`gameflight.link.px4.Px4Dialect` answers.
+
 - PRESTREAM: stream the *safe setpoint* (hover thrust, zero body rates) for
-  ``prestream_s`` and until a pose is there. PX4 wants a setpoint stream
-  (>= 2 Hz) before it accepts OFFBOARD; it ignores the rates until it is in
-  OFFBOARD, so this stream only matters in the instant of the switch, where
+  ``prestream_s`` and until a pose is there. The autopilot wants a setpoint
+  stream (PX4: >= 2 Hz) before it accepts the offboard mode; it ignores the
+  rates until it is in it, so this stream only matters in the instant of the switch, where
   hover thrust with zero rates is the least surprising thing to hold (no
   rotation, about the weight) until the first tracking setpoint, one period later.
-- ARMING (``--arm``): MAV_CMD_COMPONENT_ARM_DISARM(1); WAIT_ARMED (without
+- ARMING (``--arm``): the dialect's arm request; WAIT_ARMED (without
   ``--arm``): wait ``arm_wait_s`` for someone else to arm.
-- SWITCHING: MAV_CMD_DO_SET_MODE(CUSTOM_MODE_ENABLED | SAFETY_ARMED, 6, 0).
+- SWITCHING: the dialect's request for its offboard mode (PX4:
+  MAV_CMD_DO_SET_MODE(CUSTOM_MODE_ENABLED | SAFETY_ARMED, 6, 0)).
   The schedule clock starts at the arrival of its ACCEPTED ACK.
 - TRACKING: U = GameController.command(t, p, v, q), shaped and checked
   (:class:`~gameflight.flight.failsafe.SetpointShaper`); failsafes checked
@@ -22,8 +28,8 @@ Phases (:class:`Phase`)::
   (a planned terminal hold is part of the schedule, so it is flown closed
   loop in TRACKING; the final sample itself has gains near zero because
   P(t_f) = 0) for ``hold_s``.
-- HANDOVER: MAV_CMD_DO_SET_MODE AUTO.LOITER (Hold), or AUTO.LAND after a
-  completed flight with ``--land``; the stream goes on until it is ACKed.
+- HANDOVER: the dialect's hold mode (PX4: AUTO.LOITER), or its land mode
+  (AUTO.LAND) after a completed flight with ``--land``; the stream goes on until it is ACKed.
   A failsafe always asks for Hold. When the autopilot itself left OFFBOARD
   (a pilot took over) nothing is asked: the pilot's choice stands.
 
@@ -46,8 +52,8 @@ import numpy as np
 from gameflight import frames
 from gameflight.core.quat import yaw_of
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, Setpoint, SetpointShaper
+from gameflight.link.dialect import AutopilotDialect, AutopilotMode, CommandResult, CommandSpec, command_result_name
 from gameflight.pose.sources import MavlinkPoseSource, Pose
-from gameflight.link import px4
 
 __all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "LoopStats"]
 
@@ -106,15 +112,19 @@ class Session:
     arm : bool
         Arm the vehicle (``--arm``); otherwise wait for it to be armed.
     land : bool
-        End a completed flight with AUTO.LAND instead of Hold.
+        End a completed flight in the dialect's land mode instead of its hold mode.
     now : float
         Monotonic time (s) the session starts (PRESTREAM begins).
+    dialect : AutopilotDialect
+        The autopilot's modes and commands (:func:`gameflight.link.dialects.dialect_for`).
     arm_wait_s : float
         How long to wait for someone else to arm without ``--arm``.
     """
 
-    def __init__(self, controller, horizon: float, shaper: SetpointShaper, monitor: FailsafeMonitor, config, *, arm: bool, land: bool, now: float, arm_wait_s: float = 30.0):
+    def __init__(self, controller, horizon: float, shaper: SetpointShaper, monitor: FailsafeMonitor, config, *, arm: bool, land: bool, now: float,
+                 dialect: AutopilotDialect, arm_wait_s: float = 30.0):
         self.controller, self.horizon = controller, float(horizon)
+        self.dialect = dialect
         self.shaper, self.monitor, self.config = shaper, monitor, config
         self.arm, self.land, self.arm_wait_s = bool(arm), bool(land), float(arm_wait_s)
         self.phase = Phase.PRESTREAM
@@ -122,7 +132,7 @@ class Session:
         self.t0: float | None = None  #: monotonic time of the OFFBOARD ACK (schedule time 0)
         self.reason: EndReason | None = None
         self.detail = ""
-        self.handover_mode: str | None = None  #: mode asked at the end (AUTO.LOITER / AUTO.LAND) or None
+        self.handover_mode: str | None = None  #: name of the mode asked at the end (PX4: AUTO.LOITER / AUTO.LAND) or None
         self.handover_acked: bool | None = None
         self.armed = False
         self.offboard: bool | None = None
@@ -138,8 +148,8 @@ class Session:
     def on_heartbeat(self, now: float, base_mode: int, custom_mode: int) -> None:
         self.last_heartbeat_t = now
         self.last_mode_t = now
-        self.armed = px4.is_armed(base_mode)
-        self.offboard = px4.is_offboard(custom_mode)
+        self.armed = self.dialect.is_armed(base_mode)
+        self.offboard = self.dialect.in_offboard(custom_mode)
 
     def on_pose(self, pose: Pose) -> None:
         self.pose = pose
@@ -149,30 +159,30 @@ class Session:
         if pend is None or pend.request.command != command:
             return
         name = pend.request.name
-        if result == px4.MAV_RESULT_IN_PROGRESS:
+        if result == CommandResult.IN_PROGRESS:
             return
         self._pending = None
-        ok = result == px4.MAV_RESULT_ACCEPTED
+        ok = result == CommandResult.ACCEPTED
         if name == "arm":
             if ok:
                 self.armed = True
                 self._enter(Phase.SWITCHING, now)
             else:
-                self._end(now, EndReason.ARM_REFUSED, f"arm: {px4.result_name(result)}", ask_hold=False)
+                self._end(now, EndReason.ARM_REFUSED, f"arm: {command_result_name(result)}", ask_hold=False)
         elif name == "offboard":
             if ok:
                 self.t0 = now
                 self.offboard = True
                 self.last_mode_t = None  # the next heartbeat must confirm OFFBOARD; older ones do not count
                 self._enter(Phase.TRACKING, now)
-            elif result == px4.MAV_RESULT_TEMPORARILY_REJECTED and pend.request.attempt + 1 < self.config.command_retries:
+            elif result == CommandResult.TEMPORARILY_REJECTED and pend.request.attempt + 1 < self.config.command_retries:
                 self._pending = _Pending(pend.request, now - self.config.ack_timeout_s)  # retry at once, counted
             else:
-                self._end(now, EndReason.OFFBOARD_REFUSED, f"DO_SET_MODE OFFBOARD: {px4.result_name(result)}", ask_hold=True)
+                self._end(now, EndReason.OFFBOARD_REFUSED, f"{self._offboard_spec().label}: {command_result_name(result)}", ask_hold=True)
         elif name in ("hold", "land"):
             self.handover_acked = ok
             if not ok:
-                self.detail += f"; {name} answered {px4.result_name(result)}"
+                self.detail += f"; {name} answered {command_result_name(result)}"
             self._enter(Phase.DONE, now)
 
     def pose_failed(self, now: float, detail: str) -> None:
@@ -198,12 +208,15 @@ class Session:
             self._enter(Phase.DONE, now)
             return
         use_land = self.land and reason is EndReason.COMPLETED
-        self.handover_mode = "AUTO.LAND" if use_land else "AUTO.LOITER"
+        self.handover_mode = (self.dialect.land_mode if use_land else self.dialect.hold_mode).name
         self._enter(Phase.HANDOVER, now)
 
-    def _mode_request(self, name: str, mode: px4.Px4Mode) -> CommandRequest:
-        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        return CommandRequest(name, px4.MAV_CMD_DO_SET_MODE, (float(base), float(mode.main), float(mode.sub)))
+    def _offboard_spec(self) -> CommandSpec:
+        return self.dialect.mode_request(self.dialect.offboard_mode, self.armed)
+
+    def _mode_request(self, name: str, mode: AutopilotMode) -> CommandRequest:
+        spec = self.dialect.mode_request(mode, self.armed)
+        return CommandRequest(name, spec.command, spec.params)
 
     def _want(self, now: float, request: CommandRequest) -> CommandRequest | None:
         """Send ``request`` now if nothing is pending; re-send after the ACK timeout; give up after the retries."""
@@ -227,7 +240,7 @@ class Session:
         if name == "arm":
             self._end(now, EndReason.ARM_REFUSED, f"no ACK to the arm command after {tries} tries", ask_hold=False)
         elif name == "offboard":
-            self._end(now, EndReason.OFFBOARD_REFUSED, f"no ACK to DO_SET_MODE OFFBOARD after {tries} tries")
+            self._end(now, EndReason.OFFBOARD_REFUSED, f"no ACK to {self._offboard_spec().label} after {tries} tries")
         else:
             self.handover_acked = False
             self.detail += f"; no ACK to {name} after {tries} tries (the autopilot's offboard-loss failsafe takes over)"
@@ -294,7 +307,8 @@ class Session:
                 return TickOutput(None)
             return TickOutput(self.shaper.hover())
         if ph is Phase.ARMING:
-            req = self._want(now, CommandRequest("arm", px4.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)))
+            arm = self.dialect.arm_request()
+            req = self._want(now, CommandRequest("arm", arm.command, arm.params))
             if self.phase is Phase.DONE:
                 return TickOutput(None)
             return TickOutput(self.shaper.hover(), req)
@@ -307,7 +321,7 @@ class Session:
                 return TickOutput(None)
             return TickOutput(self.shaper.hover())
         if ph is Phase.SWITCHING:
-            req = self._want(now, self._mode_request("offboard", px4.OFFBOARD))
+            req = self._want(now, self._mode_request("offboard", self.dialect.offboard_mode))
             if self.phase is Phase.HANDOVER:
                 return self.tick(now)
             return TickOutput(self.shaper.hover(), req)
@@ -335,8 +349,9 @@ class Session:
                 return self.tick(now)
             return out
         if ph is Phase.HANDOVER:
-            mode = px4.LAND if self.handover_mode == "AUTO.LAND" else px4.HOLD
-            req = self._want(now, self._mode_request("land" if mode is px4.LAND else "hold", mode))
+            land = self.handover_mode == self.dialect.land_mode.name
+            mode = self.dialect.land_mode if land else self.dialect.hold_mode
+            req = self._want(now, self._mode_request("land" if land else "hold", mode))
             sp = self.shaper.hover()
             if self.reason is EndReason.COMPLETED and self._pose_fresh(now) and self.t0 is not None:
                 try:  # keep the final point under control until the autopilot takes over
@@ -452,8 +467,9 @@ class _HoldOnError:
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None or self.session.phase not in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD, Phase.HANDOVER):
             return False
-        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.session.armed else 0)
-        hold = CommandRequest("hold", px4.MAV_CMD_DO_SET_MODE, (float(base), float(px4.HOLD.main), float(px4.HOLD.sub)))
+        dialect = self.session.dialect
+        spec = dialect.mode_request(dialect.hold_mode, self.session.armed)
+        hold = CommandRequest("hold", spec.command, spec.params)
         for attempt in range(3):
             try:
                 self.link.send_command(CommandRequest(hold.name, hold.command, hold.params, attempt), self.target)
@@ -490,7 +506,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
 
     Parameters
     ----------
-    link : gameflight.flight.autopilot.AutopilotLink (or mavsdk_backend.MavsdkLink)
+    link : gameflight.flight.autopilot.AutopilotLink (or gameflight.flight.mavsdk_backend.MavsdkLink)
         ``poll()`` reads what is pending and hands it to the session,
         ``fileno()``, ``send_setpoint(Setpoint, target)``,
         ``send_command(CommandRequest, target)``, ``send_heartbeat()``,
@@ -519,7 +535,9 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     last_send: float | None = None
     last_pose_used: Pose | None = None
     lead = cfg.send_lead_s if cfg.trigger == "clock" else 0.0
-    forward_hz = cfg.forward_odometry_hz if not isinstance(pose_source, MavlinkPoseSource) else 0.0
+    # pose sources say whether they feed on the autopilot link (the pose package's `feeds_on_link`; isinstance until it has it)
+    feeds_on_link = getattr(pose_source, "feeds_on_link", isinstance(pose_source, MavlinkPoseSource))
+    forward_hz = cfg.forward_odometry_hz if not feeds_on_link else 0.0
 
     def pump(deadline: float, pose_after: float | None = None) -> None:
         """Read everything until ``deadline``; with ``pose_after``, return early on a pose that arrived after it."""

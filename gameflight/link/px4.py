@@ -20,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
+from gameflight.link.dialect import CommandResult, CommandSpec, ParamRange, command_result_name
+
 # --- HEARTBEAT ---------------------------------------------------------------
 MAV_TYPE_QUADROTOR = 2
 MAV_TYPE_GCS = 6
@@ -60,12 +62,13 @@ MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 ARM_DISARM_FORCE_MAGIC = 21196
 
 # --- COMMAND_ACK.result -----------------------------------------------------------
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
+# (MAVLink common numbers, defined once in gameflight.link.dialect.CommandResult)
+MAV_RESULT_ACCEPTED = CommandResult.ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED = CommandResult.TEMPORARILY_REJECTED
+MAV_RESULT_DENIED = CommandResult.DENIED
+MAV_RESULT_UNSUPPORTED = CommandResult.UNSUPPORTED
+MAV_RESULT_FAILED = CommandResult.FAILED
+MAV_RESULT_IN_PROGRESS = CommandResult.IN_PROGRESS
 
 MAV_RESULT_NAMES = {
     MAV_RESULT_ACCEPTED: "ACCEPTED",
@@ -135,6 +138,8 @@ COM_OF_LOSS_T_DEFAULT_S = 1.0
 OFFBOARD_MIN_RATE_HZ = 2.0
 #: MPC_THR_HOVER default (normalised thrust)
 MPC_THR_HOVER_DEFAULT = 0.5
+#: MPC_THR_HOVER's range in PX4's parameter definition (normalised thrust)
+MPC_THR_HOVER_RANGE = (0.1, 0.8)
 
 
 class MainMode(IntEnum):
@@ -231,4 +236,57 @@ def is_armed(base_mode: int) -> bool:
 
 def result_name(result: int) -> str:
     """MAV_RESULT name of a COMMAND_ACK result."""
-    return MAV_RESULT_NAMES.get(int(result), f"MAV_RESULT({int(result)})")
+    return command_result_name(result)
+
+
+class Px4Dialect:
+    """PX4 behind :class:`gameflight.link.dialect.AutopilotDialect` (``px4_custom_mode.h``, ``commander``).
+
+    - modes: :class:`Px4Mode`, ``custom_mode = main << 16 | sub << 24``; the
+      flight is flown in OFFBOARD (main mode 6, any sub mode counts as in it);
+      Hold is AUTO.LOITER, Land AUTO.LAND;
+    - mode requests: MAV_CMD_DO_SET_MODE(CUSTOM_MODE_ENABLED [| SAFETY_ARMED
+      when armed], main, sub); arming MAV_CMD_COMPONENT_ARM_DISARM(1);
+      force-disarm MAV_CMD_COMPONENT_ARM_DISARM(0, 21196);
+    - MPC_THR_HOVER (0.1..0.8) is the hover thrust; PX4 does not scale the
+      offboard thrust by it, the companion does;
+    - COM_OF_LOSS_T (default 1 s): offboard is left after this long without a
+      setpoint; the stream (>= 2 Hz) must run before OFFBOARD is asked;
+    - target: the heartbeat's own (system, component).
+    """
+
+    name = "PX4"
+    autopilot_type = MAV_AUTOPILOT_PX4
+    offboard_mode = OFFBOARD
+    hold_mode = HOLD
+    land_mode = LAND
+    hover_param = ParamRange("MPC_THR_HOVER", *MPC_THR_HOVER_RANGE, unit="norm")
+    offboard_loss_param = "COM_OF_LOSS_T"
+    offboard_loss_default_s = COM_OF_LOSS_T_DEFAULT_S
+    stream_before_switch = True
+    min_stream_rate_hz = OFFBOARD_MIN_RATE_HZ
+
+    def decode_mode(self, custom_mode: int) -> Px4Mode:
+        return Px4Mode.from_custom_mode(custom_mode)
+
+    def in_offboard(self, custom_mode: int) -> bool:
+        return is_offboard(custom_mode)
+
+    def is_armed(self, base_mode: int) -> bool:
+        return is_armed(base_mode)
+
+    def mode_request(self, mode: Px4Mode, armed: bool) -> CommandSpec:
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        return CommandSpec(MAV_CMD_DO_SET_MODE, (float(base), float(mode.main), float(mode.sub)), f"DO_SET_MODE {mode.name}")
+
+    def arm_request(self) -> CommandSpec:
+        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
+
+    def force_disarm_request(self) -> CommandSpec:
+        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, float(ARM_DISARM_FORCE_MAGIC)), "force disarm")
+
+    def target_ids(self, system: int, component: int) -> tuple[int, int]:
+        return int(system), int(component)
+
+    def __repr__(self) -> str:
+        return "Px4Dialect()"

@@ -1,4 +1,4 @@
-"""The live Rich dashboard of ``gameflight fly``: time, position error, loop rate, link statistics.
+"""The live Rich dashboard of ``gameflight fly`` (a renderer of the command line): time, position error, loop rate, link statistics.
 
 Shown only on a terminal and without ``--no-dashboard``; otherwise the flight
 prints one line per phase change. Updates are throttled (5 Hz) so the
@@ -10,6 +10,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from rich.live import Live
+from rich.table import Table
 
 __all__ = ["Dashboard", "PhasePrinter"]
 
@@ -18,8 +20,6 @@ class Dashboard:
     """A Rich ``Live`` table fed from the loop's ``on_tick`` callback."""
 
     def __init__(self, console, title: str, link, pose_source, refresh_hz: float = 5.0):
-        from rich.live import Live
-
         self.console, self.title, self.link, self.pose_source = console, title, link, pose_source
         self.interval = 1.0 / refresh_hz
         self._next = 0.0
@@ -51,8 +51,6 @@ class Dashboard:
         self._live.update(self._render(session, out), refresh=True)
 
     def _render(self, session, out):
-        from rich.table import Table
-
         table = Table(title=self.title, show_header=False, expand=False)
         table.add_column(style="bold")
         table.add_column()

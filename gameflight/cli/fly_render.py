@@ -1,0 +1,55 @@
+"""What ``gameflight fly`` shows: the set-up messages, the live view around the loop, the summary table."""
+
+from __future__ import annotations
+
+from rich.table import Table
+
+from gameflight.cli.fly_dashboard import Dashboard, PhasePrinter
+
+__all__ = ["FlyRenderer", "summary_table"]
+
+
+class FlyRenderer:
+    """The console side of one flight: ``event`` and ``live`` are the callbacks :func:`gameflight.services.fly.fly` takes."""
+
+    def __init__(self, console, setup, *, dashboard: bool):
+        self.console, self.setup, self.dashboard = console, setup, bool(dashboard)
+
+    def start(self) -> None:
+        s = self.setup
+        self.console.print(f"fly: {s.mission.name}, horizon {s.schedule.horizon:.2f} s at {s.config.rate_hz:g} Hz, pose {s.config.pose}, logs in {s.log_dir}")
+
+    def event(self, level: str, text: str) -> None:
+        if level == "warning":
+            self.console.print(f"fly: [yellow]{text}[/]")
+        else:
+            self.console.print(f"fly: {text}")
+
+    def live(self, link, pose_source):
+        if self.dashboard:
+            return Dashboard(self.console, f"gameflight fly {self.setup.mission.name}", link, pose_source)
+        return PhasePrinter(self.console)
+
+    def summary(self, summary: dict) -> None:
+        self.console.print(summary_table(summary))
+
+
+def summary_table(s: dict) -> Table:
+    """The ``fly summary`` table of a ``summary.json`` dict."""
+    t = Table(title="fly summary", show_header=False)
+    t.add_column(style="bold")
+    t.add_column()
+    t.add_row("end", f"{s['reason']} ({s['detail']})")
+    t.add_row("handover", f"{s['handover_mode']} acked={s['handover_acked']}")
+    t.add_row("flown", f"{s['flown_s']:.2f} s; position error max {100 * s['max_error_m']:.1f} cm, at the end {100 * s['final_error_m']:.1f} cm")
+    loop = s["loop"]
+    if "period_err_p99_ms" in loop:
+        t.add_row("loop", f"{loop['ticks']} setpoints, period error p99 {loop['period_err_p99_ms']:.3f} ms, {loop['overruns']} overruns")
+    if "latency_p99_ms" in loop:
+        t.add_row("pose -> setpoint", f"p50 {loop['latency_p50_ms']:.3f} ms, p99 {loop['latency_p99_ms']:.3f} ms")
+    sat = s["saturation"]
+    t.add_row("saturated", f"{sat['saturated']} of {sat['setpoints']} setpoints")
+    t.add_row("pose", f"{s['pose']['received']} received, dropped {s['pose']['dropped']}")
+    t.add_row("link", ", ".join(f"{k} {v}" for k, v in s["link"].items()))
+    t.add_row("logs", f"{s['logs']['tlog']}, {s['logs']['csv']}")
+    return t

@@ -1,0 +1,70 @@
+"""The autopilot dialects gameflight speaks, and the choice of one from a HEARTBEAT.
+
+Each dialect implements :class:`gameflight.link.dialect.AutopilotDialect` in its own
+module (PX4: :mod:`gameflight.link.px4`); a new autopilot is a new module and one
+line in :data:`DIALECTS`.
+"""
+
+from __future__ import annotations
+
+from gameflight.errors import InputError
+from gameflight.link.dialect import AutopilotDialect
+from gameflight.link.px4 import Px4Dialect
+
+__all__ = ["DIALECTS", "MAV_AUTOPILOT_NAMES", "autopilot_name", "dialect_for"]
+
+
+#: the dialects gameflight speaks, by HEARTBEAT ``autopilot`` (MAV_AUTOPILOT)
+DIALECTS: dict[int, AutopilotDialect] = {
+    Px4Dialect.autopilot_type: Px4Dialect(),
+}
+
+#: MAV_AUTOPILOT names (common.xml), for messages
+MAV_AUTOPILOT_NAMES = {
+    0: "MAV_AUTOPILOT_GENERIC",
+    1: "MAV_AUTOPILOT_RESERVED",
+    2: "MAV_AUTOPILOT_SLUGS",
+    3: "MAV_AUTOPILOT_ARDUPILOTMEGA",
+    4: "MAV_AUTOPILOT_OPENPILOT",
+    5: "MAV_AUTOPILOT_GENERIC_WAYPOINTS_ONLY",
+    6: "MAV_AUTOPILOT_GENERIC_WAYPOINTS_AND_SIMPLE_NAVIGATION_ONLY",
+    7: "MAV_AUTOPILOT_GENERIC_MISSION_FULL",
+    8: "MAV_AUTOPILOT_INVALID",
+    9: "MAV_AUTOPILOT_PPZ",
+    10: "MAV_AUTOPILOT_UDB",
+    11: "MAV_AUTOPILOT_FP",
+    12: "MAV_AUTOPILOT_PX4",
+    13: "MAV_AUTOPILOT_SMACCMPILOT",
+    14: "MAV_AUTOPILOT_AUTOQUAD",
+    15: "MAV_AUTOPILOT_ARMAZILA",
+    16: "MAV_AUTOPILOT_AEROB",
+    17: "MAV_AUTOPILOT_ASLUAV",
+    18: "MAV_AUTOPILOT_SMARTAP",
+    19: "MAV_AUTOPILOT_AIRRAILS",
+    20: "MAV_AUTOPILOT_REFLEX",
+}
+
+
+def autopilot_name(autopilot_type: int) -> str:
+    """``MAV_AUTOPILOT_ARDUPILOTMEGA (3)``: the MAV_AUTOPILOT name and number of a heartbeat's autopilot field."""
+    n = int(autopilot_type)
+    return f"{MAV_AUTOPILOT_NAMES.get(n, 'MAV_AUTOPILOT')} ({n})"
+
+
+def dialect_for(heartbeat) -> AutopilotDialect:
+    """The dialect of the autopilot whose HEARTBEAT this is (its ``autopilot`` field).
+
+    Raises :class:`InputError` (exit 2) naming the autopilot type heard when
+    gameflight has no dialect for it: nothing may be commanded to an
+    autopilot whose modes it does not know (PX4's OFFBOARD request, main mode
+    6, is RTL on ArduCopter).
+    """
+    autopilot_type = int(heartbeat.autopilot)
+    dialect = DIALECTS.get(autopilot_type)
+    if dialect is None:
+        spoken = ", ".join(f"{d.name} = {autopilot_name(t)}" for t, d in DIALECTS.items())
+        raise InputError(
+            f"the autopilot is {autopilot_name(autopilot_type)}, which gameflight does not speak "
+            f"(it speaks {spoken}); nothing was commanded"
+        )
+    return dialect

@@ -1,0 +1,289 @@
+"""``gameflight fly`` as a library call: the flight assembly for both backends.
+
+:func:`prepare_flight` resolves the set-up (mission, options, schedule, log
+folder, signing key); :func:`fly` opens the link (pymavlink or MAVSDK, one
+factory, :data:`LINK_OPENERS`), waits for the autopilot heartbeat, chooses its
+dialect (:func:`gameflight.link.dialects.dialect_for`: an autopilot it does not
+speak is refused, exit 2, before anything is commanded), asks for the
+telemetry rates, reads the hover-thrust parameter through the dialect (range
+checked), builds shaper, monitor, controller and session, runs the loop,
+writes ``summary.json`` and returns a :class:`FlyResult`. Nothing prints:
+progress goes to ``on_event(level, text)`` (level ``info`` or ``warning``),
+and the loop's ticks to the ``live`` view the caller gives.
+
+Exit codes (mapped once in :func:`gameflight.cli.app.main`): 0 the schedule was
+flown and the autopilot took over (Hold or Land); 2 bad input (mission,
+schedule, options, an autopilot gameflight does not speak); 3 link problems
+(no heartbeat, no hover-thrust parameter, a pose source that cannot open); 4
+a failsafe ended the flight, Ctrl-C and SIGTERM included (the vehicle was told
+to hold once offboard had been asked; an interruption during the set-up
+commands nothing; see docs/flying.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+from pydantic import ValidationError
+
+from gameflight.config.fly import FlyConfig
+from gameflight.config.mission import load_mission
+from gameflight.core.controller import GameController
+from gameflight.core.schedule import Schedule
+from gameflight.errors import FlightAborted, InputError, LinkError
+from gameflight.flight.autopilot import AutopilotLink
+from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
+from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
+from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight
+from gameflight.link.connection import MavConnection, load_signing_key
+from gameflight.link.dialects import dialect_for
+from gameflight.planner import plan
+from gameflight.pose.sources import MavlinkPoseSource, make_pose_source, parse_pose_spec
+from gameflight.sim.log import CsvLogWriter
+
+__all__ = ["BACKENDS", "FlightSetup", "FlyResult", "LINK_OPENERS", "flight_config", "fly", "prepare_flight"]
+
+#: on_event(level, text): level "info" or "warning"
+EventCallback = Callable[[str, str], None]
+
+
+def _no_event(level: str, text: str) -> None:
+    pass
+
+
+@dataclass
+class FlightSetup:
+    """Everything resolved before a flight: mission, schedule, config, log paths, backend, signing key."""
+
+    mission: object  #: gameflight.config.mission.Mission
+    schedule: Schedule
+    config: FlyConfig
+    log_dir: Path
+    backend: str = "pymavlink"
+    signing_key: bytes | None = None
+
+    @property
+    def tlog_path(self) -> Path:
+        return self.log_dir / "flight.tlog"
+
+    @property
+    def csv_path(self) -> Path:
+        return self.log_dir / "flight.csv"
+
+    @property
+    def summary_path(self) -> Path:
+        return self.log_dir / "summary.json"
+
+
+@dataclass
+class FlyResult:
+    """How a ``fly`` went: the loop's :class:`FlightResult`, and the summary written to ``summary.json``."""
+
+    setup: FlightSetup
+    flight: FlightResult
+    summary: dict
+
+    def failsafe_error(self) -> FlightAborted | None:
+        """The :class:`FlightAborted` (exit 4) to raise when a failsafe ended the flight, else None."""
+        r = self.flight
+        if not r.reason.failsafe:
+            return None
+        action = r.handover_mode or "none (the autopilot's own mode stands)"
+        if r.handover_mode and r.handover_acked is False:
+            action += " (not acknowledged)"
+        return FlightAborted(f"{r.reason.key}: {r.detail}", action=action)
+
+
+_OPTION_OF_FIELD = {"rate_hz": "--rate", "hold_s": "--hold-s", "pose": "--pose", "end_action": "--land"}
+BACKENDS = ("pymavlink", "mavsdk")
+
+
+def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False) -> FlyConfig:
+    """The mission's ``fly:`` section with the command-line overrides, validated (:class:`InputError` by field)."""
+    merged = mission.fly.model_dump()
+    for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
+        if value is not None:
+            merged[key] = value
+    if land:
+        merged["end_action"] = "land"
+    if merged.get("rate_hz") is None:
+        merged["rate_hz"] = float(mission.rate_hz)
+    try:
+        config = FlyConfig.model_validate(merged)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            field = ".".join(str(x) for x in err["loc"])
+            option = _OPTION_OF_FIELD.get(field)
+            msg = err["msg"].removeprefix("Value error, ")
+            lines.append(f"fly.{field}{f' ({option})' if option else ''}: {msg}")
+        raise InputError("; ".join(lines)) from None
+    parse_pose_spec(config.pose)  # a malformed --pose is an input error, before anything is opened
+    return config
+
+
+def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, hold_s=None, land=False, log_dir=None,
+                   backend: str = "pymavlink", signing_key=None) -> FlightSetup:
+    """Check the options, load the mission, load or plan the schedule, make the log folder (:class:`InputError`, exit 2)."""
+    if backend not in BACKENDS:
+        raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
+    key = None
+    if signing_key is not None:
+        if backend == "mavsdk":
+            raise InputError("--signing-key is supported with --backend pymavlink only")
+        key = load_signing_key(signing_key)
+    mission = load_mission(mission_path)
+    config = flight_config(mission, pose=pose, rate=rate, hold_s=hold_s, land=land)
+    if backend == "mavsdk" and config.forward_odometry_hz > 0 and parse_pose_spec(config.pose)[0] != "mavlink":
+        raise InputError(
+            "fly.forward_odometry_hz: pose forwarding is supported with --backend pymavlink only "
+            "(MAVSDK's Mocap plugin does not send the LOCAL_NED vision ODOMETRY the pymavlink backend sends); "
+            "set it to 0 or fly with --backend pymavlink"
+        )
+    if schedule_path is not None:
+        schedule = Schedule.load(schedule_path)
+        want = mission.source_sha256
+        got = schedule.meta.get("mission_sha256")
+        if want and got and got != want:
+            raise InputError(f"schedule {schedule_path} was planned for another version of the mission (plan it again)")
+    else:
+        schedule = plan(mission)
+    if log_dir is None:
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        log_dir = Path("flights") / f"{mission.name}-{stamp}"
+    log_dir = Path(log_dir)
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the log folder {log_dir}: {exc.strerror}") from None
+    return FlightSetup(mission, schedule, config, log_dir, backend, key)
+
+
+# ----------------------------------------------------------------------------- the links
+
+
+def _open_pymavlink(setup: FlightSetup, connection: str, mavlink_pose, wait_s: float, on_event: EventCallback):
+    cfg = setup.config
+    conn = MavConnection(connection, source_system=cfg.source_system, source_component=cfg.source_component, tlog=setup.tlog_path,
+                         signing_key=setup.signing_key)
+    link = AutopilotLink(conn, mavlink_pose)
+    on_event("info", f"waiting for an autopilot heartbeat on {conn.endpoint} ({wait_s:g} s)")
+    return link
+
+
+def _open_mavsdk(setup: FlightSetup, connection: str, mavlink_pose, wait_s: float, on_event: EventCallback):
+    on_event("info", f"MAVSDK {mavsdk_url(connection)}, waiting for an autopilot ({wait_s:g} s)")
+    return MavsdkLink(connection, tlog_path=setup.tlog_path, mavlink_pose=mavlink_pose, connect_timeout_s=wait_s)
+
+
+#: backend -> opener(setup, connection, mavlink_pose, wait_s, on_event) -> a link
+#: (:class:`AutopilotLink` or :class:`MavsdkLink`: the same interface)
+LINK_OPENERS = {"pymavlink": _open_pymavlink, "mavsdk": _open_mavsdk}
+
+
+def _no_live_view(link, pose_source):
+    return contextlib.nullcontext(None)
+
+
+# ----------------------------------------------------------------------------- the flight
+
+
+def fly(setup: FlightSetup, connection: str, *, arm: bool = False, heartbeat_timeout: float | None = None,
+        on_event: EventCallback = _no_event, live=_no_live_view) -> FlyResult:
+    """Fly ``setup`` on the autopilot at ``connection`` (see the module docstring).
+
+    Parameters
+    ----------
+    setup : FlightSetup
+        From :func:`prepare_flight`.
+    connection : str
+        MAVLink URL (``udpin:HOST:PORT``, ``udpout:``, ``tcp:``, a serial device).
+    arm : bool
+        Arm the vehicle (``--arm``); otherwise wait for it to be armed.
+    heartbeat_timeout : float, optional
+        Seconds to wait for the first heartbeat (default ``fly.connect_timeout_s``).
+    on_event : callable(level, text)
+        Set-up progress (``info``) and non-fatal problems (``warning``).
+    live : callable(link, pose_source) -> context manager
+        Entered around the loop; what it yields (a callable ``(session,
+        TickOutput, LoopStats)`` or None) is the loop's ``on_tick``.
+
+    Raises :class:`InputError` (an autopilot without a dialect), :class:`LinkError`,
+    and :class:`FlightAborted` for an interruption during the set-up; a flight
+    ended by a failsafe is returned (:meth:`FlyResult.failsafe_error`).
+    """
+    try:
+        flight = _assemble_and_run(setup, connection, arm, heartbeat_timeout, on_event, live)
+    except KeyboardInterrupt:  # during the set-up; the loop handles its own signals
+        raise FlightAborted("interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)") from None
+    summary = {
+        "reason": flight.reason.key,
+        "detail": flight.detail,
+        "handover_mode": flight.handover_mode,
+        "handover_acked": flight.handover_acked,
+        "signed": setup.signing_key is not None,
+        "flown_s": flight.duration_s,
+        "max_error_m": flight.max_error_m,
+        "final_error_m": flight.final_error_m,
+        "hover_throttle": flight.hover_throttle,
+        "loop": flight.loop.summary(),
+        "saturation": flight.saturation,
+        "pose": flight.pose_stats,
+        "link": flight.link_stats,
+        "backend": setup.backend,
+        "logs": {"tlog": str(setup.tlog_path), "csv": str(setup.csv_path)},
+    }
+    setup.summary_path.write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return FlyResult(setup, flight, summary)
+
+
+def _assemble_and_run(setup: FlightSetup, connection: str, arm: bool, heartbeat_timeout, on_event: EventCallback, live) -> FlightResult:
+    cfg, mission = setup.config, setup.mission
+    vehicle = mission.vehicle_config
+    pose_source = make_pose_source(cfg.pose, cfg, cfg.mavlink_pose)
+    # pose sources say whether they feed on the autopilot link (the pose package's `feeds_on_link`; isinstance until it has it)
+    feeds_on_link = getattr(pose_source, "feeds_on_link", isinstance(pose_source, MavlinkPoseSource))
+    link = None
+    try:
+        wait = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
+        link = LINK_OPENERS[setup.backend](setup, connection, pose_source if feeds_on_link else None, wait, on_event)
+        hb = link.wait_heartbeat(wait)
+        dialect = dialect_for(hb)  # before anything is commanded
+        link.target = dialect.target_ids(*link.target)
+        mode = dialect.decode_mode(hb.custom_mode)
+        on_event("info", f"autopilot system {link.target[0]} component {link.target[1]}, mode {mode.name}{link.tag}")
+        if feeds_on_link:
+            for warning in link.request_telemetry(cfg.mavlink_pose, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries):
+                on_event("warning", warning)
+        hover_override = None
+        if vehicle.thrust.hover_throttle == "auto":
+            param = dialect.hover_param
+            hover_override = link.read_param(param.name, cfg.ack_timeout_s * 2, cfg.command_retries)
+            if not param.contains(hover_override):
+                raise LinkError(f"{param.name} = {hover_override:g} lies outside its range [{param.low:g}, {param.high:g}] ({dialect.name})")
+            if not (vehicle.thrust.min_throttle < hover_override < vehicle.thrust.max_throttle):
+                raise LinkError(f"{param.name} = {hover_override:g} lies outside the vehicle's throttle limits")
+            on_event("info", f"hover throttle {param.name} = {hover_override:.3f}")
+        shaper = SetpointShaper(vehicle, hover_override, mission.g)
+        monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
+        controller = GameController(setup.schedule)
+        session = Session(controller, setup.schedule.horizon, shaper, monitor, cfg, arm=arm, land=cfg.end_action == "land",
+                          now=time.monotonic(), dialect=dialect)
+        link.attach(session)
+        meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz}
+        if setup.backend != "pymavlink":
+            meta["backend"] = setup.backend
+        meta["hover_throttle"] = shaper.hover_throttle
+        with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
+            with live(link, pose_source) as on_tick:
+                return run_flight(link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick)
+    finally:
+        pose_source.close()
+        if link is not None:
+            link.close()
