@@ -135,7 +135,7 @@ class MavsdkLink:
         from mavsdk.asyncio import ComponentType, Configuration, ForwardingOption, Mavsdk
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
-        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync
         from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -150,6 +150,7 @@ class MavsdkLink:
         if system is None:
             raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s (MAVSDK)")
         self.system = system
+        self._attitude_rate = AttitudeRate  # the setpoint type, kept for the loop (no import per period)
         self.offboard = OffboardAsync(system)
         self.action = ActionAsync(system)
         self.telemetry = TelemetryAsync(system)
@@ -230,12 +231,10 @@ class MavsdkLink:
         return self.last_heartbeat[1]
 
     def send_setpoint(self, sp: Setpoint, target=None) -> None:
-        from mavsdk.asyncio.plugins.offboard import AttitudeRate
-
         if not sp.is_finite():
             raise ValueError("refusing to send a non-finite setpoint")
         roll, pitch, yaw = sp.deg_s
-        fut = asyncio.run_coroutine_threadsafe(self.offboard.set_attitude_rate(AttitudeRate(roll, pitch, yaw, float(sp.thrust_norm))), self._loop)
+        fut = asyncio.run_coroutine_threadsafe(self.offboard.set_attitude_rate(self._attitude_rate(roll, pitch, yaw, float(sp.thrust_norm))), self._loop)
         fut.add_done_callback(self._count_setpoint)
         ms = int((self.clock() - self._t_boot) * 1e3) & 0xFFFFFFFF
         w = sp.omega_frd

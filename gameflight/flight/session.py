@@ -40,7 +40,9 @@ and, at times, a command to send. :func:`run_flight` is the loop around it.
 
 from __future__ import annotations
 
+import gc
 import math
+import os
 import select
 import signal
 import time
@@ -425,9 +427,6 @@ class _Realtime:
         self._old = None
 
     def __enter__(self):
-        import gc
-        import os
-
         self._gc = gc.isenabled()
         gc.collect()
         gc.freeze()
@@ -442,9 +441,6 @@ class _Realtime:
         return self
 
     def __exit__(self, *exc):
-        import gc
-        import os
-
         if self.applied and self._old is not None:
             try:
                 os.sched_setscheduler(0, self._old[0], self._old[1])

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from gameflight.errors import LinkError
+from gameflight.errors import InputError, LinkError
 from gameflight.link import px4
 
 __all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase", "load_signing_key", "SIGNING_KEY_FORMAT"]
@@ -121,8 +121,6 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     InputError
         The file is missing or unreadable, or holds anything else (exit 2).
     """
-    from gameflight.errors import InputError
-
     path = Path(path)
     try:
         raw = path.read_bytes()
