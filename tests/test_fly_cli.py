@@ -126,3 +126,17 @@ def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
     kinds = {m.get_type() for m in received}
     assert not kinds & {"COMMAND_LONG", "COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_MODE"}, kinds
     assert (tmp_path / "flight.tlog").exists()  # it did get as far as the link
+
+
+def test_mavsdk_backend_refuses_pose_forwarding_before_connecting(tmp_path, silent_port):
+    """MAVSDK's Mocap plugin cannot send the vision ODOMETRY the pymavlink backend forwards: exit 2, said, nothing opened."""
+    text = MISSION.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}")
+    assert str(ROOT) in text
+    mission = tmp_path / "viviani_forward.yaml"
+    mission.write_text(text + "fly:\n  forward_odometry_hz: 50\n")
+    r = fly(str(mission), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path / "log"), "--backend", "mavsdk",
+            "--pose", "udp://127.0.0.1:5005", "--heartbeat-timeout", "30")
+    assert r.returncode == 2, r.stdout + r.stderr
+    err = " ".join(r.stderr.split())
+    assert "fly.forward_odometry_hz: pose forwarding is supported with --backend pymavlink only" in err and "Traceback" not in err
+    assert not (tmp_path / "log" / "flight.tlog").exists()

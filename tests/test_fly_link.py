@@ -181,3 +181,73 @@ def test_the_session_holds_no_px4_names():
     imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names} | {
         n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert not any("px4" in (m or "") for m in imported)
+
+
+# ------------------------------------------------------------------ the one assembly, over either backend
+
+
+class _FakeLink:
+    """A link that answers the set-up (heartbeat, telemetry rates, one parameter) and records every command."""
+
+    def __init__(self, autopilot, hover):
+        self.autopilot, self.hover, self.tag = autopilot, hover, " (fake)"
+        self.target = None
+        self.commands, self.params, self.closed = [], [], False
+
+    def wait_heartbeat(self, timeout_s):
+        self.target = (1, 1)
+        hb = type("HB", (), {})()
+        hb.autopilot, hb.base_mode, hb.custom_mode = self.autopilot, 1, px4.POSCTL.custom_mode
+        return hb
+
+    def request_telemetry(self, mode, rate_hz, timeout_s, retries):
+        return []
+
+    def read_param(self, name, timeout_s, retries):
+        self.params.append(name)
+        return self.hover
+
+    def send_command(self, request, target=None):
+        self.commands.append(request)
+
+    def close(self):
+        self.closed = True
+
+
+@pytest.fixture()
+def x500_setup(tmp_path):
+    from gameflight.services.fly import prepare_flight
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    mission = tmp_path / "hover_x500.yaml"
+    mission.write_text(f"version: 1\nname: hover-x500\nreference: {{kind: hover, position: [0.0, 0.0, 1.0], duration_s: 2.0}}\n"
+                       f"game: {{alpha: 0.01}}\nvehicle: {root / 'configs' / 'vehicles' / 'x500.yaml'}\n")
+    return prepare_flight(mission, log_dir=tmp_path / "log")
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+@pytest.mark.parametrize("hover, message", [(0.85, r"MPC_THR_HOVER = 0.85 lies outside its range \[0.1, 0.8\] \(PX4\)"), (0.05, r"MPC_THR_HOVER = 0.05 lies outside its range")])
+def test_the_hover_parameter_is_read_through_the_dialect_and_range_checked_on_both_backends(x500_setup, monkeypatch, backend, hover, message):
+    from gameflight.errors import LinkError
+    from gameflight.services import fly as service
+
+    link = _FakeLink(px4.MAV_AUTOPILOT_PX4, hover)
+    monkeypatch.setitem(service.LINK_OPENERS, backend, lambda *args: link)
+    x500_setup.backend = backend
+    events = []
+    with pytest.raises(LinkError, match=message):
+        service.fly(x500_setup, "udpin:127.0.0.1:0", arm=True, on_event=lambda level, text: events.append(text))
+    assert link.params == ["MPC_THR_HOVER"] and link.commands == [] and link.closed
+    assert events == ["autopilot system 1 component 1, mode POSCTL (fake)"]
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_the_assembly_refuses_ardupilot_before_any_command_on_both_backends(x500_setup, monkeypatch, backend):
+    from gameflight.services import fly as service
+
+    link = _FakeLink(px4.MAV_AUTOPILOT_ARDUPILOTMEGA, 0.45)
+    monkeypatch.setitem(service.LINK_OPENERS, backend, lambda *args: link)
+    x500_setup.backend = backend
+    with pytest.raises(InputError, match=r"MAV_AUTOPILOT_ARDUPILOTMEGA \(3\)"):
+        service.fly(x500_setup, "udpin:127.0.0.1:0", arm=True)
+    assert link.commands == [] and link.params == [] and link.closed
