@@ -21,14 +21,8 @@ OUTPUT_PACKAGE = "cli"
 #: packages only the output layer may import
 OUTPUT_LIBRARIES = ("rich", "typer", "click")
 
-#: modules of the issue-8 restructuring that still print today because other branches own them;
-#: each entry is removed when its branch moves the printing to the CLI (the test below fails on a
-#: stale entry, so this list can only shrink).
-PENDING = {
-    "flight/command.py": "fly glue (the fly branch moves it to services and cli)",
-    "flight/dashboard.py": "the live dashboard (moves to gameflight.cli)",
-    "flight/mavsdk_backend.py": "prints through the console it is given (the fly branch)",
-}
+#: modules allowed to print outside the CLI (none; a stale entry fails the test below, so this can only shrink)
+PENDING: dict[str, str] = {}
 
 
 def _imports_output_library(name: str | None) -> bool:
