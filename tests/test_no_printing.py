@@ -11,7 +11,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "gameflight"
@@ -20,10 +19,6 @@ PACKAGE = ROOT / "gameflight"
 OUTPUT_PACKAGE = "cli"
 #: packages only the output layer may import
 OUTPUT_LIBRARIES = ("rich", "typer", "click")
-
-#: modules allowed to print outside the CLI (none; a stale entry fails the test below, so this can only shrink)
-PENDING: dict[str, str] = {}
-
 
 def _imports_output_library(name: str | None) -> bool:
     return name is not None and any(name == lib or name.startswith(lib + ".") for lib in OUTPUT_LIBRARIES)
@@ -66,17 +61,10 @@ def scan(package: Path) -> dict[str, list[str]]:
 
 
 def test_no_library_module_prints_or_imports_rich():
-    found = {rel: hits for rel, hits in scan(PACKAGE).items() if rel not in PENDING}
+    found = scan(PACKAGE)
     assert not found, "only gameflight/cli may print; return a result or take a callback instead:\n" + "\n".join(
         f"  gameflight/{rel}: {'; '.join(hits)}" for rel, hits in found.items()
     )
-
-
-@pytest.mark.parametrize("rel", sorted(PENDING))
-def test_pending_entries_are_not_stale(rel):
-    path = PACKAGE / rel
-    assert path.exists(), f"gameflight/{rel} is gone: remove it from PENDING"
-    assert printing_in(path.read_text(encoding="utf-8")), f"gameflight/{rel} no longer prints: remove it from PENDING"
 
 
 def test_the_scan_finds_each_kind_of_printing(tmp_path):
