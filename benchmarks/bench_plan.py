@@ -30,10 +30,9 @@ sys.path.insert(0, str(ROOT))
 
 from gameflight.core import game  # noqa: E402
 from gameflight.core.flatness import nominal_trajectory  # noqa: E402
-from gameflight.core.references import Reference  # noqa: E402
+from gameflight.core.references import Reference, WithDuration  # noqa: E402
 from gameflight.config.mission import load_mission  # noqa: E402
 from gameflight.planner import plan_reference  # noqa: E402
-from gameflight.config.reference_builder import WithDuration  # noqa: E402
 
 
 def baseline_gains(ref, alpha, beta, horizon, rate_hz, g):

@@ -11,7 +11,8 @@ from scipy.integrate import solve_ivp
 from gameflight.core import quat
 from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.game import linearize
-from gameflight.core.references import ConstantYaw, PositionPath, Reference, Viviani, YawPolicy
+from gameflight.core.references import ConstantYaw, PositionPath, Reference, YawPolicy
+from gameflight.core.references.viviani import Viviani
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import InfeasibleReference
 

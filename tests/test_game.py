@@ -11,7 +11,9 @@ from scipy.linalg import solve_continuous_are
 
 from gameflight.core import game
 from gameflight.core.flatness import nominal_trajectory
-from gameflight.core.references import Hover, Reference, Viviani
+from gameflight.core.references import Reference
+from gameflight.core.references.hover import Hover
+from gameflight.core.references.viviani import Viviani
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import GameEscapeError
 from gameflight.planner import critical_beta, linearization_along, plan_reference

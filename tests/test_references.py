@@ -1,4 +1,4 @@
-"""Tests of the reference library (gameflight.core.references).
+"""Tests of the reference library (gameflight.core.references, the CSV reader of gameflight.config).
 
 Every derivative a path or yaw policy returns is checked against a
 fourth-order central finite difference of the level below, and the shapes are
@@ -11,16 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gameflight.core import references as refs
-from gameflight.core.references import (
-    Circle,
-    ConstantYaw,
-    FigureEight,
-    Hover,
-    Line,
-    Reference,
-    Viviani,
-)
+from gameflight.config.csv_reference import load_csv_reference
+from gameflight.core.references import ConstantYaw, Reference
+from gameflight.core.references.circle import Circle
+from gameflight.core.references.figure_eight import FigureEight
+from gameflight.core.references.hover import Hover
+from gameflight.core.references.line import _SMOOTHSTEP9, Line
+from gameflight.core.references.viviani import Viviani
 from gameflight.errors import InputError
 
 LEVEL_NAMES = ["position", "velocity", "acceleration", "jerk", "snap"]
@@ -163,15 +160,10 @@ def test_bad_parameters_are_refused(build, words):
 
 # ---------------------------------------------------------------- Waypoints (minimum snap)
 
-from gameflight.core.references import (  # noqa: E402
-    GivenYaw,
-    SampledPath,
-    TerminalHold,
-    VelocityYaw,
-    Waypoints,
-    load_csv_reference,
-    with_terminal_hold,
-)
+from gameflight.core.references.sampled import SampledPath  # noqa: E402
+from gameflight.core.references.terminal_hold import TerminalHold, with_terminal_hold  # noqa: E402
+from gameflight.core.references.waypoints import Waypoints  # noqa: E402
+from gameflight.core.references.yaw import GivenYaw, VelocityYaw  # noqa: E402
 
 WP_TIMES = [2.0, 3.0, 5.0, 5.5, 8.0]
 WP_POINTS = [(0.0, 0.0, 1.0), (1.0, 2.0, 1.5), (3.0, 0.5, 2.0), (2.5, -1.0, 1.8), (0.0, 0.0, 1.0)]
@@ -539,7 +531,7 @@ def test_terminal_hold_end_point_minimises_brake_snap():
     nodes, weights = gauss_segments(np.array([16.0, 16.0 + held.brake_s]))
     snap = held.path.derivatives(nodes)[4]
     tau = (nodes - 16.0) / held.brake_s
-    s4 = np.polynomial.Polynomial(refs._SMOOTHSTEP9).deriv(4)(tau) / held.brake_s**4
+    s4 = np.polynomial.Polynomial(_SMOOTHSTEP9).deriv(4)(tau) / held.brake_s**4
     cross = np.sum(weights[:, None] * snap * s4[:, None], axis=0)
     norm = np.sqrt(np.sum(weights[:, None] * snap**2, axis=0) * np.sum(weights * s4**2))
     assert np.all(np.abs(cross) <= 1e-9 * norm)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from gameflight.core.controller import CommandLimits, GameController
-from gameflight.core.references import Reference, Viviani
+from gameflight.core.references import Reference
+from gameflight.core.references.viviani import Viviani
 from gameflight.core.schedule import Schedule
 from gameflight.errors import ScheduleError
 from gameflight.planner import plan_reference

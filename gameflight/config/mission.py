@@ -10,14 +10,16 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union, get_args
+from typing import Annotated, Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from gameflight.core.state import G_STANDARD
-from gameflight.errors import MissionError, Problem
+from gameflight.core.references.base import Reference
+from gameflight.errors import InputError, MissionError, Problem
 from gameflight.config.fly import FlyConfig
+from gameflight.config.references import PATH_SPECS, YAW_SPECS, ConstantYawSpec, PathSpec, YawSpec, build_reference, kind_of
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
 
@@ -30,120 +32,12 @@ MAX_YAML_NODES = 100_000
 #: horizon x rate may not exceed this many schedule samples (K alone is 320 bytes a sample)
 MAX_SCHEDULE_SAMPLES = 2_000_000
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-Vec3 = tuple[Finite, Finite, Finite]
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-# ---- yaw ------------------------------------------------------------------------------
-class ConstantYawSpec(_Strict):
-    kind: Literal["constant"] = "constant"
-    yaw_deg: Finite = 0.0  #: deg, about world z from world x (ENU: 0 = east, 90 = north)
-
-
-class VelocityYawSpec(_Strict):
-    kind: Literal["velocity"]
-    offset_deg: Finite = 0.0  #: deg added to the direction of the horizontal velocity
-    min_speed_m_s: Positive = 0.05  #: below this speed the yaw holds
-
-
-class GivenYawSpec(_Strict):
-    kind: Literal["given"]
-    times_s: list[NonNegative] = Field(..., min_length=2)
-    yaw_deg: list[Finite] = Field(..., min_length=2)
-
-    @model_validator(mode="after")
-    def _same_length(self):
-        if len(self.times_s) != len(self.yaw_deg):
-            raise ValueError(f"times_s has {len(self.times_s)} entries but yaw_deg has {len(self.yaw_deg)}")
-        if any(b <= a for a, b in zip(self.times_s, self.times_s[1:])):
-            raise ValueError("times_s must be strictly increasing")
-        return self
-
-
-YawSpec = Annotated[Union[ConstantYawSpec, VelocityYawSpec, GivenYawSpec], Field(discriminator="kind")]
-
-
-# ---- position paths ---------------------------------------------------------------------
-class VivianiSpec(_Strict):
-    """Table 1: x = a (1 + cos(pi t / 4)), y = a sin(pi t / 4), z = a sin(pi t / 8) + z0."""
-
-    kind: Literal["viviani"]
-    a: Positive = 1.0  #: m
-    z0: Finite = 1.5  #: m
-    period_s: Positive = 16.0  #: s for the whole curve (x, y repeat every period/2)
-
-
-class CircleSpec(_Strict):
-    kind: Literal["circle"]
-    center: Vec3  #: m
-    radius_m: Positive
-    period_s: Positive
-    climb_rate_m_s: Finite = 0.0  #: a helix when not zero
-    phase_deg: Finite = 0.0
-    clockwise: bool = False
-
-
-class FigureEightSpec(_Strict):
-    kind: Literal["figure_eight"]
-    center: Vec3
-    size_x_m: Positive
-    size_y_m: Positive
-    period_s: Positive
-
-
-class HoverSpec(_Strict):
-    kind: Literal["hover"]
-    position: Vec3
-    duration_s: Positive
-
-
-class LineSpec(_Strict):
-    kind: Literal["line"]
-    start: Vec3
-    end: Vec3
-    duration_s: Positive
-
-
-class Waypoint(_Strict):
-    t: NonNegative  #: s
-    position: Vec3  #: m
-
-
-class WaypointsSpec(_Strict):
-    """Minimum-snap polynomial through timed waypoints, starting and ending at rest."""
-
-    kind: Literal["waypoints"]
-    waypoints: list[Waypoint] = Field(..., min_length=2)
-
-    @field_validator("waypoints")
-    @classmethod
-    def _increasing(cls, wps):
-        for i in range(1, len(wps)):
-            if wps[i].t <= wps[i - 1].t:
-                raise ValueError(
-                    f"waypoint times must be strictly increasing: waypoints[{i}].t = {wps[i].t} s "
-                    f"is not after waypoints[{i - 1}].t = {wps[i - 1].t} s"
-                )
-        return wps
-
-
-class CsvSpec(_Strict):
-    """A sampled reference: a CSV with columns t, x, y, z and yaw (rad) or yaw_deg, fitted with splines."""
-
-    kind: Literal["csv"]
-    file: str  #: path relative to the mission file
-
-
-PathSpec = Annotated[
-    Union[VivianiSpec, CircleSpec, FigureEightSpec, HoverSpec, LineSpec, WaypointsSpec, CsvSpec],
-    Field(discriminator="kind"),
-]
 
 
 class GameSpec(_Strict):
@@ -192,11 +86,28 @@ class Mission(_Strict):
     def base_dir(self) -> Path:
         return Path(self.source_path).parent if self.source_path else Path.cwd()
 
-    def build_reference(self):
-        """The :class:`gameflight.core.references.Reference` this mission flies (with its terminal hold)."""
-        from gameflight.config.reference_builder import build_reference
+    def build_reference(self) -> Reference:
+        """The :class:`~gameflight.core.references.base.Reference` this mission flies (horizon, terminal hold).
 
-        return build_reference(self)
+        Raises
+        ------
+        MissionError
+            A fault found while building (a CSV that cannot be read, a path its class refuses),
+            reported at ``reference``.
+        """
+        fname = self.source_path
+        try:
+            return build_reference(
+                self.reference,
+                self.yaw if "yaw" in self.model_fields_set else None,
+                self.base_dir,
+                horizon_s=self.horizon_s,
+                terminal_hold_s=self.terminal_hold_s,
+            )
+        except MissionError:
+            raise
+        except InputError as exc:
+            raise MissionError([Problem(path="reference", message=str(exc), file=fname)], file=fname) from None
 
 
 # ---- loading ---------------------------------------------------------------------------
@@ -332,13 +243,8 @@ def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple 
 
 
 _UNION_FIELDS = {"reference", "yaw"}
-#: every `kind` of the discriminated unions, read off the spec models (so a new kind is never missed)
-_UNION_TAGS = {
-    tag
-    for union in (PathSpec, YawSpec)
-    for model in get_args(get_args(union)[0])
-    for tag in get_args(model.model_fields["kind"].annotation)
-}
+#: every `kind` of the discriminated unions, read off the spec classes (so a new kind is never missed)
+_UNION_TAGS = {kind_of(spec) for spec in PATH_SPECS + YAW_SPECS}
 
 
 def _resolve_vehicle(name: str, base: Path) -> Path:
@@ -350,17 +256,6 @@ def _resolve_vehicle(name: str, base: Path) -> Path:
         if c.is_file():
             return c
     raise FileNotFoundError(name)
-
-
-def _natural_duration(spec) -> tuple[float, tuple] | None:
-    """(seconds, field path) of a path's own duration (one period of a curve), None for a CSV (not read yet)."""
-    if spec.kind in ("viviani", "circle", "figure_eight"):
-        return float(spec.period_s), ("reference", "period_s")
-    if spec.kind in ("hover", "line"):
-        return float(spec.duration_s), ("reference", "duration_s")
-    if spec.kind == "waypoints":
-        return float(spec.waypoints[-1].t), ("reference", "waypoints")
-    return None
 
 
 def load_vehicle(path: str | Path) -> Vehicle:
@@ -401,7 +296,7 @@ def load_mission(path: str | Path) -> Mission:
     rate = mission.rate_hz
     problems = []
     # the horizon flown: horizon_s, else the path's natural duration (a CSV's is known only once it is read)
-    span = (mission.horizon_s, ("horizon_s",)) if mission.horizon_s is not None else _natural_duration(mission.reference)
+    span = (mission.horizon_s, ("horizon_s",)) if mission.horizon_s is not None else mission.reference.natural_duration()
     if span is not None:
         horizon, where = span
         samples = (horizon + mission.terminal_hold_s) * rate
