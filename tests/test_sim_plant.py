@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from gameflight.core.quat import quat_exp_step, quat_from_yaw, quat_normalize, xi_matrix, z_body
-from gameflight.core.state import G_STANDARD, Command, State
-from gameflight.config.disturbance import DisturbanceConfig, DragConfig, RateBiasConfig, preset
-from gameflight.sim.disturbances import Disturbance, build_disturbance
+from gameflight.core.state import G_STANDARD, Q, V, Command, State
+from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, RateBiasConfig, preset
+from gameflight.core.dynamics import Disturbance, RateBias, RotorDrag, ThrustBias, WindField
 from gameflight.config.plant import PlantConfig
 from gameflight.sim.plant import Plant
 from gameflight.config.vehicle import Vehicle
@@ -63,14 +63,14 @@ def test_pure_rotation_matches_exponential_map():
 
 
 def _reference_rhs(disturbance: Disturbance, tau: float, omega: np.ndarray):
-    """Eq. (1) written again with the quaternion helpers, numpy, for solve_ivp."""
+    """Eq. (1) written again with the quaternion helpers and the terms' vectorised forms, numpy, for solve_ivp."""
 
     def rhs(t, x):
-        q = x[6:10]
+        q = x[Q]
         a = -G * np.array([0, 0, 1.0]) + (tau + disturbance.thrust_bias_m_s2) * z_body(q)
-        a = a + disturbance.acceleration(t, x[3:6], q)
+        a = a + disturbance.acceleration(t, x[V], q)
         qd = 0.5 * xi_matrix(q) @ (omega + np.asarray(disturbance.rate_bias_rad_s))
-        return np.concatenate([x[3:6], a, qd])
+        return np.concatenate([x[V], a, qd])
 
     return rhs
 
@@ -82,7 +82,7 @@ def test_rk4_against_solve_ivp_on_smooth_command_with_every_disturbance():
         body_rate_bias=RateBiasConfig(rad_s=(0.02, -0.01, 0.03)),
         thrust_bias_m_s2=0.3,
     )
-    dist = build_disturbance(config) + build_disturbance(preset("wind"), rng=rng)
+    dist = config.build() + preset("wind").build(rng=rng)
     start = State(p=np.array([0.0, 0.0, 2.0]), v=np.array([0.5, -0.3, 0.1]), q=quat_from_yaw(0.4))
     plant = Plant(FREE, start, disturbance=dist)
     c = rng.normal(size=(4, 3))
@@ -96,7 +96,7 @@ def test_rk4_against_solve_ivp_on_smooth_command_with_every_disturbance():
         plant.step(cmd, dt)
         sol = solve_ivp(_reference_rhs(dist, tau, omega), (t, t + dt), x, method="DOP853", rtol=1e-12, atol=1e-13)
         x = sol.y[:, -1]
-        x[6:10] /= np.linalg.norm(x[6:10])
+        x[Q] /= np.linalg.norm(x[Q])
     got = plant.state.as_vector()
     assert np.max(np.abs(got - x)) < 1e-9
     assert np.linalg.norm(got[:3] - start.p) > 1.0  # the vehicle did move: the comparison is not trivial
@@ -107,7 +107,7 @@ def test_drag_closed_form_level_flight(yaw):
     d = (0.544, 0.386, 0.0)
     v0 = np.array([1.2, -0.8, 0.0])
     start = State(p=np.zeros(3) + [0, 0, 5.0], v=v0, q=quat_from_yaw(yaw))
-    plant = Plant(FREE, start, disturbance=Disturbance(drag_d_per_s=d))
+    plant = Plant(FREE, start, disturbance=Disturbance((RotorDrag(d),)))
     t = 2.0
     end = fly_const(plant, Command(G, np.zeros(3)), t)
     # level: body x along world (cos yaw, sin yaw); yaw = pi/2 swaps the coefficients of world x and y
@@ -121,7 +121,7 @@ def test_drag_closed_form_level_flight(yaw):
 def test_wind_drives_velocity_to_wind():
     d = 0.5
     wind = np.array([2.0, -1.0, 0.0])
-    dist = Disturbance(drag_d_per_s=(d, d, 0.0), wind_m_s=tuple(wind))
+    dist = Disturbance((RotorDrag((d, d, 0.0), WindField(tuple(wind))),))
     plant = Plant(FREE, State.at_rest((0, 0, 5.0)), disturbance=dist)
     t = 3.0
     end = fly_const(plant, Command(G, np.zeros(3)), t)
@@ -154,7 +154,7 @@ def test_thrust_lag_step_response():
 
 def test_biases_act_on_rate_and_thrust():
     bias = np.array([0.01, -0.02, 0.005])
-    dist = Disturbance(rate_bias_rad_s=tuple(bias), thrust_bias_m_s2=0.4)
+    dist = Disturbance((RateBias(tuple(bias)), ThrustBias(0.4)))
     plant = Plant(FREE, State.at_rest((0, 0, 5.0)), disturbance=dist)
     end = fly_const(plant, Command(G, np.zeros(3)), 0.5)
     assert np.allclose(plant.omega_body, bias)
@@ -180,18 +180,15 @@ def test_rate_bias_fraction_of_peak_uses_each_axis_peak():
     u_nom = np.zeros((5, 4))
     u_nom[:, 1] = [0.0, 0.05, -0.08, 0.02, 0.0]
     u_nom[:, 3] = [0.001, -0.003, 0.0, 0.0, 0.0]
-    dist = build_disturbance(DisturbanceConfig(body_rate_bias=RateBiasConfig(fraction_of_peak=0.1)), u_nom=u_nom)
+    dist = DisturbanceConfig(body_rate_bias=RateBiasConfig(fraction_of_peak=0.1)).build(u_nom=u_nom)
     assert np.allclose(dist.rate_bias_rad_s, [0.008, 0.0, 0.0003])
 
 
 def test_gusts_are_seeded_and_have_the_configured_rms():
-    from gameflight.config.disturbance import GustConfig
-    from gameflight.sim.disturbances import realise_gusts
-
     cfg = GustConfig(rms_m_s=0.5, modes=8, min_hz=0.05, max_hz=1.0)
-    a = realise_gusts(cfg, np.random.default_rng(11))
-    b = realise_gusts(cfg, np.random.default_rng(11))
-    c = realise_gusts(cfg, np.random.default_rng(12))
+    a = cfg.build(np.random.default_rng(11))
+    b = cfg.build(np.random.default_rng(11))
+    c = cfg.build(np.random.default_rng(12))
     t = np.linspace(0.0, 2000.0, 400_001)
     np.testing.assert_array_equal(a.velocity(t[:100]), b.velocity(t[:100]))
     assert not np.allclose(a.velocity(t[:100]), c.velocity(t[:100]))
@@ -205,12 +202,9 @@ def test_gusts_are_seeded_and_have_the_configured_rms():
 
 def test_gusts_in_the_plant_match_the_vectorised_field():
     """The plant's unrolled gust sum against GustField.velocity, through the drag closed form."""
-    from gameflight.config.disturbance import GustConfig
-    from gameflight.sim.disturbances import realise_gusts
-
-    gust = realise_gusts(GustConfig(rms_m_s=1.0, modes=3), np.random.default_rng(5))
+    gust = GustConfig(rms_m_s=1.0, modes=3).build(np.random.default_rng(5))
     d = 0.4
-    dist = Disturbance(drag_d_per_s=(d, d, d), gust=gust)
+    dist = Disturbance((RotorDrag((d, d, d), WindField(gust=gust)),))
     plant = Plant(FREE, State.at_rest((0, 0, 5.0)), disturbance=dist)
     # level, hovering: v' = -d (v - w(t)), so v(T) = int_0^T d e^{-d (T - s)} w(s) ds
     t_end = 4.0

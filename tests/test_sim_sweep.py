@@ -14,7 +14,7 @@ import pytest
 
 from gameflight.config.mission import load_mission
 from gameflight.planner import plan
-from gameflight.sim.baselines import attitude_from_force
+from gameflight.core.baselines import attitude_from_force
 from gameflight.sim.flight import make_controller, simulate
 from gameflight.sim.log import read_log, score_log
 from gameflight.sim.sweep import SweepSpec, run_sweep, write_sweep_csv

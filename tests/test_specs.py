@@ -31,3 +31,51 @@ def test_unions_and_tags_are_the_spec_classes():
 def test_docs_list_every_kind():
     assert _doc_kinds("### Reference kinds") == [kind_of(c) for c in PATH_SPECS]
     assert _doc_kinds("### Yaw kinds") == [kind_of(c) for c in YAW_SPECS]
+
+
+def test_controller_specs_build_their_controllers():
+    import numpy as np
+    import pytest
+
+    from gameflight.config.controller import controller_spec
+    from gameflight.core.baselines import CascadeController, GeometricController
+    from gameflight.core.controller import GameController
+    from gameflight.errors import InputError
+
+    from gameflight.core.references import Reference
+    from gameflight.core.references.hover import Hover
+    from gameflight.planner import plan_reference
+
+    schedule, _ = plan_reference(Reference(Hover((0.0, 0.0, 1.0), 2.0)), alpha=0.1, beta=float("inf"), rate_hz=50.0)
+    for name, cls in (("game", GameController), ("geometric", GeometricController), ("cascade", CascadeController)):
+        controller = controller_spec(name).build(schedule)
+        assert type(controller) is cls
+        cmd = controller.command(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0, 0, 0]))
+        assert abs(cmd.tau - 9.80665) < 1e-6  # at the hover point, every controller commands hover
+    with pytest.raises(InputError, match="unknown controller 'pid'; choose game, geometric or cascade"):
+        controller_spec("pid")
+
+
+def test_the_one_rhs_matches_the_terms_vectorised_forms():
+    """Dynamics.rhs (floats) against eq. (1) with the terms' numpy forms, at random states."""
+    import numpy as np
+
+    from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, RateBiasConfig, WindConfig
+    from gameflight.core.dynamics import Dynamics
+    from gameflight.core.quat import quat_normalize, xi_matrix, z_body
+
+    rng = np.random.default_rng(3)
+    dist = DisturbanceConfig(
+        drag=DragConfig(d_per_s=(0.3, 0.2, 0.1)),
+        body_rate_bias=RateBiasConfig(rad_s=(0.02, -0.01, 0.03)),
+        thrust_bias_m_s2=-0.4,
+        wind=WindConfig(velocity_m_s=(1.0, -0.5, 0.2), gusts=GustConfig(modes=3)),
+    ).build(rng=rng)
+    dyn = Dynamics(9.81, dist)
+    for _ in range(20):
+        t, v, q = rng.uniform(0, 10), rng.normal(size=3), quat_normalize(rng.normal(size=4))
+        tau, w = rng.uniform(5, 15), rng.normal(size=3)
+        out = dyn.rhs(t, *v, *q, tau, *w)
+        a = (tau + dist.thrust_bias_m_s2) * z_body(q) - [0, 0, 9.81] + dist.acceleration(t, v, q)
+        qd = 0.5 * xi_matrix(q) @ (w + np.asarray(dist.rate_bias_rad_s))
+        np.testing.assert_allclose(out, np.concatenate([a, qd]), atol=1e-12)

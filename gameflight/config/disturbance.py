@@ -1,16 +1,23 @@
 """The ``sitl.disturbance`` section of a mission: which disturbance terms act on the plant.
 
-Typed, validated data only; :mod:`gameflight.sim.disturbances` turns it into the
-realised terms of eq. (1) (see that module for the equations).
+Each term spec is a pydantic model whose ``build`` returns its core term of
+eq. (1) (:mod:`gameflight.core.dynamics`, where the equations are), and
+:meth:`DisturbanceConfig.build` resolves the whole section: the rate bias
+given as a fraction of the nominal peak rates needs the schedule's ``u_nom``,
+the gusts are drawn from an injected :class:`numpy.random.Generator`. The
+wind acts through drag only (the air velocity of :class:`~gameflight.core.dynamics.RotorDrag`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Optional
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from gameflight.core.dynamics import Disturbance, GustField, RateBias, RotorDrag, Term, ThrustBias, WindField
 from gameflight.errors import InputError
 
 __all__ = [
@@ -22,6 +29,8 @@ __all__ = [
     "PRESETS",
     "preset",
     "FPV_DRAG_D_PER_S",
+    "TermContext",
+    "build_disturbance",
 ]
 
 #: Rotor-drag coefficients of uzh-rpg/rpg_quadrotor_control ``parameters/fpv.yaml`` (1/s).
@@ -36,7 +45,23 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class DragConfig(_Strict):
+@dataclass(frozen=True)
+class TermContext:
+    """What a term spec may need to build its term: the schedule's nominal inputs, the run's Generator, the wind."""
+
+    u_nom: Optional[np.ndarray] = None  #: (N, 4) [tau, wx, wy, wz] of the schedule
+    rng: Optional[np.random.Generator] = None
+    wind: WindField = WindField()
+
+
+class _TermSpec(_Strict):
+    """A term of the section: ``build`` gives the core term (None: acts through another) and its label."""
+
+    def build(self, context: TermContext) -> tuple[Optional[Term], str]:
+        raise NotImplementedError
+
+
+class DragConfig(_TermSpec):
     """Rotor drag a = -R D R^T v_air (Faessler et al. 2018)."""
 
     d_per_s: tuple[float, float, float] = Field(FPV_DRAG_D_PER_S, description="diag(D) about body x, y, z, 1/s")
@@ -47,8 +72,12 @@ class DragConfig(_Strict):
             raise ValueError("drag coefficients must be finite and >= 0 (1/s)")
         return self
 
+    def build(self, context: TermContext) -> tuple[Term, str]:
+        d = self.d_per_s
+        return RotorDrag(d_per_s=tuple(float(x) for x in d), wind=context.wind), f"drag D=diag{tuple(d)} 1/s"
 
-class RateBiasConfig(_Strict):
+
+class RateBiasConfig(_TermSpec):
     """Constant body-rate bias omega_D: either explicit, or a fraction of each axis's peak |w*| of the nominal."""
 
     fraction_of_peak: Optional[float] = Field(None, description="omega_D,i = f * max_t |w*_i(t)| (paper case 2: 0.1)")
@@ -59,6 +88,27 @@ class RateBiasConfig(_Strict):
         if (self.fraction_of_peak is None) == (self.rad_s is None):
             raise ValueError("give exactly one of fraction_of_peak or rad_s")
         return self
+
+    def build(self, context: TermContext) -> tuple[Term, str]:
+        """omega_D explicit, or omega_D,i = f max_t |w*_i(t)| (paper case 2: f = 0.1, positive on every axis)."""
+        if self.rad_s is not None:
+            bias = tuple(float(x) for x in self.rad_s)
+            return RateBias(rate_rad_s=bias), f"rate bias {bias} rad/s"
+        if context.u_nom is None:
+            raise InputError("a body-rate bias given as fraction_of_peak needs the schedule's nominal rates")
+        peak = np.max(np.abs(np.asarray(context.u_nom)[:, 1:4]), axis=0)
+        bias = tuple(float(x) for x in self.fraction_of_peak * peak)
+        label = f"rate bias {self.fraction_of_peak:g} x peak |w*| = [{', '.join(f'{b:.2e}' for b in bias)}] rad/s"
+        return RateBias(rate_rad_s=bias), label
+
+
+class ThrustBiasConfig(_TermSpec):
+    """A constant thrust bias tau_D (the section's ``thrust_bias_m_s2``)."""
+
+    m_s2: float
+
+    def build(self, context: TermContext) -> tuple[Term, str]:
+        return ThrustBias(thrust_m_s2=float(self.m_s2)), f"thrust bias {self.m_s2:g} m/s^2"
 
 
 class GustConfig(_Strict):
@@ -75,12 +125,42 @@ class GustConfig(_Strict):
             raise ValueError("min_hz must be below max_hz")
         return self
 
+    def build(self, rng: np.random.Generator) -> GustField:
+        """Draw a gust field: one frequency in each of K log-spaced bands of [min_hz, max_hz]
+        (log-uniform within its band), random phases, equal-energy modes scaled to ``rms_m_s``.
 
-class WindConfig(_Strict):
+        A sum of K sinusoids of distinct frequencies and amplitude A has RMS A sqrt(K/2)
+        (over a long time), so A = rms sqrt(2/K).
+        """
+        k = self.modes
+        edges = np.linspace(np.log(self.min_hz), np.log(self.max_hz), k + 1)
+        freq = np.exp(rng.uniform(edges[:-1], edges[1:]))
+        phase = rng.uniform(0.0, 2 * np.pi, size=(3, k))
+        amp = np.full((3, k), self.rms_m_s * np.sqrt(2.0 / k))
+        return GustField(amp=amp, freq=freq, phase=phase)
+
+
+class WindConfig(_TermSpec):
     """Constant wind (world ENU, m/s), acting through drag, with optional gusts."""
 
     velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gusts: Optional[GustConfig] = None
+
+    def field(self, rng: Optional[np.random.Generator]) -> WindField:
+        """The realised wind; the gusts are drawn from ``rng``."""
+        gust = None
+        if self.gusts is not None:
+            if rng is None:
+                raise InputError("gusts need a seeded numpy Generator (pass rng / --seed)")
+            gust = self.gusts.build(rng)
+        return WindField(velocity_m_s=tuple(float(x) for x in self.velocity_m_s), gust=gust)
+
+    def build(self, context: TermContext) -> tuple[None, str]:
+        """No term of its own: the wind is the air velocity of the drag (``context.wind``)."""
+        label = f"wind {tuple(self.velocity_m_s)} m/s"
+        if self.gusts is not None:
+            label += f" + gusts {self.gusts.rms_m_s:g} m/s rms"
+        return None, label
 
 
 class DisturbanceConfig(_Strict):
@@ -90,6 +170,35 @@ class DisturbanceConfig(_Strict):
     body_rate_bias: Optional[RateBiasConfig] = None
     thrust_bias_m_s2: float = 0.0
     wind: Optional[WindConfig] = None
+
+    def term_specs(self) -> tuple[_TermSpec, ...]:
+        """The terms the section names, in its order (which is the order of the labels)."""
+        thrust = ThrustBiasConfig(m_s2=self.thrust_bias_m_s2) if self.thrust_bias_m_s2 != 0.0 else None
+        return tuple(spec for spec in (self.drag, self.body_rate_bias, thrust, self.wind) if spec is not None)
+
+    @property
+    def needs_nominal(self) -> bool:
+        """Whether :meth:`build` needs the schedule's ``u_nom`` (a rate bias as a fraction of the peak)."""
+        return self.body_rate_bias is not None and self.body_rate_bias.rad_s is None
+
+    def build(self, *, u_nom: np.ndarray | None = None, rng: np.random.Generator | None = None) -> Disturbance:
+        """The realised :class:`~gameflight.core.dynamics.Disturbance` of this section.
+
+        Parameters
+        ----------
+        u_nom : (N, 4) nominal inputs [tau, wx, wy, wz] of the schedule; needed when
+            the body-rate bias is given as ``fraction_of_peak``.
+        rng : Generator for the gust phases; required when gusts are configured.
+        """
+        wind = self.wind.field(rng) if self.wind is not None else WindField()
+        context = TermContext(u_nom=u_nom, rng=rng, wind=wind)
+        terms, parts = [], []
+        for spec in self.term_specs():
+            term, label = spec.build(context)
+            if term is not None:
+                terms.append(term)
+            parts.append(label)
+        return Disturbance(terms=tuple(terms), parts=tuple(parts))
 
 
 #: Named disturbances for ``--disturbance NAME``.
@@ -113,3 +222,8 @@ def preset(name: str) -> DisturbanceConfig:
         raise InputError(f"unknown disturbance {name!r}; choose one of: {', '.join(PRESETS)}") from None
 
 
+def build_disturbance(
+    config: DisturbanceConfig, *, u_nom: np.ndarray | None = None, rng: np.random.Generator | None = None
+) -> Disturbance:
+    """The disturbance a section (or a preset) describes: ``config.build(u_nom=u_nom, rng=rng)``."""
+    return config.build(u_nom=u_nom, rng=rng)

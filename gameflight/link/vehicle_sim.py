@@ -681,7 +681,7 @@ def build_vehicle_sim(mission, options: VehicleSimOptions, mav, *, disturbance: 
     needs the schedule, so the mission is planned for it.
     """
     from gameflight.config.disturbance import preset
-    from gameflight.sim.disturbances import build_disturbance
+    from gameflight.config.disturbance import build_disturbance
     from gameflight.sim.plant import Plant
 
     vehicle = mission.vehicle_config

@@ -2,7 +2,7 @@
 
 :func:`simulate` flies a schedule (the ``gameflight plan`` output) with the
 controller object that ``gameflight fly`` uses (:class:`GameController` by
-default, or a baseline of :mod:`gameflight.sim.baselines`) against the plant of
+default, or a baseline of :mod:`gameflight.core.baselines`) against the plant of
 :mod:`gameflight.sim.plant` with the mission's disturbance and sensors.
 
 Timing: ticks ``t_k = k / rate_hz``, k = 0..N with ``N = round(duration * rate_hz)``.
@@ -21,13 +21,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from gameflight.core.dynamics import Disturbance
 from gameflight.core.quat import yaw_of
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
 from gameflight.errors import FlightAborted, InputError
+from gameflight.config.controller import controller_spec
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.disturbance import DisturbanceConfig, preset
-from gameflight.sim.disturbances import Disturbance, build_disturbance
 from gameflight.sim.metrics import FlightSummary, score
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 
@@ -110,30 +111,17 @@ def resolve_disturbance(
     rng: np.random.Generator,
     override: str | DisturbanceConfig | Disturbance | None = None,
 ) -> Disturbance:
-    """The mission's disturbance (or an override: a preset name, a section, or a resolved Disturbance)."""
+    """The mission's disturbance, or an override: a preset name, a section, or a realised Disturbance."""
     if isinstance(override, Disturbance):
         return override
-    if isinstance(override, str):
-        config = preset(override)
-    elif isinstance(override, DisturbanceConfig):
-        config = override
-    else:
-        config = sitl.disturbance_config()
-    return build_disturbance(config, u_nom=schedule.u_nom, rng=rng)
+    config = preset(override) if isinstance(override, str) else override or sitl.disturbance_config()
+    return config.build(u_nom=schedule.u_nom, rng=rng)
 
 
 def make_controller(name: str, schedule: Schedule, mission=None):
-    """A controller by name: ``game`` (eq. 23), ``geometric`` or ``cascade`` (baselines)."""
-    if name == "game":
-        from gameflight.core.controller import GameController
-
-        return GameController(schedule)
-    if name in ("geometric", "cascade"):
-        from gameflight.sim import baselines
-
-        cls = baselines.GeometricController if name == "geometric" else baselines.CascadeController
-        return cls(schedule)
-    raise InputError(f"unknown controller {name!r}; choose game, geometric or cascade")
+    """A controller by name: ``game`` (eq. 23), ``geometric`` or ``cascade`` (baselines); see
+    :mod:`gameflight.config.controller`."""
+    return controller_spec(name).build(schedule)
 
 
 def simulate(

@@ -1,14 +1,10 @@
 """The SITL plant: the paper's nonlinear model (eq. 1) integrated with fixed-step RK4.
 
-State in the paper's frames (world z up, body z along the thrust; see
-:mod:`gameflight.core.state`)::
-
-    p' = v                                                       (1a)
-    v' = -g z_W + (tau + tau_D) z_B(q) + a_D(t, v, q)            (1b)
-    q' = 1/2 [Q^T; W](q) (omega + omega_D)                       (1c)
-
-with the disturbance terms of :mod:`gameflight.sim.disturbances`. Options
-(:class:`PlantConfig`), each off or at the paper's value by default:
+The right-hand side of eq. (1), with its disturbance terms, is
+:class:`gameflight.core.dynamics.Dynamics` (written once, in core); this
+module integrates it with the parts of a simulated vehicle that are not the
+paper's model. Options (:class:`PlantConfig`), each off or at the paper's
+value by default:
 
 - first-order lags of the body rates and of the thrust (the "internal
   dynamics" of the autopilot's inner loops)::
@@ -25,8 +21,10 @@ with the disturbance terms of :mod:`gameflight.sim.disturbances`. Options
 
 The command is held (zero-order hold) over each :meth:`Plant.step`, which
 takes ``ceil(dt * physics_rate_hz)`` equal RK4 substeps and renormalises the
-quaternion after every substep. The arithmetic is unrolled on Python floats:
-for a 10-state system this is several times faster than small numpy arrays.
+quaternion after every substep. The stages are unrolled on Python floats
+(the layout of :mod:`gameflight.core.state`: p, v, q, then the actual body
+rate omega_a and thrust tau_a): for a 10-state system this is several times
+faster than small numpy arrays.
 """
 
 from __future__ import annotations
@@ -37,14 +35,17 @@ from typing import Optional
 import numpy as np
 
 from gameflight.config.plant import PlantConfig
-from gameflight.core.state import G_STANDARD, Command, State
-from gameflight.sim.disturbances import Disturbance
+from gameflight.core.dynamics import Disturbance, Dynamics
+from gameflight.core.state import G_STANDARD, N_STATE, P, Q, V, Command, State
 from gameflight.config.vehicle import Vehicle
 
 __all__ = ["PlantConfig", "Plant", "SATURATION_CHANNELS"]
 
 #: Names of the saturation counters, in order.
 SATURATION_CHANNELS = ("tau_low", "tau_high", "rate_x", "rate_y", "rate_z")
+#: the plant's internal state after X (N_STATE numbers): omega_a at _WX.._WX+2, tau_a at _TAU
+_WX = N_STATE
+_TAU = N_STATE + 3
 
 
 class Plant:
@@ -89,7 +90,8 @@ class Plant:
         self.t = 0.0
         q = np.asarray(initial.q, dtype=float)
         q = q / np.linalg.norm(q)
-        # internal state: p(3), v(3), q(4), omega_a(3), tau_a  (tau_a starts at hover, omega_a at rest)
+        # internal state: X = [p, v, q] (core.state layout), then omega_a (3) and tau_a
+        # (omega_a starts at rest, tau_a at hover)
         self._x = [float(c) for c in np.concatenate([initial.p, initial.v, q])] + [0.0, 0.0, 0.0, self.g]
         if vehicle is not None and config.saturate:
             lo, hi = vehicle.thrust.tau_limits(self.g)
@@ -100,7 +102,7 @@ class Plant:
             self._rate_lim = None
         self.saturation_time_s = {name: 0.0 for name in SATURATION_CHANNELS}
         self.saturated = (False,) * len(SATURATION_CHANNELS)
-        self._setup_disturbance()
+        self.dynamics = Dynamics(self.g, self.disturbance)
         if config.ground and self._x[2] < 0.0:
             self._x[2] = 0.0
 
@@ -108,22 +110,22 @@ class Plant:
     @property
     def state(self) -> State:
         x = self._x
-        return State(p=np.array(x[0:3]), v=np.array(x[3:6]), q=np.array(x[6:10]))
+        return State(p=np.array(x[P]), v=np.array(x[V]), q=np.array(x[Q]))
 
     @property
     def x(self) -> np.ndarray:
         """The true state as one array X = [p, v, q], shape (10,) (a copy)."""
-        return np.array(self._x[0:10])
+        return np.array(self._x[:N_STATE])
 
     @property
     def omega_body(self) -> np.ndarray:
         b = self.disturbance.rate_bias_rad_s
         x = self._x
-        return np.array([x[10] + b[0], x[11] + b[1], x[12] + b[2]])
+        return np.array([x[_WX] + b[0], x[_WX + 1] + b[1], x[_WX + 2] + b[2]])
 
     @property
     def tau_actual(self) -> float:
-        return self._x[13] + self.disturbance.thrust_bias_m_s2
+        return self._x[_TAU] + self.disturbance.thrust_bias_m_s2
 
     @property
     def total_saturation_time_s(self) -> float:
@@ -134,21 +136,6 @@ class Plant:
         return self._tau_lim, self._rate_lim
 
     # ------------------------------------------------------------------ internals
-    def _setup_disturbance(self) -> None:
-        d = self.disturbance
-        self._drag = tuple(float(c) for c in d.drag_d_per_s) if d.has_drag else None
-        self._wind = tuple(float(c) for c in d.wind_m_s)
-        if d.gust is not None:
-            self._gust = [
-                [(float(d.gust.amp[i, k]), 2 * math.pi * float(d.gust.freq[k]), float(d.gust.phase[i, k]))
-                 for k in range(len(d.gust.freq))]
-                for i in range(3)
-            ]
-        else:
-            self._gust = None
-        self._tau_bias = float(d.thrust_bias_m_s2)
-        self._rate_bias = tuple(float(c) for c in d.rate_bias_rad_s)
-
     def clip(self, command: Command) -> tuple[float, float, float, float, tuple[bool, ...]]:
         """The command after the vehicle's limits: (tau, wx, wy, wz, flags per saturation channel)."""
         tau = float(command.tau)
@@ -187,184 +174,70 @@ class Plant:
                 self.saturation_time_s[name] += dt
         self.saturated = flags
         n = max(1, math.ceil(dt * self.config.physics_rate_hz - 1e-9))
-        h = dt / n
+        self._x = self._rk4(self._x, n, dt / n, tau_c, wxc, wyc, wzc)
+        self.t = self.t + dt
+        return self.state
 
+    def _rk4(self, x: list, n: int, h: float, tau_c: float, wxc: float, wyc: float, wzc: float) -> list:
+        """``n`` RK4 substeps of length ``h`` of eq. (1) (:attr:`dynamics`) and the actuator lags.
+
+        The lags are linear with a held input, so their stage values are
+        computed alongside; without a lag the actual value is the command.
+        """
         cfg = self.config
-        g = self.g
+        rhs = self.dynamics.rhs
         t_w = cfg.rate_time_constant_s
         t_t = cfg.thrust_time_constant_s
         lag_w = t_w > 0.0
         lag_t = t_t > 0.0
         inv_w = 1.0 / t_w if lag_w else 0.0
         inv_t = 1.0 / t_t if lag_t else 0.0
-        bx, by, bz = self._rate_bias
-        tb = self._tau_bias
-        drag = self._drag
-        wind = self._wind
-        gust = self._gust
         ground = cfg.ground
-        sin = math.sin
-
-        x = self._x
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, ta = x
         if not lag_w:
-            x[10], x[11], x[12] = wxc, wyc, wzc
+            wx, wy, wz = wxc, wyc, wzc
         if not lag_t:
-            x[13] = tau_c
-        if not (lag_w or lag_t):
-            self._x = self._rk4_held(x, n, h, tau_c + tb, wxc + bx, wyc + by, wzc + bz)
-            self.t = self.t + dt
-            return self.state
-
-        def f(t, x):
-            (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wxa, wya, wza, taua) = x
+            ta = tau_c
+        # stage values of the actuators; constant (the command) without lags
+        wx2 = wx3 = wx4 = wx
+        wy2 = wy3 = wy4 = wy
+        wz2 = wz3 = wz4 = wz
+        ta2 = ta3 = ta4 = ta
+        t = self.t
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        for _ in range(n):
             if lag_w:
-                dwx, dwy, dwz = (wxc - wxa) * inv_w, (wyc - wya) * inv_w, (wzc - wza) * inv_w
-            else:
-                dwx = dwy = dwz = 0.0
-            dtau = (tau_c - taua) * inv_t if lag_t else 0.0
-            wx, wy, wz = wxa + bx, wya + by, wza + bz
-            tau = taua + tb
-            # z_B(q), third column of R(q)
-            r02 = 2.0 * (qx * qz + qw * qy)
-            r12 = 2.0 * (qy * qz - qw * qx)
-            r22 = qw * qw - qx * qx - qy * qy + qz * qz
-            ax = tau * r02
-            ay = tau * r12
-            az = tau * r22 - g
-            if drag is not None:
-                ux, uy, uz = vx - wind[0], vy - wind[1], vz - wind[2]
-                if gust is not None:
-                    for amp, om, ph in gust[0]:
-                        ux -= amp * sin(om * t + ph)
-                    for amp, om, ph in gust[1]:
-                        uy -= amp * sin(om * t + ph)
-                    for amp, om, ph in gust[2]:
-                        uz -= amp * sin(om * t + ph)
-                r00 = qw * qw + qx * qx - qy * qy - qz * qz
-                r01 = 2.0 * (qx * qy - qw * qz)
-                r10 = 2.0 * (qx * qy + qw * qz)
-                r11 = qw * qw - qx * qx + qy * qy - qz * qz
-                r20 = 2.0 * (qx * qz - qw * qy)
-                r21 = 2.0 * (qy * qz + qw * qx)
-                # body-frame air velocity R^T u, scaled by D, rotated back
-                b0 = drag[0] * (r00 * ux + r10 * uy + r20 * uz)
-                b1 = drag[1] * (r01 * ux + r11 * uy + r21 * uz)
-                b2 = drag[2] * (r02 * ux + r12 * uy + r22 * uz)
-                ax -= r00 * b0 + r01 * b1 + r02 * b2
-                ay -= r10 * b0 + r11 * b1 + r12 * b2
-                az -= r20 * b0 + r21 * b1 + r22 * b2
-            return (
-                vx, vy, vz, ax, ay, az,
-                0.5 * (-qx * wx - qy * wy - qz * wz),
-                0.5 * (qw * wx - qz * wy + qy * wz),
-                0.5 * (qz * wx + qw * wy - qx * wz),
-                0.5 * (-qy * wx + qx * wy + qw * wz),
-                dwx, dwy, dwz, dtau,
-            )
-
-        t = self.t
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        rng14 = range(14)
-        for _ in range(n):
-            k1 = f(t, x)
-            x2 = [x[i] + h2 * k1[i] for i in rng14]
-            k2 = f(t + h2, x2)
-            x3 = [x[i] + h2 * k2[i] for i in rng14]
-            k3 = f(t + h2, x3)
-            x4 = [x[i] + h * k3[i] for i in rng14]
-            k4 = f(t + h, x4)
-            x = [x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in rng14]
-            qn = 1.0 / math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-            x[6] *= qn
-            x[7] *= qn
-            x[8] *= qn
-            x[9] *= qn
-            if ground and x[2] < 0.0:
-                x[2] = 0.0
-                if x[5] < 0.0:
-                    x[5] = 0.0
-            t += h
-        self._x = x
-        self.t = self.t + dt
-        return self.state
-
-    def _rk4_held(self, x: list, n: int, h: float, tau: float, wx: float, wy: float, wz: float) -> list:
-        """RK4 substeps for a held thrust and body rate (no lags): the same scheme as the general
-        path, with the constant input folded in and every stage on local floats."""
-        g = self.g
-        drag = self._drag
-        wind = self._wind
-        gust = self._gust
-        ground = self.config.ground
-        sin = math.sin
-        ox, oy, oz = 0.5 * wx, 0.5 * wy, 0.5 * wz  # half body rates: q' = 1/2 [Q^T; W] omega
-
-        def acc(t, vx, vy, vz, qw, qx, qy, qz):
-            r02 = 2.0 * (qx * qz + qw * qy)
-            r12 = 2.0 * (qy * qz - qw * qx)
-            r22 = qw * qw - qx * qx - qy * qy + qz * qz
-            ax = tau * r02
-            ay = tau * r12
-            az = tau * r22 - g
-            if drag is not None:
-                ux, uy, uz = vx - wind[0], vy - wind[1], vz - wind[2]
-                if gust is not None:
-                    for amp, om, ph in gust[0]:
-                        ux -= amp * sin(om * t + ph)
-                    for amp, om, ph in gust[1]:
-                        uy -= amp * sin(om * t + ph)
-                    for amp, om, ph in gust[2]:
-                        uz -= amp * sin(om * t + ph)
-                r00 = qw * qw + qx * qx - qy * qy - qz * qz
-                r01 = 2.0 * (qx * qy - qw * qz)
-                r10 = 2.0 * (qx * qy + qw * qz)
-                r11 = qw * qw - qx * qx + qy * qy - qz * qz
-                r20 = 2.0 * (qx * qz - qw * qy)
-                r21 = 2.0 * (qy * qz + qw * qx)
-                b0 = drag[0] * (r00 * ux + r10 * uy + r20 * uz)
-                b1 = drag[1] * (r01 * ux + r11 * uy + r21 * uz)
-                b2 = drag[2] * (r02 * ux + r12 * uy + r22 * uz)
-                ax -= r00 * b0 + r01 * b1 + r02 * b2
-                ay -= r10 * b0 + r11 * b1 + r12 * b2
-                az -= r20 * b0 + r21 * b1 + r22 * b2
-            return ax, ay, az
-
-        px, py, pz, vx, vy, vz, qw, qx, qy, qz = x[0:10]
-        t = self.t
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        for _ in range(n):
+                e1x, e1y, e1z = (wxc - wx) * inv_w, (wyc - wy) * inv_w, (wzc - wz) * inv_w
+                wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
+                e2x, e2y, e2z = (wxc - wx2) * inv_w, (wyc - wy2) * inv_w, (wzc - wz2) * inv_w
+                wx3, wy3, wz3 = wx + h2 * e2x, wy + h2 * e2y, wz + h2 * e2z
+                e3x, e3y, e3z = (wxc - wx3) * inv_w, (wyc - wy3) * inv_w, (wzc - wz3) * inv_w
+                wx4, wy4, wz4 = wx + h * e3x, wy + h * e3y, wz + h * e3z
+            if lag_t:
+                f1 = (tau_c - ta) * inv_t
+                ta2 = ta + h2 * f1
+                f2 = (tau_c - ta2) * inv_t
+                ta3 = ta + h2 * f2
+                f3 = (tau_c - ta3) * inv_t
+                ta4 = ta + h * f3
             # stage 1
-            a1x, a1y, a1z = acc(t, vx, vy, vz, qw, qx, qy, qz)
-            d1w = -qx * ox - qy * oy - qz * oz
-            d1x = qw * ox - qz * oy + qy * oz
-            d1y = qz * ox + qw * oy - qx * oz
-            d1z = -qy * ox + qx * oy + qw * oz
+            a1x, a1y, a1z, d1w, d1x, d1y, d1z = rhs(t, vx, vy, vz, qw, qx, qy, qz, ta, wx, wy, wz)
             # stage 2
             v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
-            q2w, q2x, q2y, q2z = qw + h2 * d1w, qx + h2 * d1x, qy + h2 * d1y, qz + h2 * d1z
-            a2x, a2y, a2z = acc(t + h2, v2x, v2y, v2z, q2w, q2x, q2y, q2z)
-            d2w = -q2x * ox - q2y * oy - q2z * oz
-            d2x = q2w * ox - q2z * oy + q2y * oz
-            d2y = q2z * ox + q2w * oy - q2x * oz
-            d2z = -q2y * ox + q2x * oy + q2w * oz
+            a2x, a2y, a2z, d2w, d2x, d2y, d2z = rhs(
+                t + h2, v2x, v2y, v2z, qw + h2 * d1w, qx + h2 * d1x, qy + h2 * d1y, qz + h2 * d1z, ta2, wx2, wy2, wz2
+            )
             # stage 3
             v3x, v3y, v3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
-            q3w, q3x, q3y, q3z = qw + h2 * d2w, qx + h2 * d2x, qy + h2 * d2y, qz + h2 * d2z
-            a3x, a3y, a3z = acc(t + h2, v3x, v3y, v3z, q3w, q3x, q3y, q3z)
-            d3w = -q3x * ox - q3y * oy - q3z * oz
-            d3x = q3w * ox - q3z * oy + q3y * oz
-            d3y = q3z * ox + q3w * oy - q3x * oz
-            d3z = -q3y * ox + q3x * oy + q3w * oz
+            a3x, a3y, a3z, d3w, d3x, d3y, d3z = rhs(
+                t + h2, v3x, v3y, v3z, qw + h2 * d2w, qx + h2 * d2x, qy + h2 * d2y, qz + h2 * d2z, ta3, wx3, wy3, wz3
+            )
             # stage 4
             v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-            q4w, q4x, q4y, q4z = qw + h * d3w, qx + h * d3x, qy + h * d3y, qz + h * d3z
-            a4x, a4y, a4z = acc(t + h, v4x, v4y, v4z, q4w, q4x, q4y, q4z)
-            d4w = -q4x * ox - q4y * oy - q4z * oz
-            d4x = q4w * ox - q4z * oy + q4y * oz
-            d4y = q4z * ox + q4w * oy - q4x * oz
-            d4z = -q4y * ox + q4x * oy + q4w * oz
+            a4x, a4y, a4z, d4w, d4x, d4y, d4z = rhs(
+                t + h, v4x, v4y, v4z, qw + h * d3w, qx + h * d3x, qy + h * d3y, qz + h * d3z, ta4, wx4, wy4, wz4
+            )
             # combine (p' = v at each stage)
             px += h6 * (vx + 2.0 * (v2x + v3x) + v4x)
             py += h6 * (vy + 2.0 * (v2y + v3y) + v4y)
@@ -376,6 +249,14 @@ class Plant:
             qx += h6 * (d1x + 2.0 * (d2x + d3x) + d4x)
             qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
             qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
+            if lag_w:
+                e4x, e4y, e4z = (wxc - wx4) * inv_w, (wyc - wy4) * inv_w, (wzc - wz4) * inv_w
+                wx += h6 * (e1x + 2.0 * (e2x + e3x) + e4x)
+                wy += h6 * (e1y + 2.0 * (e2y + e3y) + e4y)
+                wz += h6 * (e1z + 2.0 * (e2z + e3z) + e4z)
+            if lag_t:
+                f4 = (tau_c - ta4) * inv_t
+                ta += h6 * (f1 + 2.0 * (f2 + f3) + f4)
             qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
             qw *= qn
             qx *= qn
@@ -386,4 +267,4 @@ class Plant:
                 if vz < 0.0:
                     vz = 0.0
             t += h
-        return [px, py, pz, vx, vy, vz, qw, qx, qy, qz] + x[10:14]
+        return [px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, ta]

@@ -27,7 +27,7 @@ import numpy as np
 
 from gameflight.core.quat import quat_conj, quat_mul, quat_to_rot, rot_to_quat, vee, yaw_of, z_body
 from gameflight.core.schedule import Schedule
-from gameflight.core.state import Command
+from gameflight.core.state import OMEGA, P, Q, TAU, V, Command
 
 __all__ = ["GeometricGains", "GeometricController", "CascadeGains", "CascadeController", "attitude_from_force"]
 
@@ -75,13 +75,13 @@ class GeometricController:
 
     def command(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> Command:
         _, x_nom, u_nom = self.schedule.at(t)
-        q_ref = x_nom[6:10]
-        f = u_nom[0] * z_body(q_ref) + self._kp * (x_nom[0:3] - p) + self._kv * (x_nom[3:6] - v)
+        q_ref = x_nom[Q]
+        f = u_nom[TAU] * z_body(q_ref) + self._kp * (x_nom[P] - p) + self._kv * (x_nom[V] - v)
         r = quat_to_rot(q)
         tau = float(f @ r[:, 2])
         r_d = attitude_from_force(f, float(yaw_of(q_ref)))
         e_r = vee(r_d.T @ r - r.T @ r_d)  # 1/2 vee(.) (vee takes the skew part with the 1/2)
-        omega = r.T @ r_d @ u_nom[1:4] - self._kr * e_r
+        omega = r.T @ r_d @ u_nom[OMEGA] - self._kr * e_r
         return Command(tau=tau, omega=omega)
 
 
@@ -125,8 +125,8 @@ class CascadeController:
     def command(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> Command:
         g = self._g
         _, x_nom, u_nom = self.schedule.at(t)
-        q_ref = x_nom[6:10]
-        v_sp = x_nom[3:6] + g["pos_p"] * (x_nom[0:3] - p)
+        q_ref = x_nom[Q]
+        v_sp = x_nom[V] + g["pos_p"] * (x_nom[P] - p)
         speed = float(np.linalg.norm(v_sp))
         if speed > self.gains.max_vel_m_s:
             v_sp = v_sp * (self.gains.max_vel_m_s / speed)
@@ -137,11 +137,11 @@ class CascadeController:
             self._integral = np.clip(self._integral + g["vel_i"] * e_v * h, -self.gains.max_int_m_s2, self.gains.max_int_m_s2)
             dv = (np.asarray(v) - self._last_v) / h
         self._last_t, self._last_v = t, np.array(v, dtype=float)
-        f = u_nom[0] * z_body(q_ref) + g["vel_p"] * e_v + self._integral - g["vel_d"] * dv
+        f = u_nom[TAU] * z_body(q_ref) + g["vel_p"] * e_v + self._integral - g["vel_d"] * dv
         r = quat_to_rot(q)
         tau = float(f @ r[:, 2])
         r_d = attitude_from_force(f, float(yaw_of(q_ref)))
         q_d = rot_to_quat(r_d)
         q_e = quat_mul(quat_conj(q), q_d)
-        omega = 2.0 * g["att_p"] * math.copysign(1.0, q_e[0]) * q_e[1:4] + r.T @ r_d @ u_nom[1:4]
+        omega = 2.0 * g["att_p"] * math.copysign(1.0, q_e[0]) * q_e[1:4] + r.T @ r_d @ u_nom[OMEGA]
         return Command(tau=tau, omega=omega)
