@@ -9,7 +9,9 @@ from scipy.integrate import solve_ivp
 from gameflight.core.quat import quat_exp_step, quat_from_yaw, quat_normalize, xi_matrix, z_body
 from gameflight.core.state import G_STANDARD, Q, V, Command, State
 from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, RateBiasConfig, preset
-from gameflight.core.dynamics import Disturbance, RateBias, RotorDrag, ThrustBias, WindField
+from gameflight.core.dynamics import Disturbance
+from gameflight.core.terms.bias import RateBias, ThrustBias
+from gameflight.core.terms.drag import RotorDrag, WindField
 from gameflight.config.plant import PlantConfig
 from gameflight.sim.plant import Plant
 from gameflight.config.vehicle import Vehicle

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, ClassVar, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
-from gameflight.core.dynamics import Disturbance, GustField, RateBias, RotorDrag, Term, ThrustBias, WindField
+from gameflight.core.dynamics import Disturbance, Term
+from gameflight.core.terms.bias import RateBias, ThrustBias
+from gameflight.core.terms.drag import GustField, RotorDrag, WindField
 from gameflight.errors import InputError
 
 __all__ = [
@@ -30,6 +32,8 @@ __all__ = [
     "preset",
     "FPV_DRAG_D_PER_S",
     "TermContext",
+    "TERM_SPECS",
+    "ThrustBiasConfig",
     "build_disturbance",
 ]
 
@@ -54,8 +58,38 @@ class TermContext:
     wind: WindField = WindField()
 
 
+#: the term specs in the order they are defined in this module: the keys of the section, in order
+_TERM_REGISTRY: list[type["_TermSpec"]] = []
+
+
 class _TermSpec(_Strict):
-    """A term of the section: ``build`` gives the core term (None: acts through another) and its label."""
+    """A term of the ``sitl.disturbance`` section; a subclass registers itself under its :attr:`key`.
+
+    ``build`` gives the core term (None: it acts through another term, as the
+    wind through the drag) and its label for summaries.
+    """
+
+    #: the term's key in the section
+    key: ClassVar[str]
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        _TERM_REGISTRY.append(cls)
+
+    @classmethod
+    def section_field(cls) -> tuple[Any, Any]:
+        """(annotation, default) of the term's key in the section: by default an optional sub-section."""
+        return Optional[cls], None
+
+    @classmethod
+    def from_section(cls, value) -> Optional["_TermSpec"]:
+        """The spec from the section's value (None: the term is off)."""
+        return value
+
+    @property
+    def needs_nominal(self) -> bool:
+        """Whether ``build`` needs the schedule's ``u_nom``."""
+        return False
 
     def build(self, context: TermContext) -> tuple[Optional[Term], str]:
         raise NotImplementedError
@@ -63,6 +97,8 @@ class _TermSpec(_Strict):
 
 class DragConfig(_TermSpec):
     """Rotor drag a = -R D R^T v_air (Faessler et al. 2018)."""
+
+    key: ClassVar[str] = "drag"
 
     d_per_s: tuple[float, float, float] = Field(FPV_DRAG_D_PER_S, description="diag(D) about body x, y, z, 1/s")
 
@@ -80,6 +116,7 @@ class DragConfig(_TermSpec):
 class RateBiasConfig(_TermSpec):
     """Constant body-rate bias omega_D: either explicit, or a fraction of each axis's peak |w*| of the nominal."""
 
+    key: ClassVar[str] = "body_rate_bias"
     fraction_of_peak: Optional[float] = Field(None, description="omega_D,i = f * max_t |w*_i(t)| (paper case 2: 0.1)")
     rad_s: Optional[tuple[float, float, float]] = Field(None, description="explicit bias, rad/s, body (FLU)")
 
@@ -88,6 +125,10 @@ class RateBiasConfig(_TermSpec):
         if (self.fraction_of_peak is None) == (self.rad_s is None):
             raise ValueError("give exactly one of fraction_of_peak or rad_s")
         return self
+
+    @property
+    def needs_nominal(self) -> bool:
+        return self.rad_s is None
 
     def build(self, context: TermContext) -> tuple[Term, str]:
         """omega_D explicit, or omega_D,i = f max_t |w*_i(t)| (paper case 2: f = 0.1, positive on every axis)."""
@@ -103,9 +144,18 @@ class RateBiasConfig(_TermSpec):
 
 
 class ThrustBiasConfig(_TermSpec):
-    """A constant thrust bias tau_D (the section's ``thrust_bias_m_s2``)."""
+    """A constant thrust bias tau_D: the section's ``thrust_bias_m_s2`` is a bare number (0: off)."""
 
+    key: ClassVar[str] = "thrust_bias_m_s2"
     m_s2: float
+
+    @classmethod
+    def section_field(cls) -> tuple[Any, Any]:
+        return float, 0.0
+
+    @classmethod
+    def from_section(cls, value) -> Optional["ThrustBiasConfig"]:
+        return cls(m_s2=value) if value != 0.0 else None
 
     def build(self, context: TermContext) -> tuple[Term, str]:
         return ThrustBias(thrust_m_s2=float(self.m_s2)), f"thrust bias {self.m_s2:g} m/s^2"
@@ -143,6 +193,7 @@ class GustConfig(_Strict):
 class WindConfig(_TermSpec):
     """Constant wind (world ENU, m/s), acting through drag, with optional gusts."""
 
+    key: ClassVar[str] = "wind"
     velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gusts: Optional[GustConfig] = None
 
@@ -163,23 +214,21 @@ class WindConfig(_TermSpec):
         return None, label
 
 
-class DisturbanceConfig(_Strict):
-    """The ``sitl.disturbance`` section of a mission; every term off unless named."""
+class _DisturbanceSection(_Strict):
+    """The ``sitl.disturbance`` section of a mission; every term off unless named.
 
-    drag: Optional[DragConfig] = None
-    body_rate_bias: Optional[RateBiasConfig] = None
-    thrust_bias_m_s2: float = 0.0
-    wind: Optional[WindConfig] = None
+    Its keys are the registered term specs (:data:`TERM_SPECS`), in their order.
+    """
 
     def term_specs(self) -> tuple[_TermSpec, ...]:
         """The terms the section names, in its order (which is the order of the labels)."""
-        thrust = ThrustBiasConfig(m_s2=self.thrust_bias_m_s2) if self.thrust_bias_m_s2 != 0.0 else None
-        return tuple(spec for spec in (self.drag, self.body_rate_bias, thrust, self.wind) if spec is not None)
+        specs = (spec.from_section(getattr(self, spec.key)) for spec in TERM_SPECS)
+        return tuple(spec for spec in specs if spec is not None)
 
     @property
     def needs_nominal(self) -> bool:
         """Whether :meth:`build` needs the schedule's ``u_nom`` (a rate bias as a fraction of the peak)."""
-        return self.body_rate_bias is not None and self.body_rate_bias.rad_s is None
+        return any(spec.needs_nominal for spec in self.term_specs())
 
     def build(self, *, u_nom: np.ndarray | None = None, rng: np.random.Generator | None = None) -> Disturbance:
         """The realised :class:`~gameflight.core.dynamics.Disturbance` of this section.
@@ -199,6 +248,16 @@ class DisturbanceConfig(_Strict):
                 terms.append(term)
             parts.append(label)
         return Disturbance(terms=tuple(terms), parts=tuple(parts))
+
+
+#: every term spec defined above: the section's keys, in order (a new term is one class above)
+TERM_SPECS: tuple[type[_TermSpec], ...] = tuple(_TERM_REGISTRY)
+DisturbanceConfig = create_model(
+    "DisturbanceConfig",
+    __base__=_DisturbanceSection,
+    __module__=__name__,
+    **{spec.key: spec.section_field() for spec in TERM_SPECS},
+)
 
 
 #: Named disturbances for ``--disturbance NAME``.
