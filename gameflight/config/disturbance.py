@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 from gameflight.core.dynamics import Disturbance, Term
 from gameflight.core.terms.bias import RateBias, ThrustBias
 from gameflight.core.terms.drag import GustField, RotorDrag, WindField
+from gameflight.core.terms.force import ConstantForce
 from gameflight.errors import InputError
 
 __all__ = [
@@ -212,6 +213,22 @@ class WindConfig(_TermSpec):
         if self.gusts is not None:
             label += f" + gusts {self.gusts.rms_m_s:g} m/s rms"
         return None, label
+
+
+class ForceConfig(_TermSpec):
+    """A constant force per unit mass, world frame (ENU), m/s^2: ``force: {per_mass_m_s2: [fx, fy, fz]}``."""
+
+    key: ClassVar[str] = "force"
+    per_mass_m_s2: tuple[float, float, float]
+
+    @model_validator(mode="after")
+    def _finite(self):
+        if not all(math.isfinite(c) for c in self.per_mass_m_s2):
+            raise ValueError("per_mass_m_s2 must be finite (m/s^2)")
+        return self
+
+    def build(self, context: TermContext) -> tuple[Term, str]:
+        return ConstantForce(tuple(float(c) for c in self.per_mass_m_s2)), f"force {tuple(self.per_mass_m_s2)} m/s^2"
 
 
 class _DisturbanceSection(_Strict):
