@@ -16,6 +16,7 @@ import gameflight
 from gameflight.core import game
 from gameflight.core.controller import CommandLimits
 from gameflight.core.flatness import check_feasible, nominal_trajectory
+from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, Schedule
 from gameflight.core.state import G_STANDARD
@@ -170,8 +171,6 @@ def plan_reference(
     """
     t0 = time.perf_counter()
     horizon = float(horizon_s if horizon_s is not None else reference.duration)
-    from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
-
     if not (math.isfinite(horizon) and horizon * rate_hz >= 1.0 and horizon * rate_hz <= MAX_SCHEDULE_SAMPLES):
         raise InputError(
             f"a horizon of {horizon:g} s at {rate_hz:g} Hz gives {horizon * rate_hz:.3g} schedule periods: "

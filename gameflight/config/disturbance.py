@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from gameflight.core.dynamics import Disturbance, Term
+from gameflight.core.state import OMEGA
 from gameflight.core.terms.bias import RateBias, ThrustBias
 from gameflight.core.terms.drag import GustField, RotorDrag, WindField
 from gameflight.core.terms.force import ConstantForce
@@ -138,7 +139,7 @@ class RateBiasConfig(_TermSpec):
             return RateBias(rate_rad_s=bias), f"rate bias {bias} rad/s"
         if context.u_nom is None:
             raise InputError("a body-rate bias given as fraction_of_peak needs the schedule's nominal rates")
-        peak = np.max(np.abs(np.asarray(context.u_nom)[:, 1:4]), axis=0)
+        peak = np.max(np.abs(np.asarray(context.u_nom)[:, OMEGA]), axis=0)
         bias = tuple(float(x) for x in self.fraction_of_peak * peak)
         label = f"rate bias {self.fraction_of_peak:g} x peak |w*| = [{', '.join(f'{b:.2e}' for b in bias)}] rad/s"
         return RateBias(rate_rad_s=bias), label

@@ -59,7 +59,7 @@ class Plant:
     vehicle : source of the saturation limits; None means no limits.
     disturbance : the disturbance terms; None means none.
     rng : Generator reserved for stochastic plant terms (the disturbance's
-        gusts are realised beforehand, in :func:`~gameflight.sim.disturbances.build_disturbance`);
+        gusts are realised beforehand, by :meth:`~gameflight.config.disturbance.DisturbanceConfig.build`);
         stored as :attr:`rng`.
 
     Attributes
