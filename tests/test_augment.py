@@ -18,7 +18,9 @@ from gameflight.core.augment import (
     solve_augmented_game,
 )
 from gameflight.core.flatness import nominal_trajectory
-from gameflight.core.references import Hover, Reference, Viviani
+from gameflight.core.references import Reference
+from gameflight.core.references.hover import Hover
+from gameflight.core.references.viviani import Viviani
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import GameEscapeError
 from gameflight.planner import linearization_along, plan_reference

@@ -12,7 +12,9 @@ import pytest
 from gameflight.core import quat
 from gameflight.core.augment import Augmentation
 from gameflight.core.controller import CommandLimits, GameController
-from gameflight.core.references import Hover, Reference, Viviani
+from gameflight.core.references import Reference
+from gameflight.core.references.hover import Hover
+from gameflight.core.references.viviani import Viviani
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import ScheduleError

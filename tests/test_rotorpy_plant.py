@@ -20,7 +20,9 @@ from gameflight.core.quat import quat_to_rot, z_body
 from gameflight.core.state import Command, State
 from gameflight.errors import InputError
 from gameflight.config.sitl import InitialState, SitlConfig
-from gameflight.sim.disturbances import Disturbance
+from gameflight.core.dynamics import Disturbance
+from gameflight.core.terms.bias import ThrustBias
+from gameflight.core.terms.drag import RotorDrag
 from gameflight.config.plant import PlantConfig, RotorPyPlantConfig, SinusoidWindConfig
 from gameflight.sim.plant import Plant
 from gameflight.sim.rotorpy_plant import gf_to_rotorpy_quat, make_plant, rotorpy_to_gf_quat
@@ -275,8 +277,8 @@ def test_command_saturation_is_counted_like_plant(viviani):
 def test_drag_or_wind_disturbance_is_refused_biases_apply():
     st = State.at_rest((0, 0, 2.0))
     with pytest.raises(InputError, match="aero"):
-        RotorPyPlant(RotorPyPlantConfig(), st, g=G, disturbance=Disturbance(drag_d_per_s=(0.5, 0.5, 0.0)))
-    pl = RotorPyPlant(RotorPyPlantConfig(aero=False), st, g=G, disturbance=Disturbance(thrust_bias_m_s2=0.5))
+        RotorPyPlant(RotorPyPlantConfig(), st, g=G, disturbance=Disturbance(terms=(RotorDrag(d_per_s=(0.5, 0.5, 0.0)),)))
+    pl = RotorPyPlant(RotorPyPlantConfig(aero=False), st, g=G, disturbance=Disturbance(terms=(ThrustBias(thrust_m_s2=0.5),)))
     for _ in range(100):
         pl.step(Command(G, np.zeros(3)), 0.005)
     assert pl.state.p[2] - 2.0 == pytest.approx(0.5 * 0.5 * 0.5**2, rel=0.05)

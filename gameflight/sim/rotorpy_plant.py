@@ -111,7 +111,7 @@ from gameflight.core.state import G_STANDARD, Command, State
 from gameflight.errors import InputError
 from gameflight.config.plant import PlantConfig, RotorPyPlantConfig
 from gameflight.config.vehicle import Vehicle
-from gameflight.sim.disturbances import Disturbance
+from gameflight.core.dynamics import Disturbance
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 
 __all__ = ["RotorPyPlant", "make_plant", "gf_to_rotorpy_quat", "rotorpy_to_gf_quat", "rotorpy_params", "HUMMINGBIRD_MASS_KG"]
@@ -207,10 +207,10 @@ class RotorPyPlant:
         self.vehicle = vehicle
         self.rng = rng
         d = disturbance if disturbance is not None else Disturbance()
-        if d.has_drag or d.has_wind:
+        if any(term.acceleration_fn() is not None for term in d.terms):
             raise InputError(
                 "the RotorPy plant computes its own aerodynamics: use sitl.plant.aero and sitl.plant.wind_m_s "
-                "instead of a drag or wind disturbance (only thrust and body-rate biases apply)"
+                "instead of a drag, wind or force disturbance (only thrust and body-rate biases apply)"
             )
         self.disturbance = d
         self._tau_bias = float(d.thrust_bias_m_s2)

@@ -16,7 +16,7 @@ from gameflight.core.quat import quat_from_yaw, quat_to_rot, yaw_of
 from gameflight.core.state import G_STANDARD, Command, State
 from gameflight.errors import InputError
 from gameflight.planner import plan
-from gameflight.sim.disturbances import build_disturbance
+from gameflight.config.disturbance import build_disturbance
 from gameflight.sim.plant import Plant
 
 __all__ = ["VehiclePhysics", "build_physics"]
