@@ -13,15 +13,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import gameflight
-from gameflight.core import game
+from gameflight.core import augment, game, quat
+from gameflight.core.expm import expm_stack
 from gameflight.core.controller import CommandLimits
 from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
 from gameflight.core.state import G_STANDARD
-from gameflight.errors import SampledLoopUnstable
-from gameflight.errors import InputError
+from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
 
 #: the planner refuses gains whose sampled loop has a larger spectral radius. Not exactly 1:
 #: where the gains vanish (near t_f) the error dynamics are a chain of integrators, a
@@ -100,9 +100,6 @@ def sampled_loop_radius(t, x_nom, a, b, k, dt: float, every: int = 10) -> tuple[
     upward scaling of an LQR gain, is then not what a sampled loop flies. The last
     second of the horizon is left out (the gains fall to zero at t_f by construction).
     """
-    from gameflight.core import quat
-    from gameflight.core.expm import expm_stack
-
     end = t[-1] - 1.0 if t[-1] > 2.0 else t[-2]
     idx = np.arange(0, int(np.searchsorted(t, end, side="right")), every)
     if len(idx) == 0:
@@ -193,8 +190,6 @@ def plan_reference(
         check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, margin)
     a_grid, b_grid = game.linearize(nom.x, nom.u)
     lin = linearization_along(reference, g, q_grid=nom.x[:, 6:10], t_grid=t)
-
-    from gameflight.core import augment
 
     if integral is True:
         integral = augment.DEFAULT_INTEGRAL_WEIGHT
@@ -312,8 +307,6 @@ def critical_beta(
     solvability limit, C found numerically). Always below alpha, since
     alpha <= beta is always solvable. Bisection in log(beta) on [alpha 1e-6, alpha].
     """
-    from gameflight.errors import GameEscapeError
-
     lo, hi = alpha * 1e-6, alpha  # hi is solvable (alpha = beta: a Lyapunov equation)
 
     def solvable(beta: float) -> bool:

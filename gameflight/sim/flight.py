@@ -32,6 +32,8 @@ from gameflight.config.disturbance import DisturbanceConfig, preset
 from gameflight.sim.metrics import FlightSummary, score
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 from gameflight.sim.rotorpy_plant import make_plant
+from gameflight.sim.sensors import PoseSensor
+from gameflight.report.flight_plots import plot_flight
 
 __all__ = ["FlightResult", "simulate", "resolve_disturbance"]
 
@@ -97,8 +99,6 @@ class FlightResult:
 
     def plot(self, path, *, window: tuple[float, float] | None = None):
         """Draw the flight to a PNG (:func:`gameflight.report.flight_plots.plot_flight`); drawing only."""
-        from gameflight.report.flight_plots import plot_flight
-
         return plot_flight(self, path, window=window if window is not None else self.summary().window_s)
 
     def saturation_time_by_channel(self) -> dict[str, float]:
@@ -180,8 +180,6 @@ def simulate(
 
     sensor = None
     if sitl.sensors.active:
-        from gameflight.sim.sensors import PoseSensor
-
         sensor = PoseSensor(sitl.sensors, rng)
         mocap_period = 1.0 / sitl.sensors.mocap_rate_hz
         j = 0  # next mocap sample index

@@ -28,6 +28,7 @@ from typing import Iterable, Mapping, Optional
 import numpy as np
 
 from gameflight.errors import InputError
+from gameflight.sim.metrics import score
 
 __all__ = [
     "BASE_COLUMNS",
@@ -217,8 +218,6 @@ def score_log(log: FlightLog, window=None, tol_m: float | None = None):
     ``u_ref`` comes from the ``*_ref`` input columns when present (SITL logs), else zeros
     (then the effort is the integral of U^T U). Saturation from the ``sat_*`` columns when present.
     """
-    from gameflight.sim.metrics import score
-
     u_ref_cols = ("tau_ref", "wx_ref", "wy_ref", "wz_ref")
     n = len(log)
     u_ref = log.stack(*u_ref_cols) if all(c in log.columns for c in u_ref_cols) else np.zeros((n, 4))
