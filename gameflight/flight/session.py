@@ -49,7 +49,7 @@ from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteComm
 from gameflight.pose.sources import MavlinkPoseSource, Pose
 from gameflight.link import px4
 
-__all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "LoopStats"]
+__all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "wait_for_input", "LoopStats"]
 
 
 class Phase(Enum):
@@ -485,7 +485,16 @@ class _Signals:
             signal.signal(sig, old)
 
 
-def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], csv_log=None, on_tick=None, clock=time.monotonic) -> FlightResult:
+def wait_for_input(fds: list[int], timeout_s: float) -> None:
+    """Wait in real time until one of ``fds`` is readable or ``timeout_s`` passed (no fds: sleep at most 1 ms)."""
+    if fds:
+        select.select(fds, [], [], timeout_s)
+    else:
+        time.sleep(min(timeout_s, 0.001))
+
+
+def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], csv_log=None, on_tick=None, clock=time.monotonic,
+               wait=wait_for_input) -> FlightResult:
     """Drive ``session`` at the configured rate over ``link`` until it is done.
 
     Parameters
@@ -500,6 +509,12 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
     target : (system, component) of the autopilot
     csv_log : a CsvLogWriter (sim/log.py) or None; one row per tracking period
     on_tick : callable(session, TickOutput, LoopStats) for the dashboard, or None
+    clock : callable () -> float, the monotonic clock (s)
+    wait : callable (fds, timeout_s) -> None
+        How the loop waits between deadlines for input on ``fds`` (at most
+        ``timeout_s``): :func:`wait_for_input` (``select``, real time) by default.
+        A simulated clock passes its own, which advances the clock instead of sleeping
+        (tests/support/lockstep.py); it must then have ``spin_s = send_lead_s = 0``.
 
     Deadlines are ``t_start + k / rate_hz`` on the monotonic clock (no drift);
     between deadlines the loop sleeps in ``select`` on the link's and the pose
@@ -542,11 +557,7 @@ def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], 
                 return
             if remaining <= spin:
                 continue  # busy-wait the last stretch
-            wait = remaining - spin
-            if fds:
-                select.select(fds, [], [], wait)
-            else:
-                time.sleep(min(wait, 0.001))
+            wait(fds, remaining - spin)
 
     rt = _Realtime(cfg.realtime_priority)
     with _Signals(session), rt, _HoldOnError(link, session, target):
