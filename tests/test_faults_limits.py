@@ -144,6 +144,7 @@ def test_the_limit_can_be_switched_off():
     assert s.phase is Phase.TRACKING and s.reason is None
 
 
+@pytest.mark.timing  # reaction time; logic: test_far_after_convergence_holds_at_once and the gate tests (simulated clock)
 def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path):
     """The UDP pose feed jumps 2 m and stays (a mocap glitch): the plausibility gate refuses it for
     (2 - 0.5 m) / 20 m/s = 75 ms, then it is physically possible; the distance limit ends tracking with Hold."""
@@ -155,6 +156,7 @@ def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path)
     r = fc.run_scenario(sc, tmp_path)
     assert not r["traceback"] and r["fly_exit"] == 4, r
     assert r["reason"] == "too far", r
+    print(f"\npose jump: Hold asked {r['hold_after_fault_ms']:.1f} ms after the fault")
     assert 60.0 <= r["hold_after_fault_ms"] < 200.0, r
     assert r["fly_pose"]["dropped"].get("position jump", 0) >= 2, r["fly_pose"]  # 75 ms of the 50 Hz feed refused first
     assert r["vehicle_mode_after"] == "AUTO.LOITER armed" and r["handover_acked"] is True, r

@@ -40,6 +40,7 @@ def _clean(r: dict) -> None:
     assert r["vehicle_mode_after"] == "AUTO.LOITER armed", r
 
 
+@pytest.mark.timing  # real-time tracking under faults; logic: test_fly_lockstep.py::test_lossy_duplicating_reordering_link_still_flies_within_3_cm
 def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
     opts = RelayOptions(loss=0.3, duplicate=0.05, reorder=0.05, jitter_ms=5.0)
     # Tuned for a 30 % lossy link (docs/safety.md): 8 tries per command (each needs the command and its ACK through,
@@ -55,25 +56,30 @@ def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
     for d in (fwd, back):
         assert 0.25 < d["lost"] / d["received"] < 0.35, d
         assert d["duplicated"] > 0 and d["reordered"] > 0
+    print(f"\nlossy link: max position error over [6, 14] s {r['max_err_6_14_cm']:.2f} cm")
     assert r["max_err_6_14_cm"] < 3.0, r
 
 
+@pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
 def test_telemetry_pose_dropout_holds_within_200_ms(tmp_path):
     cut = Blackout(start_s=3.0, duration_s=0.5, direction="forward", msg_ids=(fc.LOCAL_POSITION_NED, fc.ATTITUDE_QUATERNION))
     sc = fc.Scenario("dropout", "", RelayOptions(blackouts=(cut,), origin="offboard"), fault_start_s=3.0, horizon_s=HORIZON_S)
     r = fc.run_scenario(sc, tmp_path)
     _clean(r)
     assert r["reason"] == "pose timeout" and r["fly_exit"] == 4, r
+    print(f"\npose dropout: Hold asked {r['hold_after_fault_ms']:.1f} ms after the fault")
     # the last pose came at most one telemetry period (5 ms at 200 Hz) before the cut
     assert 95.0 <= r["hold_after_fault_ms"] < 200.0, r
     assert r["handover_acked"] is True
 
 
+@pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
 def test_heartbeat_gap_ends_the_flight_after_the_timeout(tmp_path):
     cut = Blackout(start_s=3.0, duration_s=5.0, direction="forward", msg_ids=(fc.HEARTBEAT,))
     sc = fc.Scenario("heartbeat", "", RelayOptions(blackouts=(cut,), origin="offboard"), fault_start_s=3.0, horizon_s=HORIZON_S)
     r = fc.run_scenario(sc, tmp_path)
     _clean(r)
     assert r["reason"] == "heartbeat lost" and r["fly_exit"] == 4, r
+    print(f"\nheartbeat gap: Hold asked {r['hold_after_fault_ms']:.0f} ms after the fault")
     assert 1900.0 <= r["hold_after_fault_ms"] <= 3300.0, r  # 3 s after the last heartbeat, which was 0 to 1 s before the cut
     assert r["handover_acked"] is True  # the command path still works: the vehicle ACKed Hold

@@ -137,6 +137,7 @@ def test_fly_with_the_wrong_key_hears_no_autopilot(tmp_path):
     assert "no autopilot heartbeat" in res.stderr
 
 
+@pytest.mark.timing  # real-time flight beside a 1500/s fuzzer; logic: test_fly_lockstep.py::test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes
 def test_signed_flight_under_fuzz_completes(tmp_path):
     """Signed on both sides, with valid-CRC frames (fuzzed fields) and garbage fuzzed at fly and at the vehicle:
     none is signed, so all are dropped, and the flight completes (unsigned, the same fuzz ends it:
@@ -159,4 +160,5 @@ def test_signed_flight_under_fuzz_completes(tmp_path):
     assert r["vehicle"]["dropped_bad"] >= sent["vehicle"] and r["fly_link"]["bad"] >= sent["fly"], (r["vehicle"], r["fly_link"], sent)
     assert r["vehicle"]["setpoints_rejected"] == 0  # no fuzzed setpoint even got to the vehicle's checks
     assert r["wire"]["nonfinite"] == 0 and r["wire"]["out_of_limits"] == 0
+    print(f"\nsigned under fuzz: max position error over [6, 14] s {r['max_err_6_14_cm']:.2f} cm")
     assert r["max_err_6_14_cm"] < 3.0 and r["vehicle_mode_after"] == "AUTO.LOITER armed", r

@@ -206,6 +206,7 @@ def _viviani_error_from_tlog(log_dir: Path) -> float:
     return float(np.linalg.norm(p_enu[window] - ref.path.derivatives(t[window])[0], axis=1).max())
 
 
+@pytest.mark.timing  # real-time tracking bound; logic: test_fly_lockstep.py::test_viviani_tracks_within_2_cm_and_ends_in_hold
 def test_viviani_end_to_end(tmp_path):
     from gameflight.config.mission import load_mission
 
@@ -229,6 +230,7 @@ def test_viviani_end_to_end(tmp_path):
         stop(*(p for p in (fly, veh) if p is not None))
 
 
+@pytest.mark.timing  # real-time tracking bound through MAVSDK's server (no lockstep cover: MAVSDK runs its own clock)
 def test_viviani_with_the_mavsdk_backend(tmp_path):
     from gameflight.config.mission import load_mission
 
@@ -268,6 +270,7 @@ def test_no_heartbeat_is_a_clear_link_error(tmp_path):
     assert "no autopilot heartbeat" in out and "Traceback" not in out
 
 
+@pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
 def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
     from gameflight.pose.sources import pack_pose_packet
 
@@ -417,6 +420,7 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         stop(*(p for p in (fly, veh) if p is not None))
 
 
+@pytest.mark.timing  # 1 kHz period and forward rate (the forwarded ODOMETRY itself: test_fly_link.py)
 def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometry(tmp_path):
     """``--pose mocap:mock://...`` in the real flyer at ``--rate 1000``, with ``forward_odometry_hz``:
     a setpoint per millisecond, VISION ODOMETRY to the vehicle at the asked rate."""
@@ -456,6 +460,7 @@ def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometr
         stop(*(p for p in (fly, veh) if p is not None))
 
 
+@pytest.mark.timing  # 3.0-3.2 s reaction; logic: test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
 def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     """With poses from UDP still flowing, a vehicle that dies (SIGKILL) is noticed by its heartbeat: after
     ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""

@@ -245,7 +245,7 @@ class LockstepRun:
     rows: dict  #: per tracking period: t (sim), t_flight, pose_t, p (n, 3) pose used, x_ref (n, 3), thrust_norm
     truth_t: np.ndarray  #: simulated times of the vehicle's true state samples
     truth_p: np.ndarray  #: (n, 3) true position ENU (m)
-    vehicle_inbox: list  #: (t, message) of every message the vehicle handled
+    vehicle_inbox: list  #: (t, message) of every message the vehicle received (valid, signature checked)
     vehicle_events: list  #: (t, text) of the vehicle's own events (mode changes, arming)
     relay: dict  #: the relay's DirectionStats per direction
     flyer_link: dict  #: the flyer connection's counters (sent, received, bad)
