@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 #: lines the timing tests print with their figures
-FIGURE = re.compile(r"(max position error|from the tlog|hold asked|Hold asked|1 kHz loop|forwarded \d+ VISION|x500 hover|"
+FIGURE = re.compile(r"(max position error|from the tlog|hold asked|1 kHz loop|forwarded \d+ VISION|x500 hover|"
                     r"vehicle modes after|after the fault|error over)", re.IGNORECASE)
 
 
@@ -34,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     sys.stdout.write(proc.stdout[-20000:])
     sys.stderr.write(proc.stderr[-5000:])
-    figures = [line.strip() for line in proc.stdout.splitlines() if FIGURE.search(line) and not line.lstrip().startswith(("E ", ">"))]
+    lines = proc.stdout.splitlines()
+    figures = [line.strip() for line in lines if FIGURE.search(line) and not line.lstrip().startswith(("E ", ">"))]
     print("\n== timing figures ==")
     for line in figures:
         print(" ", line)

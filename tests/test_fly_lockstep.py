@@ -141,7 +141,8 @@ def test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout(viviani):
     reaction = _hold_after(run, t_last_pose)
     print(f"Hold asked {1e3 * reaction:.3f} ms after the last pose (pose timeout {1e3 * cfg.pose_timeout_s:.0f} ms)")
     assert cfg.pose_timeout_s < reaction <= cfg.pose_timeout_s + 1.0 / cfg.rate_hz + 1e-9
-    assert r.detail == "newest pose is 101 ms old (timeout 100 ms)"  # the pose is 1 ms old at each tick (lockstep.SETUP_TO_LOOP_S)
+    # (the pose is 1 ms old at each tick: lockstep.SETUP_TO_LOOP_S)
+    assert r.detail == "newest pose is 101 ms old (timeout 100 ms)"
     assert run.vehicle_events[-1][1].startswith("mode OFFBOARD -> AUTO.LOITER")
 
 
@@ -167,10 +168,10 @@ def test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout(viviani):
 
 def test_an_autopilot_that_never_acks_is_refused_cleanly(viviani):
     """tests/test_fly_e2e.py::test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal on the simulated
-    clock: the vehicle (on the ground, disarmed) streams telemetry but ignores every command. The two telemetry-rate requests
-    fail after their tries (the set-up goes on), the arm command is sent command_retries times ack_timeout_s apart,
-    and the flight ends ``arm refused`` with no mode change asked. (ack_timeout_s = 0.2 s: the set-up's
-    unanswered requests wait in real time, 6 x 0.2 s.)"""
+    clock: the vehicle (on the ground, disarmed) streams telemetry but ignores every command. The two
+    telemetry-rate requests fail after their tries (the set-up goes on), the arm command is sent
+    command_retries times ack_timeout_s apart, and the flight ends ``arm refused`` with no mode change asked.
+    (ack_timeout_s = 0.2 s: the set-up's unanswered requests wait in real time, 6 x 0.2 s.)"""
     mission, schedule = viviani
     cfg = _config(mission, ack_timeout_s=0.2)
 
@@ -248,17 +249,20 @@ def _spoof_frames(rng, signing_key: bytes | None):
             mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = signing_key, True, 1
     armed = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
     down = [  # the autopilot says it left OFFBOARD
-        as_px4.heartbeat_encode(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, armed, px4.POSCTL.custom_mode, px4.MAV_STATE_ACTIVE, 3),
+        as_px4.heartbeat_encode(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, armed, px4.POSCTL.custom_mode,
+                                px4.MAV_STATE_ACTIVE, 3),
     ]
     up = [  # motors off; a forced disarm in flight
-        as_flyer.set_attitude_target_encode(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [1, 0, 0, 0], 0.0, 0.0, 0.0, 0.0),
-        as_flyer.command_long_encode(1, 1, px4.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0.0, float(px4.ARM_DISARM_FORCE_MAGIC), 0, 0, 0, 0, 0),
+        as_flyer.set_attitude_target_encode(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [1, 0, 0, 0],
+                                            0.0, 0.0, 0.0, 0.0),
+        as_flyer.command_long_encode(1, 1, px4.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                     0.0, float(px4.ARM_DISARM_FORCE_MAGIC), 0, 0, 0, 0, 0),
     ]
     return [(DOWN, bytes(m.pack(as_px4))) for m in down] + [(UP, bytes(m.pack(as_flyer))) for m in up]
 
 
 class Injector:
-    """``on_step``: a batch of frames from ``make()`` every ``period_s`` of simulated time, from the first heartbeat on."""
+    """``on_step``: a batch of frames from ``make()`` every ``period_s`` of simulated time, from the vehicle's boot."""
 
     def __init__(self, make, period_s: float = 0.02):
         self.make, self.period_s = make, period_s
@@ -293,9 +297,10 @@ def test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes(viviani
     assert r.reason is EndReason.COMPLETED and r.handover_acked is True, r
     assert min(inj.sent.values()) > 1000, inj.sent
     # (the flyer stops reading when its loop ends: the last batch towards it may still be on the wire)
-    assert run.flyer_link["bad"] >= inj.sent[DOWN] - 2 and run.vehicle_link["bad"] >= inj.sent[UP], (run.flyer_link, run.vehicle_link, inj.sent)
-    assert not any(m.get_srcSystem() == 255 and m.get_type() == "COMMAND_LONG" and m.command == px4.MAV_CMD_COMPONENT_ARM_DISARM
-                   and m.param1 == 0.0 for _, m in run.vehicle_inbox)
+    counts = (run.flyer_link, run.vehicle_link, inj.sent)
+    assert run.flyer_link["bad"] >= inj.sent[DOWN] - 2 and run.vehicle_link["bad"] >= inj.sent[UP], counts
+    assert not any(m.get_type() == "COMMAND_LONG" and m.command == px4.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 0.0
+                   for _, m in run.vehicle_inbox)
     assert not any("disarmed" in text for _, text in run.vehicle_events)
     used, true = _errors_6_14(mission, run)
     print(f"max position error over [6, 14] s: poses used {100 * used:.3f} cm, vehicle truth {100 * true:.3f} cm")
@@ -334,7 +339,8 @@ def test_garbage_datagrams_at_both_ends_are_dropped_and_the_flight_completes(viv
     run = _fly(mission, schedule, _config(mission, hold_s=0.5), on_step=inj)
     _report("garbage", run)
     assert run.result.reason is EndReason.COMPLETED and run.result.handover_acked is True, run.result
-    assert run.flyer_link["bad"] >= 0.9 * inj.sent[DOWN] and run.vehicle_link["bad"] >= 0.9 * inj.sent[UP], (run.flyer_link, run.vehicle_link, inj.sent)
+    counts = (run.flyer_link, run.vehicle_link, inj.sent)
+    assert run.flyer_link["bad"] >= 0.9 * inj.sent[DOWN] and run.vehicle_link["bad"] >= 0.9 * inj.sent[UP], counts
     used, true = _errors_6_14(mission, run)
     assert used < 0.02 and true < 0.02
 
@@ -355,7 +361,8 @@ def test_lossy_duplicating_reordering_link_still_flies_within_3_cm(viviani):
         st = run.relay[d]
         assert 0.25 < st["lost"] / st["received"] < 0.35 and st["duplicated"] > 0 and st["reordered"] > 0, (d, st)
     used, true = _errors_6_14(mission, run)
-    print(f"max position error over [6, 14] s: poses used {100 * used:.3f} cm, vehicle truth {100 * true:.3f} cm; relay {run.relay}")
+    print(f"max position error over [6, 14] s: poses used {100 * used:.3f} cm, vehicle truth {100 * true:.3f} cm")
+    print(f"relay: {run.relay}")
     assert used < 0.03 and true < 0.03
 
 
@@ -382,6 +389,7 @@ def test_a_lockstep_flight_is_the_same_every_time(tmp_path):
 def test_frame_msg_id_reads_v1_and_v2_headers():
     mavlink = mavlink_module().mavlink
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    v2 = bytes(mav.odometry_encode(0, 1, 1, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.0] * 21, [0.0] * 21, 0, 0, 0).pack(mav))
+    odometry = mav.odometry_encode(0, 1, 1, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.0] * 21, [0.0] * 21, 0, 0, 0)
+    v2 = bytes(odometry.pack(mav))
     v1 = bytes(mav.heartbeat_encode(2, 12, 0, 0, 0).pack(mav, force_mavlink1=True))
     assert frame_msg_id(v2) == 331 and frame_msg_id(v1) == 0 and frame_msg_id(b"\x00\x01") is None

@@ -265,6 +265,10 @@ class LockstepRun:
         return out
 
 
+def _counters(conn: MavConnection) -> dict:
+    return {"sent": conn.stats.sent, "received": conn.stats.received, "bad": conn.stats.bad}
+
+
 class Lockstep:
     """One flight of the flyer against the simulated vehicle on a simulated clock (see the module docstring).
 
@@ -285,15 +289,17 @@ class Lockstep:
                  faults: LinkFaults | None = None, signing_key: bytes | None = None, vehicle_filter=None, on_step=None,
                  t0_s: float = 1000.0):
         if config.spin_s != 0.0 or config.send_lead_s != 0.0:
-            raise ValueError("a lockstep flight needs spin_s = 0 and send_lead_s = 0 (busy-waits never end on a simulated clock)")
+            raise ValueError("a lockstep flight needs spin_s = 0 and send_lead_s = 0 "
+                             "(busy-waits never end on a simulated clock)")
         if config.pose != "mavlink":
-            raise ValueError(f"a lockstep flight takes its pose from MAVLink, not {config.pose!r} (it stamps real time)")
+            raise ValueError(f"a lockstep flight takes its pose from MAVLink, not {config.pose!r} "
+                             "(it stamps real time)")
         self.mission, self.schedule, self.config = mission, schedule, config
         self.clock = SimClock(t0_s)
         self.boot = self.clock()
         self.vehicle_filter, self.on_step = vehicle_filter, on_step
-        self.fconn = MavConnection("udpin:127.0.0.1:0", source_system=config.source_system, source_component=config.source_component,
-                                   signing_key=signing_key)
+        self.fconn = MavConnection("udpin:127.0.0.1:0", source_system=config.source_system,
+                                   source_component=config.source_component, signing_key=signing_key)
         faults = faults or LinkFaults()
         if isinstance(faults.cut, Blackout):
             faults.cut.offboard_since = self.offboard_since
@@ -305,7 +311,8 @@ class Lockstep:
         self.truth: list = []
         self.rows: list = []
         self._in_service = False
-        sent = self.fconn.mav.send_callback  # MavConnection's own (counters, tlog): keep it, then carry the datagram over
+        # MavConnection's own send callback (counters, tlog): keep it, then carry the datagram over
+        sent = self.fconn.mav.send_callback
 
         def on_flyer_sent(msg, *args, **kwargs):
             sent(msg, *args, **kwargs)
@@ -364,10 +371,12 @@ class Lockstep:
     # ------------------------------------------------------------------ the flyer's side
     def _record(self, session: Session, out, stats) -> None:
         if out.t_flight is not None and out.pose is not None:
-            self.rows.append((self.clock(), out.t_flight, out.pose.t, out.pose.p.copy(), out.x_nom[0:3].copy(), out.setpoint.thrust_norm))
+            self.rows.append((self.clock(), out.t_flight, out.pose.t, out.pose.p.copy(), out.x_nom[0:3].copy(),
+                              out.setpoint.thrust_norm))
 
     def fly(self, *, arm: bool = True) -> LockstepRun:
-        """Set up and fly as ``gameflight fly --connection ...`` does (command.py ``_fly_pymavlink``), on the simulated clock."""
+        """Set up and fly as ``gameflight fly --connection ...`` does (command.py ``_fly_pymavlink``),
+        on the simulated clock."""
         cfg, mission = self.config, self.mission
         vehicle = mission.vehicle_config
         wall0 = time.perf_counter()
@@ -381,7 +390,8 @@ class Lockstep:
             link.wait_heartbeat(cfg.connect_timeout_s)  # already in the buffer: the vehicle booted first
             for msg_id in TELEMETRY_MESSAGES[cfg.mavlink_pose]:
                 try:
-                    setup[msg_id] = px4.result_name(link.set_message_rate(msg_id, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries))
+                    res = link.set_message_rate(msg_id, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries)
+                    setup[msg_id] = px4.result_name(res)
                 except LinkError as exc:
                     setup[msg_id] = str(exc)
             hover_override = None
@@ -398,7 +408,8 @@ class Lockstep:
             session = Session(GameController(self.schedule), self.schedule.horizon, shaper, monitor, cfg, arm=arm,
                               land=cfg.end_action == "land", now=self.clock())
             link.attach(session)
-            result = run_flight(link, pose_source, session, target=link.target, on_tick=self._record, clock=self.clock, wait=self.wait)
+            result = run_flight(link, pose_source, session, target=link.target, on_tick=self._record,
+                                clock=self.clock, wait=self.wait)
             self._carry()  # what the flyer sent last, and what is still on the wire to the vehicle
         except LinkError as exc:
             error = exc
@@ -422,8 +433,8 @@ class Lockstep:
             vehicle_inbox=list(self.inbox),
             vehicle_events=[(self.boot + t, text) for t, text in self.sim.events],
             relay={d: vars(s).copy() for d, s in self.relay.stats.items()},
-            flyer_link={"sent": self.fconn.stats.sent, "received": self.fconn.stats.received, "bad": self.fconn.stats.bad},
-            vehicle_link={"sent": self.vconn.stats.sent, "received": self.vconn.stats.received, "bad": self.vconn.stats.bad},
+            flyer_link=_counters(self.fconn),
+            vehicle_link=_counters(self.vconn),
             sim_s=self.clock() - t_start,
             wall_s=time.perf_counter() - wall0,
         )
