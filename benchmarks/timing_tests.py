@@ -35,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     sys.stdout.write(proc.stdout[-20000:])
     sys.stderr.write(proc.stderr[-5000:])
     lines = proc.stdout.splitlines()
-    figures = [line.strip() for line in lines if FIGURE.search(line) and not line.lstrip().startswith(("E ", ">"))]
+    figures = [line.strip() for line in lines
+               if FIGURE.search(line) and not line.lstrip().startswith(("E ", ">")) and "print(" not in line]
     print("\n== timing figures ==")
     for line in figures:
         print(" ", line)

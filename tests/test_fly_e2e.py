@@ -420,10 +420,11 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         stop(*(p for p in (fly, veh) if p is not None))
 
 
-@pytest.mark.timing  # 1 kHz period and forward rate (the forwarded ODOMETRY itself: test_fly_link.py)
-def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometry(tmp_path):
-    """``--pose mocap:mock://...`` in the real flyer at ``--rate 1000``, with ``forward_odometry_hz``:
-    a setpoint per millisecond, VISION ODOMETRY to the vehicle at the asked rate."""
+def _fly_mocap_mock(tmp_path, rate_hz: int):
+    """``--pose mocap:mock://...`` (a body at rest at ENU (2, 0, 1.5)) in the real flyer at ``--rate rate_hz`` with
+    ``forward_odometry_hz: 50``, stopped by SIGTERM 1 s into tracking: the CSV log and fly's own ODOMETRY messages."""
+    from gameflight.sim.log import read_log
+
     text = MISSION.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}")
     assert str(ROOT) in text
     mission = tmp_path / "viviani_mocap.yaml"
@@ -433,31 +434,48 @@ def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometr
     fly = None
     try:
         pose = "mocap:mock://?rigid_bodies=cf1(2,0,1.5,1,0,0,0)&frequency=200&rigid_body=cf1"
-        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"), "--no-dashboard", "--arm", "--pose", pose, "--rate", "1000"]
+        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"), "--no-dashboard", "--arm", "--pose", pose, "--rate", str(rate_hz)]
         fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         wait_for_line(fly, "tracking", timeout=30)
         time.sleep(1.0)
         fly.send_signal(signal.SIGTERM)
         out, _ = fly.communicate(timeout=10)
         assert fly.returncode == 4 and "interrupted" in out, out
-        from gameflight.sim.log import read_log
-
-        log = read_log(tmp_path / "log" / "flight.csv")
-        np.testing.assert_allclose(log.stack("x", "y", "z"), np.tile([2.0, 0.0, 1.5], (len(log), 1)), atol=1e-6)
-        np.testing.assert_allclose(log.stack("vx", "vy", "vz"), 0.0, atol=1e-9)  # Savitzky-Golay on a body at rest
-        dt = np.diff(log["t_mono"])
-        print(f"\n1 kHz loop: {len(log)} tracking periods, median interval {1e3 * np.median(dt):.3f} ms")
-        assert np.median(dt) == pytest.approx(1e-3, abs=2e-5)
-        assert len(log) >= 0.9 * 1000 * (log["t"][-1] - log["t"][0])
-        msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
-        odo = [m for m in msgs if m.get_type() == "ODOMETRY" and m.get_srcSystem() == 255]
-        assert odo and all(m.estimator_type == 2 for m in odo)
-        assert (odo[-1].x, odo[-1].y, odo[-1].z) == pytest.approx((0.0, 2.0, -1.5))  # ENU (2, 0, 1.5) in NED
-        span = (odo[-1]._timestamp - odo[0]._timestamp) or 1.0
-        print(f"\nforwarded {len(odo)} VISION ODOMETRY at {(len(odo) - 1) / span:.1f} Hz")
-        assert 45.0 < (len(odo) - 1) / span <= 51.0
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
+    log = read_log(tmp_path / "log" / "flight.csv")
+    np.testing.assert_allclose(log.stack("x", "y", "z"), np.tile([2.0, 0.0, 1.5], (len(log), 1)), atol=1e-6)
+    np.testing.assert_allclose(log.stack("vx", "vy", "vz"), 0.0, atol=1e-9)  # Savitzky-Golay on a body at rest
+    msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
+    odo = [m for m in msgs if m.get_type() == "ODOMETRY" and m.get_srcSystem() == 255]
+    assert odo and all(m.estimator_type == 2 for m in odo)
+    assert (odo[-1].x, odo[-1].y, odo[-1].z) == pytest.approx((0.0, 2.0, -1.5))  # ENU (2, 0, 1.5) in NED
+    span = (odo[-1]._timestamp - odo[0]._timestamp) or 1.0
+    return log, odo, span
+
+
+def test_mocap_mock_pose_source_is_flown_and_forwarded_as_vision_odometry(tmp_path):
+    """The same as the 1 kHz test below at the default 200 Hz, with bounds a loaded machine keeps: the mocap
+    poses reach the log unchanged, the ODOMETRY forwarded is VISION in NED and never above the 50 Hz asked
+    (the rate limiter's grid; the lower bound only says it kept forwarding through a second of tracking)."""
+    log, odo, span = _fly_mocap_mock(tmp_path, 200)
+    assert len(log) > 50
+    rate = (len(odo) - 1) / span
+    print(f"\n200 Hz loop: {len(log)} tracking periods; forwarded {len(odo)} VISION ODOMETRY at {rate:.1f} Hz")
+    assert 10.0 < rate <= 51.0
+
+
+@pytest.mark.timing  # 1 kHz period and forward rate (the forwarded ODOMETRY itself: test_fly_link.py)
+def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometry(tmp_path):
+    """``--pose mocap:mock://...`` in the real flyer at ``--rate 1000``, with ``forward_odometry_hz``:
+    a setpoint per millisecond, VISION ODOMETRY to the vehicle at the asked rate."""
+    log, odo, span = _fly_mocap_mock(tmp_path, 1000)
+    dt = np.diff(log["t_mono"])
+    print(f"\n1 kHz loop: {len(log)} tracking periods, median interval {1e3 * np.median(dt):.3f} ms")
+    assert np.median(dt) == pytest.approx(1e-3, abs=2e-5)
+    assert len(log) >= 0.9 * 1000 * (log["t"][-1] - log["t"][0])
+    print(f"\nforwarded {len(odo)} VISION ODOMETRY at {(len(odo) - 1) / span:.1f} Hz")
+    assert 45.0 < (len(odo) - 1) / span <= 51.0
 
 
 @pytest.mark.timing  # 3.0-3.2 s reaction; logic: test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
