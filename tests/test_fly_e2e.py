@@ -230,10 +230,8 @@ def test_viviani_end_to_end(tmp_path):
         stop(*(p for p in (fly, veh) if p is not None))
 
 
-@pytest.mark.timing  # real-time tracking bound through MAVSDK's server (no lockstep cover: MAVSDK runs its own clock)
-def test_viviani_with_the_mavsdk_backend(tmp_path):
-    from gameflight.config.mission import load_mission
-
+def _fly_viviani_mavsdk(tmp_path):
+    """The Viviani mission flown by ``gameflight fly --backend mavsdk``: (max error over [6, 14] s, summary, tlog)."""
     port = free_udp_port()
     veh = start_vehicle(port, 45)
     fly = None
@@ -242,21 +240,38 @@ def test_viviani_with_the_mavsdk_backend(tmp_path):
         out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 0, out
         max_err = _check_viviani_log(tmp_path)
-        print(f"\n[mavsdk] max position error over [6, 14] s: {100 * max_err:.2f} cm")
-        assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
         summary = json.loads((tmp_path / "summary.json").read_text())
         assert summary["reason"] == "completed" and summary["backend"] == "mavsdk"
-        # the tlog holds the vehicle's messages as MAVSDK received them and what was handed to MAVSDK
-        from gameflight.link import px4
-
-        msgs = tlog_messages(tmp_path / "flight.tlog")
-        sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
-        assert len(sp) > 16 * 200 * 0.95 and all(m.type_mask == 128 for m in sp)
-        modes = [px4.Px4Mode.from_custom_mode(m.custom_mode).name for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
-        assert "OFFBOARD" in modes
-        assert sum(m.get_type() == "LOCAL_POSITION_NED" for m in msgs) > 16 * 150
+        return max_err, summary, tlog_messages(tmp_path / "flight.tlog")
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
+
+
+def test_viviani_flies_to_completion_with_the_mavsdk_backend(tmp_path):
+    """The MAVSDK backend end to end, with bounds a loaded machine keeps: exit 0, completed, every setpoint
+    handed to MAVSDK a body-rate one, OFFBOARD seen, and tracking within 10 cm over [6, 14] s (a frame, sign or
+    gain error is metres off; scheduling delays on a loaded machine cost millimetres to centimetres; the 2 cm
+    figure is the timing test below)."""
+    from gameflight.link import px4
+
+    max_err, summary, msgs = _fly_viviani_mavsdk(tmp_path)
+    print(f"\n[mavsdk] max position error over [6, 14] s: {100 * max_err:.2f} cm")
+    assert max_err < 0.10, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
+    sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(sp) > 16 * 200 * 0.5 and all(m.type_mask == 128 for m in sp)
+    modes = [px4.Px4Mode.from_custom_mode(m.custom_mode).name for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+    assert "OFFBOARD" in modes
+
+
+@pytest.mark.timing  # real-time tracking bound through MAVSDK's server (no lockstep cover: MAVSDK runs its own clock)
+def test_viviani_with_the_mavsdk_backend(tmp_path):
+    max_err, summary, msgs = _fly_viviani_mavsdk(tmp_path)
+    print(f"\n[mavsdk] max position error over [6, 14] s: {100 * max_err:.2f} cm")
+    assert max_err < 0.02, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
+    # the tlog holds the vehicle's messages as MAVSDK received them and what was handed to MAVSDK
+    sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(sp) > 16 * 200 * 0.95 and all(m.type_mask == 128 for m in sp)
+    assert sum(m.get_type() == "LOCAL_POSITION_NED" for m in msgs) > 16 * 150
 
 
 # --------------------------------------------------------------------------- failsafes
