@@ -40,13 +40,13 @@ from gameflight.errors import FlightAborted, InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
-from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight
+from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight, wait_for_input
 from gameflight.link.connection import MavConnection, load_signing_key
 from gameflight.link.dialects import dialect_for
 from gameflight.planner import plan
 from gameflight.sim.log import CsvLogWriter
 
-__all__ = ["BACKENDS", "FlightSetup", "FlyResult", "LINK_OPENERS", "flight_config", "fly", "prepare_flight"]
+__all__ = ["BACKENDS", "FlightSetup", "FlyResult", "LINK_OPENERS", "flight_config", "fly", "fly_over", "prepare_flight"]
 
 #: on_event(level, text): level "info" or "warning"
 EventCallback = Callable[[str, str], None]
@@ -242,45 +242,63 @@ def fly(setup: FlightSetup, connection: str, *, arm: bool = False, heartbeat_tim
 
 
 def _assemble_and_run(setup: FlightSetup, connection: str, arm: bool, heartbeat_timeout, on_event: EventCallback, live) -> FlightResult:
-    cfg, mission = setup.config, setup.mission
-    vehicle = mission.vehicle_config
+    cfg = setup.config
     pose_source = cfg.build_pose_source(cfg.mavlink_pose)
-    feeds_on_link = pose_source.feeds_on_link
     link = None
     try:
-        wait = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
-        link = LINK_OPENERS[setup.backend](setup, connection, pose_source if feeds_on_link else None, wait, on_event)
-        hb = link.wait_heartbeat(wait)
-        dialect = dialect_for(hb)  # before anything is commanded
-        link.target = dialect.target_ids(*link.target)
-        mode = dialect.decode_mode(hb.custom_mode)
-        on_event("info", f"autopilot system {link.target[0]} component {link.target[1]}, mode {mode.name}{link.tag}")
-        if feeds_on_link:
-            for warning in link.request_telemetry(cfg.mavlink_pose, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries):
-                on_event("warning", warning)
-        hover_override = None
-        if vehicle.thrust.hover_throttle == "auto":
-            param = dialect.hover_param
-            hover_override = link.read_param(param.name, cfg.ack_timeout_s * 2, cfg.command_retries)
-            if not param.contains(hover_override):
-                raise LinkError(f"{param.name} = {hover_override:g} lies outside its range [{param.low:g}, {param.high:g}] ({dialect.name})")
-            if not (vehicle.thrust.min_throttle < hover_override < vehicle.thrust.max_throttle):
-                raise LinkError(f"{param.name} = {hover_override:g} lies outside the vehicle's throttle limits")
-            on_event("info", f"hover throttle {param.name} = {hover_override:.3f}")
-        shaper = SetpointShaper(vehicle, hover_override, mission.g)
-        monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
-        controller = GameController(setup.schedule)
-        session = Session(controller, setup.schedule.horizon, shaper, monitor, cfg, arm=arm, land=cfg.end_action == "land",
-                          now=time.monotonic(), dialect=dialect)
-        link.attach(session)
-        meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz}
-        if setup.backend != "pymavlink":
-            meta["backend"] = setup.backend
-        meta["hover_throttle"] = shaper.hover_throttle
-        with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
-            with live(link, pose_source) as on_tick:
-                return run_flight(link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick)
+        wait_s = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
+        link = LINK_OPENERS[setup.backend](setup, connection, pose_source if pose_source.feeds_on_link else None, wait_s, on_event)
+        return fly_over(link, pose_source, setup, connection=connection, arm=arm, heartbeat_timeout_s=wait_s,
+                        on_event=on_event, live=live)
     finally:
         pose_source.close()
         if link is not None:
             link.close()
+
+
+def fly_over(link, pose_source, setup: FlightSetup, *, connection: str = "", arm: bool = False,
+             heartbeat_timeout_s: float | None = None, on_event: EventCallback = _no_event, live=_no_live_view,
+             clock: Callable[[], float] = time.monotonic, wait=wait_for_input,
+             before_loop: Callable[[], None] | None = None) -> FlightResult:
+    """The flight over an open link: heartbeat, dialect, telemetry rates, hover parameter, session, loop.
+
+    The one assembly of both backends (``link`` is an :class:`AutopilotLink` or a :class:`MavsdkLink`)
+    and of the lockstep tests, which pass their simulated ``clock`` and ``wait`` (see
+    :func:`gameflight.flight.session.run_flight`) and a ``before_loop`` hook. Closes nothing.
+    """
+    cfg, mission = setup.config, setup.mission
+    vehicle = mission.vehicle_config
+    feeds_on_link = pose_source.feeds_on_link
+    hb = link.wait_heartbeat(heartbeat_timeout_s if heartbeat_timeout_s is not None else cfg.connect_timeout_s)
+    dialect = dialect_for(hb)  # before anything is commanded
+    link.target = dialect.target_ids(*link.target)
+    mode = dialect.decode_mode(hb.custom_mode)
+    on_event("info", f"autopilot system {link.target[0]} component {link.target[1]}, mode {mode.name}{link.tag}")
+    if feeds_on_link:
+        for warning in link.request_telemetry(cfg.mavlink_pose, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries):
+            on_event("warning", warning)
+    hover_override = None
+    if vehicle.thrust.hover_throttle == "auto":
+        param = dialect.hover_param
+        hover_override = link.read_param(param.name, cfg.ack_timeout_s * 2, cfg.command_retries)
+        if not param.contains(hover_override):
+            raise LinkError(f"{param.name} = {hover_override:g} lies outside its range [{param.low:g}, {param.high:g}] ({dialect.name})")
+        if not (vehicle.thrust.min_throttle < hover_override < vehicle.thrust.max_throttle):
+            raise LinkError(f"{param.name} = {hover_override:g} lies outside the vehicle's throttle limits")
+        on_event("info", f"hover throttle {param.name} = {hover_override:.3f}")
+    if before_loop is not None:
+        before_loop()
+    shaper = SetpointShaper(vehicle, hover_override, mission.g)
+    monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
+    controller = GameController(setup.schedule)
+    session = Session(controller, setup.schedule.horizon, shaper, monitor, cfg, arm=arm, land=cfg.end_action == "land",
+                      now=clock(), dialect=dialect)
+    link.attach(session)
+    meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz}
+    if setup.backend != "pymavlink":
+        meta["backend"] = setup.backend
+    meta["hover_throttle"] = shaper.hover_throttle
+    with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
+        with live(link, pose_source) as on_tick:
+            return run_flight(link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick,
+                              clock=clock, wait=wait)
