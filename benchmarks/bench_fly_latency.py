@@ -51,7 +51,16 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def write_mission(folder: Path, rate_hz: float, seconds: float, trigger: str, pose_port: int, priority: int, spin_s: float, lead_s: float = 0.0) -> Path:
+def write_mission(
+    folder: Path,
+    rate_hz: float,
+    seconds: float,
+    trigger: str,
+    pose_port: int,
+    priority: int,
+    spin_s: float,
+    lead_s: float = 0.0,
+) -> Path:
     vehicle = ROOT / "configs" / "vehicles" / "quad_690g.yaml"
     text = f"""version: 1
 name: bench-hover
@@ -77,7 +86,17 @@ fly:
 
 
 def start_vehicle(mission: Path, port: int, duration: float) -> subprocess.Popen:
-    cmd = [PY, "-m", "gameflight.cli", "sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", str(duration)]
+    cmd = [
+        PY,
+        "-m",
+        "gameflight.cli",
+        "sitl",
+        str(mission),
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--duration",
+        str(duration),
+    ]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -90,7 +109,12 @@ def pose_sender(port: int, rate_hz: float, stop: threading.Event) -> int:
     t0 = time.monotonic()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         while not stop.is_set():
-            s.sendto(pack_pose_packet(n, int(time.monotonic() * 1e6), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0)), ("127.0.0.1", port))
+            s.sendto(
+                pack_pose_packet(
+                    n, int(time.monotonic() * 1e6), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0)
+                ),
+                ("127.0.0.1", port),
+            )
             n += 1
             delay = t0 + n * period - time.monotonic()
             if delay > 0:
@@ -98,7 +122,9 @@ def pose_sender(port: int, rate_hz: float, stop: threading.Event) -> int:
     return n
 
 
-def run_case(rate_hz: float, trigger: str, seconds: float, priority: int = 0, spin_s: float = 0.0, lead_s: float = 0.0) -> dict:
+def run_case(
+    rate_hz: float, trigger: str, seconds: float, priority: int = 0, spin_s: float = 0.0, lead_s: float = 0.0
+) -> dict:
     from gameflight.sim.log import read_log
 
     pose_hz = 240.0 if rate_hz <= 240 else float(rate_hz)
@@ -111,7 +137,21 @@ def run_case(rate_hz: float, trigger: str, seconds: float, priority: int = 0, sp
         sender = threading.Thread(target=pose_sender, args=(pose_port, pose_hz, stop), daemon=True)
         sender.start()
         fly = subprocess.Popen(
-            [PY, "-m", "gameflight.cli", "fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--hold-s", "0", "--log-dir", str(tmp / "log"), "--no-dashboard"],
+            [
+                PY,
+                "-m",
+                "gameflight.cli",
+                "fly",
+                str(mission),
+                "--connection",
+                f"udpin:127.0.0.1:{port}",
+                "--arm",
+                "--hold-s",
+                "0",
+                "--log-dir",
+                str(tmp / "log"),
+                "--no-dashboard",
+            ],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -156,15 +196,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=8.0, help="tracking time per case (s)")
     ap.add_argument("--cases", default="200:clock,200:pose,1000:clock,1000:pose", help="comma-separated RATE:TRIGGER")
-    ap.add_argument("--realtime-priority", type=int, default=0, help="fly.realtime_priority (SCHED_FIFO, needs root; 0: off)")
+    ap.add_argument(
+        "--realtime-priority", type=int, default=0, help="fly.realtime_priority (SCHED_FIFO, needs root; 0: off)"
+    )
     ap.add_argument("--spin-ms", type=float, default=0.0, help="fly.spin_s in ms (busy-wait before each deadline)")
-    ap.add_argument("--lead-ms", type=float, default=0.0, help="fly.send_lead_s in ms (compute ahead, send on the deadline; clock trigger)")
+    ap.add_argument(
+        "--lead-ms",
+        type=float,
+        default=0.0,
+        help="fly.send_lead_s in ms (compute ahead, send on the deadline; clock trigger)",
+    )
     ap.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = ap.parse_args()
     rows = []
     for case in args.cases.split(","):
         rate, trigger = case.split(":")
-        rows.append(run_case(float(rate), trigger, args.seconds, args.realtime_priority, args.spin_ms * 1e-3, args.lead_ms * 1e-3))
+        rows.append(
+            run_case(
+                float(rate), trigger, args.seconds, args.realtime_priority, args.spin_ms * 1e-3, args.lead_ms * 1e-3
+            )
+        )
         r = rows[-1]
         print(
             f"{r['rate_hz']:6.0f} Hz {r['trigger']:5s} (poses {r['pose_hz']:.0f} Hz): {r['setpoints']} setpoints, {r['overruns']} overruns | "

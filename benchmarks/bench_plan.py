@@ -28,10 +28,10 @@ from scipy.integrate import solve_ivp
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from gameflight.config.mission import load_mission  # noqa: E402
 from gameflight.core import game  # noqa: E402
 from gameflight.core.flatness import nominal_trajectory  # noqa: E402
 from gameflight.core.references import Reference, WithDuration  # noqa: E402
-from gameflight.config.mission import load_mission  # noqa: E402
 from gameflight.planner import plan_reference  # noqa: E402
 
 
@@ -45,7 +45,9 @@ def baseline_gains(ref, alpha, beta, horizon, rate_hz, g):
 
     n = int(round(horizon * rate_hz)) + 1
     t = np.linspace(0.0, horizon, n)
-    sol = solve_ivp(rhs, (0.0, horizon), np.zeros(100), method="LSODA", rtol=1e-8, atol=1e-10, t_eval=(horizon - t)[::-1])
+    sol = solve_ivp(
+        rhs, (0.0, horizon), np.zeros(100), method="LSODA", rtol=1e-8, atol=1e-10, t_eval=(horizon - t)[::-1]
+    )
     p = sol.y.T[::-1].reshape(n, 10, 10)
     nom = nominal_trajectory(ref.sample(t), g)
     _, b = game.linearize(nom.x, nom.u)
@@ -71,7 +73,9 @@ def main() -> None:
     alpha, beta, rate, g = mission.game.alpha, mission.game.beta, mission.rate_hz, mission.g
     plan_reference(base_ref, alpha=alpha, beta=beta, rate_hz=rate, g=g)  # warm-up (imports)
 
-    print(f"{'horizon':>8} {'gameflight':>12} {'per sim-s':>10} {'baseline':>10} {'nfev':>7} {'speed-up':>9} {'max rel dK':>11}")
+    print(
+        f"{'horizon':>8} {'gameflight':>12} {'per sim-s':>10} {'baseline':>10} {'nfev':>7} {'speed-up':>9} {'max rel dK':>11}"
+    )
     rows = []
     for horizon in (16.0, 64.0, 256.0):
         ref = Reference(WithDuration(base_ref.path, horizon), base_ref.yaw_policy)
@@ -84,7 +88,9 @@ def main() -> None:
         t_base = time.perf_counter() - t0
         rel = float(np.abs(sched.K - k_base).max() / np.abs(k_base).max())
         rows.append((horizon, best, t_base))
-        print(f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {t_base:9.2f}s {nfev:7d} {t_base / best:8.1f}x {rel:11.2e}")
+        print(
+            f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {t_base:9.2f}s {nfev:7d} {t_base / best:8.1f}x {rel:11.2e}"
+        )
     if len(rows) >= 2:
         (h0, t0_, _), (h1, t1_, _) = rows[0], rows[-1]
         print(f"growth: {h1 / h0:.0f}x the horizon costs {t1_ / t0_:.1f}x the time (linear would be {h1 / h0:.0f}x)")
@@ -93,11 +99,18 @@ def main() -> None:
     exe = Path(sys.executable).parent / "gameflight"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "gameflight.cli"]
     with tempfile.TemporaryDirectory() as tmp:
+
         def run():
-            subprocess.run(cmd + ["plan", str(ROOT / "missions" / "viviani.yaml"), "-o", f"{tmp}/v.npz"], check=True, capture_output=True)
+            subprocess.run(
+                cmd + ["plan", str(ROOT / "missions" / "viviani.yaml"), "-o", f"{tmp}/v.npz"],
+                check=True,
+                capture_output=True,
+            )
 
         best, med, _ = best_of(run, 5)
-    print(f"`gameflight plan missions/viviani.yaml` whole process: best {best:.3f} s, median {med:.3f} s (target < 1 s)")
+    print(
+        f"`gameflight plan missions/viviani.yaml` whole process: best {best:.3f} s, median {med:.3f} s (target < 1 s)"
+    )
 
 
 if __name__ == "__main__":

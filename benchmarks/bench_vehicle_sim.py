@@ -45,9 +45,21 @@ def main() -> None:
     peer = MavConnection("udpin:127.0.0.1:0")
     port = peer.local_port
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml", "--mavlink",
-         f"udpout:127.0.0.1:{port}", "--duration", str(args.seconds + 30)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "gameflight.cli",
+            "sitl",
+            "missions/viviani.yaml",
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+            "--duration",
+            str(args.seconds + 30),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         peer.wait_heartbeat(30)
@@ -56,7 +68,9 @@ def main() -> None:
         sign = 1.0
 
         def send_sp(s):
-            peer.mav.set_attitude_target_send(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [0, 0, 0, 0], 0.0, 0.0, 0.05 * s, hover * 1.02)
+            peer.mav.set_attitude_target_send(
+                0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [0, 0, 0, 0], 0.0, 0.0, 0.05 * s, hover * 1.02
+            )
 
         # stream, switch, arm (ACKs are read while streaming)
         t_end = time.monotonic() + 0.5
@@ -101,15 +115,21 @@ def main() -> None:
     snd = np.diff(np.array(boot_ms)) / 1000.0
     lat = np.array(latencies)
     print(f"ATTITUDE_QUATERNION asked 250 Hz: received {len(arrivals) / args.seconds:.1f} Hz over {args.seconds:g} s")
-    print(f"  arrival interval error vs 4 ms:   p50 {1e3 * np.percentile(np.abs(arr - 0.004), 50):.3f} ms, "
-          f"p99 {1e3 * np.percentile(np.abs(arr - 0.004), 99):.3f} ms, max {1e3 * np.max(np.abs(arr - 0.004)):.3f} ms")
-    print(f"  time_boot_ms interval error:      p50 {1e3 * np.percentile(np.abs(snd - 0.004), 50):.3f} ms, "
-          f"p99 {1e3 * np.percentile(np.abs(snd - 0.004), 99):.3f} ms (1 ms resolution)")
-    print(f"setpoint -> telemetry reaction ({len(lat)} samples): p50 {1e3 * np.percentile(lat, 50):.2f} ms, "
-          f"p99 {1e3 * np.percentile(lat, 99):.2f} ms")
+    print(
+        f"  arrival interval error vs 4 ms:   p50 {1e3 * np.percentile(np.abs(arr - 0.004), 50):.3f} ms, "
+        f"p99 {1e3 * np.percentile(np.abs(arr - 0.004), 99):.3f} ms, max {1e3 * np.max(np.abs(arr - 0.004)):.3f} ms"
+    )
+    print(
+        f"  time_boot_ms interval error:      p50 {1e3 * np.percentile(np.abs(snd - 0.004), 50):.3f} ms, "
+        f"p99 {1e3 * np.percentile(np.abs(snd - 0.004), 99):.3f} ms (1 ms resolution)"
+    )
+    print(
+        f"setpoint -> telemetry reaction ({len(lat)} samples): p50 {1e3 * np.percentile(lat, 50):.2f} ms, "
+        f"p99 {1e3 * np.percentile(lat, 99):.2f} ms"
+    )
     print(f"vehicle process CPU while flying with {args.setpoint_hz:g} Hz setpoints: {100 * cpu:.1f} % of one core")
     text = " ".join(out.split())
-    print("vehicle:", text[text.find("stopped"):] if "stopped" in text else "(no summary)")
+    print("vehicle:", text[text.find("stopped") :] if "stopped" in text else "(no summary)")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, help="folder for the logs (default: a temporary one)")
     ap.add_argument("--json", action="store_true", help="print every figure as JSON")
     ap.add_argument("--save", type=Path, help="also write every figure as JSON to this file")
-    ap.add_argument("--seeds", type=int, default=1, help="fly each scenario this many times (relay seeds 1, 2, ...): outcome rates")
+    ap.add_argument(
+        "--seeds", type=int, default=1, help="fly each scenario this many times (relay seeds 1, 2, ...): outcome rates"
+    )
     args = ap.parse_args(argv)
     chosen = scenarios(args.fuzz_rate)
     if args.only:
@@ -48,8 +50,12 @@ def main(argv=None) -> int:
             r = run_scenario(sc, base / sc.name)
             r["wall_s"] = time.monotonic() - t0
             results.append(r)
-            print(f"# {sc.name}: {r.get('reason')} exit {r.get('fly_exit')} | {outcome_cell(r)} | fuzz {r.get('fuzz', {}).get('total', 0)} "
-                  f"| vehicle {r['vehicle']} | fly link {r.get('fly_link')} pose {r.get('fly_pose')} | {r['wall_s']:.0f} s", file=sys.stderr, flush=True)
+            print(
+                f"# {sc.name}: {r.get('reason')} exit {r.get('fly_exit')} | {outcome_cell(r)} | fuzz {r.get('fuzz', {}).get('total', 0)} "
+                f"| vehicle {r['vehicle']} | fly link {r.get('fly_link')} pose {r.get('fly_pose')} | {r['wall_s']:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     if args.save:
         args.save.write_text(json.dumps(results, indent=2, default=str))
     if args.json:

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from gameflight.config.mission import load_mission
-from gameflight.planner import plan
-from gameflight.config.sitl import InitialState
-from gameflight.sim.flight import make_controller, simulate
 from gameflight.config.plant import PlantConfig, RotorPyPlantConfig
+from gameflight.config.sitl import InitialState
+from gameflight.planner import plan
+from gameflight.sim.flight import make_controller, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,10 @@ def main(quick: bool = False) -> None:
                 emax, erms = window_errors(res)
                 sat = res.saturation_time_by_channel()
                 extra = f"sat {sum(sat.values()):.2f} s"
-                print(f"{start_name:15s} {ctrl:10s} {name:34s} {emax * 100:13.2f} {erms * 100:7.2f} {wall:7.1f} {extra}", flush=True)
+                print(
+                    f"{start_name:15s} {ctrl:10s} {name:34s} {emax * 100:13.2f} {erms * 100:7.2f} {wall:7.1f} {extra}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -23,8 +23,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 #: lines the timing tests print with their figures
-FIGURE = re.compile(r"(max position error|from the tlog|hold asked|1 kHz loop|forwarded \d+ VISION|x500 hover|"
-                    r"vehicle modes after|after the fault|error over)", re.IGNORECASE)
+FIGURE = re.compile(
+    r"(max position error|from the tlog|hold asked|1 kHz loop|forwarded \d+ VISION|x500 hover|"
+    r"vehicle modes after|after the fault|error over)",
+    re.IGNORECASE,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,8 +38,11 @@ def main(argv: list[str] | None = None) -> int:
     sys.stdout.write(proc.stdout[-20000:])
     sys.stderr.write(proc.stderr[-5000:])
     lines = proc.stdout.splitlines()
-    figures = [line.strip() for line in lines
-               if FIGURE.search(line) and not line.lstrip().startswith(("E ", ">")) and "print(" not in line]
+    figures = [
+        line.strip()
+        for line in lines
+        if FIGURE.search(line) and not line.lstrip().startswith(("E ", ">")) and "print(" not in line
+    ]
     print("\n== timing figures ==")
     for line in figures:
         print(" ", line)

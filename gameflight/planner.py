@@ -13,11 +13,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import gameflight
-from gameflight.core import augment, game, quat
-from gameflight.core.expm import expm_stack
-from gameflight.core.controller import CommandLimits
-from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
+from gameflight.core import augment, game, quat
+from gameflight.core.controller import CommandLimits
+from gameflight.core.expm import expm_stack
+from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
 from gameflight.core.state import G_STANDARD
@@ -30,6 +30,7 @@ from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
 SAMPLED_LOOP_LIMIT = 1.001
 
 __all__ = ["plan", "plan_reference", "PlanSummary", "linearization_along", "critical_beta", "sampled_loop_radius"]
+
 
 @dataclass(frozen=True)
 class PlanSummary:
@@ -52,7 +53,9 @@ class PlanSummary:
     gain_norm_min: float
     gain_norm_max: float
     p_norm_max: float
-    sampled_loop_radius: float  #: max over the grid of the spectral radius of the ZOH closed loop at rate_hz (< 1: stable)
+    sampled_loop_radius: (
+        float  #: max over the grid of the spectral radius of the ZOH closed loop at rate_hz (< 1: stable)
+    )
     sampled_loop_worst_t: float  #: where that maximum is, s
     tau_min_m_s2: float
     tau_max_m_s2: float
@@ -66,7 +69,9 @@ class PlanSummary:
         return d
 
 
-def linearization_along(reference: Reference, g: float, q_grid: np.ndarray | None = None, t_grid: np.ndarray | None = None):
+def linearization_along(
+    reference: Reference, g: float, q_grid: np.ndarray | None = None, t_grid: np.ndarray | None = None
+):
     """A function t -> (A(t), B(t)) along the reference (eq. 17), q* aligned in sign with a grid.
 
     The nominal quaternion is only defined up to sign; samples between grid points
@@ -250,7 +255,11 @@ def plan_reference(
             "quaternion": "[w, x, y, z], body to world",
         },
         "units": {"t": "s", "p": "m", "v": "m/s", "q": "1", "tau": "m/s^2", "omega": "rad/s"},
-        "layout": {"x_nom": ["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz"], "u_nom": ["tau", "wx", "wy", "wz"], "K": "u = -K e, e = X - X*"},
+        "layout": {
+            "x_nom": ["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz"],
+            "u_nom": ["tau", "wx", "wy", "wz"],
+            "K": "u = -K e, e = X - X*",
+        },
         "plan": summary.as_dict(),
     }
     if not aug.empty:
@@ -293,7 +302,11 @@ def plan(mission) -> Schedule:
     summary = sched.meta["plan"]
     if summary["sampled_loop_radius"] > SAMPLED_LOOP_LIMIT:
         raise SampledLoopUnstable(
-            mission.game.alpha, mission.game.beta, mission.rate_hz, summary["sampled_loop_radius"], summary["sampled_loop_worst_t"]
+            mission.game.alpha,
+            mission.game.beta,
+            mission.rate_hz,
+            summary["sampled_loop_radius"],
+            summary["sampled_loop_worst_t"],
         )
     return sched
 

@@ -27,7 +27,9 @@ def _lint(root: Path) -> subprocess.CompletedProcess:
         "import sys; from importlinter.cli import lint_imports; "
         "sys.exit(lint_imports(config_filenames=('pyproject.toml',), no_cache=True))"
     )
-    return subprocess.run([sys.executable, "-c", script], cwd=root, env=env, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", script], cwd=root, env=env, capture_output=True, text=True, timeout=120
+    )
 
 
 def test_import_contracts_hold():
@@ -40,9 +42,16 @@ def test_import_contracts_hold():
 @pytest.mark.parametrize(
     "victim, planted, message",
     [
-        ("core/quat.py", "from gameflight.cli import app  # planted\n", "gameflight.core is not allowed to import gameflight.cli"),
-        ("config/vehicle.py", "def _lazy():\n    import gameflight.sim.plant  # planted, lazily\n",
-         "gameflight.config is not allowed to import gameflight.sim"),
+        (
+            "core/quat.py",
+            "from gameflight.cli import app  # planted\n",
+            "gameflight.core is not allowed to import gameflight.cli",
+        ),
+        (
+            "config/vehicle.py",
+            "def _lazy():\n    import gameflight.sim.plant  # planted, lazily\n",
+            "gameflight.config is not allowed to import gameflight.sim",
+        ),
         ("core/game.py", "import rich  # planted\n", "gameflight.core is not allowed to import rich"),
     ],
 )

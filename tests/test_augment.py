@@ -82,12 +82,16 @@ def test_linearisation_equals_finite_difference_jacobian_of_the_augmented_dynami
         for j in range(aug.n_state):
             d = np.zeros(aug.n_state)
             d[j] = h
-            jac_x[:, j] = (augmented_dynamics(xa + d, u, p_ref, aug, G) - augmented_dynamics(xa - d, u, p_ref, aug, G)) / (2 * h)
+            jac_x[:, j] = (
+                augmented_dynamics(xa + d, u, p_ref, aug, G) - augmented_dynamics(xa - d, u, p_ref, aug, G)
+            ) / (2 * h)
         jac_u = np.empty((aug.n_state, 4))
         for j in range(4):
             d = np.zeros(4)
             d[j] = h
-            jac_u[:, j] = (augmented_dynamics(xa, u + d, p_ref, aug, G) - augmented_dynamics(xa, u - d, p_ref, aug, G)) / (2 * h)
+            jac_u[:, j] = (
+                augmented_dynamics(xa, u + d, p_ref, aug, G) - augmented_dynamics(xa, u - d, p_ref, aug, G)
+            ) / (2 * h)
         np.testing.assert_allclose(aa[k], jac_x, rtol=0, atol=1e-7 * max(1.0, np.abs(aa[k]).max()))
         np.testing.assert_allclose(ba[k], jac_u, rtol=0, atol=1e-7 * max(1.0, np.abs(ba[k]).max()))
         # on the nominal the augmented state is at rest relative to the reference: f = dX*/dt
@@ -139,7 +143,9 @@ def test_long_horizon_hover_gains_equal_scipy_algebraic_riccati(alpha, beta, nam
     aa, ba = augment_linearization(a, b, aug)
     keep = [i for i in range(aug.n_state) if i != 6]
     r_eff = alpha if math.isinf(beta) else alpha * beta / (beta - alpha)
-    p_are = solve_continuous_are(aa[0][np.ix_(keep, keep)], ba[0][keep], aug.state_weight()[np.ix_(keep, keep)], r_eff * np.eye(4))
+    p_are = solve_continuous_are(
+        aa[0][np.ix_(keep, keep)], ba[0][keep], aug.state_weight()[np.ix_(keep, keep)], r_eff * np.eye(4)
+    )
     k_are = ba[0][keep].T @ p_are / alpha
     np.testing.assert_allclose(k[0][:, keep], k_are, rtol=0, atol=1e-9 * np.abs(k_are).max())
 
@@ -188,7 +194,9 @@ def _closed_loop_offset(aug, k0, a, b, d_tau, seconds=60.0):
     aa, ba = augment_linearization(a, b, aug)
     closed = aa[0] - ba[0] @ k0
     dist = ba[0] @ np.array([d_tau, 0.0, 0.0, 0.0])
-    sol = solve_ivp(lambda t, e: closed @ e + dist, (0.0, seconds), np.zeros(aug.n_state), method="LSODA", rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(
+        lambda t, e: closed @ e + dist, (0.0, seconds), np.zeros(aug.n_state), method="LSODA", rtol=1e-10, atol=1e-12
+    )
     assert sol.success
     return sol.y[:, -1]
 

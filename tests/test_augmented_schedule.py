@@ -29,7 +29,9 @@ V1_FILE = Path(__file__).resolve().parent / "data" / "schedule_v1_c6fcfc8.npz"
 
 @pytest.fixture(scope="module")
 def sched_v2():
-    s, _ = plan_reference(Reference(Viviani(duration=2.0)), alpha=0.01, beta=math.inf, rate_hz=100.0, integral=True, rate_lag=LAG)
+    s, _ = plan_reference(
+        Reference(Viviani(duration=2.0)), alpha=0.01, beta=math.inf, rate_hz=100.0, integral=True, rate_lag=LAG
+    )
     return s
 
 
@@ -87,7 +89,9 @@ def test_integral_only_schedule_has_no_omega_nom_and_keeps_u_nom():
     np.testing.assert_array_equal(s.u_nom, v1.u_nom)
 
 
-@pytest.mark.parametrize("damage", ["v2-without-augmentation", "v1-with-augmentation", "wrong-K", "lag-without-omega", "bad-blocks"])
+@pytest.mark.parametrize(
+    "damage", ["v2-without-augmentation", "v1-with-augmentation", "wrong-K", "lag-without-omega", "bad-blocks"]
+)
 def test_inconsistent_version_2_files_are_refused(sched_v2, tmp_path, damage):
     s = sched_v2
     meta = dict(s.meta)
@@ -129,7 +133,13 @@ def test_augmented_controller_is_u_star_minus_k_e_a(sched_v2):
 
 
 def test_integrator_clamps_freezes_while_saturated_and_resets():
-    s, _ = plan_reference(Reference(Hover(position=(0.0, 0.0, 1.0), duration_s=2.0)), alpha=0.01, beta=math.inf, rate_hz=100.0, integral=True)
+    s, _ = plan_reference(
+        Reference(Hover(position=(0.0, 0.0, 1.0), duration_s=2.0)),
+        alpha=0.01,
+        beta=math.inf,
+        rate_hz=100.0,
+        integral=True,
+    )
     x = s.x_nom[0]
     ctrl = GameController(s, dt=0.01, integral_limit=0.05)
     for _ in range(100):  # 1 s at 0.2 m error: xi would reach 0.2 m s; clamped at 0.05
@@ -199,7 +209,10 @@ def test_lag_aware_schedule_flies_the_high_gain_game_where_the_plain_one_diverge
     errors = {}
     for name, kw in (("plain", {}), ("lag-aware", {"rate_lag": (lag, lag, lag)})):
         s, _ = plan_reference(ref, alpha=0.0005, beta=0.001, rate_hz=200.0, **kw)
-        plant = Plant(PlantConfig(rate_time_constant_s=lag), State(np.array([1.5, 0.0, 1.2]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+        plant = Plant(
+            PlantConfig(rate_time_constant_s=lag),
+            State(np.array([1.5, 0.0, 1.2]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+        )
         ctrl = GameController(s)
         err = []
         for k in range(len(s) - 1):

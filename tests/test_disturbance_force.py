@@ -30,7 +30,9 @@ def test_hovering_vehicle_accelerates_with_the_force_closed_form():
     # level thrust cancels gravity: v = a t, p = p0 + a t^2 / 2 (RK4 is exact on a quadratic)
     np.testing.assert_allclose(plant.state.v, a * t, atol=1e-12)
     np.testing.assert_allclose(plant.state.p, start.p + 0.5 * a * t**2, atol=1e-11)
-    np.testing.assert_allclose(dist.acceleration(0.0, np.zeros((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1))), np.tile(a, (4, 1)))
+    np.testing.assert_allclose(
+        dist.acceleration(0.0, np.zeros((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1))), np.tile(a, (4, 1))
+    )
 
 
 def _mission(tmp_path, section: str) -> Path:

@@ -20,7 +20,7 @@ from gameflight.sim.sensors import PoseSensor
 def _poly(coef: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
     """p(t) = sum_j coef[j] t^j and its derivative, coef shape (d + 1, 3)."""
     j = np.arange(len(coef))
-    p = (t ** j) @ coef
+    p = (t**j) @ coef
     v = (j[1:] * t ** (j[1:] - 1)) @ coef[1:]
     return p, v
 

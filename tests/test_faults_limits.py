@@ -9,8 +9,6 @@ throttle 0.05..0.95, feasibility margin 0.8).
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import yaml
 
@@ -22,7 +20,11 @@ G = 9.80665
 
 def _mission(tmp_path, reference: dict):
     path = tmp_path / "m.yaml"
-    path.write_text(yaml.safe_dump({"version": 1, "name": "lim", "reference": reference, "game": {"alpha": 0.01}, "vehicle": VEHICLE}))
+    path.write_text(
+        yaml.safe_dump(
+            {"version": 1, "name": "lim", "reference": reference, "game": {"alpha": 0.01}, "vehicle": VEHICLE}
+        )
+    )
     return path
 
 
@@ -57,14 +59,14 @@ def test_plan_refuses_free_fall(tmp_path):
 
 import numpy as np  # noqa: E402
 
+from gameflight.config.fly import FlyConfig  # noqa: E402
+from gameflight.config.vehicle import ThrustModel, Vehicle  # noqa: E402
 from gameflight.core.controller import GameController  # noqa: E402
 from gameflight.core.schedule import Schedule  # noqa: E402
-from gameflight.config.fly import FlyConfig  # noqa: E402
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper  # noqa: E402
-from gameflight.pose.base import Pose  # noqa: E402
 from gameflight.flight.session import Phase, Session  # noqa: E402
 from gameflight.link import px4  # noqa: E402
-from gameflight.config.vehicle import ThrustModel, Vehicle  # noqa: E402
+from gameflight.pose.base import Pose  # noqa: E402
 
 VEH = Vehicle(name="t", mass_kg=0.7, thrust=ThrustModel(hover_throttle=0.35, min_throttle=0.05, max_throttle=0.95))
 ARMED = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
@@ -81,8 +83,17 @@ def _session(limit, horizon=6.0):
     k[:, 0, 2] = 2.0
     sched = Schedule(t=np.linspace(0.0, horizon, n), K=k, x_nom=x, u_nom=u)
     cfg = FlyConfig(rate_hz=100.0, prestream_s=0.5, hold_s=0.2, max_position_error_m=limit)
-    s = Session(GameController(sched), horizon, SetpointShaper(VEH, g=G), FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s),
-                cfg, arm=True, land=False, now=0.0, dialect=px4.Px4Dialect())
+    s = Session(
+        GameController(sched),
+        horizon,
+        SetpointShaper(VEH, g=G),
+        FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s),
+        cfg,
+        arm=True,
+        land=False,
+        now=0.0,
+        dialect=px4.Px4Dialect(),
+    )
     s.on_heartbeat(0.0, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.POSCTL.custom_mode)
     return s
 
@@ -92,7 +103,9 @@ def _fly(s, t0, t1, offset_of_t):
     t = t0
     while t < t1 - 1e-9:
         if abs(t - round(t)) < 0.005:
-            s.on_heartbeat(t, ARMED if s.armed else 1, px4.OFFBOARD.custom_mode if s.t0 is not None else px4.POSCTL.custom_mode)
+            s.on_heartbeat(
+                t, ARMED if s.armed else 1, px4.OFFBOARD.custom_mode if s.t0 is not None else px4.POSCTL.custom_mode
+            )
         s.on_pose(Pose(t, REF + np.asarray(offset_of_t(t), float), np.zeros(3), np.array([1.0, 0, 0, 0])))
         out = s.tick(t)
         if s.phase not in (Phase.PRESTREAM, Phase.ARMING, Phase.SWITCHING, Phase.TRACKING):
@@ -107,10 +120,12 @@ def _fly(s, t0, t1, offset_of_t):
 
 def _converging_then(jump_m, t_jump):
     """2.5 m off at the start (the paper's Viviani start), converging to 0.1 m by t = 2 s, then ``jump_m`` off from ``t_jump``."""
+
     def offset(t):
         if t >= t_jump:
             return (jump_m, 0.0, 0.0)
         return (max(0.1, 2.5 - 1.2 * t), 0.0, 0.0)
+
     return offset
 
 
@@ -120,7 +135,9 @@ def test_far_after_convergence_holds_at_once():
     assert s.reason is EndReason.TOO_FAR and s.phase is Phase.HANDOVER, s.reason
     assert t_end == pytest.approx(3.0)  # the first period with the far pose
     assert out.command.params == (float(ARMED), 4.0, 3.0)  # Hold asked
-    assert out.setpoint.thrust_norm == pytest.approx(0.35) and not out.setpoint.omega_frd.any()  # the safe setpoint, not the far one
+    assert (
+        out.setpoint.thrust_norm == pytest.approx(0.35) and not out.setpoint.omega_frd.any()
+    )  # the safe setpoint, not the far one
     assert "1.60 m exceeds fly.max_position_error_m = 1.5 m" in s.detail
 
 
@@ -147,10 +164,18 @@ def test_the_limit_can_be_switched_off():
 def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path):
     """The UDP pose feed jumps 2 m and stays (a mocap glitch): the plausibility gate refuses it for
     (2 - 0.5 m) / 20 m/s = 75 ms, then it is physically possible; the distance limit ends tracking with Hold."""
-    from support import campaign as fc
     from gameflight.config.relay import RelayOptions
+    from support import campaign as fc
 
-    sc = fc.Scenario("jump", "", RelayOptions(origin="offboard"), pose="udp", pose_offset=(3.0, (2.0, 0.0, 0.0)), fault_start_s=3.0, horizon_s=8.0)
+    sc = fc.Scenario(
+        "jump",
+        "",
+        RelayOptions(origin="offboard"),
+        pose="udp",
+        pose_offset=(3.0, (2.0, 0.0, 0.0)),
+        fault_start_s=3.0,
+        horizon_s=8.0,
+    )
     r = fc.run_scenario(sc, tmp_path)
     assert not r["traceback"] and r["fly_exit"] == 4, r
     assert r["reason"] == "too far", r

@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import pytest
 
-from support import campaign as fc  # noqa: E402
-
 from gameflight.config.relay import Blackout, RelayOptions  # noqa: E402
+from support import campaign as fc  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -41,8 +40,15 @@ def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
     # Tuned for a 30 % lossy link (docs/safety.md): 8 tries per command (each needs the command and its ACK through,
     # 0.7^2, so 3 tries fail 13 % of the time and an unanswered set-up request ends fly with exit 3 before it arms),
     # and a 6 s heartbeat timeout (1 Hz heartbeats: 3 lost in a row, 0.3^3 = 2.7 % per second, would trip the default 3 s)
-    sc = fc.Scenario("mixed30", "", opts, horizon_s=HORIZON_S, error_window_s=WINDOW, seed=5,
-                     fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0})
+    sc = fc.Scenario(
+        "mixed30",
+        "",
+        opts,
+        horizon_s=HORIZON_S,
+        error_window_s=WINDOW,
+        seed=5,
+        fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0},
+    )
     r = fc.run_scenario(sc, tmp_path)
     _clean(r)
     assert r["reason"] == "completed" and r["fly_exit"] == 0 and r["handover_acked"], r
@@ -57,8 +63,12 @@ def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
 
 @pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
 def test_telemetry_pose_dropout_holds_within_200_ms(tmp_path):
-    cut = Blackout(start_s=3.0, duration_s=0.5, direction="forward", msg_ids=(fc.LOCAL_POSITION_NED, fc.ATTITUDE_QUATERNION))
-    sc = fc.Scenario("dropout", "", RelayOptions(blackouts=(cut,), origin="offboard"), fault_start_s=3.0, horizon_s=HORIZON_S)
+    cut = Blackout(
+        start_s=3.0, duration_s=0.5, direction="forward", msg_ids=(fc.LOCAL_POSITION_NED, fc.ATTITUDE_QUATERNION)
+    )
+    sc = fc.Scenario(
+        "dropout", "", RelayOptions(blackouts=(cut,), origin="offboard"), fault_start_s=3.0, horizon_s=HORIZON_S
+    )
     r = fc.run_scenario(sc, tmp_path)
     _clean(r)
     assert r["reason"] == "pose timeout" and r["fly_exit"] == 4, r
@@ -71,10 +81,14 @@ def test_telemetry_pose_dropout_holds_within_200_ms(tmp_path):
 @pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
 def test_heartbeat_gap_ends_the_flight_after_the_timeout(tmp_path):
     cut = Blackout(start_s=3.0, duration_s=5.0, direction="forward", msg_ids=(fc.HEARTBEAT,))
-    sc = fc.Scenario("heartbeat", "", RelayOptions(blackouts=(cut,), origin="offboard"), fault_start_s=3.0, horizon_s=HORIZON_S)
+    sc = fc.Scenario(
+        "heartbeat", "", RelayOptions(blackouts=(cut,), origin="offboard"), fault_start_s=3.0, horizon_s=HORIZON_S
+    )
     r = fc.run_scenario(sc, tmp_path)
     _clean(r)
     assert r["reason"] == "heartbeat lost" and r["fly_exit"] == 4, r
     print(f"\nheartbeat gap: Hold asked {r['hold_after_fault_ms']:.0f} ms after the fault")
-    assert 1900.0 <= r["hold_after_fault_ms"] <= 3300.0, r  # 3 s after the last heartbeat, which was 0 to 1 s before the cut
+    assert 1900.0 <= r["hold_after_fault_ms"] <= 3300.0, (
+        r
+    )  # 3 s after the last heartbeat, which was 0 to 1 s before the cut
     assert r["handover_acked"] is True  # the command path still works: the vehicle ACKed Hold

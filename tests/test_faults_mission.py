@@ -17,7 +17,6 @@ field, with no traceback and no file (complete or partial) at the output path.
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 import signal
@@ -53,10 +52,20 @@ def waypoints(draw):
 
 
 paths = st.one_of(
-    st.fixed_dictionaries({"kind": st.just("viviani"), "a": st.floats(0.2, 1.5), "z0": height, "period_s": st.floats(10.0, 30.0)}),
-    st.fixed_dictionaries({"kind": st.just("circle"), "center": vec3, "radius_m": st.floats(0.1, 2.0), "period_s": st.floats(4.0, 20.0)}),
     st.fixed_dictionaries(
-        {"kind": st.just("figure_eight"), "center": vec3, "size_x_m": st.floats(0.2, 2.0), "size_y_m": st.floats(0.2, 2.0), "period_s": st.floats(6.0, 20.0)}
+        {"kind": st.just("viviani"), "a": st.floats(0.2, 1.5), "z0": height, "period_s": st.floats(10.0, 30.0)}
+    ),
+    st.fixed_dictionaries(
+        {"kind": st.just("circle"), "center": vec3, "radius_m": st.floats(0.1, 2.0), "period_s": st.floats(4.0, 20.0)}
+    ),
+    st.fixed_dictionaries(
+        {
+            "kind": st.just("figure_eight"),
+            "center": vec3,
+            "size_x_m": st.floats(0.2, 2.0),
+            "size_y_m": st.floats(0.2, 2.0),
+            "period_s": st.floats(6.0, 20.0),
+        }
     ),
     st.fixed_dictionaries({"kind": st.just("hover"), "position": vec3, "duration_s": st.floats(0.5, 4.0)}),
     st.fixed_dictionaries({"kind": st.just("line"), "start": vec3, "end": vec3, "duration_s": st.floats(1.0, 5.0)}),
@@ -125,7 +134,24 @@ def _number_fields(m) -> list[tuple]:
 def faulty(draw):
     """(mission dict or raw bytes, expected field path or None, text expected in the message or None)."""
     m = draw(missions())
-    kind = draw(st.sampled_from(["none", "drop", "extra", "type", "alpha", "beta", "nan_field", "huge_field", "rate", "order", "vehicle", "bytes"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "none",
+                "drop",
+                "extra",
+                "type",
+                "alpha",
+                "beta",
+                "nan_field",
+                "huge_field",
+                "rate",
+                "order",
+                "vehicle",
+                "bytes",
+            ]
+        )
+    )
     if kind == "none":
         return m, None, None, kind
     if kind == "drop":
@@ -138,7 +164,11 @@ def faulty(draw):
         _get(m, parent)[key] = 1.0
         return m, _path_text(parent + (key,)), "unknown key", kind
     if kind == "type":
-        path = draw(st.sampled_from([("game", "alpha"), ("game", "beta"), ("rate_hz",), ("version",), ("name",)] + _number_fields(m)[:3]))
+        path = draw(
+            st.sampled_from(
+                [("game", "alpha"), ("game", "beta"), ("rate_hz",), ("version",), ("name",)] + _number_fields(m)[:3]
+            )
+        )
         bad = draw(st.sampled_from(BAD_TYPES if path != ("name",) else [[1, 2], {"x": 1}]))
         _set(m, path, bad)
         return m, _path_text(path), None, kind
@@ -188,13 +218,19 @@ def _write(folder: Path, content) -> Path:
 
 
 def _named(exc: InputError, field: str) -> bool:
-    if isinstance(exc, MissionError) and any(p.path == field or p.path.startswith(field + ".") or p.path.startswith(field + "[") for p in exc.problems):
+    if isinstance(exc, MissionError) and any(
+        p.path == field or p.path.startswith(field + ".") or p.path.startswith(field + "[") for p in exc.problems
+    ):
         return True
     return field in str(exc)
 
 
 # ----------------------------------------------------------------------------- the library on many inputs
-@settings(max_examples=int(os.environ.get("GF_MISSION_EXAMPLES", "150")), deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=int(os.environ.get("GF_MISSION_EXAMPLES", "150")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(faulty())
 def test_library_plans_or_names_the_field(case):
     from gameflight.config.mission import load_mission
@@ -225,7 +261,12 @@ def test_library_plans_or_names_the_field(case):
 
 
 # ----------------------------------------------------------------------------- the real CLI on a sample
-@settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=6,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(faulty())
 def test_cli_plan_exit_0_or_2_without_traceback(case):
     content, field, text, kind = case
@@ -253,16 +294,35 @@ def test_cli_plan_exit_0_or_2_without_traceback(case):
 @pytest.mark.parametrize(
     "reference,field",
     [
-        ({"kind": "viviani", "period_s": 1e300}, "reference.period_s"),  # was a ValueError traceback from numpy.linspace
-        ({"kind": "circle", "center": [0, 0, 1], "radius_m": 1.0, "period_s": 1e7}, "reference.period_s"),  # 2e9 samples: memory
-        ({"kind": "waypoints", "waypoints": [{"t": 0, "position": [0, 0, 1]}, {"t": 1e-9, "position": [1, 0, 1]}]}, "reference.waypoints"),
-        ({"kind": "hover", "position": [0, 0, 1], "duration_s": 0.01}, "reference.duration_s"),  # shorter than one sample
+        (
+            {"kind": "viviani", "period_s": 1e300},
+            "reference.period_s",
+        ),  # was a ValueError traceback from numpy.linspace
+        (
+            {"kind": "circle", "center": [0, 0, 1], "radius_m": 1.0, "period_s": 1e7},
+            "reference.period_s",
+        ),  # 2e9 samples: memory
+        (
+            {"kind": "waypoints", "waypoints": [{"t": 0, "position": [0, 0, 1]}, {"t": 1e-9, "position": [1, 0, 1]}]},
+            "reference.waypoints",
+        ),
+        (
+            {"kind": "hover", "position": [0, 0, 1], "duration_s": 0.01},
+            "reference.duration_s",
+        ),  # shorter than one sample
     ],
 )
 def test_natural_horizon_too_long_or_too_short_is_named(tmp_path, reference, field):
     from gameflight.config.mission import load_mission
 
-    m = {"version": 1, "name": "n", "reference": reference, "game": {"alpha": 0.01}, "rate_hz": 10.0, "vehicle": VEHICLE}
+    m = {
+        "version": 1,
+        "name": "n",
+        "reference": reference,
+        "game": {"alpha": 0.01},
+        "rate_hz": 10.0,
+        "vehicle": VEHICLE,
+    }
     with pytest.raises(MissionError) as info:
         load_mission(_write(tmp_path, m))
     assert _named(info.value, field), str(info.value)
@@ -271,7 +331,15 @@ def test_natural_horizon_too_long_or_too_short_is_named(tmp_path, reference, fie
 def test_horizon_shorter_than_one_sample_is_named(tmp_path):
     from gameflight.config.mission import load_mission
 
-    m = {"version": 1, "name": "n", "reference": {"kind": "viviani"}, "game": {"alpha": 0.01}, "rate_hz": 10.0, "horizon_s": 0.05, "vehicle": VEHICLE}
+    m = {
+        "version": 1,
+        "name": "n",
+        "reference": {"kind": "viviani"},
+        "game": {"alpha": 0.01},
+        "rate_hz": 10.0,
+        "horizon_s": 0.05,
+        "vehicle": VEHICLE,
+    }
     with pytest.raises(MissionError) as info:
         load_mission(_write(tmp_path, m))
     assert _named(info.value, "horizon_s"), str(info.value)
@@ -281,16 +349,26 @@ def test_horizon_shorter_than_one_sample_is_named(tmp_path):
 def test_killed_plan_never_leaves_a_partial_schedule(tmp_path):
     """SIGKILL ``gameflight plan`` at several instants of a long plan: the output is absent or whole."""
     m = {
-        "version": 1, "name": "long", "reference": {"kind": "viviani"}, "game": {"alpha": 0.01},
-        "rate_hz": 1000.0, "horizon_s": 60.0, "vehicle": VEHICLE,
+        "version": 1,
+        "name": "long",
+        "reference": {"kind": "viviani"},
+        "game": {"alpha": 0.01},
+        "rate_hz": 1000.0,
+        "horizon_s": 60.0,
+        "vehicle": VEHICLE,
     }
     mission_path = _write(tmp_path, m)
     env = dict(os.environ, NO_COLOR="1")
     seen = {"absent": 0, "whole": 0}
     for i, delay in enumerate((0.4, 2.5)):
         out = tmp_path / f"s{i}.npz"
-        proc = subprocess.Popen(gameflight_cmd() + ["plan", str(mission_path), "-o", str(out)], cwd=ROOT, env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            gameflight_cmd() + ["plan", str(mission_path), "-o", str(out)],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             time.sleep(delay)
             proc.send_signal(signal.SIGKILL)

@@ -33,7 +33,15 @@ def _free_port() -> int:
 
 
 def _start_relay(listen: int, forward: int, *args: str) -> subprocess.Popen:
-    cmd = gameflight_cmd() + ["relay", "--listen", f"udpin:127.0.0.1:{listen}", "--forward", f"udpout:127.0.0.1:{forward}", "--json", *map(str, args)]
+    cmd = gameflight_cmd() + [
+        "relay",
+        "--listen",
+        f"udpin:127.0.0.1:{listen}",
+        "--forward",
+        f"udpout:127.0.0.1:{forward}",
+        "--json",
+        *map(str, args),
+    ]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -64,7 +72,7 @@ def _wait_up(a: socket.socket, relay_port: int, b: socket.socket, timeout: float
             if data == b"ping":
                 b.settimeout(0.5)
                 return addr
-        except socket.timeout:
+        except TimeoutError:
             continue
     raise AssertionError("the relay never forwarded")
 
@@ -76,7 +84,7 @@ def _drain(s: socket.socket, seconds: float) -> list[bytes]:
     while time.monotonic() < end:
         try:
             out.append(s.recv(2048))
-        except socket.timeout:
+        except TimeoutError:
             pass
     return out
 

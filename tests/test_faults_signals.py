@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-
 from support import campaign as fc  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -52,10 +51,31 @@ def test_sigkill_leaves_readable_recent_logs(tmp_path):
     mission = fc.write_mission(tmp_path)
     port = fc.free_udp_port()
     env = dict(os.environ, COLUMNS="250", NO_COLOR="1")
-    veh = subprocess.Popen(fc.GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "40"],
-                           cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    fly = subprocess.Popen(fc.GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--no-dashboard",
-                                            "--log-dir", str(tmp_path / "logs")], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    veh = subprocess.Popen(
+        fc.GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "40"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    fly = subprocess.Popen(
+        fc.GAMEFLIGHT
+        + [
+            "fly",
+            str(mission),
+            "--connection",
+            f"udpin:127.0.0.1:{port}",
+            "--arm",
+            "--no-dashboard",
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         _wait_for(fly, "tracking", timeout=30)
         time.sleep(3.3)

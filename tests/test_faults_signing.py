@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -31,7 +30,9 @@ KEY = bytes(range(100, 132))
 
 
 # ----------------------------------------------------------------------------- key files
-@pytest.mark.parametrize("content", [KEY, KEY.hex().encode(), KEY.hex().upper().encode() + b"\n", b"  " + KEY.hex().encode() + b"\r\n"])
+@pytest.mark.parametrize(
+    "content", [KEY, KEY.hex().encode(), KEY.hex().upper().encode() + b"\n", b"  " + KEY.hex().encode() + b"\r\n"]
+)
 def test_key_file_formats(tmp_path, content):
     f = tmp_path / "k"
     f.write_bytes(content)
@@ -40,7 +41,13 @@ def test_key_file_formats(tmp_path, content):
 
 @pytest.mark.parametrize(
     "content,text",
-    [(KEY[:31], "31 bytes"), (KEY + b"\x00", "33 bytes"), (b"z" * 64, "64 bytes"), (KEY.hex()[:63].encode(), "63 bytes"), (b"", "0 bytes")],
+    [
+        (KEY[:31], "31 bytes"),
+        (KEY + b"\x00", "33 bytes"),
+        (b"z" * 64, "64 bytes"),
+        (KEY.hex()[:63].encode(), "63 bytes"),
+        (b"", "0 bytes"),
+    ],
 )
 def test_bad_key_files_are_refused(tmp_path, content, text):
     f = tmp_path / "k"
@@ -73,9 +80,22 @@ def test_signed_vehicle_ignores_unsigned_and_wrongly_signed_setpoints(tmp_path):
     key_file = tmp_path / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
     peer = MavConnection("udpin:127.0.0.1:0")
-    cmd = [sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml", "--mavlink", f"udpout:127.0.0.1:{peer.local_port}",
-           "--duration", "40", "--signing-key", str(key_file)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, "COLUMNS": "250"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "gameflight.cli",
+        "sitl",
+        "missions/viviani.yaml",
+        "--mavlink",
+        f"udpout:127.0.0.1:{peer.local_port}",
+        "--duration",
+        "40",
+        "--signing-key",
+        str(key_file),
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, "COLUMNS": "250"}
+    )
     try:
         hb = peer.wait_heartbeat(30.0)  # no key yet: signed input still parses here
         assert hb.get_msgbuf()[2] & 0x01  # the vehicle signs (incompat flag MAVLINK_IFLAG_SIGNED)
@@ -88,7 +108,10 @@ def test_signed_vehicle_ignores_unsigned_and_wrongly_signed_setpoints(tmp_path):
         # right after 50 Hz of unsigned and wrongly signed setpoints: were they counted, OFFBOARD would be accepted
         assert peer.command_long(1, 1, px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, timeout=1.0) == px4.MAV_RESULT_ACCEPTED
         base = float(px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED)
-        assert peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, base, 6.0, 0.0, timeout=1.0) == px4.MAV_RESULT_TEMPORARILY_REJECTED
+        assert (
+            peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, base, 6.0, 0.0, timeout=1.0)
+            == px4.MAV_RESULT_TEMPORARILY_REJECTED
+        )
         good = _stream(peer, 1.0)
         assert peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, base, 6.0, 0.0, timeout=1.0) == px4.MAV_RESULT_ACCEPTED
         proc.send_signal(signal.SIGTERM)
@@ -109,8 +132,16 @@ def test_signed_vehicle_ignores_unsigned_and_wrongly_signed_setpoints(tmp_path):
 def test_fly_refuses_a_bad_key_file_with_exit_2(tmp_path):
     bad = tmp_path / "k"
     bad.write_bytes(b"not a key\n")
-    res = run_gameflight("fly", ROOT / "missions" / "viviani.yaml", "--connection", "udpin:127.0.0.1:0", "--signing-key", bad,
-                         "--log-dir", tmp_path / "logs")
+    res = run_gameflight(
+        "fly",
+        ROOT / "missions" / "viviani.yaml",
+        "--connection",
+        "udpin:127.0.0.1:0",
+        "--signing-key",
+        bad,
+        "--log-dir",
+        tmp_path / "logs",
+    )
     assert res.returncode == 2 and "Traceback" not in res.stderr
     err = " ".join(res.stderr.split())  # the console wraps long lines
     assert "signing key file" in err and "64 hexadecimal characters" in err
@@ -124,11 +155,37 @@ def test_fly_with_the_wrong_key_hears_no_autopilot(tmp_path):
     right.write_bytes(KEY)
     wrong.write_text(bytes(32).hex())
     port = fc.free_udp_port()
-    veh = subprocess.Popen(fc.GAMEFLIGHT + ["sitl", "missions/viviani.yaml", "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "20",
-                                            "--signing-key", str(right)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    veh = subprocess.Popen(
+        fc.GAMEFLIGHT
+        + [
+            "sitl",
+            "missions/viviani.yaml",
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+            "--duration",
+            "20",
+            "--signing-key",
+            str(right),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
-        res = run_gameflight("fly", "missions/viviani.yaml", "--connection", f"udpin:127.0.0.1:{port}", "--signing-key", wrong,
-                             "--heartbeat-timeout", "3", "--log-dir", tmp_path / "logs", "--arm", timeout=60)
+        res = run_gameflight(
+            "fly",
+            "missions/viviani.yaml",
+            "--connection",
+            f"udpin:127.0.0.1:{port}",
+            "--signing-key",
+            wrong,
+            "--heartbeat-timeout",
+            "3",
+            "--log-dir",
+            tmp_path / "logs",
+            "--arm",
+            timeout=60,
+        )
     finally:
         veh.kill()
         veh.wait(timeout=5)
@@ -141,21 +198,34 @@ def test_signed_flight_under_fuzz_completes(tmp_path):
     """Signed on both sides, with valid-CRC frames (fuzzed fields) and garbage fuzzed at fly and at the vehicle:
     none is signed, so all are dropped, and the flight completes (unsigned, the same fuzz ends it:
     tests/test_faults_wire.py::test_valid_frames_with_fuzzed_fields_unsigned)."""
-    from support import campaign as fc
     from gameflight.config.relay import RelayOptions
+    from support import campaign as fc
 
     key = tmp_path / "key"
     key.write_text(KEY.hex() + "\n")
     kinds = dict(fc.VALID, **{k: 0.1 for k in fc.GARBAGE})
-    sc = fc.Scenario("signed", "", RelayOptions(origin="offboard"), fuzz_rate_hz=1500.0, fuzz_targets=("fly", "vehicle"), fuzz_kinds=kinds,
-                     horizon_s=8.0, error_window_s=(5.0, 7.5), fly_args=("--hold-s", "0.5", "--signing-key", str(key)),
-                     sitl_args=("--signing-key", str(key)))
+    sc = fc.Scenario(
+        "signed",
+        "",
+        RelayOptions(origin="offboard"),
+        fuzz_rate_hz=1500.0,
+        fuzz_targets=("fly", "vehicle"),
+        fuzz_kinds=kinds,
+        horizon_s=8.0,
+        error_window_s=(5.0, 7.5),
+        fly_args=("--hold-s", "0.5", "--signing-key", str(key)),
+        sitl_args=("--signing-key", str(key)),
+    )
     r = fc.run_scenario(sc, tmp_path / "run")
     assert not r["traceback"], r
     assert r["reason"] == "completed" and r["fly_exit"] == 0, r
     sent = r["fuzz"]["sent"]
     assert min(sent.values()) > 3000, r["fuzz"]
-    assert r["vehicle"]["dropped_bad"] >= sent["vehicle"] and r["fly_link"]["bad"] >= sent["fly"], (r["vehicle"], r["fly_link"], sent)
+    assert r["vehicle"]["dropped_bad"] >= sent["vehicle"] and r["fly_link"]["bad"] >= sent["fly"], (
+        r["vehicle"],
+        r["fly_link"],
+        sent,
+    )
     assert r["vehicle"]["setpoints_rejected"] == 0  # no fuzzed setpoint even got to the vehicle's checks
     assert r["wire"]["nonfinite"] == 0 and r["wire"]["out_of_limits"] == 0
     print(f"\nsigned under fuzz: max position error over [6, 14] s {r['max_err_6_14_cm']:.2f} cm")

@@ -22,10 +22,9 @@ import time
 import numpy as np
 import pytest
 
-from support import campaign as fc  # noqa: E402
-
-from gameflight.link.connection import MavConnection, mavlink_module  # noqa: E402
 from gameflight.config.relay import RelayOptions  # noqa: E402
+from gameflight.link.connection import MavConnection, mavlink_module  # noqa: E402
+from support import campaign as fc  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -68,8 +67,16 @@ def _common_checks(r: dict) -> None:
 def test_garbage_mavlink_during_a_flight(tmp_path):
     """Truncated, bit-flipped, bad-CRC and random datagrams at fly's MAVLink port and at the vehicle:
     every one dropped and counted on both sides, the flight completes and tracks."""
-    sc = fc.Scenario("garbage", "", RelayOptions(origin="offboard"), fuzz_rate_hz=2000.0, fuzz_targets=("fly", "vehicle"),
-                     fuzz_kinds=fc.GARBAGE, horizon_s=HORIZON_S, error_window_s=WINDOW)
+    sc = fc.Scenario(
+        "garbage",
+        "",
+        RelayOptions(origin="offboard"),
+        fuzz_rate_hz=2000.0,
+        fuzz_targets=("fly", "vehicle"),
+        fuzz_kinds=fc.GARBAGE,
+        horizon_s=HORIZON_S,
+        error_window_s=WINDOW,
+    )
     r = fc.run_scenario(sc, tmp_path)
     _common_checks(r)
     sent = r["fuzz"]["sent"]
@@ -78,7 +85,9 @@ def test_garbage_mavlink_during_a_flight(tmp_path):
     assert r["vehicle"]["dropped_bad"] >= 0.9 * sent["vehicle"], (r["vehicle"], sent)
     assert r["fly_link"]["bad"] >= 0.9 * sent["fly"], (r["fly_link"], sent)
     assert r["reason"] == "completed" and r["fly_exit"] == 0, r
-    assert r["max_err_6_14_cm"] < 3.0 and r["true_max_err_cm"] < 3.0, r  # undisturbed (clean: under 2 cm over [6, 14] s)
+    assert r["max_err_6_14_cm"] < 3.0 and r["true_max_err_cm"] < 3.0, (
+        r
+    )  # undisturbed (clean: under 2 cm over [6, 14] s)
     # saturation is counted: what the wire shows on a limit (the start, 2.5 m off the reference) was counted by fly
     assert 0 < r["wire"]["at_limits"] <= r["saturated"], (r["wire"], r["saturated"])
 
@@ -87,8 +96,16 @@ def test_garbage_mavlink_during_a_flight(tmp_path):
 def test_fuzzed_pose_packets_during_a_flight(tmp_path):
     """Fuzzed pose packets (well-formed with NaN, Inf, far positions, non-unit quaternions, far timestamps;
     bad headers; truncated; bit-flipped; random) at fly's UDP pose port, beside the real 200 Hz feed."""
-    sc = fc.Scenario("pose", "", RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=1000.0, fuzz_targets=("pose",),
-                     horizon_s=HORIZON_S, error_window_s=WINDOW)
+    sc = fc.Scenario(
+        "pose",
+        "",
+        RelayOptions(origin="offboard"),
+        pose="udp",
+        fuzz_rate_hz=1000.0,
+        fuzz_targets=("pose",),
+        horizon_s=HORIZON_S,
+        error_window_s=WINDOW,
+    )
     r = fc.run_scenario(sc, tmp_path)
     _common_checks(r)
     assert r["fuzz"]["total"] > 5000, r["fuzz"]
@@ -109,8 +126,16 @@ def test_valid_frames_with_fuzzed_fields_unsigned(tmp_path):
     offboard) and a spoofed command is obeyed. What must still hold: fly never
     sends a bad setpoint and the vehicle ends up holding.
     """
-    sc = fc.Scenario("valid", "", RelayOptions(origin="offboard"), fuzz_rate_hz=1500.0, fuzz_targets=("fly", "vehicle"),
-                     fuzz_kinds=fc.VALID, horizon_s=HORIZON_S, error_window_s=WINDOW)
+    sc = fc.Scenario(
+        "valid",
+        "",
+        RelayOptions(origin="offboard"),
+        fuzz_rate_hz=1500.0,
+        fuzz_targets=("fly", "vehicle"),
+        fuzz_kinds=fc.VALID,
+        horizon_s=HORIZON_S,
+        error_window_s=WINDOW,
+    )
     r = fc.run_scenario(sc, tmp_path)
     _common_checks(r)
     assert r["fuzz"]["total"] > 200
@@ -136,9 +161,16 @@ def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
         for i in range(60_000):
             t += 1 / 7000
             if i % 140 == 0:
-                real_ok += src.accept(pack_pose_packet(n_real, int(t * 1e6), (0.1, 0.2, -1.5), (1, 0, 0, 0), (0, 0, 0), ned=True), t) is not None
+                real_ok += (
+                    src.accept(
+                        pack_pose_packet(n_real, int(t * 1e6), (0.1, 0.2, -1.5), (1, 0, 0, 0), (0, 0, 0), ned=True), t
+                    )
+                    is not None
+                )
                 n_real += 1
-            seed = pack_pose_packet(i, int(t * 1e6) + 2000, rng.normal(0, 1, 3) + 50.0, (1.0, 0, 0, 0), rng.normal(0, 0.5, 3), ned=True)
+            seed = pack_pose_packet(
+                i, int(t * 1e6) + 2000, rng.normal(0, 1, 3) + 50.0, (1.0, 0, 0, 0), rng.normal(0, 0.5, 3), ned=True
+            )
             pose = src.accept(fuzzer.pose_packet(seed)[1], t)
             spoofs_ok += pose is not None and float(np.linalg.norm(pose.p - truth)) > 1.0
     finally:
@@ -159,5 +191,7 @@ def test_a_reordered_telemetry_pose_is_dropped():
     assert src.feed(mav.local_position_ned_encode(110, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0), 0.111) is not None
     assert src.feed(mav.local_position_ned_encode(105, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0), 0.112) is None  # late
     assert src.stats.dropped == {"out of order": 1}
-    assert src.feed(mav.local_position_ned_encode(110, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0), 0.113) is not None  # a duplicate is harmless
+    assert (
+        src.feed(mav.local_position_ned_encode(110, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0), 0.113) is not None
+    )  # a duplicate is harmless
     assert src.latest.p[0] == pytest.approx(0.0) and src.latest.p[1] == pytest.approx(1.0)  # ENU of NED (1, 0, -1)

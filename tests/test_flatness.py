@@ -53,7 +53,9 @@ def test_open_loop_flatness_reproduces_reference(yaw):
         return nominal_trajectory(ref.sample(np.array([t])), G).u[0]
 
     x0 = nominal_trajectory(ref.sample(np.array([0.0])), G).x[0]
-    sol = solve_ivp(lambda t, x: dynamics(x, u_star(t)), (0, 16), x0, method="DOP853", rtol=1e-10, atol=1e-10, dense_output=True)
+    sol = solve_ivp(
+        lambda t, x: dynamics(x, u_star(t)), (0, 16), x0, method="DOP853", rtol=1e-10, atol=1e-10, dense_output=True
+    )
     ts = np.linspace(0, 16, 161)
     xs = sol.sol(ts).T
     err = np.linalg.norm(xs[:, 0:3] - ref.sample(ts).pos, axis=1)
@@ -177,7 +179,9 @@ def test_limits_refuse_too_fast_reference():
     """The Viviani curve flown 2x faster: tau* 9.52-10.71 m/s^2, |w_x|, |w_y| up to ~0.41 rad/s."""
     fast = Reference(Viviani(omega=np.pi / 2, duration=8.0))
     nom = nominal_trajectory(fast.sample(np.linspace(0, 8, 1601)), G)
-    with pytest.raises(InfeasibleReference, match=r"thrust 10\.4[0-9] m/s\^2 is outside the usable band \[5\.60, 10\.40\]"):
+    with pytest.raises(
+        InfeasibleReference, match=r"thrust 10\.4[0-9] m/s\^2 is outside the usable band \[5\.60, 10\.40\]"
+    ):
         check_feasible(nom, (5.0, 11.0), (4.0, 4.0, 2.0), margin=0.8)  # usable band [5.6, 10.4]
     with pytest.raises(InfeasibleReference, match="body rate w_[xy]"):
         check_feasible(nom, (0.5, 40.0), (0.3, 0.3, 2.0), margin=1.0)

@@ -15,7 +15,13 @@ MISSION = ROOT / "missions" / "viviani.yaml"
 
 
 def fly(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gameflight.cli", "fly", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "gameflight.cli", "fly", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture()
@@ -39,7 +45,16 @@ def silent_port():
     ],
 )
 def test_bad_options_exit_2_before_connecting(tmp_path, silent_port, extra, message):
-    r = fly(str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path), "--heartbeat-timeout", "30", *extra)
+    r = fly(
+        str(MISSION),
+        "--connection",
+        f"udpout:127.0.0.1:{silent_port}",
+        "--log-dir",
+        str(tmp_path),
+        "--heartbeat-timeout",
+        "30",
+        *extra,
+    )
     assert r.returncode == 2, r.stdout + r.stderr
     err = " ".join(r.stderr.split())  # the console wraps long lines
     assert message in err and "Traceback" not in err
@@ -47,13 +62,21 @@ def test_bad_options_exit_2_before_connecting(tmp_path, silent_port, extra, mess
 
 
 def test_a_schedule_planned_for_another_mission_is_refused(tmp_path, silent_port):
-    from gameflight.core.schedule import Schedule
     from gameflight.config.mission import load_mission
+    from gameflight.core.schedule import Schedule
     from gameflight.planner import plan
 
     other = load_mission(ROOT / "missions" / "viviani_drag.yaml")
     path = plan(other).save(tmp_path / "other.npz")
-    r = fly(str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path / "log"), "--schedule", str(path))
+    r = fly(
+        str(MISSION),
+        "--connection",
+        f"udpout:127.0.0.1:{silent_port}",
+        "--log-dir",
+        str(tmp_path / "log"),
+        "--schedule",
+        str(path),
+    )
     assert r.returncode == 2, r.stdout + r.stderr
     assert "planned for another version of the mission" in r.stderr
     assert isinstance(Schedule.load(path).t, np.ndarray)
@@ -70,8 +93,24 @@ def test_sigterm_while_waiting_for_the_heartbeat_exits_cleanly(tmp_path, silent_
     import time
 
     p = subprocess.Popen(
-        [sys.executable, "-m", "gameflight.cli", "fly", str(MISSION), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path), "--heartbeat-timeout", "30", "--no-dashboard"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "gameflight.cli",
+            "fly",
+            str(MISSION),
+            "--connection",
+            f"udpout:127.0.0.1:{silent_port}",
+            "--log-dir",
+            str(tmp_path),
+            "--heartbeat-timeout",
+            "30",
+            "--no-dashboard",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 30
@@ -113,8 +152,17 @@ def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
     thread = threading.Thread(target=play, daemon=True)
     thread.start()
     try:
-        r = fly(str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path), "--arm", "--no-dashboard",
-                "--heartbeat-timeout", "20")
+        r = fly(
+            str(MISSION),
+            "--connection",
+            f"udpin:127.0.0.1:{port}",
+            "--log-dir",
+            str(tmp_path),
+            "--arm",
+            "--no-dashboard",
+            "--heartbeat-timeout",
+            "20",
+        )
     finally:
         stop.set()
         thread.join(5)
@@ -130,13 +178,29 @@ def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
 
 def test_mavsdk_backend_refuses_pose_forwarding_before_connecting(tmp_path, silent_port):
     """MAVSDK's Mocap plugin cannot send the vision ODOMETRY the pymavlink backend forwards: exit 2, said, nothing opened."""
-    text = MISSION.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}")
+    text = MISSION.read_text().replace(
+        "vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}"
+    )
     assert str(ROOT) in text
     mission = tmp_path / "viviani_forward.yaml"
     mission.write_text(text + "fly:\n  forward_odometry_hz: 50\n")
-    r = fly(str(mission), "--connection", f"udpout:127.0.0.1:{silent_port}", "--log-dir", str(tmp_path / "log"), "--backend", "mavsdk",
-            "--pose", "udp://127.0.0.1:5005", "--heartbeat-timeout", "30")
+    r = fly(
+        str(mission),
+        "--connection",
+        f"udpout:127.0.0.1:{silent_port}",
+        "--log-dir",
+        str(tmp_path / "log"),
+        "--backend",
+        "mavsdk",
+        "--pose",
+        "udp://127.0.0.1:5005",
+        "--heartbeat-timeout",
+        "30",
+    )
     assert r.returncode == 2, r.stdout + r.stderr
     err = " ".join(r.stderr.split())
-    assert "fly.forward_odometry_hz: pose forwarding is supported with --backend pymavlink only" in err and "Traceback" not in err
+    assert (
+        "fly.forward_odometry_hz: pose forwarding is supported with --backend pymavlink only" in err
+        and "Traceback" not in err
+    )
     assert not (tmp_path / "log" / "flight.tlog").exists()

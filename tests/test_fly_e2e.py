@@ -36,7 +36,15 @@ def free_udp_port() -> int:
 
 
 def start_vehicle(port: int, duration: float, *extra: str) -> subprocess.Popen:
-    cmd = GAMEFLIGHT + ["sitl", str(MISSION), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", str(duration), *extra]
+    cmd = GAMEFLIGHT + [
+        "sitl",
+        str(MISSION),
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--duration",
+        str(duration),
+        *extra,
+    ]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -45,7 +53,9 @@ def viviani_schedule(tmp_path_factory):
     """Plan once with ``gameflight plan``; every flight below loads it with ``--schedule``."""
     global SCHEDULE
     path = tmp_path_factory.mktemp("schedule") / "viviani.npz"
-    done = subprocess.run(GAMEFLIGHT + ["plan", str(MISSION), "-o", str(path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        GAMEFLIGHT + ["plan", str(MISSION), "-o", str(path)], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     SCHEDULE = path
     yield path
@@ -55,7 +65,18 @@ SCHEDULE: Path | None = None
 
 
 def start_fly(port: int, log_dir: Path, *extra: str) -> subprocess.Popen:
-    cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir), "--no-dashboard", "--schedule", str(SCHEDULE), *extra]
+    cmd = GAMEFLIGHT + [
+        "fly",
+        str(MISSION),
+        "--connection",
+        f"udpin:127.0.0.1:{port}",
+        "--log-dir",
+        str(log_dir),
+        "--no-dashboard",
+        "--schedule",
+        str(SCHEDULE),
+        *extra,
+    ]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -117,7 +138,9 @@ def vehicle_modes_on(port: int, seconds: float) -> list[tuple[float, str, bool]]
         while time.monotonic() - t0 < seconds:
             m = conn.recv_match("HEARTBEAT", timeout=0.5)
             if m is not None and m.get_srcComponent() == 1:
-                modes.append((time.monotonic() - t0, px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode)))
+                modes.append(
+                    (time.monotonic() - t0, px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode))
+                )
     finally:
         conn.close()
     return modes
@@ -143,14 +166,23 @@ def _check_viviani_log(log_dir: Path) -> float:
     assert window.sum() > 0.9 * 8.0 * 200  # a 200 Hz log covers the window
     err = np.linalg.norm(p[window] - pos_ref[window], axis=1)
     # the schedule's own reference agrees with the closed form
-    np.testing.assert_allclose(log.stack("x_ref", "y_ref", "z_ref")[window], ref.path.derivatives(t[window])[0], atol=2e-3)
+    np.testing.assert_allclose(
+        log.stack("x_ref", "y_ref", "z_ref")[window], ref.path.derivatives(t[window])[0], atol=2e-3
+    )
     return float(err.max())
 
 
 def _check_tlog(log_dir: Path, vehicle) -> None:
     msgs = tlog_messages(log_dir / "flight.tlog")
     kinds = {m.get_type() for m in msgs}
-    assert {"HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_ACK", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"} <= kinds
+    assert {
+        "HEARTBEAT",
+        "SET_ATTITUDE_TARGET",
+        "COMMAND_LONG",
+        "COMMAND_ACK",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE_QUATERNION",
+    } <= kinds
     sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(sp) > 16 * 200 * 0.95
     assert all(m.type_mask == 128 for m in sp)
@@ -162,12 +194,18 @@ def _check_tlog(log_dir: Path, vehicle) -> None:
     assert np.all(np.abs(rates) <= np.asarray(vehicle.max_body_rate_rad_s) + 1e-6)
     # the stream came before the switch was asked: PX4 would refuse it otherwise
     first_sp = next(i for i, m in enumerate(msgs) if m.get_type() == "SET_ATTITUDE_TARGET")
-    switch = [i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6]
+    switch = [
+        i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6
+    ]
     assert switch and first_sp < switch[0]
     n_before = sum(1 for m in msgs[: switch[0]] if m.get_type() == "SET_ATTITUDE_TARGET")
     assert n_before >= 100  # one second at 200 Hz, far above PX4's 2 Hz
     # the end: Hold asked and acknowledged
-    hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+    hold = [
+        m
+        for m in msgs
+        if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)
+    ]
     assert hold
     acks = [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == 176]
     assert len(acks) >= 2 and acks[-1].result == 0
@@ -193,7 +231,9 @@ def _viviani_error_from_tlog(log_dir: Path) -> float:
     from gameflight.config.mission import load_mission
 
     msgs = tlog_messages(log_dir / "flight.tlog")
-    i_switch = next(i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6)
+    i_switch = next(
+        i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6
+    )
     ack = next(m for m in msgs[i_switch:] if m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0)
     pos = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED" and m._timestamp >= ack._timestamp]
     arrival = np.array([m._timestamp - ack._timestamp for m in pos])
@@ -225,7 +265,9 @@ def test_viviani_end_to_end(tmp_path):
         print(f"[pymavlink] the same from the tlog's LOCAL_POSITION_NED (vehicle truth): {100 * tlog_err:.2f} cm")
         assert tlog_err < 0.02
         summary = json.loads((tmp_path / "summary.json").read_text())
-        assert summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LOITER" and summary["handover_acked"]
+        assert (
+            summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LOITER" and summary["handover_acked"]
+        )
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
 
@@ -259,7 +301,11 @@ def test_viviani_flies_to_completion_with_the_mavsdk_backend(tmp_path):
     assert max_err < 0.10, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
     sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(sp) > 16 * 200 * 0.5 and all(m.type_mask == 128 for m in sp)
-    modes = [px4.Px4Mode.from_custom_mode(m.custom_mode).name for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+    modes = [
+        px4.Px4Mode.from_custom_mode(m.custom_mode).name
+        for m in msgs
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+    ]
     assert "OFFBOARD" in modes
 
 
@@ -302,7 +348,10 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
             seq = 0
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
                 while not stop_feed.is_set():
-                    s.sendto(pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)), ("127.0.0.1", pose_port))
+                    s.sendto(
+                        pack_pose_packet(seq, int(time.monotonic() * 1e6), (2.0, 0.0, 1.5), (1, 0, 0, 0)),
+                        ("127.0.0.1", pose_port),
+                    )
                     last_wall[0] = time.time()
                     seq += 1
                     time.sleep(0.005)
@@ -322,7 +371,11 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
         msgs = tlog_messages(tmp_path / "flight.tlog")
         switch = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6]
         assert switch, "the flight never reached offboard"
-        hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        hold = [
+            m
+            for m in msgs
+            if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)
+        ]
         assert hold
         reaction = hold[0]._timestamp - last_wall
         print(f"\nhold asked {1e3 * reaction:.1f} ms after the last pose was sent")
@@ -375,9 +428,13 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
         assert fly.returncode == 4, out
         assert "interrupted" in out and "Traceback" not in out
         msgs = tlog_messages(tmp_path / "flight.tlog")
-        hold = [i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        hold = [
+            i
+            for i, m in enumerate(msgs)
+            if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)
+        ]
         assert hold
-        assert any(m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[hold[0]:])
+        assert any(m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[hold[0] :])
         log = read_log(tmp_path / "flight.csv")  # complete rows only, closed properly
         assert 1.5 < log["t"][-1] < 6.0 and np.all(np.isfinite(log.stack("x", "y", "z", "tau")))
         modes = vehicle_modes_on(port, 1.5)
@@ -407,12 +464,44 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
 """
     )
     port = free_udp_port()
-    veh = subprocess.Popen(GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "30", "--hover-throttle", "0.45"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    veh = subprocess.Popen(
+        GAMEFLIGHT
+        + [
+            "sitl",
+            str(mission),
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+            "--duration",
+            "30",
+            "--hover-throttle",
+            "0.45",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     fly = None
     try:
         fly = subprocess.Popen(
-            GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--land", "--hold-s", "0", "--log-dir", str(tmp_path / "log"), "--no-dashboard"],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            GAMEFLIGHT
+            + [
+                "fly",
+                str(mission),
+                "--connection",
+                f"udpin:127.0.0.1:{port}",
+                "--arm",
+                "--land",
+                "--hold-s",
+                "0",
+                "--log-dir",
+                str(tmp_path / "log"),
+                "--no-dashboard",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
         )
         out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 0, out
@@ -422,15 +511,25 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         log = read_log(tmp_path / "log" / "flight.csv")
         late = (log["t"] >= 5.5) & (log["t"] <= 7.0)  # converged, before the gains fade towards t_f
         err = np.linalg.norm(log.stack("x", "y", "z")[late] - np.array([0.0, 0.0, 1.0]), axis=1)
-        print(f"\nx500 hover with MPC_THR_HOVER read: max error over [5.5, 7] s {100 * err.max():.2f} cm, thrust_norm {log['thrust_norm'][late].mean():.4f}")
+        print(
+            f"\nx500 hover with MPC_THR_HOVER read: max error over [5.5, 7] s {100 * err.max():.2f} cm, thrust_norm {log['thrust_norm'][late].mean():.4f}"
+        )
         assert err.max() < 0.03
         # steady hover: the normalised thrust sent is the vehicle's true hover throttle
         assert log["thrust_norm"][late].mean() == pytest.approx(0.45, abs=0.01)
-        assert summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LAND" and summary["handover_acked"]
+        assert (
+            summary["reason"] == "completed" and summary["handover_mode"] == "AUTO.LAND" and summary["handover_acked"]
+        )
         msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
         assert any(m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER" for m in msgs)
-        land = [i for i, m in enumerate(msgs) if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 6)]
-        assert land and any(m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[land[0]:])
+        land = [
+            i
+            for i, m in enumerate(msgs)
+            if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 6)
+        ]
+        assert land and any(
+            m.get_type() == "COMMAND_ACK" and m.command == 176 and m.result == 0 for m in msgs[land[0] :]
+        )
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
 
@@ -440,7 +539,9 @@ def _fly_mocap_mock(tmp_path, rate_hz: int):
     ``forward_odometry_hz: 50``, stopped by SIGTERM 1 s into tracking: the CSV log and fly's own ODOMETRY messages."""
     from gameflight.sim.log import read_log
 
-    text = MISSION.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}")
+    text = MISSION.read_text().replace(
+        "vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}"
+    )
     assert str(ROOT) in text
     mission = tmp_path / "viviani_mocap.yaml"
     mission.write_text(text + "fly:\n  forward_odometry_hz: 50\n")
@@ -449,7 +550,20 @@ def _fly_mocap_mock(tmp_path, rate_hz: int):
     fly = None
     try:
         pose = "mocap:mock://?rigid_bodies=cf1(2,0,1.5,1,0,0,0)&frequency=200&rigid_body=cf1"
-        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"), "--no-dashboard", "--arm", "--pose", pose, "--rate", str(rate_hz)]
+        cmd = GAMEFLIGHT + [
+            "fly",
+            str(mission),
+            "--connection",
+            f"udpin:127.0.0.1:{port}",
+            "--log-dir",
+            str(tmp_path / "log"),
+            "--no-dashboard",
+            "--arm",
+            "--pose",
+            pose,
+            "--rate",
+            str(rate_hz),
+        ]
         fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         wait_for_line(fly, "tracking", timeout=30)
         time.sleep(1.0)
@@ -497,9 +611,8 @@ def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometr
 def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     """With poses from UDP still flowing, a vehicle that dies (SIGKILL) is noticed by its heartbeat: after
     ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""
-    from gameflight.link.pose_wire import pack_pose_packet
-
     from gameflight.config.mission import load_mission
+    from gameflight.link.pose_wire import pack_pose_packet
 
     port, pose_port = free_udp_port(), free_udp_port()
     veh = start_vehicle(port, 30)
@@ -531,10 +644,16 @@ def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
         assert "heartbeat lost" in out
         msgs = tlog_messages(tmp_path / "flight.tlog")
         last_hb = max(m._timestamp for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1)
-        hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        hold = [
+            m
+            for m in msgs
+            if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)
+        ]
         assert hold
         delay = hold[0]._timestamp - last_hb
-        print(f"\nhold asked {delay:.3f} s after the vehicle's last heartbeat (killed {t_kill - last_hb:.3f} s after it)")
+        print(
+            f"\nhold asked {delay:.3f} s after the vehicle's last heartbeat (killed {t_kill - last_hb:.3f} s after it)"
+        )
         assert 3.0 <= delay < 3.2
     finally:
         stop_feed.set()
@@ -560,7 +679,13 @@ def test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal(tmp_path):
             t0 = time.monotonic()
             while not stop_peer.is_set():
                 if k % 50 == 0:
-                    conn.mav.heartbeat_send(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.HOLD.custom_mode, px4.MAV_STATE_STANDBY)
+                    conn.mav.heartbeat_send(
+                        px4.MAV_TYPE_QUADROTOR,
+                        px4.MAV_AUTOPILOT_PX4,
+                        px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                        px4.HOLD.custom_mode,
+                        px4.MAV_STATE_STANDBY,
+                    )
                 ms = int((time.monotonic() - t0) * 1e3)
                 conn.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 conn.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -13,11 +13,11 @@ from gameflight.errors import InputError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import Setpoint
 from gameflight.flight.mavsdk_backend import mavsdk_url
-from gameflight.pose.base import Pose
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection
 from gameflight.link.dialect import AutopilotDialect, CommandResult, command_result_name
 from gameflight.link.dialects import MAV_AUTOPILOT_NAMES, dialect_for
+from gameflight.pose.base import Pose
 
 
 @pytest.fixture()
@@ -79,7 +79,12 @@ def test_forwarded_pose_is_vision_odometry_in_ned(pair):
 
 @pytest.mark.parametrize(
     "url, expected",
-    [("udpin:127.0.0.1:14540", "udpin://127.0.0.1:14540"), ("udpout:10.0.0.2:14550", "udpout://10.0.0.2:14550"), ("tcp:127.0.0.1:5760", "tcpout://127.0.0.1:5760"), ("/dev/ttyACM0:921600", "serial:///dev/ttyACM0:921600")],
+    [
+        ("udpin:127.0.0.1:14540", "udpin://127.0.0.1:14540"),
+        ("udpout:10.0.0.2:14550", "udpout://10.0.0.2:14550"),
+        ("tcp:127.0.0.1:5760", "tcpout://127.0.0.1:5760"),
+        ("/dev/ttyACM0:921600", "serial:///dev/ttyACM0:921600"),
+    ],
 )
 def test_mavsdk_url_spelling(url, expected):
     assert mavsdk_url(url) == expected
@@ -120,7 +125,9 @@ def test_px4_dialect_mode_requests_match_pymavlink_px4_map(mavutil, key):
     for armed in (False, True):
         spec = dialect.mode_request(mode, armed)
         assert spec.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE
-        base = mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        base = mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        )
         assert spec.params == (float(base), float(main), float(sub))
     assert dialect.decode_mode(mode.custom_mode) == mode
 
@@ -172,14 +179,21 @@ def test_the_session_holds_no_px4_names():
 
     tree = ast.parse(inspect.getsource(session))
     code_strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
-    docstrings = {ast.get_docstring(n, clean=False) for n in ast.walk(tree) if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef))}
+    docstrings = {
+        ast.get_docstring(n, clean=False)
+        for n in ast.walk(tree)
+        if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef))
+    }
     literals = [s for s in code_strings if s not in docstrings]
     for word in ("OFFBOARD", "AUTO.", "LOITER", "MPC_", "COM_OF"):
         assert not any(word in s for s in literals), word
-    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | {
+        n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)
+    }
     assert "px4" not in names and not any(n.startswith("MAV_") for n in names)
     imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names} | {
-        n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+    }
     assert not any("px4" in (m or "") for m in imported)
 
 
@@ -220,14 +234,24 @@ def x500_setup(tmp_path):
 
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     mission = tmp_path / "hover_x500.yaml"
-    mission.write_text(f"version: 1\nname: hover-x500\nreference: {{kind: hover, position: [0.0, 0.0, 1.0], duration_s: 2.0}}\n"
-                       f"game: {{alpha: 0.01}}\nvehicle: {root / 'configs' / 'vehicles' / 'x500.yaml'}\n")
+    mission.write_text(
+        f"version: 1\nname: hover-x500\nreference: {{kind: hover, position: [0.0, 0.0, 1.0], duration_s: 2.0}}\n"
+        f"game: {{alpha: 0.01}}\nvehicle: {root / 'configs' / 'vehicles' / 'x500.yaml'}\n"
+    )
     return prepare_flight(mission, log_dir=tmp_path / "log")
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
-@pytest.mark.parametrize("hover, message", [(0.85, r"MPC_THR_HOVER = 0.85 lies outside its range \[0.1, 0.8\] \(PX4\)"), (0.05, r"MPC_THR_HOVER = 0.05 lies outside its range")])
-def test_the_hover_parameter_is_read_through_the_dialect_and_range_checked_on_both_backends(x500_setup, monkeypatch, backend, hover, message):
+@pytest.mark.parametrize(
+    "hover, message",
+    [
+        (0.85, r"MPC_THR_HOVER = 0.85 lies outside its range \[0.1, 0.8\] \(PX4\)"),
+        (0.05, r"MPC_THR_HOVER = 0.05 lies outside its range"),
+    ],
+)
+def test_the_hover_parameter_is_read_through_the_dialect_and_range_checked_on_both_backends(
+    x500_setup, monkeypatch, backend, hover, message
+):
     from gameflight.errors import LinkError
     from gameflight.services import fly as service
 

@@ -18,12 +18,12 @@ import pytest
 from conftest import ROOT
 from gameflight.config.fly import FlyConfig
 from gameflight.config.mission import load_mission
-from gameflight.services.fly import flight_config
+from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.flight.failsafe import EndReason
 from gameflight.link import px4
 from gameflight.link.connection import mavlink_module
-from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.planner import plan
+from gameflight.services.fly import flight_config
 from support.lockstep import DOWN, UP, Blackout, LinkFaults, Lockstep, frame_msg_id
 
 pytestmark = pytest.mark.slow
@@ -250,14 +250,15 @@ def _spoof_frames(rng, signing_key: bytes | None):
             mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = signing_key, True, 1
     armed = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
     down = [  # the autopilot says it left OFFBOARD
-        as_px4.heartbeat_encode(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, armed, px4.POSCTL.custom_mode,
-                                px4.MAV_STATE_ACTIVE, 3),
+        as_px4.heartbeat_encode(
+            px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, armed, px4.POSCTL.custom_mode, px4.MAV_STATE_ACTIVE, 3
+        ),
     ]
     up = [  # motors off; a forced disarm in flight
-        as_flyer.set_attitude_target_encode(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [1, 0, 0, 0],
-                                            0.0, 0.0, 0.0, 0.0),
-        as_flyer.command_long_encode(1, 1, px4.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                     0.0, float(px4.ARM_DISARM_FORCE_MAGIC), 0, 0, 0, 0, 0),
+        as_flyer.set_attitude_target_encode(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [1, 0, 0, 0], 0.0, 0.0, 0.0, 0.0),
+        as_flyer.command_long_encode(
+            1, 1, px4.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0.0, float(px4.ARM_DISARM_FORCE_MAGIC), 0, 0, 0, 0, 0
+        ),
     ]
     return [(DOWN, bytes(m.pack(as_px4))) for m in down] + [(UP, bytes(m.pack(as_flyer))) for m in up]
 
@@ -300,8 +301,10 @@ def test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes(viviani
     # (the flyer stops reading when its loop ends: the last batch towards it may still be on the wire)
     counts = (run.flyer_link, run.vehicle_link, inj.sent)
     assert run.flyer_link["bad"] >= inj.sent[DOWN] - 2 and run.vehicle_link["bad"] >= inj.sent[UP], counts
-    assert not any(m.get_type() == "COMMAND_LONG" and m.command == px4.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 0.0
-                   for _, m in run.vehicle_inbox)
+    assert not any(
+        m.get_type() == "COMMAND_LONG" and m.command == px4.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 0.0
+        for _, m in run.vehicle_inbox
+    )
     assert not any("disarmed" in text for _, text in run.vehicle_events)
     used, true = _errors_6_14(mission, run)
     print(f"max position error over [6, 14] s: poses used {100 * used:.3f} cm, vehicle truth {100 * true:.3f} cm")

@@ -7,19 +7,24 @@ import math
 import numpy as np
 import pytest
 
+from gameflight.config.fly import FlyConfig
+from gameflight.config.vehicle import ThrustModel, Vehicle
 from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import G_STANDARD, Command
-from gameflight.config.fly import FlyConfig
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, SetpointShaper
-from gameflight.pose.base import Pose
 from gameflight.flight.session import Phase, Session
 from gameflight.link import px4
-from gameflight.config.vehicle import ThrustModel, Vehicle
+from gameflight.pose.base import Pose
 
 G = G_STANDARD
 HOVER = 0.35
-VEH = Vehicle(name="t", mass_kg=0.7, thrust=ThrustModel(hover_throttle=HOVER, min_throttle=0.05, max_throttle=0.95), max_body_rate_rad_s=(4.0, 3.0, 2.0))
+VEH = Vehicle(
+    name="t",
+    mass_kg=0.7,
+    thrust=ThrustModel(hover_throttle=HOVER, min_throttle=0.05, max_throttle=0.95),
+    max_body_rate_rad_s=(4.0, 3.0, 2.0),
+)
 ARMED = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
 OFFBOARD = px4.OFFBOARD.custom_mode
 POSCTL = px4.POSCTL.custom_mode
@@ -69,7 +74,9 @@ def test_shaper_rates_flu_to_frd_and_clip_per_axis():
     assert s.counts.rate == [1, 1, 1]
 
 
-@pytest.mark.parametrize("tau, omega", [(math.nan, (0, 0, 0)), (G, (0, math.inf, 0)), (G, (0, 0, -math.inf)), (math.inf, (0, 0, 0))])
+@pytest.mark.parametrize(
+    "tau, omega", [(math.nan, (0, 0, 0)), (G, (0, math.inf, 0)), (G, (0, 0, -math.inf)), (math.inf, (0, 0, 0))]
+)
 def test_nan_guard_refuses_non_finite_commands(tau, omega):
     with pytest.raises(NonFiniteCommand):
         SetpointShaper(VEH, g=G).shape(Command(tau, np.asarray(omega, float)))
@@ -81,7 +88,17 @@ def test_nan_guard_refuses_non_finite_commands(tau, omega):
 def make_session(cfg=None, arm=True, land=False, horizon=1.0):
     cfg = cfg or FlyConfig(rate_hz=100.0, prestream_s=0.5, hold_s=0.2)
     ctrl = GameController(hover_schedule(horizon))
-    s = Session(ctrl, horizon, SetpointShaper(VEH, g=G), FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s), cfg, arm=arm, land=land, now=0.0, dialect=px4.Px4Dialect())
+    s = Session(
+        ctrl,
+        horizon,
+        SetpointShaper(VEH, g=G),
+        FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s),
+        cfg,
+        arm=arm,
+        land=land,
+        now=0.0,
+        dialect=px4.Px4Dialect(),
+    )
     s.on_heartbeat(0.0, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL)
     return s
 
@@ -108,7 +125,11 @@ def test_prestream_arm_switch_track_hold_handover():
     assert all(o.setpoint is not None and o.command is None for _, o in outs)
     assert all(o.setpoint.thrust_norm == pytest.approx(HOVER) and not o.setpoint.omega_frd.any() for _, o in outs)
     out = s.tick(0.5)
-    assert s.phase is Phase.ARMING and out.command.command == px4.MAV_CMD_COMPONENT_ARM_DISARM and out.command.params == (1.0,)
+    assert (
+        s.phase is Phase.ARMING
+        and out.command.command == px4.MAV_CMD_COMPONENT_ARM_DISARM
+        and out.command.params == (1.0,)
+    )
     s.on_ack(0.52, px4.MAV_CMD_COMPONENT_ARM_DISARM, px4.MAV_RESULT_ACCEPTED)
     out = s.tick(0.53)
     assert s.phase is Phase.SWITCHING
@@ -256,8 +277,8 @@ def test_dashboard_renders_the_flight_state():
     from rich.console import Console
 
     from gameflight.cli.fly_dashboard import Dashboard
-    from gameflight.pose.base import PoseStats
     from gameflight.flight.session import LoopStats
+    from gameflight.pose.base import PoseStats
 
     class _Link:
         def stats_dict(self):

@@ -80,7 +80,9 @@ def test_single_step_update_keeps_symmetry_without_forcing():
     assert np.abs(p_next - p_next.T).max() < 1e-10 * np.abs(p_next).max()
 
 
-@pytest.mark.parametrize("alpha,beta", [(0.01, math.inf), (0.0005, 0.001), (0.2, 0.5)], ids=["lqr", "paper-game", "mild-game"])
+@pytest.mark.parametrize(
+    "alpha,beta", [(0.01, math.inf), (0.0005, 0.001), (0.2, 0.5)], ids=["lqr", "paper-game", "mild-game"]
+)
 def test_hover_gains_converge_to_algebraic_riccati_of_reduced_system(alpha, beta):
     """At hover, the 9 states other than q0 form a controllable LTI system decoupled from q0's error.
 
@@ -190,7 +192,9 @@ def test_critical_beta_brackets_the_escape():
     assert beta_c < 1.0
 
 
-@pytest.mark.parametrize("alpha,beta", [(0.0, 1.0), (-1.0, 1.0), (math.nan, 1.0), (1.0, 0.0), (1.0, math.nan), (math.inf, 1.0)])
+@pytest.mark.parametrize(
+    "alpha,beta", [(0.0, 1.0), (-1.0, 1.0), (math.nan, 1.0), (1.0, 0.0), (1.0, math.nan), (math.inf, 1.0)]
+)
 def test_bad_game_parameters_are_refused(alpha, beta):
     with pytest.raises(ValueError, match="game.(alpha|beta)"):
         game.game_weight(alpha, beta)

@@ -39,7 +39,10 @@ def test_config_has_px4_defaults_and_is_immutable():
     est = HoverThrustEstimator(0.5)
     assert est.var == pytest.approx(0.01) and est.hover_thrust == 0.5
     assert (est.th_min, est.th_max) == pytest.approx((0.3, 0.7))
-    assert hover_thrust_bounds(0.1, 0.2) == (0.0, pytest.approx(0.3)) and hover_thrust_bounds(0.8, 0.2) == (pytest.approx(0.6), 0.9)
+    assert hover_thrust_bounds(0.1, 0.2) == (0.0, pytest.approx(0.3)) and hover_thrust_bounds(0.8, 0.2) == (
+        pytest.approx(0.6),
+        0.9,
+    )
 
 
 def test_converges_from_035_to_true_05_within_1_5_s_and_becomes_valid_within_4_s():

@@ -21,18 +21,30 @@ def fd(f, t, h=1e-3):
 
 
 def test_positions_and_every_derivative_match_the_closed_form():
-    path = Lissajous(center=(1.0, -0.5, 1.5), amplitude_x_m=1.2, amplitude_y_m=0.8, period_s=10.0,
-                     freq_x=3.0, freq_y=2.0, phase_rad=0.4, amplitude_z_m=0.3, freq_z=1.0)
+    path = Lissajous(
+        center=(1.0, -0.5, 1.5),
+        amplitude_x_m=1.2,
+        amplitude_y_m=0.8,
+        period_s=10.0,
+        freq_x=3.0,
+        freq_y=2.0,
+        phase_rad=0.4,
+        amplitude_z_m=0.3,
+        freq_z=1.0,
+    )
     t = np.linspace(-1.0, 12.0, 53)
     w = 2 * np.pi / 10.0
     levels = path.derivatives(t)
     for n, level in enumerate(levels):
         # d^n/dt^n A sin(k t + d) = A k^n sin(k t + d + n pi/2)
-        expect = np.stack([
-            1.2 * (3 * w) ** n * np.sin(3 * w * t + 0.4 + n * np.pi / 2),
-            0.8 * (2 * w) ** n * np.sin(2 * w * t + n * np.pi / 2),
-            0.3 * w**n * np.sin(w * t + n * np.pi / 2),
-        ], axis=-1)
+        expect = np.stack(
+            [
+                1.2 * (3 * w) ** n * np.sin(3 * w * t + 0.4 + n * np.pi / 2),
+                0.8 * (2 * w) ** n * np.sin(2 * w * t + n * np.pi / 2),
+                0.3 * w**n * np.sin(w * t + n * np.pi / 2),
+            ],
+            axis=-1,
+        )
         if n == 0:
             expect = expect + [1.0, -0.5, 1.5]
         np.testing.assert_allclose(level, expect, atol=1e-12 * max(1.0, (3 * w) ** n))
@@ -60,8 +72,13 @@ def _mission(tmp_path, reference: str) -> Path:
 
 
 def test_a_mission_flies_a_lissajous(tmp_path):
-    m = load_mission(_mission(tmp_path, "  kind: lissajous\n  center: [0, 0, 1.5]\n  amplitude_x_m: 1.0\n"
-                                        "  amplitude_y_m: 0.5\n  period_s: 20\n  phase_deg: 90\n"))
+    m = load_mission(
+        _mission(
+            tmp_path,
+            "  kind: lissajous\n  center: [0, 0, 1.5]\n  amplitude_x_m: 1.0\n"
+            "  amplitude_y_m: 0.5\n  period_s: 20\n  phase_deg: 90\n",
+        )
+    )
     ref = m.build_reference()
     assert ref.duration == 20.0  # natural duration: period_s
     s = ref.sample(np.array([0.0, 5.0]))
@@ -72,7 +89,11 @@ def test_a_mission_flies_a_lissajous(tmp_path):
 
 def test_a_bad_lissajous_is_reported_by_field_and_line(tmp_path):
     with pytest.raises(MissionError) as info:
-        load_mission(_mission(tmp_path, "  kind: lissajous\n  center: [0, 0, 1.5]\n  amplitude_x_m: -1\n"
-                                        "  amplitude_y_m: 0.5\n  period_s: 20\n"))
+        load_mission(
+            _mission(
+                tmp_path,
+                "  kind: lissajous\n  center: [0, 0, 1.5]\n  amplitude_x_m: -1\n  amplitude_y_m: 0.5\n  period_s: 20\n",
+            )
+        )
     (problem,) = info.value.problems
     assert problem.path == "reference.amplitude_x_m" and problem.line == 6

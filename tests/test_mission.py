@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, run_gameflight
-from gameflight.errors import MissionError
 from gameflight.config.mission import load_mission
+from gameflight.errors import MissionError
 
 VEHICLE = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").as_posix()
 
@@ -187,9 +187,9 @@ def test_cli_plan_margin_reports_the_solvability_limit(tmp_path):
     """--margin bisects for the smallest solvable beta; a short hover horizon leaves room below alpha."""
     m = write(
         tmp_path,
-        GOOD.replace("  kind: viviani\n  a: 1.0\n", "  kind: hover\n  position: [0, 0, 1]\n  duration_s: 0.25\n").replace(
-            "  alpha: 0.01", "  alpha: 1.0"
-        ).replace("  beta: .inf", "  beta: 2.0"),
+        GOOD.replace("  kind: viviani\n  a: 1.0\n", "  kind: hover\n  position: [0, 0, 1]\n  duration_s: 0.25\n")
+        .replace("  alpha: 0.01", "  alpha: 1.0")
+        .replace("  beta: .inf", "  beta: 2.0"),
     )
     res = run_gameflight("plan", m, "-o", tmp_path / "h.npz", "--json", "--margin")
     assert res.returncode == 0, res.stderr

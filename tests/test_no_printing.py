@@ -11,7 +11,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "gameflight"
 
@@ -19,6 +18,7 @@ PACKAGE = ROOT / "gameflight"
 OUTPUT_PACKAGE = "cli"
 #: packages only the output layer may import
 OUTPUT_LIBRARIES = ("rich", "typer", "click")
+
 
 def _imports_output_library(name: str | None) -> bool:
     return name is not None and any(name == lib or name.startswith(lib + ".") for lib in OUTPUT_LIBRARIES)
@@ -36,8 +36,10 @@ def printing_in(source: str, filename: str = "<module>") -> list[str]:
             what = f"from {node.module} import ..."
         elif isinstance(node, ast.Name) and node.id == "print":
             what = "print"  # a call, or print handed on as a callback
-        elif isinstance(node, ast.Attribute) and node.attr in ("stdout", "stderr", "__stdout__", "__stderr__") and (
-            isinstance(node.value, ast.Name) and node.value.id == "sys"
+        elif (
+            isinstance(node, ast.Attribute)
+            and node.attr in ("stdout", "stderr", "__stdout__", "__stderr__")
+            and (isinstance(node.value, ast.Name) and node.value.id == "sys")
         ):
             what = f"sys.{node.attr}"
         elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "print":

@@ -156,7 +156,9 @@ def test_mavlink_odometry_with_body_velocity_is_rotated_into_the_world():
     # heading east in NED (yaw +90 deg about NED z) = facing ENU x: identity in ENU/FLU
     h = math.sqrt(0.5)
     cov = [math.nan] + [0.0] * 20
-    msg = mav.odometry_encode(5_000_000, 1, 12, 1.0, 2.0, -3.0, [h, 0.0, 0.0, h], 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, cov, cov)
+    msg = mav.odometry_encode(
+        5_000_000, 1, 12, 1.0, 2.0, -3.0, [h, 0.0, 0.0, h], 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, cov, cov
+    )
     pose = src.feed(msg, 2.0)
     np.testing.assert_allclose(pose.p, [2.0, 1.0, 3.0])
     np.testing.assert_allclose(pose.q, [1.0, 0.0, 0.0, 0.0], atol=1e-12)
@@ -198,7 +200,10 @@ def test_pose_text_and_typed_form_are_the_same_spec(text, typed):
 @pytest.mark.parametrize(
     "text, message",
     [  # the messages of parse_pose_spec before the specs were typed (tests/test_fly_cli.py checks them on the CLI)
-        ("serial:/dev/null", "unknown pose source 'serial:/dev/null': use mavlink, udp://HOST:PORT or mocap:TYPE://HOST"),
+        (
+            "serial:/dev/null",
+            "unknown pose source 'serial:/dev/null': use mavlink, udp://HOST:PORT or mocap:TYPE://HOST",
+        ),
         ("MAVLINK", "unknown pose source 'MAVLINK': use mavlink, udp://HOST:PORT or mocap:TYPE://HOST"),
         ("udp://127.0.0.1", "pose source 'udp://127.0.0.1': expected udp://HOST:PORT"),
         ("udp://:5005", "pose source 'udp://:5005': expected udp://HOST:PORT"),

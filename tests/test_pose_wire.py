@@ -10,7 +10,6 @@ import pytest
 
 from gameflight.link import pose_wire as pw
 
-
 # ----------------------------------------------------------------- packet
 
 

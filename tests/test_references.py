@@ -638,6 +638,6 @@ def test_velocity_yaw_called_directly_holds_sample_values():
     fast = np.linalg.norm(vel[:, :2], axis=1) > 0.1
     first, last = np.flatnonzero(fast)[[0, -1]]
     np.testing.assert_array_equal(yaw[:first], yaw[first])
-    np.testing.assert_array_equal(yaw[last + 1:], yaw[last])
+    np.testing.assert_array_equal(yaw[last + 1 :], yaw[last])
     np.testing.assert_array_equal(rate[~fast], 0.0)
     assert abs(wrap(yaw[first] - yaw[last])) > 0.5

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gameflight.core.quat import quat_to_rot, z_body
-from gameflight.core.state import Command, State
-from gameflight.errors import InputError
+from gameflight.config.plant import PlantConfig, RotorPyPlantConfig, SinusoidWindConfig
 from gameflight.config.sitl import InitialState, SitlConfig
 from gameflight.core.dynamics import Disturbance
+from gameflight.core.quat import quat_to_rot, z_body
+from gameflight.core.state import Command, State
 from gameflight.core.terms.bias import ThrustBias
 from gameflight.core.terms.drag import RotorDrag
-from gameflight.config.plant import PlantConfig, RotorPyPlantConfig, SinusoidWindConfig
+from gameflight.errors import InputError
 from gameflight.sim.plant import Plant
 from gameflight.sim.rotorpy_plant import gf_to_rotorpy_quat, make_plant, rotorpy_to_gf_quat
 
@@ -174,7 +174,9 @@ def test_viviani_nominal_inputs_open_loop_agree_with_gameflight_plant(viviani):
     mission, s = viviani
     st = State.from_vector(s.x_nom[0])
     rp = RotorPyPlant(RotorPyPlantConfig(aero=False, ground=False), st, g=mission.g, vehicle=mission.vehicle_config)
-    gp = Plant(PlantConfig(ground=False, rate_time_constant_s=1.0 / rp.k_w), st, g=mission.g, vehicle=mission.vehicle_config)
+    gp = Plant(
+        PlantConfig(ground=False, rate_time_constant_s=1.0 / rp.k_w), st, g=mission.g, vehicle=mission.vehicle_config
+    )
     n = int(round(2.0 / s.dt))
     worst = 0.0
     for k in range(n):
@@ -203,7 +205,9 @@ def test_game_controller_tracks_viviani_on_rotorpy_aero_off(viviani):
     from gameflight.sim.flight import simulate
 
     mission, schedule = viviani
-    sitl = mission.sitl.model_copy(update={"plant": RotorPyPlantConfig(aero=False), "initial_state": _ref_start(schedule)})
+    sitl = mission.sitl.model_copy(
+        update={"plant": RotorPyPlantConfig(aero=False), "initial_state": _ref_start(schedule)}
+    )
     res = simulate(mission, schedule, sitl=sitl)
     e = res.position_error
     assert float(np.max(e)) < 0.03, float(np.max(e))
@@ -240,7 +244,9 @@ def test_constant_wind_pushes_downwind_only_with_aero():
 
 
 def test_sinusoid_wind_phases_from_the_seeded_generator():
-    cfg = RotorPyPlantConfig(aero=True, wind_sinusoid=SinusoidWindConfig(amplitude_m_s=(2, 1, 0), frequency_hz=(0.5, 0.3, 0.2)))
+    cfg = RotorPyPlantConfig(
+        aero=True, wind_sinusoid=SinusoidWindConfig(amplitude_m_s=(2, 1, 0), frequency_hz=(0.5, 0.3, 0.2))
+    )
     st = State.at_rest((0, 0, 2.0))
     a = RotorPyPlant(cfg, st, g=G, rng=np.random.default_rng(3))
     b = RotorPyPlant(cfg, st, g=G, rng=np.random.default_rng(3))
@@ -277,8 +283,12 @@ def test_command_saturation_is_counted_like_plant(viviani):
 def test_drag_or_wind_disturbance_is_refused_biases_apply():
     st = State.at_rest((0, 0, 2.0))
     with pytest.raises(InputError, match="aero"):
-        RotorPyPlant(RotorPyPlantConfig(), st, g=G, disturbance=Disturbance(terms=(RotorDrag(d_per_s=(0.5, 0.5, 0.0)),)))
-    pl = RotorPyPlant(RotorPyPlantConfig(aero=False), st, g=G, disturbance=Disturbance(terms=(ThrustBias(thrust_m_s2=0.5),)))
+        RotorPyPlant(
+            RotorPyPlantConfig(), st, g=G, disturbance=Disturbance(terms=(RotorDrag(d_per_s=(0.5, 0.5, 0.0)),))
+        )
+    pl = RotorPyPlant(
+        RotorPyPlantConfig(aero=False), st, g=G, disturbance=Disturbance(terms=(ThrustBias(thrust_m_s2=0.5),))
+    )
     for _ in range(100):
         pl.step(Command(G, np.zeros(3)), 0.005)
     assert pl.state.p[2] - 2.0 == pytest.approx(0.5 * 0.5 * 0.5**2, rel=0.05)

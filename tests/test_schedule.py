@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import zipfile
 
 import numpy as np
 import pytest
@@ -19,7 +18,9 @@ from gameflight.planner import plan_reference
 
 @pytest.fixture(scope="module")
 def sched():
-    s, _ = plan_reference(Reference(Viviani(duration=4.0)), alpha=0.01, beta=math.inf, rate_hz=100.0, meta={"mission": "unit"})
+    s, _ = plan_reference(
+        Reference(Viviani(duration=4.0)), alpha=0.01, beta=math.inf, rate_hz=100.0, meta={"mission": "unit"}
+    )
     return s
 
 

@@ -51,8 +51,9 @@ def test_plan_mission_saves_the_schedule_and_returns_its_summary(tmp_path, capsy
 def test_fly_sitl_reports_progress_from_zero_and_returns_the_flight(tmp_path, capsys):
     calls = []
     log = tmp_path / "f.csv"
-    outcome = fly_sitl(MISSION, duration=3.0, window=(1.0, 3.0), log=log,
-                       on_progress=lambda t, total: calls.append((t, total)))
+    outcome = fly_sitl(
+        MISSION, duration=3.0, window=(1.0, 3.0), log=log, on_progress=lambda t, total: calls.append((t, total))
+    )
     assert isinstance(outcome, SitlOutcome) and outcome.log_path == log
     assert calls[0] == (0.0, 3.0) and calls[-1] == (3.0, 3.0) and len(calls) >= 4
     s = outcome.result.summary(window=(1.0, 3.0))
@@ -68,8 +69,14 @@ def test_fly_sitl_reports_progress_from_zero_and_returns_the_flight(tmp_path, ca
 
 def test_sweep_mission_reports_progress_and_returns_rows_and_files(tmp_path, capsys):
     calls = []
-    outcome = sweep_mission(MISSION, alphas=[0.01, 1.0], betas=[math.inf], output=tmp_path, workers=1,
-                            on_progress=lambda done, total: calls.append((done, total)))
+    outcome = sweep_mission(
+        MISSION,
+        alphas=[0.01, 1.0],
+        betas=[math.inf],
+        output=tmp_path,
+        workers=1,
+        on_progress=lambda done, total: calls.append((done, total)),
+    )
     assert isinstance(outcome, SweepOutcome)
     assert calls == [(0, 2), (1, 2), (2, 2)]
     assert [r["alpha"] for r in outcome.rows] == [0.01, 1.0] and len(outcome.ok_rows) == 2

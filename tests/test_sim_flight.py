@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gameflight.core.state import State
 from gameflight.config.mission import load_mission
-from gameflight.planner import plan
 from gameflight.config.sitl import SensorConfig
+from gameflight.core.state import State
+from gameflight.planner import plan
 from gameflight.sim.flight import simulate
 from gameflight.sim.log import BASE_COLUMNS, read_log, score_log, write_flight_log
 from gameflight.sim.metrics import score, wrap_angle
@@ -127,7 +127,10 @@ def test_latency_delivers_the_pose_that_old():
 def test_noisy_late_sensors_still_fly_and_are_seeded(case1):
     mission, schedule, clean = case1
     sitl = mission.sitl.model_copy(
-        update={"sensors": SensorConfig(pose_noise_m=0.001, latency_s=0.005, velocity_from_pose=True), "duration_s": 8.0}
+        update={
+            "sensors": SensorConfig(pose_noise_m=0.001, latency_s=0.005, velocity_from_pose=True),
+            "duration_s": 8.0,
+        }
     )
     a = simulate(mission, schedule, sitl=sitl, rng=np.random.default_rng(3))
     b = simulate(mission, schedule, sitl=sitl, rng=np.random.default_rng(3))
@@ -140,7 +143,11 @@ def test_noisy_late_sensors_still_fly_and_are_seeded(case1):
 def test_mission_disturbance_section_is_typed(tmp_path):
     from gameflight.errors import MissionError
 
-    text = (MISSIONS / "viviani_drag.yaml").read_text().replace("body_rate_bias: {fraction_of_peak: 0.1}", "body_rate_bias: {fraction_of_peek: 0.1}")
+    text = (
+        (MISSIONS / "viviani_drag.yaml")
+        .read_text()
+        .replace("body_rate_bias: {fraction_of_peak: 0.1}", "body_rate_bias: {fraction_of_peek: 0.1}")
+    )
     bad = tmp_path / "bad.yaml"
     bad.write_text(text.replace("../configs/", str(MISSIONS.parent / "configs") + "/"))
     with pytest.raises(MissionError) as err:
@@ -193,8 +200,12 @@ def test_controller_runs_at_the_mission_rate_with_zero_order_hold(case1):
     np.testing.assert_allclose(ctrl.times, np.arange(n + 1) / mission.rate_hz, atol=1e-12)
     # the same commands held by hand on a fresh plant give the same states
     init = sitl.initial_state
-    plant = Plant(sitl.plant, State(np.array(init.position, float), np.array(init.velocity, float), np.array(init.quaternion, float)),
-                  g=mission.g, vehicle=mission.vehicle_config)
+    plant = Plant(
+        sitl.plant,
+        State(np.array(init.position, float), np.array(init.velocity, float), np.array(init.quaternion, float)),
+        g=mission.g,
+        vehicle=mission.vehicle_config,
+    )
     ref = _RecordingController()
     for k in range(n):
         s = plant.state

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from gameflight.core.quat import quat_exp_step, quat_from_yaw, quat_normalize, xi_matrix, z_body
-from gameflight.core.state import G_STANDARD, Q, V, Command, State
 from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, RateBiasConfig, preset
+from gameflight.config.plant import PlantConfig
+from gameflight.config.vehicle import Vehicle
 from gameflight.core.dynamics import Disturbance
+from gameflight.core.quat import quat_exp_step, quat_from_yaw, quat_normalize, xi_matrix, z_body
+from gameflight.core.state import G_STANDARD, Command, Q, State, V
 from gameflight.core.terms.bias import RateBias, ThrustBias
 from gameflight.core.terms.drag import RotorDrag, WindField
-from gameflight.config.plant import PlantConfig
 from gameflight.sim.plant import Plant
-from gameflight.config.vehicle import Vehicle
 
 G = G_STANDARD
 FREE = PlantConfig(ground=False)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from gameflight.config.mission import load_mission
-from gameflight.planner import plan
 from gameflight.core.baselines import attitude_from_force
+from gameflight.planner import plan
 from gameflight.sim.flight import make_controller, simulate
 from gameflight.sim.log import read_log, score_log
 from gameflight.sim.sweep import SweepSpec, run_sweep, write_sweep_csv
@@ -24,7 +24,9 @@ MISSION = ROOT / "missions" / "viviani.yaml"
 
 
 def run_cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "gameflight.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "gameflight.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_parallel_sweep_equals_serial_flights_and_refuses_escapes(tmp_path):

@@ -40,10 +40,9 @@ def test_controller_specs_build_their_controllers():
     from gameflight.config.controller import controller_spec
     from gameflight.core.baselines import CascadeController, GeometricController
     from gameflight.core.controller import GameController
-    from gameflight.errors import InputError
-
     from gameflight.core.references import Reference
     from gameflight.core.references.hover import Hover
+    from gameflight.errors import InputError
     from gameflight.planner import plan_reference
 
     schedule, _ = plan_reference(Reference(Hover((0.0, 0.0, 1.0), 2.0)), alpha=0.1, beta=float("inf"), rate_hz=50.0)

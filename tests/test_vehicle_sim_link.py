@@ -46,7 +46,10 @@ def test_signing_accepts_signed_and_drops_unsigned():
     assert len(key) == 32
     with MavConnection("udpin:127.0.0.1:0", signing_key=key) as rx:
         port = rx.local_port
-        with MavConnection(f"udpout:127.0.0.1:{port}", signing_key=key) as good, MavConnection(f"udpout:127.0.0.1:{port}") as plain:
+        with (
+            MavConnection(f"udpout:127.0.0.1:{port}", signing_key=key) as good,
+            MavConnection(f"udpout:127.0.0.1:{port}") as plain,
+        ):
             plain.send_heartbeat()
             assert rx.recv(0.5) is None and rx.stats.bad == 1
             good.send_heartbeat()

@@ -86,9 +86,21 @@ async def _scenario(port: int) -> dict:
 def test_mavsdk_arms_flies_offboard_rates_and_stops_to_hold():
     port = _free_udp_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml",
-         "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "60"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "gameflight.cli",
+            "sitl",
+            "missions/viviani.yaml",
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+            "--duration",
+            "60",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         seen = asyncio.run(asyncio.wait_for(_scenario(port), timeout=60.0))

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from gameflight import frames
+from gameflight.config.mission import load_mission
+from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.core.quat import quat_to_rot
 from gameflight.link import px4
 from gameflight.link.connection import mavlink_module
-from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.vehicle_sim.vehicle import build_vehicle_sim
-from gameflight.config.mission import load_mission
 
 G = 9.80665
 MISSION = "missions/viviani.yaml"  # quad_690g: hover throttle 0.35, starts on the ground facing east (NED yaw 90 deg)
@@ -41,7 +41,9 @@ class Harness:
     def __init__(self, mavutil, mission, **options):
         ml = mavutil.mavlink
         self.ml = ml
-        self.sim = build_vehicle_sim(mission, VehicleSimOptions(**options), ml.MAVLink(None, srcSystem=1, srcComponent=1))
+        self.sim = build_vehicle_sim(
+            mission, VehicleSimOptions(**options), ml.MAVLink(None, srcSystem=1, srcComponent=1)
+        )
         self.peer = ml.MAVLink(None, srcSystem=255, srcComponent=191)
         self.t = 0.0
         self.out: list = []
@@ -62,10 +64,28 @@ class Harness:
         assert len(acks) == 1 and acks[0].command == cmd
         return acks[0].result
 
-    def setpoint(self, thrust, rates_frd=(0.0, 0.0, 0.0), mask=px4.TYPE_MASK_BODY_RATES_THRUST, q=(0.0, 0.0, 0.0, 0.0), target=(1, 1)):
-        return self._deliver(self.peer.set_attitude_target_encode(0, target[0], target[1], mask, list(q), *rates_frd, thrust))
+    def setpoint(
+        self,
+        thrust,
+        rates_frd=(0.0, 0.0, 0.0),
+        mask=px4.TYPE_MASK_BODY_RATES_THRUST,
+        q=(0.0, 0.0, 0.0, 0.0),
+        target=(1, 1),
+    ):
+        return self._deliver(
+            self.peer.set_attitude_target_encode(0, target[0], target[1], mask, list(q), *rates_frd, thrust)
+        )
 
-    def run(self, duration, *, thrust=None, rates_frd=(0.0, 0.0, 0.0), mask=px4.TYPE_MASK_BODY_RATES_THRUST, rate_hz=50.0, dt=0.001):
+    def run(
+        self,
+        duration,
+        *,
+        thrust=None,
+        rates_frd=(0.0, 0.0, 0.0),
+        mask=px4.TYPE_MASK_BODY_RATES_THRUST,
+        rate_hz=50.0,
+        dt=0.001,
+    ):
         """Advance the clock, streaming a setpoint at rate_hz when thrust is given; collect telemetry."""
         end = self.t + duration
         next_sp = self.t
@@ -105,21 +125,56 @@ def h(mavutil, mission):
 def test_px4_numbers_match_pymavlink(mavutil):
     ml = mavutil.mavlink
     for name in [
-        "MAV_TYPE_QUADROTOR", "MAV_AUTOPILOT_PX4", "MAV_AUTOPILOT_INVALID", "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED",
-        "MAV_MODE_FLAG_SAFETY_ARMED", "MAV_STATE_STANDBY", "MAV_STATE_ACTIVE", "MAV_CMD_DO_SET_MODE",
-        "MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAV_CMD_REQUEST_MESSAGE",
-        "MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES", "MAV_CMD_NAV_LAND", "MAV_CMD_GET_HOME_POSITION",
-        "MAV_RESULT_ACCEPTED", "MAV_RESULT_TEMPORARILY_REJECTED", "MAV_RESULT_DENIED", "MAV_RESULT_UNSUPPORTED",
-        "MAV_RESULT_FAILED", "MAV_FRAME_LOCAL_NED", "MAV_FRAME_BODY_FRD", "MAV_FRAME_LOCAL_FRD",
-        "MAV_ESTIMATOR_TYPE_VISION", "MAV_ESTIMATOR_TYPE_MOCAP", "MAV_ESTIMATOR_TYPE_AUTOPILOT",
-        "MAV_LANDED_STATE_ON_GROUND", "MAV_LANDED_STATE_IN_AIR", "MAV_PARAM_TYPE_REAL32", "MAV_PARAM_TYPE_INT32",
-        "ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE", "ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE",
-        "ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE", "ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE",
-        "ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE", "MAV_PROTOCOL_CAPABILITY_MAVLINK2",
+        "MAV_TYPE_QUADROTOR",
+        "MAV_AUTOPILOT_PX4",
+        "MAV_AUTOPILOT_INVALID",
+        "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED",
+        "MAV_MODE_FLAG_SAFETY_ARMED",
+        "MAV_STATE_STANDBY",
+        "MAV_STATE_ACTIVE",
+        "MAV_CMD_DO_SET_MODE",
+        "MAV_CMD_COMPONENT_ARM_DISARM",
+        "MAV_CMD_SET_MESSAGE_INTERVAL",
+        "MAV_CMD_REQUEST_MESSAGE",
+        "MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES",
+        "MAV_CMD_NAV_LAND",
+        "MAV_CMD_GET_HOME_POSITION",
+        "MAV_RESULT_ACCEPTED",
+        "MAV_RESULT_TEMPORARILY_REJECTED",
+        "MAV_RESULT_DENIED",
+        "MAV_RESULT_UNSUPPORTED",
+        "MAV_RESULT_FAILED",
+        "MAV_FRAME_LOCAL_NED",
+        "MAV_FRAME_BODY_FRD",
+        "MAV_FRAME_LOCAL_FRD",
+        "MAV_ESTIMATOR_TYPE_VISION",
+        "MAV_ESTIMATOR_TYPE_MOCAP",
+        "MAV_ESTIMATOR_TYPE_AUTOPILOT",
+        "MAV_LANDED_STATE_ON_GROUND",
+        "MAV_LANDED_STATE_IN_AIR",
+        "MAV_PARAM_TYPE_REAL32",
+        "MAV_PARAM_TYPE_INT32",
+        "ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE",
+        "ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE",
+        "ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE",
+        "ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE",
+        "ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE",
+        "MAV_PROTOCOL_CAPABILITY_MAVLINK2",
     ]:
         assert getattr(px4, name) == getattr(ml, name), name
-    for name in ["HEARTBEAT", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "AUTOPILOT_VERSION",
-                 "HOME_POSITION", "EXTENDED_SYS_STATE", "ATTITUDE_TARGET", "SYS_STATUS", "PING", "SET_MODE"]:
+    for name in [
+        "HEARTBEAT",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "ODOMETRY",
+        "AUTOPILOT_VERSION",
+        "HOME_POSITION",
+        "EXTENDED_SYS_STATE",
+        "ATTITUDE_TARGET",
+        "SYS_STATUS",
+        "PING",
+        "SET_MODE",
+    ]:
         assert getattr(px4, f"MSG_ID_{name}") == getattr(ml, f"MAVLINK_MSG_ID_{name}"), name
 
 
@@ -333,7 +388,9 @@ def test_positive_frd_roll_rate_rolls_right(h):
     t0 = h.t
     h.run(0.5, thrust=0.5, rates_frd=(0.4, 0.0, 0.0))
     roll, pitch, yaw = frames.euler_ned_frd(h.q_ned_frd())
-    assert roll == pytest.approx(0.4 * (h.t - t0), abs=1e-7)  # right wing down, at the commanded rate (float32 on the wire)
+    assert roll == pytest.approx(
+        0.4 * (h.t - t0), abs=1e-7
+    )  # right wing down, at the commanded rate (float32 on the wire)
     assert pitch == pytest.approx(0.0, abs=1e-9) and yaw == pytest.approx(math.pi / 2, abs=1e-9)
     m = h.sim.build_message(px4.MSG_ID_ATTITUDE_QUATERNION, h.t)
     assert m.rollspeed == pytest.approx(0.4)
@@ -455,7 +512,9 @@ def test_hold_holds_and_land_lands(h):
 def test_a_mission_starting_in_the_air_boots_armed_and_holding(mavutil, mission):
     from gameflight.config.sitl import InitialState
 
-    airborne = mission.model_copy(update={"sitl": mission.sitl.model_copy(update={"initial_state": InitialState(position=(0.0, 0.0, 2.0))})})
+    airborne = mission.model_copy(
+        update={"sitl": mission.sitl.model_copy(update={"initial_state": InitialState(position=(0.0, 0.0, 2.0))})}
+    )
     h = Harness(mavutil, airborne)
     assert h.sim.armed and not h.sim.landed and h.sim.mode == px4.HOLD
     h.run(3.0)
@@ -494,7 +553,9 @@ def test_another_dialect_changes_the_rules_without_touching_the_protocol(mavutil
 
     ml = mavutil.mavlink
     h = Harness(mavutil, mission)
-    h.sim = build_vehicle_sim(mission, VehicleSimOptions(), ml.MAVLink(None, srcSystem=1, srcComponent=1), dialect=Guidedish())
+    h.sim = build_vehicle_sim(
+        mission, VehicleSimOptions(), ml.MAVLink(None, srcSystem=1, srcComponent=1), dialect=Guidedish()
+    )
     assert h.ack(px4.MAV_CMD_DO_SET_MODE, 1, px4.MainMode.OFFBOARD, 0) == px4.MAV_RESULT_ACCEPTED  # no stream yet
     assert h.ack(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1) == px4.MAV_RESULT_ACCEPTED
     h.run(0.5, thrust=0.5)

@@ -9,7 +9,6 @@ quad_690g) come from PX4's defaults and the vehicle file.
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess
@@ -37,10 +36,21 @@ def vehicle(*extra: str, duration: float = 60.0, peer_kwargs: dict | None = None
     """A peer bound on a free loopback port and a vehicle process sending to it."""
     peer = MavConnection("udpin:127.0.0.1:0", **(peer_kwargs or {}))
     port = peer.local_port
-    cmd = [sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml",
-           "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", str(duration), *extra]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "COLUMNS": "200"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "gameflight.cli",
+        "sitl",
+        "missions/viviani.yaml",
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--duration",
+        str(duration),
+        *extra,
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, "COLUMNS": "200"}
+    )
     try:
         yield peer, proc
     finally:
@@ -80,7 +90,9 @@ class Streamer:
         while time.monotonic() < end:
             now = time.monotonic()
             if thrust is not None and now >= next_sp:
-                self.peer.mav.set_attitude_target_send(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [0, 0, 0, 0], *rates_frd, thrust)
+                self.peer.mav.set_attitude_target_send(
+                    0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [0, 0, 0, 0], *rates_frd, thrust
+                )
                 self.last_sp_sent = now
                 next_sp += 0.02
             wait = max(0.0, min(end, next_sp if thrust is not None else end) - time.monotonic())
@@ -145,11 +157,17 @@ def test_heartbeat_rates_and_acks():
         (t0, ms0), (t1, ms1) = boot_ms[0], boot_ms[-1]
         assert abs((ms1 - ms0) / 1000.0 - (t1 - t0)) < 0.02
 
-        assert peer.command_long(1, 1, px4.MAV_CMD_SET_MESSAGE_INTERVAL, px4.MSG_ID_ATTITUDE_QUATERNION, 10_000) == px4.MAV_RESULT_ACCEPTED
+        assert (
+            peer.command_long(1, 1, px4.MAV_CMD_SET_MESSAGE_INTERVAL, px4.MSG_ID_ATTITUDE_QUATERNION, 10_000)
+            == px4.MAV_RESULT_ACCEPTED
+        )
         rate = _rate(peer, "ATTITUDE_QUATERNION", 2.0)
         assert 90.0 < rate < 110.0, rate
         assert peer.command_long(1, 1, 31337) == px4.MAV_RESULT_UNSUPPORTED
-        assert peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, 1, px4.MainMode.OFFBOARD, 0) == px4.MAV_RESULT_TEMPORARILY_REJECTED
+        assert (
+            peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, 1, px4.MainMode.OFFBOARD, 0)
+            == px4.MAV_RESULT_TEMPORARILY_REJECTED
+        )
 
         peer.mav.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
         pv = peer.recv_match("PARAM_VALUE", timeout=3.0)
@@ -235,7 +253,13 @@ def test_signed_link_drops_unsigned_input():
     ],
 )
 def test_bad_options_exit_with_a_clear_error(args, code, text):
-    res = subprocess.run([sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml", *args, "--duration", "1"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=60, env={**os.environ, "COLUMNS": "200"})
+    res = subprocess.run(
+        [sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml", *args, "--duration", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "COLUMNS": "200"},
+    )
     assert res.returncode == code
     assert text in res.stderr and "Traceback" not in res.stderr + res.stdout

@@ -9,6 +9,7 @@ message and an exit code in :func:`main`, once.
 from __future__ import annotations
 
 import sys
+
 import typer
 
 from gameflight.cli import fly, plan, relay, sitl, sweep
@@ -56,4 +57,3 @@ def main() -> None:
         exc.show()
         sys.exit(getattr(exc, "exit_code", 2))
     sys.exit(rc if isinstance(rc, int) else 0)
-

@@ -12,10 +12,16 @@ from gameflight.cli.console import console
 
 def plan(
     mission: Path = typer.Argument(..., help="Mission YAML file."),
-    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Schedule file to write (.npz). Default: beside the mission, MISSION.schedule.npz."),
+    output: Optional[Path] = typer.Option(
+        None, "-o", "--output", help="Schedule file to write (.npz). Default: beside the mission, MISSION.schedule.npz."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout instead of a table."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Draw gains and nominal inputs to this PNG file."),
-    margin: bool = typer.Option(False, "--margin", help="Also find the smallest beta that keeps a saddle point on this horizon (bisection, a few seconds)."),
+    margin: bool = typer.Option(
+        False,
+        "--margin",
+        help="Also find the smallest beta that keeps a saddle point on this horizon (bisection, a few seconds).",
+    ),
 ) -> None:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""
     from gameflight.cli.render import render_plan

@@ -8,8 +8,8 @@ console; JSON goes to stdout as plain text (sorted keys, indent 2) so it can be 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Callable, Iterator
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -41,8 +41,10 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
         hold += f": braking {s['brake_s']:.3f} s + hover {s['terminal_hold_s'] - s['brake_s']:.3f} s"
     table.add_row("horizon", f"{s['horizon_s']:.3f} s (reference {s['reference_end_s']:.3f} s, {hold})")
     table.add_row("samples", f"{s['samples']} at {s['rate_hz']:g} Hz")
-    table.add_row("game", f"alpha = {s['alpha']:g}, beta = {format_beta(s['beta'])}, "
-                  f"s = 1/alpha - 1/beta = {s['game_weight']:.6g}")
+    table.add_row(
+        "game",
+        f"alpha = {s['alpha']:g}, beta = {format_beta(s['beta'])}, s = 1/alpha - 1/beta = {s['game_weight']:.6g}",
+    )
     table.add_row("solvability", s["solvability"])
     if "beta_min" in s:
         ratio = s["beta_over_beta_min"]
@@ -53,14 +55,20 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
             f"(beta / beta_min = {ratio_txt})",
         )
     rho = s["sampled_loop_radius"]
-    loop = (f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
-            f"for a {s['rate_hz']:g} Hz zero-order-hold loop")
+    loop = (
+        f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
+        f"for a {s['rate_hz']:g} Hz zero-order-hold loop"
+    )
     loop += " (<= 1: stable)"
     table.add_row("sampled loop", loop)
-    table.add_row("solve time", f"{s['solve_time_s'] * 1e3:.1f} ms ({s['substeps']} Magnus step(s) per sample, "
-                  f"max cond(X) {s['cond_max']:.3g})")
-    table.add_row("gains", f"|K| max {s['gain_max_abs']:.4g}; "
-                  f"||K||_F from {s['gain_norm_min']:.4g} to {s['gain_norm_max']:.4g}")
+    table.add_row(
+        "solve time",
+        f"{s['solve_time_s'] * 1e3:.1f} ms ({s['substeps']} Magnus step(s) per sample, "
+        f"max cond(X) {s['cond_max']:.3g})",
+    )
+    table.add_row(
+        "gains", f"|K| max {s['gain_max_abs']:.4g}; ||K||_F from {s['gain_norm_min']:.4g} to {s['gain_norm_max']:.4g}"
+    )
     table.add_row("P", f"max |P_ij| {s['p_norm_max']:.4g}")
     table.add_row("nominal thrust", f"{s['tau_min_m_s2']:.3f} to {s['tau_max_m_s2']:.3f} m/s^2")
     w = s["omega_max_abs_rad_s"]
@@ -103,19 +111,25 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     beta_txt = beta if beta == "inf" else format(beta, "g")
     table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
     table.add_row("disturbance", s["disturbance"])
-    table.add_row("flight", f"{s['duration_s']:.2f} s at {s['rate_hz']:g} Hz, "
-                  f"plant RK4 at {s['physics_rate_hz']:g} Hz, "
-                  f"{s['wall_time_s']:.2f} s wall ({s['speed_vs_real_time']:.0f}x real time)")
+    table.add_row(
+        "flight",
+        f"{s['duration_s']:.2f} s at {s['rate_hz']:g} Hz, "
+        f"plant RK4 at {s['physics_rate_hz']:g} Hz, "
+        f"{s['wall_time_s']:.2f} s wall ({s['speed_vs_real_time']:.0f}x real time)",
+    )
     a, b = s["window_s"]
     table.add_row("ISE", f"{s['ise_m2s']:.4f} m^2 s")
     table.add_row("control effort", f"{s['effort']:.4g} (integral of u^T u, u = U - U*)")
-    table.add_row(f"position error [{a:g}, {b:g}] s",
-                  f"RMS {s['rms_error_m'] * 100:.3f} cm, max {s['max_error_m'] * 100:.3f} cm")
+    table.add_row(
+        f"position error [{a:g}, {b:g}] s", f"RMS {s['rms_error_m'] * 100:.3f} cm, max {s['max_error_m'] * 100:.3f} cm"
+    )
     table.add_row(f"yaw error [{a:g}, {b:g}] s", f"max {s['max_yaw_error_deg']:.4f} deg")
     conv = s["convergence_time_s"]
     tol = s["convergence_tol_m"] * 100
-    table.add_row("convergence",
-                  f"{conv:.2f} s (error < {tol:g} cm from then on)" if conv is not None else f"never below {tol:g} cm")
+    table.add_row(
+        "convergence",
+        f"{conv:.2f} s (error < {tol:g} cm from then on)" if conv is not None else f"never below {tol:g} cm",
+    )
     sat = s["saturation_by_channel_s"]
     busy = ", ".join(f"{k} {v:.3f} s" for k, v in sat.items() if v > 0) or "none"
     table.add_row("time in saturation", f"{s['saturation_time_s']:.3f} s ({busy})")
@@ -135,8 +149,12 @@ def sweep_progress(console: Console, label: str) -> Iterator[Callable[[int, int]
     The bar appears at the first report (the service's ``(0, total)`` just before the flights).
     """
     bar = Progress(
-        TextColumn("[bold]sweep[/] " + label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=console, transient=True,
+        TextColumn("[bold]sweep[/] " + label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
     )
     with _started_on_first_report(bar, "flights", int) as on_progress:
         yield on_progress
@@ -154,8 +172,16 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
         table.add_column(col)
     for r in rows[:SWEEP_TABLE_ROWS]:
         if r["status"] == "ok":
-            table.add_row(f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), "ok", f"{r['ise_m2s']:.4f}",
-                          f"{r['effort']:.4g}", f"{r['max_error_m'] * 100:.3f}", f"{r['max_yaw_error_deg']:.4f}")
+            table.add_row(
+                f"{r['alpha']:g}",
+                f"{r['beta']:g}",
+                str(r["seed"]),
+                "ok",
+                f"{r['ise_m2s']:.4f}",
+                f"{r['effort']:.4g}",
+                f"{r['max_error_m'] * 100:.3f}",
+                f"{r['max_yaw_error_deg']:.4f}",
+            )
         else:
             table.add_row(f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), f"[red]{r['status']}[/]", "", "", "", "")
     console.print(table)

@@ -71,8 +71,14 @@ def serve_command(mission, url: str, console, **options) -> ServeSummary:
             live[0].update(Text(status_text(sim, now)))
 
     try:
-        summary = serve_vehicle(mission, url, on_start=on_start, on_event=on_event,
-                                on_status=on_status if getattr(console, "is_terminal", False) else None, **options)
+        summary = serve_vehicle(
+            mission,
+            url,
+            on_start=on_start,
+            on_event=on_event,
+            on_status=on_status if getattr(console, "is_terminal", False) else None,
+            **options,
+        )
     finally:
         for lv in live:
             lv.stop()

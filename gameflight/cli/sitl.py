@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import Optional
 
 import typer
 
@@ -16,27 +16,65 @@ from gameflight.cli.console import console
 
 def sitl(
     mission: Path = typer.Argument(..., help="Mission YAML file."),
-    controller: str = typer.Option("game", "--controller", help="game (eq. 23), geometric (Lee 2010) or cascade (PX4-style)."),
-    disturbance: Optional[str] = typer.Option(None, "--disturbance", help="Override the mission's disturbance: none, drag, rate_bias, paper (drag + 10 % rate bias), wind, thrust_bias."),
+    controller: str = typer.Option(
+        "game", "--controller", help="game (eq. 23), geometric (Lee 2010) or cascade (PX4-style)."
+    ),
+    disturbance: Optional[str] = typer.Option(
+        None,
+        "--disturbance",
+        help="Override the mission's disturbance: none, drag, rate_bias, paper (drag + 10 % rate bias), wind, thrust_bias.",
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout instead of a table."),
     log: Optional[Path] = typer.Option(None, "--log", help="Write the flight to this CSV log (docs/flight-log.md)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the 3D path and the errors to this PNG file."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of gusts and sensor noise (default: sitl.seed of the mission)."),
+    seed: Optional[int] = typer.Option(
+        None, "--seed", help="Seed of gusts and sensor noise (default: sitl.seed of the mission)."
+    ),
     alpha: Optional[float] = typer.Option(None, "--alpha", help="Override the mission's alpha (control penalty)."),
-    beta: Optional[float] = typer.Option(None, "--beta", help="Override the mission's beta (disturbance penalty; inf allowed)."),
-    window: Optional[Tuple[float, float]] = typer.Option(None, "--window", help="Score window START END in s (default: sitl.metrics.window_s, 6 s to 2 s before the end)."),
-    duration: Optional[float] = typer.Option(None, "--duration", help="Flight length in s (default: the schedule's horizon)."),
-    schedule: Optional[Path] = typer.Option(None, "--schedule", help="Fly this planned schedule (.npz) instead of planning the mission now."),
-    mavlink: Optional[str] = typer.Option(None, "--mavlink", help="Serve the simulated vehicle as a PX4-like autopilot on this MAVLink URL instead (for `gameflight fly`)."),
-    hover_throttle: Optional[float] = typer.Option(None, "--hover-throttle", help="With --mavlink: the simulated vehicle's TRUE hover throttle (default: the vehicle file's), to test a thrust-model mismatch."),
-    signing_key: Optional[str] = typer.Option(None, "--signing-key", help="With --mavlink: MAVLink 2 signing key (64 hex digits or a passphrase); unsigned input is then dropped."),
+    beta: Optional[float] = typer.Option(
+        None, "--beta", help="Override the mission's beta (disturbance penalty; inf allowed)."
+    ),
+    window: Optional[tuple[float, float]] = typer.Option(
+        None,
+        "--window",
+        help="Score window START END in s (default: sitl.metrics.window_s, 6 s to 2 s before the end).",
+    ),
+    duration: Optional[float] = typer.Option(
+        None, "--duration", help="Flight length in s (default: the schedule's horizon)."
+    ),
+    schedule: Optional[Path] = typer.Option(
+        None, "--schedule", help="Fly this planned schedule (.npz) instead of planning the mission now."
+    ),
+    mavlink: Optional[str] = typer.Option(
+        None,
+        "--mavlink",
+        help="Serve the simulated vehicle as a PX4-like autopilot on this MAVLink URL instead (for `gameflight fly`).",
+    ),
+    hover_throttle: Optional[float] = typer.Option(
+        None,
+        "--hover-throttle",
+        help="With --mavlink: the simulated vehicle's TRUE hover throttle (default: the vehicle file's), to test a thrust-model mismatch.",
+    ),
+    signing_key: Optional[str] = typer.Option(
+        None,
+        "--signing-key",
+        help="With --mavlink: MAVLink 2 signing key (64 hex digits or a passphrase); unsigned input is then dropped.",
+    ),
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
 
-        serve_command(mission=mission, url=mavlink, console=console(), disturbance=disturbance, seed=seed,
-                      duration=duration, true_hover_throttle=hover_throttle, signing_key=signing_key)
+        serve_command(
+            mission=mission,
+            url=mavlink,
+            console=console(),
+            disturbance=disturbance,
+            seed=seed,
+            duration=duration,
+            true_hover_throttle=hover_throttle,
+            signing_key=signing_key,
+        )
         return
     from gameflight.cli.render import render_sitl, sitl_progress
     from gameflight.services.sitl import fly_sitl

@@ -15,7 +15,13 @@ from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError
 
-__all__ = ["GameControllerSpec", "GeometricControllerSpec", "CascadeControllerSpec", "ControllerSpec", "controller_spec"]
+__all__ = [
+    "GameControllerSpec",
+    "GeometricControllerSpec",
+    "CascadeControllerSpec",
+    "ControllerSpec",
+    "controller_spec",
+]
 
 
 class _Strict(BaseModel):

@@ -102,4 +102,3 @@ def load_csv_reference(path) -> Reference:
     yaw = col[yaw_col] if yaw_col == "yaw" else np.deg2rad(col[yaw_col])
     path_ = SampledPath(times_s=col["t"], positions=np.stack([col["x"], col["y"], col["z"]], axis=-1))
     return Reference(path_, GivenYaw(times_s=col["t"], yaw_rad=yaw, end_rates_zero=False))
-

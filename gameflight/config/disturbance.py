@@ -61,7 +61,7 @@ class TermContext:
 
 
 #: the term specs in the order they are defined in this module: the keys of the section, in order
-_TERM_REGISTRY: list[type["_TermSpec"]] = []
+_TERM_REGISTRY: list[type[_TermSpec]] = []
 
 
 class _TermSpec(_Strict):
@@ -84,7 +84,7 @@ class _TermSpec(_Strict):
         return Optional[cls], None
 
     @classmethod
-    def from_section(cls, value) -> Optional["_TermSpec"]:
+    def from_section(cls, value) -> Optional[_TermSpec]:
         """The spec from the section's value (None: the term is off)."""
         return value
 
@@ -156,7 +156,7 @@ class ThrustBiasConfig(_TermSpec):
         return float, 0.0
 
     @classmethod
-    def from_section(cls, value) -> Optional["ThrustBiasConfig"]:
+    def from_section(cls, value) -> Optional[ThrustBiasConfig]:
         return cls(m_s2=value) if value != 0.0 else None
 
     def build(self, context: TermContext) -> tuple[Term, str]:

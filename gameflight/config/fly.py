@@ -28,7 +28,14 @@ from typing import Annotated, ClassVar, Literal, Optional, Union, get_args
 from urllib.parse import urlparse
 
 from pydantic import (
-    BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    field_validator,
+    model_validator,
 )
 
 from gameflight.core.estimation import SavitzkyGolayVelocity
@@ -40,7 +47,13 @@ from gameflight.pose.mocap import MOCAP_KINDS, MocapPoseSource
 from gameflight.pose.udp import UdpPoseSource
 
 __all__ = [
-    "VelocityFilter", "MavlinkPoseSpec", "UdpPoseSpec", "MocapPoseSpec", "PoseSpec", "parse_pose_spec", "FlyConfig",
+    "VelocityFilter",
+    "MavlinkPoseSpec",
+    "UdpPoseSpec",
+    "MocapPoseSpec",
+    "PoseSpec",
+    "parse_pose_spec",
+    "FlyConfig",
 ]
 
 

@@ -15,13 +15,21 @@ from typing import Annotated, Any, Literal, Optional
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from gameflight.core.state import G_STANDARD
-from gameflight.core.references.base import Reference
-from gameflight.errors import InputError, MissionError, Problem
 from gameflight.config.fly import FlyConfig, MavlinkPoseSpec, MocapPoseSpec, UdpPoseSpec
-from gameflight.config.references import PATH_SPECS, YAW_SPECS, ConstantYawSpec, PathSpec, YawSpec, build_reference, kind_of
+from gameflight.config.references import (
+    PATH_SPECS,
+    YAW_SPECS,
+    ConstantYawSpec,
+    PathSpec,
+    YawSpec,
+    build_reference,
+    kind_of,
+)
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
+from gameflight.core.references.base import Reference
+from gameflight.core.state import G_STANDARD
+from gameflight.errors import InputError, MissionError, Problem
 
 __all__ = ["Mission", "load_mission", "load_vehicle", "load_yaml_file", "MAX_FILE_BYTES", "MAX_SCHEDULE_SAMPLES"]
 
@@ -109,7 +117,7 @@ class Mission(_Strict):
         except InputError as exc:
             raise MissionError([Problem(path="reference", message=str(exc), file=fname)], file=fname) from None
 
-    def with_game(self, alpha: float | None = None, beta: float | None = None) -> "Mission":
+    def with_game(self, alpha: float | None = None, beta: float | None = None) -> Mission:
         """This mission with the game's alpha and/or beta (eq. 18) replaced, validated like the file.
 
         ``None`` keeps the mission's value; with both ``None`` the mission itself is returned.
@@ -177,7 +185,9 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
     except IsADirectoryError:
         raise MissionError([Problem(path="", message=f"{what} file is a directory", file=fname)], file=fname) from None
     except OSError as exc:
-        raise MissionError([Problem(path="", message=f"cannot read the {what} file: {exc.strerror}", file=fname)], file=fname) from None
+        raise MissionError(
+            [Problem(path="", message=f"cannot read the {what} file: {exc.strerror}", file=fname)], file=fname
+        ) from None
     if len(raw) > MAX_FILE_BYTES:
         raise MissionError(f"{what} file is {len(raw)} bytes, more than the {MAX_FILE_BYTES} allowed", file=fname)
     try:
@@ -185,7 +195,14 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise MissionError(
-            [Problem(path="", message=f"not UTF-8 text (invalid byte 0x{raw[exc.start]:02x} at byte {exc.start})", line=line, file=fname)],
+            [
+                Problem(
+                    path="",
+                    message=f"not UTF-8 text (invalid byte 0x{raw[exc.start]:02x} at byte {exc.start})",
+                    line=line,
+                    file=fname,
+                )
+            ],
             file=fname,
         ) from None
     if "\x00" in text:
@@ -217,7 +234,14 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
         raise MissionError(f"{what} file is nested too deeply", file=fname) from None
     if not isinstance(data, dict):
         raise MissionError(
-            [Problem(path="", message=f"the top level must be a mapping of keys, got {type(data).__name__}", line=1, file=fname)],
+            [
+                Problem(
+                    path="",
+                    message=f"the top level must be a mapping of keys, got {type(data).__name__}",
+                    line=1,
+                    file=fname,
+                )
+            ],
             file=fname,
         )
     return data, lines, raw
@@ -253,7 +277,11 @@ def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple 
             msg = f"unknown kind {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"
         elif err["type"] == "union_tag_not_found":
             msg = "required key is missing (it says which kind of " + str(loc[0] if loc else "value") + " this is)"
-        if "input" in err and err["type"] not in ("missing", "extra_forbidden") and not isinstance(err["input"], (dict, list)):
+        if (
+            "input" in err
+            and err["type"] not in ("missing", "extra_forbidden")
+            and not isinstance(err["input"], (dict, list))
+        ):
             shown = repr(err["input"])
             if len(shown) > 60:
                 shown = shown[:57] + "..."
@@ -308,7 +336,14 @@ def load_mission(path: str | Path) -> Mission:
         vpath = _resolve_vehicle(mission.vehicle, base)
     except FileNotFoundError:
         raise MissionError(
-            [Problem(path="vehicle", message=f"vehicle file not found: {mission.vehicle!r} (looked beside the mission and in configs/vehicles/)", line=lines.get(("vehicle",)), file=fname)],
+            [
+                Problem(
+                    path="vehicle",
+                    message=f"vehicle file not found: {mission.vehicle!r} (looked beside the mission and in configs/vehicles/)",
+                    line=lines.get(("vehicle",)),
+                    file=fname,
+                )
+            ],
             file=fname,
         ) from None
     vehicle = load_vehicle(vpath)
@@ -316,19 +351,33 @@ def load_mission(path: str | Path) -> Mission:
     rate = mission.rate_hz
     problems = []
     # the horizon flown: horizon_s, else the path's natural duration (a CSV's is known only once it is read)
-    span = (mission.horizon_s, ("horizon_s",)) if mission.horizon_s is not None else mission.reference.natural_duration()
+    span = (
+        (mission.horizon_s, ("horizon_s",)) if mission.horizon_s is not None else mission.reference.natural_duration()
+    )
     if span is not None:
         horizon, where = span
         samples = (horizon + mission.terminal_hold_s) * rate
         field_path = ".".join(where)
         if samples > MAX_SCHEDULE_SAMPLES:
             problems.append(
-                Problem(path=field_path, message=f"a horizon of {horizon:g} s at rate_hz {rate:g} is {samples:.3g} schedule samples, more than {MAX_SCHEDULE_SAMPLES}", line=lines.get(where), file=fname)
+                Problem(
+                    path=field_path,
+                    message=f"a horizon of {horizon:g} s at rate_hz {rate:g} is {samples:.3g} schedule samples, more than {MAX_SCHEDULE_SAMPLES}",
+                    line=lines.get(where),
+                    file=fname,
+                )
             )
         elif horizon * rate < 1.0:
             problems.append(
-                Problem(path=field_path, message=f"a horizon of {horizon:g} s is shorter than one schedule period at rate_hz {rate:g} (1/rate = {1.0 / rate:g} s)", line=lines.get(where), file=fname)
+                Problem(
+                    path=field_path,
+                    message=f"a horizon of {horizon:g} s is shorter than one schedule period at rate_hz {rate:g} (1/rate = {1.0 / rate:g} s)",
+                    line=lines.get(where),
+                    file=fname,
+                )
             )
     if problems:
         raise MissionError(problems, file=fname)
-    return mission.model_copy(update={"vehicle_config": vehicle, "source_path": str(path.resolve()), "source_sha256": digest})
+    return mission.model_copy(
+        update={"vehicle_config": vehicle, "source_path": str(path.resolve()), "source_sha256": digest}
+    )

@@ -18,7 +18,9 @@ class PlantConfig(BaseModel):
     rate_time_constant_s: float = Field(0.0, ge=0.0, description="first-order lag of body rates, s (0 = off)")
     thrust_time_constant_s: float = Field(0.0, ge=0.0, description="first-order lag of thrust, s (0 = off)")
     ground: bool = Field(True, description="the vehicle cannot sink below z = 0")
-    saturate: bool = Field(True, description="clip tau and body rates to the vehicle's limits (when a vehicle is given)")
+    saturate: bool = Field(
+        True, description="clip tau and body rates to the vehicle's limits (when a vehicle is given)"
+    )
 
 
 class _Strict(BaseModel):
@@ -44,8 +46,12 @@ class RotorPyPlantConfig(_Strict):
     wind_sinusoid: Optional[SinusoidWindConfig] = None
     physics_rate_hz: float = Field(1000.0, gt=0.0, le=1e5, description="RotorPy steps per second")
     rate_time_constant_s: float = Field(0.03, gt=0.0, le=2.0, description="inner rate loop: k_w = 1 / this")
-    k_w: Optional[float] = Field(None, gt=0.0, description="RotorPy's body-rate P gain, 1/s (overrides rate_time_constant_s)")
-    motor_time_constant_s: Optional[float] = Field(None, gt=0.0, description="RotorPy's tau_m, s (default: the base set's)")
+    k_w: Optional[float] = Field(
+        None, gt=0.0, description="RotorPy's body-rate P gain, 1/s (overrides rate_time_constant_s)"
+    )
+    motor_time_constant_s: Optional[float] = Field(
+        None, gt=0.0, description="RotorPy's tau_m, s (default: the base set's)"
+    )
     ground: bool = Field(True, description="RotorPy's ground contact (enable_ground)")
     saturate: bool = Field(True, description="clip tau and body rates to the vehicle's limits")
     match_gravity: bool = Field(True, description="set RotorPy's g (9.81) to the mission's g")

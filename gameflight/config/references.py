@@ -59,8 +59,8 @@ def kind_of(spec_class: type[BaseModel]) -> str:
 
 
 # ---- registries ---------------------------------------------------------------------------
-_PATH_REGISTRY: list[type["PathSpecBase"]] = []
-_YAW_REGISTRY: list[type["YawSpecBase"]] = []
+_PATH_REGISTRY: list[type[PathSpecBase]] = []
+_YAW_REGISTRY: list[type[YawSpecBase]] = []
 
 
 class YawSpecBase(_Strict):
@@ -100,7 +100,7 @@ class PathSpecBase(_Strict):
             return None
         return float(getattr(self, self.duration_field)), ("reference", self.duration_field)
 
-    def build_reference(self, yaw: Optional["YawSpecBase"], base_dir: Path) -> Reference:
+    def build_reference(self, yaw: Optional[YawSpecBase], base_dir: Path) -> Reference:
         """The path with its yaw (``yaw`` None: the mission gave none, constant 0)."""
         return Reference(self.build(base_dir), (yaw or ConstantYawSpec()).build())
 
@@ -184,7 +184,9 @@ class FigureEightSpec(PathSpecBase):
     duration_field: ClassVar[str] = "period_s"
 
     def build(self, base_dir: Path) -> PositionPath:
-        return FigureEight(center=tuple(self.center), size_x_m=self.size_x_m, size_y_m=self.size_y_m, period_s=self.period_s)
+        return FigureEight(
+            center=tuple(self.center), size_x_m=self.size_x_m, size_y_m=self.size_y_m, period_s=self.period_s
+        )
 
 
 class HoverSpec(PathSpecBase):

@@ -56,6 +56,8 @@ def parse_blackout(text: str) -> Blackout:
     except ValueError:
         raise InputError(f"--blackout {text!r}: START and DURATION are seconds, IDS integers") from None
     try:
-        return Blackout(start_s=start, duration_s=duration, direction=parts[2] if len(parts) >= 3 else "both", msg_ids=ids or None)
+        return Blackout(
+            start_s=start, duration_s=duration, direction=parts[2] if len(parts) >= 3 else "both", msg_ids=ids or None
+        )
     except ValidationError as exc:
         raise InputError(f"--blackout {text!r}: {exc.errors(include_url=False)[0]['msg']}") from None

@@ -32,10 +32,14 @@ class VehicleSimOptions(BaseModel):
     max_stream_rate_hz: float = Field(250.0, gt=0.0, le=1000.0)
     com_of_loss_t_s: float = Field(1.0, ge=0.0, le=60.0, description="COM_OF_LOSS_T, s")
     offboard_min_rate_hz: float = Field(2.0, gt=0.0, description="proof-of-life rate of the setpoint stream, Hz")
-    control_rate_hz: float = Field(250.0, gt=10.0, le=2000.0, description="rate of the vehicle's own hold/land/attitude controllers")
+    control_rate_hz: float = Field(
+        250.0, gt=10.0, le=2000.0, description="rate of the vehicle's own hold/land/attitude controllers"
+    )
     land_speed_m_s: float = Field(0.7, gt=0.0, le=5.0, description="MPC_LAND_SPEED")
     disarm_after_land_s: float = Field(2.0, ge=0.0, description="COM_DISARM_LAND: auto-disarm after touchdown in Land")
-    hold_natural_freq_rad_s: float = Field(1.5, gt=0.0, le=10.0, description="position-hold PD: critically damped, this natural frequency")
+    hold_natural_freq_rad_s: float = Field(
+        1.5, gt=0.0, le=10.0, description="position-hold PD: critically damped, this natural frequency"
+    )
     attitude_gain_1_s: float = Field(6.0, gt=0.0, le=50.0, description="attitude P gain: body rate = -k e_R")
     max_tilt_deg: float = Field(35.0, gt=0.0, lt=90.0)
     home_lat_deg: float = 47.397742  #: PX4 SITL's default home (Zurich)

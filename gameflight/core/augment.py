@@ -46,8 +46,8 @@ detection. K has shape (N, 4, n).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -173,7 +173,7 @@ class Augmentation:
         }
 
     @classmethod
-    def from_meta(cls, m: dict) -> "Augmentation":
+    def from_meta(cls, m: dict) -> Augmentation:
         """Inverse of :meth:`to_meta`; raises ValueError on an inconsistent object."""
         if not isinstance(m, dict) or not isinstance(m.get("blocks"), list):
             raise ValueError("augmentation must be an object with a list 'blocks'")
@@ -225,8 +225,8 @@ def augment_linearization(a: np.ndarray, b: np.ndarray, aug: Augmentation) -> tu
 
 
 def augmented_linearization_along(
-    linearization: "Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]", aug: Augmentation
-) -> "Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]":
+    linearization: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], aug: Augmentation
+) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """Wrap a t -> (A, B) of eq. (17) (e.g. planner.linearization_along) into t -> (A_a, B_a)."""
 
     def lin(t: np.ndarray):
@@ -274,7 +274,7 @@ def lag_feedforward(t: np.ndarray, omega_nom: np.ndarray, aug: Augmentation) -> 
 
 def solve_augmented_game(
     t: np.ndarray,
-    linearization: "Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]",
+    linearization: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     b_grid: np.ndarray,
     alpha: float,
     beta: float,
@@ -313,7 +313,9 @@ def solve_augmented_game(
     return sol, k
 
 
-def augmented_error(e: np.ndarray, xi: np.ndarray | None, omega_meas: np.ndarray | None, omega_nom: np.ndarray, aug: Augmentation) -> np.ndarray:
+def augmented_error(
+    e: np.ndarray, xi: np.ndarray | None, omega_meas: np.ndarray | None, omega_nom: np.ndarray, aug: Augmentation
+) -> np.ndarray:
     """e_a = [e (10), xi (3), omega_meas - omega* (3)] over the present blocks, shape (n,).
 
     e : (10,) [p - p*, v - v*, q - q*]; xi : (3,) m s; omega_meas : (3,) measured body rates, rad/s;

@@ -27,7 +27,7 @@ import numpy as np
 
 from gameflight.core.quat import quat_conj, quat_mul, quat_to_rot, rot_to_quat, vee, yaw_of, z_body
 from gameflight.core.schedule import Schedule
-from gameflight.core.state import OMEGA, P, Q, TAU, V, Command
+from gameflight.core.state import OMEGA, TAU, Command, P, Q, V
 
 __all__ = ["GeometricGains", "GeometricController", "CascadeGains", "CascadeController", "attitude_from_force"]
 
@@ -134,7 +134,9 @@ class CascadeController:
         dv = np.zeros(3)
         if self._last_t is not None and t > self._last_t:
             h = t - self._last_t
-            self._integral = np.clip(self._integral + g["vel_i"] * e_v * h, -self.gains.max_int_m_s2, self.gains.max_int_m_s2)
+            self._integral = np.clip(
+                self._integral + g["vel_i"] * e_v * h, -self.gains.max_int_m_s2, self.gains.max_int_m_s2
+            )
             dv = (np.asarray(v) - self._last_v) / h
         self._last_t, self._last_v = t, np.array(v, dtype=float)
         f = u_nom[TAU] * z_body(q_ref) + g["vel_p"] * e_v + self._integral - g["vel_d"] * dv

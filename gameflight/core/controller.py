@@ -38,7 +38,7 @@ class CommandLimits:
     omega_max: tuple[float, float, float]
 
     @classmethod
-    def from_vehicle(cls, vehicle, g: float, hover_override: float | None = None) -> "CommandLimits":
+    def from_vehicle(cls, vehicle, g: float, hover_override: float | None = None) -> CommandLimits:
         lo, hi = vehicle.thrust.tau_limits(g, hover_override)
         return cls(tau_min=lo, tau_max=hi, omega_max=tuple(float(x) for x in vehicle.max_body_rate_rad_s))
 
@@ -67,7 +67,13 @@ class GameController:
 
     name = "game"
 
-    def __init__(self, schedule: Schedule, limits: CommandLimits | None = None, dt: float | None = None, integral_limit: float | None = None):
+    def __init__(
+        self,
+        schedule: Schedule,
+        limits: CommandLimits | None = None,
+        dt: float | None = None,
+        integral_limit: float | None = None,
+    ):
         self.schedule = schedule
         self.limits = limits
         self.saturation_count = 0
@@ -105,7 +111,9 @@ class GameController:
         e[6:10] = q - x_nom[6:10]
         return e
 
-    def command(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray, omega: np.ndarray | None = None) -> Command:
+    def command(
+        self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray, omega: np.ndarray | None = None
+    ) -> Command:
         """U(t) of eq. (23): specific thrust (m/s^2) and body rates (rad/s, body frame).
 
         ``omega`` is the measured body rate (rad/s, body frame, FLU), needed only with the

@@ -23,8 +23,9 @@ A new term is one :class:`Term` subclass in a new module of
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -85,7 +86,7 @@ class Disturbance:
             total = total + term.acceleration(t, v, q)
         return total
 
-    def __add__(self, other: "Disturbance") -> "Disturbance":
+    def __add__(self, other: Disturbance) -> Disturbance:
         return Disturbance(terms=self.terms + other.terms, parts=self.parts + other.parts)
 
     def describe(self) -> str:
@@ -133,7 +134,9 @@ class Dynamics:
                     ay += dy
                     az += dz
             return (
-                ax, ay, az,
+                ax,
+                ay,
+                az,
                 -qx * ox - qy * oy - qz * oz,
                 qw * ox - qz * oy + qy * oz,
                 qz * ox + qw * oy - qx * oz,

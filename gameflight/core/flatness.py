@@ -68,7 +68,9 @@ def nominal_trajectory(ref: RefSample, g: float = G_STANDARD) -> Nominal:
     n = t.shape[0]
     thrust_vec = ref.acc + np.array([0.0, 0.0, g])
     tau = np.linalg.norm(thrust_vec, axis=1)
-    bad = ~np.isfinite(tau) | ~np.all(np.isfinite(ref.jerk), axis=1) | ~np.isfinite(ref.yaw) | ~np.isfinite(ref.yaw_rate)
+    bad = (
+        ~np.isfinite(tau) | ~np.all(np.isfinite(ref.jerk), axis=1) | ~np.isfinite(ref.yaw) | ~np.isfinite(ref.yaw_rate)
+    )
     if np.any(bad):
         k = int(np.argmax(bad))
         raise InfeasibleReference("the reference is not finite (NaN or Inf in its derivatives)", t=float(t[k]))

@@ -23,8 +23,8 @@ which :func:`solve_game_riccati` detects and refuses.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -85,7 +85,9 @@ def game_weight(alpha: float, beta: float) -> float:
     return 1.0 / alpha - (0.0 if math.isinf(beta) else 1.0 / beta)
 
 
-def riccati_rhs(p: np.ndarray, a: np.ndarray, b: np.ndarray, s: float, q_weight: np.ndarray | None = None) -> np.ndarray:
+def riccati_rhs(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, s: float, q_weight: np.ndarray | None = None
+) -> np.ndarray:
     """dP/d(tau) in backward time tau = t_f - t: A^T P + P A - s P B B^T P + Q_w (NOTES.md item 6).
 
     Q_w = I (the paper's weight) unless ``q_weight`` (n, n) is given (augmented systems).
@@ -109,7 +111,12 @@ _C2 = 0.5 + math.sqrt(3.0) / 6.0
 
 
 def _hamiltonians(
-    a: np.ndarray, b: np.ndarray, s: float, k: float = 1.0, bbt: np.ndarray | None = None, q_weight: np.ndarray | None = None
+    a: np.ndarray,
+    b: np.ndarray,
+    s: float,
+    k: float = 1.0,
+    bbt: np.ndarray | None = None,
+    q_weight: np.ndarray | None = None,
 ) -> np.ndarray:
     """H = [[-A, s B B^T], [Q_w, A^T]] (backward time), balanced as D^-1 H D, D = diag(I, k I).
 
@@ -138,7 +145,7 @@ def _solve_or_inf(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def solve_game_riccati(
     t: np.ndarray,
-    linearization: "Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]",
+    linearization: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     alpha: float,
     beta: float,
     substeps: int = 1,

@@ -76,7 +76,9 @@ class HoverThrustConfig:
     var_max: float = 1.0  #: P clamp
     valid_var: float = 1e-3  #: P below this (sigma < 0.032) is needed to be valid
     valid_hysteresis_s: float = 2.0  #: the rising edge of validity is held this long, s
-    converge_timeout_s: float = 15.0  #: never valid after this much fused time: status NEVER_CONVERGED (gameflight's choice)
+    converge_timeout_s: float = (
+        15.0  #: never valid after this much fused time: status NEVER_CONVERGED (gameflight's choice)
+    )
     dt_min: float = 1e-3  #: s, a step with dt outside (dt_min, dt_max) is skipped, as PX4 does
     dt_max: float = 1.0  #: s
     bound_tolerance: float = 1e-9  #: Th within this of a bound counts as pinned there
@@ -202,7 +204,9 @@ class HoverThrustEstimator:
         c = self.config
         return max(1.0, abs(v_z) - c.vz_thr + 1.0, abs(v_xy) - c.vxy_thr + 1.0)
 
-    def update(self, dt: float, thrust_up: float, acc_up: float, v_xy: float = 0.0, v_z: float = 0.0) -> HoverThrustStep:
+    def update(
+        self, dt: float, thrust_up: float, acc_up: float, v_xy: float = 0.0, v_z: float = 0.0
+    ) -> HoverThrustStep:
         """One predict + fuse step.
 
         Parameters
@@ -214,7 +218,9 @@ class HoverThrustEstimator:
         """
         c = self.config
         if not (c.dt_min < dt < c.dt_max) or not (math.isfinite(thrust_up) and math.isfinite(acc_up)):
-            return HoverThrustStep(False, False, math.nan, math.nan, math.nan, math.nan, math.nan, self.hover_thrust, self.var, self.status)
+            return HoverThrustStep(
+                False, False, math.nan, math.nan, math.nan, math.nan, math.nan, self.hover_thrust, self.var, self.status
+            )
         self.run_time_s += dt
         self.predict(dt)
         th = self.hover_thrust

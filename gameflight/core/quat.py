@@ -194,9 +194,7 @@ def hat(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     x, y, z = np.moveaxis(v, -1, 0)
     zero = np.zeros_like(x)
-    return np.stack(
-        [np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], axis=-2
-    )
+    return np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], axis=-2)
 
 
 def vee(m: np.ndarray) -> np.ndarray:

@@ -159,7 +159,10 @@ class Schedule:
             raise ScheduleError(f"{path}: a schedule file must end in .npz")
         meta = dict(self.meta)
         meta.setdefault("format", FORMAT_NAME)
-        meta.setdefault("format_version", FORMAT_VERSION if self.augmentation.empty and "augmentation" not in meta else FORMAT_VERSION_AUGMENTED)
+        meta.setdefault(
+            "format_version",
+            FORMAT_VERSION if self.augmentation.empty and "augmentation" not in meta else FORMAT_VERSION_AUGMENTED,
+        )
         extra = {} if self.omega_nom is None else {"omega_nom": self.omega_nom}
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz.tmp", dir=path.parent)
@@ -184,7 +187,7 @@ class Schedule:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Schedule":
+    def load(cls, path: str | os.PathLike) -> Schedule:
         """Read a schedule written by :meth:`save` (or any tool following docs/schedule-format.md)."""
         path = Path(path)
         try:

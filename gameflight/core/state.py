@@ -36,12 +36,12 @@ class State:
         return np.concatenate([self.p, self.v, self.q])
 
     @classmethod
-    def from_vector(cls, x: np.ndarray) -> "State":
+    def from_vector(cls, x: np.ndarray) -> State:
         x = np.asarray(x, dtype=float)
         return cls(p=x[P].copy(), v=x[V].copy(), q=x[Q].copy())
 
     @classmethod
-    def at_rest(cls, p=(0.0, 0.0, 0.0), yaw: float = 0.0) -> "State":
+    def at_rest(cls, p=(0.0, 0.0, 0.0), yaw: float = 0.0) -> State:
         return cls(
             p=np.asarray(p, dtype=float),
             v=np.zeros(3),

@@ -23,9 +23,9 @@ from gameflight import frames
 from gameflight.core.quat import quat_to_rot
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
+from gameflight.link import px4
 from gameflight.pose.base import Pose
 from gameflight.pose.mavlink import MavlinkPoseSource
-from gameflight.link import px4
 
 __all__ = ["AutopilotLink", "TELEMETRY_MESSAGES"]
 
@@ -113,11 +113,15 @@ class AutopilotLink:
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int = 3) -> int:
         """COMMAND_LONG and wait for its ACK (blocking): the MAV_RESULT."""
-        return self.conn.command_long(self.target[0], self.target[1], command, *params, timeout=timeout_s, retries=retries)
+        return self.conn.command_long(
+            self.target[0], self.target[1], command, *params, timeout=timeout_s, retries=retries
+        )
 
     def set_message_rate(self, msg_id: int, rate_hz: float, timeout_s: float = 0.5, retries: int = 3) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL(msg_id, 1e6 / rate_hz microseconds)."""
-        return self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / float(rate_hz), timeout_s=timeout_s, retries=retries)
+        return self.command(
+            px4.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / float(rate_hz), timeout_s=timeout_s, retries=retries
+        )
 
     def request_telemetry(self, mode: str, rate_hz: float, timeout_s: float = 0.5, retries: int = 3) -> list[str]:
         """Ask for the pose messages of ``mode`` (:data:`TELEMETRY_MESSAGES`) at ``rate_hz``.
@@ -164,7 +168,15 @@ class AutopilotLink:
         tsys, tcomp = target or self.target
         w = sp.omega_frd
         self.conn.mav.set_attitude_target_send(
-            self.time_boot_ms(), tsys, tcomp, px4.TYPE_MASK_BODY_RATES_THRUST, [1.0, 0.0, 0.0, 0.0], float(w[0]), float(w[1]), float(w[2]), float(sp.thrust_norm)
+            self.time_boot_ms(),
+            tsys,
+            tcomp,
+            px4.TYPE_MASK_BODY_RATES_THRUST,
+            [1.0, 0.0, 0.0, 0.0],
+            float(w[0]),
+            float(w[1]),
+            float(w[2]),
+            float(sp.thrust_norm),
         )
 
     def send_command(self, request, target: tuple[int, int] | None = None) -> None:
@@ -185,7 +197,11 @@ class AutopilotLink:
         if now < self._next_forward:
             return
         # next slot on a fixed grid (poses arriving at another rate do not pull the average down)
-        self._next_forward = max(self._next_forward + 1.0 / rate_hz, now - 0.5 / rate_hz) if math.isfinite(self._next_forward) else now + 1.0 / rate_hz
+        self._next_forward = (
+            max(self._next_forward + 1.0 / rate_hz, now - 0.5 / rate_hz)
+            if math.isfinite(self._next_forward)
+            else now + 1.0 / rate_hz
+        )
         p_ned = frames.enu_to_ned(pose.p)
         q_ned_frd = frames.q_enu_flu_to_ned_frd(pose.q)
         v_frd = frames.flu_to_frd(quat_to_rot(pose.q).T @ pose.v)

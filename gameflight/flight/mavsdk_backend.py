@@ -91,7 +91,9 @@ class MavsdkLink:
     #: appended to the set-up messages that name the autopilot
     tag = " (MAVSDK)"
 
-    def __init__(self, url: str, *, tlog_path=None, mavlink_pose=None, connect_timeout_s: float = 10.0, clock=time.monotonic):
+    def __init__(
+        self, url: str, *, tlog_path=None, mavlink_pose=None, connect_timeout_s: float = 10.0, clock=time.monotonic
+    ):
         self.url = mavsdk_url(url)
         self.clock = clock
         self.mavlink_pose = mavlink_pose
@@ -212,7 +214,11 @@ class MavsdkLink:
             msg = _Msg(item)
             if msg.get_type() == "HEARTBEAT":
                 src = (msg.get_srcSystem(), msg.get_srcComponent())
-                if self.target is None and src[1] == px4.MAV_COMP_ID_AUTOPILOT1 and getattr(msg, "autopilot", None) != px4.MAV_AUTOPILOT_INVALID:
+                if (
+                    self.target is None
+                    and src[1] == px4.MAV_COMP_ID_AUTOPILOT1
+                    and getattr(msg, "autopilot", None) != px4.MAV_AUTOPILOT_INVALID
+                ):
                     self.target = src
                 if src == self.target:
                     self.last_heartbeat = (t, msg)
@@ -234,11 +240,25 @@ class MavsdkLink:
         if not sp.is_finite():
             raise ValueError("refusing to send a non-finite setpoint")
         roll, pitch, yaw = sp.deg_s
-        fut = asyncio.run_coroutine_threadsafe(self.offboard.set_attitude_rate(self._attitude_rate(roll, pitch, yaw, float(sp.thrust_norm))), self._loop)
+        fut = asyncio.run_coroutine_threadsafe(
+            self.offboard.set_attitude_rate(self._attitude_rate(roll, pitch, yaw, float(sp.thrust_norm))), self._loop
+        )
         fut.add_done_callback(self._count_setpoint)
         ms = int((self.clock() - self._t_boot) * 1e3) & 0xFFFFFFFF
         w = sp.omega_frd
-        self._write_sent(self._enc.set_attitude_target_encode(ms, self.target[0], self.target[1], px4.TYPE_MASK_BODY_RATES_THRUST, [0.0] * 4, float(w[0]), float(w[1]), float(w[2]), float(sp.thrust_norm)))
+        self._write_sent(
+            self._enc.set_attitude_target_encode(
+                ms,
+                self.target[0],
+                self.target[1],
+                px4.TYPE_MASK_BODY_RATES_THRUST,
+                [0.0] * 4,
+                float(w[0]),
+                float(w[1]),
+                float(w[2]),
+                float(sp.thrust_norm),
+            )
+        )
 
     def _count_setpoint(self, fut) -> None:
         if fut.cancelled() or fut.exception() is not None:
@@ -249,7 +269,12 @@ class MavsdkLink:
     def send_command(self, request, target=None) -> None:
         if request.name in self._inflight:  # MAVSDK retries on its own; one call per command at a time
             return
-        calls = {"arm": self.action.arm, "offboard": self.offboard.start, "hold": self.action.hold, "land": self.action.land}
+        calls = {
+            "arm": self.action.arm,
+            "offboard": self.offboard.start,
+            "hold": self.action.hold,
+            "land": self.action.land,
+        }
         call = calls[request.name]
         self._inflight.add(request.name)
         p = [float(x) for x in request.params] + [0.0] * (7 - len(request.params))

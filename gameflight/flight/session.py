@@ -57,7 +57,16 @@ from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteComm
 from gameflight.link.dialect import AutopilotDialect, AutopilotMode, CommandResult, CommandSpec, command_result_name
 from gameflight.pose.base import Pose
 
-__all__ = ["Phase", "CommandRequest", "TickOutput", "Session", "FlightResult", "run_flight", "wait_for_input", "LoopStats"]
+__all__ = [
+    "Phase",
+    "CommandRequest",
+    "TickOutput",
+    "Session",
+    "FlightResult",
+    "run_flight",
+    "wait_for_input",
+    "LoopStats",
+]
 
 
 class Phase(Enum):
@@ -123,8 +132,20 @@ class Session:
         How long to wait for someone else to arm without ``--arm``.
     """
 
-    def __init__(self, controller, horizon: float, shaper: SetpointShaper, monitor: FailsafeMonitor, config, *, arm: bool, land: bool, now: float,
-                 dialect: AutopilotDialect, arm_wait_s: float = 30.0):
+    def __init__(
+        self,
+        controller,
+        horizon: float,
+        shaper: SetpointShaper,
+        monitor: FailsafeMonitor,
+        config,
+        *,
+        arm: bool,
+        land: bool,
+        now: float,
+        dialect: AutopilotDialect,
+        arm_wait_s: float = 30.0,
+    ):
         self.controller, self.horizon = controller, float(horizon)
         self.dialect = dialect
         self.shaper, self.monitor, self.config = shaper, monitor, config
@@ -134,7 +155,9 @@ class Session:
         self.t0: float | None = None  #: monotonic time of the OFFBOARD ACK (schedule time 0)
         self.reason: EndReason | None = None
         self.detail = ""
-        self.handover_mode: str | None = None  #: name of the mode asked at the end (PX4: AUTO.LOITER / AUTO.LAND) or None
+        self.handover_mode: str | None = (
+            None  #: name of the mode asked at the end (PX4: AUTO.LOITER / AUTO.LAND) or None
+        )
         self.handover_acked: bool | None = None
         self.armed = False
         self.offboard: bool | None = None
@@ -177,10 +200,17 @@ class Session:
                 self.offboard = True
                 self.last_mode_t = None  # the next heartbeat must confirm OFFBOARD; older ones do not count
                 self._enter(Phase.TRACKING, now)
-            elif result == CommandResult.TEMPORARILY_REJECTED and pend.request.attempt + 1 < self.config.command_retries:
+            elif (
+                result == CommandResult.TEMPORARILY_REJECTED and pend.request.attempt + 1 < self.config.command_retries
+            ):
                 self._pending = _Pending(pend.request, now - self.config.ack_timeout_s)  # retry at once, counted
             else:
-                self._end(now, EndReason.OFFBOARD_REFUSED, f"{self._offboard_spec().label}: {command_result_name(result)}", ask_hold=True)
+                self._end(
+                    now,
+                    EndReason.OFFBOARD_REFUSED,
+                    f"{self._offboard_spec().label}: {command_result_name(result)}",
+                    ask_hold=True,
+                )
         elif name in ("hold", "land"):
             self.handover_acked = ok
             if not ok:
@@ -279,7 +309,9 @@ class Session:
         if out.t_flight is not None and out.x_nom is None:
             out.x_nom = self.controller.schedule.at(out.t_flight)[1]
             sp = out.setpoint
-            out.tau = float(self.shaper.thrust.throttle_to_tau(sp.thrust_norm, self.shaper.g, self.shaper.hover_override))
+            out.tau = float(
+                self.shaper.thrust.throttle_to_tau(sp.thrust_norm, self.shaper.g, self.shaper.hover_override)
+            )
             out.omega_flu = frames.frd_to_flu(sp.omega_frd)
         return out
 
@@ -305,7 +337,12 @@ class Session:
                     self._enter(Phase.WAIT_ARMED, now)
                 return self.tick(now)
             if now - self.phase_since > cfg.prestream_s + cfg.connect_timeout_s:
-                self._end(now, EndReason.NO_POSE, f"no pose from the pose source within {cfg.connect_timeout_s:g} s", ask_hold=False)
+                self._end(
+                    now,
+                    EndReason.NO_POSE,
+                    f"no pose from the pose source within {cfg.connect_timeout_s:g} s",
+                    ask_hold=False,
+                )
                 return TickOutput(None)
             return TickOutput(self.shaper.hover())
         if ph is Phase.ARMING:
@@ -388,13 +425,19 @@ class LoopStats:
         out = {"ticks": self.ticks, "overruns": self.overruns, "realtime": self.realtime}
         if self.compute:
             c = np.asarray(self.compute)
-            out.update(compute_p50_ms=1e3 * float(np.percentile(c, 50)), compute_p99_ms=1e3 * float(np.percentile(c, 99)))
+            out.update(
+                compute_p50_ms=1e3 * float(np.percentile(c, 50)), compute_p99_ms=1e3 * float(np.percentile(c, 99))
+            )
         if self.period_errors:
             e = np.abs(np.asarray(self.period_errors))
-            out.update(period_err_p50_ms=1e3 * float(np.percentile(e, 50)), period_err_p99_ms=1e3 * float(np.percentile(e, 99)))
+            out.update(
+                period_err_p50_ms=1e3 * float(np.percentile(e, 50)), period_err_p99_ms=1e3 * float(np.percentile(e, 99))
+            )
         if self.latencies:
             lat = np.asarray(self.latencies)
-            out.update(latency_p50_ms=1e3 * float(np.percentile(lat, 50)), latency_p99_ms=1e3 * float(np.percentile(lat, 99)))
+            out.update(
+                latency_p50_ms=1e3 * float(np.percentile(lat, 50)), latency_p99_ms=1e3 * float(np.percentile(lat, 99))
+            )
         return out
 
 
@@ -461,7 +504,12 @@ class _HoldOnError:
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        if exc_type is None or self.session.phase not in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD, Phase.HANDOVER):
+        if exc_type is None or self.session.phase not in (
+            Phase.SWITCHING,
+            Phase.TRACKING,
+            Phase.FINAL_HOLD,
+            Phase.HANDOVER,
+        ):
             return False
         dialect = self.session.dialect
         spec = dialect.mode_request(dialect.hold_mode, self.session.armed)
@@ -505,8 +553,17 @@ def wait_for_input(fds: list[int], timeout_s: float) -> None:
         time.sleep(min(timeout_s, 0.001))
 
 
-def run_flight(link, pose_source, session: Session, *, target: tuple[int, int], csv_log=None, on_tick=None, clock=time.monotonic,
-               wait=wait_for_input) -> FlightResult:
+def run_flight(
+    link,
+    pose_source,
+    session: Session,
+    *,
+    target: tuple[int, int],
+    csv_log=None,
+    on_tick=None,
+    clock=time.monotonic,
+    wait=wait_for_input,
+) -> FlightResult:
     """Drive ``session`` at the configured rate over ``link`` until it is done.
 
     Parameters

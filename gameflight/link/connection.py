@@ -26,14 +26,24 @@ import re
 import struct
 import time
 from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from gameflight.errors import InputError, LinkError
 from gameflight.link import px4
 
-__all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase", "load_signing_key", "SIGNING_KEY_FORMAT"]
+__all__ = [
+    "Endpoint",
+    "parse_url",
+    "MavConnection",
+    "open_connection",
+    "mavlink_module",
+    "signing_key_from_passphrase",
+    "load_signing_key",
+    "SIGNING_KEY_FORMAT",
+]
 
 _SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin", "serial")
 _DEFAULT_BAUD = 57600
@@ -191,7 +201,10 @@ class MavConnection:
         try:
             if self.endpoint.scheme == "serial":
                 self._master = self._mavutil.mavlink_connection(
-                    self.endpoint.device, baud=self.endpoint.baud, source_system=source_system, source_component=source_component
+                    self.endpoint.device,
+                    baud=self.endpoint.baud,
+                    source_system=source_system,
+                    source_component=source_component,
                 )
             else:
                 self._master = self._mavutil.mavlink_connection(
@@ -239,7 +252,10 @@ class MavConnection:
         if len(key) != 32:
             raise LinkError(f"a MAVLink 2 signing key has 32 bytes, got {len(key)}")
         self._master.setup_signing(
-            key, sign_outgoing=True, allow_unsigned_callback=(lambda _mav, _msg_id: bool(allow_unsigned)), link_id=link_id
+            key,
+            sign_outgoing=True,
+            allow_unsigned_callback=(lambda _mav, _msg_id: bool(allow_unsigned)),
+            link_id=link_id,
         )
 
     def open_tlog(self, path: str | os.PathLike) -> None:
@@ -273,11 +289,15 @@ class MavConnection:
         """Send one pymavlink message object (from ``conn.mav.<name>_encode(...)``)."""
         self.mav.send(msg)
 
-    def send_heartbeat(self, type_: int = px4.MAV_TYPE_ONBOARD_CONTROLLER, autopilot: int = px4.MAV_AUTOPILOT_INVALID) -> None:
+    def send_heartbeat(
+        self, type_: int = px4.MAV_TYPE_ONBOARD_CONTROLLER, autopilot: int = px4.MAV_AUTOPILOT_INVALID
+    ) -> None:
         """Our own HEARTBEAT (a companion computer by default)."""
         self.mav.heartbeat_send(type_, autopilot, 0, 0, px4.MAV_STATE_ACTIVE)
 
-    def command_long_send(self, target_system: int, target_component: int, command: int, *params: float, confirmation: int = 0) -> None:
+    def command_long_send(
+        self, target_system: int, target_component: int, command: int, *params: float, confirmation: int = 0
+    ) -> None:
         """Send a COMMAND_LONG with up to seven params (missing ones are 0)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         if len(p) != 7:
@@ -387,7 +407,13 @@ class MavConnection:
             out.append(msg)
         return out
 
-    def recv_match(self, types: str | Iterable[str] | None = None, *, timeout: float = 1.0, condition: Callable[[Any], bool] | None = None):
+    def recv_match(
+        self,
+        types: str | Iterable[str] | None = None,
+        *,
+        timeout: float = 1.0,
+        condition: Callable[[Any], bool] | None = None,
+    ):
         """The first message of one of ``types`` (and satisfying ``condition``) within ``timeout`` s, else None."""
         wanted = {types} if isinstance(types, str) else (set(types) if types is not None else None)
         deadline = time.monotonic() + max(0.0, timeout)
@@ -401,7 +427,9 @@ class MavConnection:
             if remaining <= 0:
                 return None
 
-    def wait_heartbeat(self, timeout: float = 5.0, *, component: int | None = px4.MAV_COMP_ID_AUTOPILOT1, autopilot_only: bool = True):
+    def wait_heartbeat(
+        self, timeout: float = 5.0, *, component: int | None = px4.MAV_COMP_ID_AUTOPILOT1, autopilot_only: bool = True
+    ):
         """Wait for an autopilot's HEARTBEAT; raise :class:`LinkError` after ``timeout`` s.
 
         ``autopilot_only`` skips heartbeats whose autopilot is MAV_AUTOPILOT_INVALID
@@ -427,7 +455,7 @@ class MavConnection:
         except Exception:
             pass
 
-    def __enter__(self) -> "MavConnection":
+    def __enter__(self) -> MavConnection:
         return self
 
     def __exit__(self, *exc) -> None:

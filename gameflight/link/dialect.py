@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol, runtime_checkable
 
-
 __all__ = [
     "AutopilotDialect",
     "AutopilotMode",

@@ -194,7 +194,7 @@ class Px4Mode:
         return encode_custom_mode(self.main, self.sub)
 
     @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> "Px4Mode":
+    def from_custom_mode(cls, custom_mode: int) -> Px4Mode:
         main, sub = decode_custom_mode(custom_mode)
         return cls(main, sub)
 
@@ -277,7 +277,9 @@ class Px4Dialect:
 
     def mode_request(self, mode: Px4Mode, armed: bool) -> CommandSpec:
         base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-        return CommandSpec(MAV_CMD_DO_SET_MODE, (float(base), float(mode.main), float(mode.sub)), f"DO_SET_MODE {mode.name}")
+        return CommandSpec(
+            MAV_CMD_DO_SET_MODE, (float(base), float(mode.main), float(mode.sub)), f"DO_SET_MODE {mode.name}"
+        )
 
     def arm_request(self) -> CommandSpec:
         return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")

@@ -35,8 +35,9 @@ import socket
 import struct
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Optional, Protocol, Sequence
+from typing import Optional, Protocol
 
 import numpy as np
 
@@ -67,7 +68,6 @@ class RelayFaults(Protocol):
     jitter_ms: float
     blackouts: Sequence[BlackoutWindow]
     origin: str  #: "first" or "offboard"
-
 
 
 def split_mavlink_frames(data: bytes) -> list[tuple[int | None, bytes]]:
@@ -147,7 +147,14 @@ class LossyRelay:
     clock : monotonic clock (s)
     """
 
-    def __init__(self, listen: tuple[str, int], forward: tuple[str, int], options: RelayFaults, rng: np.random.Generator, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        listen: tuple[str, int],
+        forward: tuple[str, int],
+        options: RelayFaults,
+        rng: np.random.Generator,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.options, self.rng, self.clock = options, rng, clock
         self.forward_addr = (forward[0], int(forward[1]))
         self.listen_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -36,10 +36,16 @@ class PoseGate:
     RESYNC_AFTER = 3
 
     def __init__(self, max_speed_m_s: float = 20.0, slack_m: float = 0.5, max_clock_lead_s: float = 0.5):
-        self.max_speed_m_s, self.slack_m, self.max_clock_lead_s = float(max_speed_m_s), float(slack_m), float(max_clock_lead_s)
+        self.max_speed_m_s, self.slack_m, self.max_clock_lead_s = (
+            float(max_speed_m_s),
+            float(slack_m),
+            float(max_clock_lead_s),
+        )
         self._last: tuple[float, float | None, np.ndarray] | None = None
         self._clock_jumps = 0  #: consecutive refusals for a clock jump
-        self._candidate: tuple | None = None  #: (clock offset, arrival, position, count) of the leading packets in a row
+        self._candidate: tuple | None = (
+            None  #: (clock offset, arrival, position, count) of the leading packets in a row
+        )
         self.resyncs = 0  #: times the gate re-anchored on a persistent clock lead
 
     def check(self, t_recv: float, t_source: float | None, p: np.ndarray) -> str | None:
@@ -57,7 +63,11 @@ class PoseGate:
             # never add up to a resync. The position is checked against the last accepted pose as always.
             offset = t_source - t_recv
             cand = self._candidate
-            agrees = cand is not None and abs(offset - cand[0]) <= self.max_clock_lead_s and self._reachable(cand[1], cand[2], t_recv, p)
+            agrees = (
+                cand is not None
+                and abs(offset - cand[0]) <= self.max_clock_lead_s
+                and self._reachable(cand[1], cand[2], t_recv, p)
+            )
             n = cand[3] + 1 if agrees else 1
             self._candidate = (offset, t_recv, np.array(p, dtype=float), n)
             self._clock_jumps = n

@@ -22,7 +22,15 @@ __all__ = ["MocapPoseSource", "MOCAP_KINDS"]
 
 #: the systems ``motioncapture.connect`` knows (``mock``: its simulated one, for tests)
 MOCAP_KINDS = (
-    "vicon", "optitrack", "optitrack_closed_source", "qualisys", "vrpn", "motionanalysis", "nokov", "fzmotion", "mock",
+    "vicon",
+    "optitrack",
+    "optitrack_closed_source",
+    "qualisys",
+    "vrpn",
+    "motionanalysis",
+    "nokov",
+    "fzmotion",
+    "mock",
 )
 
 

@@ -11,12 +11,12 @@
 
 from __future__ import annotations
 
-from gameflight.report import format_beta
-
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
+
+from gameflight.report import format_beta
 
 __all__ = ["plot_flight", "plot_sweep", "plot_error_comparison"]
 
@@ -30,7 +30,9 @@ def _plt():
     return plt
 
 
-def plot_flight(result, path: str | Path, *, window: tuple[float, float] | None = None, title: str | None = None) -> Path:
+def plot_flight(
+    result, path: str | Path, *, window: tuple[float, float] | None = None, title: str | None = None
+) -> Path:
     """3D path vs reference, and ||p - p*|| (log scale) and yaw error over time, to a PNG."""
     plt = _plt()
     path = Path(path)
@@ -58,7 +60,11 @@ def plot_flight(result, path: str | Path, *, window: tuple[float, float] | None 
         for a in (ax2, ax3):
             a.axvspan(window[0], window[1], color="0.9", zorder=0)
     meta = result.meta
-    fig.suptitle(title or f"{meta.get('mission')}: {meta.get('controller')}, alpha = {meta.get('alpha')}, beta = {meta.get('beta')}; {meta.get('disturbance')}", fontsize=9)
+    fig.suptitle(
+        title
+        or f"{meta.get('mission')}: {meta.get('controller')}, alpha = {meta.get('alpha')}, beta = {meta.get('beta')}; {meta.get('disturbance')}",
+        fontsize=9,
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -24,7 +24,9 @@ def plot_schedule(schedule, path: Path) -> Path:
         for name, sl in blocks.items():
             ax.plot(t, np.linalg.norm(k[:, r, sl], axis=1), label=f"{row} <- {name}", lw=1)
     ax.set_ylabel("||K row block||")
-    ax.set_title(f"gain schedule: {schedule.meta.get('mission', '')} (alpha = {schedule.meta.get('alpha')}, beta = {schedule.meta.get('beta')})")
+    ax.set_title(
+        f"gain schedule: {schedule.meta.get('mission', '')} (alpha = {schedule.meta.get('alpha')}, beta = {schedule.meta.get('beta')})"
+    )
     ax.legend(fontsize=7, ncol=4)
     ax.grid(alpha=0.3)
     axes[1].plot(t, schedule.u_nom[:, 0], color="k")

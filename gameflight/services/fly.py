@@ -25,10 +25,10 @@ from __future__ import annotations
 import contextlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Callable
 
 from pydantic import ValidationError
 
@@ -126,8 +126,18 @@ def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False) -> 
     return config
 
 
-def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, hold_s=None, land=False, log_dir=None,
-                   backend: str = "pymavlink", signing_key=None) -> FlightSetup:
+def prepare_flight(
+    mission_path,
+    *,
+    schedule_path=None,
+    pose=None,
+    rate=None,
+    hold_s=None,
+    land=False,
+    log_dir=None,
+    backend: str = "pymavlink",
+    signing_key=None,
+) -> FlightSetup:
     """Check the options, load the mission, load or plan the schedule, make the log folder (:class:`InputError`, exit 2)."""
     if backend not in BACKENDS:
         raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
@@ -168,8 +178,13 @@ def prepare_flight(mission_path, *, schedule_path=None, pose=None, rate=None, ho
 
 def _open_pymavlink(setup: FlightSetup, connection: str, mavlink_pose, wait_s: float, on_event: EventCallback):
     cfg = setup.config
-    conn = MavConnection(connection, source_system=cfg.source_system, source_component=cfg.source_component, tlog=setup.tlog_path,
-                         signing_key=setup.signing_key)
+    conn = MavConnection(
+        connection,
+        source_system=cfg.source_system,
+        source_component=cfg.source_component,
+        tlog=setup.tlog_path,
+        signing_key=setup.signing_key,
+    )
     link = AutopilotLink(conn, mavlink_pose)
     on_event("info", f"waiting for an autopilot heartbeat on {conn.endpoint} ({wait_s:g} s)")
     return link
@@ -192,8 +207,15 @@ def _no_live_view(link, pose_source):
 # ----------------------------------------------------------------------------- the flight
 
 
-def fly(setup: FlightSetup, connection: str, *, arm: bool = False, heartbeat_timeout: float | None = None,
-        on_event: EventCallback = _no_event, live=_no_live_view) -> FlyResult:
+def fly(
+    setup: FlightSetup,
+    connection: str,
+    *,
+    arm: bool = False,
+    heartbeat_timeout: float | None = None,
+    on_event: EventCallback = _no_event,
+    live=_no_live_view,
+) -> FlyResult:
     """Fly ``setup`` on the autopilot at ``connection`` (see the module docstring).
 
     Parameters
@@ -219,7 +241,9 @@ def fly(setup: FlightSetup, connection: str, *, arm: bool = False, heartbeat_tim
     try:
         flight = _assemble_and_run(setup, connection, arm, heartbeat_timeout, on_event, live)
     except KeyboardInterrupt:  # during the set-up; the loop handles its own signals
-        raise FlightAborted("interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)") from None
+        raise FlightAborted(
+            "interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)"
+        ) from None
     summary = {
         "reason": flight.reason.key,
         "detail": flight.detail,
@@ -241,25 +265,47 @@ def fly(setup: FlightSetup, connection: str, *, arm: bool = False, heartbeat_tim
     return FlyResult(setup, flight, summary)
 
 
-def _assemble_and_run(setup: FlightSetup, connection: str, arm: bool, heartbeat_timeout, on_event: EventCallback, live) -> FlightResult:
+def _assemble_and_run(
+    setup: FlightSetup, connection: str, arm: bool, heartbeat_timeout, on_event: EventCallback, live
+) -> FlightResult:
     cfg = setup.config
     pose_source = cfg.build_pose_source(cfg.mavlink_pose)
     link = None
     try:
         wait_s = heartbeat_timeout if heartbeat_timeout is not None else cfg.connect_timeout_s
-        link = LINK_OPENERS[setup.backend](setup, connection, pose_source if pose_source.feeds_on_link else None, wait_s, on_event)
-        return fly_over(link, pose_source, setup, connection=connection, arm=arm, heartbeat_timeout_s=wait_s,
-                        on_event=on_event, live=live)
+        link = LINK_OPENERS[setup.backend](
+            setup, connection, pose_source if pose_source.feeds_on_link else None, wait_s, on_event
+        )
+        return fly_over(
+            link,
+            pose_source,
+            setup,
+            connection=connection,
+            arm=arm,
+            heartbeat_timeout_s=wait_s,
+            on_event=on_event,
+            live=live,
+        )
     finally:
         pose_source.close()
         if link is not None:
             link.close()
 
 
-def fly_over(link, pose_source, setup: FlightSetup, *, connection: str = "", arm: bool = False,
-             heartbeat_timeout_s: float | None = None, on_event: EventCallback = _no_event, live=_no_live_view,
-             clock: Callable[[], float] = time.monotonic, wait=wait_for_input,
-             before_loop: Callable[[], None] | None = None) -> FlightResult:
+def fly_over(
+    link,
+    pose_source,
+    setup: FlightSetup,
+    *,
+    connection: str = "",
+    arm: bool = False,
+    heartbeat_timeout_s: float | None = None,
+    on_event: EventCallback = _no_event,
+    live=_no_live_view,
+    clock: Callable[[], float] = time.monotonic,
+    wait=wait_for_input,
+    before_loop: Callable[[], None] | None = None,
+) -> FlightResult:
     """The flight over an open link: heartbeat, dialect, telemetry rates, hover parameter, session, loop.
 
     The one assembly of both backends (``link`` is an :class:`AutopilotLink` or a :class:`MavsdkLink`)
@@ -275,14 +321,18 @@ def fly_over(link, pose_source, setup: FlightSetup, *, connection: str = "", arm
     mode = dialect.decode_mode(hb.custom_mode)
     on_event("info", f"autopilot system {link.target[0]} component {link.target[1]}, mode {mode.name}{link.tag}")
     if feeds_on_link:
-        for warning in link.request_telemetry(cfg.mavlink_pose, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries):
+        for warning in link.request_telemetry(
+            cfg.mavlink_pose, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries
+        ):
             on_event("warning", warning)
     hover_override = None
     if vehicle.thrust.hover_throttle == "auto":
         param = dialect.hover_param
         hover_override = link.read_param(param.name, cfg.ack_timeout_s * 2, cfg.command_retries)
         if not param.contains(hover_override):
-            raise LinkError(f"{param.name} = {hover_override:g} lies outside its range [{param.low:g}, {param.high:g}] ({dialect.name})")
+            raise LinkError(
+                f"{param.name} = {hover_override:g} lies outside its range [{param.low:g}, {param.high:g}] ({dialect.name})"
+            )
         if not (vehicle.thrust.min_throttle < hover_override < vehicle.thrust.max_throttle):
             raise LinkError(f"{param.name} = {hover_override:g} lies outside the vehicle's throttle limits")
         on_event("info", f"hover throttle {param.name} = {hover_override:.3f}")
@@ -291,8 +341,17 @@ def fly_over(link, pose_source, setup: FlightSetup, *, connection: str = "", arm
     shaper = SetpointShaper(vehicle, hover_override, mission.g)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
     controller = GameController(setup.schedule)
-    session = Session(controller, setup.schedule.horizon, shaper, monitor, cfg, arm=arm, land=cfg.end_action == "land",
-                      now=clock(), dialect=dialect)
+    session = Session(
+        controller,
+        setup.schedule.horizon,
+        shaper,
+        monitor,
+        cfg,
+        arm=arm,
+        land=cfg.end_action == "land",
+        now=clock(),
+        dialect=dialect,
+    )
     link.attach(session)
     meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz}
     if setup.backend != "pymavlink":
@@ -300,5 +359,6 @@ def fly_over(link, pose_source, setup: FlightSetup, *, connection: str = "", arm
     meta["hover_throttle"] = shaper.hover_throttle
     with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
         with live(link, pose_source) as on_tick:
-            return run_flight(link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick,
-                              clock=clock, wait=wait)
+            return run_flight(
+                link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick, clock=clock, wait=wait
+            )

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 import signal
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from pydantic import ValidationError
@@ -45,15 +45,32 @@ def udp_address(url: str, want: str, option: str) -> tuple[str, int]:
     return ep.host, ep.port
 
 
-def relay_options(*, loss: float = 0.0, duplicate: float = 0.0, reorder: float = 0.0, delay_ms: float = 0.0,
-                  jitter_ms: float = 0.0, blackout: list[str] | None = None, origin: str = "first") -> RelayOptions:
+def relay_options(
+    *,
+    loss: float = 0.0,
+    duplicate: float = 0.0,
+    reorder: float = 0.0,
+    delay_ms: float = 0.0,
+    jitter_ms: float = 0.0,
+    blackout: list[str] | None = None,
+    origin: str = "first",
+) -> RelayOptions:
     """:class:`RelayOptions` from the command's values; an invalid one raises :class:`InputError` naming its option."""
     try:
-        return RelayOptions(loss=loss, duplicate=duplicate, reorder=reorder, delay_ms=delay_ms, jitter_ms=jitter_ms,
-                            blackouts=tuple(parse_blackout(b) for b in (blackout or [])), origin=origin)
+        return RelayOptions(
+            loss=loss,
+            duplicate=duplicate,
+            reorder=reorder,
+            delay_ms=delay_ms,
+            jitter_ms=jitter_ms,
+            blackouts=tuple(parse_blackout(b) for b in (blackout or [])),
+            origin=origin,
+        )
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
-        raise InputError(f"relay option --{'-'.join(str(x) for x in err['loc']).replace('_', '-')}: {err['msg']}") from None
+        raise InputError(
+            f"relay option --{'-'.join(str(x) for x in err['loc']).replace('_', '-')}: {err['msg']}"
+        ) from None
 
 
 def run_relay(
@@ -78,10 +95,21 @@ def run_relay(
     """
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration must be a positive number of seconds, not {duration!r}")
-    options = relay_options(loss=loss, duplicate=duplicate, reorder=reorder, delay_ms=delay_ms, jitter_ms=jitter_ms,
-                            blackout=blackout, origin=origin)
-    relay = LossyRelay(udp_address(listen, "udpin", "--listen"), udp_address(forward, "udpout", "--forward"), options,
-                       np.random.default_rng(seed))
+    options = relay_options(
+        loss=loss,
+        duplicate=duplicate,
+        reorder=reorder,
+        delay_ms=delay_ms,
+        jitter_ms=jitter_ms,
+        blackout=blackout,
+        origin=origin,
+    )
+    relay = LossyRelay(
+        udp_address(listen, "udpin", "--listen"),
+        udp_address(forward, "udpout", "--forward"),
+        options,
+        np.random.default_rng(seed),
+    )
     stop = threading.Event()
     old = {}
 

@@ -7,9 +7,10 @@ the socket opens), ``on_event(t, text)`` and ``on_status(vehicle, now)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 from pydantic import ValidationError
 
@@ -91,11 +92,28 @@ def serve_vehicle(
         details = "; ".join(f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors())
         raise InputError(f"bad simulated-vehicle option: {details}") from None
     if on_start is not None:
-        on_start(ServeStart(
-            autopilot=dialect.name, system_id=options.system_id, component_id=options.component_id, url=url,
-            signed=key is not None, mission_name=mission.name,
-            true_hover_throttle=float(options.true_hover_throttle or mission.vehicle_config.thrust.hover()),
-            telemetry_rate_hz=options.telemetry_rate_hz, duration_s=duration,
-        ))
-    return serve(mission, url, options=options, dialect=dialect, duration=duration, signing_key=key,
-                 disturbance=disturbance, seed=seed, on_event=on_event, on_status=on_status)
+        on_start(
+            ServeStart(
+                autopilot=dialect.name,
+                system_id=options.system_id,
+                component_id=options.component_id,
+                url=url,
+                signed=key is not None,
+                mission_name=mission.name,
+                true_hover_throttle=float(options.true_hover_throttle or mission.vehicle_config.thrust.hover()),
+                telemetry_rate_hz=options.telemetry_rate_hz,
+                duration_s=duration,
+            )
+        )
+    return serve(
+        mission,
+        url,
+        options=options,
+        dialect=dialect,
+        duration=duration,
+        signing_key=key,
+        disturbance=disturbance,
+        seed=seed,
+        on_event=on_event,
+        on_status=on_status,
+    )

@@ -7,9 +7,10 @@ different call; the CLI branches to it.)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 from gameflight.config.disturbance import preset
 from gameflight.config.mission import Mission, load_mission
@@ -145,5 +146,6 @@ def fly_sitl(
     if plot is not None:
         plot_flight(result, plot, window=summary.window_s)
         out["plot_file"] = str(plot)
-    return SitlOutcome(mission_name=m.name, controller=controller, result=result, summary=out,
-                       log_path=log, plot_path=plot)
+    return SitlOutcome(
+        mission_name=m.name, controller=controller, result=result, summary=out, log_path=log, plot_path=plot
+    )

@@ -6,9 +6,10 @@ The flights run in worker processes through :func:`gameflight.sim.sweep.run_swee
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Optional
 
 from gameflight.config.mission import load_mission
 from gameflight.errors import InputError

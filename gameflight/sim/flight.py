@@ -16,24 +16,25 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
+from gameflight.config.controller import controller_spec
+from gameflight.config.disturbance import DisturbanceConfig, preset
+from gameflight.config.sitl import SitlConfig
 from gameflight.core.dynamics import Disturbance
 from gameflight.core.quat import yaw_of
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
 from gameflight.errors import FlightAborted, InputError
-from gameflight.config.controller import controller_spec
-from gameflight.config.sitl import SitlConfig
-from gameflight.config.disturbance import DisturbanceConfig, preset
+from gameflight.report.flight_plots import plot_flight
 from gameflight.sim.metrics import FlightSummary, score
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 from gameflight.sim.rotorpy_plant import make_plant
 from gameflight.sim.sensors import PoseSensor
-from gameflight.report.flight_plots import plot_flight
 
 __all__ = ["FlightResult", "simulate", "resolve_disturbance"]
 
@@ -166,7 +167,9 @@ def simulate(
     dt = 1.0 / rate
     dist = resolve_disturbance(sitl, schedule, rng, disturbance)
     init = sitl.initial_state
-    start = State(p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float))
+    start = State(
+        p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float)
+    )
     plant = make_plant(sitl.plant, start, g=mission.g, vehicle=mission.vehicle_config, disturbance=dist, rng=rng)
     if hasattr(controller, "reset"):
         controller.reset()
@@ -204,7 +207,9 @@ def simulate(
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega
         if not math.isfinite(us[k, 0] + us[k, 1] + us[k, 2] + us[k, 3]):
-            raise FlightAborted(f"the controller returned a non-finite command at t = {tk:.3f} s", action="stop the simulation")
+            raise FlightAborted(
+                f"the controller returned a non-finite command at t = {tk:.3f} s", action="stop the simulation"
+            )
         sat[k] = plant.clip(cmd)[4]
         if k < n:
             if sensor is None:

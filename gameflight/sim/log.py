@@ -21,9 +21,10 @@ import io
 import json
 import math
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Mapping, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -44,14 +45,47 @@ __all__ = [
 LOG_MAGIC = "# gameflight-log"
 
 #: the columns every gameflight flight log has (paper frames, SI; yaw in rad)
-BASE_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z", "yaw", "x_ref", "y_ref", "z_ref", "yaw_ref", "tau", "wx", "wy", "wz")
+BASE_COLUMNS: tuple[str, ...] = (
+    "t",
+    "x",
+    "y",
+    "z",
+    "yaw",
+    "x_ref",
+    "y_ref",
+    "z_ref",
+    "yaw_ref",
+    "tau",
+    "wx",
+    "wy",
+    "wz",
+)
 
 #: the extra columns of a SITL log
 SITL_COLUMNS: tuple[str, ...] = (
-    "vx", "vy", "vz", "qw", "qx", "qy", "qz",
-    "vx_ref", "vy_ref", "vz_ref", "qw_ref", "qx_ref", "qy_ref", "qz_ref",
-    "tau_ref", "wx_ref", "wy_ref", "wz_ref",
-    "sat_tau_low", "sat_tau_high", "sat_rate_x", "sat_rate_y", "sat_rate_z",
+    "vx",
+    "vy",
+    "vz",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "vx_ref",
+    "vy_ref",
+    "vz_ref",
+    "qw_ref",
+    "qx_ref",
+    "qy_ref",
+    "qz_ref",
+    "tau_ref",
+    "wx_ref",
+    "wy_ref",
+    "wz_ref",
+    "sat_tau_low",
+    "sat_tau_high",
+    "sat_rate_x",
+    "sat_rate_y",
+    "sat_rate_z",
 )
 
 
@@ -82,7 +116,14 @@ class CsvLogWriter:
     written empty, an unknown column is an error.
     """
 
-    def __init__(self, path: str | os.PathLike, extra_columns: Iterable[str] = (), *, meta: Mapping | None = None, flush_every: int = 200):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        extra_columns: Iterable[str] = (),
+        *,
+        meta: Mapping | None = None,
+        flush_every: int = 200,
+    ):
         self.path = Path(path)
         self.columns = tuple(BASE_COLUMNS) + tuple(c for c in extra_columns if c not in BASE_COLUMNS)
         self._known = set(self.columns)
@@ -121,7 +162,7 @@ class CsvLogWriter:
             self._fh.flush()
             self._fh.close()
 
-    def __enter__(self) -> "CsvLogWriter":
+    def __enter__(self) -> CsvLogWriter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -159,7 +200,7 @@ def read_log(path: str | os.PathLike) -> FlightLog:
     if text.startswith(LOG_MAGIC):
         first, _, text = text.partition("\n")
         try:
-            meta = json.loads(first[len(LOG_MAGIC):].strip() or "{}")
+            meta = json.loads(first[len(LOG_MAGIC) :].strip() or "{}")
         except json.JSONDecodeError:
             raise InputError(f"{path}: the metadata line is not valid JSON") from None
     reader = csv.reader(io.StringIO(text))
@@ -172,7 +213,9 @@ def read_log(path: str | os.PathLike) -> FlightLog:
         raise InputError(f"{path}: not a gameflight log, missing columns {', '.join(missing)}")
     rows = [r for r in reader if r]
     try:
-        data = np.array([[float(v) if v != "" else math.nan for v in r] for r in rows], dtype=float).reshape(-1, len(header))
+        data = np.array([[float(v) if v != "" else math.nan for v in r] for r in rows], dtype=float).reshape(
+            -1, len(header)
+        )
     except ValueError as exc:
         raise InputError(f"{path}: a cell is not a number ({exc})") from None
     return FlightLog(columns={name: data[:, i].copy() for i, name in enumerate(header)}, meta=meta, path=path)

@@ -35,9 +35,9 @@ from typing import Optional
 import numpy as np
 
 from gameflight.config.plant import PlantConfig
-from gameflight.core.dynamics import Disturbance, Dynamics
-from gameflight.core.state import G_STANDARD, N_STATE, P, Q, V, Command, State
 from gameflight.config.vehicle import Vehicle
+from gameflight.core.dynamics import Disturbance, Dynamics
+from gameflight.core.state import G_STANDARD, N_STATE, Command, P, Q, State, V
 
 __all__ = ["PlantConfig", "Plant", "SATURATION_CHANNELS"]
 

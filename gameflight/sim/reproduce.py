@@ -15,8 +15,9 @@ import math
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -87,11 +88,18 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
         res1.append(r)
         emit(_row(f"alpha = {a:g}", r.summary(window=win)))
     plot_flight(res1[0], out / "case1_alpha0.01.png", window=win)
-    plot_error_comparison(res1, ["alpha = 0.01", "alpha = 1"], out / "fig4_alpha.png", title="Case 1 (no disturbance, beta = inf): effect of alpha")
+    plot_error_comparison(
+        res1,
+        ["alpha = 0.01", "alpha = 1"],
+        out / "fig4_alpha.png",
+        title="Case 1 (no disturbance, beta = inf): effect of alpha",
+    )
 
     # ---- Fig. 5: Pareto front over alpha
     alphas = tuple(float(a) for a in np.logspace(-3, 1, 9))
-    rows = run_sweep(SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,)), workers=2)
+    rows = run_sweep(
+        SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,)), workers=2
+    )
     _plot_sweep_as(rows, {"pareto.png": out / "fig5_pareto.png"})
     emit("\n## Fig. 5: Pareto front (no disturbance, beta = inf, whole flight)\n")
     emit("| alpha | ISE (m^2 s) | effort |\n|---|---|---|")
@@ -113,8 +121,12 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     r = simulate(m, plan(m))
     emit(_row("alpha = 1, beta = inf, no disturbance (reference)", r.summary(window=win)))
     pick = [0, 3, 5]
-    plot_error_comparison([res2[i] for i in pick], [labels2[i] for i in pick], out / "fig7_alpha_beta.png",
-                          title="Case 2 (drag + 10 % rate bias): effect of alpha and beta")
+    plot_error_comparison(
+        [res2[i] for i in pick],
+        [labels2[i] for i in pick],
+        out / "fig7_alpha_beta.png",
+        title="Case 2 (drag + 10 % rate bias): effect of alpha and beta",
+    )
     plot_flight(res2[5], out / "case2_alpha0.0005_beta0.001.png", window=win)
     plot_flight(res2[0], out / "case2_alpha1_betainf.png", window=win)
     grid = run_sweep(
@@ -126,7 +138,9 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
         ),
         workers=2,
     )
-    _plot_sweep_as(grid, {"alpha_beta.png": out / "fig6_alpha_beta_map.png", "pareto.png": out / "fig6_pareto_disturbed.png"})
+    _plot_sweep_as(
+        grid, {"alpha_beta.png": out / "fig6_alpha_beta_map.png", "pareto.png": out / "fig6_pareto_disturbed.png"}
+    )
 
     # ---- experiment (section V.B in SITL)
     m3 = load_mission(MISSIONS / "viviani_experiment.yaml")
@@ -171,7 +185,11 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     # internal dynamics (the paper's future work): a 30 ms body-rate lag and a 20 ms thrust lag
     emit("\n## Internal dynamics: body-rate lag 30 ms, thrust lag 20 ms (case 2 mission), window [6, 14] s\n")
     emit(HEADER)
-    lagged = m2.sitl.model_copy(update={"plant": m2.sitl.plant.model_copy(update={"rate_time_constant_s": 0.03, "thrust_time_constant_s": 0.02})})
+    lagged = m2.sitl.model_copy(
+        update={
+            "plant": m2.sitl.plant.model_copy(update={"rate_time_constant_s": 0.03, "thrust_time_constant_s": 0.02})
+        }
+    )
     s2 = plan(m2)
     for c in ("game", "geometric", "cascade"):
         r = simulate(m2, s2, make_controller(c, s2, m2), sitl=lagged)

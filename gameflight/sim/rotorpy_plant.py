@@ -107,14 +107,21 @@ from typing import Optional
 
 import numpy as np
 
-from gameflight.core.state import G_STANDARD, Command, State
-from gameflight.errors import InputError
 from gameflight.config.plant import PlantConfig, RotorPyPlantConfig
 from gameflight.config.vehicle import Vehicle
 from gameflight.core.dynamics import Disturbance
+from gameflight.core.state import G_STANDARD, Command, State
+from gameflight.errors import InputError
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 
-__all__ = ["RotorPyPlant", "make_plant", "gf_to_rotorpy_quat", "rotorpy_to_gf_quat", "rotorpy_params", "HUMMINGBIRD_MASS_KG"]
+__all__ = [
+    "RotorPyPlant",
+    "make_plant",
+    "gf_to_rotorpy_quat",
+    "rotorpy_to_gf_quat",
+    "rotorpy_params",
+    "HUMMINGBIRD_MASS_KG",
+]
 
 INSTALL_HINT = "pip install 'gameflight[rotorpy]'"
 HUMMINGBIRD_MASS_KG = 0.5
@@ -137,8 +144,8 @@ def rotorpy_to_gf_quat(q_xyzw) -> np.ndarray:
 
 def _import_rotorpy():
     try:
-        from rotorpy.vehicles.multirotor import Multirotor
         from rotorpy.vehicles.hummingbird_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
         from rotorpy.wind.default_winds import ConstantWind, SinusoidWind
     except ImportError as exc:  # rotorpy missing or broken
         raise InputError(

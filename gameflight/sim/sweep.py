@@ -13,10 +13,11 @@ from __future__ import annotations
 import csv
 import math
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 from gameflight.config.mission import load_mission
 from gameflight.errors import FlightAborted, GameEscapeError, SampledLoopUnstable
@@ -26,9 +27,22 @@ from gameflight.sim.flight import make_controller, simulate
 __all__ = ["SweepSpec", "run_sweep", "fly_pair", "write_sweep_csv", "SWEEP_COLUMNS"]
 
 SWEEP_COLUMNS = (
-    "alpha", "beta", "seed", "controller", "disturbance", "status",
-    "ise_m2s", "effort", "rms_error_m", "max_error_m", "max_yaw_error_deg",
-    "convergence_time_s", "saturation_time_s", "final_error_m", "plan_time_s", "wall_time_s",
+    "alpha",
+    "beta",
+    "seed",
+    "controller",
+    "disturbance",
+    "status",
+    "ise_m2s",
+    "effort",
+    "rms_error_m",
+    "max_error_m",
+    "max_yaw_error_deg",
+    "convergence_time_s",
+    "saturation_time_s",
+    "final_error_m",
+    "plan_time_s",
+    "wall_time_s",
 )
 
 
@@ -82,9 +96,17 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
         sitl = mission.sitl.model_copy(update={"seed": seed})
         w0 = time.perf_counter()
         try:
-            result = simulate(mission, schedule, make_controller(spec.controller, schedule, mission), disturbance=spec.disturbance, sitl=sitl)
+            result = simulate(
+                mission,
+                schedule,
+                make_controller(spec.controller, schedule, mission),
+                disturbance=spec.disturbance,
+                sitl=sitl,
+            )
         except FlightAborted:
-            rows.append(dict(base, seed=seed, status="diverged", disturbance=spec.disturbance or "", plan_time_s=plan_time))
+            rows.append(
+                dict(base, seed=seed, status="diverged", disturbance=spec.disturbance or "", plan_time_s=plan_time)
+            )
             continue
         s = result.summary(window=spec.window_s)
         row = dict(base, seed=seed, status="ok", disturbance=result.meta["disturbance"])
@@ -95,7 +117,9 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     return rows
 
 
-def run_sweep(spec: SweepSpec, *, workers: int = 2, progress: Optional[Callable[[int, int], None]] = None) -> list[dict]:
+def run_sweep(
+    spec: SweepSpec, *, workers: int = 2, progress: Optional[Callable[[int, int], None]] = None
+) -> list[dict]:
     """Fly the whole grid; ``workers`` processes (1: in this process). Rows sorted by alpha, beta, seed."""
     rows: list[dict] = []
     total = spec.size

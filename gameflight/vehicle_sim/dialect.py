@@ -15,9 +15,10 @@ is one more module implementing this protocol.
 from __future__ import annotations
 
 import struct
+from collections.abc import Hashable
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Hashable, Optional, Protocol
+from typing import Any, Optional, Protocol
 
 import numpy as np
 

@@ -7,7 +7,8 @@ FLU in ENU, specific thrust ``tau`` in m/s^2, body rates in rad/s (FLU).
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional
+from collections.abc import Callable
+from typing import Optional
 
 import numpy as np
 
@@ -17,7 +18,6 @@ from gameflight.core.state import Command, State
 from gameflight.vehicle_sim.dialect import Role, Setpoint
 
 __all__ = ["OnboardControl", "attitude_rates"]
-
 
 
 def attitude_rates(q: np.ndarray, q_des: np.ndarray, gain_1_s: float) -> np.ndarray:
@@ -80,7 +80,9 @@ class OnboardControl:
         if role == Role.EXTERNAL and setpoint is not None:
             tau = float(thrust_to_tau(setpoint.thrust_norm))
             if setpoint.q_enu_flu is not None:
-                return Command(tau=tau, omega=attitude_rates(state.q, setpoint.q_enu_flu, self.options.attitude_gain_1_s))
+                return Command(
+                    tau=tau, omega=attitude_rates(state.q, setpoint.q_enu_flu, self.options.attitude_gain_1_s)
+                )
             omega = setpoint.omega_flu.copy()
             if setpoint.yaw_rate_ignored:  # PX4 makes yaw NaN: the current yaw rate is kept
                 omega[2] = float(omega_body_flu[2])

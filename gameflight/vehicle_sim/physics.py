@@ -6,17 +6,17 @@ vehicle's TRUE thrust model (which may differ from what the flyer assumes).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from gameflight.config.disturbance import preset
+from gameflight.config.disturbance import build_disturbance, preset
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.core.quat import quat_from_yaw, quat_to_rot, yaw_of
 from gameflight.core.state import G_STANDARD, Command, State
 from gameflight.errors import InputError
 from gameflight.planner import plan
-from gameflight.config.disturbance import build_disturbance
 from gameflight.sim.plant import Plant
 
 __all__ = ["VehiclePhysics", "build_physics"]
@@ -113,7 +113,9 @@ def build_physics(
     hover_assumed = vehicle.thrust.hover()
     hover_true = options.true_hover_throttle or hover_assumed
     # physical limits: motors off to full thrust (the vehicle file's min/max throttle bound what a flyer sends)
-    true_thrust = vehicle.thrust.model_copy(update={"hover_throttle": float(hover_true), "min_throttle": 0.0, "max_throttle": 1.0})
+    true_thrust = vehicle.thrust.model_copy(
+        update={"hover_throttle": float(hover_true), "min_throttle": 0.0, "max_throttle": 1.0}
+    )
     true_vehicle = vehicle.model_copy(update={"thrust": true_thrust})
     sitl = mission.sitl
     dcfg = preset(disturbance) if disturbance else sitl.disturbance_config()
@@ -124,7 +126,9 @@ def build_physics(
         rng = np.random.default_rng(sitl.seed)
     dist = build_disturbance(dcfg, u_nom=u_nom, rng=rng)
     init = sitl.initial_state
-    initial = State(p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float))
+    initial = State(
+        p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float)
+    )
 
     def plant_factory(state: State) -> Plant:
         return Plant(sitl.plant, state, g=g, vehicle=true_vehicle, disturbance=dist, rng=rng)

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Hashable, Optional
+from typing import Any, Optional
 
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.link import px4
@@ -166,8 +167,11 @@ class VehicleProtocol:
             last = self.setpoint.t if self.setpoint is not None else self._external_since
             timeout = self.stream_loss_timeout_s
             if now - last > timeout:
-                self._set_mode(now, self.dialect.mode_for(self.dialect.stream_loss_role),
-                               f"{self.mode_name.lower()} lost: no setpoint for {timeout:g} s")
+                self._set_mode(
+                    now,
+                    self.dialect.mode_for(self.dialect.stream_loss_role),
+                    f"{self.mode_name.lower()} lost: no setpoint for {timeout:g} s",
+                )
         if self.role == Role.LAND and self.armed and self._landed():
             if self._land_touchdown_t is None:
                 self._land_touchdown_t = now
@@ -279,7 +283,9 @@ class VehicleProtocol:
             else:
                 result = px4.MAV_RESULT_DENIED
         elif cmd == px4.MAV_CMD_NAV_LAND:
-            result = self._request_mode(now, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, lambda: self.dialect.mode_for(Role.LAND))
+            result = self._request_mode(
+                now, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, lambda: self.dialect.mode_for(Role.LAND)
+            )
         elif cmd == px4.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(now, p[0], p[1])
         elif cmd == px4.MAV_CMD_REQUEST_MESSAGE:
@@ -303,8 +309,12 @@ class VehicleProtocol:
         if round(p1) == 1:
             if self.armed:
                 return px4.MAV_RESULT_ACCEPTED
-            if (self.dialect.arm_in_external_needs_stream and self.role == Role.EXTERNAL
-                    and not self.setpoint_stream_alive(now) and not force):
+            if (
+                self.dialect.arm_in_external_needs_stream
+                and self.role == Role.EXTERNAL
+                and not self.setpoint_stream_alive(now)
+                and not force
+            ):
                 return px4.MAV_RESULT_DENIED  # PX4: "arming denied: offboard signal lost"
             self.armed = True
             self._event(now, "armed" + (" (forced)" if force else ""))
@@ -356,7 +366,9 @@ class VehicleProtocol:
     def _param_value(self, name: str, index: int):
         p = self.params[name]
         d = self.dialect
-        return self.mav.param_value_encode(name.encode("ascii"), d.param_wire_value(p), d.param_type(p), len(self.params), index)
+        return self.mav.param_value_encode(
+            name.encode("ascii"), d.param_wire_value(p), d.param_type(p), len(self.params), index
+        )
 
     def _param_read(self, name: str, index: int) -> list:
         names = list(self.params)

@@ -104,7 +104,9 @@ class Px4SimDialect:
         elif not use_rates:
             return None
         thrust = 0.0 if mask & px4.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else float(np.clip(msg.thrust, 0.0, 1.0))
-        omega_flu = frames.frd_to_flu([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]) if use_rates else None
+        omega_flu = (
+            frames.frd_to_flu([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]) if use_rates else None
+        )
         return Setpoint(
             t=now,
             thrust_norm=thrust,

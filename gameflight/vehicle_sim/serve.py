@@ -12,8 +12,8 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -66,7 +66,9 @@ def serve(
     ``seed`` the seed of gusts and noise (default the mission's). SIGINT and
     SIGTERM end the loop cleanly when called from the main thread.
     """
-    conn = MavConnection(url, source_system=options.system_id, source_component=options.component_id, signing_key=signing_key)
+    conn = MavConnection(
+        url, source_system=options.system_id, source_component=options.component_id, signing_key=signing_key
+    )
     rng = np.random.default_rng(mission.sitl.seed if seed is None else seed)
     sim = build_vehicle_sim(mission, options, conn.mav, disturbance=disturbance, rng=rng, dialect=dialect)
     stop = stop or threading.Event()

@@ -8,8 +8,9 @@ AUTOPILOT_VERSION) come from the dialect.
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
-from typing import Any, Hashable, Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from gameflight import frames
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.core.state import State
 from gameflight.link import px4
-from gameflight.vehicle_sim.dialect import Role, SimDialect, Setpoint
+from gameflight.vehicle_sim.dialect import Role, Setpoint, SimDialect
 
 __all__ = ["Snapshot", "TelemetryEncoder", "STREAMABLE"]
 
@@ -79,7 +80,9 @@ class TelemetryEncoder:
         omega_frd = frames.flu_to_frd(snap.omega_flu)
         if msg_id == px4.MSG_ID_ATTITUDE_QUATERNION:
             w, x, y, z = (float(c) for c in q_ned_frd)
-            return mav.attitude_quaternion_encode(t_ms, w, x, y, z, *(float(c) for c in omega_frd), [0.0, 0.0, 0.0, 0.0])
+            return mav.attitude_quaternion_encode(
+                t_ms, w, x, y, z, *(float(c) for c in omega_frd), [0.0, 0.0, 0.0, 0.0]
+            )
         if msg_id == px4.MSG_ID_ATTITUDE:
             roll, pitch, yaw = frames.euler_ned_frd(q_ned_frd)
             return mav.attitude_encode(t_ms, float(roll), float(pitch), float(yaw), *(float(c) for c in omega_frd))
@@ -118,9 +121,13 @@ class TelemetryEncoder:
                 int(round(o.home_lat_deg * 1e7)),
                 int(round(o.home_lon_deg * 1e7)),
                 int(round(o.home_alt_m * 1000.0)),
-                0.0, 0.0, 0.0,
+                0.0,
+                0.0,
+                0.0,
                 [1.0, 0.0, 0.0, 0.0],
-                0.0, 0.0, 0.0,
+                0.0,
+                0.0,
+                0.0,
                 int(now * 1e6),
             )
         if msg_id == px4.MSG_ID_ATTITUDE_TARGET:
@@ -129,7 +136,9 @@ class TelemetryEncoder:
                 return None
             rates_frd = frames.flu_to_frd(sp.omega_flu) if sp.omega_flu is not None else np.zeros(3)
             q_sp = frames.q_enu_flu_to_ned_frd(sp.q_enu_flu) if sp.q_enu_flu is not None else np.array([1.0, 0, 0, 0])
-            return mav.attitude_target_encode(t_ms, sp.type_mask, [float(c) for c in q_sp], *(float(c) for c in rates_frd), float(sp.thrust_norm))
+            return mav.attitude_target_encode(
+                t_ms, sp.type_mask, [float(c) for c in q_sp], *(float(c) for c in rates_frd), float(sp.thrust_norm)
+            )
         if msg_id == px4.MSG_ID_AUTOPILOT_VERSION:
             caps = (
                 px4.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT

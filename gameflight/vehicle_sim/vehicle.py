@@ -8,7 +8,8 @@ vehicle booted (monotonic), and returns the messages to send.
 
 from __future__ import annotations
 
-from typing import Any, Hashable, Optional
+from collections.abc import Hashable
+from typing import Any, Optional
 
 import numpy as np
 
@@ -60,8 +61,14 @@ class SimulatedVehicle:
         self.telemetry = TelemetryEncoder(mav, dialect, options)
         in_air = not physics.landed
         self.protocol = VehicleProtocol(
-            dialect, options, mav, hover_throttle=hover_throttle, armed=in_air,
-            landed=lambda: self.physics.landed, encode=self.build_message, on_event=self._event,
+            dialect,
+            options,
+            mav,
+            hover_throttle=hover_throttle,
+            armed=in_air,
+            landed=lambda: self.physics.landed,
+            encode=self.build_message,
+            on_event=self._event,
             on_hold=lambda: self.onboard.hold_here(self.physics.state),
         )
         if in_air:  # a mission that starts in the air: armed and holding there
@@ -113,8 +120,14 @@ class SimulatedVehicle:
         self.events.append((now, text))
 
     def snapshot(self) -> Snapshot:
-        return Snapshot(state=self.state, omega_flu=self.physics.omega_body_flu, armed=self.armed, mode=self.mode,
-                        landed=self.landed, setpoint=self.setpoint)
+        return Snapshot(
+            state=self.state,
+            omega_flu=self.physics.omega_body_flu,
+            armed=self.armed,
+            mode=self.mode,
+            landed=self.landed,
+            setpoint=self.setpoint,
+        )
 
     def build_message(self, msg_id: int, now: float):
         """Encode one telemetry message (None when this vehicle cannot produce it)."""
@@ -143,8 +156,13 @@ class SimulatedVehicle:
 
     def _actuator_command(self) -> Command:
         return self.onboard.actuator_command(
-            role=self.protocol.role, armed=self.armed, landed=self.landed, setpoint=self.setpoint,
-            state=self.state, omega_body_flu=self.physics.omega_body_flu, thrust_to_tau=self.physics.thrust_to_tau,
+            role=self.protocol.role,
+            armed=self.armed,
+            landed=self.landed,
+            setpoint=self.setpoint,
+            state=self.state,
+            omega_body_flu=self.physics.omega_body_flu,
+            thrust_to_tau=self.physics.thrust_to_tau,
         )
 
     def _advance(self, now: float) -> None:

@@ -91,9 +91,11 @@ class WireWatch:
     Keeps recent frames of each direction as fuzzing seeds.
     """
 
-    def __init__(self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None):
-        from gameflight.link.pose_wire import pack_pose_packet
+    def __init__(
+        self, limits, pose_addr: tuple[str, int] | None = None, relay: LossyRelay | None = None, pose_offset=None
+    ):
         from gameflight.link.connection import mavlink_module
+        from gameflight.link.pose_wire import pack_pose_packet
 
         self._pack = pack_pose_packet
         mav = mavlink_module().mavlink
@@ -118,7 +120,9 @@ class WireWatch:
         #: (start s after the relay's origin, (dx, dy, dz) m NED): the UDP pose feed jumps by this and stays (a mocap glitch)
         self.pose_offset = pose_offset
         self.pose_offset_wall: float | None = None
-        self.truth: list[tuple[float, float, float, float]] = []  #: (monotonic s, x, y, z NED) of every vehicle LOCAL_POSITION_NED
+        self.truth: list[
+            tuple[float, float, float, float]
+        ] = []  #: (monotonic s, x, y, z NED) of every vehicle LOCAL_POSITION_NED
 
     def __call__(self, direction: str, data: bytes, now: float) -> None:
         from gameflight.link import px4
@@ -139,13 +143,24 @@ class WireWatch:
                 vals = [m.thrust, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate]
                 if not all(math.isfinite(v) for v in vals):
                     self.nonfinite += 1
-                elif not (self.thrust_lo - 1e-6 <= m.thrust <= self.thrust_hi + 1e-6) or any(abs(w) > r + 1e-6 for w, r in zip(vals[1:], self.rate_max)):
+                elif not (self.thrust_lo - 1e-6 <= m.thrust <= self.thrust_hi + 1e-6) or any(
+                    abs(w) > r + 1e-6 for w, r in zip(vals[1:], self.rate_max)
+                ):
                     self.out_of_limits += 1
-                elif min(abs(m.thrust - self.thrust_lo), abs(m.thrust - self.thrust_hi)) < 1e-6 or any(abs(abs(w) - r) < 1e-6 for w, r in zip(vals[1:], self.rate_max)):
+                elif min(abs(m.thrust - self.thrust_lo), abs(m.thrust - self.thrust_hi)) < 1e-6 or any(
+                    abs(abs(w) - r) < 1e-6 for w, r in zip(vals[1:], self.rate_max)
+                ):
                     self.at_limits += 1
             elif direction == "forward" and kind == "HEARTBEAT" and m.get_srcComponent() == 1:
-                self.modes.append((time.time(), px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode)))
-            elif direction == "forward" and kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1 and self.pose_sock is None:
+                self.modes.append(
+                    (time.time(), px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode))
+                )
+            elif (
+                direction == "forward"
+                and kind == "LOCAL_POSITION_NED"
+                and m.get_srcComponent() == 1
+                and self.pose_sock is None
+            ):
                 self.truth.append((now, m.x, m.y, m.z))
             elif direction == "forward" and self.pose_sock is not None:
                 if kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1:
@@ -155,11 +170,18 @@ class WireWatch:
                 elif kind == "LOCAL_POSITION_NED" and self._q is not None:
                     pos = (m.x, m.y, m.z)
                     st = self.relay.stats if self.relay is not None else None
-                    if self.pose_offset is not None and st is not None and st.origin_s is not None and now - st.origin_s >= self.pose_offset[0]:
+                    if (
+                        self.pose_offset is not None
+                        and st is not None
+                        and st.origin_s is not None
+                        and now - st.origin_s >= self.pose_offset[0]
+                    ):
                         if self.pose_offset_wall is None:
                             self.pose_offset_wall = time.time()
                         pos = tuple(a + b for a, b in zip(pos, self.pose_offset[1]))
-                    pkt = self._pack(self.pose_seq, int(m.time_boot_ms) * 1000, pos, self._q, (m.vx, m.vy, m.vz), ned=True)
+                    pkt = self._pack(
+                        self.pose_seq, int(m.time_boot_ms) * 1000, pos, self._q, (m.vx, m.vy, m.vz), ned=True
+                    )
                     self.pose_seq += 1
                     try:
                         self.pose_sock.sendto(pkt, self.pose_addr)
@@ -184,7 +206,26 @@ def seed_corpus() -> dict[str, list[bytes]]:
         veh.local_position_ned_encode(1000, 1.0, 2.0, -1.5, 0.1, 0.2, 0.0),
         veh.attitude_quaternion_encode(1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0, 0, 0, 0]),
         veh.command_ack_encode(176, 0, 0, 0, 255, 191),
-        veh.odometry_encode(1000, 1, 12, 1.0, 2.0, -1.5, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20, 0, 0, 0),
+        veh.odometry_encode(
+            1000,
+            1,
+            12,
+            1.0,
+            2.0,
+            -1.5,
+            [1, 0, 0, 0],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            [math.nan] + [0.0] * 20,
+            [math.nan] + [0.0] * 20,
+            0,
+            0,
+            0,
+        ),
     ]
     to_vehicle = [
         fly.set_attitude_target_encode(1000, 1, 1, 128, [1, 0, 0, 0], 0.1, -0.1, 0.0, 0.35),
@@ -195,8 +236,15 @@ def seed_corpus() -> dict[str, list[bytes]]:
     return {"fly": [bytes(m.pack(veh)) for m in to_fly], "vehicle": [bytes(m.pack(fly)) for m in to_vehicle]}
 
 
-def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, duration_s: float, pose_clock_offset_us: int = 0,
-                pose_seed_offset_m: float = 0.0) -> dict:
+def fuzz_worker(
+    rate_hz: float,
+    targets: dict,
+    kinds: dict | None,
+    seed: int,
+    duration_s: float,
+    pose_clock_offset_us: int = 0,
+    pose_seed_offset_m: float = 0.0,
+) -> dict:
     """Send ``rate_hz`` fuzzed datagrams a second, round robin over ``targets`` (name -> (host, port)), for ``duration_s``.
 
     ``fly`` and ``vehicle`` get mutated MAVLink frames (of what the vehicle, resp. fly, sends);
@@ -225,7 +273,14 @@ def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, du
             n += 1
             if name == "pose":
                 t_us = int(time.monotonic() * 1e6) + pose_clock_offset_us
-                seed_pkt = pack_pose_packet(n, t_us, rng.normal(0, 1, 3) + pose_seed_offset_m, (1.0, 0.0, 0.0, 0.0), rng.normal(0, 0.5, 3), ned=True)
+                seed_pkt = pack_pose_packet(
+                    n,
+                    t_us,
+                    rng.normal(0, 1, 3) + pose_seed_offset_m,
+                    (1.0, 0.0, 0.0, 0.0),
+                    rng.normal(0, 0.5, 3),
+                    ned=True,
+                )
                 _, data = fuzzer.pose_packet(seed_pkt)
             else:
                 pool = corpus[name]
@@ -244,7 +299,13 @@ def fuzz_worker(rate_hz: float, targets: dict, kinds: dict | None, seed: int, du
         if delay > 0:
             time.sleep(delay)
     sock.close()
-    return {"sent": sent, "total": sum(sent.values()), "send_errors": errors, "kinds": dict(fuzzer.counts), "seconds": time.monotonic() - t0}
+    return {
+        "sent": sent,
+        "total": sum(sent.values()),
+        "send_errors": errors,
+        "kinds": dict(fuzzer.counts),
+        "seconds": time.monotonic() - t0,
+    }
 
 
 # ----------------------------------------------------------------------------- one flight
@@ -328,7 +389,10 @@ def _tlog(log_dir: Path) -> list:
 
 
 def _vehicle_counts(text: str) -> dict:
-    m = re.search(r"received (\d+) \(dropped undecodable or unsigned (\d+)\), sent (\d+), setpoints (\d+) \(rejected (\d+)\)", text)
+    m = re.search(
+        r"received (\d+) \(dropped undecodable or unsigned (\d+)\), sent (\d+), setpoints (\d+) \(rejected (\d+)\)",
+        text,
+    )
     if not m:
         return {}
     return dict(zip(("received", "dropped_bad", "sent", "setpoints", "setpoints_rejected"), map(int, m.groups())))
@@ -351,9 +415,34 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     relay_thread = threading.Thread(target=relay.run, args=(stop,), daemon=True, name="relay")
     relay_thread.start()
     log_dir = folder / "logs"
-    veh = subprocess.Popen(GAMEFLIGHT + ["sitl", str(mission_path), "--mavlink", f"udpout:127.0.0.1:{listen}", "--duration", str(timeout_s + 30), *sc.sitl_args],
-                           cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    fly_cmd = GAMEFLIGHT + ["fly", str(mission_path), "--connection", f"udpin:127.0.0.1:{fly_port}", "--arm", "--no-dashboard", "--log-dir", str(log_dir), *sc.fly_args]
+    veh = subprocess.Popen(
+        GAMEFLIGHT
+        + [
+            "sitl",
+            str(mission_path),
+            "--mavlink",
+            f"udpout:127.0.0.1:{listen}",
+            "--duration",
+            str(timeout_s + 30),
+            *sc.sitl_args,
+        ],
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    fly_cmd = GAMEFLIGHT + [
+        "fly",
+        str(mission_path),
+        "--connection",
+        f"udpin:127.0.0.1:{fly_port}",
+        "--arm",
+        "--no-dashboard",
+        "--log-dir",
+        str(log_dir),
+        *sc.fly_args,
+    ]
     if pose_port:
         fly_cmd += ["--pose", f"udp://127.0.0.1:{pose_port}"]
     fly = subprocess.Popen(fly_cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -362,18 +451,34 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     try:
         if sc.fuzz_rate_hz > 0:
             deadline = time.monotonic() + 30
-            while (relay.stats.origin_s is None or relay.peer is None) and fly.poll() is None and time.monotonic() < deadline:
+            while (
+                (relay.stats.origin_s is None or relay.peer is None)
+                and fly.poll() is None
+                and time.monotonic() < deadline
+            ):
                 time.sleep(0.02)
             if relay.stats.origin_s is not None:
                 targets = {"fly": ("127.0.0.1", fly_port), "vehicle": relay.peer, "pose": ("127.0.0.1", pose_port)}
                 offset = 0
                 if watch.last_pose_packet is not None:
                     offset = struct.unpack_from("<Q", watch.last_pose_packet, 8)[0] - int(time.monotonic() * 1e6)
-                spec = {"rate_hz": sc.fuzz_rate_hz, "targets": {t: targets[t] for t in sc.fuzz_targets}, "kinds": sc.fuzz_kinds,
-                        "seed": sc.seed + 100, "duration_s": sc.fuzz_duration_s, "pose_clock_offset_us": offset,
-                        "pose_seed_offset_m": sc.pose_seed_offset_m}
-                fuzz = subprocess.Popen([sys.executable, "-m", "support.campaign", "--fuzz-worker", json.dumps(spec)], cwd=ROOT / "tests", env=ENV,
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                spec = {
+                    "rate_hz": sc.fuzz_rate_hz,
+                    "targets": {t: targets[t] for t in sc.fuzz_targets},
+                    "kinds": sc.fuzz_kinds,
+                    "seed": sc.seed + 100,
+                    "duration_s": sc.fuzz_duration_s,
+                    "pose_clock_offset_us": offset,
+                    "pose_seed_offset_m": sc.pose_seed_offset_m,
+                }
+                fuzz = subprocess.Popen(
+                    [sys.executable, "-m", "support.campaign", "--fuzz-worker", json.dumps(spec)],
+                    cwd=ROOT / "tests",
+                    env=ENV,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
         fly_out, _ = fly.communicate(timeout=timeout_s)
         t_end_wall = time.time()
     except subprocess.TimeoutExpired:
@@ -403,9 +508,18 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     summary_path = log_dir / "summary.json"
     if summary_path.exists():
         s = json.loads(summary_path.read_text())
-        res.update(reason=s["reason"], detail=s["detail"], handover=s["handover_mode"], handover_acked=s["handover_acked"],
-                   flown_s=s["flown_s"], saturated=s["saturation"]["saturated"], setpoints_shaped=s["saturation"]["setpoints"],
-                   fly_link=s["link"], fly_pose=s["pose"], loop_overruns=s["loop"].get("overruns"))
+        res.update(
+            reason=s["reason"],
+            detail=s["detail"],
+            handover=s["handover_mode"],
+            handover_acked=s["handover_acked"],
+            flown_s=s["flown_s"],
+            saturated=s["saturation"]["saturated"],
+            setpoints_shaped=s["saturation"]["setpoints"],
+            fly_link=s["link"],
+            fly_pose=s["pose"],
+            loop_overruns=s["loop"].get("overruns"),
+        )
     if (log_dir / "flight.csv").exists():
         try:
             res.update(_viviani_errors(log_dir, mission_path, sc.error_window_s))
@@ -414,7 +528,12 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
             res["csv_error"] = str(exc)
     res["vehicle"] = _vehicle_counts(veh_out)
     res["vehicle_exit"] = veh.returncode
-    res["wire"] = {"setpoints_from_fly": watch.setpoints, "nonfinite": watch.nonfinite, "out_of_limits": watch.out_of_limits, "at_limits": watch.at_limits}
+    res["wire"] = {
+        "setpoints_from_fly": watch.setpoints,
+        "nonfinite": watch.nonfinite,
+        "out_of_limits": watch.out_of_limits,
+        "at_limits": watch.at_limits,
+    }
     after = [m for m in watch.modes if m[0] > t_end_wall + 1.2]
     res["vehicle_mode_after"] = f"{after[-1][1]} {'armed' if after[-1][2] else 'disarmed'}" if after else None
     res["relay"] = relay.stats.as_dict()
@@ -426,7 +545,11 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     if sc.fault_start_s is not None and relay.stats.origin_wall_s is not None and (log_dir / "flight.tlog").exists():
         fault_wall = watch.pose_offset_wall or (relay.stats.origin_wall_s + sc.fault_start_s)
         msgs = _tlog(log_dir)
-        hold = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)]
+        hold = [
+            m
+            for m in msgs
+            if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)
+        ]
         res["fault_wall"] = fault_wall
         if hold:
             res["hold_after_fault_ms"] = 1e3 * (hold[0]._timestamp - fault_wall)
@@ -446,35 +569,117 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
     ids_pose = (LOCAL_POSITION_NED, ATTITUDE_QUATERNION)
     return [
         Scenario("baseline", "no fault"),
-        Scenario("baseline_udp", "no fault, pose from the UDP feed (the vehicle's telemetry as a mocap would send it)", pose="udp"),
+        Scenario(
+            "baseline_udp",
+            "no fault, pose from the UDP feed (the vehicle's telemetry as a mocap would send it)",
+            pose="udp",
+        ),
         Scenario("loss10", "10 % loss each way", RelayOptions(loss=0.10)),
         Scenario("loss30", "30 % loss each way", RelayOptions(loss=0.30)),
-        Scenario("loss30_tuned", "30 % loss each way; fly: command_retries 8, heartbeat_timeout_s 6", RelayOptions(loss=0.30),
-                 fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0}),
+        Scenario(
+            "loss30_tuned",
+            "30 % loss each way; fly: command_retries 8, heartbeat_timeout_s 6",
+            RelayOptions(loss=0.30),
+            fly_config={"command_retries": 8, "heartbeat_timeout_s": 6.0},
+        ),
         Scenario("dup_reorder", "5 % duplicated, 5 % reordered", RelayOptions(duplicate=0.05, reorder=0.05)),
         Scenario("jitter5", "delay jitter U(0, 5 ms)", RelayOptions(jitter_ms=5.0)),
-        Scenario("mixed", "10 % loss, 5 % dup, 5 % reorder, 5 ms jitter", RelayOptions(loss=0.1, duplicate=0.05, reorder=0.05, jitter_ms=5.0)),
-        Scenario("pose_dropout", "telemetry pose (ids 32, 31) cut 0.5 s at t = 8 s",
-                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=0.5, direction="forward", msg_ids=ids_pose),), origin="offboard"), fault_start_s=8.0),
-        Scenario("heartbeat_gap2", "vehicle heartbeat (id 0) cut 2 s at t = 8 s, then back",
-                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=2.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
-        Scenario("heartbeat_gap1.5", "vehicle heartbeat (id 0) cut 1.5 s at t = 8 s, then back",
-                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=1.5, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
-        Scenario("heartbeat_gap5", "vehicle heartbeat (id 0) cut 5 s at t = 8 s, then back",
-                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=5.0, direction="forward", msg_ids=(HEARTBEAT,)),), origin="offboard"), fault_start_s=8.0),
-        Scenario("setpoints_cut", "everything fly sends cut 3 s at t = 8 s (vehicle offboard loss)",
-                 RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=3.0, direction="back"),), origin="offboard"), fault_start_s=8.0),
-        Scenario("pose_jump", "UDP pose feed jumps 2 m north at t = 8 s and stays (a mocap glitch)", RelayOptions(origin="offboard"),
-                 pose="udp", pose_offset=(8.0, (2.0, 0.0, 0.0)), fault_start_s=8.0),
-        Scenario("fuzz_garbage", "truncated, bit-flipped, bad-CRC and random MAVLink datagrams at fly's port and at the vehicle",
-                 RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=GARBAGE),
-        Scenario("fuzz_valid", "valid MAVLink frames (correct CRC) with fuzzed fields or ids, unsigned link",
-                 RelayOptions(origin="offboard"), fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("fly", "vehicle"), fuzz_kinds=VALID),
-        Scenario("fuzz_pose", "fuzzed pose packets at fly's UDP pose port (--pose udp), mutated from poses near the vehicle",
-                 RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",)),
-        Scenario("fuzz_pose_1k", "the same at 1000 packets/s", RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=1000.0, fuzz_targets=("pose",)),
-        Scenario("fuzz_pose_far", "fuzzed pose packets mutated from poses 50 m away (implausible when well-formed)",
-                 RelayOptions(origin="offboard"), pose="udp", fuzz_rate_hz=fuzz_rate_hz, fuzz_targets=("pose",), pose_seed_offset_m=50.0),
+        Scenario(
+            "mixed",
+            "10 % loss, 5 % dup, 5 % reorder, 5 ms jitter",
+            RelayOptions(loss=0.1, duplicate=0.05, reorder=0.05, jitter_ms=5.0),
+        ),
+        Scenario(
+            "pose_dropout",
+            "telemetry pose (ids 32, 31) cut 0.5 s at t = 8 s",
+            RelayOptions(
+                blackouts=(Blackout(start_s=8.0, duration_s=0.5, direction="forward", msg_ids=ids_pose),),
+                origin="offboard",
+            ),
+            fault_start_s=8.0,
+        ),
+        Scenario(
+            "heartbeat_gap2",
+            "vehicle heartbeat (id 0) cut 2 s at t = 8 s, then back",
+            RelayOptions(
+                blackouts=(Blackout(start_s=8.0, duration_s=2.0, direction="forward", msg_ids=(HEARTBEAT,)),),
+                origin="offboard",
+            ),
+            fault_start_s=8.0,
+        ),
+        Scenario(
+            "heartbeat_gap1.5",
+            "vehicle heartbeat (id 0) cut 1.5 s at t = 8 s, then back",
+            RelayOptions(
+                blackouts=(Blackout(start_s=8.0, duration_s=1.5, direction="forward", msg_ids=(HEARTBEAT,)),),
+                origin="offboard",
+            ),
+            fault_start_s=8.0,
+        ),
+        Scenario(
+            "heartbeat_gap5",
+            "vehicle heartbeat (id 0) cut 5 s at t = 8 s, then back",
+            RelayOptions(
+                blackouts=(Blackout(start_s=8.0, duration_s=5.0, direction="forward", msg_ids=(HEARTBEAT,)),),
+                origin="offboard",
+            ),
+            fault_start_s=8.0,
+        ),
+        Scenario(
+            "setpoints_cut",
+            "everything fly sends cut 3 s at t = 8 s (vehicle offboard loss)",
+            RelayOptions(blackouts=(Blackout(start_s=8.0, duration_s=3.0, direction="back"),), origin="offboard"),
+            fault_start_s=8.0,
+        ),
+        Scenario(
+            "pose_jump",
+            "UDP pose feed jumps 2 m north at t = 8 s and stays (a mocap glitch)",
+            RelayOptions(origin="offboard"),
+            pose="udp",
+            pose_offset=(8.0, (2.0, 0.0, 0.0)),
+            fault_start_s=8.0,
+        ),
+        Scenario(
+            "fuzz_garbage",
+            "truncated, bit-flipped, bad-CRC and random MAVLink datagrams at fly's port and at the vehicle",
+            RelayOptions(origin="offboard"),
+            fuzz_rate_hz=fuzz_rate_hz,
+            fuzz_targets=("fly", "vehicle"),
+            fuzz_kinds=GARBAGE,
+        ),
+        Scenario(
+            "fuzz_valid",
+            "valid MAVLink frames (correct CRC) with fuzzed fields or ids, unsigned link",
+            RelayOptions(origin="offboard"),
+            fuzz_rate_hz=fuzz_rate_hz,
+            fuzz_targets=("fly", "vehicle"),
+            fuzz_kinds=VALID,
+        ),
+        Scenario(
+            "fuzz_pose",
+            "fuzzed pose packets at fly's UDP pose port (--pose udp), mutated from poses near the vehicle",
+            RelayOptions(origin="offboard"),
+            pose="udp",
+            fuzz_rate_hz=fuzz_rate_hz,
+            fuzz_targets=("pose",),
+        ),
+        Scenario(
+            "fuzz_pose_1k",
+            "the same at 1000 packets/s",
+            RelayOptions(origin="offboard"),
+            pose="udp",
+            fuzz_rate_hz=1000.0,
+            fuzz_targets=("pose",),
+        ),
+        Scenario(
+            "fuzz_pose_far",
+            "fuzzed pose packets mutated from poses 50 m away (implausible when well-formed)",
+            RelayOptions(origin="offboard"),
+            pose="udp",
+            fuzz_rate_hz=fuzz_rate_hz,
+            fuzz_targets=("pose",),
+            pose_seed_offset_m=50.0,
+        ),
     ]
 
 
@@ -482,7 +687,9 @@ def outcome_cell(r: dict) -> str:
     if "true_max_err_cm" in r and r.get("reason") == "completed":
         w = r.get("error_window_s", (6, 14))
         text = f"max {r['true_max_err_cm']:.2f} cm, rms {r['true_rms_err_cm']:.2f} cm over [{w[0]:g}, {w[1]:g}] s"
-        if r.get("max_err_6_14_cm", 0.0) > 2 * r["true_max_err_cm"] + 1.0:  # fly saw worse than the truth: accepted spoofed poses
+        if (
+            r.get("max_err_6_14_cm", 0.0) > 2 * r["true_max_err_cm"] + 1.0
+        ):  # fly saw worse than the truth: accepted spoofed poses
             text += f" (poses fly used: max {r['max_err_6_14_cm']:.1f} cm)"
         return text
     if "hold_after_fault_ms" in r:
@@ -493,8 +700,10 @@ def outcome_cell(r: dict) -> str:
 
 
 def table(results: list[dict]) -> str:
-    rows = ["| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated | fuzzed sent | dropped: vehicle / fly link / fly pose | wire: bad setpoints |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated | fuzzed sent | dropped: vehicle / fly link / fly pose | wire: bad setpoints |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         pose_drops = sum((r.get("fly_pose") or {}).get("dropped", {}).values())
         rows.append(

@@ -13,8 +13,8 @@ import struct
 import numpy as np
 
 from gameflight.link.connection import mavlink_module
-from gameflight.link.relay import split_mavlink_frames
 from gameflight.link.pose_wire import pack_pose_packet
+from gameflight.link.relay import split_mavlink_frames
 
 __all__ = ["WireFuzzer", "MAVLINK_MUTATIONS", "POSE_MUTATIONS"]
 
@@ -23,8 +23,14 @@ _V2_START = 0xFD  #: MAVLink 2 start byte
 #: values a fuzzed float field takes (besides random ones): NaN, infinities, huge, tiny, zero
 _SPECIAL_FLOATS = (math.nan, math.inf, -math.inf, 3.4e38, -3.4e38, 1e-38, 0.0, -0.0)
 _INT_RANGES = {
-    "uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
-    "uint32_t": (0, 2**32 - 1), "int32_t": (-(2**31), 2**31 - 1), "uint64_t": (0, 2**64 - 1), "int64_t": (-(2**63), 2**63 - 1),
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
 }
 #: mutation kinds of :class:`WireFuzzer` and their weights
 MAVLINK_MUTATIONS = {"fields": 0.3, "msgid": 0.1, "truncate": 0.15, "bitflip": 0.15, "crc": 0.1, "random": 0.2}
@@ -55,8 +61,12 @@ class WireFuzzer:
     pose_mutations : weights of the pose mutation kinds (default :data:`POSE_MUTATIONS`)
     """
 
-    def __init__(self, rng: np.random.Generator, mavlink_mutations: dict[str, float] | None = None,
-                 pose_mutations: dict[str, float] | None = None):
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        mavlink_mutations: dict[str, float] | None = None,
+        pose_mutations: dict[str, float] | None = None,
+    ):
         self.rng = rng
         self.mavlink_mutations = dict(mavlink_mutations or MAVLINK_MUTATIONS)
         self.pose_mutations = dict(pose_mutations or POSE_MUTATIONS)
@@ -76,7 +86,11 @@ class WireFuzzer:
     def _value(self, ftype: str, old):
         r = self.rng
         if ftype in ("float", "double"):
-            return float(_SPECIAL_FLOATS[int(r.integers(len(_SPECIAL_FLOATS)))]) if r.random() < 0.7 else float(r.normal(0.0, 1e3))
+            return (
+                float(_SPECIAL_FLOATS[int(r.integers(len(_SPECIAL_FLOATS)))])
+                if r.random() < 0.7
+                else float(r.normal(0.0, 1e3))
+            )
         if ftype in _INT_RANGES:
             lo, hi = _INT_RANGES[ftype]
             return int(r.integers(lo, hi, endpoint=True, dtype=np.uint64 if lo == 0 and hi > 2**62 else np.int64))
@@ -119,7 +133,9 @@ class WireFuzzer:
         r = self.rng
         kind = self._pick(self.mavlink_mutations)
         frames = split_mavlink_frames(seed) if seed else []
-        frame = bytearray(frames[0][1]) if frames and frames[0][0] is not None and frames[0][1][0] == _V2_START else None
+        frame = (
+            bytearray(frames[0][1]) if frames and frames[0][0] is not None and frames[0][1][0] == _V2_START else None
+        )
         if kind == "random" or frame is None:
             return kind, bytes(r.integers(0, 256, int(r.integers(1, 281)), dtype=np.uint8))
         if kind == "fields":

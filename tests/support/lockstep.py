@@ -43,9 +43,9 @@ import math
 import socket
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -286,27 +286,47 @@ class Lockstep:
     on_step : callable (lockstep, t) called at every vehicle wakeup (e.g. to inject frames)
     """
 
-    def __init__(self, mission, schedule, config: FlyConfig, *, options: VehicleSimOptions = VehicleSimOptions(),
-                 faults: LinkFaults | None = None, signing_key: bytes | None = None, vehicle_filter=None, on_step=None,
-                 t0_s: float = 1000.0):
+    def __init__(
+        self,
+        mission,
+        schedule,
+        config: FlyConfig,
+        *,
+        options: VehicleSimOptions = VehicleSimOptions(),
+        faults: LinkFaults | None = None,
+        signing_key: bytes | None = None,
+        vehicle_filter=None,
+        on_step=None,
+        t0_s: float = 1000.0,
+    ):
         if config.spin_s != 0.0 or config.send_lead_s != 0.0:
-            raise ValueError("a lockstep flight needs spin_s = 0 and send_lead_s = 0 "
-                             "(busy-waits never end on a simulated clock)")
+            raise ValueError(
+                "a lockstep flight needs spin_s = 0 and send_lead_s = 0 (busy-waits never end on a simulated clock)"
+            )
         if not config.pose.feeds_on_link:
-            raise ValueError(f"a lockstep flight takes its pose from MAVLink, not {str(config.pose)!r} "
-                             "(it stamps real time)")
+            raise ValueError(
+                f"a lockstep flight takes its pose from MAVLink, not {str(config.pose)!r} (it stamps real time)"
+            )
         self.mission, self.schedule, self.config = mission, schedule, config
         self.clock = SimClock(t0_s)
         self.boot = self.clock()
         self.vehicle_filter, self.on_step = vehicle_filter, on_step
-        self.fconn = MavConnection("udpin:127.0.0.1:0", source_system=config.source_system,
-                                   source_component=config.source_component, signing_key=signing_key)
+        self.fconn = MavConnection(
+            "udpin:127.0.0.1:0",
+            source_system=config.source_system,
+            source_component=config.source_component,
+            signing_key=signing_key,
+        )
         faults = faults or LinkFaults()
         if isinstance(faults.cut, Blackout):
             faults.cut.offboard_since = self.offboard_since
         self.relay = Relay(self.fconn.local_port, faults, self.clock)
-        self.vconn = MavConnection(f"udpout:127.0.0.1:{self.relay.vehicle_side_port}", source_system=options.system_id,
-                                   source_component=options.component_id, signing_key=signing_key)
+        self.vconn = MavConnection(
+            f"udpout:127.0.0.1:{self.relay.vehicle_side_port}",
+            source_system=options.system_id,
+            source_component=options.component_id,
+            signing_key=signing_key,
+        )
         self.sim = build_vehicle_sim(mission, options, self.vconn.mav)
         self.inbox: list = []
         self.truth: list = []
@@ -372,8 +392,16 @@ class Lockstep:
     # ------------------------------------------------------------------ the flyer's side
     def _record(self, session: Session, out, stats) -> None:
         if out.t_flight is not None and out.pose is not None:
-            self.rows.append((self.clock(), out.t_flight, out.pose.t, out.pose.p.copy(), out.x_nom[0:3].copy(),
-                              out.setpoint.thrust_norm))
+            self.rows.append(
+                (
+                    self.clock(),
+                    out.t_flight,
+                    out.pose.t,
+                    out.pose.p.copy(),
+                    out.x_nom[0:3].copy(),
+                    out.setpoint.thrust_norm,
+                )
+            )
 
     def fly(self, *, arm: bool = True, log_dir: Path | None = None) -> LockstepRun:
         """Set up and fly through gameflight's own assembly (:func:`gameflight.services.fly.fly_over`, the one
@@ -397,9 +425,17 @@ class Lockstep:
             link = AutopilotLink(self.fconn, pose_source, clock=self.clock)
             # the set-up takes no simulated time: before the loop let some pass, so that its deadlines do not fall
             # on the instants of the telemetry (asked for just now), where float rounding would decide the order
-            result = fly_over(link, pose_source, setup, arm=arm, on_event=lambda level, text: events.append((level, text)),
-                              live=lambda _link, _pose: contextlib.nullcontext(record), clock=self.clock, wait=self.wait,
-                              before_loop=lambda: self.run_vehicle_until(self.clock() + SETUP_TO_LOOP_S))
+            result = fly_over(
+                link,
+                pose_source,
+                setup,
+                arm=arm,
+                on_event=lambda level, text: events.append((level, text)),
+                live=lambda _link, _pose: contextlib.nullcontext(record),
+                clock=self.clock,
+                wait=self.wait,
+                before_loop=lambda: self.run_vehicle_until(self.clock() + SETUP_TO_LOOP_S),
+            )
             self._carry()  # what the flyer sent last, and what is still on the wire to the vehicle
         except LinkError as exc:
             error = exc
@@ -453,7 +489,7 @@ class Lockstep:
         self.vconn.close()
         self.relay.close()
 
-    def __enter__(self) -> "Lockstep":
+    def __enter__(self) -> Lockstep:
         return self
 
     def __exit__(self, *exc) -> None:

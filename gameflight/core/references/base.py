@@ -27,9 +27,25 @@ import numpy as np
 from gameflight.errors import InputError
 
 __all__ = [
-    "N_LEVELS", "RefSample", "PositionPath", "YawPolicy", "ConstantYaw", "Reference", "WithDuration",
-    "vec3", "number", "positive", "flat_times", "shaped", "falling", "poly_levels", "frozen",
-    "as_times", "as_points", "cost_hessian", "solve_kkt",
+    "N_LEVELS",
+    "RefSample",
+    "PositionPath",
+    "YawPolicy",
+    "ConstantYaw",
+    "Reference",
+    "WithDuration",
+    "vec3",
+    "number",
+    "positive",
+    "flat_times",
+    "shaped",
+    "falling",
+    "poly_levels",
+    "frozen",
+    "as_times",
+    "as_points",
+    "cost_hessian",
+    "solve_kkt",
 ]
 
 #: number of levels a path returns: position, velocity, acceleration, jerk, snap
@@ -68,7 +84,7 @@ class YawPolicy(ABC):
     def yaw(self, t: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Yaw (rad) and yaw rate (rad/s) at times t (N,), given the path's vel and acc (N, 3)."""
 
-    def bind(self, path: "PositionPath") -> "YawPolicy":
+    def bind(self, path: PositionPath) -> YawPolicy:
         """The policy to apply along ``path``; :class:`Reference` calls this once.
 
         The default is the policy itself. A policy whose value depends on more
@@ -116,7 +132,6 @@ class Reference:
         return RefSample(t=t, pos=pos, vel=vel, acc=acc, jerk=jerk, snap=snap, yaw=yaw, yaw_rate=yaw_rate)
 
 
-
 @dataclass(frozen=True)
 class WithDuration(PositionPath):
     """A path flown for a given time (s): periodic curves continue, rest-to-rest paths hold their end point."""
@@ -126,6 +141,7 @@ class WithDuration(PositionPath):
 
     def derivatives(self, t):
         return self.inner.derivatives(t)
+
 
 # ----------------------------------------------------------------------------
 # helpers shared by the paths
@@ -216,7 +232,6 @@ def poly_levels(coeffs: np.ndarray, tau: np.ndarray, span_s, n_levels: int = N_L
         value = np.einsum("nd,ndm->nm", basis, coeffs[:, k:, :])
         out.append(value / span[:, None] ** k)
     return out
-
 
 
 def cost_hessian(degree: int, order: int) -> np.ndarray:
@@ -310,4 +325,3 @@ def frozen(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
-

@@ -63,4 +63,3 @@ class Circle(PositionPath):
         jerk = np.stack([r * sgn * w**3 * s, -r * sgn * w**3 * c, zero], axis=-1)
         snap = np.stack([r * w**4 * c, r * w**4 * s, zero], axis=-1)
         return shaped((pos, vel, acc, jerk, snap), shape)
-

@@ -62,4 +62,3 @@ class FigureEight(PositionPath):
         jerk = np.stack([-ax * w1**3 * c1, -ay * w2**3 * c2, zero], axis=-1)
         snap = np.stack([ax * w1**4 * s1, ay * w2**4 * s2, zero], axis=-1)
         return shaped((pos, vel, acc, jerk, snap), shape)
-

@@ -35,4 +35,3 @@ class Hover(PositionPath):
         pos = np.broadcast_to(np.asarray(self.position), (t.shape[0], 3)).copy()
         zero = np.zeros((t.shape[0], 3))
         return shaped((pos, zero, zero, zero, zero), shape)
-

@@ -16,7 +16,6 @@ from gameflight.core.references.base import (
     vec3,
 )
 
-
 #: ascending coefficients of s(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9,
 #: the degree-9 time scaling with s(0) = 0, s(1) = 1 and its first four derivatives zero at both ends
 _SMOOTHSTEP9 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0])
@@ -60,4 +59,3 @@ class Line(PositionPath):
         for k in range(1, N_LEVELS):
             levels.append(np.where(inside[:, None], s_levels[k] * d, 0.0))
         return shaped(levels, shape)
-

@@ -43,7 +43,9 @@ class Lissajous(PositionPath):
         object.__setattr__(self, "amplitude_y_m", positive("lissajous amplitude_y_m", self.amplitude_y_m, "m"))
         object.__setattr__(self, "period_s", positive("lissajous period_s", self.period_s, "s"))
         for name in ("freq_x", "freq_y", "freq_z"):
-            object.__setattr__(self, name, positive(f"lissajous {name}", getattr(self, name), "multiples of 2 pi / period_s"))
+            object.__setattr__(
+                self, name, positive(f"lissajous {name}", getattr(self, name), "multiples of 2 pi / period_s")
+            )
         object.__setattr__(self, "phase_rad", number("lissajous phase_rad", self.phase_rad, "rad"))
         object.__setattr__(self, "amplitude_z_m", number("lissajous amplitude_z_m", self.amplitude_z_m, "m"))
         object.__setattr__(self, "turns", positive("lissajous turns", self.turns, "turns"))

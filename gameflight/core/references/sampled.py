@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from scipy.interpolate import make_interp_spline
 
 from gameflight.core.references.base import (
@@ -60,4 +59,3 @@ class SampledPath(PositionPath):
         for k in range(1, N_LEVELS):
             levels[k][outside] = 0.0
         return shaped(levels, shape)
-

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import factorial
 
 import numpy as np
 
-from math import factorial
-
-from gameflight.errors import InputError
 from gameflight.core.references.base import (
     N_LEVELS,
     PositionPath,
@@ -24,7 +22,7 @@ from gameflight.core.references.base import (
     shaped,
     solve_kkt,
 )
-
+from gameflight.errors import InputError
 
 #: default bound on the peak acceleration of the braking segment (m/s^2)
 BRAKE_MAX_ACC_M_S2 = 2.0
@@ -210,9 +208,7 @@ def with_terminal_hold(
     else:
         coeffs = yaw_coeffs = None
         final = frozen(start[0])
-    path_ = _BrakedPath(
-        base=reference.path, end_s=end, brake_s=brake, hold_s=hold, coeffs=coeffs, final_position=final
-    )
+    path_ = _BrakedPath(base=reference.path, end_s=end, brake_s=brake, hold_s=hold, coeffs=coeffs, final_position=final)
     policy = _BrakedYaw(
         base=reference.bound_yaw_policy,
         end_s=end,

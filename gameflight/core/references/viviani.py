@@ -38,4 +38,3 @@ class Viviani(PositionPath):
         jerk = np.stack([a * w**3 * s, -a * w**3 * c, -a * h**3 * ch], axis=-1)
         snap = np.stack([a * w**4 * c, a * w**4 * s, a * h**4 * sh], axis=-1)
         return pos, vel, acc, jerk, snap
-

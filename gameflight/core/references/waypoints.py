@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import factorial
 
 import numpy as np
-
-from math import factorial
 
 from gameflight.core.references.base import (
     N_LEVELS,
@@ -77,7 +76,7 @@ class Waypoints(PositionPath):
         hessian = np.zeros((n_seg * n_c, n_seg * n_c))
         for i in range(n_seg):
             # int (d^4 p/dt^4)^2 dt = T^-7 int (d^4 c/dtau^4)^2 dtau
-            hessian[i * n_c:(i + 1) * n_c, i * n_c:(i + 1) * n_c] = q / spans_n[i] ** 7
+            hessian[i * n_c : (i + 1) * n_c, i * n_c : (i + 1) * n_c] = q / spans_n[i] ** 7
         powers = np.arange(n_c)
         rows, rhs = [], []
 
@@ -128,4 +127,3 @@ class Waypoints(PositionPath):
         for k in range(1, N_LEVELS):
             levels[k][outside] = 0.0
         return shaped(levels, shape)
-

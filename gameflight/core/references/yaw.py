@@ -5,10 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from scipy.interpolate import CubicSpline
 
-from gameflight.errors import InputError
 from gameflight.core.references.base import (
     PositionPath,
     YawPolicy,
@@ -16,6 +14,7 @@ from gameflight.core.references.base import (
     frozen,
     number,
 )
+from gameflight.errors import InputError
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,7 +158,7 @@ class _PathVelocityYaw(YawPolicy):
     slow_hold: np.ndarray  #: (S,) rad, the yaw held over each slow stretch
 
     @classmethod
-    def scan(cls, policy: VelocityYaw, path: PositionPath) -> "_PathVelocityYaw":
+    def scan(cls, policy: VelocityYaw, path: PositionPath) -> _PathVelocityYaw:
         lo = min(0.0, float(getattr(path, "start_s", 0.0)))
         hi = max(float(path.duration), lo + _SCAN_DT_S)
         n = int(min(_SCAN_MAX_POINTS, max(2, np.ceil((hi - lo) / _SCAN_DT_S) + 1)))
@@ -230,4 +229,3 @@ class _PathVelocityYaw(YawPolicy):
             inside = (j >= 0) & (t <= self.slow_hi[jc])
             slow_yaw = np.where(inside, self.slow_hold[jc], near)
         return np.where(fast, yaw, slow_yaw), rate
-

@@ -37,7 +37,10 @@ class GustField:
     def modes(self) -> list[list[tuple[float, float, float]]]:
         """Per world axis, the (amplitude m/s, angular frequency rad/s, phase rad) of each sinusoid, as floats."""
         return [
-            [(float(self.amp[i, k]), 2 * math.pi * float(self.freq[k]), float(self.phase[i, k])) for k in range(len(self.freq))]
+            [
+                (float(self.amp[i, k]), 2 * math.pi * float(self.freq[k]), float(self.phase[i, k]))
+                for k in range(len(self.freq))
+            ]
             for i in range(3)
         ]
 
