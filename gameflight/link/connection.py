@@ -16,22 +16,45 @@ A connection counts what it sent and received, can verify and sign messages
 (MAVLink 2 signing, a 32-byte key), and can write a telemetry log (``.tlog``:
 each message preceded by its 64-bit big-endian time in microseconds since
 the Unix epoch, both directions, as MAVProxy writes it).
+
+Signing: outgoing frames are signed by pymavlink (its ``sign_packet`` follows
+the spec). Incoming signed frames are checked by
+:class:`gameflight.link.signing.SignatureVerifier` (signature first, then the
+per-stream timestamp rules), installed as the pymavlink parser's
+``check_signature`` on this connection's own ``MAVLink`` object: pymavlink's
+``decode`` calls it after the CRC check for every signed frame on every
+transport (UDP, TCP, serial), and its ``allow_unsigned_callback`` decides about
+unsigned frames (none accepted unless asked) and never lets an incorrectly
+signed frame through. pymavlink's own ``check_signature`` is never called: it
+stores the stream timestamp before comparing the signature (see
+:mod:`gameflight.link.signing`).
+
+Peer locking (``lock_peer=True``, udpin only): pymavlink's udpin keeps every
+sender as a peer forever and sends every frame to all of them. A locked
+connection instead adds no peer until the first HEARTBEAT of an autopilot
+component (component 1, autopilot not MAV_AUTOPILOT_INVALID; on a signed link
+only a correctly signed one) arrives; its source address becomes the only
+peer. Until then nothing is sent at all (frames are counted in
+``stats.held``); afterwards datagrams from any other address are dropped
+before parsing (``stats.foreign``) and nothing is sent to them.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import re
 import struct
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from gameflight.errors import LinkError
 from gameflight.link import px4
+from gameflight.link.signing import SignatureVerifier, Verdict
 
 __all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase", "load_signing_key", "SIGNING_KEY_FORMAT"]
 
@@ -150,6 +173,15 @@ class LinkStats:
     received: int = 0  #: valid messages received
     bad: int = 0  #: undecodable data or rejected signatures
     by_type: dict[str, int] = field(default_factory=dict)  #: received messages per type
+    #: signed link: every verdict of the signature check by name (UNSIGNED, BAD_SIGNATURE, REPLAYED, ...)
+    signing: Counter = field(default_factory=Counter)
+    foreign: int = 0  #: locked udpin: datagrams from an address other than the locked peer (dropped unparsed)
+    held: int = 0  #: locked udpin: frames not sent because no peer was locked yet
+
+    @property
+    def unsigned_dropped(self) -> int:
+        """Unsigned frames dropped on a signed link."""
+        return self.signing.get("UNSIGNED", 0)
 
 
 class MavConnection:
@@ -165,7 +197,16 @@ class MavConnection:
     signing_key : bytes, optional
         32-byte secret: outgoing messages are signed, incoming ones checked.
     allow_unsigned : bool
-        With a signing key, still accept unsigned incoming messages.
+        With a signing key, still accept every unsigned incoming message (an
+        incorrectly signed one never is).
+    accept_unsigned_ids : iterable of int
+        With a signing key, message ids accepted unsigned on purpose (the spec
+        allows e.g. RADIO_STATUS); none by default.
+    lock_peer : bool
+        udpin only: lock the peer to the first (signed, on a signed link)
+        autopilot HEARTBEAT's address; send nothing before (see the module docstring).
+    lock_system : int, optional
+        With ``lock_peer``, lock only to a heartbeat from this system id.
     tlog : path, optional
         Write a telemetry log of both directions.
 
@@ -175,6 +216,8 @@ class MavConnection:
         ``conn.mav.<message>_encode(...)`` build and send messages.
     stats : :class:`LinkStats`
     listeners : list of callables, each called with every valid received message.
+    verifier : :class:`~gameflight.link.signing.SignatureVerifier` or None (no key)
+    peer : (host, port) of the locked peer, or None (not locked, or no locking)
     """
 
     def __init__(
@@ -185,9 +228,14 @@ class MavConnection:
         source_component: int = px4.MAV_COMP_ID_ONBOARD_COMPUTER,
         signing_key: bytes | None = None,
         allow_unsigned: bool = False,
+        accept_unsigned_ids: Iterable[int] = (),
+        lock_peer: bool = False,
+        lock_system: int | None = None,
         tlog: str | os.PathLike | None = None,
     ):
         self.endpoint = parse_url(url)
+        if lock_peer and self.endpoint.scheme != "udpin":
+            raise LinkError(f"lock_peer applies to udpin links only, not {self.endpoint}")
         self.url = str(url)
         self._mavutil = mavlink_module()
         try:
@@ -210,9 +258,20 @@ class MavConnection:
         self.listeners: list[Callable[[Any], None]] = []
         self._tlog = None
         self._tlog_flushed = 0.0
+        self.verifier: SignatureVerifier | None = None
+        self._sig_failed = False
+        self._allow_unsigned = False
+        self._lock_peer = bool(lock_peer)
+        self._lock_system = lock_system
+        self.peer: tuple[str, int] | None = None
+        self._msg_addr: tuple[str, int] | None = None
+        self._held = False
         self.mav.set_send_callback(self._on_sent)
+        if self._datagrams:
+            self._master_write = self._master.write
+            self._master.write = self._write  # pymavlink's MAVLink.send calls file.write
         if signing_key is not None:
-            self.setup_signing(signing_key, allow_unsigned=allow_unsigned)
+            self.setup_signing(signing_key, allow_unsigned=allow_unsigned, accept_unsigned_ids=accept_unsigned_ids)
         if tlog is not None:
             self.open_tlog(tlog)
 
@@ -235,14 +294,54 @@ class MavConnection:
         """The file descriptor to ``select`` on (None when there is none)."""
         return getattr(self._master, "fd", None)
 
-    def setup_signing(self, key: bytes, *, allow_unsigned: bool = False, link_id: int = 0) -> None:
-        """Sign outgoing messages with a 32-byte key and reject unsigned or badly signed input (unless allowed)."""
+    def setup_signing(
+        self,
+        key: bytes,
+        *,
+        allow_unsigned: bool = False,
+        accept_unsigned_ids: Iterable[int] = (),
+        link_id: int = 0,
+        initial_timestamp: int | None = None,
+    ) -> None:
+        """Sign outgoing messages with a 32-byte key; verify incoming ones with :class:`SignatureVerifier`.
+
+        Unsigned input is dropped (counted in ``stats.signing["UNSIGNED"]``) unless
+        ``allow_unsigned`` or its id is in ``accept_unsigned_ids``; incorrectly
+        signed input always is. ``initial_timestamp`` (10 us ticks since 2015,
+        default now) lets a caller start from a persisted timestamp, as the spec
+        asks. A new key starts new streams.
+        """
         key = bytes(key)
         if len(key) != 32:
             raise LinkError(f"a MAVLink 2 signing key has 32 bytes, got {len(key)}")
         self._master.setup_signing(
-            key, sign_outgoing=True, allow_unsigned_callback=(lambda _mav, _msg_id: bool(allow_unsigned)), link_id=link_id
+            key, sign_outgoing=True, allow_unsigned_callback=self._unsigned_callback, link_id=link_id, initial_timestamp=initial_timestamp
         )
+        self._allow_unsigned = bool(allow_unsigned)
+        self.verifier = SignatureVerifier(key, clock=self.mav.signing, accept_unsigned=accept_unsigned_ids)
+        self.verifier.counts = self.stats.signing  # one counter over every key this link had
+        self._sig_failed = False
+        # replaces pymavlink's MAVLink.check_signature (timestamp stored before the comparison) on this object only
+        self.mav.check_signature = self._check_signature
+
+    def _check_signature(self, msgbuf, _src_system: int, _src_component: int) -> bool:
+        """pymavlink's hook for a signed frame (after its CRC check): the verifier decides."""
+        ok = self.verifier.check(bytes(msgbuf)) is Verdict.ACCEPTED
+        self._sig_failed = not ok
+        return ok
+
+    def _unsigned_callback(self, _mav, msg_id: int) -> bool:
+        """pymavlink asks this for an unsigned frame, and for a signed one whose check failed (always refused here)."""
+        if self._sig_failed:
+            self._sig_failed = False
+            return False
+        if self.verifier is None:
+            return False
+        if self._allow_unsigned or msg_id in self.verifier.accept_unsigned:
+            self.stats.signing[Verdict.ACCEPTED_UNSIGNED.name] += 1
+            return True
+        self.stats.signing[Verdict.UNSIGNED.name] += 1
+        return False
 
     def open_tlog(self, path: str | os.PathLike) -> None:
         """Start a telemetry log of both directions (flushed at least every second and on close)."""
@@ -266,9 +365,35 @@ class MavConnection:
             self._tlog.flush()
             self._tlog_flushed = now
 
+    def _write(self, buf) -> None:
+        """The datagram writer pymavlink calls: holds every frame while a locked link has no peer yet."""
+        if self._lock_peer and self.peer is None:
+            self._held = True
+            return
+        self._master_write(buf)
+
     def _on_sent(self, msg) -> None:
+        if self._held:
+            self._held = False
+            self.stats.held += 1
+            return
         self.stats.sent += 1
         self._log(msg)
+
+    def _is_lock_heartbeat(self, msg) -> bool:
+        """The heartbeat a locked link locks to: an autopilot component's, signed on a signed link."""
+        if msg.get_type() != "HEARTBEAT" or msg.get_srcComponent() != px4.MAV_COMP_ID_AUTOPILOT1:
+            return False
+        if msg.autopilot == px4.MAV_AUTOPILOT_INVALID:
+            return False
+        if self._lock_system is not None and msg.get_srcSystem() != self._lock_system:
+            return False
+        return self.verifier is None or bool(msg.get_signed())
+
+    def _lock_to(self, addr: tuple[str, int]) -> None:
+        self.peer = addr
+        self._master.clients = {addr}
+        self._master.clients_last_alive = {addr: time.time()}
 
     # --- sending ---------------------------------------------------------------------
     def send(self, msg) -> None:
@@ -333,6 +458,8 @@ class MavConnection:
                     # an id this dialect does not know has no CRC_EXTRA: its checksum cannot be checked (PX4 drops it too)
                     self.stats.bad += 1
                     continue
+                if self._lock_peer and self.peer is None and self._msg_addr is not None and self._is_lock_heartbeat(msg):
+                    self._lock_to(self._msg_addr)
                 self.stats.received += 1
                 self.stats.by_type[mtype] = self.stats.by_type.get(mtype, 0) + 1
                 self._log(msg)
@@ -359,12 +486,36 @@ class MavConnection:
         spans two datagrams, so the parser starts empty at every datagram and
         what is left of a cut frame is dropped (counted in ``stats.bad``).
         """
-        if self._parsed:
-            return self._parsed.popleft()
+        while self._parsed:
+            msg, addr = self._parsed.popleft()
+            if self.peer is not None and addr != self.peer:
+                self.stats.foreign += 1  # parsed before the lock, from another address
+                continue
+            self._msg_addr = addr
+            return msg
         master = self._master
-        data = master.recv()
+        for _ in range(10_000):
+            try:
+                data, addr = master.port.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except OSError as exc:
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return None
+                raise
+            if self._lock_peer and self.peer is not None and addr != self.peer:
+                self.stats.foreign += 1  # dropped before parsing
+                continue
+            break
+        else:
+            return None
         if not data:
             return None
+        if master.udp_server and not self._lock_peer:  # pymavlink's udpin: every sender becomes a peer
+            master.clients.add(addr)
+            master.clients_last_alive[addr] = time.time()
+        elif master.broadcast:
+            master.last_address = addr
         if master.first_byte:
             master.auto_mavlink_version(data)
         self._reset_parser()
@@ -376,8 +527,11 @@ class MavConnection:
             self._reset_parser()
         for m in msgs:
             master.post_message(m)
-        self._parsed.extend(msgs)
-        return self._parsed.popleft() if self._parsed else None
+        self._parsed.extend((m, addr) for m in msgs)
+        if not self._parsed:
+            return None
+        msg, self._msg_addr = self._parsed.popleft()
+        return msg
 
     def drain(self, limit: int = 10_000) -> list:
         """Every message available now, without waiting (at most ``limit``)."""
