@@ -283,3 +283,31 @@ def test_locked_udpin_talks_only_to_the_autopilot(signed):
 def test_lock_peer_needs_udpin():
     with pytest.raises(LinkError, match="udpin"):
         MavConnection("udpout:127.0.0.1:9", lock_peer=True)
+
+
+def test_tlog_holds_no_signatures(tmp_path):
+    """The spec's "Logging": signed frames go to the tlog with the flag cleared and the block removed (CRC redone)."""
+    log = tmp_path / "link.tlog"
+    conn = MavConnection("udpin:127.0.0.1:0", signing_key=KEY, tlog=log)
+    vehicle = _udp()
+    try:
+        vehicle.sendto(_heartbeat(_signer()), ("127.0.0.1", conn.local_port))
+        assert conn.wait_heartbeat(2.0).get_signed()
+        conn.send_heartbeat()
+        conn.mav.set_attitude_target_send(0, 1, 1, px4.TYPE_MASK_BODY_RATES_THRUST, [1, 0, 0, 0], 0.1, -0.2, 0.3, 0.5)
+    finally:
+        conn.close()
+        vehicle.close()
+    data = log.read_bytes()
+    frames, pos = [], 0
+    while pos < len(data):
+        pos += 8  # the time stamp
+        n = 10 + data[pos + 1] + 2
+        frames.append(data[pos:pos + n])
+        pos += n
+    assert pos == len(data) and len(frames) == 3
+    rx = _signer(key=None)
+    msgs = [rx.decode(bytearray(f)) for f in frames]  # strict CRC check, no key: each frame is a valid unsigned frame
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT", "HEARTBEAT", "SET_ATTITUDE_TARGET"]
+    assert all(not f[2] & 0x01 for f in frames)
+    assert msgs[2].body_pitch_rate == pytest.approx(-0.2) and msgs[0].autopilot == px4.MAV_AUTOPILOT_PX4

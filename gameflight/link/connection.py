@@ -54,7 +54,7 @@ from typing import Any, Callable, Iterable
 
 from gameflight.errors import LinkError
 from gameflight.link import px4
-from gameflight.link.signing import SignatureVerifier, Verdict
+from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, SignatureVerifier, Verdict, is_signed_v2
 
 __all__ = ["Endpoint", "parse_url", "MavConnection", "open_connection", "mavlink_module", "signing_key_from_passphrase", "load_signing_key", "SIGNING_KEY_FORMAT"]
 
@@ -208,7 +208,8 @@ class MavConnection:
     lock_system : int, optional
         With ``lock_peer``, lock only to a heartbeat from this system id.
     tlog : path, optional
-        Write a telemetry log of both directions.
+        Write a telemetry log of both directions (signed frames are logged without
+        their signature block, as the signing spec's "Logging" section asks).
 
     Attributes
     ----------
@@ -354,12 +355,29 @@ class MavConnection:
             self._tlog.close()
             self._tlog = None
 
+    def _unsigned_copy(self, msg, buf: bytes) -> bytes:
+        """A signed frame as the spec's "Logging" section wants it in a log: signature block removed, flag cleared.
+
+        The incompat flags are covered by the CRC, so the CRC is recomputed (with the
+        message's CRC_EXTRA). Logs then hold no signature material to attack offline or
+        to replay into a vehicle.
+        """
+        frame = bytearray(buf[: -SIGNATURE_BLOCK_LEN])
+        frame[2] &= ~MAVLINK_IFLAG_SIGNED & 0xFF
+        crc = self.mavlink.x25crc(bytes(frame[1:-2]))
+        crc.accumulate(struct.pack("B", msg.crc_extra))
+        frame[-2:] = struct.pack("<H", crc.crc)
+        return bytes(frame)
+
     def _log(self, msg) -> None:
         if self._tlog is None:
             return
         buf = msg.get_msgbuf()
         if buf:
-            self._tlog.write(_tlog_stamp() + bytes(buf))
+            buf = bytes(buf)
+            if is_signed_v2(buf) and len(buf) > SIGNATURE_BLOCK_LEN + 12:
+                buf = self._unsigned_copy(msg, buf)
+            self._tlog.write(_tlog_stamp() + buf)
         now = time.monotonic()
         if now - self._tlog_flushed >= 1.0:
             self._tlog.flush()
