@@ -311,3 +311,40 @@ def test_tlog_holds_no_signatures(tmp_path):
     assert [m.get_type() for m in msgs] == ["HEARTBEAT", "HEARTBEAT", "SET_ATTITUDE_TARGET"]
     assert all(not f[2] & 0x01 for f in frames)
     assert msgs[2].body_pitch_rate == pytest.approx(-0.2) and msgs[0].autopilot == px4.MAV_AUTOPILOT_PX4
+
+
+# ----------------------------------------------------------------------------- a real vehicle process
+@pytest.mark.slow
+def test_forged_frame_does_not_lock_fly_out_of_a_real_signed_vehicle(tmp_path):
+    """Issue 11 item 3 with real processes: a stranger sends the vehicle ONE frame in fly's stream
+    (255, 191, link 0) with timestamp 2^48-1 and a wrong signature; fly's signed commands still get ACKs.
+    With pymavlink's checker the vehicle dropped every later frame of fly (it went to Hold)."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    key_file = tmp_path / "key"
+    key_file.write_bytes(KEY)
+    fly = MavConnection("udpin:127.0.0.1:0", signing_key=KEY, lock_peer=True, source_system=255, source_component=191)
+    cmd = [sys.executable, "-m", "gameflight.cli", "sitl", "missions/viviani.yaml", "--mavlink", f"udpout:127.0.0.1:{fly.local_port}",
+           "--duration", "30", "--signing-key", str(key_file)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "250"})
+    stranger = _udp()
+    try:
+        fly.wait_heartbeat(30.0)
+        assert fly.peer is not None
+        assert fly.command_long(1, 1, px4.MAV_CMD_REQUEST_MESSAGE, 148.0, timeout=1.0) is not None  # the link works
+        # the forgery: fly's own stream key, the largest timestamp, a made-up signature
+        genuine = _heartbeat(_signer(sysid=255, compid=191, link_id=0))
+        stranger.sendto(_forge_max_timestamp(genuine), fly.peer)
+        time.sleep(0.3)
+        results = [fly.command_long(1, 1, px4.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, timeout=1.0) for _ in range(3)]
+        assert len(results) == 3  # every command was answered: no LinkError "no COMMAND_ACK"
+        assert _received(stranger) == []  # and fly sent nothing to the stranger
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+        fly.close()
+        stranger.close()
