@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npy
 
 from gameflight.core.augment import Augmentation
 from gameflight.core.state import N_INPUT, N_STATE
@@ -293,8 +294,6 @@ class Schedule:
 
 def _npy_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> tuple[tuple, np.dtype, int]:
     """(shape, dtype, header bytes) of one ``.npy`` member, reading only its header."""
-    from numpy.lib import format as npy
-
     with zf.open(info) as fp:
         version = npy.read_magic(fp)
         if version == (1, 0):
@@ -355,8 +354,6 @@ def _read_members(zf: zipfile.ZipFile, path: Path) -> tuple[dict, str]:
                 f"{dtype.str} {shape}, which is {expected} bytes"
             )
     # 3. now reading is bounded by the checked sizes
-    from numpy.lib import format as npy
-
     arrays = {}
     meta_raw = ""
     for name, info in infos.items():
