@@ -13,9 +13,9 @@ from __future__ import annotations
 import io
 import json
 import os
-import resource
 import struct
 import time
+import tracemalloc
 import zipfile
 import zlib
 from dataclasses import replace
@@ -119,22 +119,32 @@ def _zip_raw(path, entries: list[tuple[str, int, bytes, int, int]]):
     return path
 
 
-def test_zip_bomb_is_refused_from_the_zip_directory_before_decompressing(tmp_path, genuine):
-    """A few MB whose K.npy expands to 3.85 GB (the issue's bomb loaded to 3.85 GB): refused fast, no memory used.
+@pytest.fixture(scope="module")
+def bomb(tmp_path_factory, genuine):
+    """A few MB whose K.npy expands to 3.85 GB (the issue's bomb loaded to 3.85 GB).
 
     The CRC is left 0: zipfile checks it only after a member has been decompressed completely,
     which is exactly what the loader must never start.
     """
     n_bomb = 3_850_000_000 // (4 * 10 * 8)
     head = _npy(shape=(n_bomb, 4, 10))
-    bomb = _deflated_zeros(head, n_bomb * 4 * 10 * 8)
-    entries = [(name, 0, data, len(data), zlib.crc32(data)) for name, data in _members(genuine).items() if name != "K.npy"]
-    entries.append(("K.npy", 8, bomb, len(head) + n_bomb * 320, 0))
-    path = _zip_raw(tmp_path / "bomb.npz", entries)
+    data = _deflated_zeros(head, n_bomb * 4 * 10 * 8)
+    entries = [(name, 0, raw, len(raw), zlib.crc32(raw)) for name, raw in _members(genuine).items() if name != "K.npy"]
+    entries.append(("K.npy", 8, data, len(head) + n_bomb * 320, 0))
+    return _zip_raw(tmp_path_factory.mktemp("bomb") / "bomb.npz", entries)
+
+
+def test_zip_bomb_is_refused_from_the_zip_directory_before_decompressing(bomb):
+    """Refused fast (under 2 s) and with no memory to speak of."""
+    path = bomb
     assert path.stat().st_size < 16_000_000
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    _refused(path, "member K.npy expands to 3850000", "refused before decompressing")
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 100_000  # KiB: nothing near 3.85 GB was allocated
+    tracemalloc.start()
+    try:
+        _refused(path, "member K.npy expands to 3850000", "refused before decompressing")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 5_000_000  # bytes: nothing near 3.85 GB was allocated (numpy reports to tracemalloc)
 
 
 def test_a_lying_directory_size_is_caught_by_the_npy_header(tmp_path, genuine):
@@ -200,13 +210,19 @@ def test_genuine_schedule_round_trips_and_limits_agree(tmp_path, genuine):
         _with(genuine, meta={"note": "x" * 1_000_001}).save(tmp_path / "big_meta.npz")
 
 
-def test_sitl_refuses_a_zip_bomb_and_a_list_meta_with_exit_2(tmp_path, genuine):
-    members = _members(genuine)
-    members["meta.npy"] = _npy(np.array("[]"))
-    path = _zip(tmp_path / "list.npz", members)
+@pytest.mark.parametrize("case", ["bomb", "list_meta"])
+def test_sitl_refuses_a_zip_bomb_and_a_list_meta_with_exit_2(tmp_path, genuine, bomb, case):
+    if case == "bomb":
+        path, text = bomb, "expands to 3850000"
+    else:
+        members = _members(genuine)
+        members["meta.npy"] = _npy(np.array("[]"))
+        path, text = _zip(tmp_path / "list.npz", members), "meta must be a JSON object"
+    t0 = time.monotonic()
     res = run_gameflight("sitl", MISSION, "--schedule", path, "--json", timeout=60)
     assert res.returncode == 2 and "Traceback" not in res.stderr + res.stdout, res.stderr
-    assert "meta must be a JSON object" in " ".join(res.stderr.split())
+    assert text in " ".join(res.stderr.split()), res.stderr  # the console wraps long lines
+    assert time.monotonic() - t0 < 30
 
 
 # ----------------------------------------------------------------------------- check_schedule_for
