@@ -28,6 +28,12 @@ def fly(
     schedule: Optional[Path] = typer.Option(
         None, "--schedule", help="Gain schedule (.npz from `gameflight plan`); default: plan the mission now."
     ),
+    force_schedule: bool = typer.Option(
+        False,
+        "--force-schedule",
+        help="Fly a --schedule not planned for this mission (hash, vehicle, horizon, rate, reference box); "
+        "the vehicle's limits are still checked (docs/safety.md).",
+    ),
     arm: bool = typer.Option(False, "--arm", help="Arm the vehicle (otherwise wait for it to be armed)."),
     land: bool = typer.Option(False, "--land", help="Land at the end instead of switching to Hold."),
     pose: Optional[str] = typer.Option(
@@ -66,6 +72,7 @@ def fly(
     setup = prepare_flight(
         mission,
         schedule_path=schedule,
+        force_schedule=force_schedule,
         pose=pose,
         rate=rate,
         hold_s=hold_s,

@@ -45,6 +45,12 @@ def sitl(
     schedule: Optional[Path] = typer.Option(
         None, "--schedule", help="Fly this planned schedule (.npz) instead of planning the mission now."
     ),
+    force_schedule: bool = typer.Option(
+        False,
+        "--force-schedule",
+        help="Fly a --schedule not planned for this mission (hash, vehicle, horizon, rate, reference box); "
+        "the vehicle's limits are still checked (docs/safety.md).",
+    ),
     mavlink: Optional[str] = typer.Option(
         None,
         "--mavlink",
@@ -93,6 +99,7 @@ def sitl(
             window=window,
             duration=duration,
             schedule=schedule,
+            force_schedule=force_schedule,
             on_progress=on_progress,
         )
     render_sitl(outcome, out, json_out=json_out)

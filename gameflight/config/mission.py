@@ -28,6 +28,7 @@ from gameflight.config.references import (
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
 from gameflight.core.references.base import Reference
+from gameflight.core.schedule import MAX_SAMPLES
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import InputError, MissionError, Problem
 
@@ -37,8 +38,8 @@ __all__ = ["Mission", "load_mission", "load_vehicle", "load_yaml_file", "MAX_FIL
 MAX_FILE_BYTES = 1_000_000
 #: YAML documents expanding to more nodes than this are refused (a "billion laughs" bomb)
 MAX_YAML_NODES = 100_000
-#: horizon x rate may not exceed this many schedule samples (K alone is 320 bytes a sample)
-MAX_SCHEDULE_SAMPLES = 2_000_000
+#: horizon x rate may not exceed this many schedule samples (K alone is 320 bytes a sample): the format's own limit
+MAX_SCHEDULE_SAMPLES = MAX_SAMPLES
 
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]

@@ -34,6 +34,7 @@ from pydantic import ValidationError
 
 from gameflight.config.fly import FlyConfig
 from gameflight.config.mission import load_mission
+from gameflight.config.schedule_check import check_schedule_for
 from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
 from gameflight.errors import FlightAborted, InputError, LinkError
@@ -41,7 +42,7 @@ from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight, wait_for_input
-from gameflight.link.connection import MavConnection, load_signing_key
+from gameflight.link.connection import MavConnection, load_signing_key, parse_url
 from gameflight.link.dialects import dialect_for
 from gameflight.planner import plan
 from gameflight.sim.log import CsvLogWriter
@@ -137,6 +138,7 @@ def prepare_flight(
     log_dir=None,
     backend: str = "pymavlink",
     signing_key=None,
+    force_schedule: bool = False,
 ) -> FlightSetup:
     """Check the options, load the mission, load or plan the schedule, make the log folder (:class:`InputError`, exit 2)."""
     if backend not in BACKENDS:
@@ -156,10 +158,7 @@ def prepare_flight(
         )
     if schedule_path is not None:
         schedule = Schedule.load(schedule_path)
-        want = mission.source_sha256
-        got = schedule.meta.get("mission_sha256")
-        if want and got and got != want:
-            raise InputError(f"schedule {schedule_path} was planned for another version of the mission (plan it again)")
+        check_schedule_for(schedule, mission, force=force_schedule)  # docs/safety.md: schedules
     else:
         schedule = plan(mission)
     if log_dir is None:
@@ -184,6 +183,7 @@ def _open_pymavlink(setup: FlightSetup, connection: str, mavlink_pose, wait_s: f
         source_component=cfg.source_component,
         tlog=setup.tlog_path,
         signing_key=setup.signing_key,
+        lock_peer=parse_url(connection).scheme == "udpin",  # heard from one autopilot, nobody else is answered
     )
     link = AutopilotLink(conn, mavlink_pose)
     on_event("info", f"waiting for an autopilot heartbeat on {conn.endpoint} ({wait_s:g} s)")

@@ -14,6 +14,7 @@ from typing import Any, Optional
 
 from gameflight.config.disturbance import preset
 from gameflight.config.mission import Mission, load_mission
+from gameflight.config.schedule_check import check_schedule_for
 from gameflight.config.sitl import SitlConfig
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
@@ -62,15 +63,15 @@ def _with_game_options(mission: Mission, alpha: Optional[float], beta: Optional[
         raise InputError(f"--alpha/--beta: {exc.problems[0].message}") from None
 
 
-def _schedule_for(mission: Mission, schedule: Optional[Path], alpha_or_beta_given: bool) -> Schedule:
+def _schedule_for(
+    mission: Mission, schedule: Optional[Path], alpha_or_beta_given: bool, force_schedule: bool = False
+) -> Schedule:
     if schedule is None:
         return plan(mission)
     if alpha_or_beta_given:
         raise InputError("--schedule flies a planned schedule: --alpha/--beta cannot change it")
     sched = Schedule.load(schedule)
-    planned_for = sched.meta.get("mission_sha256")
-    if planned_for is not None and planned_for != mission.source_sha256:
-        raise InputError(f"schedule {schedule} was planned for another version of the mission (plan it again)")
+    check_schedule_for(sched, mission, force=force_schedule)  # docs/safety.md: schedules
     return sched
 
 
@@ -87,6 +88,7 @@ def fly_sitl(
     window: Optional[tuple[float, float]] = None,
     duration: Optional[float] = None,
     schedule: Optional[Path] = None,
+    force_schedule: bool = False,
     on_progress: Optional[Callable[[float, float], None]] = None,
 ) -> SitlOutcome:
     """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
@@ -117,7 +119,7 @@ def fly_sitl(
     if disturbance is not None:
         preset(disturbance)  # fail early on a bad name
     m = _with_game_options(load_mission(mission_path), alpha, beta)
-    sched = _schedule_for(m, schedule, alpha is not None or beta is not None)
+    sched = _schedule_for(m, schedule, alpha is not None or beta is not None, force_schedule)
     sitl = _sitl_with_seed(m, seed)
     ctrl = make_controller(controller, sched, m)
     if on_progress is not None:
