@@ -78,7 +78,8 @@ def test_a_schedule_planned_for_another_mission_is_refused(tmp_path, silent_port
         str(path),
     )
     assert r.returncode == 2, r.stdout + r.stderr
-    assert "planned for another version of the mission" in r.stderr
+    err = " ".join(r.stderr.split())  # the console wraps
+    assert "was planned for another version of mission 'viviani'" in err and "--force-schedule" in err, err
     assert isinstance(Schedule.load(path).t, np.ndarray)
 
 
