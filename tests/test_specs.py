@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import get_args
 
 from gameflight.config import mission as mission_module
+from gameflight.config.fly import PoseSpec
 from gameflight.config.references import PATH_SPECS, YAW_SPECS, PathSpec, YawSpec, kind_of
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "missions.md"
@@ -25,7 +26,9 @@ def test_unions_and_tags_are_the_spec_classes():
     assert yaw_kinds == ["constant", "velocity", "given"]
     assert get_args(get_args(PathSpec)[0]) == PATH_SPECS
     assert get_args(get_args(YawSpec)[0]) == YAW_SPECS
-    assert mission_module._UNION_TAGS == set(path_kinds) | set(yaw_kinds)
+    pose_kinds = {kind_of(c) for c in get_args(get_args(PoseSpec)[0])}
+    assert pose_kinds == {"mavlink", "udp", "mocap"}
+    assert mission_module._UNION_TAGS == set(path_kinds) | set(yaw_kinds) | pose_kinds
 
 
 def test_docs_list_every_kind():
