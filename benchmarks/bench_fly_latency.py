@@ -218,10 +218,14 @@ def main() -> None:
         )
         r = rows[-1]
         print(
-            f"{r['rate_hz']:6.0f} Hz {r['trigger']:5s} (poses {r['pose_hz']:.0f} Hz): {r['setpoints']} setpoints, {r['overruns']} overruns | "
-            f"period error p50 {r['period_p50_ms']:.3f} ms p99 {r['period_p99_ms']:.3f} ms (ticks p99 {r['tick_p99_ms']:.3f} ms) | "
-            f"latency p50 {r['latency_p50_ms']:.3f} ms p99 {r['latency_p99_ms']:.3f} ms | compute p99 {r['compute_p99_ms']:.3f} ms"
-            f" | SCHED_FIFO {r['realtime']}, spin {r['spin_ms']:.2f} ms, lead {r['lead_ms'] if r['trigger'] == 'clock' else 0:.2f} ms",
+            f"{r['rate_hz']:6.0f} Hz {r['trigger']:5s} (poses {r['pose_hz']:.0f} Hz): "
+            f"{r['setpoints']} setpoints, {r['overruns']} overruns | "
+            f"period error p50 {r['period_p50_ms']:.3f} ms p99 {r['period_p99_ms']:.3f} ms "
+            f"(ticks p99 {r['tick_p99_ms']:.3f} ms) | "
+            f"latency p50 {r['latency_p50_ms']:.3f} ms p99 {r['latency_p99_ms']:.3f} ms | "
+            f"compute p99 {r['compute_p99_ms']:.3f} ms"
+            f" | SCHED_FIFO {r['realtime']}, spin {r['spin_ms']:.2f} ms, "
+            f"lead {r['lead_ms'] if r['trigger'] == 'clock' else 0:.2f} ms",
             flush=True,
         )
     if args.json:

@@ -74,7 +74,8 @@ def main() -> None:
     plan_reference(base_ref, alpha=alpha, beta=beta, rate_hz=rate, g=g)  # warm-up (imports)
 
     print(
-        f"{'horizon':>8} {'gameflight':>12} {'per sim-s':>10} {'baseline':>10} {'nfev':>7} {'speed-up':>9} {'max rel dK':>11}"
+        f"{'horizon':>8} {'gameflight':>12} {'per sim-s':>10} {'baseline':>10} "
+        f"{'nfev':>7} {'speed-up':>9} {'max rel dK':>11}"
     )
     rows = []
     for horizon in (16.0, 64.0, 256.0):
@@ -89,7 +90,8 @@ def main() -> None:
         rel = float(np.abs(sched.K - k_base).max() / np.abs(k_base).max())
         rows.append((horizon, best, t_base))
         print(
-            f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {t_base:9.2f}s {nfev:7d} {t_base / best:8.1f}x {rel:11.2e}"
+            f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {t_base:9.2f}s "
+            f"{nfev:7d} {t_base / best:8.1f}x {rel:11.2e}"
         )
     if len(rows) >= 2:
         (h0, t0_, _), (h1, t1_, _) = rows[0], rows[-1]

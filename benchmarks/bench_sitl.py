@@ -90,8 +90,10 @@ def main() -> None:
     if not args.no_sweep:
         s = bench_sweep(args.workers)
         print(
-            f"sweep: {s['flights']} flights ({s['flown']} flown, {s['refused']} refused: no saddle point) over 10 alpha x 10 beta "
-            f"on {s['workers']} workers in {s['wall_s']:.1f} s wall (target < 30 s); mean plan time {s['mean_plan_s']:.3f} s"
+            f"sweep: {s['flights']} flights ({s['flown']} flown, {s['refused']} refused: no saddle point) "
+            "over 10 alpha x 10 beta "
+            f"on {s['workers']} workers in {s['wall_s']:.1f} s wall (target < 30 s); "
+            f"mean plan time {s['mean_plan_s']:.3f} s"
         )
 
 

@@ -51,8 +51,10 @@ def main(argv=None) -> int:
             r["wall_s"] = time.monotonic() - t0
             results.append(r)
             print(
-                f"# {sc.name}: {r.get('reason')} exit {r.get('fly_exit')} | {outcome_cell(r)} | fuzz {r.get('fuzz', {}).get('total', 0)} "
-                f"| vehicle {r['vehicle']} | fly link {r.get('fly_link')} pose {r.get('fly_pose')} | {r['wall_s']:.0f} s",
+                f"# {sc.name}: {r.get('reason')} exit {r.get('fly_exit')} | {outcome_cell(r)} | "
+                f"fuzz {r.get('fuzz', {}).get('total', 0)} "
+                f"| vehicle {r['vehicle']} | fly link {r.get('fly_link')} pose {r.get('fly_pose')} | "
+                f"{r['wall_s']:.0f} s",
                 file=sys.stderr,
                 flush=True,
             )

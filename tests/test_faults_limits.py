@@ -119,7 +119,8 @@ def _fly(s, t0, t1, offset_of_t):
 
 
 def _converging_then(jump_m, t_jump):
-    """2.5 m off at the start (the paper's Viviani start), converging to 0.1 m by t = 2 s, then ``jump_m`` off from ``t_jump``."""
+    """2.5 m off at the start (the paper's Viviani start), converging to 0.1 m by t = 2 s, then ``jump_m`` off
+    from ``t_jump``."""
 
     def offset(t):
         if t >= t_jump:
@@ -142,7 +143,8 @@ def test_far_after_convergence_holds_at_once():
 
 
 def test_the_initial_convergence_does_not_trip_it():
-    """2.5 m off for the whole flight: never below the limit, so it never arms (the pose and heartbeat failsafes still stand)."""
+    """2.5 m off for the whole flight: never below the limit, so it never arms (the pose and heartbeat
+    failsafes still stand)."""
     s = _session(1.5)
     t_end, _ = _fly(s, 0.0, 4.0, lambda t: (2.5, 0.0, 0.0))
     assert s.phase is Phase.TRACKING and s.reason is None and not s.converged
@@ -160,7 +162,9 @@ def test_the_limit_can_be_switched_off():
     assert s.phase is Phase.TRACKING and s.reason is None
 
 
-@pytest.mark.timing  # reaction time; logic: test_far_after_convergence_holds_at_once and the gate tests (simulated clock)
+# reaction time; logic:
+# test_far_after_convergence_holds_at_once and the gate tests (simulated clock)
+@pytest.mark.timing
 def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path):
     """The UDP pose feed jumps 2 m and stays (a mocap glitch): the plausibility gate refuses it for
     (2 - 0.5 m) / 20 m/s = 75 ms, then it is physically possible; the distance limit ends tracking with Hold."""

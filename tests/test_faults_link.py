@@ -34,12 +34,15 @@ def _clean(r: dict) -> None:
     assert r["vehicle_mode_after"] == "AUTO.LOITER armed", r
 
 
-@pytest.mark.timing  # real-time tracking under faults; logic: test_fly_lockstep.py::test_lossy_duplicating_reordering_link_still_flies_within_3_cm
+# real-time tracking under faults; logic:
+# test_fly_lockstep.py::test_lossy_duplicating_reordering_link_still_flies_within_3_cm
+@pytest.mark.timing
 def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
     opts = RelayOptions(loss=0.3, duplicate=0.05, reorder=0.05, jitter_ms=5.0)
     # Tuned for a 30 % lossy link (docs/safety.md): 8 tries per command (each needs the command and its ACK through,
     # 0.7^2, so 3 tries fail 13 % of the time and an unanswered set-up request ends fly with exit 3 before it arms),
-    # and a 6 s heartbeat timeout (1 Hz heartbeats: 3 lost in a row, 0.3^3 = 2.7 % per second, would trip the default 3 s)
+    # and a 6 s heartbeat timeout (1 Hz heartbeats: 3 lost in a row, 0.3^3 = 2.7 % per second, would trip
+    # the default 3 s)
     sc = fc.Scenario(
         "mixed30",
         "",
@@ -61,7 +64,9 @@ def test_lossy_duplicating_reordering_jittery_link_still_flies(tmp_path):
     assert r["max_err_6_14_cm"] < 3.0, r
 
 
-@pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
+# reaction time; logic:
+# test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
+@pytest.mark.timing
 def test_telemetry_pose_dropout_holds_within_200_ms(tmp_path):
     cut = Blackout(
         start_s=3.0, duration_s=0.5, direction="forward", msg_ids=(fc.LOCAL_POSITION_NED, fc.ATTITUDE_QUATERNION)
@@ -78,7 +83,9 @@ def test_telemetry_pose_dropout_holds_within_200_ms(tmp_path):
     assert r["handover_acked"] is True
 
 
-@pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
+# reaction time; logic:
+# test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
+@pytest.mark.timing
 def test_heartbeat_gap_ends_the_flight_after_the_timeout(tmp_path):
     cut = Blackout(start_s=3.0, duration_s=5.0, direction="forward", msg_ids=(fc.HEARTBEAT,))
     sc = fc.Scenario(

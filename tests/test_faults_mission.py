@@ -206,7 +206,9 @@ def faulty(draw):
     if how == "bomb":
         bomb = b"a: &a [x, x, x, x, x, x, x, x, x]\n"
         for prev, cur in zip("abcdefgh", "bcdefghi"):
-            bomb += f"{cur}: &{cur} [*{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}]\n".encode()
+            bomb += (
+                f"{cur}: &{cur} [*{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}]\n"
+            ).encode()
         return bomb + text, None, "YAML bomb", kind
     return text[: draw(st.integers(0, len(text) - 1))], None, None, kind
 

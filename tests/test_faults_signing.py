@@ -193,7 +193,9 @@ def test_fly_with_the_wrong_key_hears_no_autopilot(tmp_path):
     assert "no autopilot heartbeat" in res.stderr
 
 
-@pytest.mark.timing  # real-time flight beside a 1500/s fuzzer; logic: test_fly_lockstep.py::test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes
+# real-time flight beside a 1500/s fuzzer; logic:
+# test_fly_lockstep.py::test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes
+@pytest.mark.timing
 def test_signed_flight_under_fuzz_completes(tmp_path):
     """Signed on both sides, with valid-CRC frames (fuzzed fields) and garbage fuzzed at fly and at the vehicle:
     none is signed, so all are dropped, and the flight completes (unsigned, the same fuzz ends it:

@@ -63,7 +63,9 @@ def _common_checks(r: dict) -> None:
     assert r["fly_exit"] in (0, 4), r
 
 
-@pytest.mark.timing  # real-time tracking beside a 2000/s fuzzer; logic: test_fly_lockstep.py::test_garbage_datagrams_at_both_ends_are_dropped_and_the_flight_completes
+# real-time tracking beside a 2000/s fuzzer; logic:
+# test_fly_lockstep.py::test_garbage_datagrams_at_both_ends_are_dropped_and_the_flight_completes
+@pytest.mark.timing
 def test_garbage_mavlink_during_a_flight(tmp_path):
     """Truncated, bit-flipped, bad-CRC and random datagrams at fly's MAVLink port and at the vehicle:
     every one dropped and counted on both sides, the flight completes and tracks."""
@@ -92,7 +94,9 @@ def test_garbage_mavlink_during_a_flight(tmp_path):
     assert 0 < r["wire"]["at_limits"] <= r["saturated"], (r["wire"], r["saturated"])
 
 
-@pytest.mark.timing  # real-time flight on a real-time UDP pose feed; logic: test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose (simulated clock)
+# real-time flight on a real-time UDP pose feed; logic:
+# test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose (simulated clock)
+@pytest.mark.timing
 def test_fuzzed_pose_packets_during_a_flight(tmp_path):
     """Fuzzed pose packets (well-formed with NaN, Inf, far positions, non-unit quaternions, far timestamps;
     bad headers; truncated; bit-flipped; random) at fly's UDP pose port, beside the real 200 Hz feed."""

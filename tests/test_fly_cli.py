@@ -178,7 +178,8 @@ def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
 
 
 def test_mavsdk_backend_refuses_pose_forwarding_before_connecting(tmp_path, silent_port):
-    """MAVSDK's Mocap plugin cannot send the vision ODOMETRY the pymavlink backend forwards: exit 2, said, nothing opened."""
+    """MAVSDK's Mocap plugin cannot send the vision ODOMETRY the pymavlink backend forwards: exit 2, said,
+    nothing opened."""
     text = MISSION.read_text().replace(
         "vehicle: ../configs/vehicles/quad_690g.yaml", f"vehicle: {ROOT / 'configs' / 'vehicles' / 'quad_690g.yaml'}"
     )

@@ -246,7 +246,9 @@ def _viviani_error_from_tlog(log_dir: Path) -> float:
     return float(np.linalg.norm(p_enu[window] - ref.path.derivatives(t[window])[0], axis=1).max())
 
 
-@pytest.mark.timing  # real-time tracking bound; logic: test_fly_lockstep.py::test_viviani_tracks_within_2_cm_and_ends_in_hold
+# real-time tracking bound; logic:
+# test_fly_lockstep.py::test_viviani_tracks_within_2_cm_and_ends_in_hold
+@pytest.mark.timing
 def test_viviani_end_to_end(tmp_path):
     from gameflight.config.mission import load_mission
 
@@ -331,7 +333,9 @@ def test_no_heartbeat_is_a_clear_link_error(tmp_path):
     assert "no autopilot heartbeat" in out and "Traceback" not in out
 
 
-@pytest.mark.timing  # reaction time; logic: test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
+# reaction time; logic:
+# test_fly_lockstep.py::test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout
+@pytest.mark.timing
 def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
     from gameflight.link.pose_wire import pack_pose_packet
 
@@ -512,7 +516,8 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         late = (log["t"] >= 5.5) & (log["t"] <= 7.0)  # converged, before the gains fade towards t_f
         err = np.linalg.norm(log.stack("x", "y", "z")[late] - np.array([0.0, 0.0, 1.0]), axis=1)
         print(
-            f"\nx500 hover with MPC_THR_HOVER read: max error over [5.5, 7] s {100 * err.max():.2f} cm, thrust_norm {log['thrust_norm'][late].mean():.4f}"
+            f"\nx500 hover with MPC_THR_HOVER read: max error over [5.5, 7] s {100 * err.max():.2f} cm, "
+            f"thrust_norm {log['thrust_norm'][late].mean():.4f}"
         )
         assert err.max() < 0.03
         # steady hover: the normalised thrust sent is the vehicle's true hover throttle
@@ -607,7 +612,9 @@ def test_mocap_mock_pose_source_flies_at_1khz_and_is_forwarded_as_vision_odometr
     assert 45.0 < (len(odo) - 1) / span <= 51.0
 
 
-@pytest.mark.timing  # 3.0-3.2 s reaction; logic: test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
+# 3.0-3.2 s reaction; logic:
+# test_fly_lockstep.py::test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout
+@pytest.mark.timing
 def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
     """With poses from UDP still flowing, a vehicle that dies (SIGKILL) is noticed by its heartbeat: after
     ``heartbeat_timeout_s`` (3 s) the flight ends with exit 4 and Hold is still asked (the link may be one-way)."""

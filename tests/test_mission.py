@@ -86,7 +86,8 @@ def test_several_problems_are_all_reported(tmp_path):
 def test_waypoint_times_out_of_order(tmp_path):
     text = GOOD.replace(
         "  kind: viviani\n  a: 1.0\n",
-        "  kind: waypoints\n  waypoints:\n    - {t: 0, position: [0, 0, 1]}\n    - {t: 3, position: [1, 0, 1]}\n    - {t: 2, position: [2, 0, 1]}\n",
+        "  kind: waypoints\n  waypoints:\n    - {t: 0, position: [0, 0, 1]}\n"
+        "    - {t: 3, position: [1, 0, 1]}\n    - {t: 2, position: [2, 0, 1]}\n",
     )
     (p,) = problems(tmp_path, text)
     assert p.path == "reference.waypoints" and "waypoints[2].t = 2.0 s is not after waypoints[1].t = 3.0 s" in p.message

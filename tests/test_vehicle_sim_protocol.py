@@ -541,7 +541,8 @@ def test_px4_dialect_maps_roles_to_px4_modes_and_their_encoding():
 
 
 def test_another_dialect_changes_the_rules_without_touching_the_protocol(mavutil, mission):
-    """A GUIDED-like dialect (no proof of life needed to enter, LAND on stream loss) plugs into the same state machine."""
+    """A GUIDED-like dialect (no proof of life needed to enter, LAND on stream loss) plugs into the same
+    state machine."""
     from gameflight.config.vehicle_sim import VehicleSimOptions
     from gameflight.vehicle_sim.dialect import Role
     from gameflight.vehicle_sim.px4 import Px4SimDialect

@@ -18,7 +18,10 @@ from gameflight.errors import GameflightError
 
 app = typer.Typer(
     name="gameflight",
-    help="Robust multicopter trajectory tracking by a linear-quadratic differential game (plan, simulate, fly over MAVLink).",
+    help=(
+        "Robust multicopter trajectory tracking by a linear-quadratic differential game "
+        "(plan, simulate, fly over MAVLink)."
+    ),
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -60,7 +60,10 @@ def fly(
     signing_key: Optional[Path] = typer.Option(
         None,
         "--signing-key",
-        help="MAVLink 2 signing key file (32 raw bytes or 64 hex characters): sign what is sent, drop unsigned input (docs/safety.md).",
+        help=(
+            "MAVLink 2 signing key file (32 raw bytes or 64 hex characters): "
+            "sign what is sent, drop unsigned input (docs/safety.md)."
+        ),
     ),
 ) -> None:
     """Fly the mission's schedule on a PX4 autopilot over MAVLink offboard (body rates + thrust)."""

@@ -1,4 +1,5 @@
-"""The live Rich dashboard of ``gameflight fly`` (a renderer of the command line): time, position error, loop rate, link statistics.
+"""The live Rich dashboard of ``gameflight fly`` (a renderer of the command line): time, position error,
+loop rate, link statistics.
 
 Shown only on a terminal and without ``--no-dashboard``; otherwise the flight
 prints one line per phase change. Updates are throttled (5 Hz) so the

@@ -10,7 +10,8 @@ __all__ = ["FlyRenderer", "summary_table"]
 
 
 class FlyRenderer:
-    """The console side of one flight: ``event`` and ``live`` are the callbacks :func:`gameflight.services.fly.fly` takes."""
+    """The console side of one flight: ``event`` and ``live`` are the callbacks
+    :func:`gameflight.services.fly.fly` takes."""
 
     def __init__(self, console, setup, *, dashboard: bool):
         self.console, self.setup, self.dashboard = console, setup, bool(dashboard)
@@ -18,7 +19,8 @@ class FlyRenderer:
     def start(self) -> None:
         s = self.setup
         self.console.print(
-            f"fly: {s.mission.name}, horizon {s.schedule.horizon:.2f} s at {s.config.rate_hz:g} Hz, pose {s.config.pose}, logs in {s.log_dir}"
+            f"fly: {s.mission.name}, horizon {s.schedule.horizon:.2f} s at {s.config.rate_hz:g} Hz, "
+            f"pose {s.config.pose}, logs in {s.log_dir}"
         )
 
     def event(self, level: str, text: str) -> None:
@@ -45,13 +47,15 @@ def summary_table(s: dict) -> Table:
     t.add_row("handover", f"{s['handover_mode']} acked={s['handover_acked']}")
     t.add_row(
         "flown",
-        f"{s['flown_s']:.2f} s; position error max {100 * s['max_error_m']:.1f} cm, at the end {100 * s['final_error_m']:.1f} cm",
+        f"{s['flown_s']:.2f} s; position error max {100 * s['max_error_m']:.1f} cm, "
+        f"at the end {100 * s['final_error_m']:.1f} cm",
     )
     loop = s["loop"]
     if "period_err_p99_ms" in loop:
         t.add_row(
             "loop",
-            f"{loop['ticks']} setpoints, period error p99 {loop['period_err_p99_ms']:.3f} ms, {loop['overruns']} overruns",
+            f"{loop['ticks']} setpoints, period error p99 {loop['period_err_p99_ms']:.3f} ms, "
+            f"{loop['overruns']} overruns",
         )
     if "latency_p99_ms" in loop:
         t.add_row("pose -> setpoint", f"p50 {loop['latency_p50_ms']:.3f} ms, p99 {loop['latency_p99_ms']:.3f} ms")

@@ -1,4 +1,5 @@
-"""``gameflight relay``: the declaration of the command, one call into the library, and the rendering of its counters."""
+"""``gameflight relay``: the declaration of the command, one call into the library, and the rendering of
+its counters."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ def render_start(con, start) -> None:
     """The banner: listen address, forward URL, the faults, the seed and the number of blackouts."""
     o = start.options
     con.print(
-        f"relay: {start.listen_host}:{start.listen_port} <-> {start.forward} | loss {o.loss:g}, duplicate {o.duplicate:g}, "
+        f"relay: {start.listen_host}:{start.listen_port} <-> {start.forward} | "
+        f"loss {o.loss:g}, duplicate {o.duplicate:g}, "
         f"reorder {o.reorder:g}, delay {o.delay_ms:g} ms + jitter {o.jitter_ms:g} ms, seed {start.seed}, "
         f"{len(o.blackouts)} blackout(s)"
     )
@@ -53,7 +55,10 @@ def relay(
     blackout: Optional[list[str]] = typer.Option(
         None,
         "--blackout",
-        help="START:DURATION[:forward|back|both[:MSG_IDS]] s after the first datagram: drop that direction (or only those MAVLink message ids). Repeatable.",
+        help=(
+            "START:DURATION[:forward|back|both[:MSG_IDS]] s after the first datagram: "
+            "drop that direction (or only those MAVLink message ids). Repeatable."
+        ),
     ),
     origin: str = typer.Option(
         "first",
@@ -66,7 +71,8 @@ def relay(
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the counters as JSON on stdout at the end."),
 ) -> None:
-    """A lossy UDP relay between `fly` and an autopilot: loss, duplication, reordering, delay jitter, blackouts (docs/safety.md)."""
+    """A lossy UDP relay between `fly` and an autopilot: loss, duplication, reordering, delay jitter, blackouts \
+(docs/safety.md)."""
     from gameflight.services.relay import run_relay
 
     con = console()

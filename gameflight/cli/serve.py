@@ -28,7 +28,8 @@ def status_text(sim: SimulatedVehicle, now: float) -> str:
 
 def banner(start: ServeStart) -> str:
     return (
-        f"[bold]simulated {start.autopilot} vehicle[/] sys {start.system_id} comp {start.component_id} on [cyan]{start.url}[/] "
+        f"[bold]simulated {start.autopilot} vehicle[/] sys {start.system_id} comp {start.component_id} "
+        f"on [cyan]{start.url}[/] "
         f"(MAVLink 2{', signed' if start.signed else ''}) | mission {start.mission_name} | "
         f"true hover throttle {start.true_hover_throttle:.3f} | telemetry {start.telemetry_rate_hz:g} Hz"
         + (f" | {start.duration_s:g} s" if start.duration_s else " | Ctrl-C to stop")
@@ -40,8 +41,10 @@ def summary_text(summary: ServeSummary) -> str:
     return (
         f"stopped ({summary.stopped_by}) after {summary.duration_s:.1f} s: {summary.final_mode}, "
         f"{'armed' if summary.armed else 'disarmed'}, p_enu [{p[0]:.2f} {p[1]:.2f} {p[2]:.2f}] m | "
-        f"received {summary.received} (dropped undecodable or unsigned {summary.bad}), sent {summary.sent}, setpoints {summary.setpoints} "
-        f"(rejected {summary.setpoints_rejected}), commands {summary.commands} | worst loop lag {summary.max_loop_lag_ms:.1f} ms"
+        f"received {summary.received} (dropped undecodable or unsigned {summary.bad}), "
+        f"sent {summary.sent}, setpoints {summary.setpoints} "
+        f"(rejected {summary.setpoints_rejected}), commands {summary.commands} | "
+        f"worst loop lag {summary.max_loop_lag_ms:.1f} ms"
     )
 
 

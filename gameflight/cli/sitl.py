@@ -22,7 +22,10 @@ def sitl(
     disturbance: Optional[str] = typer.Option(
         None,
         "--disturbance",
-        help="Override the mission's disturbance: none, drag, rate_bias, paper (drag + 10 % rate bias), wind, thrust_bias.",
+        help=(
+            "Override the mission's disturbance: none, drag, rate_bias, paper (drag + 10 % rate bias), "
+            "wind, thrust_bias."
+        ),
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout instead of a table."),
     log: Optional[Path] = typer.Option(None, "--log", help="Write the flight to this CSV log (docs/flight-log.md)."),
@@ -59,7 +62,10 @@ def sitl(
     hover_throttle: Optional[float] = typer.Option(
         None,
         "--hover-throttle",
-        help="With --mavlink: the simulated vehicle's TRUE hover throttle (default: the vehicle file's), to test a thrust-model mismatch.",
+        help=(
+            "With --mavlink: the simulated vehicle's TRUE hover throttle (default: the vehicle file's), "
+            "to test a thrust-model mismatch."
+        ),
     ),
     signing_key: Optional[str] = typer.Option(
         None,

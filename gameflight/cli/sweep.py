@@ -35,7 +35,8 @@ def sweep(
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the rows as JSON on stdout."),
 ) -> None:
-    """Fly a grid of alpha x beta (x seeds) in parallel; write a CSV, the Pareto front (Fig. 5) and the alpha/beta map (Figs. 6-7)."""
+    """Fly a grid of alpha x beta (x seeds) in parallel; write a CSV, the Pareto front (Fig. 5) and the \
+alpha/beta map (Figs. 6-7)."""
     from gameflight.cli.render import render_sweep, sweep_progress
     from gameflight.services.sweep import sweep_mission
 

@@ -217,7 +217,8 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
             size = _yaml_nodes_size(node, {})
             if size > MAX_YAML_NODES:
                 raise MissionError(
-                    f"{what} file expands to {size} YAML nodes (more than {MAX_YAML_NODES}): aliases too deep (a YAML bomb?)",
+                    f"{what} file expands to {size} YAML nodes (more than {MAX_YAML_NODES}): "
+                    "aliases too deep (a YAML bomb?)",
                     file=fname,
                 )
             lines = _line_map(node)
@@ -340,7 +341,10 @@ def load_mission(path: str | Path) -> Mission:
             [
                 Problem(
                     path="vehicle",
-                    message=f"vehicle file not found: {mission.vehicle!r} (looked beside the mission and in configs/vehicles/)",
+                    message=(
+                        f"vehicle file not found: {mission.vehicle!r} "
+                        "(looked beside the mission and in configs/vehicles/)"
+                    ),
                     line=lines.get(("vehicle",)),
                     file=fname,
                 )
@@ -363,7 +367,10 @@ def load_mission(path: str | Path) -> Mission:
             problems.append(
                 Problem(
                     path=field_path,
-                    message=f"a horizon of {horizon:g} s at rate_hz {rate:g} is {samples:.3g} schedule samples, more than {MAX_SCHEDULE_SAMPLES}",
+                    message=(
+                        f"a horizon of {horizon:g} s at rate_hz {rate:g} is {samples:.3g} schedule samples, "
+                        f"more than {MAX_SCHEDULE_SAMPLES}"
+                    ),
                     line=lines.get(where),
                     file=fname,
                 )
@@ -372,7 +379,10 @@ def load_mission(path: str | Path) -> Mission:
             problems.append(
                 Problem(
                     path=field_path,
-                    message=f"a horizon of {horizon:g} s is shorter than one schedule period at rate_hz {rate:g} (1/rate = {1.0 / rate:g} s)",
+                    message=(
+                        f"a horizon of {horizon:g} s is shorter than one schedule period at rate_hz {rate:g} "
+                        f"(1/rate = {1.0 / rate:g} s)"
+                    ),
                     line=lines.get(where),
                     file=fname,
                 )

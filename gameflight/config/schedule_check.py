@@ -94,11 +94,13 @@ def _check_identity(schedule: Schedule, mission, label: str) -> None:
         )
     if not want:
         raise _mismatch(
-            f"mission {mission.name!r} has no content hash (it was not loaded from a file), so the {label} cannot be matched to it"
+            f"mission {mission.name!r} has no content hash (it was not loaded from a file), "
+            f"so the {label} cannot be matched to it"
         )
     if got != want:
         raise _mismatch(
-            f"{label} was planned for another version of mission {mission.name!r} (hash {got[:12]}..., the mission's is {want[:12]}...)"
+            f"{label} was planned for another version of mission {mission.name!r} "
+            f"(hash {got[:12]}..., the mission's is {want[:12]}...)"
         )
     vehicle = mission.vehicle_config
     v_got = schedule.meta.get("vehicle")
@@ -109,7 +111,8 @@ def _check_identity(schedule: Schedule, mission, label: str) -> None:
     horizon = float(reference.duration)
     if abs(schedule.horizon - horizon) > 1.0 / rate:
         raise _mismatch(
-            f"{label} has a horizon of {schedule.horizon:g} s, the mission's is {horizon:g} s (more than one sample, {1.0 / rate:g} s, apart)"
+            f"{label} has a horizon of {schedule.horizon:g} s, the mission's is {horizon:g} s "
+            f"(more than one sample, {1.0 / rate:g} s, apart)"
         )
     meta_rate = schedule.meta.get("rate_hz")
     if not isinstance(meta_rate, (int, float)) or not math.isclose(float(meta_rate), rate, rel_tol=1e-9):
@@ -137,7 +140,8 @@ def _check_identity(schedule: Schedule, mission, label: str) -> None:
         if out.any():
             i, j = (int(v) for v in np.argwhere(out)[0])
             raise _mismatch(
-                f"{label}: nominal {what} {'xyz'[j]} = {x[i, j]:.6g} {unit} at t = {schedule.t[i]:.3f} s is outside the mission "
+                f"{label}: nominal {what} {'xyz'[j]} = {x[i, j]:.6g} {unit} at t = {schedule.t[i]:.3f} s "
+                "is outside the mission "
                 f"reference's box [{lo[j]:.6g}, {hi[j]:.6g}] {unit} (its extent plus {margin:g} {unit})"
             )
 
@@ -153,7 +157,8 @@ def _check_limits(schedule: Schedule, mission, vehicle, label: str) -> None:
     if k_max > MAX_GAIN_ABS:
         i = int(np.unravel_index(int(np.argmax(k_abs)), k_abs.shape)[0])
         raise _unsafe(
-            f"{label}: gain |K| = {k_max:.3g} at t = {schedule.t[i]:.3f} s, above the {MAX_GAIN_ABS:g} no planned tuning reaches"
+            f"{label}: gain |K| = {k_max:.3g} at t = {schedule.t[i]:.3f} s, "
+            f"above the {MAX_GAIN_ABS:g} no planned tuning reaches"
         )
     if vehicle is None:
         return
@@ -164,7 +169,8 @@ def _check_limits(schedule: Schedule, mission, vehicle, label: str) -> None:
     if out.any():
         i = int(np.argmax(out))
         raise _unsafe(
-            f"{label}: nominal thrust {tau[i]:.6g} m/s^2 at t = {schedule.t[i]:.3f} s is outside vehicle {vehicle.name!r}'s "
+            f"{label}: nominal thrust {tau[i]:.6g} m/s^2 at t = {schedule.t[i]:.3f} s "
+            f"is outside vehicle {vehicle.name!r}'s "
             f"thrust band [{lim.tau_min:.6g}, {lim.tau_max:.6g}] m/s^2"
         )
     omega_max = np.asarray(lim.omega_max) * (1 + _LIMIT_TOL)
@@ -173,6 +179,7 @@ def _check_limits(schedule: Schedule, mission, vehicle, label: str) -> None:
     if out.any():
         i, j = (int(v) for v in np.argwhere(out)[0])
         raise _unsafe(
-            f"{label}: nominal body rate {'xyz'[j]} = {schedule.u_nom[i, 1 + j]:.6g} rad/s at t = {schedule.t[i]:.3f} s exceeds "
+            f"{label}: nominal body rate {'xyz'[j]} = {schedule.u_nom[i, 1 + j]:.6g} rad/s "
+            f"at t = {schedule.t[i]:.3f} s exceeds "
             f"vehicle {vehicle.name!r}'s limit {lim.omega_max[j]:g} rad/s"
         )

@@ -24,7 +24,8 @@ class VehicleSimOptions(BaseModel):
     component_id: int = Field(1, ge=1, le=255)  #: MAV_COMP_ID_AUTOPILOT1
     #: the vehicle's TRUE hover throttle (normalised thrust that holds hover); None: the mission vehicle's
     true_hover_throttle: Optional[float] = Field(None, gt=0.0, lt=1.0)
-    #: what the hover-thrust parameter (PX4: MPC_THR_HOVER) reports; None: the true hover throttle (a well-tuned vehicle)
+    #: what the hover-thrust parameter (PX4: MPC_THR_HOVER) reports; None: the true hover throttle
+    #: (a well-tuned vehicle)
     reported_hover_throttle: Optional[float] = Field(None, gt=0.0, lt=1.0)
     telemetry_rate_hz: float = Field(50.0, gt=0.0, le=250.0, description="default rate of attitude/position/odometry")
     heartbeat_rate_hz: float = Field(1.0, gt=0.0, le=50.0)

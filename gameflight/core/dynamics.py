@@ -7,7 +7,8 @@ In the paper's frames (world z up, body z along the thrust; :mod:`gameflight.cor
     q' = 1/2 [Q^T; W](q) (omega + omega_D)                       (1c)
 
 The disturbance ("nature", the second player of the game) is a set of
-:class:`Term` objects (one module per kind in :mod:`gameflight.core.terms`); each contributes to one or more of: the specific force
+:class:`Term` objects (one module per kind in :mod:`gameflight.core.terms`);
+each contributes to one or more of: the specific force
 ``a_D`` (world, m/s^2, a function of t, v and q), the thrust ``tau_D`` (m/s^2
 along body z, constant) and the body rate ``omega_D`` (rad/s, body FLU,
 constant). :class:`Dynamics` sums them into the one right-hand side the SITL

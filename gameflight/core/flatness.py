@@ -93,7 +93,8 @@ def nominal_trajectory(ref: RefSample, g: float = G_STANDARD) -> Nominal:
     if np.any(sing):
         k = int(np.argmax(sing))
         raise InfeasibleReference(
-            f"the heading is singular: y_C is (nearly) parallel to the thrust axis z_B (||y_C x z_B|| = {sine[k]:.3g}); "
+            "the heading is singular: y_C is (nearly) parallel to the thrust axis z_B "
+            f"(||y_C x z_B|| = {sine[k]:.3g}); "
             "eq. (6) has no solution (the reference asks for a 90 degree tilt about the heading axis)",
             t=float(t[k]),
         )
@@ -143,7 +144,8 @@ def check_feasible(
         k = int(np.argmax(over))
         raise InfeasibleReference(
             f"nominal specific thrust {tau[k]:.2f} m/s^2 is outside the usable band [{lo_m:.2f}, {hi_m:.2f}] m/s^2 "
-            f"({margin:.0%} of the vehicle's thrust range [{lo:.2f}, {hi:.2f}]): the reference is too aggressive for the vehicle",
+            f"({margin:.0%} of the vehicle's thrust range [{lo:.2f}, {hi:.2f}]): "
+            "the reference is too aggressive for the vehicle",
             t=float(nominal.t[k]),
         )
     lim = np.asarray(max_body_rate, dtype=float) * margin

@@ -222,7 +222,8 @@ class Schedule:
             raise ScheduleError(f"{path}: {len(self)} samples, more than the {MAX_SAMPLES} a schedule file may hold")
         if len(meta_json) > MAX_META_CHARS:
             raise ScheduleError(
-                f"{path}: meta is {len(meta_json)} characters of JSON, more than the {MAX_META_CHARS} a schedule file may hold"
+                f"{path}: meta is {len(meta_json)} characters of JSON, "
+                f"more than the {MAX_META_CHARS} a schedule file may hold"
             )
         extra = {} if self.omega_nom is None else {"omega_nom": self.omega_nom}
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -336,7 +337,8 @@ def _read_members(zf: zipfile.ZipFile, path: Path) -> tuple[dict, str]:
         limit = _member_max_bytes(name)
         if info.file_size > limit:
             raise ScheduleError(
-                f"{path}: member {info.filename} expands to {info.file_size} bytes, more than the {limit} the format allows "
+                f"{path}: member {info.filename} expands to {info.file_size} bytes, "
+                f"more than the {limit} the format allows "
                 f"(at most {MAX_SAMPLES} samples); refused before decompressing"
             )
     # 2. the .npy headers: dtype and shape, and the member size they imply
@@ -351,7 +353,8 @@ def _read_members(zf: zipfile.ZipFile, path: Path) -> tuple[dict, str]:
         if name == "meta":
             if dtype.kind != "U" or shape != ():
                 raise ScheduleError(
-                    f"{path}: meta must be a 0-d unicode array (a JSON text), its header declares {dtype.str} shape {shape}"
+                    f"{path}: meta must be a 0-d unicode array (a JSON text), "
+                    f"its header declares {dtype.str} shape {shape}"
                 )
             if dtype.itemsize // 4 > MAX_META_CHARS:
                 raise ScheduleError(

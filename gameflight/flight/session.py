@@ -370,7 +370,10 @@ class Session:
             if reason is not None:
                 detail = reason.message
                 if reason is EndReason.POSE_TIMEOUT and self.pose is not None:
-                    detail = f"newest pose is {1e3 * (now - self.pose.t):.0f} ms old (timeout {1e3 * self.monitor.pose_timeout_s:.0f} ms)"
+                    detail = (
+                        f"newest pose is {1e3 * (now - self.pose.t):.0f} ms old "
+                        f"(timeout {1e3 * self.monitor.pose_timeout_s:.0f} ms)"
+                    )
                 self._end(now, reason, detail, ask_hold=reason is not EndReason.LEFT_OFFBOARD)
                 return self.tick(now) if self.phase is Phase.HANDOVER else TickOutput(None)
             t = now - self.t0

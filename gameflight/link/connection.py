@@ -492,7 +492,8 @@ class MavConnection:
             if msg is not None:
                 mtype = msg.get_type()
                 if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):
-                    # an id this dialect does not know has no CRC_EXTRA: its checksum cannot be checked (PX4 drops it too)
+                    # an id this dialect does not know has no CRC_EXTRA: its checksum cannot be checked
+                    # (PX4 drops it too)
                     self.stats.bad += 1
                     continue
                 if (

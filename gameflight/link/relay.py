@@ -246,7 +246,8 @@ class LossyRelay:
         st.forwarded += 1
 
     def inject(self, direction: str, data: bytes) -> bool:
-        """Send ``data`` now as if it came from the other side (``forward``: to the forward side); counted as injected."""
+        """Send ``data`` now as if it came from the other side (``forward``: to the forward side);
+        counted as injected."""
         st = getattr(self.stats, direction)
         if direction == "back" and self.peer is None:
             return False

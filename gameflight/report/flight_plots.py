@@ -62,7 +62,10 @@ def plot_flight(
     meta = result.meta
     fig.suptitle(
         title
-        or f"{meta.get('mission')}: {meta.get('controller')}, alpha = {meta.get('alpha')}, beta = {meta.get('beta')}; {meta.get('disturbance')}",
+        or (
+            f"{meta.get('mission')}: {meta.get('controller')}, "
+            f"alpha = {meta.get('alpha')}, beta = {meta.get('beta')}; {meta.get('disturbance')}"
+        ),
         fontsize=9,
     )
     fig.tight_layout()

@@ -25,7 +25,8 @@ def plot_schedule(schedule, path: Path) -> Path:
             ax.plot(t, np.linalg.norm(k[:, r, sl], axis=1), label=f"{row} <- {name}", lw=1)
     ax.set_ylabel("||K row block||")
     ax.set_title(
-        f"gain schedule: {schedule.meta.get('mission', '')} (alpha = {schedule.meta.get('alpha')}, beta = {schedule.meta.get('beta')})"
+        f"gain schedule: {schedule.meta.get('mission', '')} "
+        f"(alpha = {schedule.meta.get('alpha')}, beta = {schedule.meta.get('beta')})"
     )
     ax.legend(fontsize=7, ncol=4)
     ax.grid(alpha=0.3)

@@ -140,7 +140,8 @@ def prepare_flight(
     signing_key=None,
     force_schedule: bool = False,
 ) -> FlightSetup:
-    """Check the options, load the mission, load or plan the schedule, make the log folder (:class:`InputError`, exit 2)."""
+    """Check the options, load the mission, load or plan the schedule, make the log folder
+    (:class:`InputError`, exit 2)."""
     if backend not in BACKENDS:
         raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
     key = None
@@ -331,7 +332,8 @@ def fly_over(
         hover_override = link.read_param(param.name, cfg.ack_timeout_s * 2, cfg.command_retries)
         if not param.contains(hover_override):
             raise LinkError(
-                f"{param.name} = {hover_override:g} lies outside its range [{param.low:g}, {param.high:g}] ({dialect.name})"
+                f"{param.name} = {hover_override:g} lies outside its range "
+                f"[{param.low:g}, {param.high:g}] ({dialect.name})"
             )
         if not (vehicle.thrust.min_throttle < hover_override < vehicle.thrust.max_throttle):
             raise LinkError(f"{param.name} = {hover_override:g} lies outside the vehicle's throttle limits")

@@ -88,7 +88,8 @@ def run_relay(
     duration: float | None = None,
     on_start: Callable[[RelayStart], None] | None = None,
 ) -> RelayStats:
-    """Relay between ``listen`` (udpin:HOST:PORT) and ``forward`` (udpout:HOST:PORT) until ``duration`` (s), SIGINT or SIGTERM.
+    """Relay between ``listen`` (udpin:HOST:PORT) and ``forward`` (udpout:HOST:PORT) until ``duration`` (s),
+    SIGINT or SIGTERM.
 
     The faults are drawn from ``numpy.random.default_rng(seed)``. SIGINT and
     SIGTERM end it cleanly when called from the main thread.

@@ -45,7 +45,8 @@ def _row(label, s) -> str:
 
 
 HEADER = (
-    "| case | ISE (m^2 s) | effort | RMS err (cm) | max err (cm) | max yaw err (deg) | convergence (s) | saturated (s) |\n"
+    "| case | ISE (m^2 s) | effort | RMS err (cm) | max err (cm) | max yaw err (deg) "
+    "| convergence (s) | saturated (s) |\n"
     "|---|---|---|---|---|---|---|---|"
 )
 
@@ -169,7 +170,8 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     mx = np.array([x.max_error_m for x in stats]) * 100
     yw = np.array([x.max_yaw_error_deg for x in stats])
     emit(
-        f"\nOver seeds 0-9 (mission sensors): max position error {mx.min():.2f} to {mx.max():.2f} cm (mean {mx.mean():.2f}); "
+        f"\nOver seeds 0-9 (mission sensors): max position error {mx.min():.2f} to {mx.max():.2f} cm "
+        f"(mean {mx.mean():.2f}); "
         f"max yaw error {yw.min():.3f} to {yw.max():.3f} deg (mean {yw.mean():.3f})"
     )
 

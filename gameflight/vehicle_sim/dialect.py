@@ -96,7 +96,8 @@ class SimDialect(Protocol):
         """HEARTBEAT.custom_mode of a mode."""
 
     def mode_from_command(self, param2: float, param3: float) -> Hashable:
-        """The mode a MAV_CMD_DO_SET_MODE asks for (params 2 and 3, finite; param1 was checked for CUSTOM_MODE_ENABLED)."""
+        """The mode a MAV_CMD_DO_SET_MODE asks for (params 2 and 3, finite; param1 was checked for
+        CUSTOM_MODE_ENABLED)."""
 
     def mode_from_custom_mode(self, custom_mode: int) -> Hashable:
         """The mode a SET_MODE message's custom_mode asks for."""

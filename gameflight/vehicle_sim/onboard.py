@@ -21,7 +21,8 @@ __all__ = ["OnboardControl", "attitude_rates"]
 
 
 def attitude_rates(q: np.ndarray, q_des: np.ndarray, gain_1_s: float) -> np.ndarray:
-    """Body rates (FLU, rad/s, shape (3,)) towards an attitude: ``omega = -k e_R``, ``e_R = 1/2 vee(R_d^T R - R^T R_d)``.
+    """Body rates (FLU, rad/s, shape (3,)) towards an attitude: ``omega = -k e_R``,
+    ``e_R = 1/2 vee(R_d^T R - R^T R_d)``.
 
     ``q`` and ``q_des`` are (w, x, y, z) of FLU in ENU; ``gain_1_s`` is k (1/s).
     """

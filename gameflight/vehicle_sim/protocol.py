@@ -163,7 +163,8 @@ class VehicleProtocol:
     def mode_logic(self, now: float) -> None:
         """The setpoint-stream watchdog (EXTERNAL lost after the timeout) and the auto-disarm after landing."""
         if self.role == Role.EXTERNAL:
-            # the last setpoint (PX4 enters only with one); without any, the time of entry (a dialect that needs no stream)
+            # the last setpoint (PX4 enters only with one); without any, the time of entry
+            # (a dialect that needs no stream)
             last = self.setpoint.t if self.setpoint is not None else self._external_since
             timeout = self.stream_loss_timeout_s
             if now - last > timeout:

@@ -1,4 +1,5 @@
-"""The fault campaign's machinery (test support): `gameflight fly` against the simulated PX4 vehicle through a faulty link.
+"""The fault campaign's machinery (test support): `gameflight fly` against the simulated PX4 vehicle
+through a faulty link.
 
 Each scenario runs three real things on loopback UDP:
 
@@ -117,7 +118,8 @@ class WireWatch:
         self._q = None
         self.lock = threading.Lock()
         self.relay = relay
-        #: (start s after the relay's origin, (dx, dy, dz) m NED): the UDP pose feed jumps by this and stays (a mocap glitch)
+        #: (start s after the relay's origin, (dx, dy, dz) m NED): the UDP pose feed jumps by this and stays
+        #: (a mocap glitch)
         self.pose_offset = pose_offset
         self.pose_offset_wall: float | None = None
         self.truth: list[
@@ -245,7 +247,8 @@ def fuzz_worker(
     pose_clock_offset_us: int = 0,
     pose_seed_offset_m: float = 0.0,
 ) -> dict:
-    """Send ``rate_hz`` fuzzed datagrams a second, round robin over ``targets`` (name -> (host, port)), for ``duration_s``.
+    """Send ``rate_hz`` fuzzed datagrams a second, round robin over ``targets`` (name -> (host, port)),
+    for ``duration_s``.
 
     ``fly`` and ``vehicle`` get mutated MAVLink frames (of what the vehicle, resp. fly, sends);
     ``pose`` gets mutated pose packets whose seed carries the feed's clock
@@ -353,7 +356,8 @@ def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, floa
 
 def _true_errors(log_dir: Path, mission_path: Path, truth: list, window: tuple[float, float]) -> dict:
     """The vehicle's own position (its LOCAL_POSITION_NED as sent, seen by the relay before any fault) against the
-    closed-form reference; schedule time from fly's CSV (t_mono - t is the switch instant on the shared monotonic clock)."""
+    closed-form reference; schedule time from fly's CSV (t_mono - t is the switch instant on the shared
+    monotonic clock)."""
     from gameflight import frames
     from gameflight.config.mission import load_mission
     from gameflight.sim.log import read_log
@@ -701,22 +705,26 @@ def outcome_cell(r: dict) -> str:
 
 def table(results: list[dict]) -> str:
     rows = [
-        "| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated | fuzzed sent | dropped: vehicle / fly link / fly pose | wire: bad setpoints |",
+        "| scenario | fault | fly's end (exit) | tracking error / time to failsafe | vehicle after | saturated "
+        "| fuzzed sent | dropped: vehicle / fly link / fly pose | wire: bad setpoints |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         pose_drops = sum((r.get("fly_pose") or {}).get("dropped", {}).values())
         rows.append(
-            f"| {r['scenario']} | {r['fault']} | {r.get('reason', '?')} ({r.get('fly_exit')}) | {outcome_cell(r)} | {r.get('vehicle_mode_after')} | "
+            f"| {r['scenario']} | {r['fault']} | {r.get('reason', '?')} ({r.get('fly_exit')}) | {outcome_cell(r)} | "
+            f"{r.get('vehicle_mode_after')} | "
             f"{r.get('saturated', '?')}/{r.get('setpoints_shaped', '?')} | {r.get('fuzz', {}).get('total', 0)} | "
             f"{r['vehicle'].get('dropped_bad', '?')} / {(r.get('fly_link') or {}).get('bad', '?')} / {pose_drops} | "
-            f"{r['wire']['nonfinite']} non-finite, {r['wire']['out_of_limits']} out of limits of {r['wire']['setpoints_from_fly']} |"
+            f"{r['wire']['nonfinite']} non-finite, {r['wire']['out_of_limits']} out of limits "
+            f"of {r['wire']['setpoints_from_fly']} |"
         )
     return "\n".join(rows)
 
 
 def _fuzz_worker_main(argv: list[str]) -> int:
-    """``--fuzz-worker JSON``: run :func:`fuzz_worker` with these arguments, print its figures as JSON; SIGTERM stops it."""
+    """``--fuzz-worker JSON``: run :func:`fuzz_worker` with these arguments, print its figures as JSON;
+    SIGTERM stops it."""
     if len(argv) != 2 or argv[0] != "--fuzz-worker":
         print("usage: python -m support.campaign --fuzz-worker JSON", file=sys.stderr)
         return 2

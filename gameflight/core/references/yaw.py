@@ -1,4 +1,5 @@
-"""Yaw policies beside :class:`~gameflight.core.references.base.ConstantYaw`: through given samples, along the velocity."""
+"""Yaw policies beside :class:`~gameflight.core.references.base.ConstantYaw`: through given samples,
+along the velocity."""
 
 from __future__ import annotations
 
