@@ -80,7 +80,7 @@ def main() -> None:
     rows = []
     for horizon in (16.0, 64.0, 256.0):
         ref = Reference(WithDuration(base_ref.path, horizon), base_ref.yaw_policy)
-        best, _, (sched, _) = best_of(lambda: plan_reference(ref, alpha=alpha, beta=beta, rate_hz=rate, g=g), 3)
+        best, _, (sched, _) = best_of(lambda ref=ref: plan_reference(ref, alpha=alpha, beta=beta, rate_hz=rate, g=g), 3)
         if args.quick and horizon > 64:
             print(f"{horizon:8.0f} {best * 1e3:10.1f}ms {best / horizon * 1e3:8.2f}ms {'(skipped)':>10}")
             continue

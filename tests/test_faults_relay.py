@@ -134,7 +134,7 @@ def test_delay_and_jitter_bound_the_one_way_time():
         _wait_up(a, listen, b)
         _drain(b, 0.2)
         delays = []  # one-way: the receiver is on the same clock
-        for i in range(60):
+        for _i in range(60):
             t0 = time.monotonic()
             a.sendto(b"x", ("127.0.0.1", listen))
             b.settimeout(1.0)

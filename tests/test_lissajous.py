@@ -49,7 +49,7 @@ def test_positions_and_every_derivative_match_the_closed_form():
             expect = expect + [1.0, -0.5, 1.5]
         np.testing.assert_allclose(level, expect, atol=1e-12 * max(1.0, (3 * w) ** n))
     for k in range(4):
-        numeric = fd(lambda tt: path.derivatives(tt)[k], t)
+        numeric = fd(lambda tt, k=k: path.derivatives(tt)[k], t)
         np.testing.assert_allclose(levels[k + 1], numeric, atol=1e-7 * (3 * w) ** (k + 1))
     assert path.duration == 10.0
     # integer ratios: the curve closes after one period

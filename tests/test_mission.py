@@ -114,7 +114,7 @@ def test_non_utf8_bytes(tmp_path):
 
 def test_yaml_bomb_is_refused_quickly(tmp_path):
     bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n"
-    for i, (prev, cur) in enumerate(zip("abcdefgh", "bcdefghi")):
+    for _i, (prev, cur) in enumerate(zip("abcdefgh", "bcdefghi")):
         bomb += f"{cur}: &{cur} [*{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}]\n"
     (p,) = problems(tmp_path, bomb)
     assert "YAML bomb" in p.message

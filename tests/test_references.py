@@ -33,7 +33,7 @@ def assert_levels_consistent(path, t, h=1e-3, rtol=1e-6):
     levels = path.derivatives(t)
     assert len(levels) == 5
     for k in range(4):
-        numeric = fd(lambda tt: path.derivatives(tt)[k], t, h)
+        numeric = fd(lambda tt, k=k: path.derivatives(tt)[k], t, h)
         exact = levels[k + 1]
         scale = max(np.max(np.abs(exact)), 1e-3)
         err = np.max(np.abs(numeric - exact))
