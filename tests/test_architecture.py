@@ -39,6 +39,30 @@ def test_import_contracts_hold():
     assert "KEPT" in r.stdout
 
 
+LINTED = ("gameflight", "tests", "benchmarks")
+
+
+def _ruff(*args: str) -> subprocess.CompletedProcess:
+    """``python -m ruff ARGS gameflight tests benchmarks`` from the repository root (its pyproject config)."""
+    return subprocess.run(
+        [sys.executable, "-m", "ruff", *args, "--no-cache", *LINTED],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_ruff_check_is_clean():
+    r = _ruff("check")
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_ruff_format_is_clean():
+    r = _ruff("format", "--check")
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
 @pytest.mark.parametrize(
     "victim, planted, message",
     [
