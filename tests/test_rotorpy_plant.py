@@ -206,7 +206,7 @@ def test_game_controller_tracks_viviani_on_rotorpy_aero_off(viviani):
 
     mission, schedule = viviani
     sitl = mission.sitl.model_copy(
-        update={"plant": RotorPyPlantConfig(aero=False), "initial_state": _ref_start(schedule)}
+        update={"plant": RotorPyPlantConfig(aero=False, physics_rate_hz=200.0), "initial_state": _ref_start(schedule)}
     )
     res = simulate(mission, schedule, sitl=sitl)
     e = res.position_error
@@ -222,7 +222,8 @@ def test_game_controller_on_rotorpy_aero_and_3m_s_wind_stays_bounded(viviani):
     from gameflight.sim.flight import simulate
 
     mission, schedule = viviani
-    cfg = RotorPyPlantConfig(aero=True, wind_m_s=(3.0, 0.0, 0.0))
+    # one RotorPy step per 5 ms control period: the same figures as 1 kHz steps (23.57 cm both), 5x faster
+    cfg = RotorPyPlantConfig(aero=True, wind_m_s=(3.0, 0.0, 0.0), physics_rate_hz=200.0)
     sitl = mission.sitl.model_copy(update={"plant": cfg, "initial_state": _ref_start(schedule)})
     res = simulate(mission, schedule, sitl=sitl)
     assert 0.05 < _window_max(res) < 0.30, _window_max(res)
