@@ -8,7 +8,9 @@ from typing import get_args
 
 from gameflight.config import mission as mission_module
 from gameflight.config.fly import PoseSpec
-from gameflight.config.references import PATH_SPECS, YAW_SPECS, PathSpec, YawSpec, kind_of
+from gameflight.config.references import PATH_SPECS, YAW_SPECS, DerivedPathSpec, PathSpec, YawSpec, kind_of
+from gameflight.core.parameters import parameters
+from gameflight.core.references.base import PATH_KINDS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "missions.md"
 
@@ -31,8 +33,28 @@ def test_unions_and_tags_are_the_spec_classes():
     assert mission_module._UNION_TAGS == set(path_kinds) | set(yaw_kinds) | pose_kinds
 
 
-def test_docs_list_every_kind():
-    assert _doc_kinds("### Reference kinds") == [kind_of(c) for c in PATH_SPECS]
+def test_every_core_kind_has_a_spec_derived_from_it():
+    """A core path class with a ``kind`` is a mission kind without a line of config (or keeps its hand-written spec)."""
+    derived = {kind_of(c): c for c in PATH_SPECS if issubclass(c, DerivedPathSpec)}
+    hand_written = [kind_of(c) for c in PATH_SPECS if not issubclass(c, DerivedPathSpec)]
+    assert set(derived) | set(hand_written) >= set(PATH_KINDS)
+    assert list(derived) == sorted(derived)  # after the hand-written ones, by kind
+    for kind, spec in derived.items():
+        assert spec.core_class is PATH_KINDS[kind]
+        assert list(spec.model_fields)[1:] == [p.name for p in parameters(spec.core_class)]
+
+
+def test_docs_list_every_hand_written_kind_and_the_core_kinds_document_themselves():
+    """docs/missions.md lists the hand-written kinds in order (and may list derived ones after them); a derived
+    kind is documented by its core class: a docstring with its equation, a unit on every parameter."""
+    hand_written = [kind_of(c) for c in PATH_SPECS if not issubclass(c, DerivedPathSpec)]
+    documented = _doc_kinds("### Reference kinds")
+    assert documented[: len(hand_written)] == hand_written
+    assert set(documented) <= {kind_of(c) for c in PATH_SPECS}
+    for spec in PATH_SPECS:
+        if issubclass(spec, DerivedPathSpec):
+            assert spec.core_class.__doc__ and "*(t)" in spec.core_class.__doc__, spec
+            assert all(p.unit for p in parameters(spec.core_class)), spec
     assert _doc_kinds("### Yaw kinds") == [kind_of(c) for c in YAW_SPECS]
 
 

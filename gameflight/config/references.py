@@ -3,25 +3,46 @@
 Every spec is a pydantic model with a ``kind`` tag and a ``build`` method that
 returns the object of :mod:`gameflight.core.references` it describes. The
 discriminated unions :data:`PathSpec` and :data:`YawSpec` are assembled from
-the spec classes defined in this module (each registers itself by subclassing
-:class:`PathSpecBase` or :class:`YawSpecBase`), so they are the registries:
-a new reference kind is one class here (its mathematics, a
-:class:`~gameflight.core.references.base.PositionPath`, lives in core, as the
-layers require: core holds the maths and no pydantic, config the models) plus
-its test; the mission loader's tags, the natural duration and the error
-messages read off these classes.
+the registered spec classes (each registers itself by subclassing
+:class:`PathSpecBase` or :class:`YawSpecBase`), so they are the registries;
+the mission loader's tags, the natural duration and the error messages read
+off these classes.
+
+Two sources of path specs:
+
+- **derived** (:func:`derived_spec`): for every core path class that declares a
+  ``kind`` (:data:`~gameflight.core.references.base.PATH_KINDS`), a model is
+  made from its dataclass fields and their markers
+  (:mod:`gameflight.core.parameters`): ``Positive`` becomes ``gt=0`` and finite,
+  ``Finite`` finite, a ``Vec3`` three finite numbers, ``CoreOnly`` fields are
+  left out; ``extra='forbid'``, frozen; ``build`` calls the class with the
+  fields. A new kind is therefore its core module plus its test, and nothing here.
+- **hand-written** (the classes below): the kinds whose mission form is not
+  their core constructor (a CSV read from a file, nested waypoint models, a
+  mission in degrees or periods for a core class in radians or rates).
+
+The union lists the hand-written kinds in the order they are defined, then the
+derived ones in the order of their ``kind`` (the order of the error messages' tags).
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, ClassVar, Literal, Optional, Union, get_args
+from typing import Annotated, Any, ClassVar, Literal, Optional, Union, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator, model_validator
 
 from gameflight.config.csv_reference import load_csv_reference
-from gameflight.core.references.base import ConstantYaw, PositionPath, Reference, WithDuration, YawPolicy
+from gameflight.config.derive import Finite, NonNegative, Positive, Vec3, mission_fields
+from gameflight.core.references.base import (
+    PATH_KINDS,
+    ConstantYaw,
+    PositionPath,
+    Reference,
+    WithDuration,
+    YawPolicy,
+)
 from gameflight.core.references.circle import Circle
 from gameflight.core.references.figure_eight import FigureEight
 from gameflight.core.references.hover import Hover
@@ -41,12 +62,9 @@ __all__ = [
     "YAW_SPECS",
     "kind_of",
     "build_reference",
+    "derived_spec",
+    "DerivedPathSpec",
 ]
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-Vec3 = tuple[Finite, Finite, Finite]
 
 
 class _Strict(BaseModel):
@@ -86,9 +104,11 @@ class PathSpecBase(_Strict):
     #: the field that gives the natural duration (s), if any
     duration_field: ClassVar[Optional[str]] = None
 
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        _PATH_REGISTRY.append(cls)
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs):
+        super().__pydantic_init_subclass__(**kwargs)
+        if "kind" in cls.model_fields:  # a kind, not an intermediate base such as DerivedPathSpec
+            _PATH_REGISTRY.append(cls)
 
     def build(self, base_dir: Path) -> PositionPath:
         """The core position path; ``base_dir`` resolves relative file names."""
@@ -283,7 +303,42 @@ class LissajousSpec(PathSpecBase):
         )
 
 
-#: the spec classes, in the order they are defined above (the order of the error messages' tags)
+# ---- specs derived from the core path classes ----------------------------------------------
+class DerivedPathSpec(PathSpecBase):
+    """A spec made from a core path class by :func:`derived_spec`: ``build`` calls the class with the fields."""
+
+    #: the core class this spec builds
+    core_class: ClassVar[type[PositionPath]]
+
+    def build(self, base_dir: Path) -> PositionPath:
+        return self.core_class(**{name: getattr(self, name) for name in type(self).model_fields if name != "kind"})
+
+
+def derived_spec(core_class: type[PositionPath]) -> type[DerivedPathSpec]:
+    """The mission spec of a core path class with a ``kind``: its fields, constraints and defaults."""
+    fields: dict[str, Any] = {"kind": (Literal[core_class.kind], ...), **mission_fields(core_class)}
+    base = type(
+        f"_{core_class.__name__}SpecBase",
+        (DerivedPathSpec,),
+        {
+            "__module__": __name__,
+            "core_class": core_class,
+            "duration_field": core_class.duration_field,
+        },
+    )
+    return create_model(
+        f"{core_class.__name__}Spec", __base__=base, __module__=__name__, __doc__=core_class.__doc__, **fields
+    )
+
+
+_HAND_WRITTEN = {kind_of(spec) for spec in _PATH_REGISTRY}
+#: the derived specs, by kind (a kind with a hand-written spec above keeps it)
+DERIVED_SPECS: dict[str, type[DerivedPathSpec]] = {
+    kind: derived_spec(cls) for kind, cls in sorted(PATH_KINDS.items()) if kind not in _HAND_WRITTEN
+}
+
+#: the spec classes: the hand-written ones in the order they are defined, then the derived ones by kind
+#: (the order of the error messages' tags)
 PATH_SPECS: tuple[type[PathSpecBase], ...] = tuple(_PATH_REGISTRY)
 YAW_SPECS: tuple[type[YawSpecBase], ...] = tuple(_YAW_REGISTRY)
 PathSpec = Annotated[Union[PATH_SPECS], Field(discriminator="kind")]

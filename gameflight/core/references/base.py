@@ -21,15 +21,18 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import ClassVar, Optional
 
 import numpy as np
 
+from gameflight.core.parameters import check_parameters
 from gameflight.errors import InputError
 
 __all__ = [
     "N_LEVELS",
     "RefSample",
     "PositionPath",
+    "PATH_KINDS",
     "YawPolicy",
     "ConstantYaw",
     "Reference",
@@ -66,11 +69,44 @@ class RefSample:
     yaw_rate: np.ndarray  #: rad/s
 
 
+#: every path class a mission can name, by its ``kind`` (filled in by :meth:`PositionPath.__init_subclass__`)
+PATH_KINDS: dict[str, type[PositionPath]] = {}
+
+
 class PositionPath(ABC):
-    """A smooth position path p*(t) over [0, duration]."""
+    """A smooth position path p*(t) over [0, duration].
+
+    A mission kind is a frozen dataclass subclass with a ``kind`` and its mission
+    parameters as fields marked as :mod:`gameflight.core.parameters` says
+    (``radius_m: Annotated[float, Positive, Unit("m")]``). Defining it registers
+    it in :data:`PATH_KINDS`; the configuration layer derives the mission spec
+    from its fields (the pydantic model, the error messages, the natural
+    duration), and :meth:`__post_init__` checks the same constraints in core.
+    So a new kind is its module in this package (imported by the package's
+    ``__init__``, which imports every module of it) plus its test.
+    """
 
     #: natural length of the path in s (a periodic curve: one period unless told otherwise)
     duration: float
+    #: the mission's ``reference.kind`` of this class (None: not a mission kind, or one config describes itself)
+    kind: ClassVar[Optional[str]] = None
+    #: the mission parameter that gives the natural duration (s) before the path is built, if any
+    duration_field: ClassVar[Optional[str]] = None
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        kind = cls.__dict__.get("kind")
+        if kind is None:
+            return
+        if PATH_KINDS.setdefault(kind, cls) is not cls:
+            raise TypeError(
+                f"reference kind {kind!r} is defined twice: {PATH_KINDS[kind].__qualname__}, {cls.__qualname__}"
+            )
+
+    def __post_init__(self):
+        """A mission kind's fields are checked against their markers (an InputError naming ``kind field``)."""
+        if type(self).kind is not None:
+            check_parameters(self, type(self).kind)
 
     @abstractmethod
     def derivatives(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
