@@ -47,7 +47,6 @@ from gameflight.core.references.circle import Circle
 from gameflight.core.references.figure_eight import FigureEight
 from gameflight.core.references.hover import Hover
 from gameflight.core.references.line import Line
-from gameflight.core.references.lissajous import Lissajous
 from gameflight.core.references.terminal_hold import with_terminal_hold
 from gameflight.core.references.viviani import Viviani
 from gameflight.core.references.waypoints import Waypoints
@@ -272,35 +271,6 @@ class CsvSpec(PathSpecBase):
         """The CSV's path and yaw; a yaw the mission gives replaces the CSV's."""
         reference = load_csv_reference((base_dir / self.file).resolve())
         return reference if yaw is None else Reference(reference.path, yaw.build())
-
-
-class LissajousSpec(PathSpecBase):
-    """x = cx + A sin(a w t + delta), y = cy + B sin(b w t), z = cz + C sin(c w t), w = 2 pi / period_s."""
-
-    kind: Literal["lissajous"]
-    center: Vec3  #: m
-    amplitude_x_m: Positive  #: A
-    amplitude_y_m: Positive  #: B
-    period_s: Positive  #: s, one closed curve for integer ratios
-    freq_x: Positive = 1.0  #: a, multiples of w
-    freq_y: Positive = 2.0  #: b, multiples of w
-    phase_deg: Finite = 90.0  #: delta
-    amplitude_z_m: Finite = 0.0  #: C (0: level at center z)
-    freq_z: Positive = 1.0  #: c, multiples of w
-    duration_field: ClassVar[str] = "period_s"
-
-    def build(self, base_dir: Path) -> PositionPath:
-        return Lissajous(
-            center=tuple(self.center),
-            amplitude_x_m=self.amplitude_x_m,
-            amplitude_y_m=self.amplitude_y_m,
-            period_s=self.period_s,
-            freq_x=self.freq_x,
-            freq_y=self.freq_y,
-            phase_rad=math.radians(self.phase_deg),
-            amplitude_z_m=self.amplitude_z_m,
-            freq_z=self.freq_z,
-        )
 
 
 # ---- specs derived from the core path classes ----------------------------------------------

@@ -1,54 +1,50 @@
-"""A Lissajous curve, with closed-form derivatives up to snap."""
+"""A Lissajous curve, with closed-form derivatives up to snap: the mission kind ``lissajous``."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Annotated, ClassVar
 
 import numpy as np
 
-from gameflight.core.references.base import PositionPath, flat_times, number, positive, shaped, vec3
+from gameflight.core.parameters import CoreOnly, Finite, Positive, Unit, Vec3
+from gameflight.core.references.base import PositionPath, flat_times, shaped
+
+#: the unit of the frequency ratios
+_RATIO = Unit("multiples of 2 pi / period_s")
 
 
 @dataclass(frozen=True)
 class Lissajous(PositionPath):
     """A Lissajous curve about ``center`` (m, world frame z up)::
 
-        w = 2 pi / period_s
+        w = 2 pi / period_s,   delta = phase_deg pi / 180
         x*(t) = cx + A sin(a w t + delta)
         y*(t) = cy + B sin(b w t)
         z*(t) = cz + C sin(c w t)        (C = 0: a horizontal curve at height cz)
 
     with A = ``amplitude_x_m``, B = ``amplitude_y_m``, C = ``amplitude_z_m`` (m),
     the frequency ratios a = ``freq_x``, b = ``freq_y``, c = ``freq_z`` and the
-    phase delta = ``phase_rad``. Each derivative is closed form,
+    phase ``phase_deg``. Each derivative is closed form,
     d^n/dt^n sin(k t + d) = k^n sin(k t + d + n pi / 2), up to snap (n = 4).
-    With integer ratios the curve closes after one period; ``duration = turns * period_s``,
-    and outside [0, duration] the closed form continues.
+    With integer ratios the curve closes after one period; ``duration = turns * period_s``
+    (a mission flies one period, or its ``horizon_s``), and outside [0, duration] the closed form continues.
     """
 
-    center: tuple[float, float, float]  #: m, world z up
-    amplitude_x_m: float
-    amplitude_y_m: float
-    period_s: float  #: s, the period of w (one closed curve for integer ratios)
-    freq_x: float = 1.0  #: a, multiples of w
-    freq_y: float = 2.0  #: b, multiples of w
-    phase_rad: float = np.pi / 2  #: delta, rad
-    amplitude_z_m: float = 0.0
-    freq_z: float = 1.0  #: c, multiples of w
-    turns: float = 1.0
+    kind: ClassVar[str] = "lissajous"
+    duration_field: ClassVar[str] = "period_s"
 
-    def __post_init__(self):
-        object.__setattr__(self, "center", tuple(vec3("lissajous center", self.center)))
-        object.__setattr__(self, "amplitude_x_m", positive("lissajous amplitude_x_m", self.amplitude_x_m, "m"))
-        object.__setattr__(self, "amplitude_y_m", positive("lissajous amplitude_y_m", self.amplitude_y_m, "m"))
-        object.__setattr__(self, "period_s", positive("lissajous period_s", self.period_s, "s"))
-        for name in ("freq_x", "freq_y", "freq_z"):
-            object.__setattr__(
-                self, name, positive(f"lissajous {name}", getattr(self, name), "multiples of 2 pi / period_s")
-            )
-        object.__setattr__(self, "phase_rad", number("lissajous phase_rad", self.phase_rad, "rad"))
-        object.__setattr__(self, "amplitude_z_m", number("lissajous amplitude_z_m", self.amplitude_z_m, "m"))
-        object.__setattr__(self, "turns", positive("lissajous turns", self.turns, "turns"))
+    center: Annotated[Vec3, Unit("m")]
+    amplitude_x_m: Annotated[float, Positive, Unit("m")]  #: A
+    amplitude_y_m: Annotated[float, Positive, Unit("m")]  #: B
+    period_s: Annotated[float, Positive, Unit("s")]  #: the period of w (one closed curve for integer ratios)
+    freq_x: Annotated[float, Positive, _RATIO] = 1.0  #: a
+    freq_y: Annotated[float, Positive, _RATIO] = 2.0  #: b
+    phase_deg: Annotated[float, Finite, Unit("deg")] = 90.0  #: delta
+    amplitude_z_m: Annotated[float, Finite, Unit("m")] = 0.0  #: C (0: level at center z)
+    freq_z: Annotated[float, Positive, _RATIO] = 1.0  #: c
+    turns: Annotated[float, Positive, CoreOnly, Unit("turns")] = 1.0
 
     @property
     def duration(self) -> float:
@@ -58,7 +54,7 @@ class Lissajous(PositionPath):
         t, shape = flat_times(t)
         w = 2.0 * np.pi / self.period_s
         axes = (
-            (self.amplitude_x_m, self.freq_x * w, self.phase_rad),
+            (self.amplitude_x_m, self.freq_x * w, math.radians(self.phase_deg)),
             (self.amplitude_y_m, self.freq_y * w, 0.0),
             (self.amplitude_z_m, self.freq_z * w, 0.0),
         )
