@@ -103,3 +103,21 @@ def test_the_one_rhs_matches_the_terms_vectorised_forms():
         a = (tau + dist.thrust_bias_m_s2) * z_body(q) - [0, 0, 9.81] + dist.acceleration(t, v, q)
         qd = 0.5 * xi_matrix(q) @ (w + np.asarray(dist.rate_bias_rad_s))
         np.testing.assert_allclose(out, np.concatenate([a, qd]), atol=1e-12)
+
+
+def test_every_core_term_has_a_section_key_derived_from_it():
+    """A core term with a ``key`` is a key of ``sitl.disturbance`` without a line of config (or keeps its own spec)."""
+    from gameflight.config.disturbance import TERM_SPECS, DerivedTermSpec, DisturbanceConfig
+    from gameflight.core.dynamics import TERM_KINDS
+
+    keys = [spec.key for spec in TERM_SPECS]
+    hand_written = [spec.key for spec in TERM_SPECS if not issubclass(spec, DerivedTermSpec)]
+    derived = [spec for spec in TERM_SPECS if issubclass(spec, DerivedTermSpec)]
+    assert hand_written == ["drag", "body_rate_bias", "thrust_bias_m_s2", "wind", "force"]
+    assert keys == hand_written + sorted(spec.key for spec in derived)
+    assert set(keys) >= set(TERM_KINDS)
+    assert list(DisturbanceConfig.model_fields) == keys
+    for spec in derived:
+        assert spec.core_class is TERM_KINDS[spec.key]
+        assert list(spec.model_fields) == [p.name for p in parameters(spec.core_class)]
+        assert all(p.unit for p in parameters(spec.core_class)), spec

@@ -6,6 +6,12 @@ eq. (1) (:mod:`gameflight.core.dynamics`, where the equations are), and
 given as a fraction of the nominal peak rates needs the schedule's ``u_nom``,
 the gusts are drawn from an injected :class:`numpy.random.Generator`. The
 wind acts through drag only (the air velocity of :class:`~gameflight.core.dynamics.RotorDrag`).
+
+The specs below are hand-written (their mission form needs more than the
+term's fields, or keeps messages of its own). Every other core term that
+declares a ``key`` (:data:`~gameflight.core.dynamics.TERM_KINDS`) gets a spec
+derived from its marked fields (:func:`derived_term_spec`), after the
+hand-written keys, by key: a new term is its core module plus its test.
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ from typing import Any, ClassVar, Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
-from gameflight.core.dynamics import Disturbance, Term
+from gameflight.config.derive import mission_fields
+from gameflight.core.dynamics import TERM_KINDS, Disturbance, Term
 from gameflight.core.state import OMEGA
 from gameflight.core.terms.bias import RateBias, ThrustBias
 from gameflight.core.terms.drag import GustField, RotorDrag, WindField
@@ -35,6 +42,8 @@ __all__ = [
     "FPV_DRAG_D_PER_S",
     "TermContext",
     "TERM_SPECS",
+    "DerivedTermSpec",
+    "derived_term_spec",
     "ThrustBiasConfig",
     "build_disturbance",
 ]
@@ -76,7 +85,8 @@ class _TermSpec(_Strict):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
-        _TERM_REGISTRY.append(cls)
+        if getattr(cls, "key", None) is not None:  # a term, not an intermediate base such as DerivedTermSpec
+            _TERM_REGISTRY.append(cls)
 
     @classmethod
     def section_field(cls) -> tuple[Any, Any]:
@@ -232,6 +242,38 @@ class ForceConfig(_TermSpec):
         return ConstantForce(tuple(float(c) for c in self.per_mass_m_s2)), f"force {tuple(self.per_mass_m_s2)} m/s^2"
 
 
+class DerivedTermSpec(_TermSpec):
+    """A spec made from a core term class by :func:`derived_term_spec`: ``build`` calls the class with the fields."""
+
+    #: the core class this spec builds
+    core_class: ClassVar[type[Term]]
+
+    def build(self, context: TermContext) -> tuple[Term, str]:
+        term = self.core_class(**{name: getattr(self, name) for name in type(self).model_fields})
+        return term, term.describe()
+
+
+def derived_term_spec(core_class: type[Term]) -> type[DerivedTermSpec]:
+    """The section spec of a core term class with a ``key``: its fields, constraints and defaults."""
+    fields = mission_fields(core_class)
+    namespace = {
+        "__module__": __name__,
+        "__doc__": core_class.__doc__,
+        "__annotations__": {name: annotation for name, (annotation, _) in fields.items()},
+        **{name: default for name, (_, default) in fields.items() if default is not ...},
+        "key": core_class.key,
+        "core_class": core_class,
+    }
+    return type(f"{core_class.__name__}Config", (DerivedTermSpec,), namespace)
+
+
+_HAND_WRITTEN = {spec.key for spec in _TERM_REGISTRY}
+#: the derived term specs, by key (a key with a hand-written spec above keeps it)
+DERIVED_TERM_SPECS: dict[str, type[DerivedTermSpec]] = {
+    key: derived_term_spec(cls) for key, cls in sorted(TERM_KINDS.items()) if key not in _HAND_WRITTEN
+}
+
+
 class _DisturbanceSection(_Strict):
     """The ``sitl.disturbance`` section of a mission; every term off unless named.
 
@@ -268,7 +310,8 @@ class _DisturbanceSection(_Strict):
         return Disturbance(terms=tuple(terms), parts=tuple(parts))
 
 
-#: every term spec defined above: the section's keys, in order (a new term is one class above)
+#: every term spec: the hand-written ones in the order they are defined, then the derived ones by key;
+#: the section's keys, in order
 TERM_SPECS: tuple[type[_TermSpec], ...] = tuple(_TERM_REGISTRY)
 DisturbanceConfig = create_model(
     "DisturbanceConfig",

@@ -7,9 +7,10 @@ In the paper's frames (world z up, body z along the thrust; :mod:`gameflight.cor
     q' = 1/2 [Q^T; W](q) (omega + omega_D)                       (1c)
 
 The disturbance ("nature", the second player of the game) is a set of
-:class:`Term` objects (one module per kind in :mod:`gameflight.core.terms`); each contributes to one or more of: the specific force
-``a_D`` (world, m/s^2, a function of t, v and q), the thrust ``tau_D`` (m/s^2
-along body z, constant) and the body rate ``omega_D`` (rad/s, body FLU,
+:class:`Term` objects (one module per kind in :mod:`gameflight.core.terms`);
+each contributes to one or more of: the specific force ``a_D`` (world,
+m/s^2, a function of t, v and q), the thrust ``tau_D`` (m/s^2 along body z,
+constant) and the body rate ``omega_D`` (rad/s, body FLU,
 constant). :class:`Dynamics` sums them into the one right-hand side the SITL
 plant integrates (:meth:`Dynamics.rhs`, unrolled on Python floats: for a
 10-state system this is several times faster than small numpy arrays); every
@@ -17,22 +18,34 @@ term also gives its vectorised numpy form (:meth:`Term.acceleration`), the
 independent reference the tests integrate.
 
 A new term is one :class:`Term` subclass in a new module of
-:mod:`gameflight.core.terms` and the spec that builds it in
-:mod:`gameflight.config.disturbance`; the plant and the flights do not change.
+:mod:`gameflight.core.terms`; the plant and the flights do not change. If it
+declares its mission ``key`` and its parameters as marked dataclass fields
+(:mod:`gameflight.core.parameters`), defining it registers it in
+:data:`TERM_KINDS` and :mod:`gameflight.config.disturbance` derives its key of
+the ``sitl.disturbance`` section from it: the module plus its test is all. A
+term whose mission form needs more than its fields (a rate bias given as a
+fraction of the nominal's peak, gusts drawn from the run's Generator, a wind
+that acts through the drag) has a hand-written spec there.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import ClassVar, Optional
 
 import numpy as np
 
-__all__ = ["AccelerationFn", "Term", "Disturbance", "Dynamics"]
+from gameflight.core.parameters import check_parameters, parameters
+
+__all__ = ["AccelerationFn", "Term", "TERM_KINDS", "Disturbance", "Dynamics"]
 
 #: a term's acceleration in float form: a(t, vx, vy, vz, qw, qx, qy, qz) -> (ax, ay, az), world, m/s^2
 AccelerationFn = Callable[[float, float, float, float, float, float, float, float], tuple[float, float, float]]
+
+
+#: every term class a mission can name, by its ``key`` in ``sitl.disturbance`` (filled in by Term.__init_subclass__)
+TERM_KINDS: dict[str, type[Term]] = {}
 
 
 class Term:
@@ -41,12 +54,38 @@ class Term:
     A subclass overrides what it acts on: :meth:`acceleration_fn` and
     :meth:`acceleration` (the specific force a_D, world, m/s^2),
     :attr:`thrust_m_s2` (tau_D) and :attr:`rate_rad_s` (omega_D, body FLU).
+
+    A frozen dataclass subclass with a ``key`` (ClassVar) is a mission term: its
+    marked fields are its mission parameters (checked in core by
+    :meth:`__post_init__`), :meth:`describe` its label in summaries.
     """
 
     #: tau_D, m/s^2 along body z
     thrust_m_s2: float = 0.0
     #: omega_D, rad/s, body (FLU)
     rate_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: the term's key in the mission's ``sitl.disturbance`` section (None: not a mission term, or config's own)
+    key: ClassVar[Optional[str]] = None
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        key = cls.__dict__.get("key")
+        if key is not None and TERM_KINDS.setdefault(key, cls) is not cls:
+            raise TypeError(
+                f"disturbance term {key!r} is defined twice: {TERM_KINDS[key].__qualname__}, {cls.__qualname__}"
+            )
+
+    def __post_init__(self):
+        """A mission term's fields are checked against their markers (an InputError naming ``key field``)."""
+        if type(self).key is not None:
+            check_parameters(self, type(self).key)
+
+    def describe(self) -> str:
+        """The term's label in summaries: by default its key and its parameters with their units."""
+        values = ", ".join(
+            f"{p.name} {getattr(self, p.name)}" + (f" {p.unit}" if p.unit else "") for p in parameters(type(self))
+        )
+        return f"{type(self).key} {values}".strip()
 
     def acceleration_fn(self) -> Optional[AccelerationFn]:
         """The float form of a_D for the plant, or None if the term adds no acceleration."""
