@@ -39,6 +39,8 @@ from pydantic import (
 )
 
 from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.core.hover_thrust import HoverThrustConfig, HoverThrustEstimator
+from gameflight.core.thrust_map import ThrustMap
 from gameflight.errors import InputError
 from gameflight.pose.base import PoseSource
 from gameflight.pose.gate import PoseGate
@@ -54,6 +56,7 @@ __all__ = [
     "PoseSpec",
     "parse_pose_spec",
     "FlyConfig",
+    "HoverEstimatorConfig",
 ]
 
 
@@ -76,6 +79,66 @@ class VelocityFilter(_Strict):
     def build(self) -> SavitzkyGolayVelocity:
         """A fresh estimator with this window and order."""
         return SavitzkyGolayVelocity(self.window, self.polyorder)
+
+
+class HoverEstimatorConfig(_Strict):
+    """``fly.hover_estimator``: the in-flight hover-throttle estimate (docs/flying.md, "Hover throttle in flight").
+
+    PX4's one-state filter (:mod:`gameflight.core.hover_thrust`), fed by :class:`~gameflight.core.thrust_map.ThrustMap`
+    from the pose stream while tracking in the air. The defaults are PX4's but for two:
+
+    - ``process_noise_1_s`` 0.1 (PX4 HTE_HT_NOISE 0.0036). With PX4's predict step ``P += (sigma dt)^2`` the
+      filter's bandwidth is ``beta = sigma |H| / sqrt(R)`` (1/s, independent of the rate), ``|H| = g T / h^2 ~ g / h``,
+      and a ramp of the hover throttle at r per second is followed ``r / beta`` behind. At h = 0.5 and R = 1
+      (m/s^2)^2 (the adaptive noise's floor) PX4's 0.0036 gives beta = 0.07 1/s: a 0.004/s battery sag is followed
+      0.057 behind (11 % of the thrust, about 1.1 m/s^2 of vertical bias, 10 cm of height error). 0.1 gives
+      beta = 2 1/s and a lag of 0.002 (0.4 %, about 4 mm of height error at the game's gains); PX4 can afford the
+      slow filter because its velocity loop has integral action and uses the estimate only as a feedforward.
+    - ``thr_range`` 0.25 (PX4 HTE_THR_RANGE 0.2): a vehicle file's hover throttle is often a guess (0.35 for a
+      vehicle that hovers at 0.5 in issue 9), and a 16 s flight sags by another 0.06; 0.25 still catches a vehicle
+      that is not the one in the file (a seed of 0.35 allows [0.10, 0.60]).
+    """
+
+    enabled: bool = True  #: estimate the hover throttle in flight and map tau with the estimate
+    #: random-walk rate of the hover throttle, sigma_q (PX4 HTE_HT_NOISE, default 0.0036), 1/s; see the class docstring
+    process_noise_1_s: float = Field(0.1, gt=0.0, le=10.0)
+    #: the estimate is limited to the seed +- this (PX4 HTE_THR_RANGE, default 0.2; clamped to [0, 0.8] / [0.2, 0.9])
+    thr_range: float = Field(0.25, ge=0.0, lt=1.0)
+    #: never valid after this much estimation time: failsafe (s)
+    converge_timeout_s: float = Field(10.0, gt=0.0, le=600.0)
+    #: pinned at a bound this long: failsafe (s)
+    pinned_s: float = Field(1.0, ge=0.0, le=60.0)
+    #: innovation gate, standard deviations (PX4 HTE_ACC_GATE)
+    acc_gate: float = Field(3.0, gt=0.0, le=100.0)
+    #: initial 1-sigma of the estimate (PX4 HTE_HT_ERR_INIT)
+    initial_std: float = Field(0.1, gt=0.0, le=1.0)
+    #: velocity samples in the acceleration fit (its lag is (window - 1) / 2 pose periods)
+    window: int = Field(9, ge=3, le=101)
+    #: estimation runs only above this height (world z up, ground at 0), m (PX4: in air and 1 m above ground)
+    min_height_m: float = Field(0.3, ge=0.0, le=100.0)
+
+    def estimator_config(self, g: float) -> HoverThrustConfig:
+        return HoverThrustConfig(
+            ht_noise=self.process_noise_1_s,
+            acc_gate=self.acc_gate,
+            ht_err_init=self.initial_std,
+            thr_range=self.thr_range,
+            converge_timeout_s=self.converge_timeout_s,
+            g=g,
+        )
+
+    def build(self, hover_throttle: float, g: float, *, enabled: bool | None = None) -> ThrustMap:
+        """The thrust map seeded at ``hover_throttle`` (with an estimator when enabled; ``enabled`` overrides)."""
+        on = self.enabled if enabled is None else enabled
+        est = HoverThrustEstimator(hover_throttle, self.estimator_config(g)) if on else None
+        return ThrustMap(
+            hover_throttle,
+            g=g,
+            estimator=est,
+            window=self.window,
+            min_height_m=self.min_height_m,
+            pinned_s=self.pinned_s,
+        )
 
 
 # --------------------------------------------------------------------------- pose source specs
@@ -326,6 +389,8 @@ class FlyConfig(_Strict):
     #: forward an external pose (udp or mocap) to the autopilot as ODOMETRY (estimator VISION), Hz (0: off)
     forward_odometry_hz: float = Field(0.0, ge=0.0, le=250.0)
     velocity_filter: VelocityFilter = VelocityFilter()
+    #: the in-flight hover-throttle estimate (on by default; docs/flying.md)
+    hover_estimator: HoverEstimatorConfig = HoverEstimatorConfig()
 
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)

@@ -19,6 +19,10 @@ origin). The full form, with the defaults (documented in docs/paper-reproduction
       duration_s: null             # default: the schedule's horizon
       seed: 0                      # seeds gusts and sensor noise (overridden by --seed)
       metrics: {window_s: [6.0, null], convergence_tol_m: 0.05}   # null: t_end - 2 s
+      vehicle_truth: null          # the vehicle as it really is (null: as the vehicle file says), e.g.
+      # vehicle_truth: {hover_throttle: 0.5, reported_hover_throttle: 0.42, hover_sag_per_s: 0.004}
+      hover_estimator: null        # null: the estimator runs when vehicle_truth is given (fly.hover_estimator);
+                                   # true / false: always / never
 """
 
 from __future__ import annotations
@@ -98,6 +102,24 @@ class MetricsConfig(_Strict):
     convergence_tol_m: float = Field(0.05, gt=0.0)
 
 
+class VehicleTruth(_Strict):
+    """``sitl.vehicle_truth``: the simulated vehicle as it really is, where it differs from the vehicle file.
+
+    Read by both simulators: the in-process ``sitl`` and the simulated autopilot of ``sitl --mavlink``
+    (whose command-line options override it). The thrust is ``tau = g throttle / h(t)`` with
+    ``h(t) = min(hover_throttle + hover_sag_per_s * t, 1)``, t from the start of the flight (in-process) or
+    from arming (the simulated autopilot).
+    """
+
+    #: the true hover throttle (normalised thrust that holds hover); null: the vehicle file's
+    hover_throttle: Optional[float] = Field(None, gt=0.0, lt=1.0)
+    #: what the hover parameter (PX4: MPC_THR_HOVER) reports, a stale value; null: the true hover throttle.
+    #: Used where the vehicle file says ``hover_throttle: auto``
+    reported_hover_throttle: Optional[float] = Field(None, gt=0.0, lt=1.0)
+    #: battery sag: the true hover throttle rises this much per second (1/s)
+    hover_sag_per_s: float = Field(0.0, ge=0.0, le=0.1)
+
+
 class SitlConfig(_Strict):
     """What ``gameflight sitl`` flies against."""
 
@@ -109,6 +131,11 @@ class SitlConfig(_Strict):
     duration_s: Optional[float] = Field(None, gt=0.0, description="flight length, s (default: the schedule's horizon)")
     seed: int = Field(0, ge=0)
     metrics: MetricsConfig = MetricsConfig()
+    #: the vehicle as it really is (thrust); null: exactly the vehicle file (the thrust map is then exact)
+    vehicle_truth: Optional[VehicleTruth] = None
+    #: whether the in-process sitl flies the hover-throttle estimator (``fly.hover_estimator``'s settings);
+    #: null: when ``vehicle_truth`` is given (and ``fly.hover_estimator.enabled``), as ``fly`` would
+    hover_estimator: Optional[bool] = None
 
     @field_validator("disturbance")
     @classmethod

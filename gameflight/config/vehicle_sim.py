@@ -22,10 +22,15 @@ class VehicleSimOptions(BaseModel):
 
     system_id: int = Field(1, ge=1, le=255)  #: PX4's MAV_SYS_ID default
     component_id: int = Field(1, ge=1, le=255)  #: MAV_COMP_ID_AUTOPILOT1
-    #: the vehicle's TRUE hover throttle (normalised thrust that holds hover); None: the mission vehicle's
+    #: the vehicle's TRUE hover throttle (normalised thrust that holds hover); None: the mission's
+    #: ``sitl.vehicle_truth.hover_throttle``, else the mission vehicle's
     true_hover_throttle: Optional[float] = Field(None, gt=0.0, lt=1.0)
-    #: what the hover-thrust parameter (PX4: MPC_THR_HOVER) reports; None: the true hover throttle (a well-tuned vehicle)
+    #: what the hover-thrust parameter (PX4: MPC_THR_HOVER) reports; None: the mission's
+    #: ``sitl.vehicle_truth.reported_hover_throttle``, else the true hover throttle (a well-tuned vehicle)
     reported_hover_throttle: Optional[float] = Field(None, gt=0.0, lt=1.0)
+    #: battery sag: the true hover throttle rises this much per second while armed (1/s); None: the mission's
+    #: ``sitl.vehicle_truth`` (as the two hover throttles above, which default to it too), else 0
+    hover_sag_per_s: Optional[float] = Field(None, ge=0.0, le=0.1)
     telemetry_rate_hz: float = Field(50.0, gt=0.0, le=250.0, description="default rate of attitude/position/odometry")
     heartbeat_rate_hz: float = Field(1.0, gt=0.0, le=50.0)
     status_rate_hz: float = Field(1.0, gt=0.0, le=50.0, description="default rate of EXTENDED_SYS_STATE and SYS_STATUS")
@@ -45,3 +50,16 @@ class VehicleSimOptions(BaseModel):
     home_lat_deg: float = 47.397742  #: PX4 SITL's default home (Zurich)
     home_lon_deg: float = 8.545594
     home_alt_m: float = 488.0
+
+    def with_truth(self, truth) -> VehicleSimOptions:
+        """These options with the fields left None taken from a ``sitl.vehicle_truth`` section (or None)."""
+        if truth is None:
+            return self
+        update = {}
+        if self.true_hover_throttle is None and truth.hover_throttle is not None:
+            update["true_hover_throttle"] = truth.hover_throttle
+        if self.reported_hover_throttle is None and truth.reported_hover_throttle is not None:
+            update["reported_hover_throttle"] = truth.reported_hover_throttle
+        if self.hover_sag_per_s is None:
+            update["hover_sag_per_s"] = truth.hover_sag_per_s
+        return self.model_copy(update=update) if update else self

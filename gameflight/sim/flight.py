@@ -10,6 +10,17 @@ At tick k the controller gets the measurement (the true state unless sensors
 are configured), its command is recorded and held for one period. The
 recorded series are on the ticks: true state X(t_k), reference X*(t_k), command
 U_k, nominal U*(t_k), and which saturation channels clipped U_k.
+
+The throttle path (on when ``sitl.vehicle_truth`` is given or the hover estimator runs;
+:func:`thrust_path_on`), the one ``gameflight fly`` flies::
+
+    controller tau -> ThrustMap (vehicle file's hover throttle, or the reported MPC_THR_HOVER for
+    ``hover_throttle: auto``; + the estimate) -> throttle clipped to [min_throttle, max_throttle]
+    -> true tau = g throttle / h_true(t) -> the plant (built with the true vehicle: throttle 0..1)
+
+with :class:`~gameflight.core.thrust_map.ThrustMap` fed, as in ``fly``, the measurement (p, v) each tick in
+the air and the throttle sent with the attitude measured. Without it (no truth section, estimator off)
+tau goes to the plant as it is, bit for bit as before the throttle path existed.
 """
 
 from __future__ import annotations
@@ -25,10 +36,12 @@ import numpy as np
 from gameflight.config.controller import controller_spec
 from gameflight.config.disturbance import DisturbanceConfig, preset
 from gameflight.config.sitl import SitlConfig
+from gameflight.config.vehicle import Vehicle
 from gameflight.core.dynamics import Disturbance
 from gameflight.core.quat import yaw_of
 from gameflight.core.schedule import Schedule
-from gameflight.core.state import State
+from gameflight.core.state import Command, State
+from gameflight.core.thrust_map import ThrustMap, true_hover_throttle
 from gameflight.errors import FlightAborted, InputError
 from gameflight.report.flight_plots import plot_flight
 from gameflight.sim.metrics import FlightSummary, score
@@ -36,9 +49,28 @@ from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 from gameflight.sim.rotorpy_plant import make_plant
 from gameflight.sim.sensors import PoseSensor
 
-__all__ = ["FlightResult", "simulate", "resolve_disturbance"]
+__all__ = [
+    "FlightResult",
+    "ThrottleSeries",
+    "simulate",
+    "resolve_disturbance",
+    "physical_vehicle",
+    "sitl_thrust_map",
+    "thrust_path_on",
+]
 
 Progress = Callable[[float, float], None]
+
+
+@dataclass
+class ThrottleSeries:
+    """The throttle path of a flight, on the controller's ticks (shape (N,) each; dimensionless but status)."""
+
+    throttle: np.ndarray  #: throttle sent (after clipping), 0..1
+    hover_estimate: np.ndarray  #: hover throttle the map used for that tick
+    hover_true: np.ndarray  #: nature's hover throttle at the tick
+    status: list  #: the estimator's status value at the tick ("off" without an estimator)
+    summary: dict  #: :meth:`~gameflight.core.thrust_map.HoverEstimateSummary.as_dict` of the flight
 
 
 @dataclass
@@ -61,6 +93,8 @@ class FlightResult:
     window_s: tuple[float, Optional[float]] = (6.0, None)
     convergence_tol_m: float = 0.05
     wall_time_s: float = math.nan
+    #: the throttle path's series, or None when tau went to the plant directly
+    throttle: Optional[ThrottleSeries] = None
 
     @property
     def p(self) -> np.ndarray:
@@ -120,6 +154,42 @@ def resolve_disturbance(
     return config.build(u_nom=schedule.u_nom, rng=rng)
 
 
+def physical_vehicle(vehicle: Vehicle, hover_true: float) -> Vehicle:
+    """The vehicle as nature has it: the true hover throttle, motors off to full thrust (throttle 0..1)
+    (the vehicle file's min/max throttle bound what a flyer sends, not what the motors can)."""
+    thrust = vehicle.thrust.model_copy(
+        update={"hover_throttle": float(hover_true), "min_throttle": 0.0, "max_throttle": 1.0}
+    )
+    return vehicle.model_copy(update={"thrust": thrust})
+
+
+def _estimator_on(mission, sitl: SitlConfig, override: Optional[bool]) -> bool:
+    if override is not None:
+        return bool(override)
+    if sitl.hover_estimator is not None:
+        return bool(sitl.hover_estimator)
+    return sitl.vehicle_truth is not None and mission.fly.hover_estimator.enabled
+
+
+def thrust_path_on(mission, sitl: SitlConfig, hover_estimator: Optional[bool] = None) -> bool:
+    """Whether :func:`simulate` flies the throttle path (a truth section, or the estimator on)."""
+    return sitl.vehicle_truth is not None or _estimator_on(mission, sitl, hover_estimator)
+
+
+def sitl_thrust_map(mission, sitl: SitlConfig, hover_estimator: Optional[bool] = None) -> ThrustMap:
+    """The map the in-process sitl's "flyer" uses, as ``fly`` would build it: seeded with the vehicle file's
+    hover throttle (``auto``: the reported MPC_THR_HOVER, else the true one), from ``fly.hover_estimator``."""
+    thrust = mission.vehicle_config.thrust
+    truth = sitl.vehicle_truth
+    if thrust.hover_throttle == "auto":
+        seed = (truth.reported_hover_throttle or truth.hover_throttle) if truth is not None else None
+        seed = float(seed) if seed is not None else thrust.hover()
+    else:
+        seed = thrust.hover()
+    on = _estimator_on(mission, sitl, hover_estimator)
+    return mission.fly.hover_estimator.build(seed, mission.g, enabled=on)
+
+
 def make_controller(name: str, schedule: Schedule, mission=None):
     """A controller by name: ``game`` (eq. 23), ``geometric`` or ``cascade`` (baselines); see
     :mod:`gameflight.config.controller`."""
@@ -136,6 +206,7 @@ def simulate(
     progress: Optional[Progress] = None,
     disturbance: str | DisturbanceConfig | Disturbance | None = None,
     sitl: SitlConfig | None = None,
+    hover_estimator: Optional[bool] = None,
 ) -> FlightResult:
     """Fly ``schedule`` in closed loop against the SITL plant.
 
@@ -150,6 +221,8 @@ def simulate(
     progress : called as ``progress(t_sim, duration)`` about every simulated second.
     disturbance : overrides the mission's disturbance (preset name, section or resolved).
     sitl : overrides the mission's ``sitl`` section.
+    hover_estimator : fly the hover-throttle estimator (True / False); default ``sitl.hover_estimator``
+        (null: on when ``sitl.vehicle_truth`` is given and ``fly.hover_estimator.enabled``).
 
     Returns
     -------
@@ -170,7 +243,23 @@ def simulate(
     start = State(
         p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float)
     )
-    plant = make_plant(sitl.plant, start, g=mission.g, vehicle=mission.vehicle_config, disturbance=dist, rng=rng)
+    vehicle = mission.vehicle_config
+    path_on = thrust_path_on(mission, sitl, hover_estimator)
+    if path_on:
+        truth = sitl.vehicle_truth
+        hover0 = truth.hover_throttle if truth is not None and truth.hover_throttle is not None else None
+        hover0 = float(hover0) if hover0 is not None else float(vehicle.thrust.hover())
+        sag = float(truth.hover_sag_per_s) if truth is not None else 0.0
+        tmap = sitl_thrust_map(mission, sitl, hover_estimator)
+        thr_min, thr_max = vehicle.thrust.min_throttle, vehicle.thrust.max_throttle
+        plant_vehicle = physical_vehicle(vehicle, hover0)
+        throttles = np.empty(n + 1)
+        hover_used = np.empty(n + 1)
+        hover_nature = np.empty(n + 1)
+        statuses: list = []
+    else:
+        plant_vehicle = vehicle
+    plant = make_plant(sitl.plant, start, g=mission.g, vehicle=plant_vehicle, disturbance=dist, rng=rng)
     if hasattr(controller, "reset"):
         controller.reset()
 
@@ -203,6 +292,8 @@ def simulate(
             p, v, q = sensor.measure(tk)
             x = plant.x
         xs[k] = x
+        if path_on:
+            tmap.measure(tk, p, v)
         cmd = command_fn(tk, p, v, q)
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega
@@ -210,7 +301,18 @@ def simulate(
             raise FlightAborted(
                 f"the controller returned a non-finite command at t = {tk:.3f} s", action="stop the simulation"
             )
-        sat[k] = plant.clip(cmd)[4]
+        if path_on:  # what fly sends, and what the motors make of it
+            raw = tmap.throttle_for(cmd.tau)
+            thr = min(max(raw, thr_min), thr_max)
+            tmap.sent(tk, thr, q)
+            h_true = true_hover_throttle(hover0, sag, tk)
+            throttles[k], hover_used[k], hover_nature[k] = thr, tmap.hover_throttle, h_true
+            statuses.append(tmap.status.value if tmap.status is not None else "off")
+            cmd = Command(tau=thr * mission.g / h_true, omega=cmd.omega)
+            flags = plant.clip(cmd)[4]
+            sat[k] = (raw < thr_min, raw > thr_max) + flags[2:]
+        else:
+            sat[k] = plant.clip(cmd)[4]
         if k < n:
             if sensor is None:
                 plant.step(cmd, dt)
@@ -234,6 +336,11 @@ def simulate(
         "seed": sitl.seed,
         "sensors": sitl.sensors.model_dump() if sensor is not None else None,
     }
+    series = None
+    if path_on:
+        series = ThrottleSeries(throttles, hover_used, hover_nature, statuses, tmap.summary().as_dict())
+        meta["hover_estimate"] = series.summary
+        meta["vehicle_truth"] = sitl.vehicle_truth.model_dump() if sitl.vehicle_truth is not None else None
     return FlightResult(
         t=t,
         x=xs,
@@ -245,6 +352,7 @@ def simulate(
         window_s=sitl.metrics.window_s,
         convergence_tol_m=sitl.metrics.convergence_tol_m,
         wall_time_s=wall,
+        throttle=series,
     )
 
 

@@ -15,8 +15,10 @@ from gameflight.config.disturbance import build_disturbance, preset
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.core.quat import quat_from_yaw, quat_to_rot, yaw_of
 from gameflight.core.state import G_STANDARD, Command, State
+from gameflight.core.thrust_map import true_hover_throttle
 from gameflight.errors import InputError
 from gameflight.planner import plan
+from gameflight.sim.flight import physical_vehicle
 from gameflight.sim.plant import Plant
 
 __all__ = ["VehiclePhysics", "build_physics"]
@@ -29,23 +31,31 @@ class VehiclePhysics:
     ----------
     plant_factory : callable ``State -> Plant``; the plant is rebuilt when the vehicle settles on the ground
     initial : initial state, paper frames (on the ground when ``p[2] <= 0``)
-    thrust_to_tau : callable ``thrust_norm (0..1) -> tau (m/s^2)``, the vehicle's true thrust model
+    thrust_to_tau : callable ``thrust_norm (0..1) -> tau (m/s^2)``, the vehicle's true thrust model; or None:
+        the linear model with the true hover throttle ``hover_throttle`` rising ``hover_sag_per_s`` per second
+        of armed time (battery sag), :meth:`true_hover_throttle`
     g : gravity, m/s^2
     on_event : callable ``(t, text)`` told of takeoff and touchdown
+    hover_throttle, hover_sag_per_s : the true hover throttle at arming and its rise per second (1/s)
     """
 
     def __init__(
         self,
         plant_factory: Callable[[State], Any],
         initial: State,
-        thrust_to_tau: Callable[[float], float],
+        thrust_to_tau: Callable[[float], float] | None = None,
         *,
         g: float = G_STANDARD,
         on_event: Callable[[float, str], None] = lambda t, text: None,
+        hover_throttle: float = 0.5,
+        hover_sag_per_s: float = 0.0,
     ):
         self._plant_factory = plant_factory
-        self.thrust_to_tau = thrust_to_tau
         self.g = float(g)
+        self.hover_throttle0 = float(hover_throttle)
+        self.hover_sag_per_s = float(hover_sag_per_s)
+        self.armed_since_s: float | None = None  #: physics time of the last arming (the sag counts from it)
+        self.thrust_to_tau = thrust_to_tau if thrust_to_tau is not None else self._linear_thrust_to_tau
         self.on_event = on_event
         self.plant = plant_factory(initial)
         self.t_s = 0.0  #: physics time, s since boot
@@ -61,8 +71,22 @@ class VehiclePhysics:
         """Actual body rates (rad/s, FLU, shape (3,))."""
         return self.plant.omega_body
 
+    def true_hover_throttle(self) -> float:
+        """The hover throttle now: ``min(h0 + sag * (t - t_armed), 1)`` while armed, h0 before (dimensionless)."""
+        if self.armed_since_s is None:
+            return self.hover_throttle0
+        return true_hover_throttle(self.hover_throttle0, self.hover_sag_per_s, self.t_s - self.armed_since_s)
+
+    def _linear_thrust_to_tau(self, thrust_norm: float) -> float:
+        """tau = g throttle / h(t), the throttle clipped to 0..1 (PX4 clips there), m/s^2."""
+        return min(max(float(thrust_norm), 0.0), 1.0) * self.g / self.true_hover_throttle()
+
     def step(self, command: Command, h: float, *, armed: bool) -> None:
         """Advance ``h`` seconds under ``command`` (ignored while disarmed); the ground holds a landed vehicle."""
+        if armed and self.armed_since_s is None:
+            self.armed_since_s = self.t_s
+        elif not armed:
+            self.armed_since_s = None
         if self.landed:
             # on the ground: stays put until the vertical thrust beats gravity
             if not armed or command.tau <= self.g:
@@ -100,9 +124,11 @@ def build_physics(
 
     The mission's vehicle, gravity, plant options, initial state and
     disturbance (``disturbance``: a preset name overriding the mission's).
-    The plant saturates at thrust 0..1 (PX4 clips there) mapped with the TRUE
-    hover throttle (``options.true_hover_throttle``, default the vehicle
-    file's), and at the vehicle file's body-rate limits. A disturbance given
+    ``options`` are taken with the mission's ``sitl.vehicle_truth`` filling what they leave None
+    (:meth:`VehicleSimOptions.with_truth`). The thrust is ``tau = g throttle / h(t)``, the TRUE hover throttle
+    ``h(t)`` (``true_hover_throttle``, default the vehicle file's, rising ``hover_sag_per_s`` per second
+    after arming); the plant saturates at thrust 0..1 (PX4 clips there) mapped with the
+    true hover throttle at arming, and at the vehicle file's body-rate limits. A disturbance given
     as a fraction of the nominal peak rates needs the schedule, so the
     mission is planned for it.
     """
@@ -110,14 +136,11 @@ def build_physics(
     if vehicle is None:
         raise InputError("the mission has no resolved vehicle (load it with gameflight.config.mission.load_mission)")
     g = mission.g
+    sitl = mission.sitl
+    options = options.with_truth(sitl.vehicle_truth)
     hover_assumed = vehicle.thrust.hover()
     hover_true = options.true_hover_throttle or hover_assumed
-    # physical limits: motors off to full thrust (the vehicle file's min/max throttle bound what a flyer sends)
-    true_thrust = vehicle.thrust.model_copy(
-        update={"hover_throttle": float(hover_true), "min_throttle": 0.0, "max_throttle": 1.0}
-    )
-    true_vehicle = vehicle.model_copy(update={"thrust": true_thrust})
-    sitl = mission.sitl
+    true_vehicle = physical_vehicle(vehicle, hover_true)
     dcfg = preset(disturbance) if disturbance else sitl.disturbance_config()
     u_nom = None
     if dcfg.body_rate_bias is not None and dcfg.body_rate_bias.rad_s is None:
@@ -133,7 +156,12 @@ def build_physics(
     def plant_factory(state: State) -> Plant:
         return Plant(sitl.plant, state, g=g, vehicle=true_vehicle, disturbance=dist, rng=rng)
 
-    def thrust_to_tau(thrust_norm: float) -> float:
-        return float(true_thrust.throttle_to_tau(thrust_norm, g))
-
-    return VehiclePhysics(plant_factory, initial, thrust_to_tau, g=g, on_event=on_event), initial, float(hover_true)
+    physics = VehiclePhysics(
+        plant_factory,
+        initial,
+        g=g,
+        on_event=on_event,
+        hover_throttle=float(hover_true),
+        hover_sag_per_s=float(options.hover_sag_per_s or 0.0),
+    )
+    return physics, initial, float(hover_true)

@@ -193,5 +193,6 @@ def build_vehicle_sim(
     dialect: SimDialect = PX4,
 ) -> SimulatedVehicle:
     """A :class:`SimulatedVehicle` for a loaded mission (its body from :func:`build_physics`), speaking ``dialect``."""
+    options = options.with_truth(mission.sitl.vehicle_truth)  # the reported MPC_THR_HOVER, the sag
     physics, initial, hover_true = build_physics(mission, options, disturbance=disturbance, rng=rng)
     return SimulatedVehicle(physics, initial, mav=mav, options=options, dialect=dialect, hover_throttle=hover_true)
