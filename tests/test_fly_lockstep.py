@@ -205,21 +205,24 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
     return mission, plan(mission)
 
 
-@pytest.mark.parametrize("reported, bound_cm", [(0.45, 3.0), (0.60, None)])
-def test_hover_throttle_auto_reads_mpc_thr_hover(tmp_path, reported, bound_cm):
+@pytest.mark.parametrize("reported, estimator, bound_cm", [(0.45, True, 3.0), (0.60, False, None), (0.60, True, 3.0)])
+def test_hover_throttle_auto_reads_mpc_thr_hover(tmp_path, reported, estimator, bound_cm):
     """tests/test_fly_e2e.py::test_hover_throttle_auto_is_read_from_the_autopilot_and_land_ends_it on the
     simulated clock. x500's vehicle file says ``hover_throttle: auto``; the vehicle's true hover throttle is 0.45.
     Reporting it (MPC_THR_HOVER = 0.45): the hover at 1 m settles within 3 cm, the thrust sent is 0.45, and
-    ``--land`` ends the completed flight in AUTO.LAND. Reporting 0.60 over a true 0.45 (a badly tuned vehicle):
-    the flyer believes it, and the hover settles well above the point (the controller has no integral action)."""
+    ``--land`` ends the completed flight in AUTO.LAND. Reporting 0.60 over a true 0.45 (a badly tuned vehicle)
+    with ``fly.hover_estimator.enabled: false``: the flyer believes it, and the hover settles well above the point
+    (the controller has no integral action); with the estimator (the default) it is seeded with 0.60, finds 0.45,
+    and the hover settles within 3 cm again."""
     mission, schedule = _hover_x500(tmp_path)
-    cfg = _config(mission, land=True, hold_s=0.0)
+    cfg = _config(mission, land=True, hold_s=0.0, hover_estimator={"enabled": estimator})
     options = VehicleSimOptions(true_hover_throttle=0.45, reported_hover_throttle=reported)
     run = _fly(mission, schedule, cfg, options=options)
-    _report(f"hover MPC_THR_HOVER={reported}", run)
+    _report(f"hover MPC_THR_HOVER={reported} estimator={estimator}", run)
     r = run.result
     assert f"hover throttle MPC_THR_HOVER = {reported:.3f}" in [text for _, text in run.events]
-    assert r.hover_throttle == pytest.approx(reported, abs=1e-6)
+    assert r.hover_estimate["seed"] == pytest.approx(reported, abs=1e-6)
+    assert r.hover_throttle == pytest.approx(0.45 if estimator else reported, abs=2e-3)
     assert any(m.get_type() == "PARAM_REQUEST_READ" for _, m in run.vehicle_inbox)
     t_true = run.truth_t - run.t0
     late = (t_true >= 5.5) & (t_true <= 7.0)  # converged, before the gains fade towards t_f

@@ -134,6 +134,20 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     busy = ", ".join(f"{k} {v:.3f} s" for k, v in sat.items() if v > 0) or "none"
     table.add_row("time in saturation", f"{s['saturation_time_s']:.3f} s ({busy})")
     table.add_row("final error", f"{s['final_error_m'] * 100:.3f} cm")
+    if "hover_estimate" in s:
+        truth = s.get("vehicle_truth") or {}
+        h = s["hover_estimate"]
+        true_txt = (
+            f"true {truth['hover_throttle']:g}" if truth.get("hover_throttle") is not None else "true as the file"
+        )
+        if truth.get("hover_sag_per_s"):
+            true_txt += f" + {truth['hover_sag_per_s']:g}/s"
+        if h["enabled"]:
+            valid = h["time_to_valid_s"]
+            est = f"estimate {h['final']:.4f} ({h['status']}" + (f", valid after {valid:.2f} s)" if valid else ")")
+        else:
+            est = "estimator off"
+        table.add_row("hover throttle", f"{true_txt}; map seeded {h['seed']:g}; {est}")
     if "log_file" in s:
         table.add_row("log", s["log_file"])
     if "plot_file" in s:

@@ -52,8 +52,28 @@ def sitl(
     ),
     hover_throttle: Optional[float] = typer.Option(
         None,
+        "--true-hover-throttle",
         "--hover-throttle",
-        help="With --mavlink: the simulated vehicle's TRUE hover throttle (default: the vehicle file's), to test a thrust-model mismatch.",
+        help="The simulated vehicle's TRUE hover throttle (default: sitl.vehicle_truth, else the vehicle file's), "
+        "to test a thrust-model mismatch.",
+    ),
+    reported_hover_throttle: Optional[float] = typer.Option(
+        None,
+        "--reported-hover-throttle",
+        help="What the hover parameter (MPC_THR_HOVER) reports, a stale value (default: sitl.vehicle_truth, else the "
+        "true one); used where the vehicle file says hover_throttle: auto.",
+    ),
+    hover_sag: Optional[float] = typer.Option(
+        None,
+        "--hover-sag",
+        help="Battery sag: the true hover throttle rises this much per second (after the start; with --mavlink "
+        "after arming). Default: sitl.vehicle_truth, else 0.",
+    ),
+    hover_estimator: Optional[bool] = typer.Option(
+        None,
+        "--hover-estimator/--no-hover-estimator",
+        help="Without --mavlink: fly the hover-throttle estimator (fly.hover_estimator) or not (default: "
+        "sitl.hover_estimator; unset: when the vehicle differs from its file, as fly would).",
     ),
     signing_key: Optional[str] = typer.Option(
         None,
@@ -64,6 +84,13 @@ def sitl(
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
+        from gameflight.errors import InputError
+
+        if hover_estimator is not None:
+            raise InputError(
+                "--hover-estimator/--no-hover-estimator: with --mavlink the estimator is the flyer's "
+                "(fly.hover_estimator of the mission gameflight fly flies)"
+            )
 
         serve_command(
             mission=mission,
@@ -73,6 +100,8 @@ def sitl(
             seed=seed,
             duration=duration,
             true_hover_throttle=hover_throttle,
+            reported_hover_throttle=reported_hover_throttle,
+            hover_sag_per_s=hover_sag,
             signing_key=signing_key,
         )
         return
@@ -94,5 +123,9 @@ def sitl(
             duration=duration,
             schedule=schedule,
             on_progress=on_progress,
+            true_hover_throttle=hover_throttle,
+            reported_hover_throttle=reported_hover_throttle,
+            hover_sag_per_s=hover_sag,
+            hover_estimator=hover_estimator,
         )
     render_sitl(outcome, out, json_out=json_out)

@@ -51,7 +51,17 @@ import numpy as np
 from gameflight.core.hover_thrust import HoverThrustEstimator, HoverThrustStatus, HoverThrustStep
 from gameflight.core.state import G_STANDARD
 
-__all__ = ["ThrustMap", "HoverEstimateSummary", "true_hover_throttle", "vertical_acceleration"]
+__all__ = ["ThrustMap", "HoverEstimateSummary", "STATUS_CODES", "true_hover_throttle", "vertical_acceleration"]
+
+#: the number a CSV log writes for the estimator's status (logs are numeric: docs/flight-log.md); 0: no estimator
+STATUS_CODES: dict[str, int] = {
+    "off": 0,
+    HoverThrustStatus.CONVERGING.value: 1,
+    HoverThrustStatus.VALID.value: 2,
+    HoverThrustStatus.PINNED_LOW.value: 3,
+    HoverThrustStatus.PINNED_HIGH.value: 4,
+    HoverThrustStatus.NEVER_CONVERGED.value: 5,
+}
 
 
 def true_hover_throttle(hover0: float, sag_per_s: float, t_since_start_s: float) -> float:
@@ -159,6 +169,12 @@ class ThrustMap:
     def status(self) -> HoverThrustStatus | None:
         return self.estimator.status if self.estimator is not None else None
 
+    @property
+    def status_code(self) -> int:
+        """:data:`STATUS_CODES` of the status now (0 without an estimator)."""
+        status = self.status
+        return STATUS_CODES[status.value if status is not None else "off"]
+
     # ------------------------------------------------------------------ the measurement
     def sent(self, t_s: float, throttle: float, q_wxyz: np.ndarray) -> None:
         """Record the throttle sent at ``t_s`` (s, after clipping) with the attitude it was sent at (body->world)."""
@@ -242,7 +258,7 @@ class ThrustMap:
         return HoverEstimateSummary(
             enabled=est is not None,
             seed=self.seed,
-            final=self.hover_throttle,
+            final=float(self.hover_throttle),
             status=est.status.value if est is not None else "off",
             time_to_valid_s=self.time_to_valid_s,
             bounds=(est.th_min, est.th_max) if est is not None else None,

@@ -21,6 +21,7 @@ import numpy as np
 
 from gameflight import frames
 from gameflight.core.state import G_STANDARD, Command
+from gameflight.core.thrust_map import ThrustMap
 
 __all__ = ["EndReason", "Setpoint", "SetpointShaper", "NonFiniteCommand", "FailsafeMonitor", "SaturationCounts"]
 
@@ -40,6 +41,11 @@ class EndReason(Enum):
     INTERRUPTED = ("interrupted", "stopped by a signal (Ctrl-C or SIGTERM)", True)
     POSE_SOURCE_FAILED = ("pose source failed", "the pose source failed", True)
     TOO_FAR = ("too far", "the vehicle is farther from its reference than fly.max_position_error_m", True)
+    HOVER_ESTIMATE = (
+        "hover estimate",
+        "the hover-throttle estimate left its band or never converged (fly.hover_estimator): the thrust map is unknown",
+        True,
+    )
 
     def __init__(self, key: str, message: str, failsafe: bool):
         self.key, self.message, self.failsafe = key, message, failsafe
@@ -91,9 +97,10 @@ class SetpointShaper:
     """Command (paper frames) -> :class:`Setpoint` (PX4 frames, thrust 0..1), with limits.
 
     ``thrust_norm = clip(h * tau / g, min_throttle, max_throttle)`` with the
-    vehicle's thrust model (``vehicle.thrust.tau_to_throttle``; ``h`` the hover
-    throttle, or the autopilot's MPC_THR_HOVER when the vehicle file says
-    ``auto``), and ``omega_frd = clip(flu_to_frd(omega), +-max_body_rate_rad_s)``
+    :class:`~gameflight.core.thrust_map.ThrustMap` (``h`` the hover throttle in use: the estimate when
+    ``fly.hover_estimator`` runs, seeded with the vehicle file's hover throttle, or the autopilot's
+    MPC_THR_HOVER when the vehicle file says ``auto``), and
+    ``omega_frd = clip(flu_to_frd(omega), +-max_body_rate_rad_s)``
     (the limits are magnitudes, the same in FLU and FRD).
 
     Parameters
@@ -103,19 +110,25 @@ class SetpointShaper:
         The hover throttle read from the autopilot (MPC_THR_HOVER).
     g : float
         Gravity (m/s^2) of the mission.
+    thrust_map : ThrustMap, optional
+        The map (with its estimator); default: a fixed map at the vehicle's hover throttle (or the override).
     """
 
-    def __init__(self, vehicle, hover_override: float | None = None, g: float = G_STANDARD):
+    def __init__(
+        self, vehicle, hover_override: float | None = None, g: float = G_STANDARD, thrust_map: ThrustMap | None = None
+    ):
         self.thrust = vehicle.thrust
         self.hover_override = hover_override
         self.g = float(g)
+        self.thrust_map = thrust_map if thrust_map is not None else ThrustMap(self.thrust.hover(hover_override), g=g)
         self.rate_limit = np.asarray(vehicle.max_body_rate_rad_s, dtype=float)
         self.counts = SaturationCounts()
         self.last_saturated = False
 
     @property
     def hover_throttle(self) -> float:
-        return float(self.thrust.hover(self.hover_override))
+        """The hover throttle in use now (the estimate, when one runs)."""
+        return float(self.thrust_map.hover_throttle)
 
     def hover(self) -> Setpoint:
         """Hover thrust and zero body rates: what is streamed before offboard and on a failsafe."""
@@ -126,7 +139,7 @@ class SetpointShaper:
         """Convert and clip one command; raise :class:`NonFiniteCommand` if any value is NaN or Inf."""
         if not command.is_finite():
             raise NonFiniteCommand(f"command tau={command.tau!r}, omega={list(np.asarray(command.omega))!r}")
-        raw = float(self.thrust.tau_to_throttle(command.tau, self.g, self.hover_override))
+        raw = float(self.thrust_map.throttle_for(command.tau))
         thr = min(max(raw, self.thrust.min_throttle), self.thrust.max_throttle)
         omega_frd = frames.flu_to_frd(np.asarray(command.omega, dtype=float))
         clipped = np.clip(omega_frd, -self.rate_limit, self.rate_limit)

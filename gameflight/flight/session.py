@@ -23,7 +23,10 @@ the PX4 names below are what :class:`gameflight.link.px4.Px4Dialect` answers.
   The schedule clock starts at the arrival of its ACCEPTED ACK.
 - TRACKING: U = GameController.command(t, p, v, q), shaped and checked
   (:class:`~gameflight.flight.failsafe.SetpointShaper`); failsafes checked
-  every period (:class:`~gameflight.flight.failsafe.FailsafeMonitor`).
+  every period (:class:`~gameflight.flight.failsafe.FailsafeMonitor`). The shaper's
+  :class:`~gameflight.core.thrust_map.ThrustMap` is fed each fresh pose (the hover-throttle
+  estimate, ``fly.hover_estimator``) before the command is shaped, and the throttle sent after;
+  an estimate pinned at its band or never valid ends the flight in Hold (``hover estimate``).
 - FINAL_HOLD: past the schedule's horizon keep commanding its final sample
   (a planned terminal hold is part of the schedule, so it is flown closed
   loop in TRACKING; the final sample itself has gains near zero because
@@ -281,12 +284,33 @@ class Session:
     def _pose_fresh(self, now: float) -> bool:
         return self.pose is not None and now - self.pose.t <= self.monitor.pose_timeout_s
 
-    def _track(self, now: float, t: float) -> TickOutput:
+    def _track(self, now: float, t: float, estimate: bool = False) -> TickOutput:
         pose = self.pose
+        tmap = self.shaper.thrust_map
+        if estimate:  # tracking: the pose (if new) is a measurement of the throttle sent before it
+            tmap.measure(pose.t, pose.p, pose.v)
         cmd = self.controller.command(t, pose.p, pose.v, pose.q)
         sp = self.shaper.shape(cmd)  # NonFiniteCommand propagates to the caller
+        if estimate:
+            tmap.sent(now, sp.thrust_norm, pose.q)
         self._last_setpoint = sp
         return TickOutput(sp, None, t, pose=pose)
+
+    def _hover_failed(self, now: float) -> bool:
+        """The hover-estimate failsafe: True (and the flight ended in Hold) when the estimate is pinned at its
+        band or never converged (:meth:`~gameflight.core.thrust_map.ThrustMap.failsafe`; docs/safety.md)."""
+        tmap = self.shaper.thrust_map
+        status = tmap.failsafe(now)
+        if status is None:
+            return False
+        est = tmap.estimator
+        self._end(
+            now,
+            EndReason.HOVER_ESTIMATE,
+            f"hover throttle estimate {est.hover_thrust:.3f} is {status.value.replace('_', ' ')} "
+            f"(band [{est.th_min:.3f}, {est.th_max:.3f}] about the seed {tmap.seed:.3f})",
+        )
+        return True
 
     def _too_far(self, now: float) -> bool:
         """The distance limit: True (and the flight ended) when the position error exceeds
@@ -309,9 +333,7 @@ class Session:
         if out.t_flight is not None and out.x_nom is None:
             out.x_nom = self.controller.schedule.at(out.t_flight)[1]
             sp = out.setpoint
-            out.tau = float(
-                self.shaper.thrust.throttle_to_tau(sp.thrust_norm, self.shaper.g, self.shaper.hover_override)
-            )
+            out.tau = float(self.shaper.thrust_map.tau_for(sp.thrust_norm))
             out.omega_flu = frames.frd_to_flu(sp.omega_frd)
         return out
 
@@ -380,11 +402,11 @@ class Session:
                 self._end(now, EndReason.COMPLETED)
                 return self.tick(now)
             try:
-                out = self._track(now, min(t, self.horizon))
+                out = self._track(now, min(t, self.horizon), estimate=True)
             except NonFiniteCommand as exc:
                 self._end(now, EndReason.NON_FINITE, str(exc))
                 return self.tick(now)
-            if self._too_far(now):  # this setpoint is not sent: Hold instead
+            if self._too_far(now) or self._hover_failed(now):  # this setpoint is not sent: Hold instead
                 return self.tick(now)
             return out
         if ph is Phase.HANDOVER:
@@ -456,8 +478,10 @@ class FlightResult:
     saturation: dict
     pose_stats: dict
     link_stats: dict
-    hover_throttle: float
+    hover_throttle: float  #: the hover throttle in use at the end (the estimate, when one ran)
     log_paths: dict = field(default_factory=dict)
+    #: :meth:`~gameflight.core.thrust_map.HoverEstimateSummary.as_dict`: seed, final, status, time to valid
+    hover_estimate: dict = field(default_factory=dict)
 
 
 class _Realtime:
@@ -692,11 +716,23 @@ def run_flight(
         pose_stats={"received": pose_source.stats.received, "dropped": dict(pose_source.stats.dropped)},
         link_stats=link.stats_dict(),
         hover_throttle=session.shaper.hover_throttle,
+        hover_estimate=session.shaper.thrust_map.summary().as_dict(),
     )
 
 
 #: extra CSV columns of a fly log beyond the sitl ones (docs/flying.md)
-FLY_EXTRA_COLUMNS = ("thrust_norm", "vx", "vy", "vz", "pose_age_s", "t_mono", "saturated", "phase")
+FLY_EXTRA_COLUMNS = (
+    "thrust_norm",
+    "vx",
+    "vy",
+    "vz",
+    "pose_age_s",
+    "t_mono",
+    "saturated",
+    "phase",
+    "hover_throttle_est",
+    "hover_status",
+)
 
 
 def _write_row(csv_log, out: TickOutput, now: float, session: Session) -> None:
@@ -725,5 +761,7 @@ def _write_row(csv_log, out: TickOutput, now: float, session: Session) -> None:
             "t_mono": now,
             "saturated": int(session.shaper.last_saturated),
             "phase": 1 if session.phase is Phase.TRACKING else 2,
+            "hover_throttle_est": session.shaper.thrust_map.hover_throttle,
+            "hover_status": session.shaper.thrust_map.status_code,
         }
     )

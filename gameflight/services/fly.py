@@ -254,6 +254,7 @@ def fly(
         "max_error_m": flight.max_error_m,
         "final_error_m": flight.final_error_m,
         "hover_throttle": flight.hover_throttle,
+        "hover_estimate": flight.hover_estimate,
         "loop": flight.loop.summary(),
         "saturation": flight.saturation,
         "pose": flight.pose_stats,
@@ -338,7 +339,12 @@ def fly_over(
         on_event("info", f"hover throttle {param.name} = {hover_override:.3f}")
     if before_loop is not None:
         before_loop()
-    shaper = SetpointShaper(vehicle, hover_override, mission.g)
+    seed = vehicle.thrust.hover(hover_override)
+    thrust_map = cfg.hover_estimator.build(seed, mission.g)
+    if thrust_map.estimator is not None:
+        lo, hi = thrust_map.estimator.th_min, thrust_map.estimator.th_max
+        on_event("info", f"hover throttle estimated in flight from {seed:.3f} (band [{lo:.3f}, {hi:.3f}])")
+    shaper = SetpointShaper(vehicle, hover_override, mission.g, thrust_map=thrust_map)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
     controller = GameController(setup.schedule)
     session = Session(

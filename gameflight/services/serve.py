@@ -91,6 +91,7 @@ def serve_vehicle(
     except ValidationError as exc:
         details = "; ".join(f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors())
         raise InputError(f"bad simulated-vehicle option: {details}") from None
+    options = options.with_truth(mission.sitl.vehicle_truth)  # what the simulated vehicle will be
     if on_start is not None:
         on_start(
             ServeStart(

@@ -12,9 +12,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+from pydantic import ValidationError
+
 from gameflight.config.disturbance import preset
 from gameflight.config.mission import Mission, load_mission
-from gameflight.config.sitl import SitlConfig
+from gameflight.config.sitl import SitlConfig, VehicleTruth
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
 from gameflight.planner import plan
@@ -74,6 +76,30 @@ def _schedule_for(mission: Mission, schedule: Optional[Path], alpha_or_beta_give
     return sched
 
 
+_TRUTH_OPTIONS = {
+    "hover_throttle": "--true-hover-throttle",
+    "reported_hover_throttle": "--reported-hover-throttle",
+    "hover_sag_per_s": "--hover-sag",
+}
+
+
+def _sitl_with_truth(sitl: SitlConfig, **given) -> SitlConfig:
+    """``sitl.vehicle_truth`` with the command-line values (None: the section's) laid over it."""
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return sitl
+    merged = (sitl.vehicle_truth.model_dump() if sitl.vehicle_truth is not None else {}) | given
+    try:
+        truth = VehicleTruth(**merged)
+    except ValidationError as exc:
+        parts = []
+        for err in exc.errors():
+            field = str(err["loc"][0]) if err["loc"] else ""
+            parts.append(f"{_TRUTH_OPTIONS.get(field, field)}: {err['msg'].removeprefix('Value error, ')}")
+        raise InputError("; ".join(parts)) from None
+    return sitl.model_copy(update={"vehicle_truth": truth})
+
+
 def fly_sitl(
     mission_path: Path,
     *,
@@ -88,6 +114,10 @@ def fly_sitl(
     duration: Optional[float] = None,
     schedule: Optional[Path] = None,
     on_progress: Optional[Callable[[float, float], None]] = None,
+    true_hover_throttle: Optional[float] = None,
+    reported_hover_throttle: Optional[float] = None,
+    hover_sag_per_s: Optional[float] = None,
+    hover_estimator: Optional[bool] = None,
 ) -> SitlOutcome:
     """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
 
@@ -104,6 +134,10 @@ def fly_sitl(
     schedule : fly this planned schedule (.npz) instead of planning the mission now.
     on_progress : called as ``on_progress(t_sim_s, duration_s)`` once with 0 just before the flight,
         then about every simulated second.
+    true_hover_throttle, reported_hover_throttle, hover_sag_per_s : laid over ``sitl.vehicle_truth``
+        (nature's thrust: docs/robustness.md); None keeps the mission's.
+    hover_estimator : fly the hover-throttle estimator or not (None: ``sitl.hover_estimator``, unset: on when the
+        vehicle differs from its file).
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for bad options, mission or game;
     :class:`~gameflight.errors.FlightAborted` (exit 4) for a flight that diverges.
@@ -118,11 +152,25 @@ def fly_sitl(
         preset(disturbance)  # fail early on a bad name
     m = _with_game_options(load_mission(mission_path), alpha, beta)
     sched = _schedule_for(m, schedule, alpha is not None or beta is not None)
-    sitl = _sitl_with_seed(m, seed)
+    sitl = _sitl_with_truth(
+        _sitl_with_seed(m, seed),
+        hover_throttle=true_hover_throttle,
+        reported_hover_throttle=reported_hover_throttle,
+        hover_sag_per_s=hover_sag_per_s,
+    )
     ctrl = make_controller(controller, sched, m)
     if on_progress is not None:
         on_progress(0.0, float(duration or sitl.duration_s or sched.horizon))
-    result = simulate(m, sched, ctrl, duration=duration, disturbance=disturbance, sitl=sitl, progress=on_progress)
+    result = simulate(
+        m,
+        sched,
+        ctrl,
+        duration=duration,
+        disturbance=disturbance,
+        sitl=sitl,
+        progress=on_progress,
+        hover_estimator=hover_estimator,
+    )
     summary = result.summary(window=window)
     out = summary.as_dict()
     out.update(
@@ -140,6 +188,9 @@ def fly_sitl(
             "saturation_by_channel_s": result.saturation_time_by_channel(),
         }
     )
+    if result.throttle is not None:  # the throttle path was flown: what the vehicle was and what was estimated
+        out["vehicle_truth"] = result.meta["vehicle_truth"]
+        out["hover_estimate"] = result.throttle.summary
     if log is not None:
         write_flight_log(result, log)
         out["log_file"] = str(log)
