@@ -294,3 +294,77 @@ sitl: {{initial_state: {{position: [0.0, 0.0, 3.0]}}}}
 
     err = FlyResult(FlightSetup(mission, None, cfg, run.log_dir), res, {}).failsafe_error()
     assert err is not None and err.exit_code == 4 and "hover estimate" in str(err)
+
+
+# --------------------------------------------------------------------------- nature's options and sections
+
+
+def test_vehicle_sim_options_take_the_missions_truth_where_left_none():
+    truth = VehicleTruth(hover_throttle=0.5, reported_hover_throttle=0.42, hover_sag_per_s=0.004)
+    o = VehicleSimOptions().with_truth(truth)
+    assert (o.true_hover_throttle, o.reported_hover_throttle, o.hover_sag_per_s) == (0.5, 0.42, 0.004)
+    o2 = VehicleSimOptions(true_hover_throttle=0.6, hover_sag_per_s=0.0).with_truth(truth)  # options win
+    assert (o2.true_hover_throttle, o2.reported_hover_throttle, o2.hover_sag_per_s) == (0.6, 0.42, 0.0)
+    assert VehicleSimOptions().with_truth(None) == VehicleSimOptions()
+
+
+def test_simulated_vehicle_sags_after_arming_and_reports_the_stale_parameter():
+    from gameflight.link.connection import mavlink_module
+    from gameflight.vehicle_sim.vehicle import build_vehicle_sim
+
+    mission = load_mission(ROOT / "missions" / "viviani_thrust.yaml")
+    mav = mavlink_module().mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    sim = build_vehicle_sim(mission, VehicleSimOptions(), mav)
+    phys = sim.physics
+    assert sim.params["MPC_THR_HOVER"].value == pytest.approx(0.42)
+    assert phys.true_hover_throttle() == 0.5
+    phys.step(sim._command, 1.0, armed=False)  # on the ground, disarmed: no sag
+    assert phys.true_hover_throttle() == 0.5
+    for _ in range(10):
+        phys.step(sim._command, 0.5, armed=True)  # 5 s armed
+    assert phys.true_hover_throttle() == pytest.approx(0.5 + 0.004 * 5.0)
+    assert phys.thrust_to_tau(0.52) == pytest.approx(mission.g, rel=1e-12)  # tau = g throttle / h(t)
+    phys.step(sim._command, 0.5, armed=False)  # disarmed: the sag count restarts at the next arming
+    assert phys.armed_since_s is None
+
+
+def test_sitl_honours_the_truth_options_without_mavlink():
+    from gameflight.services.sitl import fly_sitl
+
+    out = fly_sitl(MISSION, true_hover_throttle=0.5, hover_estimator=False, duration=8.0, window=(6.0, 8.0))
+    s = out.summary
+    assert s["vehicle_truth"]["hover_throttle"] == 0.5 and s["hover_estimate"]["status"] == "off"
+    assert s["max_error_m"] > 0.3  # flies low: the option was used
+    out2 = fly_sitl(MISSION, true_hover_throttle=0.5, duration=8.0, window=(6.0, 8.0))  # estimator: as fly
+    assert out2.summary["hover_estimate"]["status"] == "valid" and out2.summary["max_error_m"] < 0.01
+    from gameflight.errors import InputError
+
+    with pytest.raises(InputError, match="--hover-sag"):
+        fly_sitl(MISSION, hover_sag_per_s=-1.0)
+
+
+@pytest.mark.slow
+def test_fly_follows_the_sag_of_the_simulated_vehicle_from_its_mission_section():
+    """``sitl --mavlink``'s vehicle built from missions/viviani_thrust.yaml alone (true 0.5, MPC_THR_HOVER 0.42,
+    sag 0.004/s after arming, 40 ms rate lag): fly's estimate follows the sag within 0.004 and tracks."""
+    mission = load_mission(ROOT / "missions" / "viviani_thrust.yaml")
+    schedule = plan(mission)
+    cfg = flight_config(mission, hold_s=0.0)
+    run = _lockstep(mission, schedule, cfg, VehicleSimOptions())
+    res = run.result
+    log = read_log(run.log_dir / "flight.csv")
+    armed_at = next(t for t, text in run.vehicle_events if text.startswith("armed"))
+    t_row = log.columns["t_mono"]
+    h_true = 0.5 + 0.004 * (t_row - armed_at)
+    late = log.columns["t"] >= 4.0
+    lag = h_true[late] - log.columns["hover_throttle_est"][late]
+    path = mission.build_reference().path
+    t_true = run.truth_t - run.t0
+    wt = (t_true >= 6.0) & (t_true <= 14.0)
+    err = np.linalg.norm(run.truth_p[wt] - path.derivatives(t_true[wt])[0], axis=1).max()
+    print(
+        f"\n{res.reason.key}; sag lag max {lag.max():.4f}; max error [6, 14] s {100 * err:.2f} cm; {res.hover_estimate}"
+    )
+    assert res.reason is EndReason.COMPLETED, res.detail
+    assert np.abs(lag).max() < 0.004
+    assert err < 0.015
