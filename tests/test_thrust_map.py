@@ -183,8 +183,8 @@ def test_sitl_exact_map_with_the_estimator_changes_nothing_measurable(viviani):
     assert r1.throttle is not None and r1.throttle.summary["status"] == "valid"
     assert abs(r1.throttle.hover_estimate[-1] - 0.35) < 1e-5
     w = _window(r0)
-    assert abs(r1.position_error[w].max() - r0.position_error[w].max()) < 2e-4
-    assert np.abs(r1.p - r0.p).max() < 2e-3
+    assert abs(r1.position_error[w].max() - r0.position_error[w].max()) < 1e-6
+    assert np.abs(r1.p - r0.p).max() < 1e-4
 
 
 def test_sitl_wrong_hover_throttle_flies_low_by_the_linear_models_amount(viviani):
