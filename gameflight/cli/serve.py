@@ -30,7 +30,10 @@ def banner(start: ServeStart) -> str:
     return (
         f"[bold]simulated {start.autopilot} vehicle[/] sys {start.system_id} comp {start.component_id} on [cyan]{start.url}[/] "
         f"(MAVLink 2{', signed' if start.signed else ''}) | mission {start.mission_name} | "
-        f"true hover throttle {start.true_hover_throttle:.3f} | telemetry {start.telemetry_rate_hz:g} Hz"
+        f"true hover throttle {start.true_hover_throttle:.3f}"
+        + (f" + {start.hover_sag_per_s:g}/s armed" if start.hover_sag_per_s else "")
+        + (f", MPC_THR_HOVER {start.reported_hover_throttle:.3f}" if start.reported_hover_throttle is not None else "")
+        + f" | telemetry {start.telemetry_rate_hz:g} Hz"
         + (f" | {start.duration_s:g} s" if start.duration_s else " | Ctrl-C to stop")
     )
 

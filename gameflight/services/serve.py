@@ -36,9 +36,12 @@ class ServeStart:
     url: str
     signed: bool
     mission_name: str
-    true_hover_throttle: float  #: normalised thrust that holds hover
+    true_hover_throttle: float  #: normalised thrust that holds hover (at arming)
     telemetry_rate_hz: float
     duration_s: Optional[float]  #: None: until a signal
+    #: what MPC_THR_HOVER reports when it is not the true value (a stale parameter), else None
+    reported_hover_throttle: Optional[float] = None
+    hover_sag_per_s: float = 0.0  #: the true hover throttle's rise per second armed (battery sag)
 
 
 def parse_signing_key(key: str | bytes | None) -> bytes | None:
@@ -104,6 +107,8 @@ def serve_vehicle(
                 true_hover_throttle=float(options.true_hover_throttle or mission.vehicle_config.thrust.hover()),
                 telemetry_rate_hz=options.telemetry_rate_hz,
                 duration_s=duration,
+                reported_hover_throttle=options.reported_hover_throttle,
+                hover_sag_per_s=float(options.hover_sag_per_s or 0.0),
             )
         )
     return serve(
