@@ -507,7 +507,8 @@ vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
         assert fly.returncode == 0, out
         assert "MPC_THR_HOVER = 0.450" in out
         summary = json.loads((tmp_path / "log" / "summary.json").read_text())
-        assert summary["hover_throttle"] == pytest.approx(0.45)
+        assert summary["hover_estimate"]["seed"] == pytest.approx(0.45)  # the map starts at MPC_THR_HOVER
+        assert summary["hover_throttle"] == pytest.approx(0.45, abs=2e-3)  # and the estimate stays there
         log = read_log(tmp_path / "log" / "flight.csv")
         late = (log["t"] >= 5.5) & (log["t"] <= 7.0)  # converged, before the gains fade towards t_f
         err = np.linalg.norm(log.stack("x", "y", "z")[late] - np.array([0.0, 0.0, 1.0]), axis=1)

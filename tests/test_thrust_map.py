@@ -368,3 +368,31 @@ def test_fly_follows_the_sag_of_the_simulated_vehicle_from_its_mission_section()
     assert res.reason is EndReason.COMPLETED, res.detail
     assert np.abs(lag).max() < 0.004
     assert err < 0.015
+
+
+def test_failsafe_needs_pinned_for_pinned_s_and_never_converged_after_the_timeout():
+    """Pinned: a failsafe only once the estimate sat at its bound ``pinned_s``; never converged: measurements that
+    never pass the gate (P stays at P0 > 1e-3) for ``converge_timeout_s`` of estimation."""
+    cfg = HoverEstimatorConfig(thr_range=0.2, pinned_s=1.0, converge_timeout_s=3.0)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    m = cfg.build(0.35, G)  # band [0.15, 0.55]; true 0.9
+    v = np.zeros(3)
+    first_pinned = None
+    for k in range(400):
+        t = k * 0.005
+        step = m.measure(t, np.array([0, 0, 2.0]), v)
+        if step is not None and step.status is HoverThrustStatus.PINNED_HIGH and first_pinned is None:
+            first_pinned = t
+        if first_pinned is not None and t < first_pinned + 0.99:
+            assert m.failsafe(t) is None  # a touch of the bound is not yet a failure
+        m.sent(t, 0.35, q)
+        v = v + np.array([0.0, 0.0, G * 0.35 / 0.9 - G]) * 0.005
+    assert first_pinned is not None and m.failsafe(first_pinned + 1.0) is HoverThrustStatus.PINNED_HIGH
+    m2 = cfg.build(0.35, G)
+    rng = np.random.default_rng(0)
+    for k in range(1000):  # 5 s of accelerations far outside the gate: nothing fused
+        t = k * 0.005
+        m2.measure(t, np.array([0, 0, 2.0]), np.array([0.0, 0.0, 60.0 * rng.choice([-1.0, 1.0])]))
+        m2.sent(t, 0.35, q)
+    assert m2.estimator.var > 1e-3
+    assert m2.failsafe(5.0) is HoverThrustStatus.NEVER_CONVERGED
