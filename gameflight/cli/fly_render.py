@@ -56,6 +56,16 @@ def summary_table(s: dict) -> Table:
     if "latency_p99_ms" in loop:
         t.add_row("pose -> setpoint", f"p50 {loop['latency_p50_ms']:.3f} ms, p99 {loop['latency_p99_ms']:.3f} ms")
     sat = s["saturation"]
+    h = s.get("hover_estimate") or {}
+    if h.get("enabled"):
+        valid = h.get("time_to_valid_s")
+        t.add_row(
+            "hover throttle",
+            f"{h['final']:.4f} estimated from {h['seed']:.3f} ({h['status']}"
+            + (f", valid after {valid:.2f} s)" if valid is not None else ")"),
+        )
+    elif "hover_throttle" in s:
+        t.add_row("hover throttle", f"{s['hover_throttle']:.4f} (not estimated)")
     t.add_row("saturated", f"{sat['saturated']} of {sat['setpoints']} setpoints")
     t.add_row("pose", f"{s['pose']['received']} received, dropped {s['pose']['dropped']}")
     t.add_row("link", ", ".join(f"{k} {v}" for k, v in s["link"].items()))
