@@ -128,9 +128,10 @@ def test_sigterm_while_waiting_for_the_heartbeat_exits_cleanly(tmp_path, silent_
             p.communicate()
 
 
-def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
-    """A heartbeat-only ArduCopter on a loopback socket: ``fly --arm`` exits 2 naming the autopilot type it
-    heard, and the autopilot never receives a command (no arm, no mode change) nor a setpoint (issue 13)."""
+def test_an_unknown_autopilot_heartbeat_is_refused_before_arming(tmp_path):
+    """A heartbeat-only MAV_AUTOPILOT_GENERIC vehicle on a loopback socket: ``fly --arm`` exits 2 naming the
+    autopilot type it heard, and the autopilot never receives a command (no arm, no mode change) nor a setpoint
+    (issue 13: gameflight speaks PX4 and ArduPilot, nothing else)."""
     import threading
     import time
 
@@ -145,8 +146,8 @@ def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
     stop = threading.Event()
 
     def play():
-        while not stop.is_set():  # ArduCopter in STABILIZE (custom mode 0), disarmed
-            ardupilot.send_heartbeat(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_ARDUPILOTMEGA)
+        while not stop.is_set():  # a generic autopilot, custom mode 0, disarmed
+            ardupilot.send_heartbeat(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_GENERIC)
             received.extend(ardupilot.drain())
             time.sleep(0.1)
 
@@ -171,7 +172,7 @@ def test_an_ardupilot_heartbeat_is_refused_before_arming(tmp_path):
         ardupilot.close()
     assert r.returncode == 2, r.stdout + r.stderr
     err = " ".join(r.stderr.split())
-    assert "MAV_AUTOPILOT_ARDUPILOTMEGA (3)" in err and "Traceback" not in err
+    assert "MAV_AUTOPILOT_GENERIC (0)" in err and "Traceback" not in err
     kinds = {m.get_type() for m in received}
     assert not kinds & {"COMMAND_LONG", "COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_MODE"}, kinds
     assert (tmp_path / "flight.tlog").exists()  # it did get as far as the link

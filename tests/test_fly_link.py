@@ -14,6 +14,7 @@ from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import Setpoint
 from gameflight.flight.mavsdk_backend import mavsdk_url
 from gameflight.link import px4
+from gameflight.link.ardupilot import ArduPilotDialect
 from gameflight.link.connection import MavConnection
 from gameflight.link.dialect import AutopilotDialect, CommandResult, command_result_name
 from gameflight.link.dialects import MAV_AUTOPILOT_NAMES, dialect_for
@@ -160,12 +161,17 @@ class _Heartbeat:
         self.autopilot = autopilot
 
 
-def test_dialect_for_chooses_px4_and_refuses_ardupilot_naming_it():
+def test_dialect_for_chooses_px4_and_ardupilot_and_refuses_others_naming_them():
     assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4)), px4.Px4Dialect)
+    assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_ARDUPILOTMEGA)), ArduPilotDialect)
+    assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4), "ardupilot"), ArduPilotDialect)  # forced
+    assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_GENERIC), "px4"), px4.Px4Dialect)
     with pytest.raises(InputError) as err:
-        dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_ARDUPILOTMEGA))
+        dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_GENERIC))
     assert err.value.exit_code == 2
-    assert "MAV_AUTOPILOT_ARDUPILOTMEGA (3)" in str(err.value) and "nothing was commanded" in str(err.value)
+    assert "MAV_AUTOPILOT_GENERIC (0)" in str(err.value) and "nothing was commanded" in str(err.value)
+    with pytest.raises(InputError, match="--autopilot"):
+        dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4), "inav")
     with pytest.raises(InputError, match=r"MAV_AUTOPILOT \(99\)"):
         dialect_for(_Heartbeat(99))
 
@@ -266,12 +272,32 @@ def test_the_hover_parameter_is_read_through_the_dialect_and_range_checked_on_bo
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
-def test_the_assembly_refuses_ardupilot_before_any_command_on_both_backends(x500_setup, monkeypatch, backend):
+def test_the_assembly_refuses_an_unknown_autopilot_before_any_command_on_both_backends(
+    x500_setup, monkeypatch, backend
+):
+    from gameflight.services import fly as service
+
+    link = _FakeLink(px4.MAV_AUTOPILOT_GENERIC, 0.45)
+    monkeypatch.setitem(service.LINK_OPENERS, backend, lambda *args: link)
+    x500_setup.backend = backend
+    with pytest.raises(InputError, match=r"MAV_AUTOPILOT_GENERIC \(0\)"):
+        service.fly(x500_setup, "udpin:127.0.0.1:0", arm=True)
+    assert link.commands == [] and link.params == [] and link.closed
+
+
+def test_mavsdk_refuses_ardupilot_and_pymavlink_checks_guid_options_before_any_command(x500_setup, monkeypatch):
     from gameflight.services import fly as service
 
     link = _FakeLink(px4.MAV_AUTOPILOT_ARDUPILOTMEGA, 0.45)
-    monkeypatch.setitem(service.LINK_OPENERS, backend, lambda *args: link)
-    x500_setup.backend = backend
-    with pytest.raises(InputError, match=r"MAV_AUTOPILOT_ARDUPILOTMEGA \(3\)"):
+    monkeypatch.setitem(service.LINK_OPENERS, "mavsdk", lambda *args: link)
+    x500_setup.backend = "mavsdk"
+    with pytest.raises(InputError, match="--backend mavsdk cannot fly ArduPilot"):
         service.fly(x500_setup, "udpin:127.0.0.1:0", arm=True)
     assert link.commands == [] and link.params == [] and link.closed
+    link = _FakeLink(px4.MAV_AUTOPILOT_ARDUPILOTMEGA, 0.45)  # every parameter reads 0.45: GUID_OPTIONS 0
+    monkeypatch.setitem(service.LINK_OPENERS, "pymavlink", lambda *args: link)
+    x500_setup.backend = "pymavlink"
+    with pytest.raises(InputError, match="GUID_OPTIONS = 0.45: bit 3") as err:
+        service.fly(x500_setup, "udpin:127.0.0.1:0", arm=True)
+    assert err.value.exit_code == 2 and "Set GUID_OPTIONS = 8" in str(err.value)
+    assert link.commands == [] and link.params[-1] == "GUID_OPTIONS" and link.closed

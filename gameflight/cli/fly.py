@@ -40,6 +40,14 @@ def fly(
         None, "--pose", help="Pose source: mavlink (default), udp://HOST:PORT, mocap:TYPE://HOST (docs/pose-feed.md)."
     ),
     backend: str = typer.Option("pymavlink", "--backend", help="pymavlink or mavsdk (MAVSDK's Offboard plugin)."),
+    autopilot: str = typer.Option(
+        "auto", "--autopilot", help="auto (from the heartbeat), px4 or ardupilot (docs/ardupilot.md)."
+    ),
+    set_params: bool = typer.Option(
+        False,
+        "--set-params",
+        help="Set the parameters the flight needs (ArduPilot: GUID_OPTIONS bit 3), restore them at the end.",
+    ),
     log_dir: Optional[Path] = typer.Option(
         None, "--log-dir", help="Folder for flight.tlog, flight.csv, summary.json (default: flights/MISSION-TIME/)."
     ),
@@ -63,7 +71,7 @@ def fly(
         help="MAVLink 2 signing key file (32 raw bytes or 64 hex characters): sign what is sent, drop unsigned input (docs/safety.md).",
     ),
 ) -> None:
-    """Fly the mission's schedule on a PX4 autopilot over MAVLink offboard (body rates + thrust)."""
+    """Fly the mission's schedule on PX4 (OFFBOARD) or ArduCopter (GUIDED) over MAVLink (body rates + thrust)."""
     from gameflight.cli.fly_render import FlyRenderer
     from gameflight.services.fly import fly as fly_flight
     from gameflight.services.fly import prepare_flight
@@ -80,6 +88,8 @@ def fly(
         log_dir=log_dir,
         backend=backend,
         signing_key=signing_key,
+        autopilot=autopilot,
+        set_params=set_params,
     )
     render = FlyRenderer(console, setup, dashboard=not no_dashboard and console.is_terminal)
     _sigterm_interrupts()

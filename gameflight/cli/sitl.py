@@ -56,6 +56,11 @@ def sitl(
         "--mavlink",
         help="Serve the simulated vehicle as a PX4-like autopilot on this MAVLink URL instead (for `gameflight fly`).",
     ),
+    autopilot: str = typer.Option(
+        "px4",
+        "--autopilot",
+        help="With --mavlink: the simulated autopilot, px4 or ardupilot (ArduCopter; docs/ardupilot.md).",
+    ),
     hover_throttle: Optional[float] = typer.Option(
         None,
         "--hover-throttle",
@@ -70,6 +75,7 @@ def sitl(
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
+        from gameflight.vehicle_sim.ardupilot import sim_dialect
 
         serve_command(
             mission=mission,
@@ -80,6 +86,7 @@ def sitl(
             duration=duration,
             true_hover_throttle=hover_throttle,
             signing_key=signing_key,
+            dialect=sim_dialect(autopilot),
         )
         return
     from gameflight.cli.render import render_sitl, sitl_progress

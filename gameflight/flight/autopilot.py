@@ -56,6 +56,8 @@ class AutopilotLink:
 
     #: appended to the set-up messages that name the autopilot ("" here, " (MAVSDK)" there)
     tag = ""
+    #: no setpoint's thrust is sent below this (normalised; the dialect's ``thrust_floor_norm``, set by the assembly)
+    thrust_floor_norm = 0.0
 
     def __init__(self, conn, mavlink_pose: MavlinkPoseSource | None = None, clock=time.monotonic):
         self.conn = conn
@@ -157,6 +159,24 @@ class AutopilotLink:
                 return value
         raise LinkError(f"the autopilot did not answer PARAM_REQUEST_READ {name} ({retries} tries of {timeout_s:g} s)")
 
+    def set_param(self, name: str, value: float, param_type: int, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """PARAM_SET by name; the value of the PARAM_VALUE the autopilot answers with, or :class:`LinkError`.
+
+        ``param_type`` is the MAV_PARAM_TYPE (6 INT32, 9 REAL32); the value goes in the float field as a plain
+        number (ArduPilot's encoding). The caller checks the answer (and may read it back).
+        """
+        for _ in range(max(1, retries)):
+            self.conn.mav.param_set_send(self.target[0], self.target[1], name.encode("ascii"), float(value), param_type)
+
+            def match(m):
+                pid = m.param_id.decode("ascii", "ignore") if isinstance(m.param_id, bytes) else m.param_id
+                return pid.rstrip("\x00") == name
+
+            msg = self.conn.recv_match("PARAM_VALUE", timeout=timeout_s, condition=match)
+            if msg is not None:
+                return float(msg.param_value)
+        raise LinkError(f"the autopilot did not answer PARAM_SET {name} ({retries} tries of {timeout_s:g} s)")
+
     # ------------------------------------------------------------------ sending
     def time_boot_ms(self) -> int:
         return int((self.clock() - self.t_boot) * 1e3) & 0xFFFFFFFF
@@ -176,7 +196,7 @@ class AutopilotLink:
             float(w[0]),
             float(w[1]),
             float(w[2]),
-            float(sp.thrust_norm),
+            max(float(sp.thrust_norm), self.thrust_floor_norm),
         )
 
     def send_command(self, request, target: tuple[int, int] | None = None) -> None:

@@ -13,7 +13,11 @@ the dialect holds every autopilot-specific number and rule:
   parameter (PX4: COM_OF_LOSS_T);
 - target ids: the (system, component) to address, from the heartbeat;
 - offboard semantics: whether the setpoint stream must run before the
-  switch, and its minimum rate.
+  switch, and its minimum rate;
+- pre-flight: parameters whose bits must be set before arming
+  (:class:`ParamRequirement`; ArduPilot: GUID_OPTIONS bit 3), the lowest
+  thrust ever sent (``thrust_floor_norm``; ArduPilot: above 0) and the
+  ``fly`` backends that can fly it.
 
 :func:`gameflight.link.dialects.dialect_for` chooses the dialect from the
 heartbeat's ``autopilot`` field (MAV_AUTOPILOT); an autopilot with no dialect
@@ -38,6 +42,7 @@ __all__ = [
     "CommandSpec",
     "command_result_name",
     "ParamRange",
+    "ParamRequirement",
 ]
 
 
@@ -94,6 +99,27 @@ class ParamRange:
         return self.low <= float(value) <= self.high
 
 
+@dataclass(frozen=True)
+class ParamRequirement:
+    """An integer bitmask parameter whose ``bits`` must all be set before arming (``value & bits == bits``).
+
+    ``why`` says what is wrong when they are clear, for the refusal message;
+    ``param_type`` is its MAV_PARAM_TYPE (6 = INT32).
+    """
+
+    name: str
+    bits: int
+    why: str
+    param_type: int = 6
+
+    def satisfied_by(self, value: float) -> bool:
+        return (int(round(float(value))) & self.bits) == self.bits
+
+    def fixed(self, value: float) -> int:
+        """The value with the required bits set (the other bits kept)."""
+        return int(round(float(value))) | self.bits
+
+
 @runtime_checkable
 class AutopilotDialect(Protocol):
     """What the ``fly`` session needs to know about the autopilot it flies (see the module docstring).
@@ -117,6 +143,12 @@ class AutopilotDialect(Protocol):
         The setpoint stream must already run when the offboard mode is asked.
     min_stream_rate_hz : float
         The slowest setpoint stream the autopilot accepts as alive (Hz).
+    required_params : tuple of ParamRequirement
+        Checked before arming (PX4: none; ArduPilot: GUID_OPTIONS bit 3).
+    thrust_floor_norm : float
+        No setpoint's thrust is sent below this (PX4: 0; ArduPilot: 0.01, never at or below 0).
+    backends : tuple of str
+        The ``fly --backend`` values that can fly this autopilot.
     """
 
     name: str
@@ -129,6 +161,9 @@ class AutopilotDialect(Protocol):
     offboard_loss_default_s: float
     stream_before_switch: bool
     min_stream_rate_hz: float
+    required_params: tuple[ParamRequirement, ...]
+    thrust_floor_norm: float
+    backends: tuple[str, ...]
 
     def decode_mode(self, custom_mode: int) -> AutopilotMode:
         """The mode a HEARTBEAT ``custom_mode`` says."""

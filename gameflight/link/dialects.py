@@ -8,16 +8,21 @@ line in :data:`DIALECTS`.
 from __future__ import annotations
 
 from gameflight.errors import InputError
+from gameflight.link.ardupilot import ArduPilotDialect
 from gameflight.link.dialect import AutopilotDialect
 from gameflight.link.px4 import Px4Dialect
 
-__all__ = ["DIALECTS", "MAV_AUTOPILOT_NAMES", "autopilot_name", "dialect_for"]
+__all__ = ["AUTOPILOT_CHOICES", "DIALECTS", "MAV_AUTOPILOT_NAMES", "autopilot_name", "dialect_for"]
 
 
 #: the dialects gameflight speaks, by HEARTBEAT ``autopilot`` (MAV_AUTOPILOT)
 DIALECTS: dict[int, AutopilotDialect] = {
     Px4Dialect.autopilot_type: Px4Dialect(),
+    ArduPilotDialect.autopilot_type: ArduPilotDialect(),
 }
+
+#: ``fly --autopilot`` values: "auto" (from the heartbeat) or a dialect forced by name
+AUTOPILOT_CHOICES = {"auto": None, "px4": Px4Dialect.autopilot_type, "ardupilot": ArduPilotDialect.autopilot_type}
 
 #: MAV_AUTOPILOT names (common.xml), for messages
 MAV_AUTOPILOT_NAMES = {
@@ -51,14 +56,22 @@ def autopilot_name(autopilot_type: int) -> str:
     return f"{MAV_AUTOPILOT_NAMES.get(n, 'MAV_AUTOPILOT')} ({n})"
 
 
-def dialect_for(heartbeat) -> AutopilotDialect:
+def dialect_for(heartbeat, autopilot: str = "auto") -> AutopilotDialect:
     """The dialect of the autopilot whose HEARTBEAT this is (its ``autopilot`` field).
+
+    ``autopilot`` (``fly --autopilot``) forces one by name (:data:`AUTOPILOT_CHOICES`),
+    whatever the heartbeat says; "auto" reads the heartbeat.
 
     Raises :class:`InputError` (exit 2) naming the autopilot type heard when
     gameflight has no dialect for it: nothing may be commanded to an
     autopilot whose modes it does not know (PX4's OFFBOARD request, main mode
     6, is RTL on ArduCopter).
     """
+    if autopilot not in AUTOPILOT_CHOICES:
+        raise InputError(f"--autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, not {autopilot!r}")
+    forced = AUTOPILOT_CHOICES[autopilot]
+    if forced is not None:
+        return DIALECTS[forced]
     autopilot_type = int(heartbeat.autopilot)
     dialect = DIALECTS.get(autopilot_type)
     if dialect is None:

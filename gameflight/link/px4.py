@@ -265,6 +265,9 @@ class Px4Dialect:
     offboard_loss_default_s = COM_OF_LOSS_T_DEFAULT_S
     stream_before_switch = True
     min_stream_rate_hz = OFFBOARD_MIN_RATE_HZ
+    required_params = ()  # nothing to check before arming
+    thrust_floor_norm = 0.0  # the shaper's min_throttle is the only floor
+    backends = ("pymavlink", "mavsdk")
 
     def decode_mode(self, custom_mode: int) -> Px4Mode:
         return Px4Mode.from_custom_mode(custom_mode)

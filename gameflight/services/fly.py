@@ -41,9 +41,10 @@ from gameflight.errors import FlightAborted, InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
+from gameflight.flight.preflight import check_required_params
 from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight, wait_for_input
 from gameflight.link.connection import MavConnection, load_signing_key, parse_url
-from gameflight.link.dialects import dialect_for
+from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
 from gameflight.planner import plan
 from gameflight.sim.log import CsvLogWriter
 
@@ -67,6 +68,8 @@ class FlightSetup:
     log_dir: Path
     backend: str = "pymavlink"
     signing_key: bytes | None = None
+    autopilot: str = "auto"  #: --autopilot: "auto" (from the heartbeat), "px4" or "ardupilot"
+    set_params: bool = False  #: --set-params: set the dialect's required parameters, restore them at the end
 
     @property
     def tlog_path(self) -> Path:
@@ -139,10 +142,14 @@ def prepare_flight(
     backend: str = "pymavlink",
     signing_key=None,
     force_schedule: bool = False,
+    autopilot: str = "auto",
+    set_params: bool = False,
 ) -> FlightSetup:
     """Check the options, load the mission, load or plan the schedule, make the log folder (:class:`InputError`, exit 2)."""
     if backend not in BACKENDS:
         raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
+    if autopilot not in AUTOPILOT_CHOICES:
+        raise InputError(f"--autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, not {autopilot!r}")
     key = None
     if signing_key is not None:
         if backend == "mavsdk":
@@ -169,7 +176,7 @@ def prepare_flight(
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create the log folder {log_dir}: {exc.strerror}") from None
-    return FlightSetup(mission, schedule, config, log_dir, backend, key)
+    return FlightSetup(mission, schedule, config, log_dir, backend, key, autopilot, set_params)
 
 
 # ----------------------------------------------------------------------------- the links
@@ -316,8 +323,14 @@ def fly_over(
     vehicle = mission.vehicle_config
     feeds_on_link = pose_source.feeds_on_link
     hb = link.wait_heartbeat(heartbeat_timeout_s if heartbeat_timeout_s is not None else cfg.connect_timeout_s)
-    dialect = dialect_for(hb)  # before anything is commanded
+    dialect = dialect_for(hb, setup.autopilot)  # before anything is commanded
+    if setup.backend not in dialect.backends:
+        raise InputError(
+            f"--backend {setup.backend} cannot fly {dialect.name} (docs/ardupilot.md); use --backend "
+            f"{' or '.join(dialect.backends)}; nothing was commanded"
+        )
     link.target = dialect.target_ids(*link.target)
+    link.thrust_floor_norm = dialect.thrust_floor_norm
     mode = dialect.decode_mode(hb.custom_mode)
     on_event("info", f"autopilot system {link.target[0]} component {link.target[1]}, mode {mode.name}{link.tag}")
     if feeds_on_link:
@@ -336,6 +349,14 @@ def fly_over(
         if not (vehicle.thrust.min_throttle < hover_override < vehicle.thrust.max_throttle):
             raise LinkError(f"{param.name} = {hover_override:g} lies outside the vehicle's throttle limits")
         on_event("info", f"hover throttle {param.name} = {hover_override:.3f}")
+    restore_params = check_required_params(  # before arming: refuse (exit 2), or set and restore at the end
+        link,
+        dialect,
+        set_params=setup.set_params,
+        timeout_s=cfg.ack_timeout_s * 2,
+        retries=cfg.command_retries,
+        on_event=on_event,
+    )
     if before_loop is not None:
         before_loop()
     shaper = SetpointShaper(vehicle, hover_override, mission.g)
@@ -357,7 +378,10 @@ def fly_over(
     if setup.backend != "pymavlink":
         meta["backend"] = setup.backend
     meta["hover_throttle"] = shaper.hover_throttle
-    with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
+    with (
+        restore_params,
+        CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log,
+    ):
         with live(link, pose_source) as on_tick:
             return run_flight(
                 link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick, clock=clock, wait=wait

@@ -58,6 +58,10 @@ class Setpoint:
     yaw_rate_ignored: bool  #: keep the current yaw rate (PX4: yaw rate NaN)
     q_enu_flu: Optional[np.ndarray]  #: attitude (w, x, y, z, ENU/FLU) when the attitude path is used
     type_mask: int  #: as sent
+    climb_rate_m_s: Optional[float] = (
+        None  #: ArduCopter without GUID_OPTIONS bit 3: thrust read as a climb rate (m/s, up)
+    )
+    level_hold: bool = False  #: the stream timed out and the autopilot stays in its mode: level, hold yaw and altitude
 
 
 class SimDialect(Protocol):
@@ -73,6 +77,7 @@ class SimDialect(Protocol):
     autopilot: int
     mav_type: int
     #: the role the vehicle boots in, and the one it falls back to when the setpoint stream is lost
+    #: (EXTERNAL: it stays in its mode and flies :meth:`timed_out_setpoint` instead, as ArduCopter's GUIDED does)
     boot_role: Role
     stream_loss_role: Role
     #: entering EXTERNAL needs a live setpoint stream (else TEMPORARILY_REJECTED); PX4: yes, ArduCopter GUIDED: no
@@ -112,6 +117,9 @@ class SimDialect(Protocol):
 
     def read_attitude_target(self, msg: Any, now: float) -> Optional[Setpoint]:
         """A SET_ATTITUDE_TARGET (already addressed to this vehicle) as this autopilot reads it; None: rejected."""
+
+    def timed_out_setpoint(self, last: Setpoint) -> Setpoint:
+        """What the vehicle flies when the stream is lost and ``stream_loss_role`` is EXTERNAL (PX4: never asked)."""
 
     def autopilot_version(self) -> tuple[int, bytes, int]:
         """(flight_sw_version, 8-byte custom version, uid) of AUTOPILOT_VERSION."""

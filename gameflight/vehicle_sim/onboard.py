@@ -78,7 +78,13 @@ class OnboardControl:
         if not armed:
             return _idle()
         if role == Role.EXTERNAL and setpoint is not None:
-            tau = float(thrust_to_tau(setpoint.thrust_norm))
+            if setpoint.climb_rate_m_s is not None:  # ArduCopter: thrust read as a climb rate
+                tau = self.climb_rate_thrust(state, setpoint.climb_rate_m_s)
+            else:
+                tau = float(thrust_to_tau(setpoint.thrust_norm))
+            if setpoint.level_hold:  # the stream timed out and the mode stays: level at the held yaw
+                q_level = np.array([math.cos(0.5 * self.yaw_hold_rad), 0.0, 0.0, math.sin(0.5 * self.yaw_hold_rad)])
+                return Command(tau=tau, omega=attitude_rates(state.q, q_level, self.options.attitude_gain_1_s))
             if setpoint.q_enu_flu is not None:
                 return Command(
                     tau=tau, omega=attitude_rates(state.q, setpoint.q_enu_flu, self.options.attitude_gain_1_s)
@@ -92,6 +98,12 @@ class OnboardControl:
                 return _idle()  # idle on the ground
             return self.position_control(state, descend=(role == Role.LAND))
         return _idle()
+
+    def climb_rate_thrust(self, st: State, climb_rate_m_s: float) -> float:
+        """Specific thrust (m/s^2) of a climb-rate loop, ENU: ``tau = (g + 2 wn (vz_des - vz)) / R_33``."""
+        wn = self.options.hold_natural_freq_rad_s
+        a_z = max(self.g + 2.0 * wn * (float(climb_rate_m_s) - float(st.v[2])), 0.0)
+        return a_z / max(float(quat_to_rot(st.q)[2, 2]), 0.3)
 
     def position_control(self, st: State, descend: bool) -> Command:
         """A PD position hold (or a constant-speed descent) on the plant, paper frames.

@@ -166,7 +166,13 @@ class VehicleProtocol:
             # the last setpoint (PX4 enters only with one); without any, the time of entry (a dialect that needs no stream)
             last = self.setpoint.t if self.setpoint is not None else self._external_since
             timeout = self.stream_loss_timeout_s
-            if now - last > timeout:
+            if now - last > timeout and self.dialect.stream_loss_role == Role.EXTERNAL:
+                # the autopilot stays in its mode (ArduCopter GUIDED: level, hold yaw and altitude)
+                if self.setpoint is not None and not self.setpoint.level_hold:
+                    self.setpoint = self.dialect.timed_out_setpoint(self.setpoint)
+                    self._on_hold()
+                    self._event(now, f"{self.mode_name.lower()} timeout: no setpoint for {timeout:g} s, levelling")
+            elif now - last > timeout:
                 self._set_mode(
                     now,
                     self.dialect.mode_for(self.dialect.stream_loss_role),

@@ -51,7 +51,7 @@ import numpy as np
 
 from gameflight.config.fly import FlyConfig
 from gameflight.config.vehicle_sim import VehicleSimOptions
-from gameflight.errors import LinkError
+from gameflight.errors import InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.session import FlightResult, Session
 from gameflight.link.connection import MavConnection
@@ -284,6 +284,7 @@ class Lockstep:
     vehicle_filter : callable (message) -> bool: whether the vehicle handles a message it received (all are
         recorded in ``vehicle_inbox``); e.g. False for every COMMAND_LONG: an autopilot deaf to commands
     on_step : callable (lockstep, t) called at every vehicle wakeup (e.g. to inject frames)
+    dialect : SimDialect of the vehicle (default PX4; e.g. ``ArduCopterSimDialect(guid_options=8)``)
     """
 
     def __init__(
@@ -298,6 +299,7 @@ class Lockstep:
         vehicle_filter=None,
         on_step=None,
         t0_s: float = 1000.0,
+        dialect=None,
     ):
         if config.spin_s != 0.0 or config.send_lead_s != 0.0:
             raise ValueError(
@@ -327,7 +329,7 @@ class Lockstep:
             source_component=options.component_id,
             signing_key=signing_key,
         )
-        self.sim = build_vehicle_sim(mission, options, self.vconn.mav)
+        self.sim = build_vehicle_sim(mission, options, self.vconn.mav, **({"dialect": dialect} if dialect else {}))
         self.inbox: list = []
         self.truth: list = []
         self.rows: list = []
@@ -403,14 +405,14 @@ class Lockstep:
                 )
             )
 
-    def fly(self, *, arm: bool = True, log_dir: Path | None = None) -> LockstepRun:
+    def fly(self, *, arm: bool = True, log_dir: Path | None = None, **setup_options) -> LockstepRun:
         """Set up and fly through gameflight's own assembly (:func:`gameflight.services.fly.fly_over`, the one
         ``gameflight fly`` runs), on the simulated clock; the logs go to ``log_dir`` (a temporary folder)."""
         cfg = self.config
         wall0 = time.perf_counter()
         t_start = self.clock()
         log_dir = Path(log_dir) if log_dir is not None else Path(tempfile.mkdtemp(prefix="lockstep-"))
-        setup = FlightSetup(self.mission, self.schedule, cfg, log_dir)
+        setup = FlightSetup(self.mission, self.schedule, cfg, log_dir, **setup_options)  # e.g. set_params=True
         events: list[tuple[str, str]] = []
         sessions: list[Session] = []
         result, error = None, None
@@ -437,7 +439,7 @@ class Lockstep:
                 before_loop=lambda: self.run_vehicle_until(self.clock() + SETUP_TO_LOOP_S),
             )
             self._carry()  # what the flyer sent last, and what is still on the wire to the vehicle
-        except LinkError as exc:
+        except (LinkError, InputError) as exc:
             error = exc
         finally:
             pose_source.close()

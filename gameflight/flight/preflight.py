@@ -1,0 +1,97 @@
+"""Pre-flight parameter checks of a dialect: refuse before arming, or set and restore with ``--set-params``.
+
+A dialect lists the bitmask parameters that must be set before arming
+(:attr:`gameflight.link.dialect.AutopilotDialect.required_params`; ArduPilot:
+GUID_OPTIONS bit 3, without which ArduCopter reads the thrust field as a climb
+rate). :func:`check_required_params` reads each with PARAM_REQUEST_READ:
+
+- all bits set: nothing to do;
+- some clear, no ``--set-params``: :class:`InputError` (exit 2) naming the
+  parameter, its value, the value to set and why, before anything is commanded;
+- some clear, ``--set-params``: PARAM_SET to the value with the bits set, checked
+  by reading it back (:class:`LinkError`, exit 3, when it does not stick), and the
+  old value restored (again read back) when the returned :class:`ParamRestore`
+  is left, however the flight ended.
+
+The link is an :class:`~gameflight.flight.autopilot.AutopilotLink` (``read_param``, ``set_param``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from gameflight.errors import InputError, LinkError
+
+__all__ = ["ParamRestore", "check_required_params"]
+
+
+class ParamRestore:
+    """A context manager that puts back the parameters :func:`check_required_params` changed (last first).
+
+    A restore that fails is reported through ``on_event("warning", ...)``, not raised: the flight is over.
+    ``restored`` lists (name, old value) put back.
+    """
+
+    def __init__(self, link, changed: list[tuple[str, float, int]], timeout_s: float, retries: int, on_event):
+        self.link, self.changed = link, changed
+        self.timeout_s, self.retries, self.on_event = timeout_s, retries, on_event
+        self.restored: list[tuple[str, float]] = []
+
+    def __enter__(self) -> ParamRestore:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.restore()
+
+    def restore(self) -> None:
+        while self.changed:
+            name, old, param_type = self.changed.pop()
+            try:
+                self.link.set_param(name, old, param_type, self.timeout_s, self.retries)
+                back = self.link.read_param(name, self.timeout_s, self.retries)
+            except LinkError as exc:
+                self.on_event("warning", f"{name} not restored to {old:g}: {exc}; set it back by hand")
+                continue
+            if back != old:
+                self.on_event("warning", f"{name} reads {back:g} after restoring {old:g}; set it back by hand")
+                continue
+            self.restored.append((name, old))
+            self.on_event("info", f"{name} restored to {old:g}")
+
+
+def check_required_params(
+    link,
+    dialect,
+    *,
+    set_params: bool,
+    timeout_s: float,
+    retries: int,
+    on_event: Callable[[str, str], None],
+) -> ParamRestore:
+    """Check (or, with ``set_params``, set) the dialect's required parameters; see the module docstring."""
+    changed: list[tuple[str, float, int]] = []
+    restore = ParamRestore(link, changed, timeout_s, retries, on_event)
+    for req in dialect.required_params:
+        value = link.read_param(req.name, timeout_s, retries)
+        if req.satisfied_by(value):
+            on_event("info", f"{req.name} = {value:g} (bits {req.bits} set)")
+            continue
+        want = req.fixed(value)
+        if not set_params:
+            raise InputError(
+                f"{dialect.name} parameter {req.name} = {value:g}: {req.why}. "
+                f"Set {req.name} = {want} on the autopilot, or fly with --set-params "
+                f"(sets it to {want} and restores {value:g} afterwards); nothing was commanded"
+            )
+        try:
+            link.set_param(req.name, want, req.param_type, timeout_s, retries)
+            back = link.read_param(req.name, timeout_s, retries)
+        except LinkError:
+            restore.restore()
+            raise
+        if not req.satisfied_by(back):
+            restore.restore()
+            raise LinkError(f"PARAM_SET {req.name} = {want} did not stick: it reads {back:g}; nothing was commanded")
+        changed.append((req.name, value, req.param_type))
+        on_event("info", f"{req.name} set to {want} (was {value:g}; restored at the end)")
+    return restore
