@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -63,6 +64,14 @@ def _param(peer, name: str, value=None):
     return msg
 
 
+def _count(peer, mtype: str, window_s: float) -> int:
+    n, end = 0, time.monotonic() + window_s
+    while (left := end - time.monotonic()) > 0:
+        if peer.recv_match(mtype, timeout=left) is not None:
+            n += 1
+    return n
+
+
 def test_pymavlink_sees_an_arducopter_its_modes_params_and_acks():
     from pymavlink import mavutil
 
@@ -88,6 +97,12 @@ def test_pymavlink_sees_an_arducopter_its_modes_params_and_acks():
                         break
                 names[number] = mavutil.mode_string_v10(hb)
         assert names == {4: "GUIDED", 17: "BRAKE", 9: "LAND"}
+        # REQUEST_DATA_STREAM: POSITION (6) at 5 Hz, then every stream stopped
+        peer.mav.request_data_stream_send(1, 1, 6, 5, 1)
+        assert 6 <= _count(peer, "LOCAL_POSITION_NED", 2.0) <= 14
+        peer.mav.request_data_stream_send(1, 1, 0, 0, 0)
+        _count(peer, "LOCAL_POSITION_NED", 0.3)  # (what was on the way)
+        assert _count(peer, "LOCAL_POSITION_NED", 1.0) == 0 and _count(peer, "ATTITUDE", 0.2) == 0
     out = proc.stdout.read()
     assert "simulated ArduPilot vehicle" in out and "mode LOITER -> GUIDED" in out, out
     peer.close()

@@ -22,7 +22,8 @@ Written from ArduCopter's own code (``GCS_Mavlink.cpp::handle_message_set_attitu
   does not hold its horizontal position;
 - parameters GUID_OPTIONS (INT32), GUID_TIMEOUT, MOT_THST_HOVER, WPNAV_SPEED_UP,
   WPNAV_SPEED_DN (cm/s), LAND_SPEED (cm/s), SYSID_THISMAV; INT32 values are
-  sent as plain numbers in the float field (ArduPilot's encoding, not PX4's bytewise one).
+  sent as plain numbers in the float field (ArduPilot's encoding, not PX4's bytewise one);
+- REQUEST_DATA_STREAM for the streams it can produce (:meth:`ArduCopterSimDialect.data_streams`).
 
 One instance per vehicle: it reads the live GUID_OPTIONS and WPNAV speeds from
 the parameter table it created (:meth:`ArduCopterSimDialect.parameters`),
@@ -186,6 +187,15 @@ class ArduCopterSimDialect:
             type_mask=mask,
             climb_rate_m_s=climb,
         )
+
+    def data_streams(self) -> dict[int, tuple[int, ...]]:
+        """ArduCopter's MAV_DATA_STREAM groups, restricted to the messages this simulator produces:
+        EXTENDED_STATUS (2) SYS_STATUS and EXTENDED_SYS_STATE, POSITION (6) LOCAL_POSITION_NED, EXTRA1 (10) ATTITUDE."""
+        return {
+            2: (px4.MSG_ID_SYS_STATUS, px4.MSG_ID_EXTENDED_SYS_STATE),
+            6: (px4.MSG_ID_LOCAL_POSITION_NED,),
+            10: (px4.MSG_ID_ATTITUDE,),
+        }
 
     def timed_out_setpoint(self, last: Setpoint) -> Setpoint:
         """GUID_TIMEOUT passed: level at the current yaw, zero rates, climb rate 0 (``angle_control_run``)."""

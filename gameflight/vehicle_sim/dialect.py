@@ -118,6 +118,9 @@ class SimDialect(Protocol):
     def read_attitude_target(self, msg: Any, now: float) -> Optional[Setpoint]:
         """A SET_ATTITUDE_TARGET (already addressed to this vehicle) as this autopilot reads it; None: rejected."""
 
+    def data_streams(self) -> dict[int, tuple[int, ...]]:
+        """REQUEST_DATA_STREAM's stream ids (MAV_DATA_STREAM) and the message ids each starts; {} = not supported."""
+
     def timed_out_setpoint(self, last: Setpoint) -> Setpoint:
         """What the vehicle flies when the stream is lost and ``stream_loss_role`` is EXTERNAL (PX4: never asked)."""
 

@@ -243,6 +243,11 @@ class VehicleProtocol:
             p.value = int(round(msg.param_value)) if p.is_int else float(msg.param_value)
             self._event(now, f"param {name} = {p.value:g}")
             return [self._param_value(name, list(self.params).index(name))]
+        if mtype == "REQUEST_DATA_STREAM":  # ArduPilot's legacy stream request (no reply); PX4 ignores it
+            if not self._for_me(msg.target_system, msg.target_component):
+                return []
+            self._request_data_stream(now, int(msg.req_stream_id), float(msg.req_message_rate), int(msg.start_stop))
+            return []
         if mtype == "PING":
             if msg.target_system == 0 and msg.target_component == 0:
                 return [self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())]
@@ -368,6 +373,18 @@ class VehicleProtocol:
             self.interval[mid] = max(interval_us * 1e-6, 1.0 / self.options.max_stream_rate_hz)
         self._next_due[mid] = now
         return px4.MAV_RESULT_ACCEPTED
+
+    def _request_data_stream(self, now: float, stream_id: int, rate_hz: float, start_stop: int) -> None:
+        """REQUEST_DATA_STREAM: the dialect's messages of ``stream_id`` (0: all of them) at ``rate_hz``;
+        ``start_stop`` 0 or a rate of 0 stops them. A dialect without data streams (PX4) ignores it."""
+        streams = self.dialect.data_streams()
+        ids = {m for ms in streams.values() for m in ms} if stream_id == 0 else set(streams.get(stream_id, ()))
+        for mid in sorted(ids & set(self.interval)):
+            if start_stop == 0 or not (math.isfinite(rate_hz) and rate_hz > 0):
+                self.interval[mid] = None
+            else:
+                self.interval[mid] = max(1.0 / rate_hz, 1.0 / self.options.max_stream_rate_hz)
+            self._next_due[mid] = now
 
     def _param_value(self, name: str, index: int):
         p = self.params[name]

@@ -116,6 +116,14 @@ class Px4SimDialect:
             type_mask=mask,
         )
 
+    def data_streams(self) -> dict[int, tuple[int, ...]]:
+        """PX4 does not implement REQUEST_DATA_STREAM (SET_MESSAGE_INTERVAL only)."""
+        return {}
+
+    def timed_out_setpoint(self, last: Setpoint) -> Setpoint:
+        """Never asked (PX4 leaves OFFBOARD on a setpoint loss)."""
+        return last
+
     def autopilot_version(self) -> tuple[int, bytes, int]:
         version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported as PX4 v1.15.0, official
         return version, b"gameflt\0", 0x6761_6D65_666C_7431
