@@ -231,3 +231,58 @@ def test_the_flyer_dialect_numbers():
     (req,) = d.required_params
     assert req.name == "GUID_OPTIONS" and not req.satisfied_by(0) and req.satisfied_by(8) and req.fixed(5) == 13
     assert d.thrust_floor_norm > 0.0 and d.backends == ("pymavlink",)
+
+
+def test_hover_throttle_auto_reads_mot_thst_hover_and_land_ends_in_land(tmp_path):
+    """x500's vehicle file says ``hover_throttle: auto``: on ArduCopter it is MOT_THST_HOVER (true 0.45, reported
+    0.45); the 1 m hover settles within 3 cm at thrust 0.45 and ``--land`` ends the flight in LAND (9)."""
+    from gameflight.config.vehicle_sim import VehicleSimOptions
+
+    path = tmp_path / "hover_x500.yaml"
+    path.write_text(
+        "version: 1\nname: hover-x500\nreference: {kind: hover, position: [0.0, 0.0, 1.0], duration_s: 8.0}\n"
+        f"game: {{alpha: 0.01}}\nvehicle: {ROOT / 'configs' / 'vehicles' / 'x500.yaml'}\n"
+    )
+    mission = load_mission(path)
+    schedule = plan(mission)
+    cfg = FlyConfig.model_validate({**flight_config(mission, hold_s=0.0, land=True).model_dump()})
+    options = VehicleSimOptions(true_hover_throttle=0.45, reported_hover_throttle=0.45)
+    dialect = ArduCopterSimDialect(guid_options=8)
+    with Lockstep(mission, schedule, cfg, options=options, dialect=dialect) as ls:
+        run = ls.fly(arm=True)
+    r = run.result
+    assert run.error is None, run.error
+    assert "hover throttle MOT_THST_HOVER = 0.450" in [text for _, text in run.events]
+    assert r.reason is EndReason.COMPLETED and r.handover_mode == "LAND" and r.handover_acked is True, r
+    assert [int(m.param2) for _, m in run.commands(px4.MAV_CMD_DO_SET_MODE)] == [GUIDED, 9]
+    t_true = run.truth_t - run.t0
+    late = (t_true >= 5.5) & (t_true <= 7.0)
+    err = np.linalg.norm(run.truth_p[late] - np.array([0.0, 0.0, 1.0]), axis=1)
+    print(f"\n[ardupilot hover] max error over [5.5, 7] s: {100 * err.max():.2f} cm")
+    assert err.max() < 0.03
+
+
+def test_the_thrust_sent_to_ardupilot_never_reaches_zero():
+    """The link floors the thrust at the dialect's thrust_floor_norm (ArduPilot 0.01; PX4 0: unchanged)."""
+    from gameflight.flight.autopilot import AutopilotLink
+    from gameflight.flight.failsafe import Setpoint
+
+    class _Mav:
+        def __init__(self):
+            self.sent = []
+
+        def set_attitude_target_send(self, *args):
+            self.sent.append(args)
+
+    class _Conn:
+        def __init__(self):
+            self.listeners, self.mav = [], _Mav()
+
+    conn = _Conn()
+    link = AutopilotLink(conn, clock=lambda: 0.0)
+    link.target = (1, 1)
+    link.send_setpoint(Setpoint(omega_frd=np.zeros(3), thrust_norm=0.0))
+    link.thrust_floor_norm = ardupilot.THRUST_FLOOR_NORM
+    link.send_setpoint(Setpoint(omega_frd=np.zeros(3), thrust_norm=0.0))
+    link.send_setpoint(Setpoint(omega_frd=np.zeros(3), thrust_norm=0.4))
+    assert [args[-1] for args in conn.mav.sent] == [0.0, ardupilot.THRUST_FLOOR_NORM, 0.4]
