@@ -59,6 +59,11 @@ def sitl(
         "--mavlink",
         help="Serve the simulated vehicle as a PX4-like autopilot on this MAVLink URL instead (for `gameflight fly`).",
     ),
+    autopilot: str = typer.Option(
+        "px4",
+        "--autopilot",
+        help="With --mavlink: the simulated autopilot, px4 or ardupilot (ArduCopter; docs/ardupilot.md).",
+    ),
     hover_throttle: Optional[float] = typer.Option(
         None,
         "--true-hover-throttle",
@@ -94,6 +99,7 @@ def sitl(
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
         from gameflight.errors import InputError
+        from gameflight.vehicle_sim.ardupilot import sim_dialect
 
         if hover_estimator is not None:
             raise InputError(
@@ -112,6 +118,7 @@ def sitl(
             reported_hover_throttle=reported_hover_throttle,
             hover_sag_per_s=hover_sag,
             signing_key=signing_key,
+            dialect=sim_dialect(autopilot),
         )
         return
     from gameflight.cli.render import render_sitl, sitl_progress
