@@ -156,6 +156,7 @@ def plan_reference(
     meta: dict | None = None,
     integral: float | bool | None = None,
     rate_lag: float | tuple[float, float, float] | None = None,
+    integral_limit: float | None = None,
 ) -> tuple[Schedule, PlanSummary]:
     """Plan a gain schedule for a reference.
 
@@ -174,6 +175,8 @@ def plan_reference(
     rate_lag : model the autopilot rate loop as a first-order lag: T (s), one or per axis; None: none.
         With either, the schedule is format version 2 (docs/schedule-format.md); without, the
         result is exactly the 10-state schedule of version 1.
+    integral_limit : the clamp of each |xi_i| the controller applies, m s (stored in the schedule's
+        meta.augmentation); default DEFAULT_INTEGRAL_LIMIT (2 m s)
 
     Raises
     ------
@@ -198,7 +201,11 @@ def plan_reference(
 
     if integral is True:
         integral = augment.DEFAULT_INTEGRAL_WEIGHT
-    aug = augment.Augmentation(integral_weight=integral if integral is not False else None, rate_lag_s=rate_lag)
+    aug = augment.Augmentation(
+        integral_weight=integral if integral is not False else None,
+        rate_lag_s=rate_lag,
+        integral_limit=augment.DEFAULT_INTEGRAL_LIMIT if integral_limit is None else float(integral_limit),
+    )
     u_sched, omega_nom = nom.u, None
     if aug.empty:
         sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
@@ -283,6 +290,14 @@ def plan(mission) -> Schedule:
     reference = mission.build_reference()
     vehicle = mission.vehicle_config
     limits = CommandLimits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
+    game_spec = mission.game
+    integral = game_spec.integral
+    rate_lag = None
+    if game_spec.rate_lag:
+        rate_loop = vehicle.rate_loop if vehicle is not None else None
+        if rate_loop is None:
+            raise InputError("game.rate_lag needs the vehicle file's rate_loop (the mission has no resolved vehicle)")
+        rate_lag = rate_loop.game_lag_s()
     sched, _ = plan_reference(
         reference,
         alpha=mission.game.alpha,
@@ -298,6 +313,9 @@ def plan(mission) -> Schedule:
             "mission_file": mission.source_path,
             "vehicle": vehicle.name if vehicle is not None else None,
         },
+        integral=integral.weight if integral is not None else None,
+        integral_limit=integral.limit_m_s if integral is not None else None,
+        rate_lag=rate_lag,
     )
     summary = sched.meta["plan"]
     if summary["sampled_loop_radius"] > SAMPLED_LOOP_LIMIT:

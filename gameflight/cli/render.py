@@ -45,6 +45,7 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
         "game",
         f"alpha = {s['alpha']:g}, beta = {format_beta(s['beta'])}, s = 1/alpha - 1/beta = {s['game_weight']:.6g}",
     )
+    table.add_row("extensions", _extensions_text(s.get("game_extensions")))
     table.add_row("solvability", s["solvability"])
     if "beta_min" in s:
         ratio = s["beta_over_beta_min"]
@@ -79,6 +80,20 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     console.print(table)
 
 
+def _extensions_text(ext: dict | None) -> str:
+    """One line on the game's extensions beyond the paper (services.plan.game_extensions)."""
+    if not ext or not ext["blocks"]:
+        return "none: the paper's game (10 states)"
+    parts = []
+    if "integral" in ext["blocks"]:
+        parts.append(f"integral (w_xi = {ext['integral_weight']:g}, |xi| <= {ext['integral_limit_m_s']:g} m s)")
+    if "rate_lag" in ext["blocks"]:
+        t = ", ".join(f"{x * 1e3:.1f}" for x in ext["rate_lag_s"])
+        delay = f", delay {ext['rate_loop_delay_s'] * 1e3:g} ms included" if ext.get("rate_loop_delay_s") else ""
+        parts.append(f"rate-loop lag (T = {t} ms about x, y, z{delay})")
+    return " + ".join(parts) + f": {ext['n_state']} states"
+
+
 # ---- sitl ------------------------------------------------------------------------------
 @contextmanager
 def sitl_progress(console: Console, label: str) -> Iterator[Callable[[float, float], None]]:
@@ -110,6 +125,10 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     beta = s["beta"]
     beta_txt = beta if beta == "inf" else format(beta, "g")
     table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    if "game_extensions" in s:
+        ext = s["game_extensions"]
+        names = " + ".join(ext["blocks"]) or "none (the paper's game)"
+        table.add_row("game extensions", f"{names}: {ext['n_state']} states")
     table.add_row("disturbance", s["disturbance"])
     table.add_row(
         "flight",

@@ -54,6 +54,16 @@ def sitl(
         help="Fly a --schedule not planned for this mission (hash, vehicle, horizon, rate, reference box); "
         "the vehicle's limits are still checked (docs/safety.md).",
     ),
+    integral: Optional[bool] = typer.Option(
+        None,
+        "--integral/--no-integral",
+        help="Game integral action on (the mission's game.integral, or its defaults) or off (default: the mission's).",
+    ),
+    rate_lag_aware: Optional[bool] = typer.Option(
+        None,
+        "--rate-lag-aware/--no-rate-lag-aware",
+        help="Game model of the rate-loop lag (vehicle file's rate_loop) on or off (default: the mission's).",
+    ),
     mavlink: Optional[str] = typer.Option(
         None,
         "--mavlink",
@@ -106,6 +116,8 @@ def sitl(
             duration=duration,
             schedule=schedule,
             force_schedule=force_schedule,
+            integral=integral,
+            rate_lag_aware=rate_lag_aware,
             on_progress=on_progress,
         )
     render_sitl(outcome, out, json_out=json_out)

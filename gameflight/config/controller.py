@@ -33,8 +33,9 @@ class GameControllerSpec(_Strict):
 
     kind: Literal["game"] = "game"
 
-    def build(self, schedule: Schedule) -> GameController:
-        return GameController(schedule)
+    def build(self, schedule: Schedule, *, dt: float | None = None) -> GameController:
+        """``dt``: the control period (s) the integrator steps with (default: the schedule's grid step)."""
+        return GameController(schedule, dt=dt)
 
 
 class GeometricControllerSpec(_Strict):
@@ -42,7 +43,7 @@ class GeometricControllerSpec(_Strict):
 
     kind: Literal["geometric"] = "geometric"
 
-    def build(self, schedule: Schedule) -> GeometricController:
+    def build(self, schedule: Schedule, *, dt: float | None = None) -> GeometricController:
         return GeometricController(schedule, GeometricGains())
 
 
@@ -51,7 +52,7 @@ class CascadeControllerSpec(_Strict):
 
     kind: Literal["cascade"] = "cascade"
 
-    def build(self, schedule: Schedule) -> CascadeController:
+    def build(self, schedule: Schedule, *, dt: float | None = None) -> CascadeController:
         return CascadeController(schedule, CascadeGains())
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator
 
 from gameflight.config.fly import FlyConfig, MavlinkPoseSpec, MocapPoseSpec, UdpPoseSpec
 from gameflight.config.references import (
@@ -27,12 +27,22 @@ from gameflight.config.references import (
 )
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
+from gameflight.core.augment import DEFAULT_INTEGRAL_LIMIT, DEFAULT_INTEGRAL_WEIGHT
 from gameflight.core.references.base import Reference
 from gameflight.core.schedule import MAX_SAMPLES
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import InputError, MissionError, Problem
 
-__all__ = ["Mission", "load_mission", "load_vehicle", "load_yaml_file", "MAX_FILE_BYTES", "MAX_SCHEDULE_SAMPLES"]
+__all__ = [
+    "Mission",
+    "GameSpec",
+    "IntegralSpec",
+    "load_mission",
+    "load_vehicle",
+    "load_yaml_file",
+    "MAX_FILE_BYTES",
+    "MAX_SCHEDULE_SAMPLES",
+]
 
 #: mission and vehicle files larger than this are refused (they are hand-written text)
 MAX_FILE_BYTES = 1_000_000
@@ -49,11 +59,38 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class IntegralSpec(_Strict):
+    """``game.integral``: the integral of the position error as 3 more game states (beyond the paper).
+
+    ``xi_dot = p - p*`` (m s, world frame), weighted ``w_xi`` in the game's cost
+    (``Q_w = diag(I_10, w_xi I_3)``); the controller clamps each ``|xi_i|`` to
+    ``limit_m_s`` and freezes it while a command is clipped (anti-windup).
+    """
+
+    weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = (
+        DEFAULT_INTEGRAL_WEIGHT  #: w_xi (default 1: the paper's unit weight on every error state), 1/(m s)^2
+    )
+    limit_m_s: Positive = DEFAULT_INTEGRAL_LIMIT  #: clamp of each |xi_i|, m s
+
+
+def _integral_shorthand(v):
+    """``integral: true`` means the defaults, ``false`` none."""
+    if v is True:
+        return {}
+    if v is False:
+        return None
+    return v
+
+
 class GameSpec(_Strict):
-    """The two tuning knobs of the game (eq. 18)."""
+    """The tuning knobs of the game (eq. 18) and its optional extensions (docs/missions.md, "game")."""
 
     alpha: Positive  #: control penalty: lower tracks tighter with more effort
     beta: Annotated[float, Field(gt=0.0)] = math.inf  #: disturbance penalty: lower is more robust; inf = LQR
+    #: integral action (3 states); null (the default): none, the paper's game
+    integral: Annotated[Optional[IntegralSpec], BeforeValidator(_integral_shorthand)] = None
+    #: model the autopilot's rate loop (the vehicle file's ``rate_loop``) as a first-order lag (3 states)
+    rate_lag: bool = False
 
     @field_validator("beta")
     @classmethod
@@ -61,6 +98,11 @@ class GameSpec(_Strict):
         if math.isnan(v):
             raise ValueError("beta must be a positive number or inf, not NaN")
         return v
+
+    @property
+    def extended(self) -> bool:
+        """Whether any extension beyond the paper's 10-state game is on."""
+        return self.integral is not None or self.rate_lag
 
 
 class Mission(_Strict):
@@ -130,13 +172,29 @@ class Mission(_Strict):
         a = self.game.alpha if alpha is None else alpha
         b = self.game.beta if beta is None else beta
         try:
-            game = GameSpec(alpha=a, beta=b)
+            game = GameSpec.model_validate({**self.game.model_dump(), "alpha": a, "beta": b})
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             field = ".".join(["game", *(str(p) for p in err["loc"])])
             problem = Problem(path=field, message=f"{err['msg']} (alpha = {a}, beta = {b})", file=self.source_path)
             raise MissionError([problem], file=self.source_path) from None
         return self.model_copy(update={"game": game})
+
+    def with_extensions(self, integral: bool | None = None, rate_lag: bool | None = None) -> Mission:
+        """This mission with the game's extensions switched on or off (``None`` keeps the mission's choice).
+
+        ``integral=True`` keeps the mission's ``game.integral`` section if it has one, else the defaults
+        (:class:`IntegralSpec`); ``False`` removes it. ``rate_lag`` sets ``game.rate_lag``.
+        ``with_extensions(False, False)`` is the paper's 10-state game.
+        """
+        update = {}
+        if integral is not None:
+            update["integral"] = (self.game.integral or IntegralSpec()) if integral else None
+        if rate_lag is not None:
+            update["rate_lag"] = bool(rate_lag)
+        if not update:
+            return self
+        return self.model_copy(update={"game": self.game.model_copy(update=update)})
 
 
 # ---- loading ---------------------------------------------------------------------------

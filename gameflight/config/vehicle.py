@@ -70,6 +70,36 @@ class ThrustModel(_Strict):
         )
 
 
+#: default rate-loop time constants (s) about body x, y, z: PX4's autotune target, MC_AT_RISE_TIME = 0.14 s
+#: closed-loop rise time for roll and pitch and a fixed 0.2 s for yaw (mc_autotune_attitude_control_params.c,
+#: mc_autotune_attitude_control.cpp), read as the 10-90 % rise of a first-order lag, T = t_rise / ln 9 = t_rise / 2.2
+#: (/work/shared/reference/robust-flight.md section 3.1). A hypothesis, not an identification: fit your own vehicle.
+DEFAULT_RATE_TIME_CONSTANT_S = (0.064, 0.064, 0.091)
+
+
+class RateLoop(_Strict):
+    """The autopilot's body-rate loop, as the lag-aware game models it (``game.rate_lag: true``).
+
+    Per body axis a unit-gain first-order lag ``omega_a' = (omega_c - omega_a) / T`` after a pure
+    delay ``delay_s``. The game has no delay state: it flies ``T + delay_s`` (the first-order
+    approximation ``e^(-s d) ~ 1 / (1 + s d)`` merged into the lag), documented in docs/planning.md.
+    """
+
+    time_constant_s: tuple[float, float, float] = DEFAULT_RATE_TIME_CONSTANT_S  #: s, about body x, y, z (FLU)
+    delay_s: float = Field(0.0, ge=0.0, le=0.5)  #: pure delay before the lag, s
+
+    @field_validator("time_constant_s")
+    @classmethod
+    def _positive(cls, v):
+        if any((not math.isfinite(x)) or x <= 0 or x > 2.0 for x in v):
+            raise ValueError("every rate-loop time constant must be a number in (0, 2] s")
+        return v
+
+    def game_lag_s(self) -> tuple[float, float, float]:
+        """The lag the game models, T + delay per axis (s)."""
+        return tuple(float(t) + float(self.delay_s) for t in self.time_constant_s)
+
+
 class Vehicle(_Strict):
     """A multicopter: what the planner, the plant and the flyer need to know of it."""
 
@@ -81,6 +111,8 @@ class Vehicle(_Strict):
     max_body_rate_rad_s: tuple[float, float, float] = (4.0, 4.0, 2.0)
     #: a reference whose nominal thrust or rates use more than this fraction of the limits is refused
     feasibility_margin: float = Field(0.8, gt=0.0, le=1.0)
+    #: the autopilot's rate loop (used only by a mission with ``game.rate_lag: true``)
+    rate_loop: RateLoop = RateLoop()
 
     @field_validator("max_body_rate_rad_s")
     @classmethod

@@ -13,6 +13,8 @@ after each command ``xi += dt e_p`` (forward Euler, dt the controller's period),
 each component clamped to +-integral_limit, and not integrated at all while the
 command was clipped by the limits (conditional integration, anti-windup).
 :meth:`GameController.reset` zeroes it (call it on the switch into offboard).
+Limits applied downstream (the SITL plant, ``fly``'s setpoint shaper) are reported
+with :meth:`GameController.note_clipped`, which undoes the last integration.
 A version-1 schedule takes exactly the original path.
 """
 
@@ -87,6 +89,12 @@ class GameController:
         self.xi = np.zeros(3)  #: integral of the position error, m s (integral block only)
         self.integrator_frozen_count = 0  #: commands after which xi was not integrated (saturated)
         self.last_augmented_error = np.zeros(self.augmentation.n_state)
+        self._xi_before: np.ndarray | None = None  #: xi before the last command's integration (note_clipped)
+
+    @property
+    def needs_body_rates(self) -> bool:
+        """Whether :meth:`command` needs the measured body rates (the schedule models the rate-loop lag)."""
+        return self.augmentation.rate_lag
 
     def reset(self) -> None:
         """Clear the counters and the integrator (on the switch into offboard)."""
@@ -94,6 +102,7 @@ class GameController:
         self.last_saturated = False
         self.xi = np.zeros(3)
         self.integrator_frozen_count = 0
+        self._xi_before = None
 
     def error(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> np.ndarray:
         """e = X - X*(t) with the measured q flipped to q*'s hemisphere, shape (10,)."""
@@ -148,10 +157,25 @@ class GameController:
             tau, omega, sat = self.limits.clip(tau, omega)
             self.last_saturated = sat
             self.saturation_count += int(sat)
+        self._xi_before = None
         if aug.integral:
             if sat:
                 self.integrator_frozen_count += 1
             else:
                 lim = self.integral_limit
+                self._xi_before = self.xi
                 self.xi = np.clip(self.xi + self.dt * e[0:3], -lim, lim)
         return Command(tau=tau, omega=omega)
+
+    def note_clipped(self, clipped: bool) -> None:
+        """Tell the controller that its last command was clipped downstream (a plant, a setpoint shaper).
+
+        Anti-windup for limits the controller does not apply itself: with ``clipped`` the
+        integration of xi done by the last :meth:`command` is undone (conditional integration,
+        as if that command had been clipped here) and counted in :attr:`integrator_frozen_count`.
+        Call it at most once per command; without the integral block it does nothing.
+        """
+        if clipped and self._xi_before is not None:
+            self.xi = self._xi_before
+            self.integrator_frozen_count += 1
+        self._xi_before = None

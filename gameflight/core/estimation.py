@@ -1,4 +1,4 @@
-"""Estimators from sampled measurements: the velocity of a position stream.
+"""Estimators from sampled measurements: the velocity of a position stream, the body rates of an attitude stream.
 
 One estimator serves the flight (``gameflight fly``: udp and mocap pose
 sources whose samples carry no velocity) and the simulated sensor of SITL
@@ -12,9 +12,10 @@ from collections import deque
 
 import numpy as np
 
+from gameflight.core.quat import quat_conj, quat_mul
 from gameflight.errors import InputError
 
-__all__ = ["SavitzkyGolayVelocity", "savgol_velocity"]
+__all__ = ["SavitzkyGolayVelocity", "savgol_velocity", "body_rate_between", "BodyRateFromAttitude"]
 
 
 def savgol_velocity(t_s: np.ndarray, p: np.ndarray, degree: int) -> np.ndarray:
@@ -113,3 +114,64 @@ class SavitzkyGolayVelocity:
         if d == 0:
             return np.zeros(len(self._p[-1]))
         return savgol_velocity(np.fromiter(self._t, float, n), np.stack(self._p), d)
+
+
+def body_rate_between(q0: np.ndarray, q1: np.ndarray, dt_s: float) -> np.ndarray:
+    """The constant body rate that turns q0 into q1 in dt_s: ``omega = 2 log(q0* (x) q1) / dt``.
+
+    q0, q1 : [w, x, y, z] body -> world (any sign: the shorter rotation is taken), shape (4,).
+    Returns omega (3,), rad/s, in the body frame of the quaternions (FLU for gameflight's
+    q_enu_flu). Exact inverse of :func:`gameflight.core.quat.quat_exp_step` for rotations
+    below pi: ``q1 = q0 (x) exp(omega dt / 2)``.
+    """
+    dq = quat_mul(quat_conj(np.asarray(q0, dtype=float)), np.asarray(q1, dtype=float))
+    if dq[0] < 0.0:
+        dq = -dq
+    dq = dq / np.linalg.norm(dq)
+    s = float(np.linalg.norm(dq[1:4]))
+    if s < 1e-12:
+        return 2.0 * dq[1:4] / dt_s  # small-angle limit (and exactly zero at rest)
+    angle = 2.0 * np.arctan2(s, dq[0])
+    return dq[1:4] * (angle / s) / dt_s
+
+
+class BodyRateFromAttitude:
+    """Causal body-rate estimate of an attitude stream (a mocap or UDP pose that carries no rates).
+
+    Each :meth:`update` takes a sample q(t) and returns the rate between it and the
+    previous sample (:func:`body_rate_between`, a backward difference on the rotation group:
+    exact for a rate held constant between the samples, half a sample period late for a
+    changing one), optionally smoothed by a first-order low-pass of time constant
+    ``time_constant_s`` (0: none). The first sample, and a repeated or older stamp, return
+    the previous estimate (zero at the start).
+
+    Parameters
+    ----------
+    time_constant_s : float, s, >= 0
+    """
+
+    def __init__(self, time_constant_s: float = 0.0):
+        if not (time_constant_s >= 0.0 and np.isfinite(time_constant_s)):
+            raise InputError(f"the body-rate filter's time constant must be >= 0 s, got {time_constant_s!r}")
+        self.time_constant_s = float(time_constant_s)
+        self._t: float | None = None
+        self._q: np.ndarray | None = None
+        self._omega = np.zeros(3)
+
+    def reset(self) -> None:
+        self._t, self._q, self._omega = None, None, np.zeros(3)
+
+    def update(self, t_s: float, q: np.ndarray) -> np.ndarray:
+        """Add the attitude q(t) ([w, x, y, z], body -> world, at ``t_s`` s); the body rate (3,), rad/s, body frame."""
+        q = np.asarray(q, dtype=float)
+        if self._t is not None and t_s > self._t:
+            dt = t_s - self._t
+            raw = body_rate_between(self._q, q, dt)
+            if self.time_constant_s > 0.0:
+                a = dt / (self.time_constant_s + dt)
+                self._omega = self._omega + a * (raw - self._omega)
+            else:
+                self._omega = raw
+        if self._t is None or t_s > self._t:
+            self._t, self._q = float(t_s), q.copy()
+        return self._omega.copy()

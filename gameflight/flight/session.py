@@ -21,9 +21,11 @@ the PX4 names below are what :class:`gameflight.link.px4.Px4Dialect` answers.
 - SWITCHING: the dialect's request for its offboard mode (PX4:
   MAV_CMD_DO_SET_MODE(CUSTOM_MODE_ENABLED | SAFETY_ARMED, 6, 0)).
   The schedule clock starts at the arrival of its ACCEPTED ACK.
-- TRACKING: U = GameController.command(t, p, v, q), shaped and checked
+- TRACKING: U = GameController.command(t, p, v, q[, omega]), shaped and checked
   (:class:`~gameflight.flight.failsafe.SetpointShaper`); failsafes checked
-  every period (:class:`~gameflight.flight.failsafe.FailsafeMonitor`).
+  every period (:class:`~gameflight.flight.failsafe.FailsafeMonitor`). An
+  augmented game (schedule format 2) gets the pose's body rates, its
+  integrator is reset at the OFFBOARD ACK and frozen while the shaper clips.
 - FINAL_HOLD: past the schedule's horizon keep commanding its final sample
   (a planned terminal hold is part of the schedule, so it is flown closed
   loop in TRACKING; the final sample itself has gains near zero because
@@ -197,6 +199,8 @@ class Session:
         elif name == "offboard":
             if ok:
                 self.t0 = now
+                if hasattr(self.controller, "reset"):
+                    self.controller.reset()  # schedule time 0: the integrator starts from zero
                 self.offboard = True
                 self.last_mode_t = None  # the next heartbeat must confirm OFFBOARD; older ones do not count
                 self._enter(Phase.TRACKING, now)
@@ -283,8 +287,15 @@ class Session:
 
     def _track(self, now: float, t: float) -> TickOutput:
         pose = self.pose
-        cmd = self.controller.command(t, pose.p, pose.v, pose.q)
+        if getattr(self.controller, "needs_body_rates", False):
+            if pose.omega_flu is None:
+                raise NonFiniteCommand("the schedule models the rate-loop lag but the pose carries no body rates")
+            cmd = self.controller.command(t, pose.p, pose.v, pose.q, omega=pose.omega_flu)
+        else:
+            cmd = self.controller.command(t, pose.p, pose.v, pose.q)
         sp = self.shaper.shape(cmd)  # NonFiniteCommand propagates to the caller
+        if hasattr(self.controller, "note_clipped"):
+            self.controller.note_clipped(self.shaper.last_saturated)  # anti-windup: xi frozen while clipped
         self._last_setpoint = sp
         return TickOutput(sp, None, t, pose=pose)
 

@@ -34,6 +34,9 @@ class Pose:
     q: np.ndarray  #: attitude body FLU -> world ENU, [w, x, y, z], shape (4,)
     t_source: float | None = None  #: the sender's own timestamp (s), when it gives one
     velocity_measured: bool = False  #: False when v comes from the Savitzky-Golay estimate
+    #: body rates, rad/s, body FLU, shape (3,): the autopilot's (ATTITUDE_QUATERNION, ODOMETRY) or, for a
+    #: udp or mocap pose, estimated from successive attitudes (core.estimation.BodyRateFromAttitude); None: unknown
+    omega_flu: np.ndarray | None = None
 
     def is_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.p)) and np.all(np.isfinite(self.v)) and np.all(np.isfinite(self.q)))

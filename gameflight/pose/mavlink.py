@@ -14,6 +14,13 @@ from gameflight.pose.gate import PoseGate
 __all__ = ["MavlinkPoseSource"]
 
 
+def _rates_flu(msg) -> np.ndarray | None:
+    """rollspeed, pitchspeed, yawspeed (body FRD, rad/s) of ATTITUDE_QUATERNION or ODOMETRY as body FLU rates;
+    None when any is not finite (ODOMETRY sends NaN for unknown)."""
+    omega_frd = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+    return frames.frd_to_flu(omega_frd) if np.all(np.isfinite(omega_frd)) else None
+
+
 class MavlinkPoseSource:
     """The autopilot's own estimate, read from the MAVLink stream by the flight loop.
 
@@ -22,7 +29,8 @@ class MavlinkPoseSource:
     a pose is emitted on each position message once an attitude is known.
     ``odometry`` mode: ODOMETRY (#331) with frame_id LOCAL_NED; its velocity
     is used when child_frame_id is LOCAL_NED, rotated into the world when it
-    is BODY_FRD.
+    is BODY_FRD. Both carry the autopilot's body rates (rollspeed, pitchspeed, yawspeed:
+    FRD, rad/s), passed on as the pose's ``omega_flu``.
     """
 
     name = "mavlink"
@@ -38,6 +46,7 @@ class MavlinkPoseSource:
         self.latest: Pose | None = None
         self.stats = PoseStats()
         self._q_enu_flu: np.ndarray | None = None
+        self._omega_flu: np.ndarray | None = None  #: body rates FLU of the newest ATTITUDE_QUATERNION (rad/s)
         self._fresh: Pose | None = None
 
     def message_types(self) -> tuple[str, ...]:
@@ -54,6 +63,7 @@ class MavlinkPoseSource:
                     self.stats.drop("bad attitude")
                     return None
                 self._q_enu_flu = frames.q_ned_frd_to_enu_flu(q_ned_frd / np.linalg.norm(q_ned_frd))
+                self._omega_flu = _rates_flu(msg)
                 return None
             if kind != "LOCAL_POSITION_NED":
                 return None
@@ -62,7 +72,8 @@ class MavlinkPoseSource:
                 return None
             p = frames.ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float))
             v = frames.ned_to_enu(np.array([msg.vx, msg.vy, msg.vz], dtype=float))
-            pose = Pose(t_recv, p, v, self._q_enu_flu.copy(), msg.time_boot_ms * 1e-3, True)
+            omega = None if self._omega_flu is None else self._omega_flu.copy()
+            pose = Pose(t_recv, p, v, self._q_enu_flu.copy(), msg.time_boot_ms * 1e-3, True, omega)
         elif kind == "ODOMETRY":
             q_ned_frd = np.asarray(msg.q, dtype=float)
             if not is_unit_quaternion(q_ned_frd) or msg.frame_id not in (1, 20):  # MAV_FRAME_LOCAL_NED, LOCAL_FRD
@@ -75,7 +86,7 @@ class MavlinkPoseSource:
                 v = quat_to_rot(q) @ frames.frd_to_flu(v_raw)
             else:
                 v = frames.ned_to_enu(v_raw)
-            pose = Pose(t_recv, p, v, q, msg.time_usec * 1e-6, True)
+            pose = Pose(t_recv, p, v, q, msg.time_usec * 1e-6, True, _rates_flu(msg))
         else:
             return None
         if not pose.is_finite():

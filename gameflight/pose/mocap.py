@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from gameflight import frames
-from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.core.estimation import BodyRateFromAttitude, SavitzkyGolayVelocity
 from gameflight.errors import InputError, LinkError
 from gameflight.link.pose_wire import is_unit_quaternion
 from gameflight.pose.base import Pose, PoseStats
@@ -44,7 +44,8 @@ class MocapPoseSource:
     world is taken as ENU with bodies FLU (``frame="enu"``, the usual z-up
     set-up) or as NED/FRD (``frame="ned"``). Velocity: ``velocity``'s estimate
     over the arrival stamps (default: a :class:`SavitzkyGolayVelocity` of
-    window 9, order 2).
+    window 9, order 2). Body rates: estimated from successive attitudes over the
+    arrival stamps (:class:`BodyRateFromAttitude`).
     """
 
     feeds_on_link = False
@@ -70,6 +71,7 @@ class MocapPoseSource:
         self.stats = PoseStats()
         self._filter = velocity if velocity is not None else SavitzkyGolayVelocity()
         self._lock = threading.Lock()
+        self._rates = BodyRateFromAttitude()
         self._pending: Pose | None = None
         self._stop = threading.Event()
         self._error: str | None = None
@@ -113,7 +115,8 @@ class MocapPoseSource:
                 p, q = frames.ned_to_enu(p), frames.q_ned_frd_to_enu_flu(q)
             with self._lock:
                 v = self._filter.update(t_recv, p)
-                pose = Pose(t_recv, p, v, q, None, False)
+                omega = self._rates.update(t_recv, q)
+                pose = Pose(t_recv, p, v, q, None, False, omega)
                 self._pending = pose
                 self.stats.received += 1
             try:

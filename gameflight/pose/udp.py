@@ -10,7 +10,7 @@ from __future__ import annotations
 import socket
 import time
 
-from gameflight.core.estimation import SavitzkyGolayVelocity
+from gameflight.core.estimation import BodyRateFromAttitude, SavitzkyGolayVelocity
 from gameflight.errors import LinkError
 from gameflight.link.pose_wire import PacketError, parse_pose_packet
 from gameflight.pose.base import Pose, PoseStats
@@ -26,7 +26,8 @@ class UdpPoseSource:
     sender timestamp not newer than the last accepted one) are dropped and
     counted by reason in ``stats``. Without a velocity in the packet, the
     velocity is ``velocity``'s estimate over the sender's timestamps (default:
-    a :class:`SavitzkyGolayVelocity` of window 9, order 2).
+    a :class:`SavitzkyGolayVelocity` of window 9, order 2). Body rates: estimated from
+    successive attitudes over the sender's timestamps (:class:`BodyRateFromAttitude`).
     """
 
     feeds_on_link = False
@@ -47,6 +48,7 @@ class UdpPoseSource:
         self.stats = PoseStats()
         self._filter = velocity if velocity is not None else SavitzkyGolayVelocity()
         self._last_usec: int | None = None
+        self._rates = BodyRateFromAttitude()
 
     @property
     def address(self) -> tuple[str, int]:
@@ -92,7 +94,8 @@ class UdpPoseSource:
         measured = v is not None
         if v is None:
             v = self._filter.update(t_src, p)
-        pose = Pose(t_recv, p, v, q, t_src, measured)
+        omega = self._rates.update(t_src, q)  # over the sender's stamps (causal backward difference)
+        pose = Pose(t_recv, p, v, q, t_src, measured, omega)
         self.stats.received += 1
         self.latest = pose
         return pose

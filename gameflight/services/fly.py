@@ -342,7 +342,7 @@ def fly_over(
         before_loop()
     shaper = SetpointShaper(vehicle, hover_override, mission.g)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
-    controller = GameController(setup.schedule)
+    controller = GameController(setup.schedule, dt=1.0 / cfg.rate_hz)  # dt: the integrator's step
     session = Session(
         controller,
         setup.schedule.horizon,

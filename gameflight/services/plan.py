@@ -13,7 +13,7 @@ from gameflight.errors import InputError
 from gameflight.planner import critical_beta, plan
 from gameflight.report.plan_plots import plot_schedule
 
-__all__ = ["PlanOutcome", "plan_mission", "default_schedule_path"]
+__all__ = ["PlanOutcome", "plan_mission", "default_schedule_path", "game_extensions"]
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays and dicts: compared by identity
@@ -24,7 +24,8 @@ class PlanOutcome:
     schedule: Schedule
     schedule_path: Path  #: the .npz written
     #: the planner's summary (``schedule.meta["plan"]``) plus mission, schedule_file, vehicle and,
-    #: when asked, beta_min, beta_over_beta_min and plot_file: what ``gameflight plan --json`` prints
+    #: game_extensions (:func:`game_extensions`) and, when asked, beta_min, beta_over_beta_min and plot_file:
+    #: what ``gameflight plan --json`` prints
     summary: dict[str, Any]
     plot_path: Optional[Path] = None  #: the PNG of gains and nominal inputs, when asked
 
@@ -32,6 +33,28 @@ class PlanOutcome:
 def default_schedule_path(mission_path: Path) -> Path:
     """Where a mission's schedule goes by default: beside it, ``MISSION.schedule.npz``."""
     return mission_path.with_name(mission_path.stem + ".schedule.npz")
+
+
+def game_extensions(schedule: Schedule, mission) -> dict[str, Any]:
+    """What the game adds to the paper's 10 states: blocks, state dimension, weights, time constants.
+
+    ``blocks`` is empty (and ``n_state`` 10) for the paper's game. With the rate-lag block,
+    ``rate_lag_s`` is the lag the game models (the vehicle's ``rate_loop.time_constant_s``
+    plus its ``delay_s``, per body axis x, y, z).
+    """
+    aug = schedule.augmentation
+    out: dict[str, Any] = {"blocks": aug.blocks, "n_state": aug.n_state}
+    if aug.integral:
+        out.update(integral_weight=aug.integral_weight, integral_limit_m_s=aug.integral_limit)
+    if aug.rate_lag:
+        loop = mission.vehicle_config.rate_loop
+        out.update(
+            rate_lag_s=list(aug.rate_lag_s),
+            rate_loop_time_constant_s=list(loop.time_constant_s),
+            rate_loop_delay_s=loop.delay_s,
+            rate_weight=aug.rate_weight,
+        )
+    return out
 
 
 def plan_mission(
@@ -63,6 +86,7 @@ def plan_mission(
     sched.save(out)
     summary = dict(sched.meta["plan"])
     summary.update({"mission": m.name, "schedule_file": str(out), "vehicle": m.vehicle_config.name})
+    summary["game_extensions"] = game_extensions(sched, m)
     if margin:
         beta_min = critical_beta(m.build_reference(), alpha=m.game.alpha, rate_hz=min(m.rate_hz, 50.0), g=m.g)
         summary["beta_min"] = beta_min

@@ -89,6 +89,8 @@ def fly_sitl(
     duration: Optional[float] = None,
     schedule: Optional[Path] = None,
     force_schedule: bool = False,
+    integral: Optional[bool] = None,
+    rate_lag_aware: Optional[bool] = None,
     on_progress: Optional[Callable[[float, float], None]] = None,
 ) -> SitlOutcome:
     """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
@@ -104,6 +106,9 @@ def fly_sitl(
     window : score window (start_s, end_s); default ``sitl.metrics.window_s``.
     duration : flight length in s (default: the schedule's horizon).
     schedule : fly this planned schedule (.npz) instead of planning the mission now.
+    integral, rate_lag_aware : switch the game's integral action / rate-loop-lag model on (True) or
+        off (False), overriding the mission's ``game.integral`` / ``game.rate_lag`` (None: the mission's);
+        not with ``schedule``. Both False fly the paper's game.
     on_progress : called as ``on_progress(t_sim_s, duration_s)`` once with 0 just before the flight,
         then about every simulated second.
 
@@ -118,7 +123,9 @@ def fly_sitl(
         raise InputError(f"--duration {duration}: must be > 0 s")
     if disturbance is not None:
         preset(disturbance)  # fail early on a bad name
-    m = _with_game_options(load_mission(mission_path), alpha, beta)
+    m = _with_game_options(load_mission(mission_path), alpha, beta).with_extensions(integral, rate_lag_aware)
+    if schedule is not None and (integral is not None or rate_lag_aware is not None):
+        raise InputError("--schedule flies a planned schedule: --integral/--rate-lag-aware cannot change it")
     sched = _schedule_for(m, schedule, alpha is not None or beta is not None, force_schedule)
     sitl = _sitl_with_seed(m, seed)
     ctrl = make_controller(controller, sched, m)
@@ -142,6 +149,11 @@ def fly_sitl(
             "saturation_by_channel_s": result.saturation_time_by_channel(),
         }
     )
+    if controller == "game":  # which game flew: the paper's (no blocks, 10 states) or an extended one
+        aug = sched.augmentation
+        out["game_extensions"] = {"blocks": aug.blocks, "n_state": aug.n_state}
+        if aug.integral:
+            out["game_extensions"]["integrator_frozen_ticks"] = int(getattr(ctrl, "integrator_frozen_count", 0))
     if log is not None:
         write_flight_log(result, log)
         out["log_file"] = str(log)

@@ -122,8 +122,9 @@ def resolve_disturbance(
 
 def make_controller(name: str, schedule: Schedule, mission=None):
     """A controller by name: ``game`` (eq. 23), ``geometric`` or ``cascade`` (baselines); see
-    :mod:`gameflight.config.controller`."""
-    return controller_spec(name).build(schedule)
+    :mod:`gameflight.config.controller`. With a mission, the control period is ``1 / mission.rate_hz``."""
+    dt = 1.0 / float(mission.rate_hz) if mission is not None else None
+    return controller_spec(name).build(schedule, dt=dt)
 
 
 def simulate(
@@ -188,6 +189,10 @@ def simulate(
         j = 0  # next mocap sample index
 
     command_fn = controller.command
+    # the augmented game: the measured body rates (the plant's actual rates, as a gyro gives them: with the
+    # sensor model too, the autopilot's rates are not the mocap's) and the plant's clipping (anti-windup)
+    needs_rates = bool(getattr(controller, "needs_body_rates", False))
+    note_clipped = getattr(controller, "note_clipped", None)
     last_cmd = None  # nothing is held before the first controller tick
     for k in range(n + 1):
         tk = t[k]
@@ -203,7 +208,7 @@ def simulate(
             p, v, q = sensor.measure(tk)
             x = plant.x
         xs[k] = x
-        cmd = command_fn(tk, p, v, q)
+        cmd = command_fn(tk, p, v, q, omega=plant.omega_body) if needs_rates else command_fn(tk, p, v, q)
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega
         if not math.isfinite(us[k, 0] + us[k, 1] + us[k, 2] + us[k, 3]):
@@ -211,6 +216,8 @@ def simulate(
                 f"the controller returned a non-finite command at t = {tk:.3f} s", action="stop the simulation"
             )
         sat[k] = plant.clip(cmd)[4]
+        if note_clipped is not None:
+            note_clipped(bool(sat[k].any()))
         if k < n:
             if sensor is None:
                 plant.step(cmd, dt)
@@ -233,6 +240,8 @@ def simulate(
         "duration_s": duration,
         "seed": sitl.seed,
         "sensors": sitl.sensors.model_dump() if sensor is not None else None,
+        "game_extensions": schedule.augmentation.blocks,
+        "n_state": schedule.augmentation.n_state,
     }
     return FlightResult(
         t=t,

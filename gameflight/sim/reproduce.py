@@ -5,7 +5,9 @@ Run:  .venv/bin/python -m gameflight.cli.reproduce [OUTDIR]   (default docs/figu
 
 :func:`reproduce` writes PNG figures and returns Markdown tables (the numbers
 quoted in the docs), handing each piece to ``on_text`` as soon as it is known;
-it prints nothing. Glue only: every number comes from
+it prints nothing. Section V is the paper's game: every mission is flown with the extensions
+beyond the paper (game.integral, game.rate_lag) switched off explicitly, whatever its file says.
+Glue only: every number comes from
 :func:`gameflight.sim.flight.simulate` and :mod:`gameflight.sim.metrics`.
 """
 
@@ -51,6 +53,11 @@ HEADER = (
 )
 
 
+def _paper(path: Path):
+    """A shipped mission with the game's extensions off: the paper's 10-state game of section V."""
+    return load_mission(path).with_extensions(integral=False, rate_lag=False)
+
+
 def _plot_sweep_as(rows, names: dict) -> None:
     """Draw a sweep's figures and keep them under the names the docs use (nothing else is left behind)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -79,7 +86,7 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     win = (6.0, 14.0)
 
     # ---- case 1: no disturbance, beta = inf (Figs. 3-4)
-    m1 = load_mission(MISSIONS / "viviani.yaml")
+    m1 = _paper(MISSIONS / "viviani.yaml")
     emit("## Case 1: no disturbance, beta = inf, window [6, 14] s\n")
     emit(HEADER)
     res1 = []
@@ -99,7 +106,8 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     # ---- Fig. 5: Pareto front over alpha
     alphas = tuple(float(a) for a in np.logspace(-3, 1, 9))
     rows = run_sweep(
-        SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,)), workers=2
+        SweepSpec(mission_path=str(MISSIONS / "viviani.yaml"), alphas=alphas, betas=(math.inf,), paper_game=True),
+        workers=2,
     )
     _plot_sweep_as(rows, {"pareto.png": out / "fig5_pareto.png"})
     emit("\n## Fig. 5: Pareto front (no disturbance, beta = inf, whole flight)\n")
@@ -108,7 +116,7 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
         emit(f"| {r['alpha']:.4g} | {r['ise_m2s']:.4f} | {r['effort']:.4g} |")
 
     # ---- case 2: drag + 10 % rate bias (Figs. 6-7)
-    m2 = load_mission(MISSIONS / "viviani_drag.yaml")
+    m2 = _paper(MISSIONS / "viviani_drag.yaml")
     emit("\n## Case 2: drag + 10 % body-rate bias, window [6, 14] s\n")
     emit(HEADER)
     res2, labels2 = [], []
@@ -136,6 +144,7 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
             alphas=tuple(float(a) for a in np.logspace(-3.3, 0, 7)),
             betas=(math.inf,) + tuple(float(b) for b in np.logspace(-3, 1, 6)),
             window_s=win,
+            paper_game=True,
         ),
         workers=2,
     )
@@ -144,7 +153,7 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     )
 
     # ---- experiment (section V.B in SITL)
-    m3 = load_mission(MISSIONS / "viviani_experiment.yaml")
+    m3 = _paper(MISSIONS / "viviani_experiment.yaml")
     s3 = plan(m3)
     emit("\n## Experiment mission in SITL (a = 0.75, drag, mocap-like sensors), window [4, t_end - 2] s\n")
     emit(HEADER)
@@ -179,7 +188,7 @@ def reproduce(outdir: str | Path = DEFAULT_OUTDIR, on_text: Optional[Callable[[s
     emit("\n## Controllers on the same plant, window [6, 14] s (experiment: [4, t_end - 2] s)\n")
     emit(HEADER)
     for mf, w in (("viviani.yaml", win), ("viviani_drag.yaml", win), ("viviani_experiment.yaml", (4.0, None))):
-        m = load_mission(MISSIONS / mf)
+        m = _paper(MISSIONS / mf)
         s = plan(m)
         for c in ("game", "geometric", "cascade"):
             r = simulate(m, s, make_controller(c, s, m))

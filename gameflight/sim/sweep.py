@@ -57,6 +57,8 @@ class SweepSpec:
     disturbance: Optional[str] = None  #: a preset name overriding the mission's, or None
     controller: str = "game"
     window_s: Optional[tuple[float, Optional[float]]] = None
+    #: fly the paper's 10-state game whatever the mission's game.integral / game.rate_lag say (section V)
+    paper_game: bool = False
 
     @property
     def pairs(self) -> list[tuple[float, float]]:
@@ -83,6 +85,8 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     """
     base = {"alpha": alpha, "beta": beta, "controller": spec.controller}
     mission = _mission(spec.mission_path).with_game(alpha, beta)
+    if spec.paper_game:
+        mission = mission.with_extensions(integral=False, rate_lag=False)
     t0 = time.perf_counter()
     try:
         schedule = plan(mission)
