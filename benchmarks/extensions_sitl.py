@@ -99,7 +99,10 @@ def main() -> None:
         f"lag {args.lag * 1e3:g} ms + thrust bias {bias:.3f} m/s^2": base.model_copy(
             update={"plant": plant_lag, "disturbance": DisturbanceConfig(thrust_bias_m_s2=bias)}
         ),
-        "lag + thrust bias + drag diag(0.5, 0.5, 0.2) + wind 1.2 m/s": base.model_copy(
+        "lag + drag diag(0.5, 0.5, 0.2) + wind 1.2 m/s": base.model_copy(
+            update={"plant": plant_lag, "disturbance": DisturbanceConfig(**drag_wind)}
+        ),
+        "lag + thrust bias + drag + wind": base.model_copy(
             update={"plant": plant_lag, "disturbance": DisturbanceConfig(thrust_bias_m_s2=bias, **drag_wind)}
         ),
     }

@@ -265,3 +265,61 @@ def test_cli_sitl_options_reported(tmp_path):
     res = run_gameflight("sitl", VIVIANI, "--integral", "--no-rate-lag-aware")
     assert res.returncode == 0, res.stderr
     assert "game extensions" in res.stdout and "integral: 13 states" in res.stdout
+
+
+# ---- the fly session ----------------------------------------------------------------------------
+def test_session_resets_at_the_switch_feeds_rates_and_freezes_while_the_shaper_clips():
+    from gameflight.config.fly import FlyConfig
+    from gameflight.core.references import Reference
+    from gameflight.core.references.hover import Hover
+    from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
+    from gameflight.flight.session import Phase, Session
+    from gameflight.link import px4
+    from gameflight.planner import plan_reference
+    from gameflight.pose.base import Pose
+
+    sched, _ = plan_reference(
+        Reference(Hover((0.0, 0.0, 1.0), 2.0)), alpha=0.01, beta=math.inf, rate_hz=100.0, integral=True, rate_lag=0.05
+    )
+    vehicle = load_mission(VIVIANI).vehicle_config
+    ctrl = GameController(sched, dt=0.01)
+    seen = []
+    command = ctrl.command
+    ctrl.command = lambda t, p, v, q, omega=None: seen.append(omega) or command(t, p, v, q, omega=omega)
+    cfg = FlyConfig(rate_hz=100.0, prestream_s=0.3, hold_s=0.2, max_position_error_m=None)
+    s = Session(
+        ctrl,
+        sched.horizon,
+        SetpointShaper(vehicle),
+        FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s),
+        cfg,
+        arm=True,
+        land=False,
+        now=0.0,
+        dialect=px4.Px4Dialect(),
+    )
+    armed = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
+    s.on_heartbeat(0.0, armed, px4.POSCTL.custom_mode)
+    w = np.array([0.01, -0.02, 0.0])
+
+    def pose(t, z):
+        return Pose(t, np.array([0.0, 0.0, z]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), omega_flu=w)
+
+    s.on_pose(pose(0.34, 1.0))
+    s.on_heartbeat(0.35, armed, px4.POSCTL.custom_mode)
+    s.tick(0.35)  # prestream done, already armed: switching
+    assert s.phase is Phase.SWITCHING
+    ctrl.xi = np.array([0.3, 0.3, 0.3])  # something left from before the switch
+    s.on_ack(0.36, px4.MAV_CMD_DO_SET_MODE, px4.MAV_RESULT_ACCEPTED)
+    assert s.phase is Phase.TRACKING and np.array_equal(ctrl.xi, np.zeros(3))  # reset at schedule time 0
+    s.on_pose(pose(0.37, 0.9))
+    s.tick(0.37)
+    assert seen[-1] is w and not s.shaper.last_saturated
+    np.testing.assert_allclose(ctrl.xi, [0.0, 0.0, -0.001])  # integrated: 0.01 s x -0.1 m
+    s.on_pose(pose(0.38, -20.0))  # far below: the thrust asked for clips at max_throttle
+    s.tick(0.38)
+    assert s.shaper.last_saturated
+    np.testing.assert_allclose(ctrl.xi, [0.0, 0.0, -0.001])  # frozen
+    s.on_pose(Pose(0.39, np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))  # no rates
+    s.tick(0.39)
+    assert s.reason is not None and s.reason.key == "non-finite command" and "body rates" in s.detail
