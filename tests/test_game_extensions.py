@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import textwrap
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -323,3 +324,14 @@ def test_session_resets_at_the_switch_feeds_rates_and_freezes_while_the_shaper_c
     s.on_pose(Pose(0.39, np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))  # no rates
     s.tick(0.39)
     assert s.reason is not None and s.reason.key == "non-finite command" and "body rates" in s.detail
+
+
+def test_section_v_flies_the_paper_game_whatever_the_mission_asks():
+    from gameflight.sim.reproduce import _paper
+    from gameflight.sim.sweep import SweepSpec, fly_pair
+
+    assert load_mission(ROOT / "missions" / "viviani_px4.yaml").game.extended
+    assert not _paper(ROOT / "missions" / "viviani_px4.yaml").game.extended
+    spec = SweepSpec(mission_path=str(ROOT / "missions" / "viviani_px4.yaml"), alphas=(0.01,), betas=(math.inf,))
+    on, off = fly_pair(spec, 0.01, math.inf)[0], fly_pair(replace(spec, paper_game=True), 0.01, math.inf)[0]
+    assert on["status"] == off["status"] == "ok" and on["max_error_m"] != off["max_error_m"]
