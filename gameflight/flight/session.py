@@ -21,12 +21,14 @@ the PX4 names below are what :class:`gameflight.link.px4.Px4Dialect` answers.
 - SWITCHING: the dialect's request for its offboard mode (PX4:
   MAV_CMD_DO_SET_MODE(CUSTOM_MODE_ENABLED | SAFETY_ARMED, 6, 0)).
   The schedule clock starts at the arrival of its ACCEPTED ACK.
-- TRACKING: U = GameController.command(t, p, v, q), shaped and checked
+- TRACKING: U = GameController.command(t, p, v, q[, omega]), shaped and checked
   (:class:`~gameflight.flight.failsafe.SetpointShaper`); failsafes checked
   every period (:class:`~gameflight.flight.failsafe.FailsafeMonitor`). The shaper's
   :class:`~gameflight.core.thrust_map.ThrustMap` is fed each fresh pose (the hover-throttle
   estimate, ``fly.hover_estimator``) before the command is shaped, and the throttle sent after;
   an estimate pinned at its band or never valid ends the flight in Hold (``hover estimate``).
+  An augmented game (schedule format 2) gets the pose's body rates, its
+  integrator is reset at the OFFBOARD ACK and frozen while the shaper clips.
 - FINAL_HOLD: past the schedule's horizon keep commanding its final sample
   (a planned terminal hold is part of the schedule, so it is flown closed
   loop in TRACKING; the final sample itself has gains near zero because
@@ -200,6 +202,8 @@ class Session:
         elif name == "offboard":
             if ok:
                 self.t0 = now
+                if hasattr(self.controller, "reset"):
+                    self.controller.reset()  # schedule time 0: the integrator starts from zero
                 self.offboard = True
                 self.last_mode_t = None  # the next heartbeat must confirm OFFBOARD; older ones do not count
                 self._enter(Phase.TRACKING, now)
@@ -289,8 +293,15 @@ class Session:
         tmap = self.shaper.thrust_map
         if estimate:  # tracking: the pose (if new) is a measurement of the throttle sent before it
             tmap.measure(pose.t, pose.p, pose.v)
-        cmd = self.controller.command(t, pose.p, pose.v, pose.q)
+        if getattr(self.controller, "needs_body_rates", False):
+            if pose.omega_flu is None:
+                raise NonFiniteCommand("the schedule models the rate-loop lag but the pose carries no body rates")
+            cmd = self.controller.command(t, pose.p, pose.v, pose.q, omega=pose.omega_flu)
+        else:
+            cmd = self.controller.command(t, pose.p, pose.v, pose.q)
         sp = self.shaper.shape(cmd)  # NonFiniteCommand propagates to the caller
+        if hasattr(self.controller, "note_clipped"):
+            self.controller.note_clipped(self.shaper.last_saturated)  # anti-windup: xi frozen while clipped
         if estimate:
             tmap.sent(now, sp.thrust_norm, pose.q)
         self._last_setpoint = sp

@@ -369,7 +369,7 @@ def fly_over(
         on_event("info", f"hover throttle estimated in flight from {seed:.3f} (band [{lo:.3f}, {hi:.3f}])")
     shaper = SetpointShaper(vehicle, hover_override, mission.g, thrust_map=thrust_map)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
-    controller = GameController(setup.schedule)
+    controller = GameController(setup.schedule, dt=1.0 / cfg.rate_hz)  # dt: the integrator's step
     session = Session(
         controller,
         setup.schedule.horizon,
