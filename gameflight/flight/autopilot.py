@@ -225,6 +225,11 @@ class AutopilotLink:
         )
         self.forwarded += 1
 
+    @property
+    def tlog_errors(self) -> int:
+        """tlog writes that failed (a full disk): the tlog stopped at the first, the flight did not."""
+        return self.conn.stats.tlog_errors
+
     def stats_dict(self) -> dict:
         s = self.conn.stats
         return {"sent": s.sent, "received": s.received, "bad": s.bad, "forwarded": self.forwarded}

@@ -54,6 +54,7 @@ from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection, parse_url
 from gameflight.link.dialect import CommandResult
+from gameflight.link.logfile import LogSink, create_log
 
 __all__ = ["MavsdkLink", "mavsdk_url"]
 
@@ -111,7 +112,11 @@ class MavsdkLink:
         self._inflight: set[str] = set()
         self._tasks: list = []
         self._tap = MavConnection("udpin:127.0.0.1:0")
-        self._tlog = open(tlog_path, "wb") if tlog_path is not None else None
+        self._tlog = (
+            LogSink(create_log(tlog_path, binary=True, replace=True), f"the telemetry log {tlog_path}")
+            if tlog_path is not None
+            else None
+        )
         self._tlog_flushed = clock()
         self._enc = self._tap.mavlink.MAVLink(None, srcSystem=1, srcComponent=195)  # MAVSDK's companion ids
         self._t_boot = clock()
@@ -335,6 +340,11 @@ class MavsdkLink:
         if not math.isfinite(value):
             raise LinkError(f"the autopilot reported {name} = {value}")
         return value
+
+    @property
+    def tlog_errors(self) -> int:
+        """tlog writes that failed (a full disk): the tlog stopped at the first, the flight did not."""
+        return self._tlog.errors if self._tlog is not None else 0
 
     def stats_dict(self) -> dict:
         return {"sent": self.sent, "received": self.received, "bad": self.failed_setpoints, "forwarded": self.forwarded}

@@ -29,6 +29,11 @@ signed frame through. pymavlink's own ``check_signature`` is never called: it
 stores the stream timestamp before comparing the signature (see
 :mod:`gameflight.link.signing`).
 
+Exclusive bind: a ``udpin`` socket is bound without SO_REUSEADDR (pymavlink's own
+sets it), so a second process on the same port is refused (:class:`LinkError`,
+"already in use: another controller ... holds udpin:HOST:PORT") instead of
+sharing the vehicle's telemetry.
+
 Peer locking (``lock_peer=True``, udpin only): pymavlink's udpin keeps every
 sender as a peer forever and sends every frame to all of them. A locked
 connection instead adds no peer until the first HEARTBEAT of an autopilot
@@ -45,6 +50,7 @@ import errno
 import hashlib
 import os
 import re
+import socket
 import struct
 import time
 from collections import Counter, deque
@@ -55,6 +61,7 @@ from typing import Any
 
 from gameflight.errors import InputError, LinkError
 from gameflight.link import px4
+from gameflight.link.logfile import LogSink, create_log
 from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, SignatureVerifier, Verdict, is_signed_v2
 
 __all__ = [
@@ -169,6 +176,29 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     raise InputError(f"signing key file {path}: {len(raw)} bytes that are not a key; expected {SIGNING_KEY_FORMAT}")
 
 
+def _bind_exclusive(endpoint: Endpoint) -> socket.socket:
+    """The UDP socket of a udpin link, bound WITHOUT SO_REUSEADDR / SO_REUSEPORT (one controller per vehicle).
+
+    pymavlink's own udpin sets SO_REUSEADDR, so a second process on the same port binds
+    silently and takes part of the telemetry (Linux shares the datagrams between such
+    sockets). Bound exclusively, a second bind fails with EADDRINUSE, whatever the other
+    socket set: :class:`LinkError` (exit 3) naming the port.
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((endpoint.host, endpoint.port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(
+                f"UDP port {endpoint.port} on {endpoint.host} is already in use: another controller "
+                f"(another gameflight fly, a ground station) holds {endpoint}; one controller per vehicle"
+            ) from None
+        raise LinkError(f"cannot open {endpoint}: {exc.strerror or exc}") from None
+    sock.setblocking(False)
+    return sock
+
+
 def _tlog_stamp() -> bytes:
     return struct.pack(">Q", int(time.time() * 1e6))
 
@@ -185,6 +215,7 @@ class LinkStats:
     signing: Counter = field(default_factory=Counter)
     foreign: int = 0  #: locked udpin: datagrams from an address other than the locked peer (dropped unparsed)
     held: int = 0  #: locked udpin: frames not sent because no peer was locked yet
+    tlog_errors: int = 0  #: tlog writes that failed (a full disk); the tlog stops at the first
 
     @property
     def unsigned_dropped(self) -> int:
@@ -218,6 +249,8 @@ class MavConnection:
     tlog : path, optional
         Write a telemetry log of both directions (signed frames are logged without
         their signature block, as the signing spec's "Logging" section asks).
+    on_warning : callable(text), optional
+        Told once when the tlog cannot be written any more (a full disk).
 
     Attributes
     ----------
@@ -241,7 +274,9 @@ class MavConnection:
         lock_peer: bool = False,
         lock_system: int | None = None,
         tlog: str | os.PathLike | None = None,
+        on_warning: Callable[[str], None] | None = None,
     ):
+        self.on_warning = on_warning
         self.endpoint = parse_url(url)
         if lock_peer and self.endpoint.scheme != "udpin":
             raise LinkError(f"lock_peer applies to udpin links only, not {self.endpoint}")
@@ -255,10 +290,21 @@ class MavConnection:
                     source_system=source_system,
                     source_component=source_component,
                 )
+            elif self.endpoint.scheme == "udpin":
+                sock = _bind_exclusive(self.endpoint)
+                # pymavlink's udpin binds with SO_REUSEADDR: let it bind a throw-away port, then give it ours
+                self._master = self._mavutil.mavlink_connection(
+                    f"udpin:{self.endpoint.host}:0", source_system=source_system, source_component=source_component
+                )
+                self._master.port.close()
+                self._master.port = sock
+                self._master.fd = sock.fileno()
             else:
                 self._master = self._mavutil.mavlink_connection(
                     self.endpoint.pymavlink_device, source_system=source_system, source_component=source_component
                 )
+        except LinkError:
+            raise
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.endpoint}: {exc}") from exc
         self.mav = self._master.mav
@@ -360,14 +406,26 @@ class MavConnection:
         return False
 
     def open_tlog(self, path: str | os.PathLike) -> None:
-        """Start a telemetry log of both directions (flushed at least every second and on close)."""
+        """Start a telemetry log of both directions (flushed at least every second and on close).
+
+        The file is created exclusively, never through a symbolic link (an existing regular file is
+        replaced; :func:`gameflight.link.logfile.create_log`, :class:`InputError` otherwise). A write
+        that fails later (a full disk) is counted in ``stats.tlog_errors``, reported once through
+        ``on_warning`` and ends the tlog, never the link.
+        """
         self.close_tlog()
-        self._tlog = open(path, "wb")
+        fh = create_log(path, binary=True, replace=True)
+        self._tlog = LogSink(fh, f"the telemetry log {path}", self._on_tlog_warning)
         self._tlog_flushed = time.monotonic()
+
+    def _on_tlog_warning(self, text: str) -> None:
+        if self.on_warning is not None:
+            self.on_warning(text)
 
     def close_tlog(self) -> None:
         if self._tlog is not None:
             self._tlog.close()
+            self.stats.tlog_errors = self._tlog.errors
             self._tlog = None
 
     def _unsigned_copy(self, msg, buf: bytes) -> bytes:
@@ -397,6 +455,7 @@ class MavConnection:
         if now - self._tlog_flushed >= 1.0:
             self._tlog.flush()
             self._tlog_flushed = now
+        self.stats.tlog_errors = self._tlog.errors
 
     def _write(self, buf) -> None:
         """The datagram writer pymavlink calls: holds every frame while a locked link has no peer yet."""

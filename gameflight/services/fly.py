@@ -24,9 +24,10 @@ from __future__ import annotations
 
 import contextlib
 import json
+import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -44,6 +45,7 @@ from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight, wait_for_input
 from gameflight.link.connection import MavConnection, load_signing_key, parse_url
 from gameflight.link.dialects import dialect_for
+from gameflight.link.logfile import create_log, make_log_dir
 from gameflight.planner import plan
 from gameflight.sim.log import CsvLogWriter
 
@@ -67,6 +69,8 @@ class FlightSetup:
     log_dir: Path
     backend: str = "pymavlink"
     signing_key: bytes | None = None
+    #: filled by the flight: {"csv": CsvLogWriter.health(), "tlog_errors": n} (a failed log degrades, docs/safety.md)
+    log_health: dict = field(default_factory=dict)
 
     @property
     def tlog_path(self) -> Path:
@@ -162,14 +166,16 @@ def prepare_flight(
         check_schedule_for(schedule, mission, force=force_schedule)  # docs/safety.md: schedules
     else:
         schedule = plan(mission)
-    if log_dir is None:
+    if log_dir is None:  # flights/NAME-TIME-RANDOM/: a sanitised name, created exclusively (docs/safety.md)
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        log_dir = Path("flights") / f"{mission.name}-{stamp}"
+        log_dir = make_log_dir("flights", mission.name, stamp)
     log_dir = Path(log_dir)
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=log_dir):  # writable now, not at the first log write
+            pass
     except OSError as exc:
-        raise InputError(f"cannot create the log folder {log_dir}: {exc.strerror}") from None
+        raise InputError(f"cannot write in the log folder {log_dir}: {exc.strerror or exc}") from None
     return FlightSetup(mission, schedule, config, log_dir, backend, key)
 
 
@@ -185,6 +191,7 @@ def _open_pymavlink(setup: FlightSetup, connection: str, mavlink_pose, wait_s: f
         tlog=setup.tlog_path,
         signing_key=setup.signing_key,
         lock_peer=parse_url(connection).scheme == "udpin",  # heard from one autopilot, nobody else is answered
+        on_warning=lambda text: on_event("warning", text),
     )
     link = AutopilotLink(conn, mavlink_pose)
     on_event("info", f"waiting for an autopilot heartbeat on {conn.endpoint} ({wait_s:g} s)")
@@ -262,8 +269,19 @@ def fly(
         "backend": setup.backend,
         "logs": {"tlog": str(setup.tlog_path), "csv": str(setup.csv_path)},
     }
-    setup.summary_path.write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    if setup.log_health:
+        summary["logs"]["health"] = setup.log_health
+    _write_summary(setup.summary_path, summary, on_event)
     return FlyResult(setup, flight, summary)
+
+
+def _write_summary(path: Path, summary: dict, on_event: EventCallback) -> None:
+    """``summary.json``, created like the logs; a failure is a warning (the flight is over, its result stands)."""
+    try:
+        with create_log(path, replace=True) as fh:
+            fh.write(json.dumps(summary, indent=2, default=str) + "\n")
+    except (OSError, InputError) as exc:
+        on_event("warning", f"summary not written: {exc.strerror if isinstance(exc, OSError) else exc} ({path})")
 
 
 def _assemble_and_run(
@@ -291,6 +309,7 @@ def _assemble_and_run(
         pose_source.close()
         if link is not None:
             link.close()
+            setup.log_health["tlog_errors"] = link.tlog_errors
 
 
 def fly_over(
@@ -359,8 +378,18 @@ def fly_over(
     if setup.backend != "pymavlink":
         meta["backend"] = setup.backend
     meta["hover_throttle"] = shaper.hover_throttle
-    with CsvLogWriter(setup.csv_path, FLY_EXTRA_COLUMNS, meta=meta, flush_every=max(1, int(cfg.rate_hz))) as csv_log:
+    csv_log = CsvLogWriter(
+        setup.csv_path,
+        FLY_EXTRA_COLUMNS,
+        meta=meta,
+        flush_every=max(1, int(cfg.rate_hz)),
+        on_warning=lambda text: on_event("warning", text),
+    )
+    try:
         with live(link, pose_source) as on_tick:
             return run_flight(
                 link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick, clock=clock, wait=wait
             )
+    finally:
+        csv_log.close()
+        setup.log_health["csv"] = csv_log.health()

@@ -21,14 +21,15 @@ import io
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import IO, Optional
 
 import numpy as np
 
 from gameflight.errors import InputError
+from gameflight.link.logfile import LogSink, create_log
 from gameflight.sim.metrics import score
 
 __all__ = [
@@ -107,13 +108,18 @@ class CsvLogWriter:
 
     Parameters
     ----------
-    path : file to write (parent folders are created).
+    path : file to write (parent folders are created). It is created exclusively and never through a
+        symbolic link (:func:`gameflight.link.logfile.create_log`; an existing regular file is replaced).
     extra_columns : columns after :data:`BASE_COLUMNS`, in order.
     meta : optional JSON-serialisable dict written on the first line.
     flush_every : rows between automatic flushes (the ``fly`` loop may call :meth:`flush` itself).
+    on_warning : called once, with a sentence, if writing fails (a full disk).
+    stream : an open text file to write instead of creating ``path`` (tests).
 
     ``write_row(mapping)`` takes a mapping column -> value; a missing column is
-    written empty, an unknown column is an error.
+    written empty, an unknown column is an error. A write that fails (ENOSPC,
+    EFBIG) never raises: it is counted (:attr:`write_errors`, :attr:`rows_dropped`)
+    and the log stops there (:class:`~gameflight.link.logfile.LogSink`).
     """
 
     def __init__(
@@ -123,33 +129,66 @@ class CsvLogWriter:
         *,
         meta: Mapping | None = None,
         flush_every: int = 200,
+        on_warning: Callable[[str], None] | None = None,
+        stream: IO[str] | None = None,
     ):
         self.path = Path(path)
         self.columns = tuple(BASE_COLUMNS) + tuple(c for c in extra_columns if c not in BASE_COLUMNS)
         self._known = set(self.columns)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        except OSError as exc:
-            raise InputError(f"cannot write the log {self.path}: {exc.strerror}") from None
+        if stream is None:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise InputError(f"cannot write the log {self.path}: {exc.strerror}") from None
+            stream = create_log(self.path, replace=True)
+        self._fh = LogSink(stream, f"the CSV log {self.path}", on_warning)
         if meta is not None:
             self._fh.write(f"{LOG_MAGIC} {json.dumps(dict(meta), sort_keys=True, default=str)}\n")
         self._writer = csv.writer(self._fh, lineterminator="\n")
         self._writer.writerow(self.columns)
         self.rows = 0
+        self._dropped_rows = 0
         self._flush_every = max(1, int(flush_every))
+
+    @property
+    def write_errors(self) -> int:
+        """Writes, flushes or closes that failed (0 on a healthy disk)."""
+        return self._fh.errors
+
+    @property
+    def rows_dropped(self) -> int:
+        """Rows not written because the log had failed before them."""
+        return self._dropped_rows
+
+    def health(self) -> dict:
+        """``{"rows": written, "rows_dropped": n, "errors": n, "error": first failure or None}``."""
+        return {
+            "rows": self.rows,
+            "rows_dropped": self._dropped_rows,
+            "errors": self._fh.errors,
+            "error": self._fh.error,
+        }
 
     def write_row(self, row: Mapping) -> None:
         unknown = set(row) - self._known
         if unknown:
             raise KeyError(f"unknown log columns: {sorted(unknown)}")
+        if self._fh.failed:
+            self._dropped_rows += 1
+            return
         self._writer.writerow([_fmt(row.get(c)) for c in self.columns])
+        if self._fh.failed:  # this row met the failure
+            self._dropped_rows += 1
+            return
         self.rows += 1
         if self.rows % self._flush_every == 0:
             self._fh.flush()
 
     def write_rows(self, array: np.ndarray) -> None:
         """Write many rows at once from an (N, len(columns)) array in column order."""
+        if self._fh.failed:
+            self._dropped_rows += len(array)
+            return
         for r in array:
             self._writer.writerow([_fmt(v) for v in r])
         self.rows += len(array)
@@ -158,9 +197,7 @@ class CsvLogWriter:
         self._fh.flush()
 
     def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.flush()
-            self._fh.close()
+        self._fh.close()
 
     def __enter__(self) -> CsvLogWriter:
         return self
@@ -252,6 +289,8 @@ def write_flight_log(result, path: str | os.PathLike) -> Path:
             text_rows.append(",".join(cells))
         w._fh.write("\n".join(text_rows) + "\n")
         w.rows += len(arr)
+    if w.write_errors:  # no flight to protect here: a log that could not be written is an error
+        raise InputError(f"cannot write the log {path}: {w.health()['error']}")
     return Path(path)
 
 

@@ -1,0 +1,118 @@
+"""One controller per vehicle (issue 11, item 4): a second ``fly`` on the same ``udpin`` port is refused.
+
+pymavlink's udpin binds with SO_REUSEADDR, so a second process bound the same port silently and took part of
+the telemetry (Linux shares the datagrams between such sockets), then commanded the vehicle. MavConnection
+now binds udpin exclusively: the second ``fly`` exits 3 and says who holds the port.
+"""
+
+from __future__ import annotations
+
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gameflight.errors import LinkError
+from gameflight.link.connection import MavConnection, mavlink_module
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "viviani.yaml"
+GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _fly(port: int, log_dir: Path) -> list[str]:
+    return GAMEFLIGHT + [
+        "fly",
+        str(MISSION),
+        "--connection",
+        f"udpin:127.0.0.1:{port}",
+        "--log-dir",
+        str(log_dir),
+        "--heartbeat-timeout",
+        "60",
+        "--no-dashboard",
+    ]
+
+
+def _wait_for(proc: subprocess.Popen, text: str, timeout: float) -> str:
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    seen = ""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sel.select(0.2):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            seen += line
+            if text in line:
+                return seen
+        elif proc.poll() is not None:
+            break
+    raise AssertionError(f"{text!r} not seen in {timeout} s:\n{seen}")
+
+
+@pytest.mark.slow
+def test_a_second_fly_on_the_same_port_is_refused_with_exit_3(tmp_path):
+    port = _free_port()
+    first = subprocess.Popen(
+        _fly(port, tmp_path / "first"), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        _wait_for(first, "waiting for an autopilot heartbeat", 120)
+        second = subprocess.run(_fly(port, tmp_path / "second"), cwd=ROOT, capture_output=True, text=True, timeout=120)
+        err = " ".join(second.stderr.split())
+        assert second.returncode == 3, second.stdout + second.stderr
+        assert f"UDP port {port} on 127.0.0.1 is already in use" in err
+        assert f"another controller (another gameflight fly, a ground station) holds udpin:127.0.0.1:{port}" in err
+        assert "Traceback" not in err
+        assert first.poll() is None  # the first one still holds the port and waits for its autopilot
+        # and it still hears what comes to the port (nothing was taken from it): a heartbeat reaches it
+        vehicle = MavConnection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        try:
+            for _ in range(3):
+                vehicle.send_heartbeat(2, 12)  # a quadrotor, PX4
+                time.sleep(0.2)
+            _wait_for(first, "autopilot system 1 component 1", 30)
+        finally:
+            vehicle.close()
+    finally:
+        first.send_signal(signal.SIGTERM)
+        try:
+            first.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            first.kill()
+            first.communicate()
+
+
+def test_mav_connection_refuses_a_port_held_even_by_a_reuseaddr_socket():
+    """The holder may be pymavlink's own udpin (SO_REUSEADDR): the exclusive bind is still refused."""
+    holder = mavlink_module().mavlink_connection("udpin:127.0.0.1:0")
+    port = holder.port.getsockname()[1]
+    try:
+        with pytest.raises(LinkError, match=f"UDP port {port} on 127.0.0.1 is already in use: another controller"):
+            MavConnection(f"udpin:127.0.0.1:{port}")
+    finally:
+        holder.close()
+    first = MavConnection("udpin:127.0.0.1:0")
+    try:
+        assert first._master.port.getsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR) == 0
+        with pytest.raises(LinkError, match="another controller"):
+            MavConnection(f"udpin:127.0.0.1:{first.local_port}")
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:  # and nobody else can share it either
+            other.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            with pytest.raises(OSError):
+                other.bind(("127.0.0.1", first.local_port))
+    finally:
+        first.close()
