@@ -309,7 +309,7 @@ def _assemble_and_run(
         pose_source.close()
         if link is not None:
             link.close()
-            setup.log_health["tlog_errors"] = link.tlog_errors
+            setup.log_health["tlog_errors"] = getattr(link, "tlog_errors", 0)  # a test double may have no tlog
 
 
 def fly_over(
