@@ -13,7 +13,7 @@ import sys
 import typer
 
 from gameflight.cli import fly, plan, relay, sitl, sweep
-from gameflight.cli.console import console
+from gameflight.cli.console import console, styled
 from gameflight.errors import GameflightError
 
 app = typer.Typer(
@@ -49,7 +49,7 @@ def main() -> None:
     try:
         rc = app(standalone_mode=False)  # click returns a typer.Exit's code instead of exiting
     except GameflightError as exc:
-        console(stderr=True).print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+        console(stderr=True).print(styled(("error:", "bold red"), f" {exc}"))
         sys.exit(exc.exit_code)
     except (KeyboardInterrupt, typer.Abort):  # click turns Ctrl-C into Abort
         console(stderr=True).print("interrupted")

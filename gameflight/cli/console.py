@@ -3,8 +3,20 @@
 from __future__ import annotations
 
 
-def console(stderr: bool = False):
-    """A Rich console without syntax highlighting (values are printed as given)."""
+def console(stderr: bool = False, file=None):
+    """A Rich console without syntax highlighting and without markup: every value is printed as given.
+
+    Markup is off so that a value from a file (``alpha: "[/bold]"``, a mission name with brackets)
+    prints literally instead of raising rich's MarkupError; styles are given as
+    :class:`rich.text.Text` spans (:func:`styled`).
+    """
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False)
+    return Console(stderr=stderr, file=file, highlight=False, markup=False)
+
+
+def styled(*parts):
+    """A :class:`rich.text.Text` of ``parts``: plain strings, or ``(text, style)`` pairs (never parsed as markup)."""
+    from rich.text import Text
+
+    return Text.assemble(*parts)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from rich.table import Table
 
+from gameflight.cli.console import styled
 from gameflight.cli.fly_dashboard import Dashboard, PhasePrinter
 
 __all__ = ["FlyRenderer", "summary_table"]
@@ -25,7 +26,7 @@ class FlyRenderer:
 
     def event(self, level: str, text: str) -> None:
         if level == "warning":
-            self.console.print(f"fly: [yellow]{text}[/]")
+            self.console.print(styled("fly: ", (text, "yellow")))
         else:
             self.console.print(f"fly: {text}")
 

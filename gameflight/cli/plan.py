@@ -24,8 +24,15 @@ def plan(
     ),
 ) -> None:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""
+    import io
+
     from gameflight.cli.render import render_plan
     from gameflight.services.plan import plan_mission
 
-    outcome = plan_mission(mission, output=output, plot=plot, margin=margin)
-    render_plan(outcome, console(), json_out=json_out)
+    out = console()
+
+    def rehearse(outcome) -> None:  # rendered off-screen before the schedule is written: a failure leaves no file
+        render_plan(outcome, console(file=io.StringIO(), stderr=False), json_out=json_out)
+
+    outcome = plan_mission(mission, output=output, plot=plot, margin=margin, before_write=rehearse)
+    render_plan(outcome, out, json_out=json_out)

@@ -12,8 +12,10 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 
 from gameflight.report import format_beta
 from gameflight.services.plan import PlanOutcome
@@ -30,7 +32,7 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     """The plan summary: a table, or with ``json_out`` the summary dict as JSON."""
     s = outcome.summary
     if json_out:
-        print(json.dumps(s, indent=2, sort_keys=True))
+        print(json.dumps(s, indent=2, sort_keys=True), file=console.file)
         return
     table = Table(title=f"gameflight plan: {s['mission']}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
@@ -94,7 +96,7 @@ def sitl_progress(console: Console, label: str) -> Iterator[Callable[[float, flo
         console=console,
         transient=True,
     )
-    with _started_on_first_report(bar, label, float) as on_progress:
+    with _started_on_first_report(bar, escape(label), float) as on_progress:  # the column parses markup
         yield on_progress
 
 
@@ -149,7 +151,7 @@ def sweep_progress(console: Console, label: str) -> Iterator[Callable[[int, int]
     The bar appears at the first report (the service's ``(0, total)`` just before the flights).
     """
     bar = Progress(
-        TextColumn("[bold]sweep[/] " + label),
+        TextColumn("[bold]sweep[/] " + escape(label)),  # the column parses markup
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
@@ -183,7 +185,9 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
                 f"{r['max_yaw_error_deg']:.4f}",
             )
         else:
-            table.add_row(f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), f"[red]{r['status']}[/]", "", "", "", "")
+            table.add_row(
+                f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), Text(str(r["status"]), style="red"), "", "", "", ""
+            )
     console.print(table)
     if len(rows) > SWEEP_TABLE_ROWS:
         console.print(f"({len(rows) - SWEEP_TABLE_ROWS} more rows in {outcome.csv_path})")

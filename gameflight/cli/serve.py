@@ -26,13 +26,14 @@ def status_text(sim: SimulatedVehicle, now: float) -> str:
     )
 
 
-def banner(start: ServeStart) -> str:
-    return (
-        f"[bold]simulated {start.autopilot} vehicle[/] sys {start.system_id} comp {start.component_id} "
-        f"on [cyan]{start.url}[/] "
-        f"(MAVLink 2{', signed' if start.signed else ''}) | mission {start.mission_name} | "
+def banner(start: ServeStart) -> Text:
+    return Text.assemble(
+        (f"simulated {start.autopilot} vehicle", "bold"),
+        f" sys {start.system_id} comp {start.component_id} on ",
+        (str(start.url), "cyan"),
+        f" (MAVLink 2{', signed' if start.signed else ''}) | mission {start.mission_name} | "
         f"true hover throttle {start.true_hover_throttle:.3f} | telemetry {start.telemetry_rate_hz:g} Hz"
-        + (f" | {start.duration_s:g} s" if start.duration_s else " | Ctrl-C to stop")
+        + (f" | {start.duration_s:g} s" if start.duration_s else " | Ctrl-C to stop"),
     )
 
 
@@ -67,7 +68,7 @@ def serve_command(mission, url: str, console, **options) -> ServeSummary:
             live.append(lv)
 
     def on_event(t: float, text: str) -> None:
-        console.print(f"[dim]{t:8.2f} s[/] {text}")
+        console.print(Text.assemble((f"{t:8.2f} s", "dim"), f" {text}"))
 
     def on_status(sim: SimulatedVehicle, now: float) -> None:
         if live:

@@ -12,12 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
+from gameflight.config.files import BoundedReadError, read_bounded
 from gameflight.core.references.base import Reference
 from gameflight.core.references.sampled import SampledPath
 from gameflight.core.references.yaw import GivenYaw
 from gameflight.errors import InputError, Problem
 
-__all__ = ["load_csv_reference"]
+__all__ = ["load_csv_reference", "MAX_CSV_BYTES"]
+
+#: reference CSVs larger than this are refused before reading (about 250,000 rows of 64 characters)
+MAX_CSV_BYTES = 16_000_000
 
 #: columns of a reference CSV; exactly one of the two yaw columns
 _CSV_REQUIRED = ("t", "x", "y", "z")
@@ -42,17 +46,19 @@ def load_csv_reference(path) -> Reference:
     Raises
     ------
     InputError
-        Naming the file, the line and the column: unreadable file, no header,
+        Naming the file, the line and the column: unreadable file (or not a regular file, or
+        larger than :data:`MAX_CSV_BYTES`), no header,
         a missing, unknown or repeated column, a row with the wrong number of
         fields, a value that is not a finite number, a time that does not
         increase, or fewer than 6 rows.
     """
     name = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise _csv_error(name, f"cannot read the reference CSV: {reason}") from None
+    try:  # size checked before reading; a FIFO, /dev/zero or a directory is refused (config/files.py)
+        text = read_bounded(Path(path), MAX_CSV_BYTES, "reference CSV").decode("utf-8")
+    except BoundedReadError as exc:
+        raise _csv_error(name, exc.message) from None
+    except UnicodeDecodeError as exc:
+        raise _csv_error(name, f"cannot read the reference CSV: {exc}") from None
     rows = [
         (lineno, [f.strip() for f in fields])
         for lineno, fields in enumerate(csv.reader(text.splitlines()), start=1)

@@ -15,6 +15,7 @@ from typing import Annotated, Any, Literal, Optional
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from gameflight.config.files import BoundedReadError, read_bounded
 from gameflight.config.fly import FlyConfig, MavlinkPoseSpec, MocapPoseSpec, UdpPoseSpec
 from gameflight.config.references import (
     PATH_SPECS,
@@ -117,6 +118,15 @@ class Mission(_Strict):
             raise
         except InputError as exc:
             raise MissionError([Problem(path="reference", message=str(exc), file=fname)], file=fname) from None
+        except (ValueError, ArithmeticError) as exc:  # numpy or scipy refusing extreme values (1e-300 s, 1e308 s)
+            field_path = "reference"
+            if "yaw" in self.model_fields_set:
+                try:
+                    self.yaw.build()
+                except (ValueError, ArithmeticError):
+                    field_path = "yaw"
+            message = f"cannot be built from these values: {_first_line(exc)}"
+            raise MissionError([Problem(path=field_path, message=message, file=fname)], file=fname) from None
 
     def with_game(self, alpha: float | None = None, beta: float | None = None) -> Mission:
         """This mission with the game's alpha and/or beta (eq. 18) replaced, validated like the file.
@@ -179,18 +189,10 @@ def _line_map(node, path=(), out=None) -> dict:
 def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]:
     """Read a YAML file safely: (data, line map, raw bytes). Raises MissionError with a clear message."""
     fname = str(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise MissionError([Problem(path="", message=f"{what} file not found", file=fname)], file=fname) from None
-    except IsADirectoryError:
-        raise MissionError([Problem(path="", message=f"{what} file is a directory", file=fname)], file=fname) from None
-    except OSError as exc:
-        raise MissionError(
-            [Problem(path="", message=f"cannot read the {what} file: {exc.strerror}", file=fname)], file=fname
-        ) from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise MissionError(f"{what} file is {len(raw)} bytes, more than the {MAX_FILE_BYTES} allowed", file=fname)
+    try:  # the size is checked before reading; a FIFO, a device or a directory is refused (config/files.py)
+        raw = read_bounded(path, MAX_FILE_BYTES, f"{what} file")
+    except BoundedReadError as exc:
+        raise MissionError([Problem(path="", message=exc.message, file=fname)], file=fname) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -222,7 +224,11 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
                     file=fname,
                 )
             lines = _line_map(node)
-            data = loader.construct_document(node)
+            try:
+                data = loader.construct_document(node)
+            except (ValueError, TypeError, OverflowError, ArithmeticError) as exc:
+                # a scalar its constructor refuses: a 5000-digit int (Python's int-string limit), 2024-13-45
+                raise _scalar_problem(node, exc, what, fname) from None
         finally:
             loader.dispose()
     except yaml.MarkedYAMLError as exc:
@@ -247,6 +253,41 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
             file=fname,
         )
     return data, lines, raw
+
+
+def _scalar_problem(root, exc: Exception, what: str, fname: str) -> MissionError:
+    """The MissionError naming the field of the first scalar of ``root`` that cannot be constructed (else ``exc``)."""
+    probe = _LineLoader("")
+    stack: list = [((), root)]
+    seen: set = set()
+    while stack:
+        path, node = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.ScalarNode):
+            try:
+                probe.construct_object(node, deep=True)
+            except Exception as err:  # the constructor's own error class: ValueError, OverflowError, ...
+                shown = node.value if len(node.value) <= 40 else node.value[:20] + "..." + node.value[-8:]
+                dotted = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in path).replace(".[", "[")
+                msg = f"{_first_line(err)} (got {shown!r}, {len(node.value)} characters)"
+                line = node.start_mark.line + 1
+                return MissionError([Problem(path=dotted, message=msg, line=line, file=fname)], file=fname)
+        elif isinstance(node, yaml.MappingNode):
+            for k, v in reversed(node.value):
+                key = k.value if isinstance(k, yaml.ScalarNode) else str(k.start_mark.line)
+                stack.append((path + (key,), v))
+                stack.append((path, k))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in reversed(list(enumerate(node.value))):
+                stack.append((path + (i,), v))
+    return MissionError(f"{what} file: a value cannot be read: {_first_line(exc)}", file=fname)
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
 
 
 def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple = ()) -> list[Problem]:
@@ -298,10 +339,15 @@ _UNION_TAGS = {kind_of(spec) for spec in PATH_SPECS + YAW_SPECS + (MavlinkPoseSp
 
 
 def _resolve_vehicle(name: str, base: Path) -> Path:
-    cand = [base / name, Path(name)]
-    if not name.endswith((".yaml", ".yml")):
-        for d in [base, *base.parents, Path.cwd()]:
-            cand.append(d / "configs" / "vehicles" / f"{name}.yaml")
+    """A vehicle file: ``NAME.yaml``/``.yml`` beside the mission or as given, or a bare name under configs/vehicles/.
+
+    Only a YAML name is ever opened: ``vehicle: /etc/passwd`` is "not found", its content is never read
+    (nor echoed in an error).
+    """
+    if name.endswith((".yaml", ".yml")):
+        cand = [base / name, Path(name)]
+    else:
+        cand = [d / "configs" / "vehicles" / f"{name}.yaml" for d in [base, *base.parents, Path.cwd()]]
     for c in cand:
         if c.is_file():
             return c
@@ -310,10 +356,14 @@ def _resolve_vehicle(name: str, base: Path) -> Path:
 
 def load_vehicle(path: str | Path) -> Vehicle:
     """Load and validate a vehicle file (configs/vehicles/*.yaml)."""
-    path = Path(path)
-    data, lines, _ = load_yaml_file(path, what="vehicle")
+    return _load_vehicle(Path(path))[0]
+
+
+def _load_vehicle(path: Path) -> tuple[Vehicle, bytes]:
+    """The vehicle and the bytes it was read from (read once, bounded)."""
+    data, lines, raw = load_yaml_file(path, what="vehicle")
     try:
-        return Vehicle.model_validate(data)
+        return Vehicle.model_validate(data), raw
     except ValidationError as exc:
         raise MissionError(_problems_from(exc, lines, str(path)), file=str(path)) from None
 
@@ -343,7 +393,7 @@ def load_mission(path: str | Path) -> Mission:
                     path="vehicle",
                     message=(
                         f"vehicle file not found: {mission.vehicle!r} "
-                        "(looked beside the mission and in configs/vehicles/)"
+                        "(a .yaml file beside the mission, or a name under configs/vehicles/)"
                     ),
                     line=lines.get(("vehicle",)),
                     file=fname,
@@ -351,8 +401,8 @@ def load_mission(path: str | Path) -> Mission:
             ],
             file=fname,
         ) from None
-    vehicle = load_vehicle(vpath)
-    digest = hashlib.sha256(raw + b"\0" + vpath.read_bytes()).hexdigest()
+    vehicle, vraw = _load_vehicle(vpath)
+    digest = hashlib.sha256(raw + b"\0" + vraw).hexdigest()
     rate = mission.rate_hz
     problems = []
     # the horizon flown: horizon_s, else the path's natural duration (a CSV's is known only once it is read)

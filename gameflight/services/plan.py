@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -40,6 +41,7 @@ def plan_mission(
     output: Optional[Path] = None,
     plot: Optional[Path] = None,
     margin: bool = False,
+    before_write: Optional[Callable[[PlanOutcome], None]] = None,
 ) -> PlanOutcome:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule.
 
@@ -50,6 +52,8 @@ def plan_mission(
     plot : draw the gains and nominal inputs to this PNG file.
     margin : also find the smallest beta that keeps a saddle point on this horizon
         (:func:`gameflight.planner.critical_beta`, bisection at up to 50 Hz).
+    before_write : called with the finished outcome before any file is written (the CLI renders
+        its summary there first, so that a failure to render leaves nothing behind).
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for a bad suffix, mission or game.
     """
@@ -60,7 +64,6 @@ def plan_mission(
     m = load_mission(mission_path)
     sched = plan(m)
     out = output or default_schedule_path(mission_path)
-    sched.save(out)
     summary = dict(sched.meta["plan"])
     summary.update({"mission": m.name, "schedule_file": str(out), "vehicle": m.vehicle_config.name})
     if margin:
@@ -69,6 +72,11 @@ def plan_mission(
         beta = m.game.beta
         summary["beta_over_beta_min"] = "inf" if math.isinf(beta) else beta / beta_min
     if plot is not None:
-        plot_schedule(sched, plot)
         summary["plot_file"] = str(plot)
-    return PlanOutcome(mission_name=m.name, schedule=sched, schedule_path=out, summary=summary, plot_path=plot)
+    outcome = PlanOutcome(mission_name=m.name, schedule=sched, schedule_path=out, summary=summary, plot_path=plot)
+    if before_write is not None:
+        before_write(outcome)
+    sched.save(out)
+    if plot is not None:
+        plot_schedule(sched, plot)
+    return outcome
