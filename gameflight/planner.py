@@ -20,7 +20,7 @@ from gameflight.core.expm import expm_stack
 from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
-from gameflight.core.state import G_STANDARD
+from gameflight.core.state import G_STANDARD, Q
 from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
 
 #: the planner refuses gains whose sampled loop has a larger spectral radius. Not exactly 1:
@@ -85,7 +85,7 @@ def linearization_along(
         if q_grid is not None:
             dt = t_grid[1] - t_grid[0]
             k = np.clip(np.rint((t - t_grid[0]) / dt).astype(int), 0, len(t_grid) - 1)
-            flip = np.einsum("ij,ij->i", x[:, 6:10], q_grid[k]) < 0
+            flip = np.einsum("ij,ij->i", x[:, Q], q_grid[k]) < 0
             x = x.copy()
             x[flip, 6:10] *= -1.0
         return game.linearize(x, nom.u)
@@ -197,7 +197,7 @@ def plan_reference(
     if limits is not None:
         check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, margin)
     a_grid, b_grid = game.linearize(nom.x, nom.u)
-    lin = linearization_along(reference, g, q_grid=nom.x[:, 6:10], t_grid=t)
+    lin = linearization_along(reference, g, q_grid=nom.x[:, Q], t_grid=t)
 
     if integral is True:
         integral = augment.DEFAULT_INTEGRAL_WEIGHT

@@ -14,6 +14,8 @@ import numpy as np
 from rich.live import Live
 from rich.table import Table
 
+from gameflight.core.state import P
+
 __all__ = ["Dashboard", "PhasePrinter"]
 
 
@@ -39,7 +41,7 @@ class Dashboard:
 
     def __call__(self, session, out, stats) -> None:
         if out.t_flight is not None and out.pose is not None:
-            self._err = float(np.linalg.norm(out.pose.p - out.x_nom[0:3]))
+            self._err = float(np.linalg.norm(out.pose.p - out.x_nom[P]))
             self._max_err = max(self._max_err, self._err)
         now = time.monotonic()
         if now < self._next:

@@ -29,6 +29,7 @@ import numpy as np
 
 from gameflight.core.controller import CommandLimits
 from gameflight.core.schedule import Schedule
+from gameflight.core.state import Q
 from gameflight.errors import InputError
 
 __all__ = ["check_schedule_for", "MAX_GAIN_ABS", "POSITION_MARGIN_M", "VELOCITY_MARGIN_M_S", "FORCE_OPTION"]
@@ -147,7 +148,7 @@ def _check_identity(schedule: Schedule, mission, label: str) -> None:
 
 
 def _check_limits(schedule: Schedule, mission, vehicle, label: str) -> None:
-    q_norm = np.linalg.norm(schedule.x_nom[:, 6:10], axis=1)
+    q_norm = np.linalg.norm(schedule.x_nom[:, Q], axis=1)
     bad = np.abs(q_norm - 1.0) > _QUAT_NORM_TOL
     if bad.any():
         i = int(np.argmax(bad))

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gameflight.core import game, quat
-from gameflight.core.state import N_INPUT, N_STATE
+from gameflight.core.state import N_INPUT, N_STATE, P, Q, V
 
 __all__ = [
     "Augmentation",
@@ -246,14 +246,14 @@ def augmented_dynamics(x: np.ndarray, u: np.ndarray, p_ref: np.ndarray, aug: Aug
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
-    q = x[6:10]
+    q = x[Q]
     w = x[aug.omega_slice] if aug.rate_lag else u[1:4]
     f = np.zeros(aug.n_state)
-    f[0:3] = x[3:6]
-    f[3:6] = u[0] * quat.z_body(q) - np.array([0.0, 0.0, g])
-    f[6:10] = 0.5 * quat.quat_mul(q, np.concatenate([[0.0], w]))
+    f[P] = x[V]
+    f[V] = u[0] * quat.z_body(q) - np.array([0.0, 0.0, g])
+    f[Q] = 0.5 * quat.quat_mul(q, np.concatenate([[0.0], w]))
     if aug.integral:
-        f[aug.xi_slice] = x[0:3] - np.asarray(p_ref, dtype=float)
+        f[aug.xi_slice] = x[P] - np.asarray(p_ref, dtype=float)
     if aug.rate_lag:
         f[aug.omega_slice] = (u[1:4] - w) / np.asarray(aug.rate_lag_s)
     return f

@@ -22,7 +22,7 @@ import numpy as np
 
 from gameflight.core import quat
 from gameflight.core.references import RefSample
-from gameflight.core.state import G_STANDARD, N_INPUT, N_STATE
+from gameflight.core.state import G_STANDARD, N_INPUT, N_STATE, P, Q, V
 from gameflight.errors import InfeasibleReference
 
 __all__ = ["Nominal", "nominal_trajectory", "check_feasible", "MIN_TAU", "MIN_HEADING_SINE"]
@@ -44,7 +44,7 @@ class Nominal:
 
     @property
     def q(self) -> np.ndarray:
-        return self.x[:, 6:10]
+        return self.x[:, Q]
 
     @property
     def tau(self) -> np.ndarray:
@@ -108,9 +108,9 @@ def nominal_trajectory(ref: RefSample, g: float = G_STANDARD) -> Nominal:
     w_z = (ref.yaw_rate * np.einsum("ij,ij->i", x_c, x_b) + w_y * np.einsum("ij,ij->i", y_c, z_b)) / sine
 
     x = np.empty((n, N_STATE))
-    x[:, 0:3] = ref.pos
-    x[:, 3:6] = ref.vel
-    x[:, 6:10] = q
+    x[:, P] = ref.pos
+    x[:, V] = ref.vel
+    x[:, Q] = q
     u = np.empty((n, N_INPUT))
     u[:, 0] = tau
     u[:, 1] = w_x

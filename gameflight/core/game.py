@@ -30,7 +30,7 @@ import numpy as np
 
 from gameflight.core import quat
 from gameflight.core.expm import expm_stack
-from gameflight.core.state import N_INPUT, N_STATE
+from gameflight.core.state import N_INPUT, N_STATE, Q
 from gameflight.errors import GameEscapeError, InputError
 
 __all__ = [
@@ -58,7 +58,7 @@ def linearize(x_nom: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, np.ndar
     x_nom = np.atleast_2d(x_nom)
     u_nom = np.atleast_2d(u_nom)
     n = x_nom.shape[0]
-    q = x_nom[:, 6:10]
+    q = x_nom[:, Q]
     tau = u_nom[:, 0]
     w, x, y, z = q.T
     a = np.zeros((n, N_STATE, N_STATE))

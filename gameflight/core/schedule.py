@@ -45,7 +45,7 @@ import numpy as np
 from numpy.lib import format as npy
 
 from gameflight.core.augment import Augmentation
-from gameflight.core.state import N_INPUT, N_STATE
+from gameflight.core.state import N_INPUT, N_STATE, Q
 from gameflight.errors import ScheduleError
 
 __all__ = [
@@ -190,7 +190,7 @@ class Schedule:
         i, w = self.index_weight(t)
         k = self.K[i] + w * (self.K[i + 1] - self.K[i])
         x = self.x_nom[i] + w * (self.x_nom[i + 1] - self.x_nom[i])
-        x[6:10] /= np.linalg.norm(x[6:10])
+        x[Q] /= np.linalg.norm(x[Q])
         u = self.u_nom[i] + w * (self.u_nom[i + 1] - self.u_nom[i])
         return k, x, u
 
@@ -201,7 +201,7 @@ class Schedule:
         i = np.clip(np.floor(x).astype(int), 0, n1 - 1)
         w = np.clip(x - i, 0.0, 1.0)[:, None]
         xn = self.x_nom[i] + w * (self.x_nom[i + 1] - self.x_nom[i])
-        xn[:, 6:10] /= np.linalg.norm(xn[:, 6:10], axis=1, keepdims=True)
+        xn[:, Q] /= np.linalg.norm(xn[:, Q], axis=1, keepdims=True)
         un = self.u_nom[i] + w * (self.u_nom[i + 1] - self.u_nom[i])
         return xn, un
 

@@ -40,7 +40,7 @@ from gameflight.config.vehicle import Vehicle
 from gameflight.core.dynamics import Disturbance
 from gameflight.core.quat import yaw_of
 from gameflight.core.schedule import Schedule
-from gameflight.core.state import Command, State
+from gameflight.core.state import Command, P, Q, State, V
 from gameflight.core.thrust_map import ThrustMap, true_hover_throttle
 from gameflight.errors import FlightAborted, InputError
 from gameflight.report.flight_plots import plot_flight
@@ -98,19 +98,19 @@ class FlightResult:
 
     @property
     def p(self) -> np.ndarray:
-        return self.x[:, 0:3]
+        return self.x[:, P]
 
     @property
     def p_ref(self) -> np.ndarray:
-        return self.x_ref[:, 0:3]
+        return self.x_ref[:, P]
 
     @property
     def yaw(self) -> np.ndarray:
-        return yaw_of(self.x[:, 6:10])
+        return yaw_of(self.x[:, Q])
 
     @property
     def yaw_ref(self) -> np.ndarray:
-        return yaw_of(self.x_ref[:, 6:10])
+        return yaw_of(self.x_ref[:, Q])
 
     @property
     def position_error(self) -> np.ndarray:
@@ -287,7 +287,7 @@ def simulate(
         tk = t[k]
         if sensor is None:
             x = plant.x
-            p, v, q = x[0:3], x[3:6], x[6:10]
+            p, v, q = x[P], x[V], x[Q]
         else:
             while j * mocap_period <= tk + 1e-12:
                 plant_step_to(plant, j * mocap_period, last_cmd)
