@@ -14,6 +14,11 @@ each component clamped to +-integral_limit, and not integrated at all while the
 command was clipped by the limits (conditional integration, anti-windup).
 :meth:`GameController.reset` zeroes it (call it on the switch into offboard).
 A version-1 schedule takes exactly the original path.
+
+Past the horizon (t > t_f) the gains, reference and nominal input are those of the
+steady-state hover game at the final point (:mod:`gameflight.core.hold`): the final
+position, zero velocity, the final yaw, hover thrust; the vehicle is braked to rest and
+held closed loop. A schedule whose meta lacks alpha, beta or gravity keeps its last sample.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gameflight.core.augment import augmented_error
+from gameflight.core.hold import HoldGains, hold_for_schedule
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import Command
 
@@ -87,6 +93,8 @@ class GameController:
         self.xi = np.zeros(3)  #: integral of the position error, m s (integral block only)
         self.integrator_frozen_count = 0  #: commands after which xi was not integrated (saturated)
         self.last_augmented_error = np.zeros(self.augmentation.n_state)
+        #: the steady-state hold used for t > horizon (None: the last sample, as before)
+        self.hold: HoldGains | None = hold_for_schedule(schedule, limits)
 
     def reset(self) -> None:
         """Clear the counters and the integrator (on the switch into offboard)."""
@@ -95,9 +103,15 @@ class GameController:
         self.xi = np.zeros(3)
         self.integrator_frozen_count = 0
 
+    def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """K (4, n), X* (10,), U* (4,) at t: the schedule's, or the hold's past the horizon."""
+        if self.hold is not None and t > self.schedule.horizon:
+            return self.hold.K, self.hold.x_ref.copy(), self.hold.u_ref.copy()
+        return self.schedule.at(t)
+
     def error(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> np.ndarray:
         """e = X - X*(t) with the measured q flipped to q*'s hemisphere, shape (10,)."""
-        _, x_nom, _ = self.schedule.at(t)
+        _, x_nom, _ = self.nominal(t)
         return self._error(x_nom, p, v, q)
 
     @staticmethod
@@ -121,7 +135,7 @@ class GameController:
         """
         if not self.augmentation.empty:
             return self._command_augmented(t, p, v, q, omega)
-        k, x_nom, u_nom = self.schedule.at(t)
+        k, x_nom, u_nom = self.nominal(t)
         e = self._error(x_nom, p, v, q)
         self.last_error = e
         u = u_nom - k @ e
@@ -135,10 +149,11 @@ class GameController:
     def _command_augmented(self, t, p, v, q, omega_meas) -> Command:
         """U = U* - K e_a, e_a = [e, xi, omega_meas - omega*]; then the anti-windup integration of xi."""
         aug = self.augmentation
-        k, x_nom, u_nom = self.schedule.at(t)
+        k, x_nom, u_nom = self.nominal(t)
         e = self._error(x_nom, p, v, q)
         self.last_error = e
-        omega_nom = self.schedule.omega_at(t) if aug.rate_lag else None
+        held = self.hold is not None and t > self.schedule.horizon
+        omega_nom = (np.zeros(3) if held else self.schedule.omega_at(t)) if aug.rate_lag else None
         e_a = augmented_error(e, self.xi, omega_meas, omega_nom, aug)
         self.last_augmented_error = e_a
         u = u_nom - k @ e_a

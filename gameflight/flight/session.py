@@ -27,10 +27,10 @@ the PX4 names below are what :class:`gameflight.link.px4.Px4Dialect` answers.
   :class:`~gameflight.core.thrust_map.ThrustMap` is fed each fresh pose (the hover-throttle
   estimate, ``fly.hover_estimator``) before the command is shaped, and the throttle sent after;
   an estimate pinned at its band or never valid ends the flight in Hold (``hover estimate``).
-- FINAL_HOLD: past the schedule's horizon keep commanding its final sample
-  (a planned terminal hold is part of the schedule, so it is flown closed
-  loop in TRACKING; the final sample itself has gains near zero because
-  P(t_f) = 0) for ``hold_s``.
+- FINAL_HOLD: past the schedule's horizon, for ``hold_s``, the controller brakes the
+  vehicle to rest at the final point and holds it closed loop (the steady-state hover
+  game, :mod:`gameflight.core.hold`; the schedule's own gains are zero at t_f because
+  P(t_f) = 0). A planned terminal hold is part of the schedule and flown in TRACKING.
 - HANDOVER: the dialect's hold mode (PX4: AUTO.LOITER), or its land mode
   (AUTO.LAND) after a completed flight with ``--land``; the stream goes on until it is ACKed.
   A failsafe always asks for Hold. When the autopilot itself left OFFBOARD
@@ -331,7 +331,8 @@ class Session:
     def describe(self, out: TickOutput) -> TickOutput:
         """Fill in the logging fields of a tracking output (X*, tau and omega FLU as sent); done after the send."""
         if out.t_flight is not None and out.x_nom is None:
-            out.x_nom = self.controller.schedule.at(out.t_flight)[1]
+            nominal = getattr(self.controller, "nominal", self.controller.schedule.at)
+            out.x_nom = nominal(out.t_flight)[1]
             sp = out.setpoint
             out.tau = float(self.shaper.thrust_map.tau_for(sp.thrust_norm))
             out.omega_flu = frames.frd_to_flu(sp.omega_frd)
@@ -405,7 +406,7 @@ class Session:
                 self._end(now, EndReason.COMPLETED)
                 return self.tick(now)
             try:
-                out = self._track(now, min(t, self.horizon), estimate=True)
+                out = self._track(now, t, estimate=True)  # past the horizon: the controller's hold
             except NonFiniteCommand as exc:
                 self._end(now, EndReason.NON_FINITE, str(exc))
                 return self.tick(now)
@@ -419,7 +420,7 @@ class Session:
             sp = self.shaper.hover()
             if self.reason is EndReason.COMPLETED and self._pose_fresh(now) and self.t0 is not None:
                 try:  # keep the final point under control until the autopilot takes over
-                    sp = self._track(now, self.horizon).setpoint
+                    sp = self._track(now, max(now - self.t0, self.horizon)).setpoint
                 except NonFiniteCommand:
                     sp = self.shaper.hover()
             if self.phase is Phase.DONE:

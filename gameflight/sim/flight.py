@@ -324,6 +324,10 @@ def simulate(
     wall = time.perf_counter() - wall0
 
     x_ref, u_ref = schedule.sample(t)
+    hold = getattr(controller, "hold", None)
+    if hold is not None:  # past the horizon the reference is the controller's hold at the final point
+        past = t > schedule.horizon
+        x_ref[past], u_ref[past] = hold.x_ref, hold.u_ref
     meta = {
         "mission": getattr(mission, "name", None),
         "controller": getattr(controller, "name", type(controller).__name__),
