@@ -8,6 +8,7 @@ console; JSON goes to stdout as plain text (sorted keys, indent 2) so it can be 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -98,11 +99,22 @@ def sitl_progress(console: Console, label: str) -> Iterator[Callable[[float, flo
         yield on_progress
 
 
+def _finite_or_null(value):
+    """A copy of a JSON-able value with every NaN or infinite float replaced by None (JSON null)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
 def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = False) -> None:
     """The flight's scores: a table, or with ``json_out`` the summary dict as JSON."""
     s = outcome.summary
-    if json_out:
-        print(json.dumps(s, indent=2, sort_keys=True))
+    if json_out:  # strict JSON: a non-finite number is written as null (json.loads(strict) reads it back)
+        print(json.dumps(_finite_or_null(s), indent=2, sort_keys=True, allow_nan=False))
         return
     table = Table(title=f"gameflight sitl: {s['mission']}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
@@ -120,10 +132,14 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     a, b = s["window_s"]
     table.add_row("ISE", f"{s['ise_m2s']:.4f} m^2 s")
     table.add_row("control effort", f"{s['effort']:.4g} (integral of u^T u, u = U - U*)")
-    table.add_row(
-        f"position error [{a:g}, {b:g}] s", f"RMS {s['rms_error_m'] * 100:.3f} cm, max {s['max_error_m'] * 100:.3f} cm"
-    )
-    table.add_row(f"yaw error [{a:g}, {b:g}] s", f"max {s['max_yaw_error_deg']:.4f} deg")
+    if s["rms_error_m"] is None:  # the window holds no tick of the flight
+        table.add_row(f"error [{a:g}, {b:g}] s", f"undefined: {s.get('window_note', 'the window is empty')}")
+    else:
+        table.add_row(
+            f"position error [{a:g}, {b:g}] s",
+            f"RMS {s['rms_error_m'] * 100:.3f} cm, max {s['max_error_m'] * 100:.3f} cm",
+        )
+        table.add_row(f"yaw error [{a:g}, {b:g}] s", f"max {s['max_yaw_error_deg']:.4f} deg")
     conv = s["convergence_time_s"]
     tol = s["convergence_tol_m"] * 100
     table.add_row(

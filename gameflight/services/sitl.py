@@ -190,6 +190,8 @@ def fly_sitl(
             "saturation_by_channel_s": result.saturation_time_by_channel(),
         }
     )
+    if summary.window_note is not None:  # the window scores are None (JSON null): say why
+        out["window_note"] = summary.window_note
     if result.throttle is not None:  # the throttle path was flown: what the vehicle was and what was estimated
         out["vehicle_truth"] = result.meta["vehicle_truth"]
         out["hover_estimate"] = result.throttle.summary

@@ -12,7 +12,9 @@ All inputs are time series on the controller's ticks ``t`` (N,), s:
   ``sum_k u_k^T u_k (t_{k+1} - t_k)``; units mixed as in the paper
   ((m/s^2)^2 s + (rad/s)^2 s);
 - RMS and max of ||p - p*|| (m) and max |psi - psi*| (deg) over the
-  after-convergence window [t_a, t_b] (default [6 s, T - 2 s]);
+  after-convergence window [t_a, t_b] (default [6 s, T - 2 s]); None (JSON null)
+  when no tick lies in the window (a flight shorter than 8 s with the default window),
+  and :attr:`FlightSummary.window_note` then says why;
 - convergence time: the first tick after which ||p - p*|| stays below
   ``tol`` (default 0.05 m) up to the end of the window; None if it never does;
 - time in saturation: held time of the ticks whose command the plant
@@ -21,7 +23,6 @@ All inputs are time series on the controller's ticks ``t`` (N,), s:
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Optional
 
@@ -40,14 +41,26 @@ class FlightSummary:
     duration_s: float
     ise_m2s: float
     effort: float
-    rms_error_m: float
-    max_error_m: float
-    max_yaw_error_deg: float
+    rms_error_m: Optional[float]  #: None when the window holds no tick
+    max_error_m: Optional[float]  #: None when the window holds no tick
+    max_yaw_error_deg: Optional[float]  #: None when the window holds no tick
     convergence_time_s: Optional[float]
     saturation_time_s: float
     final_error_m: float
     window_s: tuple[float, float]
     convergence_tol_m: float
+
+    @property
+    def window_note(self) -> Optional[str]:
+        """Why the window scores are undefined (the window holds no tick of the flight), or None."""
+        if self.rms_error_m is not None:
+            return None
+        a, b = self.window_s
+        why = "t_b < t_a" if b < a else "no tick of the flight lies in it"
+        return (
+            f"the window [{a:g}, {b:g}] s holds no part of the {self.duration_s:.2f} s flight ({why}): "
+            "RMS, max and yaw error are undefined; fly longer or give a window inside the flight"
+        )
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -102,11 +115,11 @@ def score(
     in_win = (t >= a - 1e-9) & (t <= b + 1e-9)
     yaw_err = np.abs(wrap_angle(np.asarray(yaw) - np.asarray(yaw_ref)))
     if np.any(in_win):
-        rms = float(np.sqrt(np.mean(err[in_win] ** 2)))
-        emax = float(np.max(err[in_win]))
-        ymax = float(np.degrees(np.max(yaw_err[in_win])))
+        rms: Optional[float] = float(np.sqrt(np.mean(err[in_win] ** 2)))
+        emax: Optional[float] = float(np.max(err[in_win]))
+        ymax: Optional[float] = float(np.degrees(np.max(yaw_err[in_win])))
     else:
-        rms = emax = ymax = math.nan
+        rms = emax = ymax = None
     upto = t <= b + 1e-9
     bad = np.nonzero((err >= tol_m) & upto)[0]
     if len(bad) == 0:

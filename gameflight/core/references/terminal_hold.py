@@ -167,7 +167,11 @@ def with_terminal_hold(
         rest, else the shortest of 1 s * 1.1^k (k = 0..47, 1 s to 88 s) whose peak
         acceleration |a| over the segment is at most
         max(``max_brake_acc_m_s2``, |a(T)|); if none is, the one with the
-        smallest peak.
+        smallest peak (the search stops at the first span whose fit is
+        ill-conditioned: longer ones only get worse). A fast closed curve (a
+        figure-eight, circle or Viviani curve ending at full speed, its jerk
+        and snap matched) may never meet the bound; it gets that smallest-peak
+        brake, and the planner's own checks judge its feasibility.
     max_brake_acc_m_s2 : float
         The peak-acceleration bound of that rule, m/s^2.
 
@@ -229,7 +233,15 @@ def _auto_brake_s(start: np.ndarray, a_max: float) -> float:
     best, best_peak = None, np.inf
     for k in range(48):
         span = 1.1**k
-        coeffs = _brake_coeffs(start, span, degree=9, n_end=4, cost_order=4)
+        try:
+            coeffs = _brake_coeffs(start, span, degree=9, n_end=4, cost_order=4)
+        except InputError:
+            # the fit's right-hand side grows as span^4 (snap): past some span it is ill-conditioned, and
+            # longer spans only worsen it; a start whose jerk and snap alone exceed the bound (a fast closed
+            # curve: the figure-eight at 6 s) never meets it, so stop here with the smallest peak so far
+            if best is None:
+                raise
+            break
         peak = float(np.max(np.linalg.norm(poly_levels(coeffs, tau, span, n_levels=3)[2], axis=1)))
         if peak <= limit:
             return span

@@ -131,6 +131,35 @@ class VelocityYaw(YawPolicy):
         return _PathVelocityYaw.scan(self, path)
 
 
+#: largest heading change across a stop (a slow stretch inside the path) that the held yaw may step, rad
+MAX_TURN_AT_REST_RAD = np.radians(5.0)
+
+
+def _refuse_turn_at_rest(slow_lo, slow_hi, hold, resume_yaw, min_speed) -> None:
+    """Refuse a path that stops and leaves in another direction (a reversal, a corner taken at rest).
+
+    Across a slow stretch inside the path the yaw holds the heading it had when the speed fell
+    below ``min_speed``; if the path leaves in another heading the yaw would step by the
+    difference in one sample with a reported rate of 0 (a 180 deg step at a reversal), which
+    no vehicle follows and no gain schedule can repair. Raises InputError naming the time.
+    """
+    # stretch j runs from slow_lo[j] (-inf when the path starts slow) to slow_hi[j] (+inf when it ends
+    # slow), where the path leaves heading resume_yaw[j]; only stops inside the path can step
+    for j in range(len(slow_lo)):
+        if not (np.isfinite(slow_lo[j]) and np.isfinite(slow_hi[j])):
+            continue
+        step = float(resume_yaw[j] - hold[j])
+        step = (step + np.pi) % (2.0 * np.pi) - np.pi
+        if abs(step) > MAX_TURN_AT_REST_RAD:
+            raise InputError(
+                f"yaw kind velocity: the path stops at t = {slow_lo[j]:.2f} s and leaves at t = {slow_hi[j]:.2f} s "
+                f"heading {np.degrees(step):+.0f} deg from where it stopped; the yaw along the velocity would step "
+                f"{abs(np.degrees(step)):.0f} deg in one sample there (the heading is undefined below "
+                f"{min_speed:g} m/s). Use yaw kind given (turn during the stop at a rate the vehicle can fly) "
+                "or constant, or a path that turns while it moves"
+            )
+
+
 #: time step (s) of the scan that binds a VelocityYaw to its path, and the most points it may take
 _SCAN_DT_S = 5e-3
 _SCAN_MAX_POINTS = 200_001
@@ -200,6 +229,7 @@ class _PathVelocityYaw(YawPolicy):
             ends.append(np.inf)
         hold = np.array(start_yaw)
         slow_lo, slow_hi = np.array(starts), np.array(ends)
+        _refuse_turn_at_rest(slow_lo, slow_hi, hold, np.array(end_yaw), policy.min_speed_m_s)
         # the scanned yaw with these exact holds
         for s_lo, s_hi, value in zip(slow_lo, slow_hi, hold):
             yaw[(grid >= s_lo) & (grid <= s_hi) & ~fast] = value
