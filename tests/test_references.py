@@ -395,7 +395,7 @@ def test_bad_csv_messages(tmp_path, lines, pattern):
 
 
 def test_csv_missing_file_and_comments(tmp_path):
-    with pytest.raises(InputError, match=r"nothere\.csv: cannot read"):
+    with pytest.raises(InputError, match=r"nothere\.csv: reference CSV not found"):
         load_csv_reference(tmp_path / "nothere.csv")
     # comment and blank lines are skipped but line numbers still count them
     lines = ["# recorded path", "t,x,y,z,yaw", ""] + GOOD[1:4] + ["0.2,9,9,9,9"] + GOOD[4:]

@@ -20,6 +20,7 @@ from gameflight.errors import InputError
 from gameflight.planner import plan
 from gameflight.sim.flight import physical_vehicle
 from gameflight.sim.plant import Plant
+from gameflight.sim.rotorpy_plant import make_plant
 
 __all__ = ["VehiclePhysics", "build_physics"]
 
@@ -153,8 +154,8 @@ def build_physics(
         p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float)
     )
 
-    def plant_factory(state: State) -> Plant:
-        return Plant(sitl.plant, state, g=g, vehicle=true_vehicle, disturbance=dist, rng=rng)
+    def plant_factory(state: State) -> Plant:  # gameflight's plant or RotorPy's, as sitl.plant says
+        return make_plant(sitl.plant, state, g=g, vehicle=true_vehicle, disturbance=dist, rng=rng)
 
     physics = VehiclePhysics(
         plant_factory,
