@@ -1,0 +1,128 @@
+"""Issue 9's acceptance conditions, measured: a vehicle that is not the model.
+
+A: true hover throttle 0.5, vehicle file 0.35, MPC_THR_HOVER reporting 0.42, the hover throttle rising
+   0.004 per second after arming, a 40 ms rate-loop lag (missions/viviani_thrust.yaml);
+B: A plus rotor drag D = diag(0.5, 0.5, 0.2) 1/s on the air-relative velocity and a 1.2 m/s wind;
+C: the same in the in-process sitl, and missions/viviani_rotorpy.yaml (RotorPy, aerodynamics on, 3 m/s wind).
+
+Each condition is flown with the game variants the mission keys select (the paper's game; + integral;
++ integral and the rate-lag model), the hover-throttle estimator on (fly's default). The wire runs are real
+``gameflight sitl --mavlink`` and ``gameflight fly --arm`` processes on loopback; the figure is the max
+position error over [6, 14] s after the offboard switch from fly's CSV, the exit code, and the distance and
+speed 3 s after t_f (``--hold-s 3``).
+
+    python benchmarks/nature_acceptance.py            # everything (about 4 minutes)
+    python benchmarks/nature_acceptance.py --no-wire  # the in-process sitl only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gameflight.sim.log import read_log  # noqa: E402
+
+GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
+BASE = ROOT / "missions" / "viviani_thrust.yaml"
+DRAG_WIND = {"drag": {"d_per_s": [0.5, 0.5, 0.2]}, "wind": {"velocity_m_s": [1.2, 0.0, 0.0]}}
+VARIANTS = {
+    "game": {},
+    "+integral": {"integral": {"weight": 1.0, "limit_m_s": 2.0}},
+    "+integral+lag": {"integral": {"weight": 1.0, "limit_m_s": 2.0}, "rate_lag": True},
+}
+
+
+def mission_file(folder: Path, condition: str, variant: str) -> Path:
+    """A copy of the A mission with condition B's disturbance and the variant's game keys."""
+    m = yaml.safe_load(BASE.read_text())
+    m["name"] = f"nature_{condition}_{variant.strip('+').replace('+', '_')}"
+    m["vehicle"] = str(ROOT / "configs" / "vehicles" / "quad_690g.yaml")
+    m["game"].update(VARIANTS[variant])
+    if condition == "B":
+        m["sitl"]["disturbance"] = DRAG_WIND
+    path = folder / f"{m['name']}.yaml"
+    path.write_text(yaml.safe_dump(m, sort_keys=False))
+    return path
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def in_process(path: Path) -> float:
+    out = subprocess.run(
+        GAMEFLIGHT + ["sitl", str(path), "--json", "--window", "6", "14"], capture_output=True, text=True
+    )
+    return float(json.loads(out.stdout)["max_error_m"]) if out.returncode == 0 else float("nan")
+
+
+def on_the_wire(path: Path, folder: Path) -> dict:
+    port = free_port()
+    vehicle = subprocess.Popen(
+        GAMEFLIGHT + ["sitl", str(path), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "45"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+    )
+    logs = folder / f"{path.stem}-fly"
+    try:
+        fly = subprocess.run(
+            GAMEFLIGHT
+            + ["fly", str(path), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--no-dashboard", "--hold-s", "3"]
+            + ["--log-dir", str(logs)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        vehicle.kill()
+        vehicle.wait()
+    row = {"exit": fly.returncode}
+    csv = logs / "flight.csv"
+    if csv.exists():
+        log = read_log(csv)
+        t, e = log["t"], np.linalg.norm(log.stack("x", "y", "z") - log.stack("x_ref", "y_ref", "z_ref"), axis=1)
+        w = (t >= 6.0) & (t <= 14.0)
+        row["max_6_14_cm"] = 100 * float(e[w].max()) if w.any() else float("nan")
+        row["end_cm"] = 100 * float(e[-1])
+        row["end_speed_cm_s"] = 100 * float(np.linalg.norm(log.stack("vx", "vy", "vz")[-1]))
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-wire", action="store_true", help="only the in-process sitl")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        print("| condition | game | sitl max [6, 14] s | wire max [6, 14] s | wire exit | 3 s after t_f |")
+        print("|---|---|---|---|---|---|")
+        for condition in ("A", "B"):
+            for variant in VARIANTS:
+                path = mission_file(folder, condition, variant)
+                sitl_cm = 100 * in_process(path)
+                wire = {} if args.no_wire else on_the_wire(path, folder)
+                wire_cm = f"{wire['max_6_14_cm']:.2f} cm" if "max_6_14_cm" in wire else "-"
+                rest = f"{wire['end_cm']:.2f} cm, {wire['end_speed_cm_s']:.2f} cm/s" if "end_cm" in wire else "-"
+                print(
+                    f"| {condition} | {variant} | {sitl_cm:.2f} cm | {wire_cm} | {wire.get('exit', '-')} | {rest} |",
+                    flush=True,
+                )
+        rotorpy = ROOT / "missions" / "viviani_rotorpy.yaml"
+        print(f"| C (RotorPy, 3 m/s wind) | game | {100 * in_process(rotorpy):.2f} cm | - | - | - |")
+
+
+if __name__ == "__main__":
+    main()
