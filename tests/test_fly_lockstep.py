@@ -315,11 +315,13 @@ def test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes(viviani
 
 
 def test_the_same_frames_on_an_unsigned_link_end_the_flight(viviani):
-    """The control of the test above: without signing the spoofed frames are obeyed, so they do matter there."""
+    """The control of the test above: without signing the spoofed frames are obeyed, so they do matter there. The
+    vehicle answers the forced disarm sent with fly's ids by an ACK addressed to fly, for a command fly never
+    sent: fly notices another controller and stops before it asks anything (tests/test_fly_watch.py)."""
     mission, schedule = viviani
     run = _fly(mission, schedule, _config(mission, hold_s=0.5), on_step=Injector(_unsigned_and_wrongly_signed(1)))
     _report("unsigned, spoofed frames", run)
-    assert run.result.reason is EndReason.LEFT_OFFBOARD, run.result
+    assert run.result.reason is EndReason.ANOTHER_CONTROLLER and run.result.handover_mode is None, run.result
     assert run.result.duration_s < 0.1  # the first spoofed heartbeat after the switch
 
 

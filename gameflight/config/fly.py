@@ -364,6 +364,9 @@ class FlyConfig(_Strict):
     #: how long to wait for a COMMAND_ACK before retrying, and how many tries (s, count)
     ack_timeout_s: float = Field(0.5, gt=0.0, le=10.0)
     command_retries: int = Field(3, ge=1, le=10)
+    #: a loop period that starts later than this after its deadline (a stopped or starved process) ends the
+    #: flight in Hold (``stalled``) instead of steering from stale poses (s; null: off; docs/safety.md)
+    max_stall_s: Optional[float] = Field(0.1, gt=0.0, le=10.0)
     #: after the schedule ends, keep commanding its final nominal point this long, then hand over (s)
     hold_s: float = Field(2.0, ge=0.0, le=600.0)
     #: what the autopilot is told at the end of a flight: AUTO.LOITER (Hold) or AUTO.LAND

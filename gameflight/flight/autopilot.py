@@ -24,6 +24,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
+from gameflight.link.connection import ack_addressed_to
 from gameflight.pose.base import Pose
 from gameflight.pose.mavlink import MavlinkPoseSource
 
@@ -68,6 +69,8 @@ class AutopilotLink:
         self.last_heartbeat = None
         self.t_boot = clock()
         self.forwarded = 0
+        self.foreign_acks = 0  #: COMMAND_ACKs from the autopilot addressed to someone else (ignored)
+        self.commands_sent: set[int] = set()  #: MAV_CMD ids fly sent (an ACK for another one is an intruder's)
         self._next_forward = -math.inf
         conn.listeners.append(self._dispatch)
 
@@ -93,8 +96,18 @@ class AutopilotLink:
         if self.target is not None and msg.get_srcSystem() != self.target[0]:
             return
         if kind == "COMMAND_ACK":
-            if self.events is not None:
-                self.events.on_ack(now, msg.command, msg.result)
+            source = (self.conn.mav.srcSystem, self.conn.mav.srcComponent)
+            if not ack_addressed_to(msg, source):
+                self.foreign_acks += 1  # another ground station's answer: not ours (flight/watch.py)
+                return
+            if self.events is None:
+                return
+            if msg.command not in self.commands_sent and hasattr(self.events, "on_intruder"):
+                self.events.on_intruder(
+                    now, f"a COMMAND_ACK for command {msg.command} fly never sent, addressed to fly: another controller"
+                )
+                return
+            self.events.on_ack(now, msg.command, msg.result)
         elif self.mavlink_pose is not None:
             self.mavlink_pose.feed(msg, now)
 
@@ -115,6 +128,7 @@ class AutopilotLink:
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int = 3) -> int:
         """COMMAND_LONG and wait for its ACK (blocking): the MAV_RESULT."""
+        self.commands_sent.add(int(command))
         return self.conn.command_long(
             self.target[0], self.target[1], command, *params, timeout=timeout_s, retries=retries
         )
@@ -201,6 +215,7 @@ class AutopilotLink:
 
     def send_command(self, request, target: tuple[int, int] | None = None) -> None:
         tsys, tcomp = target or self.target
+        self.commands_sent.add(int(request.command))
         self.conn.command_long_send(tsys, tcomp, request.command, *request.params, confirmation=request.attempt)
 
     def send_heartbeat(self) -> None:
@@ -252,7 +267,13 @@ class AutopilotLink:
 
     def stats_dict(self) -> dict:
         s = self.conn.stats
-        return {"sent": s.sent, "received": s.received, "bad": s.bad, "forwarded": self.forwarded}
+        return {
+            "sent": s.sent,
+            "received": s.received,
+            "bad": s.bad,
+            "forwarded": self.forwarded,
+            "foreign_acks": self.foreign_acks,
+        }
 
     def close(self) -> None:
         """Close the connection (and its tlog)."""

@@ -46,6 +46,18 @@ class EndReason(Enum):
         "the hover-throttle estimate left its band or never converged (fly.hover_estimator): the thrust map is unknown",
         True,
     )
+    DISARMED = ("disarmed", "the autopilot's heartbeat says disarmed during the flight (someone disarmed it)", True)
+    ANOTHER_CONTROLLER = (
+        "another controller",
+        "a COMMAND_ACK addressed to fly for a command it never sent: someone else commands the vehicle with fly's ids",
+        True,
+    )
+    STALLED = ("stalled", "the loop woke up later than fly.max_stall_s: its poses and setpoints are stale", True)
+    HANDOVER_UNACKED = (
+        "hand-over not acknowledged",
+        "the schedule was flown, but the autopilot did not acknowledge the hand-over (Hold or Land)",
+        True,
+    )
 
     def __init__(self, key: str, message: str, failsafe: bool):
         self.key, self.message, self.failsafe = key, message, failsafe

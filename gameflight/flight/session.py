@@ -59,6 +59,7 @@ import numpy as np
 from gameflight import frames
 from gameflight.core.quat import yaw_of
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, Setpoint, SetpointShaper
+from gameflight.flight.watch import stall_late_s
 from gameflight.link.dialect import AutopilotDialect, AutopilotMode, CommandResult, CommandSpec, command_result_name
 from gameflight.pose.base import Pose
 
@@ -222,7 +223,23 @@ class Session:
             self.handover_acked = ok
             if not ok:
                 self.detail += f"; {name} answered {command_result_name(result)}"
+                self._handover_failed()
             self._enter(Phase.DONE, now)
+
+    def on_intruder(self, now: float, detail: str) -> None:
+        """Evidence of another controller (a COMMAND_ACK addressed to fly for a command it never sent): stop,
+        in Hold once offboard was asked (docs/safety.md)."""
+        ask = self.phase in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD)
+        self._end(now, EndReason.ANOTHER_CONTROLLER, detail, ask_hold=ask)
+
+    def on_stall(self, now: float, late_s: float) -> None:
+        """The loop woke up ``late_s`` after its deadline (more than ``fly.max_stall_s``): once offboard was asked,
+        end in Hold instead of steering from stale data (before that nothing is commanded: no harm)."""
+        if self.phase in (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD):
+            limit = self.config.max_stall_s
+            self._end(
+                now, EndReason.STALLED, f"the loop woke up {1e3 * late_s:.0f} ms late (fly.max_stall_s = {limit:g} s)"
+            )
 
     def pose_failed(self, now: float, detail: str) -> None:
         """The pose source raised: end (in hold once offboard was asked)."""
@@ -283,7 +300,14 @@ class Session:
         else:
             self.handover_acked = False
             self.detail += f"; no ACK to {name} after {tries} tries (the autopilot's offboard-loss failsafe takes over)"
+            self._handover_failed()
             self._enter(Phase.DONE, now)
+
+    def _handover_failed(self) -> None:
+        """A completed flight whose Hold (Land) was refused or never acknowledged is not exit 0 (docs/flying.md)."""
+        if self.reason is EndReason.COMPLETED:
+            self.reason = EndReason.HANDOVER_UNACKED
+            self.detail = EndReason.HANDOVER_UNACKED.message + self.detail.removeprefix(EndReason.COMPLETED.message)
 
     def _pose_fresh(self, now: float) -> bool:
         return self.pose is not None and now - self.pose.t <= self.monitor.pose_timeout_s
@@ -398,6 +422,9 @@ class Session:
                 return self.tick(now)
             return TickOutput(self.shaper.hover(), req)
         if ph in (Phase.TRACKING, Phase.FINAL_HOLD):
+            if self.last_mode_t is not None and not self.armed:  # a heartbeat since the switch says disarmed
+                self._end(now, EndReason.DISARMED, ask_hold=False)  # no more setpoints: a re-arm must not fly them
+                return TickOutput(None)
             offboard = self.offboard if self.last_mode_t is not None else None
             reason = self.monitor.check(now, self.pose.t if self.pose else None, self.last_heartbeat_t, offboard)
             if reason is not None:
@@ -675,6 +702,9 @@ def run_flight(
             deadline = t_start + k * period
             pump(deadline - lead)
             now = clock()
+            late = stall_late_s(now, deadline, cfg.max_stall_s)
+            if late is not None:  # stopped or starved: the poses and the autopilot's state aged meanwhile
+                session.on_stall(now, late)
             if now - deadline > period:  # late by more than a period: skip the missed deadlines
                 skipped = int((now - deadline) / period)
                 stats.overruns += skipped

@@ -73,8 +73,11 @@ __all__ = [
     "signing_key_from_passphrase",
     "load_signing_key",
     "SIGNING_KEY_FORMAT",
+    "ack_addressed_to",
+    "MAVLINK1_MAGIC",
 ]
 
+MAVLINK1_MAGIC = 0xFE  #: first byte of a MAVLink 1 frame (MAVLink 2: 0xFD)
 _SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin", "serial")
 _DEFAULT_BAUD = 57600
 
@@ -221,6 +224,22 @@ class LinkStats:
     def unsigned_dropped(self) -> int:
         """Unsigned frames dropped on a signed link."""
         return self.signing.get("UNSIGNED", 0)
+
+
+def ack_addressed_to(msg, source: tuple[int, int]) -> bool:
+    """Whether a COMMAND_ACK answers a command sent from ``source`` (system, component).
+
+    ``target_system``/``target_component`` are MAVLink 2 extension fields of COMMAND_ACK (#77): "the
+    system/component that sent the command for which this COMMAND_ACK is an acknowledgement". On a MAVLink 2
+    frame both must equal ``source``; a MAVLink 1 frame cannot carry them (they decode as 0) and counts with
+    0/0, and only then: a MAVLink 2 ACK with 0/0, or with another ground station's ids, is not ours.
+    """
+    target = (int(msg.target_system), int(msg.target_component))
+    if target == (int(source[0]), int(source[1])):
+        return True
+    buf = msg.get_msgbuf() if hasattr(msg, "get_msgbuf") else None
+    mavlink1 = bool(buf) and buf[0] == MAVLINK1_MAGIC
+    return mavlink1 and target == (0, 0)
 
 
 class MavConnection:
@@ -525,10 +544,14 @@ class MavConnection:
         """
         for attempt in range(max(1, retries)):
             self.command_long_send(target_system, target_component, command, *params, confirmation=attempt)
-            ack = self.recv_match("COMMAND_ACK", timeout=timeout, condition=lambda m: m.command == command)
+            ack = self.recv_match("COMMAND_ACK", timeout=timeout, condition=lambda m: self._ack_for_us(m, command))
             if ack is not None:
                 return int(ack.result)
         raise LinkError(f"no COMMAND_ACK for command {command} after {retries} tries of {timeout:g} s")
+
+    def _ack_for_us(self, msg, command: int) -> bool:
+        """A COMMAND_ACK for ``command`` addressed to this connection's ids (:func:`ack_addressed_to`)."""
+        return msg.command == command and ack_addressed_to(msg, (self.mav.srcSystem, self.mav.srcComponent))
 
     # --- receiving -------------------------------------------------------------------
     def recv(self, timeout: float = 0.0):
