@@ -175,3 +175,46 @@ def test_max_stall_s_null_turns_the_stall_check_off(viviani):
     mission, schedule = viviani
     run = _fly(mission, schedule, _config(mission, max_stall_s=None), on_step=AtOffboard((3.0, _stall(0.3))))
     assert run.result.reason is not EndReason.STALLED, run.result
+
+
+def test_the_offboard_loss_time_is_short_for_the_flight_and_restored_after(viviani):
+    """fly.offboard_loss_s = 0.5: COM_OF_LOSS_T is set to 0.5 s before the switch (read back) and put back to the
+    vehicle's 1 s after the Hold; null (the default) leaves it alone. Before: COM_OF_LOSS_T stayed at 1 s."""
+    mission, schedule = viviani
+    run = _fly(mission, schedule, _config(mission, offboard_loss_s=0.5))
+    assert run.result.reason is EndReason.COMPLETED, run.result
+    params = [(t, text) for t, text in run.vehicle_events if text.startswith("param COM_OF_LOSS_T")]
+    assert [text for _, text in params] == ["param COM_OF_LOSS_T = 0.5", "param COM_OF_LOSS_T = 1"], params
+    t_on = min(t for t, text in run.vehicle_events if "-> OFFBOARD" in text)
+    hold = run.commands(px4.MAV_CMD_DO_SET_MODE, HOLD_MODE)
+    assert params[0][0] < t_on and params[1][0] >= hold[0][0], (params, t_on)
+    assert any("COM_OF_LOSS_T set to 0.5 s" in text for _, text in run.events)
+    left = _fly(mission, schedule, _config(mission))  # the default: null
+    assert not any(text.startswith("param COM_OF_LOSS_T") for _, text in left.vehicle_events)
+
+
+class _FakeHeartbeatFirst(Lockstep):
+    """A lockstep flight whose flyer hears an unsigned PX4 HEARTBEAT from system 42 before the vehicle's first."""
+
+    def _vehicle_step(self) -> None:
+        if not getattr(self, "_faked", False):
+            self._faked = True
+            fake = _mav((42, 1))
+            armed = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            hb = fake.heartbeat_encode(
+                px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, armed, px4.POSCTL.custom_mode, px4.MAV_STATE_STANDBY, 3
+            )
+            self.relay.inject(DOWN, bytes(hb.pack(fake)))
+        super()._vehicle_step()
+
+
+def test_a_fake_heartbeat_heard_first_does_not_choose_the_target(viviani):
+    """A HEARTBEAT from system 42 (nobody behind it) arrives before the vehicle's: fly asks 42 for a parameter,
+    hears nothing, passes it over and targets the vehicle (system 1), which answers; the flight completes.
+    Before: fly targeted system 42 and never heard its vehicle."""
+    mission, schedule = viviani
+    with _FakeHeartbeatFirst(mission, schedule, _config(mission)) as ls:
+        run = ls.fly(arm=True)
+    assert run.error is None and run.result is not None, run.error
+    assert any("autopilot system 1 component 1" in text for _, text in run.events), run.events
+    assert run.result.reason is EndReason.COMPLETED, run.result

@@ -119,12 +119,63 @@ class AutopilotLink:
         self.conn.drain()
 
     # ------------------------------------------------------------------ set-up (blocking, before the loop)
-    def wait_heartbeat(self, timeout_s: float):
-        """Wait for the autopilot (component 1) and take its ids as the target; :class:`LinkError` on timeout."""
-        hb = self.conn.wait_heartbeat(timeout=timeout_s)
-        self.target = (hb.get_srcSystem(), hb.get_srcComponent())
+    def wait_heartbeat(self, timeout_s: float, probe_timeout_s: float = 0.5, probe_tries: int = 2):
+        """Wait for an autopilot (component 1) that answers, and take its ids as the target; :class:`LinkError`
+        on timeout.
+
+        A HEARTBEAT alone proves nothing (on an unsigned link anyone can send one, e.g. system 42 before the
+        vehicle): its sender is taken only once it answers a PARAM_REQUEST_READ of parameter index 0 with a
+        PARAM_VALUE from the same ids (``probe_tries`` tries of ``probe_timeout_s``). A sender that does not is
+        passed over and the next autopilot heard is asked (heartbeats that arrive meanwhile are kept).
+        """
+        deadline = time.monotonic() + timeout_s
+        heard: list = []
+
+        def collect(m) -> None:
+            if (
+                m.get_type() == "HEARTBEAT"
+                and m.get_srcComponent() == px4.MAV_COMP_ID_AUTOPILOT1
+                and m.autopilot != px4.MAV_AUTOPILOT_INVALID
+            ):
+                heard.append(m)
+
+        silent: set[tuple[int, int]] = set()
+        self.conn.listeners.append(collect)
+        try:
+            while True:
+                hb = next((m for m in heard if (m.get_srcSystem(), m.get_srcComponent()) not in silent), None)
+                if hb is None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        quiet = ", ".join(f"system {a} component {b}" for a, b in sorted(silent))
+                        raise LinkError(
+                            f"no autopilot that answers within {timeout_s:g} s"
+                            + (f" (heard but silent to a parameter read: {quiet})" if quiet else "")
+                        )
+                    self.conn.wait_heartbeat(timeout=remaining)  # (collected by the listener)
+                    continue
+                ids = (hb.get_srcSystem(), hb.get_srcComponent())
+                if self._answers(ids, probe_timeout_s, probe_tries):
+                    break
+                silent.add(ids)
+        finally:
+            self.conn.listeners.remove(collect)
+        self.target = ids
         self.last_heartbeat = (self.clock(), hb)
         return hb
+
+    def _answers(self, ids: tuple[int, int], timeout_s: float, tries: int) -> bool:
+        """Whether the system ``ids`` answers PARAM_REQUEST_READ(index 0) with a PARAM_VALUE of its own."""
+        for _ in range(max(1, tries)):
+            self.conn.mav.param_request_read_send(ids[0], ids[1], b"", 0)
+            msg = self.conn.recv_match(
+                "PARAM_VALUE",
+                timeout=timeout_s,
+                condition=lambda m: (m.get_srcSystem(), m.get_srcComponent()) == ids,
+            )
+            if msg is not None:
+                return True
+        return False
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int = 3) -> int:
         """COMMAND_LONG and wait for its ACK (blocking): the MAV_RESULT."""

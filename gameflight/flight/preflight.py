@@ -13,6 +13,12 @@ rate). :func:`check_required_params` reads each with PARAM_REQUEST_READ:
   old value restored (again read back) when the returned :class:`ParamRestore`
   is left, however the flight ended.
 
+:func:`shorten_offboard_loss` sets the autopilot's offboard-loss time (the dialect's
+``offboard_loss_param``; PX4: COM_OF_LOSS_T, 1 s by default) to ``fly.offboard_loss_s`` for the
+flight, before the switch: a flyer that stops (a hang, SIGSTOP, a crash) leaves the vehicle on its
+last setpoint for that long, not a second. Read back (:class:`LinkError`, exit 3, when it does not
+stick) and put back by the same :class:`ParamRestore`.
+
 The link is an :class:`~gameflight.flight.autopilot.AutopilotLink` (``read_param``, ``set_param``).
 """
 
@@ -22,7 +28,9 @@ from collections.abc import Callable
 
 from gameflight.errors import InputError, LinkError
 
-__all__ = ["ParamRestore", "check_required_params"]
+__all__ = ["ParamRestore", "check_required_params", "shorten_offboard_loss", "MAV_PARAM_TYPE_REAL32"]
+
+MAV_PARAM_TYPE_REAL32 = 9  #: the type of COM_OF_LOSS_T and GUID_TIMEOUT
 
 
 class ParamRestore:
@@ -95,3 +103,42 @@ def check_required_params(
         changed.append((req.name, value, req.param_type))
         on_event("info", f"{req.name} set to {want} (was {value:g}; restored at the end)")
     return restore
+
+
+def shorten_offboard_loss(
+    link,
+    dialect,
+    restore: ParamRestore,
+    *,
+    seconds: float | None,
+    timeout_s: float,
+    retries: int,
+    on_event: Callable[[str, str], None],
+) -> None:
+    """Set the dialect's offboard-loss parameter to ``seconds`` for the flight (None: leave it), read it back,
+    and have ``restore`` put the old value back at the end; see the module docstring."""
+    if seconds is None:
+        return
+    name = dialect.offboard_loss_param
+    if not hasattr(link, "set_param"):
+        on_event("warning", f"{name} left as it is: this backend cannot set parameters (fly.offboard_loss_s)")
+        return
+    try:
+        old = link.read_param(name, timeout_s, retries)
+    except LinkError:
+        restore.restore()
+        raise
+    if abs(old - seconds) < 1e-6:
+        on_event("info", f"{name} = {old:g} s already (fly.offboard_loss_s)")
+        return
+    try:
+        link.set_param(name, seconds, MAV_PARAM_TYPE_REAL32, timeout_s, retries)
+        back = link.read_param(name, timeout_s, retries)
+    except LinkError:
+        restore.restore()
+        raise
+    restore.changed.append((name, old, MAV_PARAM_TYPE_REAL32))
+    if abs(back - seconds) > 1e-6:
+        restore.restore()
+        raise LinkError(f"PARAM_SET {name} = {seconds:g} did not stick: it reads {back:g}; nothing was commanded")
+    on_event("info", f"{name} set to {seconds:g} s for the flight (was {old:g} s; restored at the end)")

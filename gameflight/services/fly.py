@@ -42,7 +42,7 @@ from gameflight.errors import FlightAborted, InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
-from gameflight.flight.preflight import check_required_params
+from gameflight.flight.preflight import check_required_params, shorten_offboard_loss
 from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight, wait_for_input
 from gameflight.link.connection import MavConnection, load_signing_key, parse_url
 from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
@@ -375,6 +375,15 @@ def fly_over(
         link,
         dialect,
         set_params=setup.set_params,
+        timeout_s=cfg.ack_timeout_s * 2,
+        retries=cfg.command_retries,
+        on_event=on_event,
+    )
+    shorten_offboard_loss(  # before the switch: a hung flyer leaves the vehicle on its last setpoint this long
+        link,
+        dialect,
+        restore_params,
+        seconds=cfg.offboard_loss_s,
         timeout_s=cfg.ack_timeout_s * 2,
         retries=cfg.command_retries,
         on_event=on_event,
