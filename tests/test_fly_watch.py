@@ -141,7 +141,34 @@ def test_a_hold_nobody_acknowledges_at_the_end_is_not_a_completed_flight(viviani
     r = run.result
     assert r.reason is EndReason.HANDOVER_UNACKED and r.reason.failsafe and r.handover_acked is False, r
     assert len(run.commands(px4.MAV_CMD_DO_SET_MODE, HOLD_MODE)) == cfg.command_retries
-    assert r.duration_s >= schedule.horizon if hasattr(schedule, "horizon") else True
+    assert r.duration_s >= schedule.horizon, r
+
+
+def test_a_hold_denied_at_the_end_is_not_a_completed_flight(viviani):
+    """The vehicle never hears the Hold, and a DENIED ACK for DO_SET_MODE addressed to fly arrives every 20 ms from
+    just before the end: the Hold is answered DENIED: 'hand-over not acknowledged' (exit 4), the detail says so."""
+    mission, schedule = viviani
+
+    def deaf_to_hold(msg):
+        return not (
+            msg.get_type() == "COMMAND_LONG"
+            and msg.command == px4.MAV_CMD_DO_SET_MODE
+            and (int(msg.param2), int(msg.param3)) == HOLD_MODE
+        )
+
+    vehicle = _mav((1, 1))
+    denied = bytes(
+        vehicle.command_ack_encode(px4.MAV_CMD_DO_SET_MODE, px4.MAV_RESULT_DENIED, 0, 0, *FLYER).pack(vehicle)
+    )
+
+    def deny(ls, t):
+        t_on = ls.offboard_since()
+        if t_on is not None and t >= t_on + schedule.horizon + 0.5 - 0.1:
+            ls.relay.inject(DOWN, denied)
+
+    run = _fly(mission, schedule, _config(mission), vehicle_filter=deaf_to_hold, on_step=deny)
+    r = run.result
+    assert r.reason is EndReason.HANDOVER_UNACKED and r.handover_acked is False and "DENIED" in r.detail, r
 
 
 def _stall(seconds: float):
