@@ -1,0 +1,96 @@
+"""A hung flyer, with real processes (issue 11 item 2): ``gameflight sitl --mavlink`` and ``gameflight fly --arm`` on
+loopback; ``fly`` is stopped with SIGSTOP mid-flight and continued. Wall-clock: marked ``timing``."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import ROOT
+
+MISSION = ROOT / "missions" / "viviani.yaml"
+GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
+
+pytestmark = [pytest.mark.slow, pytest.mark.timing]
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _popen(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        GAMEFLIGHT + list(args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+
+
+def _wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> None:
+    import selectors
+
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    seen: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not sel.select(timeout=0.2):
+            if proc.poll() is not None:
+                break
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line)
+        if text in line:
+            return
+    raise AssertionError(f"{text!r} not seen within {timeout} s:\n{''.join(seen)}")
+
+
+def test_a_flyer_stopped_half_a_second_holds_when_it_wakes_up(tmp_path):
+    """fly is SIGSTOPped 0.5 s, 2 s into tracking (below the vehicle's 1 s COM_OF_LOSS_T, so the vehicle stays in
+    OFFBOARD on the last setpoint), then SIGCONTed: its first period is 0.5 s late, past fly.max_stall_s (0.1 s):
+    Hold, exit 4, 'stalled'. Before: fly read the telemetry queued in its socket as fresh and steered on."""
+    schedule = tmp_path / "viviani.npz"
+    done = subprocess.run(
+        GAMEFLIGHT + ["plan", str(MISSION), "-o", str(schedule)], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    port = _free_udp_port()
+    veh = _popen("sitl", str(MISSION), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "40")
+    fly = None
+    try:
+        fly = _popen(
+            "fly",
+            str(MISSION),
+            "--connection",
+            f"udpin:127.0.0.1:{port}",
+            "--log-dir",
+            str(tmp_path / "logs"),
+            "--no-dashboard",
+            "--schedule",
+            str(schedule),
+            "--arm",
+        )
+        _wait_for_line(fly, "tracking", timeout=30)
+        time.sleep(2.0)
+        fly.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        fly.send_signal(signal.SIGCONT)
+        out, _ = fly.communicate(timeout=20)
+        assert fly.returncode == 4, out
+        assert "stalled" in out and "ms late" in out and "Traceback" not in out, out
+    finally:
+        for p in (fly, veh):
+            if p is not None and p.poll() is None:
+                p.kill()
+            if p is not None:
+                try:
+                    p.communicate(timeout=5)
+                except Exception:
+                    pass
