@@ -81,9 +81,14 @@ def test_a_second_fly_on_the_same_port_is_refused_with_exit_3(tmp_path):
         # and it still hears what comes to the port (nothing was taken from it): a heartbeat reaches it
         vehicle = MavConnection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
         try:
-            for _ in range(3):
+            # a heartbeat, and the parameter read that makes its sender the target (a heartbeat alone does not)
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end:
                 vehicle.send_heartbeat(2, 12)  # a quadrotor, PX4
-                time.sleep(0.2)
+                msg = vehicle.recv(timeout=0.2)
+                if msg is not None and msg.get_type() == "PARAM_REQUEST_READ":
+                    vehicle.mav.param_value_send(b"SYS_AUTOSTART", 0.0, 6, 1, 0)
+                    break
             _wait_for(first, "autopilot system 1 component 1", 30)
         finally:
             vehicle.close()
