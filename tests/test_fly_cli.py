@@ -148,7 +148,10 @@ def test_an_unknown_autopilot_heartbeat_is_refused_before_arming(tmp_path):
     def play():
         while not stop.is_set():  # a generic autopilot, custom mode 0, disarmed
             ardupilot.send_heartbeat(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_GENERIC)
-            received.extend(ardupilot.drain())
+            for m in ardupilot.drain():
+                received.append(m)
+                if m.get_type() == "PARAM_REQUEST_READ":  # it answers: fly takes it as the target
+                    ardupilot.mav.param_value_send(b"SYSID_THISMAV", 1.0, 9, 1, 0)
             time.sleep(0.1)
 
     thread = threading.Thread(target=play, daemon=True)

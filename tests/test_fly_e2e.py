@@ -697,7 +697,11 @@ def test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal(tmp_path):
                 ms = int((time.monotonic() - t0) * 1e3)
                 conn.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 conn.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                received.extend(m for m in conn.drain() if m.get_type() == "COMMAND_LONG")
+                for m in conn.drain():
+                    if m.get_type() == "COMMAND_LONG":
+                        received.append(m)
+                    elif m.get_type() == "PARAM_REQUEST_READ":  # parameters yes (fly's target probe), commands no
+                        conn.mav.param_value_send(b"SYS_AUTOSTART", 0.0, 6, 1, 0)
                 k += 1
                 time.sleep(0.02)
         finally:
