@@ -24,6 +24,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
+from gameflight.link.connection import ack_addressed_to
 from gameflight.pose.base import Pose
 from gameflight.pose.mavlink import MavlinkPoseSource
 
@@ -68,6 +69,8 @@ class AutopilotLink:
         self.last_heartbeat = None
         self.t_boot = clock()
         self.forwarded = 0
+        self.foreign_acks = 0  #: COMMAND_ACKs from the autopilot addressed to someone else (ignored)
+        self.commands_sent: set[int] = set()  #: MAV_CMD ids fly sent (an ACK for another one is an intruder's)
         self._next_forward = -math.inf
         conn.listeners.append(self._dispatch)
 
@@ -93,8 +96,18 @@ class AutopilotLink:
         if self.target is not None and msg.get_srcSystem() != self.target[0]:
             return
         if kind == "COMMAND_ACK":
-            if self.events is not None:
-                self.events.on_ack(now, msg.command, msg.result)
+            source = (self.conn.mav.srcSystem, self.conn.mav.srcComponent)
+            if not ack_addressed_to(msg, source):
+                self.foreign_acks += 1  # another ground station's answer: not ours (flight/watch.py)
+                return
+            if self.events is None:
+                return
+            if msg.command not in self.commands_sent and hasattr(self.events, "on_intruder"):
+                self.events.on_intruder(
+                    now, f"a COMMAND_ACK for command {msg.command} fly never sent, addressed to fly: another controller"
+                )
+                return
+            self.events.on_ack(now, msg.command, msg.result)
         elif self.mavlink_pose is not None:
             self.mavlink_pose.feed(msg, now)
 
@@ -106,15 +119,67 @@ class AutopilotLink:
         self.conn.drain()
 
     # ------------------------------------------------------------------ set-up (blocking, before the loop)
-    def wait_heartbeat(self, timeout_s: float):
-        """Wait for the autopilot (component 1) and take its ids as the target; :class:`LinkError` on timeout."""
-        hb = self.conn.wait_heartbeat(timeout=timeout_s)
-        self.target = (hb.get_srcSystem(), hb.get_srcComponent())
+    def wait_heartbeat(self, timeout_s: float, probe_timeout_s: float = 0.5, probe_tries: int = 2):
+        """Wait for an autopilot (component 1) that answers, and take its ids as the target; :class:`LinkError`
+        on timeout.
+
+        A HEARTBEAT alone proves nothing (on an unsigned link anyone can send one, e.g. system 42 before the
+        vehicle): its sender is taken only once it answers a PARAM_REQUEST_READ of parameter index 0 with a
+        PARAM_VALUE from the same ids (``probe_tries`` tries of ``probe_timeout_s``). A sender that does not is
+        passed over and the next autopilot heard is asked (heartbeats that arrive meanwhile are kept).
+        """
+        deadline = time.monotonic() + timeout_s
+        heard: list = []
+
+        def collect(m) -> None:
+            if (
+                m.get_type() == "HEARTBEAT"
+                and m.get_srcComponent() == px4.MAV_COMP_ID_AUTOPILOT1
+                and m.autopilot != px4.MAV_AUTOPILOT_INVALID
+            ):
+                heard.append(m)
+
+        silent: set[tuple[int, int]] = set()
+        self.conn.listeners.append(collect)
+        try:
+            while True:
+                hb = next((m for m in heard if (m.get_srcSystem(), m.get_srcComponent()) not in silent), None)
+                if hb is None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        quiet = ", ".join(f"system {a} component {b}" for a, b in sorted(silent))
+                        raise LinkError(
+                            f"no autopilot that answers within {timeout_s:g} s"
+                            + (f" (heard but silent to a parameter read: {quiet})" if quiet else "")
+                        )
+                    self.conn.wait_heartbeat(timeout=remaining)  # (collected by the listener)
+                    continue
+                ids = (hb.get_srcSystem(), hb.get_srcComponent())
+                if self._answers(ids, probe_timeout_s, probe_tries):
+                    break
+                silent.add(ids)
+        finally:
+            self.conn.listeners.remove(collect)
+        self.target = ids
         self.last_heartbeat = (self.clock(), hb)
         return hb
 
+    def _answers(self, ids: tuple[int, int], timeout_s: float, tries: int) -> bool:
+        """Whether the system ``ids`` answers PARAM_REQUEST_READ(index 0) with a PARAM_VALUE of its own."""
+        for _ in range(max(1, tries)):
+            self.conn.mav.param_request_read_send(ids[0], ids[1], b"", 0)
+            msg = self.conn.recv_match(
+                "PARAM_VALUE",
+                timeout=timeout_s,
+                condition=lambda m: (m.get_srcSystem(), m.get_srcComponent()) == ids,
+            )
+            if msg is not None:
+                return True
+        return False
+
     def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int = 3) -> int:
         """COMMAND_LONG and wait for its ACK (blocking): the MAV_RESULT."""
+        self.commands_sent.add(int(command))
         return self.conn.command_long(
             self.target[0], self.target[1], command, *params, timeout=timeout_s, retries=retries
         )
@@ -201,6 +266,7 @@ class AutopilotLink:
 
     def send_command(self, request, target: tuple[int, int] | None = None) -> None:
         tsys, tcomp = target or self.target
+        self.commands_sent.add(int(request.command))
         self.conn.command_long_send(tsys, tcomp, request.command, *request.params, confirmation=request.attempt)
 
     def send_heartbeat(self) -> None:
@@ -252,7 +318,13 @@ class AutopilotLink:
 
     def stats_dict(self) -> dict:
         s = self.conn.stats
-        return {"sent": s.sent, "received": s.received, "bad": s.bad, "forwarded": self.forwarded}
+        return {
+            "sent": s.sent,
+            "received": s.received,
+            "bad": s.bad,
+            "forwarded": self.forwarded,
+            "foreign_acks": self.foreign_acks,
+        }
 
     def close(self) -> None:
         """Close the connection (and its tlog)."""
