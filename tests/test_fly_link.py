@@ -176,14 +176,14 @@ def test_dialect_for_chooses_px4_and_ardupilot_and_refuses_others_naming_them():
         dialect_for(_Heartbeat(99))
 
 
-def test_the_session_holds_no_px4_names():
-    """Modes, mode numbers and parameters are the dialect's: none of PX4's in the session's code."""
+@pytest.mark.parametrize("module", ["session", "loop"])
+def test_the_session_holds_no_px4_names(module):
+    """Modes, mode numbers and parameters are the dialect's: none of PX4's in the session's or its loop's code."""
     import ast
+    import importlib
     import inspect
 
-    from gameflight.flight import session
-
-    tree = ast.parse(inspect.getsource(session))
+    tree = ast.parse(inspect.getsource(importlib.import_module(f"gameflight.flight.{module}")))
     code_strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
     docstrings = {
         ast.get_docstring(n, clean=False)

@@ -277,7 +277,7 @@ def test_dashboard_renders_the_flight_state():
     from rich.console import Console
 
     from gameflight.cli.fly_dashboard import Dashboard
-    from gameflight.flight.session import LoopStats
+    from gameflight.flight.loop import LoopStats
     from gameflight.pose.base import PoseStats
 
     class _Link:

@@ -1,7 +1,7 @@
 """The flyer's side of the MAVLink link: set-up requests, event dispatch, setpoints out.
 
 Built on :class:`gameflight.link.connection.MavConnection` (the one pymavlink
-adapter). :class:`AutopilotLink` is what :func:`gameflight.flight.session.run_flight`
+adapter). :class:`AutopilotLink` is what :func:`gameflight.flight.loop.run_flight`
 drives: ``poll()`` reads everything pending and hands heartbeats, ACKs and
 telemetry poses to the session; ``send_setpoint`` sends SET_ATTITUDE_TARGET
 (type_mask 128: body rates FRD rad/s and normalised thrust, q identity).

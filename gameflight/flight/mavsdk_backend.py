@@ -1,7 +1,7 @@
 """``gameflight fly --backend mavsdk``: the same flight through MAVSDK 4.x's plugins.
 
 The session (:class:`gameflight.flight.session.Session`) and the loop
-(:func:`gameflight.flight.session.run_flight`) are the pymavlink backend's; only the
+(:func:`gameflight.flight.loop.run_flight`) are the pymavlink backend's; only the
 link differs. :class:`MavsdkLink` runs MAVSDK's asyncio API (``mavsdk.asyncio``,
 embedded core, no ``mavsdk_server``) on an event loop in a background thread:
 

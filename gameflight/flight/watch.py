@@ -1,7 +1,7 @@
 """Watching the vehicle for what fly did not ask for: whom a COMMAND_ACK addresses, and a loop that stalled.
 
 Pure decisions, no I/O; :class:`~gameflight.flight.autopilot.AutopilotLink` and
-:func:`~gameflight.flight.session.run_flight` apply them (docs/safety.md, "The flight watches the vehicle").
+:func:`~gameflight.flight.loop.run_flight` apply them (docs/safety.md, "The flight watches the vehicle").
 
 COMMAND_ACK addressing is :func:`gameflight.link.connection.ack_addressed_to` (the wire's rule, in the link
 layer). What fly makes of an ACK addressed to it for a command it never sent (another controller using its

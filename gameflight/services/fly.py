@@ -41,9 +41,10 @@ from gameflight.core.schedule import Schedule
 from gameflight.errors import FlightAborted, InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
+from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, wait_for_input
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.preflight import check_required_params, shorten_offboard_loss
-from gameflight.flight.session import FLY_EXTRA_COLUMNS, FlightResult, Session, run_flight, wait_for_input
+from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection, load_signing_key, parse_url
 from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
 from gameflight.link.logfile import create_log, make_log_dir
@@ -338,7 +339,7 @@ def fly_over(
 
     The one assembly of both backends (``link`` is an :class:`AutopilotLink` or a :class:`MavsdkLink`)
     and of the lockstep tests, which pass their simulated ``clock`` and ``wait`` (see
-    :func:`gameflight.flight.session.run_flight`) and a ``before_loop`` hook. Closes nothing.
+    :func:`gameflight.flight.loop.run_flight`) and a ``before_loop`` hook. Closes nothing.
     """
     cfg, mission = setup.config, setup.mission
     vehicle = mission.vehicle_config

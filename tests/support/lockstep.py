@@ -2,7 +2,7 @@
 
 What runs is what ``gameflight fly`` and ``gameflight sitl --mavlink`` run:
 the flyer's :class:`~gameflight.flight.session.Session` driven by
-:func:`~gameflight.flight.session.run_flight` over an
+:func:`~gameflight.flight.loop.run_flight` over an
 :class:`~gameflight.flight.autopilot.AutopilotLink` on a
 :class:`~gameflight.link.connection.MavConnection` (``udpin``), and the vehicle's
 protocol object ``SimulatedPx4`` (``update(now)``, ``handle(msg, now)``,
@@ -53,7 +53,8 @@ from gameflight.config.fly import FlyConfig
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.errors import InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
-from gameflight.flight.session import FlightResult, Session
+from gameflight.flight.loop import FlightResult
+from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection
 from gameflight.services.fly import FlightSetup, fly_over
 from gameflight.vehicle_sim.vehicle import build_vehicle_sim
