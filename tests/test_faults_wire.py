@@ -144,7 +144,11 @@ def test_valid_frames_with_fuzzed_fields_unsigned(tmp_path):
     _common_checks(r)
     assert r["fuzz"]["total"] > 200
     if r["fly_exit"] == 4:
-        assert r["reason"] in ("left offboard", "heartbeat lost", "pose timeout", "non-finite command"), r
+        # each a fail-safe end: a fuzzed heartbeat, ACK or telemetry frame is seen for what it claims
+        # (a mode or armed flag nobody asked for, an ACK fly never asked for, a stale pose, a bad value)
+        failsafes = ("left offboard", "heartbeat lost", "pose timeout", "non-finite command")
+        failsafes += ("another controller", "disarmed", "hand-over not acknowledged")
+        assert r["reason"] in failsafes, r
 
 
 def test_fuzzed_pose_packets_never_resync_the_gate_onto_a_far_pose():
