@@ -37,3 +37,36 @@ def run_gameflight(*args, cwd=None, timeout=120, env=None) -> subprocess.Complet
 @pytest.fixture
 def root() -> Path:
     return ROOT
+
+
+#: test files that run real processes, real sockets or wall-clock bounds: with pytest-xdist they all run in
+#: one worker, one after the other (``--dist loadgroup``), so that they never compete with each other; the
+#: other worker takes the simulated-clock and in-process tests, which do not care about load
+REALTIME_FILES = {
+    "test_ardupilot_e2e.py",
+    "test_ardupilot_wire.py",
+    "test_faults_limits.py",
+    "test_faults_link.py",
+    "test_faults_mission.py",
+    "test_faults_relay.py",
+    "test_faults_signals.py",
+    "test_faults_signing.py",
+    "test_faults_wire.py",
+    "test_fly_cli.py",
+    "test_fly_e2e.py",
+    "test_fly_link.py",
+    "test_fly_watch_process.py",
+    "test_pose.py",
+    "test_safety_bind.py",
+    "test_safety_logs.py",
+    "test_signing_spec.py",
+    "test_vehicle_sim_link.py",
+    "test_vehicle_sim_mavsdk.py",
+    "test_vehicle_sim_wire.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in REALTIME_FILES:
+            item.add_marker(pytest.mark.xdist_group("realtime"))

@@ -91,7 +91,7 @@ def test_an_upward_import_breaks_the_contract(tmp_path, victim, planted, message
     assert message in " ".join(r.stdout.split()), r.stdout
 
 
-def _lazy_gameflight_imports(path: Path) -> list[str]:
+def _lazy_gameflight_imports(path: Path, root: Path = ROOT) -> list[str]:
     """Function-level imports of gameflight modules in one file (module-top imports are fine)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     top = {id(node) for node in tree.body}
@@ -104,7 +104,7 @@ def _lazy_gameflight_imports(path: Path) -> list[str]:
             names = ["gameflight (relative)"]
         for name in names:
             if name == "gameflight" or name.startswith("gameflight"):
-                found.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name} lazily")
+                found.append(f"{path.relative_to(root).as_posix()}:{node.lineno} imports {name} lazily")
     return found
 
 
@@ -122,11 +122,9 @@ def test_no_lazy_imports_of_gameflight_modules_outside_the_cli():
 
 
 def test_the_lazy_import_check_finds_a_planted_one(tmp_path):
-    planted = tmp_path / "planted.py"
+    """In a copy of the layout (never the package itself: other tests read it, in parallel too)."""
+    planted = tmp_path / "gameflight" / "core" / "_planted_lazy_test.py"
+    planted.parent.mkdir(parents=True)
     planted.write_text("import numpy\n\ndef f():\n    from gameflight.core import quat\n    return quat\n")
-    shutil.copy(planted, ROOT / "gameflight" / "core" / "_planted_lazy_test.py")
-    try:
-        found = [f for f in _lazy_gameflight_imports(ROOT / "gameflight" / "core" / "_planted_lazy_test.py")]
-    finally:
-        (ROOT / "gameflight" / "core" / "_planted_lazy_test.py").unlink()
+    found = _lazy_gameflight_imports(planted, root=tmp_path)
     assert found == ["gameflight/core/_planted_lazy_test.py:4 imports gameflight.core lazily"]

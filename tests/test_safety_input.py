@@ -48,8 +48,9 @@ def refused(result: subprocess.CompletedProcess, *fragments: str) -> str:
     assert result.returncode == 2, out
     assert "Traceback" not in out, out
     flat = " ".join(result.stderr.split())  # the console wraps long lines
+    joined = "".join(result.stderr.split())  # and may cut a long path at a wrap
     for fragment in fragments:
-        assert fragment in flat, flat
+        assert fragment in flat or "".join(fragment.split()) in joined, flat
     return flat
 
 

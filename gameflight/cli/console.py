@@ -12,7 +12,10 @@ def console(stderr: bool = False, file=None):
     """
     from rich.console import Console
 
-    return Console(stderr=stderr, file=file, highlight=False, markup=False)
+    out = Console(stderr=stderr, file=file, highlight=False, markup=False)
+    if stderr and not out.is_terminal:
+        out.soft_wrap = True  # an error piped to a log or a test stays one line a message: no wrap inside a path
+    return out
 
 
 def styled(*parts):

@@ -79,6 +79,11 @@ def check_required_params(
     """Check (or, with ``set_params``, set) the dialect's required parameters; see the module docstring."""
     changed: list[tuple[str, float, int]] = []
     restore = ParamRestore(link, changed, timeout_s, retries, on_event)
+    for name in dialect.reported_params:
+        try:
+            on_event("info", f"{name} = {link.read_param(name, timeout_s, retries):g}")
+        except LinkError as exc:  # only reported: the flight does not depend on it
+            on_event("warning", f"{name} not read ({exc})")
     for req in dialect.required_params:
         value = link.read_param(req.name, timeout_s, retries)
         if req.satisfied_by(value):

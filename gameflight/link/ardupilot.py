@@ -165,6 +165,8 @@ class ArduPilotDialect:
     )
     thrust_floor_norm = THRUST_FLOOR_NORM
     backends = ("pymavlink",)
+    #: how long GUIDED waits for a setpoint before it levels (docs/ardupilot.md, failsafe table): read and reported
+    reported_params = ("GUID_TIMEOUT",)
 
     def decode_mode(self, custom_mode: int) -> ArduMode:
         return ArduMode(int(custom_mode))

@@ -149,6 +149,9 @@ class AutopilotDialect(Protocol):
         No setpoint's thrust is sent below this (PX4: 0; ArduPilot: 0.01, never at or below 0).
     backends : tuple of str
         The ``fly --backend`` values that can fly this autopilot.
+    reported_params : tuple of str
+        Read before arming and reported (not changed): what decides the vehicle's own failsafe
+        behaviour (ArduPilot: GUID_TIMEOUT; PX4: none, COM_OF_LOSS_T is set with ``fly.offboard_loss_s``).
     """
 
     name: str
@@ -164,6 +167,7 @@ class AutopilotDialect(Protocol):
     required_params: tuple[ParamRequirement, ...]
     thrust_floor_norm: float
     backends: tuple[str, ...]
+    reported_params: tuple[str, ...]
 
     def decode_mode(self, custom_mode: int) -> AutopilotMode:
         """The mode a HEARTBEAT ``custom_mode`` says."""

@@ -268,6 +268,7 @@ class Px4Dialect:
     required_params = ()  # nothing to check before arming
     thrust_floor_norm = 0.0  # the shaper's min_throttle is the only floor
     backends = ("pymavlink", "mavsdk")
+    reported_params = ()
 
     def decode_mode(self, custom_mode: int) -> Px4Mode:
         return Px4Mode.from_custom_mode(custom_mode)
