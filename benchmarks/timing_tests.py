@@ -8,7 +8,7 @@ this script's output, on an idle machine, not from a CI run::
     python benchmarks/timing_tests.py            # all of them (a few minutes)
     python benchmarks/timing_tests.py -k viviani # pytest arguments pass through
 
-It runs ``python -m pytest -m timing -s`` and, after pytest's own report,
+It runs ``python -m pytest -m timing -n 0 -s`` and, after pytest's own report,
 prints the figure lines the tests print (reaction times, loop periods,
 tracking errors) and each test's duration. Exit code: pytest's.
 """
@@ -32,7 +32,9 @@ FIGURE = re.compile(
 
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
-    cmd = [sys.executable, "-m", "pytest", "-m", "timing", "-s", "-q", "-p", "no:cacheprovider", "--durations=0", *args]
+    # -n 0: one test at a time, nothing beside it (the default run uses two workers)
+    cmd = [sys.executable, "-m", "pytest", "-m", "timing", "-n", "0", "-s", "-q", "-p", "no:cacheprovider", "--durations=0"]
+    cmd += list(args)
     print("$", " ".join(cmd), flush=True)
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     sys.stdout.write(proc.stdout[-20000:])
