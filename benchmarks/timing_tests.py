@@ -33,8 +33,8 @@ FIGURE = re.compile(
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     # -n 0: one test at a time, nothing beside it (the default run uses two workers)
-    cmd = [sys.executable, "-m", "pytest", "-m", "timing", "-n", "0", "-s", "-q", "-p", "no:cacheprovider", "--durations=0"]
-    cmd += list(args)
+    cmd = [sys.executable, "-m", "pytest", "-m", "timing", "-n", "0", "-s", "-q", "-p", "no:cacheprovider"]
+    cmd += ["--durations=0", *args]
     print("$", " ".join(cmd), flush=True)
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     sys.stdout.write(proc.stdout[-20000:])
