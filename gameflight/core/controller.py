@@ -32,7 +32,7 @@ import numpy as np
 from gameflight.core.augment import augmented_error
 from gameflight.core.hold import HoldGains, hold_for_schedule
 from gameflight.core.schedule import Schedule
-from gameflight.core.state import Command
+from gameflight.core.state import Command, P, Q, V
 
 __all__ = ["GameController", "CommandLimits"]
 
@@ -126,12 +126,12 @@ class GameController:
     @staticmethod
     def _error(x_nom, p, v, q) -> np.ndarray:
         e = np.empty(10)
-        e[0:3] = np.subtract(p, x_nom[0:3])
-        e[3:6] = np.subtract(v, x_nom[3:6])
+        e[P] = np.subtract(p, x_nom[P])
+        e[V] = np.subtract(v, x_nom[V])
         q = np.asarray(q, dtype=float)
-        if q @ x_nom[6:10] < 0.0:
+        if q @ x_nom[Q] < 0.0:
             q = -q
-        e[6:10] = q - x_nom[6:10]
+        e[Q] = q - x_nom[Q]
         return e
 
     def command(
@@ -179,7 +179,7 @@ class GameController:
             else:
                 lim = self.integral_limit
                 self._xi_before = self.xi
-                self.xi = np.clip(self.xi + self.dt * e[0:3], -lim, lim)
+                self.xi = np.clip(self.xi + self.dt * e[P], -lim, lim)
         return Command(tau=tau, omega=omega)
 
     def note_clipped(self, clipped: bool) -> None:

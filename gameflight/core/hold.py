@@ -44,7 +44,7 @@ from scipy.linalg import solve_continuous_are
 
 from gameflight.core import game, quat
 from gameflight.core.augment import Augmentation, augment_linearization
-from gameflight.core.state import N_STATE
+from gameflight.core.state import N_STATE, P, Q
 
 __all__ = [
     "HoldGains",
@@ -94,8 +94,8 @@ class HoldGains:
             "alpha": self.alpha,
             "beta": "inf" if math.isinf(self.beta) else self.beta,
             "weight_scale": self.weight_scale,
-            "p_enu_m": [float(x) for x in self.x_ref[0:3]],
-            "yaw_deg": float(np.degrees(quat.yaw_of(self.x_ref[6:10]))),
+            "p_enu_m": [float(x) for x in self.x_ref[P]],
+            "yaw_deg": float(np.degrees(quat.yaw_of(self.x_ref[Q]))),
             "gain_max_abs": float(np.max(np.abs(self.K))),
         }
 
@@ -103,8 +103,8 @@ class HoldGains:
 def hover_linearization(p_m: np.ndarray, yaw_rad: float, g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """X_h (10,), U_h (4,) and A (10, 10), B (10, 4) of eq. (17) at hover: returns (x_h, u_h, (a, b))."""
     x_h = np.zeros(N_STATE)
-    x_h[0:3] = p_m
-    x_h[6:10] = quat.quat_from_yaw(float(yaw_rad))
+    x_h[P] = p_m
+    x_h[Q] = quat.quat_from_yaw(float(yaw_rad))
     u_h = np.array([float(g), 0.0, 0.0, 0.0])
     a, b = game.linearize(x_h[None], u_h[None])
     return x_h, u_h, (a[0], b[0])
@@ -120,7 +120,7 @@ def solve_hold_game(
     n = a.shape[0]
     s = game.game_weight(alpha, beta)
     d = np.zeros(n)
-    d[6:10] = q_h / np.linalg.norm(q_h)
+    d[Q] = q_h / np.linalg.norm(q_h)
     # orthonormal basis of d's complement: the last n-1 left singular vectors of d
     u_svd, _, _ = np.linalg.svd(d[:, None], full_matrices=True)
     t_basis = u_svd[:, 1:]
@@ -171,8 +171,8 @@ def hold_for_schedule(
     except (KeyError, TypeError, ValueError):
         return None
     x_f = schedule.x_nom[-1]
-    yaw_f = float(quat.yaw_of(x_f[6:10]))
-    x_h, u_h, (a10, b10) = hover_linearization(x_f[0:3], yaw_f, g)
+    yaw_f = float(quat.yaw_of(x_f[Q]))
+    x_h, u_h, (a10, b10) = hover_linearization(x_f[P], yaw_f, g)
     aug: Augmentation = schedule.augmentation
     a_a, b_a = augment_linearization(a10, b10, aug)
     a_a, b_a = a_a[0], b_a[0]
@@ -180,12 +180,12 @@ def hold_for_schedule(
     q_w[0:3, 0:3] *= float(position_weight)
     e0 = np.zeros(aug.n_state)
     e0[0:N_STATE] = x_f - x_h
-    if x_f[6:10] @ x_h[6:10] < 0.0:
-        e0[6:10] = -x_f[6:10] - x_h[6:10]
+    if x_f[Q] @ x_h[Q] < 0.0:
+        e0[Q] = -x_f[Q] - x_h[Q]
     scales = (float(scale),) if scale is not None else (HOLD_SCALES if limits is not None else (1.0,))
     hold = None
     for c in scales:
-        k, p = solve_hold_game(a_a, b_a, x_h[6:10], c * alpha, c * beta, q_w)
+        k, p = solve_hold_game(a_a, b_a, x_h[Q], c * alpha, c * beta, q_w)
         hold = HoldGains(K=k, x_ref=x_h, u_ref=u_h, P=p, alpha=c * alpha, beta=c * beta, weight_scale=c)
         if limits is None or scale is not None:
             break
