@@ -21,7 +21,7 @@ from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
 from gameflight.core.state import G_STANDARD, Q
-from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
+from gameflight.errors import GameEscapeError, InputError, MissionError, Problem, SampledLoopUnstable
 
 #: the planner refuses gains whose sampled loop has a larger spectral radius. Not exactly 1:
 #: where the gains vanish (near t_f) the error dynamics are a chain of integrators, a
@@ -286,12 +286,16 @@ def plan(mission) -> Schedule:
     SampledLoopUnstable
         If the gains are too fast for the mission's control rate (a zero-order-hold loop
         at ``rate_hz`` with these gains is unstable: the flight would diverge).
+    MissionError
+        At ``game.integral``: integral action without ``game.rate_lag`` on a vehicle whose file
+        declares ``rate_loop`` (:func:`_refuse_integral_without_lag_model`).
     """
     reference = mission.build_reference()
     vehicle = mission.vehicle_config
     limits = CommandLimits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
     game_spec = mission.game
     integral = game_spec.integral
+    _refuse_integral_without_lag_model(mission)
     rate_lag = None
     if game_spec.rate_lag:
         rate_loop = vehicle.rate_loop if vehicle is not None else None
@@ -327,6 +331,38 @@ def plan(mission) -> Schedule:
             summary["sampled_loop_worst_t"],
         )
     return sched
+
+
+def _refuse_integral_without_lag_model(mission) -> None:
+    """Refuse ``game.integral`` without ``game.rate_lag`` on a vehicle whose file declares its rate loop.
+
+    The integral's gains, solved on a model whose rates are instant, are too fast for a lagging rate
+    loop: under a 40 ms lag the Viviani flight diverges (13 m over [6, 14] s in the in-process sitl,
+    docs/robustness.md), where the paper's game and the lag-aware game with the integral track within 2 cm.
+    A vehicle file that states ``rate_loop`` says the lag is real, so the combination is an input error.
+    """
+    vehicle = mission.vehicle_config
+    game_spec = mission.game
+    if game_spec.integral is None or game_spec.rate_lag or vehicle is None:
+        return
+    if "rate_loop" not in vehicle.model_fields_set:
+        return
+    lag_ms = "/".join(f"{1000 * t:g}" for t in vehicle.rate_loop.game_lag_s())
+    raise MissionError(
+        [
+            Problem(
+                path="game.integral",
+                message=(
+                    f"integral action without the rate-loop model on vehicle {vehicle.name!r}, whose file declares "
+                    f"a rate loop (rate_loop: {lag_ms} ms about x/y/z): the integral's gains assume instant body "
+                    "rates and diverge under a lag (docs/robustness.md). Set game.rate_lag: true (the lag-aware "
+                    "game), or remove game.integral"
+                ),
+                file=mission.source_path,
+            )
+        ],
+        file=mission.source_path,
+    )
 
 
 def critical_beta(

@@ -23,16 +23,10 @@ from gameflight.services.fly import flight_config
 from gameflight.sim.flight import simulate
 from support.lockstep import Lockstep
 
-#: the simulated vehicle (gameflight.vehicle_sim) builds its physics from the gameflight plant only: a mission
-#: whose sitl.plant is RotorPy's cannot be served (build_vehicle_sim reads thrust_time_constant_s), before and
-#: after the calm end; strict, so the day it can be served this test says so
-#: the RotorPy mission flies RotorPy's aerodynamics in a 3 m/s wind (a robustness case, issue 9): the hover game
-#: at the end has no integrator, so its hold sits a steady 7 cm downwind (sitl --duration horizon+3: 7.2 cm)
-_NOT_SERVED = pytest.mark.skip(reason="RotorPy aerodynamics in a 3 m/s wind: the end hold has no integral action")
-MISSIONS = [
-    pytest.param(p, marks=_NOT_SERVED) if p.stem == "viviani_rotorpy" else p
-    for p in sorted((ROOT / "missions").glob("*.yaml"))
-]
+#: every shipped mission, the RotorPy one included: its aerodynamics in a 3 m/s wind left the hold (no integrator)
+#: a steady 7 cm downwind until fly's disturbance observer (on by default) shifted the hold's nominal by the push
+#: (sitl --duration horizon+3: 7.2 cm before, 0.01 cm with it; docs/robustness.md)
+MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 
 
 @pytest.mark.parametrize("alpha, beta, yaw", [(0.01, math.inf, 0.0), (0.0005, 0.001, 0.0), (0.002, 0.01, 1.2)])

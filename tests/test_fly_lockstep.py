@@ -211,11 +211,13 @@ def test_hover_throttle_auto_reads_mpc_thr_hover(tmp_path, reported, estimator, 
     simulated clock. x500's vehicle file says ``hover_throttle: auto``; the vehicle's true hover throttle is 0.45.
     Reporting it (MPC_THR_HOVER = 0.45): the hover at 1 m settles within 3 cm, the thrust sent is 0.45, and
     ``--land`` ends the completed flight in AUTO.LAND. Reporting 0.60 over a true 0.45 (a badly tuned vehicle)
-    with ``fly.hover_estimator.enabled: false``: the flyer believes it, and the hover settles well above the point
-    (the controller has no integral action); with the estimator (the default) it is seeded with 0.60, finds 0.45,
-    and the hover settles within 3 cm again."""
+    with ``fly.hover_estimator.enabled: false`` (and ``fly.disturbance_observer.enabled: false``): the flyer
+    believes it, and the hover settles well above the point (the controller has no integral action); with the
+    estimator (the default) it is seeded with 0.60, finds 0.45, and the hover settles within 3 cm again."""
     mission, schedule = _hover_x500(tmp_path)
-    cfg = _config(mission, land=True, hold_s=0.0, hover_estimator={"enabled": estimator})
+    # without the estimator the disturbance observer is off too: it would remove the offset this case shows
+    observer = {"enabled": estimator}
+    cfg = _config(mission, land=True, hold_s=0.0, hover_estimator={"enabled": estimator}, disturbance_observer=observer)
     options = VehicleSimOptions(true_hover_throttle=0.45, reported_hover_throttle=reported)
     run = _fly(mission, schedule, cfg, options=options)
     _report(f"hover MPC_THR_HOVER={reported} estimator={estimator}", run)

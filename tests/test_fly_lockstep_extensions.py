@@ -59,9 +59,11 @@ def flights():
     for name, extended in (("paper", False), ("extended", True)):
         m = _mission(extended)
         sched = plan(m)
-        # the hover-throttle estimator off: this test is about what the game's own integral removes
+        # the hover-throttle estimator and the disturbance observer off: this test is about what the game's own
+        # integral removes
         base = flight_config(m, hold_s=0.5).model_dump()
         base["hover_estimator"] = {**base["hover_estimator"], "enabled": False}
+        base["disturbance_observer"] = {**base["disturbance_observer"], "enabled": False}  # nor the observer
         cfg = FlyConfig.model_validate({**base, "max_position_error_m": None})
         with Lockstep(m, sched, cfg, options=VehicleSimOptions(true_hover_throttle=TRUE_HOVER)) as ls:
             run = ls.fly()

@@ -116,6 +116,26 @@ def test_plan_passes_the_augmentation_with_the_delay_in_the_lag(tmp_path):
     assert GameController(s).integral_limit == 0.7
 
 
+def test_integral_without_the_lag_model_is_refused_on_a_vehicle_that_declares_its_rate_loop(tmp_path):
+    """Integral action alone diverges under a 40 ms rate lag (docs/robustness.md): a vehicle file that states
+    its rate loop makes ``game.integral`` without ``game.rate_lag`` an input error (exit 2, nothing written)."""
+    v = write(
+        tmp_path, "version: 1\nname: lagged\nmass_kg: 1\nrate_loop: {time_constant_s: [0.04, 0.04, 0.04]}\n", "v.yaml"
+    )
+    alone = GOOD.replace(VEHICLE, v.as_posix()).replace("  beta: .inf\n", "  beta: .inf\n  integral: true\n")
+    with pytest.raises(MissionError) as info:
+        plan(load_mission(write(tmp_path, alone, "alone.yaml")))
+    (p,) = info.value.problems
+    assert p.path == "game.integral" and "game.rate_lag: true" in p.message and "40/40/40 ms" in p.message
+    res = run_gameflight("plan", tmp_path / "alone.yaml", "-o", tmp_path / "o.npz")
+    assert res.returncode == 2 and "game.rate_lag: true" in res.stderr + res.stdout and "Traceback" not in res.stderr
+    assert not (tmp_path / "o.npz").exists()
+    # with the lag model, or without the integral, or on a vehicle file silent about its rate loop: planned
+    assert plan(load_mission(write(tmp_path, alone.replace("integral: true", "integral: true\n  rate_lag: true"))))
+    assert plan(load_mission(write(tmp_path, GOOD.replace(VEHICLE, v.as_posix()), "paper.yaml")))
+    assert plan(load_mission(write(tmp_path, GOOD.replace("  beta: .inf\n", "  beta: .inf\n  integral: true\n"))))
+
+
 def test_paper_mission_plans_the_version_1_schedule_and_with_game_keeps_extensions():
     m = load_mission(VIVIANI)
     assert not m.game.extended

@@ -99,6 +99,12 @@ def sitl(
         help="Without --mavlink: fly the hover-throttle estimator (fly.hover_estimator) or not (default: "
         "sitl.hover_estimator; unset: when the vehicle differs from its file, as fly would).",
     ),
+    disturbance_observer: Optional[bool] = typer.Option(
+        None,
+        "--disturbance-observer/--no-disturbance-observer",
+        help="Without --mavlink: fly the game with the disturbance observer (fly.disturbance_observer) or not "
+        "(default: sitl.disturbance_observer; unset: when the vehicle is not the model, as fly would).",
+    ),
     signing_key: Optional[str] = typer.Option(
         None,
         "--signing-key",
@@ -115,6 +121,11 @@ def sitl(
             raise InputError(
                 "--hover-estimator/--no-hover-estimator: with --mavlink the estimator is the flyer's "
                 "(fly.hover_estimator of the mission gameflight fly flies)"
+            )
+        if disturbance_observer is not None:
+            raise InputError(
+                "--disturbance-observer/--no-disturbance-observer: with --mavlink the observer is the flyer's "
+                "(fly.disturbance_observer of the mission gameflight fly flies)"
             )
 
         serve_command(
@@ -156,5 +167,6 @@ def sitl(
             reported_hover_throttle=reported_hover_throttle,
             hover_sag_per_s=hover_sag,
             hover_estimator=hover_estimator,
+            disturbance_observer=disturbance_observer,
         )
     render_sitl(outcome, out, json_out=json_out)

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from gameflight.core.baselines import CascadeController, CascadeGains, GeometricController, GeometricGains
 from gameflight.core.controller import GameController
+from gameflight.core.disturbance_observer import DisturbanceObserver
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError
 
@@ -33,9 +34,12 @@ class GameControllerSpec(_Strict):
 
     kind: Literal["game"] = "game"
 
-    def build(self, schedule: Schedule, *, dt: float | None = None) -> GameController:
-        """``dt``: the control period (s) the integrator steps with (default: the schedule's grid step)."""
-        return GameController(schedule, dt=dt)
+    def build(
+        self, schedule: Schedule, *, dt: float | None = None, disturbance_observer: DisturbanceObserver | None = None
+    ) -> GameController:
+        """``dt``: the control period (s) the integrator steps with (default: the schedule's grid step);
+        ``disturbance_observer``: shift the nominal by its estimate (docs/robustness.md; default none)."""
+        return GameController(schedule, dt=dt, disturbance_observer=disturbance_observer)
 
 
 class GeometricControllerSpec(_Strict):

@@ -38,6 +38,7 @@ from pydantic import (
     model_validator,
 )
 
+from gameflight.core.disturbance_observer import DEFAULT_BANDWIDTH_RAD_S, DEFAULT_LIMIT_M_S2, DisturbanceObserver
 from gameflight.core.estimation import SavitzkyGolayVelocity
 from gameflight.core.hover_thrust import HoverThrustConfig, HoverThrustEstimator
 from gameflight.core.thrust_map import ThrustMap
@@ -57,6 +58,7 @@ __all__ = [
     "parse_pose_spec",
     "FlyConfig",
     "HoverEstimatorConfig",
+    "DisturbanceObserverConfig",
 ]
 
 
@@ -139,6 +141,26 @@ class HoverEstimatorConfig(_Strict):
             min_height_m=self.min_height_m,
             pinned_s=self.pinned_s,
         )
+
+
+class DisturbanceObserverConfig(_Strict):
+    """``fly.disturbance_observer``: estimate the unknown specific force (drag, wind, a thrust-map error) from the
+    velocity and fly the nominal shifted by it (:mod:`gameflight.core.disturbance_observer`; docs/robustness.md).
+
+    On by default in ``fly`` (a real vehicle always has drag and wind); the in-process ``sitl`` runs it when
+    the simulated vehicle is not the model (``sitl.disturbance_observer``).
+    """
+
+    enabled: bool = True  #: estimate d and shift the nominal by it
+    #: w, the observer's triple pole, rad/s: higher follows a changing drag closer and passes more velocity noise
+    bandwidth_rad_s: float = Field(DEFAULT_BANDWIDTH_RAD_S, gt=0.0, le=50.0)
+    #: clamp of each component of the estimate, m/s^2
+    limit_m_s2: float = Field(DEFAULT_LIMIT_M_S2, gt=0.0, le=20.0)
+
+    def build(self, g: float, *, enabled: bool | None = None) -> DisturbanceObserver | None:
+        """The observer (None when off; ``enabled`` overrides)."""
+        on = self.enabled if enabled is None else enabled
+        return DisturbanceObserver(self.bandwidth_rad_s, self.limit_m_s2, g) if on else None
 
 
 # --------------------------------------------------------------------------- pose source specs
@@ -398,6 +420,8 @@ class FlyConfig(_Strict):
     velocity_filter: VelocityFilter = VelocityFilter()
     #: the in-flight hover-throttle estimate (on by default; docs/flying.md)
     hover_estimator: HoverEstimatorConfig = HoverEstimatorConfig()
+    #: the acceleration-disturbance observer and the shifted nominal (on by default; docs/robustness.md)
+    disturbance_observer: DisturbanceObserverConfig = DisturbanceObserverConfig()
 
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)

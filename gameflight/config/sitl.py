@@ -23,6 +23,8 @@ origin). The full form, with the defaults (documented in docs/paper-reproduction
       # vehicle_truth: {hover_throttle: 0.5, reported_hover_throttle: 0.42, hover_sag_per_s: 0.004}
       hover_estimator: null        # null: the estimator runs when vehicle_truth is given (fly.hover_estimator);
                                    # true / false: always / never
+      disturbance_observer: null   # null: the observer runs when the vehicle is not the model (vehicle_truth given,
+                                   # or the RotorPy plant) and fly.disturbance_observer.enabled; true / false
 """
 
 from __future__ import annotations
@@ -136,6 +138,10 @@ class SitlConfig(_Strict):
     #: whether the in-process sitl flies the hover-throttle estimator (``fly.hover_estimator``'s settings);
     #: null: when ``vehicle_truth`` is given (and ``fly.hover_estimator.enabled``), as ``fly`` would
     hover_estimator: Optional[bool] = None
+    #: whether the in-process sitl flies the disturbance observer (``fly.disturbance_observer``'s settings);
+    #: null: when the simulated vehicle is not the model (``vehicle_truth`` given, or ``plant: rotorpy``), as
+    #: ``fly`` would (docs/robustness.md); the paper's section V missions have neither and fly without it
+    disturbance_observer: Optional[bool] = None
 
     @field_validator("disturbance")
     @classmethod

@@ -17,6 +17,13 @@ Limits applied downstream (the SITL plant, ``fly``'s setpoint shaper) are report
 with :meth:`GameController.note_clipped`, which undoes the last integration.
 A version-1 schedule takes exactly the original path.
 
+With a :class:`~gameflight.core.disturbance_observer.DisturbanceObserver` (``disturbance_observer=``;
+beyond the paper, docs/robustness.md) each command first steps the observer with the measured
+velocity, then flies the nominal shifted by its estimate
+(:func:`~gameflight.core.disturbance_observer.shifted_nominal`: the thrust vector f* - d_hat); the
+command is reported to it afterwards, and :meth:`GameController.note_clipped` drops a clipped
+interval from it. Without one (the default) nothing of this runs.
+
 Past the horizon (t > t_f) the gains, reference and nominal input are those of the
 steady-state hover game at the final point (:mod:`gameflight.core.hold`): the final
 position, zero velocity, the final yaw, hover thrust; the vehicle is braked to rest and
@@ -30,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gameflight.core.augment import augmented_error
+from gameflight.core.disturbance_observer import DisturbanceObserver, shifted_nominal
 from gameflight.core.hold import HoldGains, hold_for_schedule
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import Command, P, Q, V
@@ -71,6 +79,8 @@ class GameController:
         used only with the integral block.
     integral_limit : clamp of each |xi_i|, m s (default: the schedule's
         ``augmentation.integral_limit_m_s``).
+    disturbance_observer : an acceleration-disturbance observer whose estimate shifts the nominal
+        (module docstring); None (the default): the paper's nominal.
     """
 
     name = "game"
@@ -81,8 +91,10 @@ class GameController:
         limits: CommandLimits | None = None,
         dt: float | None = None,
         integral_limit: float | None = None,
+        disturbance_observer: DisturbanceObserver | None = None,
     ):
         self.schedule = schedule
+        self.disturbance_observer = disturbance_observer
         self.limits = limits
         self.saturation_count = 0
         self.last_saturated = False
@@ -111,9 +123,19 @@ class GameController:
         self.xi = np.zeros(3)
         self.integrator_frozen_count = 0
         self._xi_before = None
+        if self.disturbance_observer is not None:
+            self.disturbance_observer.reset()
 
     def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """K (4, n), X* (10,), U* (4,) at t: the schedule's, or the hold's past the horizon."""
+        """K (4, n), X* (10,), U* (4,) at t: the schedule's, or the hold's past the horizon; with a
+        disturbance observer, X* and U* shifted by its current estimate (:func:`shifted_nominal`)."""
+        k, x_nom, u_nom = self._unshifted_nominal(t)
+        obs = self.disturbance_observer
+        if obs is not None:
+            x_nom, u_nom = shifted_nominal(x_nom, u_nom, obs.d_hat_m_s2, obs.d_dot_hat_m_s3)
+        return k, x_nom, u_nom
+
+    def _unshifted_nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self.hold is not None and t > self.schedule.horizon:
             return self.hold.K, self.hold.x_ref.copy(), self.hold.u_ref.copy()
         return self.schedule.at(t)
@@ -142,8 +164,20 @@ class GameController:
         ``omega`` is the measured body rate (rad/s, body frame, FLU), needed only with the
         rate-lag block (ignored otherwise).
         """
+        obs = self.disturbance_observer
+        if obs is not None:
+            obs.observe(t, v)
+            cmd = (
+                self._command_augmented(t, p, v, q, omega) if not self.augmentation.empty else self._command(t, p, v, q)
+            )
+            obs.sent(t, cmd.tau, q)
+            return cmd
         if not self.augmentation.empty:
             return self._command_augmented(t, p, v, q, omega)
+        return self._command(t, p, v, q)
+
+    def _command(self, t, p, v, q) -> Command:
+        """U = U* - K e (the paper's eq. 23), clipped when the controller has limits."""
         k, x_nom, u_nom = self.nominal(t)
         e = self._error(x_nom, p, v, q)
         self.last_error = e
@@ -158,11 +192,17 @@ class GameController:
     def _command_augmented(self, t, p, v, q, omega_meas) -> Command:
         """U = U* - K e_a, e_a = [e, xi, omega_meas - omega*]; then the anti-windup integration of xi."""
         aug = self.augmentation
-        k, x_nom, u_nom = self.nominal(t)
-        e = self._error(x_nom, p, v, q)
-        self.last_error = e
+        k, x_nom, u_nom = self._unshifted_nominal(t)
         held = self.hold is not None and t > self.schedule.horizon
         omega_nom = (np.zeros(3) if held else self.schedule.omega_at(t)) if aug.rate_lag else None
+        obs = self.disturbance_observer
+        if obs is not None:
+            w_before = u_nom[1:4].copy()
+            x_nom, u_nom = shifted_nominal(x_nom, u_nom, obs.d_hat_m_s2, obs.d_dot_hat_m_s3)
+            if omega_nom is not None:  # the shift's rates (its d_dot term) are the actual rates' too
+                omega_nom = omega_nom + (u_nom[1:4] - w_before)
+        e = self._error(x_nom, p, v, q)
+        self.last_error = e
         e_a = augmented_error(e, self.xi, omega_meas, omega_nom, aug)
         self.last_augmented_error = e_a
         u = u_nom - k @ e_a
@@ -188,8 +228,11 @@ class GameController:
         Anti-windup for limits the controller does not apply itself: with ``clipped`` the
         integration of xi done by the last :meth:`command` is undone (conditional integration,
         as if that command had been clipped here) and counted in :attr:`integrator_frozen_count`.
-        Call it at most once per command; without the integral block it does nothing.
+        Call it at most once per command; without the integral block it does nothing. A disturbance
+        observer does not integrate a clipped interval.
         """
+        if clipped and self.disturbance_observer is not None:
+            self.disturbance_observer.skip()
         if clipped and self._xi_before is not None:
             self.xi = self._xi_before
             self.integrator_frozen_count += 1

@@ -398,7 +398,10 @@ def fly_over(
         on_event("info", f"hover throttle estimated in flight from {seed:.3f} (band [{lo:.3f}, {hi:.3f}])")
     shaper = SetpointShaper(vehicle, hover_override, mission.g, thrust_map=thrust_map)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
-    controller = GameController(setup.schedule, dt=1.0 / cfg.rate_hz)  # dt: the integrator's step
+    observer = cfg.disturbance_observer.build(mission.g)  # on by default: drag, wind, thrust-map error
+    if observer is not None:
+        on_event("info", f"disturbance observer on ({observer.bandwidth_rad_s:g} rad/s): the nominal is shifted by it")
+    controller = GameController(setup.schedule, dt=1.0 / cfg.rate_hz, disturbance_observer=observer)
     session = Session(
         controller,
         setup.schedule.horizon,

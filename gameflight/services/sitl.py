@@ -22,7 +22,7 @@ from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
 from gameflight.planner import plan
 from gameflight.report.flight_plots import plot_flight
-from gameflight.sim.flight import FlightResult, make_controller, simulate
+from gameflight.sim.flight import FlightResult, make_controller, simulate, sitl_disturbance_observer
 from gameflight.sim.log import write_flight_log
 
 __all__ = ["SitlOutcome", "fly_sitl", "CONTROLLERS"]
@@ -122,6 +122,7 @@ def fly_sitl(
     reported_hover_throttle: Optional[float] = None,
     hover_sag_per_s: Optional[float] = None,
     hover_estimator: Optional[bool] = None,
+    disturbance_observer: Optional[bool] = None,
 ) -> SitlOutcome:
     """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
 
@@ -145,6 +146,8 @@ def fly_sitl(
         (nature's thrust: docs/robustness.md); None keeps the mission's.
     hover_estimator : fly the hover-throttle estimator or not (None: ``sitl.hover_estimator``, unset: on when the
         vehicle differs from its file).
+    disturbance_observer : fly the game with the disturbance observer or not (None: ``sitl.disturbance_observer``,
+        unset: on when the vehicle is not the model: a truth section or the RotorPy plant; docs/robustness.md).
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for bad options, mission or game;
     :class:`~gameflight.errors.FlightAborted` (exit 4) for a flight that diverges.
@@ -167,7 +170,8 @@ def fly_sitl(
         reported_hover_throttle=reported_hover_throttle,
         hover_sag_per_s=hover_sag_per_s,
     )
-    ctrl = make_controller(controller, sched, m)
+    observer = sitl_disturbance_observer(m, sitl, disturbance_observer) if controller == "game" else None
+    ctrl = make_controller(controller, sched, m, disturbance_observer=observer)
     if on_progress is not None:
         on_progress(0.0, float(duration or sitl.duration_s or sched.horizon))
     result = simulate(
@@ -202,6 +206,8 @@ def fly_sitl(
     if result.throttle is not None:  # the throttle path was flown: what the vehicle was and what was estimated
         out["vehicle_truth"] = result.meta["vehicle_truth"]
         out["hover_estimate"] = result.throttle.summary
+    if observer is not None:  # the acceleration disturbance estimated at the end of the flight
+        out["disturbance_observer"] = observer.as_dict()
     if controller == "game":  # which game flew: the paper's (no blocks, 10 states) or an extended one
         aug = sched.augmentation
         out["game_extensions"] = {"blocks": aug.blocks, "n_state": aug.n_state}

@@ -57,6 +57,8 @@ __all__ = [
     "physical_vehicle",
     "sitl_thrust_map",
     "thrust_path_on",
+    "disturbance_observer_on",
+    "sitl_disturbance_observer",
 ]
 
 Progress = Callable[[float, float], None]
@@ -190,11 +192,34 @@ def sitl_thrust_map(mission, sitl: SitlConfig, hover_estimator: Optional[bool] =
     return mission.fly.hover_estimator.build(seed, mission.g, enabled=on)
 
 
-def make_controller(name: str, schedule: Schedule, mission=None):
+def disturbance_observer_on(mission, sitl: SitlConfig, override: Optional[bool] = None) -> bool:
+    """Whether the in-process sitl's game flies the disturbance observer: ``override``, else
+    ``sitl.disturbance_observer``, else when the simulated vehicle is not the model (``sitl.vehicle_truth``
+    given, or the RotorPy plant) and ``fly.disturbance_observer.enabled``, as ``fly`` would fly it."""
+    if override is not None:
+        return bool(override)
+    if sitl.disturbance_observer is not None:
+        return bool(sitl.disturbance_observer)
+    not_the_model = sitl.vehicle_truth is not None or getattr(sitl.plant, "kind", None) == "rotorpy"
+    return not_the_model and mission.fly.disturbance_observer.enabled
+
+
+def sitl_disturbance_observer(mission, sitl: SitlConfig, override: Optional[bool] = None):
+    """The observer ``fly.disturbance_observer`` builds, when :func:`disturbance_observer_on`; else None."""
+    if not disturbance_observer_on(mission, sitl, override):
+        return None
+    return mission.fly.disturbance_observer.build(mission.g, enabled=True)
+
+
+def make_controller(name: str, schedule: Schedule, mission=None, disturbance_observer=None):
     """A controller by name: ``game`` (eq. 23), ``geometric`` or ``cascade`` (baselines); see
-    :mod:`gameflight.config.controller`. With a mission, the control period is ``1 / mission.rate_hz``."""
+    :mod:`gameflight.config.controller`. With a mission, the control period is ``1 / mission.rate_hz``.
+    ``disturbance_observer`` (the game only; :func:`sitl_disturbance_observer`) shifts the game's nominal."""
     dt = 1.0 / float(mission.rate_hz) if mission is not None else None
-    return controller_spec(name).build(schedule, dt=dt)
+    spec = controller_spec(name)
+    if disturbance_observer is not None and name == "game":
+        return spec.build(schedule, dt=dt, disturbance_observer=disturbance_observer)
+    return spec.build(schedule, dt=dt)
 
 
 def simulate(
