@@ -157,6 +157,7 @@ def plan_reference(
     integral: float | bool | None = None,
     rate_lag: float | tuple[float, float, float] | None = None,
     integral_limit: float | None = None,
+    integral_engage_m: float | None = None,
 ) -> tuple[Schedule, PlanSummary]:
     """Plan a gain schedule for a reference.
 
@@ -177,6 +178,8 @@ def plan_reference(
         result is exactly the 10-state schedule of version 1.
     integral_limit : the clamp of each |xi_i| the controller applies, m s (stored in the schedule's
         meta.augmentation); default DEFAULT_INTEGRAL_LIMIT (2 m s)
+    integral_engage_m : the controller integrates only while ||e_p|| is below this, m (stored in
+        meta.augmentation); default None: always
 
     Raises
     ------
@@ -205,6 +208,7 @@ def plan_reference(
         integral_weight=integral if integral is not False else None,
         rate_lag_s=rate_lag,
         integral_limit=augment.DEFAULT_INTEGRAL_LIMIT if integral_limit is None else float(integral_limit),
+        integral_engage_m=integral_engage_m if integral is not False and integral is not None else None,
     )
     u_sched, omega_nom = nom.u, None
     if aug.empty:
@@ -319,6 +323,7 @@ def plan(mission) -> Schedule:
         },
         integral=integral.weight if integral is not None else None,
         integral_limit=integral.limit_m_s if integral is not None else None,
+        integral_engage_m=integral.engage_m if integral is not None else None,
         rate_lag=rate_lag,
     )
     summary = sched.meta["plan"]

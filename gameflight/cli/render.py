@@ -89,7 +89,9 @@ def _extensions_text(ext: dict | None) -> str:
         return "none: the paper's game (10 states)"
     parts = []
     if "integral" in ext["blocks"]:
-        parts.append(f"integral (w_xi = {ext['integral_weight']:g}, |xi| <= {ext['integral_limit_m_s']:g} m s)")
+        engage = ext.get("integral_engage_m")
+        where = f", while |e_p| < {engage:g} m" if engage is not None else ""
+        parts.append(f"integral (w_xi = {ext['integral_weight']:g}, |xi| <= {ext['integral_limit_m_s']:g} m s{where})")
     if "rate_lag" in ext["blocks"]:
         t = ", ".join(f"{x * 1e3:.1f}" for x in ext["rate_lag_s"])
         delay = f", delay {ext['rate_loop_delay_s'] * 1e3:g} ms included" if ext.get("rate_loop_delay_s") else ""

@@ -28,7 +28,7 @@ from gameflight.config.references import (
 )
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
-from gameflight.core.augment import DEFAULT_INTEGRAL_LIMIT, DEFAULT_INTEGRAL_WEIGHT
+from gameflight.core.augment import DEFAULT_INTEGRAL_ENGAGE, DEFAULT_INTEGRAL_LIMIT, DEFAULT_INTEGRAL_WEIGHT
 from gameflight.core.references.base import Reference
 from gameflight.core.schedule import MAX_SAMPLES
 from gameflight.core.state import G_STANDARD
@@ -65,13 +65,16 @@ class IntegralSpec(_Strict):
 
     ``xi_dot = p - p*`` (m s, world frame), weighted ``w_xi`` in the game's cost
     (``Q_w = diag(I_10, w_xi I_3)``); the controller clamps each ``|xi_i|`` to
-    ``limit_m_s`` and freezes it while a command is clipped (anti-windup).
+    ``limit_m_s``, freezes it while a command is clipped and while ``||p - p*||`` exceeds
+    ``engage_m`` (anti-windup: integral separation; null integrates always).
     """
 
     weight: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = (
         DEFAULT_INTEGRAL_WEIGHT  #: w_xi (default 1: the paper's unit weight on every error state), 1/(m s)^2
     )
     limit_m_s: Positive = DEFAULT_INTEGRAL_LIMIT  #: clamp of each |xi_i|, m s
+    #: integrate only while the position error is below this, m (default 0.5); null: always
+    engage_m: Optional[Positive] = DEFAULT_INTEGRAL_ENGAGE
 
 
 def _integral_shorthand(v):

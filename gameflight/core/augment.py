@@ -58,6 +58,7 @@ __all__ = [
     "Augmentation",
     "DEFAULT_INTEGRAL_WEIGHT",
     "DEFAULT_INTEGRAL_LIMIT",
+    "DEFAULT_INTEGRAL_ENGAGE",
     "augment_linearization",
     "augmented_linearization_along",
     "augmented_dynamics",
@@ -71,6 +72,9 @@ __all__ = [
 DEFAULT_INTEGRAL_WEIGHT = 1.0
 #: default clamp of each integrator state |xi_i|, m s (anti-windup in the controller)
 DEFAULT_INTEGRAL_LIMIT = 2.0
+#: default integral separation: xi integrates only while ||p - p*|| is below this, m (anti-windup in the
+#: controller: the 2.5 m initial error of the Viviani start no longer winds the integrator up; docs/robustness.md)
+DEFAULT_INTEGRAL_ENGAGE = 0.5
 
 
 @dataclass(frozen=True)
@@ -83,12 +87,15 @@ class Augmentation:
     rate_weight : w_omega >= 0 on omega_a - omega* ((rad/s)^-2); default 0: the cost stays the paper's,
         the actual rates are penalised only through what they do to e.
     integral_limit : the controller clamps each |xi_i| to this, m s (anti-windup).
+    integral_engage_m : the controller integrates only while ||e_p|| is below this, m (integral separation,
+        anti-windup); None: always (a schedule planned before the key existed).
     """
 
     integral_weight: float | None = None
     rate_lag_s: tuple[float, float, float] | None = None
     rate_weight: float = 0.0
     integral_limit: float = DEFAULT_INTEGRAL_LIMIT
+    integral_engage_m: float | None = None
 
     def __post_init__(self):
         if self.integral_weight is not None:
@@ -105,6 +112,11 @@ class Augmentation:
             raise ValueError(f"rate_weight must be a finite number >= 0, got {self.rate_weight!r}")
         if not (math.isfinite(self.integral_limit) and self.integral_limit > 0.0):
             raise ValueError(f"integral_limit must be a positive number (m s), got {self.integral_limit!r}")
+        if self.integral_engage_m is not None:
+            eng = float(self.integral_engage_m)
+            if not (math.isfinite(eng) and eng > 0.0):
+                raise ValueError(f"integral_engage_m must be a positive number (m) or None, got {eng!r}")
+            object.__setattr__(self, "integral_engage_m", eng)
 
     # ---- layout -----------------------------------------------------------------
     @property
@@ -167,6 +179,7 @@ class Augmentation:
             "layout": self.layout,
             "integral_weight": self.integral_weight,
             "integral_limit_m_s": self.integral_limit,
+            "integral_engage_m": self.integral_engage_m,
             "rate_lag_s": list(self.rate_lag_s) if self.rate_lag else None,
             "rate_weight": self.rate_weight,
             "state_weight": "Q_w = diag(I_10, integral_weight I_3, rate_weight I_3) over the present blocks",
@@ -186,6 +199,7 @@ class Augmentation:
             rate_lag_s=tuple(m["rate_lag_s"]) if "rate_lag" in blocks else None,
             rate_weight=float(m.get("rate_weight", 0.0)),
             integral_limit=float(m.get("integral_limit_m_s", DEFAULT_INTEGRAL_LIMIT)),
+            integral_engage_m=m.get("integral_engage_m"),
         )
         if "integral" in blocks and m.get("integral_weight") is None:
             raise ValueError("augmentation: the integral block needs integral_weight")

@@ -11,7 +11,8 @@ the feedback is ``U = U* - K [e, xi, omega_meas - omega*]`` over the present
 blocks. The integrator state xi (m s, world frame) lives in the controller:
 after each command ``xi += dt e_p`` (forward Euler, dt the controller's period),
 each component clamped to +-integral_limit, and not integrated at all while the
-command was clipped by the limits (conditional integration, anti-windup).
+command was clipped by the limits (conditional integration, anti-windup) or while
+||e_p|| exceeds the schedule's ``integral_engage_m`` (integral separation).
 :meth:`GameController.reset` zeroes it (call it on the switch into offboard).
 Limits applied downstream (the SITL plant, ``fly``'s setpoint shaper) are reported
 with :meth:`GameController.note_clipped`, which undoes the last integration.
@@ -106,6 +107,9 @@ class GameController:
         self.integral_limit = float(self.augmentation.integral_limit if integral_limit is None else integral_limit)
         self.xi = np.zeros(3)  #: integral of the position error, m s (integral block only)
         self.integrator_frozen_count = 0  #: commands after which xi was not integrated (saturated)
+        #: integrate xi only while ||e_p|| is below this, m (the schedule's ``integral_engage_m``; None: always)
+        self.integral_engage = self.augmentation.integral_engage_m
+        self.integrator_separated_count = 0  #: commands after which xi was not integrated (||e_p|| too large)
         self.last_augmented_error = np.zeros(self.augmentation.n_state)
         #: the steady-state hold used for t > horizon (None: the last sample, as before)
         self.hold: HoldGains | None = hold_for_schedule(schedule, limits)
@@ -122,6 +126,7 @@ class GameController:
         self.last_saturated = False
         self.xi = np.zeros(3)
         self.integrator_frozen_count = 0
+        self.integrator_separated_count = 0
         self._xi_before = None
         if self.disturbance_observer is not None:
             self.disturbance_observer.reset()
@@ -216,6 +221,8 @@ class GameController:
         if aug.integral:
             if sat:
                 self.integrator_frozen_count += 1
+            elif self.integral_engage is not None and float(np.linalg.norm(e[P])) > self.integral_engage:
+                self.integrator_separated_count += 1  # integral separation: far from the curve, no integration
             else:
                 lim = self.integral_limit
                 self._xi_before = self.xi

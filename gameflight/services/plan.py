@@ -46,7 +46,11 @@ def game_extensions(schedule: Schedule, mission) -> dict[str, Any]:
     aug = schedule.augmentation
     out: dict[str, Any] = {"blocks": aug.blocks, "n_state": aug.n_state}
     if aug.integral:
-        out.update(integral_weight=aug.integral_weight, integral_limit_m_s=aug.integral_limit)
+        out.update(
+            integral_weight=aug.integral_weight,
+            integral_limit_m_s=aug.integral_limit,
+            integral_engage_m=aug.integral_engage_m,
+        )
     if aug.rate_lag:
         loop = mission.vehicle_config.rate_loop
         out.update(
