@@ -18,8 +18,9 @@ geometric and cascade baselines (with the hover estimate: the thrust map is fly'
 The figure is the max position error over [6, 14] s of the in-process ``sitl`` (seed 0); a flight that leaves
 the curve by more than a metre is marked "diverges".
 
-    python benchmarks/robustness_table.py              # both tables (about 3 minutes)
+    python benchmarks/robustness_table.py              # both tables (3 to 15 minutes, with the load)
     python benchmarks/robustness_table.py --no-rotorpy # the built-in plant only
+    python benchmarks/robustness_table.py --bandwidths 2,4,8   # fly's defaults against the observer's bandwidth
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gameflight.config.disturbance import DisturbanceConfig  # noqa: E402
+from gameflight.config.fly import DisturbanceObserverConfig  # noqa: E402
 from gameflight.config.mission import IntegralSpec, load_mission  # noqa: E402
 from gameflight.config.plant import PlantConfig  # noqa: E402
 from gameflight.config.sitl import VehicleTruth  # noqa: E402
@@ -115,10 +117,34 @@ def table(rows: dict) -> None:
         print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
 
 
+def bandwidths(values: list[float], rotorpy: bool) -> None:
+    """fly's defaults in conditions A (thrust error + sag + lag), B (all together) and C (RotorPy, 3 m/s wind)."""
+    base = load_mission(ROOT / "missions" / "viviani.yaml")
+    rows = {
+        "A": with_sitl(base, {**THRUST_ERROR, **SAG}, PlantConfig(rate_time_constant_s=LAG_S), None),
+        "B": with_sitl(base, {**THRUST_ERROR, **SAG}, PlantConfig(rate_time_constant_s=LAG_S), DRAG_WIND),
+    }
+    if rotorpy:
+        rows["RotorPy, 3 m/s wind"] = load_mission(ROOT / "missions" / "viviani_rotorpy.yaml")
+    print("fly's defaults, max position error over [6, 14] s, cm, against fly.disturbance_observer.bandwidth_rad_s\n")
+    print("| w (rad/s) | " + " | ".join(rows) + " |")
+    print("|---|" + "---|" * len(rows))
+    for w in values:
+        cells = []
+        for mission in rows.values():
+            fly = mission.fly.model_copy(update={"disturbance_observer": DisturbanceObserverConfig(bandwidth_rad_s=w)})
+            cells.append(flight(mission.model_copy(update={"fly": fly}), "fly's defaults"))
+        print(f"| {w:g} | " + " | ".join(cells) + " |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-rotorpy", action="store_true", help="only the built-in plant")
+    ap.add_argument("--bandwidths", default=None, help="comma-separated observer bandwidths (rad/s): that table only")
     args = ap.parse_args()
+    if args.bandwidths:
+        bandwidths([float(x) for x in args.bandwidths.split(",")], not args.no_rotorpy)
+        return
     base = load_mission(ROOT / "missions" / "viviani.yaml")
     print("Max position error over [6, 14] s, cm (in-process sitl, seed 0, missions/viviani.yaml)\n")
     table(

@@ -4,7 +4,9 @@
 # (cmd_ctbr), with its aerodynamics (parasitic and rotor drag, translational
 # lift) in a constant 3 m/s wind. Needs the optional extra:
 #   pip install 'gameflight[rotorpy]'
-# See gameflight/sim/rotorpy_plant.py for the parameters and the inner rate gain.
+# See gameflight/sim/rotorpy_plant.py for the parameters and the inner rate gain. The game flies with fly's
+# disturbance observer (sitl.disturbance_observer unset: on for a plant that is not the model), which removes
+# the wind's push (0.97 cm over [6, 14] s; 23.6 cm with --no-disturbance-observer; docs/robustness.md).
 version: 1
 name: viviani_rotorpy
 description: Table 1 Viviani curve on RotorPy's Multirotor, aero on, 3 m/s wind along +x

@@ -2,7 +2,8 @@
 # the true hover throttle is 0.5 (the vehicle file quad_690g says 0.35), MPC_THR_HOVER reports a stale 0.42
 # (used only where a vehicle file says hover_throttle: auto), the battery sags 0.004 per second, and the
 # autopilot's rate loop lags 40 ms. The in-process sitl flies the throttle path of fly with the hover-throttle
-# estimator of fly.hover_estimator (on, as in fly); --no-hover-estimator flies the file's 0.35 (docs/robustness.md).
+# estimator of fly.hover_estimator and the disturbance observer of fly.disturbance_observer (both on, as in fly);
+# --no-hover-estimator flies the file's 0.35, --no-disturbance-observer the paper's nominal (docs/robustness.md).
 version: 1
 name: viviani_thrust
 description: Viviani curve on a vehicle with a wrong thrust map, battery sag and a 40 ms rate-loop lag

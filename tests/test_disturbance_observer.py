@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, run_gameflight
 from gameflight.config.disturbance import DisturbanceConfig
 from gameflight.config.fly import DisturbanceObserverConfig
 from gameflight.config.mission import load_mission
@@ -159,3 +160,15 @@ def test_when_the_sitl_flies_the_observer():
     assert not disturbance_observer_on(off, off.sitl)
     obs = sitl_disturbance_observer(nature, nature.sitl)
     assert obs.bandwidth_rad_s == nature.fly.disturbance_observer.bandwidth_rad_s == 4.0
+
+
+def test_cli_sitl_reports_the_observer_and_switches_it_off():
+    mission = ROOT / "missions" / "viviani_thrust.yaml"
+    on = run_gameflight("sitl", mission, "--json", "--duration", "3")
+    off = run_gameflight("sitl", mission, "--json", "--duration", "3", "--no-disturbance-observer")
+    assert on.returncode == 0 and off.returncode == 0, on.stderr + off.stderr
+    est = json.loads(on.stdout)["disturbance_observer"]
+    assert est["bandwidth_rad_s"] == 4.0 and est["updates"] > 0 and len(est["d_hat_m_s2"]) == 3
+    assert "disturbance_observer" not in json.loads(off.stdout)
+    wire = run_gameflight("sitl", mission, "--mavlink", "udpout:127.0.0.1:9", "--no-disturbance-observer")
+    assert wire.returncode == 2 and "fly.disturbance_observer" in wire.stderr + wire.stdout
