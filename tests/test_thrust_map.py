@@ -331,7 +331,15 @@ def test_simulated_vehicle_sags_after_arming_and_reports_the_stale_parameter():
 def test_sitl_honours_the_truth_options_without_mavlink():
     from gameflight.services.sitl import fly_sitl
 
-    out = fly_sitl(MISSION, true_hover_throttle=0.5, hover_estimator=False, duration=8.0, window=(6.0, 8.0))
+    # the estimator and the disturbance observer (on with a truth section, as in fly) off: the file's map alone
+    out = fly_sitl(
+        MISSION,
+        true_hover_throttle=0.5,
+        hover_estimator=False,
+        disturbance_observer=False,
+        duration=8.0,
+        window=(6.0, 8.0),
+    )
     s = out.summary
     assert s["vehicle_truth"]["hover_throttle"] == 0.5 and s["hover_estimate"]["status"] == "off"
     assert s["max_error_m"] > 0.3  # flies low: the option was used

@@ -38,7 +38,12 @@ from pydantic import (
     model_validator,
 )
 
-from gameflight.core.disturbance_observer import DEFAULT_BANDWIDTH_RAD_S, DEFAULT_LIMIT_M_S2, DisturbanceObserver
+from gameflight.core.disturbance_observer import (
+    DEFAULT_BANDWIDTH_RAD_S,
+    DEFAULT_LIMIT_M_S2,
+    DEFAULT_MIN_HEIGHT_M,
+    DisturbanceObserver,
+)
 from gameflight.core.estimation import SavitzkyGolayVelocity
 from gameflight.core.hover_thrust import HoverThrustConfig, HoverThrustEstimator
 from gameflight.core.thrust_map import ThrustMap
@@ -156,11 +161,13 @@ class DisturbanceObserverConfig(_Strict):
     bandwidth_rad_s: float = Field(DEFAULT_BANDWIDTH_RAD_S, gt=0.0, le=50.0)
     #: clamp of each component of the estimate, m/s^2
     limit_m_s2: float = Field(DEFAULT_LIMIT_M_S2, gt=0.0, le=20.0)
+    #: nothing is integrated below this height (world z up, ground at 0), m: the ground's reaction is no push
+    min_height_m: float = Field(DEFAULT_MIN_HEIGHT_M, ge=0.0, le=100.0)
 
     def build(self, g: float, *, enabled: bool | None = None) -> DisturbanceObserver | None:
         """The observer (None when off; ``enabled`` overrides)."""
         on = self.enabled if enabled is None else enabled
-        return DisturbanceObserver(self.bandwidth_rad_s, self.limit_m_s2, g) if on else None
+        return DisturbanceObserver(self.bandwidth_rad_s, self.limit_m_s2, g, self.min_height_m) if on else None
 
 
 # --------------------------------------------------------------------------- pose source specs

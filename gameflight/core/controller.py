@@ -171,7 +171,7 @@ class GameController:
         """
         obs = self.disturbance_observer
         if obs is not None:
-            obs.observe(t, v)
+            obs.observe(t, v, float(p[2]))
             cmd = (
                 self._command_augmented(t, p, v, q, omega) if not self.augmentation.empty else self._command(t, p, v, q)
             )

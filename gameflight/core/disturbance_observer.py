@@ -48,6 +48,7 @@ __all__ = [
     "DEFAULT_BANDWIDTH_RAD_S",
     "DEFAULT_LIMIT_M_S2",
     "MAX_STEP_S",
+    "DEFAULT_MIN_HEIGHT_M",
 ]
 
 #: default w, rad/s: settles in about 1.5 s; the Viviani curve's drag (0.39 and 0.79 rad/s) is followed within
@@ -57,6 +58,9 @@ DEFAULT_BANDWIDTH_RAD_S = 4.0
 DEFAULT_LIMIT_M_S2 = 4.0
 #: an interval between two measurements longer than this (a stall, a lost pose) is not integrated, s
 MAX_STEP_S = 0.1
+#: default height below which nothing is integrated, m (world z up, ground at 0): on the ground the ground's
+#: reaction is a push the nominal must not cancel (the hover-throttle estimate's fly.hover_estimator.min_height_m)
+DEFAULT_MIN_HEIGHT_M = 0.3
 
 
 class DisturbanceObserver:
@@ -67,6 +71,7 @@ class DisturbanceObserver:
     bandwidth_rad_s : w, the triple pole of the error dynamics, rad/s (> 0)
     limit_m_s2 : clamp of each component of d_hat, m/s^2 (> 0)
     g : gravity, m/s^2
+    min_height_m : below this height (world z up, ground at 0) an interval is not integrated, m (>= 0)
     """
 
     def __init__(
@@ -74,6 +79,7 @@ class DisturbanceObserver:
         bandwidth_rad_s: float = DEFAULT_BANDWIDTH_RAD_S,
         limit_m_s2: float = DEFAULT_LIMIT_M_S2,
         g: float = G_STANDARD,
+        min_height_m: float = DEFAULT_MIN_HEIGHT_M,
     ):
         w = float(bandwidth_rad_s)
         if not (math.isfinite(w) and w > 0.0):
@@ -84,6 +90,7 @@ class DisturbanceObserver:
         self.bandwidth_rad_s = w
         self.limit_m_s2 = lim
         self.g = float(g)
+        self.min_height_m = float(min_height_m)
         self.reset()
 
     def reset(self) -> None:
@@ -95,15 +102,18 @@ class DisturbanceObserver:
         self._last: tuple[float, float, np.ndarray] | None = None  # (t, tau, q) of the last command
         self._skip = True
 
-    def observe(self, t: float, v_world: np.ndarray) -> None:
+    def observe(self, t: float, v_world: np.ndarray, height_m: float | None = None) -> None:
         """Step the observer over the interval since the last :meth:`sent` to time t with the measured velocity.
 
-        v_world : (3,) m/s, world z up. The first call, and any call after :meth:`skip`, only
-        sets v_hat to the measurement.
+        v_world : (3,) m/s, world z up; height_m : the measured height (world z, m), or None.
+        The first call, any call after :meth:`skip` and any below ``min_height_m`` only set
+        v_hat to the measurement.
         """
         v = np.asarray(v_world, dtype=float)
         last, skip = self._last, self._skip
         self._skip = False
+        if height_m is not None and not height_m >= self.min_height_m:
+            skip = True
         if last is None or skip or self._v_hat is None or not np.all(np.isfinite(v)):
             self._v_hat = v.copy() if np.all(np.isfinite(v)) else None
             return
