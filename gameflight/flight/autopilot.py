@@ -24,6 +24,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.errors import LinkError
 from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
+from gameflight.link.arrival import arrival_monotonic
 from gameflight.link.connection import ack_addressed_to
 from gameflight.pose.base import Pose
 from gameflight.pose.mavlink import MavlinkPoseSource
@@ -46,7 +47,10 @@ class AutopilotLink:
     mavlink_pose : MavlinkPoseSource, optional
         Fed with the autopilot's telemetry when the pose comes from MAVLink.
     clock : callable
-        Monotonic clock (s) used to stamp every received message.
+        Monotonic clock (s) used to stamp every received message. With the real one
+        (``time.monotonic``) a UDP message is stamped with its datagram's arrival in the
+        kernel (:mod:`gameflight.link.arrival`), so telemetry that waited in the socket
+        while the flyer was stopped carries its real age; a simulated clock stamps at read.
 
     The session (an object with ``on_heartbeat(now, base_mode, custom_mode)``
     and ``on_ack(now, command, result)``, i.e. a
@@ -64,6 +68,8 @@ class AutopilotLink:
         self.conn = conn
         self.mavlink_pose = mavlink_pose
         self.clock = clock
+        #: stamp messages with the kernel's arrival time (only on the real monotonic clock)
+        self._arrival_stamps = clock is time.monotonic and bool(getattr(conn, "kernel_timestamps", False))
         self.target: tuple[int, int] | None = None
         self.events = None
         self.last_heartbeat = None
@@ -84,8 +90,14 @@ class AutopilotLink:
     def _from_autopilot(self, msg) -> bool:
         return self.target is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == self.target
 
+    def _arrived(self) -> float:
+        """The monotonic instant the message being dispatched arrived (the kernel's stamp, else now)."""
+        if self._arrival_stamps:
+            return arrival_monotonic(self.conn.last_arrival_wall_s)
+        return self.clock()
+
     def _dispatch(self, msg) -> None:
-        now = self.clock()
+        now = self._arrived()
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             if self._from_autopilot(msg):

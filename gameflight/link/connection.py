@@ -34,6 +34,11 @@ sets it), so a second process on the same port is refused (:class:`LinkError`,
 "already in use: another controller ... holds udpin:HOST:PORT") instead of
 sharing the vehicle's telemetry.
 
+Arrival stamps: on UDP the kernel stamps each datagram as it enters the socket
+(``SO_TIMESTAMPNS``, :mod:`gameflight.link.arrival`); :attr:`MavConnection.last_arrival_wall_s`
+is that stamp for the message :meth:`MavConnection.recv` returned last, so a message that
+waited in the socket (a stopped flyer) carries its real age, not the instant it was read.
+
 Peer locking (``lock_peer=True``, udpin only): pymavlink's udpin keeps every
 sender as a peer forever and sends every frame to all of them. A locked
 connection instead adds no peer until the first HEARTBEAT of an autopilot
@@ -61,6 +66,7 @@ from typing import Any
 
 from gameflight.errors import InputError, LinkError
 from gameflight.link import px4
+from gameflight.link.arrival import enable_kernel_timestamps, recv_stamped
 from gameflight.link.logfile import LogSink, create_log
 from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, SignatureVerifier, Verdict, is_signed_v2
 
@@ -331,6 +337,11 @@ class MavConnection:
         #: UDP: each datagram is parsed on its own (a MAVLink frame never spans two datagrams)
         self._datagrams = self.endpoint.scheme in ("udpin", "udpout")
         self._parsed: deque = deque()
+        #: the kernel stamps each UDP datagram as it enters the socket (link/arrival.py); False: stamped when read
+        self.kernel_timestamps = self._datagrams and enable_kernel_timestamps(self._master.port)
+        #: arrival (CLOCK_REALTIME s, the kernel's stamp) of the datagram of the message recv returned last; None
+        #: when unknown (no kernel stamps, a stream transport)
+        self.last_arrival_wall_s: float | None = None
         self.stats = LinkStats()
         self.listeners: list[Callable[[Any], None]] = []
         self._tlog = None
@@ -612,16 +623,17 @@ class MavConnection:
         what is left of a cut frame is dropped (counted in ``stats.bad``).
         """
         while self._parsed:
-            msg, addr = self._parsed.popleft()
+            msg, addr, stamp = self._parsed.popleft()
             if self.peer is not None and addr != self.peer:
                 self.stats.foreign += 1  # parsed before the lock, from another address
                 continue
             self._msg_addr = addr
+            self.last_arrival_wall_s = stamp
             return msg
         master = self._master
         for _ in range(10_000):
             try:
-                data, addr = master.port.recvfrom(65535)
+                data, addr, stamp = recv_stamped(master.port, 65535)
             except (BlockingIOError, InterruptedError):
                 return None
             except OSError as exc:
@@ -652,10 +664,10 @@ class MavConnection:
             self._reset_parser()
         for m in msgs:
             master.post_message(m)
-        self._parsed.extend((m, addr) for m in msgs)
+        self._parsed.extend((m, addr, stamp) for m in msgs)
         if not self._parsed:
             return None
-        msg, self._msg_addr = self._parsed.popleft()
+        msg, self._msg_addr, self.last_arrival_wall_s = self._parsed.popleft()
         return msg
 
     def drain(self, limit: int = 10_000) -> list:

@@ -8,10 +8,10 @@ velocity estimate of packets that carry none.
 from __future__ import annotations
 
 import socket
-import time
 
 from gameflight.core.estimation import BodyRateFromAttitude, SavitzkyGolayVelocity
 from gameflight.errors import LinkError
+from gameflight.link.arrival import arrival_monotonic, enable_kernel_timestamps, recv_stamped
 from gameflight.link.pose_wire import PacketError, parse_pose_packet
 from gameflight.pose.base import Pose, PoseStats
 from gameflight.pose.gate import PoseGate
@@ -44,6 +44,7 @@ class UdpPoseSource:
             self.sock.close()
             raise LinkError(f"cannot listen for poses on {host}:{port}: {exc}") from exc
         self.sock.setblocking(False)
+        self.kernel_timestamps = enable_kernel_timestamps(self.sock)
         self.latest: Pose | None = None
         self.stats = PoseStats()
         self._filter = velocity if velocity is not None else SavitzkyGolayVelocity()
@@ -61,12 +62,12 @@ class UdpPoseSource:
         fresh = None
         while True:
             try:
-                data = self.sock.recv(2048)
+                data, _addr, wall = recv_stamped(self.sock, 2048)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break
-            t_recv = time.monotonic()
+            t_recv = arrival_monotonic(wall)  # the kernel's arrival stamp: a packet that waited is not fresh
             pose = self.accept(data, t_recv)
             if pose is not None:
                 fresh = pose
