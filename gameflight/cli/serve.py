@@ -31,7 +31,9 @@ def banner(start: ServeStart) -> Text:
         (f"simulated {start.autopilot} vehicle", "bold"),
         f" sys {start.system_id} comp {start.component_id} on ",
         (str(start.url), "cyan"),
-        f" (MAVLink 2{', signed' if start.signed else ''}) | mission {start.mission_name} | "
+        f" (MAVLink 2{', signed' if start.signed else ''}"
+        + (f", timestamps kept in {start.signing_state}" if start.signing_state else "")
+        + f") | mission {start.mission_name} | "
         f"true hover throttle {start.true_hover_throttle:.3f}"
         + (f" + {start.hover_sag_per_s:g}/s armed" if start.hover_sag_per_s else "")
         + (f", MPC_THR_HOVER {start.reported_hover_throttle:.3f}" if start.reported_hover_throttle is not None else "")
@@ -49,6 +51,12 @@ def summary_text(summary: ServeSummary) -> str:
         f"sent {summary.sent}, setpoints {summary.setpoints} "
         f"(rejected {summary.setpoints_rejected}), commands {summary.commands} | "
         f"worst loop lag {summary.max_loop_lag_ms:.1f} ms"
+        + (
+            f" | signing: {summary.replayed} replayed frames refused"
+            + (", timestamps restored" if summary.signing_state_restored else "")
+            if summary.signing_state
+            else ""
+        )
     )
 
 

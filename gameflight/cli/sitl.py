@@ -104,6 +104,13 @@ def sitl(
         "--signing-key",
         help="With --mavlink: MAVLink 2 signing key (64 hex digits or a passphrase); unsigned input is then dropped.",
     ),
+    signing_state: str = typer.Option(
+        "default",
+        "--signing-state",
+        help="With --mavlink --signing-key: the file keeping the signing timestamps across restarts, so that a "
+        "restarted vehicle refuses replayed frames (default: ~/.local/state/gameflight/signing-FINGERPRINT.json; "
+        "'none': not kept).",
+    ),
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
@@ -128,6 +135,7 @@ def sitl(
             reported_hover_throttle=reported_hover_throttle,
             hover_sag_per_s=hover_sag,
             signing_key=signing_key,
+            signing_state=signing_state,
             dialect=sim_dialect(autopilot),
         )
         return

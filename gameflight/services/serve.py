@@ -7,6 +7,7 @@ the socket opens), ``on_event(t, text)`` and ``on_status(vehicle, now)``.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,7 @@ from gameflight.config.mission import load_mission
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.errors import InputError
 from gameflight.link.connection import load_signing_key, parse_url, signing_key_from_passphrase
+from gameflight.link.signing_state import default_state_path, load_signing_state
 from gameflight.vehicle_sim.dialect import SimDialect
 from gameflight.vehicle_sim.px4 import PX4
 from gameflight.vehicle_sim.serve import ServeSummary, serve
@@ -42,6 +44,7 @@ class ServeStart:
     #: what MPC_THR_HOVER reports when it is not the true value (a stale parameter), else None
     reported_hover_throttle: Optional[float] = None
     hover_sag_per_s: float = 0.0  #: the true hover throttle's rise per second armed (battery sag)
+    signing_state: Optional[str] = None  #: the file keeping the signing timestamps across restarts, or None
 
 
 def parse_signing_key(key: str | bytes | None) -> bytes | None:
@@ -65,6 +68,7 @@ def serve_vehicle(
     *,
     duration: float | None = None,
     signing_key: str | bytes | None = None,
+    signing_state: str | os.PathLike | None = "default",
     disturbance: str | None = None,
     seed: int | None = None,
     dialect: SimDialect = PX4,
@@ -76,14 +80,20 @@ def serve_vehicle(
     """Serve the simulated vehicle on ``url`` until ``duration`` (s), SIGINT or SIGTERM.
 
     ``mission`` is a path or a loaded mission; ``signing_key`` 64 hex digits,
-    a key file or a passphrase; ``disturbance`` a preset name; any other
-    keyword is a :class:`VehicleSimOptions` field (e.g. ``true_hover_throttle``),
-    ignored when None. Unknown or invalid options and a bad URL raise
+    a key file or a passphrase; ``signing_state`` where the signing timestamps are kept across restarts
+    ("default": :func:`~gameflight.link.signing_state.default_state_path` of the key; "none" or None: not
+    kept, so a restarted vehicle accepts replays of the last minute, as the bare spec does);
+    ``disturbance`` a preset name; any other keyword is a :class:`VehicleSimOptions` field
+    (e.g. ``true_hover_throttle``), ignored when None. Unknown or invalid options and a bad URL raise
     :class:`InputError` before ``on_start`` is called.
     """
     if isinstance(mission, (str, Path)):
         mission = load_mission(mission)
     key = parse_signing_key(signing_key)
+    state_path = None
+    if key is not None and signing_state is not None and str(signing_state) != "none":
+        state_path = default_state_path(key) if str(signing_state) == "default" else Path(signing_state)
+        load_signing_state(state_path)  # a bad state file is refused before anything is shown
     fields = {k: v for k, v in sim_options.items() if v is not None}
     unknown = set(fields) - set(VehicleSimOptions.model_fields)
     if unknown:
@@ -103,6 +113,7 @@ def serve_vehicle(
                 component_id=options.component_id,
                 url=url,
                 signed=key is not None,
+                signing_state=str(state_path) if state_path is not None else None,
                 mission_name=mission.name,
                 true_hover_throttle=float(options.true_hover_throttle or mission.vehicle_config.thrust.hover()),
                 telemetry_rate_hz=options.telemetry_rate_hz,
@@ -118,6 +129,7 @@ def serve_vehicle(
         dialect=dialect,
         duration=duration,
         signing_key=key,
+        signing_state=state_path,
         disturbance=disturbance,
         seed=seed,
         on_event=on_event,

@@ -9,6 +9,7 @@ tick is due, answers every message at once, and reports events through
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -19,6 +20,7 @@ import numpy as np
 
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.link.connection import MavConnection
+from gameflight.link.signing_state import SigningStateKeeper
 from gameflight.vehicle_sim.dialect import SimDialect
 from gameflight.vehicle_sim.px4 import PX4
 from gameflight.vehicle_sim.vehicle import SimulatedVehicle, build_vehicle_sim
@@ -42,6 +44,10 @@ class ServeSummary:
     stopped_by: str  #: "duration", "signal" or "stop"
     max_loop_lag_ms: float  #: worst lateness of a wakeup against its deadline
     bad: int = 0  #: datagrams dropped by the link: undecodable (CRC, framing) or failing the signature check
+    #: signed frames refused as replays (a timestamp not newer than its stream's last one, restored ones included)
+    replayed: int = 0
+    signing_state: str | None = None  #: the file that keeps the signing timestamps, or None
+    signing_state_restored: bool = False  #: the state was read from that file at start (a restart)
 
 
 def serve(
@@ -52,6 +58,7 @@ def serve(
     dialect: SimDialect = PX4,
     duration: float | None = None,
     signing_key: bytes | None = None,
+    signing_state: str | os.PathLike | None = None,
     disturbance: str | None = None,
     seed: int | None = None,
     stop: threading.Event | None = None,
@@ -62,13 +69,21 @@ def serve(
     """Run the simulated vehicle in real time on ``url`` until ``duration`` (s), a signal, or ``stop``.
 
     ``mission`` is a loaded mission; ``signing_key`` 32 bytes (MAVLink 2
-    signing: unsigned input is then dropped); ``disturbance`` a preset name;
+    signing: unsigned input is then dropped); ``signing_state`` the file that keeps the signing timestamps
+    across restarts (:mod:`gameflight.link.signing_state`; None: not kept); ``disturbance`` a preset name;
     ``seed`` the seed of gusts and noise (default the mission's). SIGINT and
     SIGTERM end the loop cleanly when called from the main thread.
     """
     conn = MavConnection(
         url, source_system=options.system_id, source_component=options.component_id, signing_key=signing_key
     )
+    keeper = None
+    if signing_key is not None and signing_state is not None:
+        try:
+            keeper = SigningStateKeeper(conn.verifier, signing_state)
+        except BaseException:
+            conn.close()
+            raise
     rng = np.random.default_rng(mission.sitl.seed if seed is None else seed)
     sim = build_vehicle_sim(mission, options, conn.mav, disturbance=disturbance, rng=rng, dialect=dialect)
     stop = stop or threading.Event()
@@ -112,12 +127,16 @@ def serve(
                 while n_events < len(sim.events):
                     on_event(*sim.events[n_events])
                     n_events += 1
+            if keeper is not None:
+                keeper.tick()
             if on_status is not None and now >= next_status:
                 on_status(sim, now)
                 next_status = now + status_period_s
     finally:
         for sig, h in old_handlers.items():
             signal.signal(sig, h)
+        if keeper is not None:
+            keeper.close()
         conn.close()
     st = sim.state
     return ServeSummary(
@@ -133,4 +152,7 @@ def serve(
         stopped_by=stopped_by[0],
         max_loop_lag_ms=max(0.0, max_lag) * 1e3,
         bad=conn.stats.bad,
+        replayed=int(conn.stats.signing.get("REPLAYED", 0)),
+        signing_state=str(keeper.path) if keeper is not None else None,
+        signing_state_restored=bool(keeper is not None and keeper.restored),
     )

@@ -1,0 +1,220 @@
+"""Signing timestamps that survive a restart: the replay window of a restarted vehicle, closed.
+
+The MAVLink 2 signing spec accepts a frame of a stream it has not seen when
+its timestamp is no more than one minute behind the local one. A vehicle that
+restarts forgets its streams, so within that minute every signed frame
+recorded before the restart is "new" again: replayed, the frames of a
+finished ``fly`` session armed a restarted vehicle, switched it to OFFBOARD
+and climbed it to 2.5 m (issue 11 item 3). The spec asks systems to persist
+their timestamp; this module persists the local timestamp *and* the last
+accepted timestamp of every stream, so that after a restart the known streams
+continue where they were.
+
+The state is saved every ``period_s`` (0.5 s) while it changes, and when the
+link closes, atomically (a temporary file, then ``os.replace``; mode 0600).
+A process killed between two saves loses at most ``period_s`` of stream
+progress; :func:`restore` therefore raises every restored timestamp by a
+reservation of ``period_s`` plus a margin (in the stream's own ticks), above
+anything a sender could have sent before the crash. A genuine sender is
+never refused for it: its clock has moved on by the time the restarted
+vehicle listens (a restart takes longer than the reservation).
+
+File format (JSON, at most 1 MB)::
+
+    {"format": "gameflight-signing-state", "version": 1, "local_timestamp": T,
+     "streams": [[sysid, compid, link_id, timestamp], ...]}
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import stat
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gameflight.errors import InputError
+from gameflight.link.signing import MAX_TIMESTAMP, TICKS_PER_S, SignatureVerifier
+
+__all__ = [
+    "SigningState",
+    "load_signing_state",
+    "save_signing_state",
+    "restore",
+    "SigningStateKeeper",
+    "default_state_path",
+    "RESERVATION_S",
+    "SAVE_PERIOD_S",
+]
+
+FORMAT = "gameflight-signing-state"
+VERSION = 1
+MAX_BYTES = 1 << 20
+#: how often a changed state is written while the link runs, s
+SAVE_PERIOD_S = 0.5
+#: how far every restored timestamp is raised, s of the stream's clock (the save period plus a margin)
+RESERVATION_S = 1.0
+
+
+@dataclass
+class SigningState:
+    """What a signed link must remember across restarts: its local timestamp and each stream's last one (ticks)."""
+
+    local_timestamp: int = 0
+    streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
+
+
+def default_state_path(key: bytes) -> Path:
+    """Where a vehicle keeps the state of a key by default: ``$XDG_STATE_HOME/gameflight`` (``~/.local/state``),
+    named by the key's fingerprint (the first 16 hex digits of its SHA-256, not the key)."""
+    base = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
+    return Path(base) / "gameflight" / f"signing-{hashlib.sha256(bytes(key)).hexdigest()[:16]}.json"
+
+
+def _bad(path: Path, why: str) -> InputError:
+    return InputError(
+        f"signing state {path}: {why} (remove it to start afresh; replays of old sessions are then possible)"
+    )
+
+
+def load_signing_state(path: str | os.PathLike) -> SigningState | None:
+    """The state saved at ``path``; None when there is no file yet; :class:`InputError` when it is not a valid one."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise _bad(path, f"cannot be read ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise _bad(path, "is not a regular file")
+        if st.st_size > MAX_BYTES:
+            raise _bad(path, f"is {st.st_size} bytes, more than {MAX_BYTES}")
+        raw = os.read(fd, MAX_BYTES + 1)
+    finally:
+        os.close(fd)
+    try:
+        doc = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise _bad(path, "is not JSON") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT or doc.get("version") != VERSION:
+        raise _bad(path, f"is not a {FORMAT} file of version {VERSION}")
+    local = doc.get("local_timestamp")
+    streams = doc.get("streams")
+    if not _is_timestamp(local) or not isinstance(streams, list):
+        raise _bad(path, "has no valid local_timestamp and streams")
+    out = SigningState(local_timestamp=int(local))
+    for row in streams:
+        if (
+            not isinstance(row, list)
+            or len(row) != 4
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in row)
+            or not all(0 <= x <= 255 for x in row[:3])
+            or not _is_timestamp(row[3])
+        ):
+            raise _bad(path, f"has a bad stream entry {row!r:.60}")
+        out.streams[(row[0], row[1], row[2])] = row[3]
+    return out
+
+
+def _is_timestamp(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= MAX_TIMESTAMP
+
+
+def state_of(verifier: SignatureVerifier) -> SigningState:
+    return SigningState(local_timestamp=int(verifier.clock.timestamp), streams=dict(verifier.streams))
+
+
+def save_signing_state(path: str | os.PathLike, state: SigningState) -> None:
+    """Write ``state`` to ``path`` atomically (mode 0600); OSError if it cannot."""
+    path = Path(path)
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "local_timestamp": int(state.local_timestamp),
+        "streams": [[s, c, link, int(ts)] for (s, c, link), ts in sorted(state.streams.items())],
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(doc, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def restore(verifier: SignatureVerifier, state: SigningState, reservation_s: float = RESERVATION_S) -> None:
+    """Continue ``verifier`` from a saved state: every stream's timestamp, and the local one, raised by the
+    reservation (never lowered below what the verifier has now)."""
+    r = int(reservation_s * TICKS_PER_S)
+    for stream, ts in state.streams.items():
+        verifier.streams[stream] = max(verifier.streams.get(stream, 0), min(MAX_TIMESTAMP, ts + r))
+    verifier.clock.timestamp = max(int(verifier.clock.timestamp), min(MAX_TIMESTAMP, state.local_timestamp + r))
+
+
+class SigningStateKeeper:
+    """Loads a verifier's state at start, saves it every ``period_s`` while it changes, and at :meth:`close`.
+
+    A save that fails (a full disk) is counted in :attr:`errors` and retried at the next period: the link
+    goes on (the replay window is then the time since the last good save).
+    """
+
+    def __init__(
+        self,
+        verifier: SignatureVerifier,
+        path: str | os.PathLike,
+        *,
+        period_s: float = SAVE_PERIOD_S,
+        clock=time.monotonic,
+    ):
+        self.verifier = verifier
+        self.path = Path(path)
+        self.period_s = float(period_s)
+        self.clock = clock
+        self.errors = 0
+        self.saves = 0
+        state = load_signing_state(self.path)
+        self.restored = state is not None
+        if state is not None:
+            restore(verifier, state, reservation_s=max(RESERVATION_S, 2.0 * self.period_s))
+        self._last = None
+        self.save()  # the file exists from the start (and a path that cannot be written is known at once)
+        self._next = self.clock() + self.period_s
+
+    def _snapshot(self) -> tuple:
+        return (self.verifier.clock.timestamp, tuple(sorted(self.verifier.streams.items())))
+
+    def save(self) -> bool:
+        snap = self._snapshot()
+        if snap == self._last:
+            return True
+        try:
+            save_signing_state(self.path, state_of(self.verifier))
+        except OSError:
+            self.errors += 1
+            return False
+        self._last = snap
+        self.saves += 1
+        return True
+
+    def tick(self) -> None:
+        """Call often (each loop turn): saves when a period has passed."""
+        now = self.clock()
+        if now >= self._next:
+            self._next = now + self.period_s
+            self.save()
+
+    def close(self) -> None:
+        self.save()
