@@ -77,8 +77,10 @@ def test_viviani_in_guided_tracks_within_2_cm_and_hands_over_to_brake(viviani):
     assert all(int(m.param1) & px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED for _, m in switch)
     modes = [text for _, text in run.vehicle_events if text.startswith("mode ")]
     assert modes == ["mode LOITER -> GUIDED", "mode GUIDED -> BRAKE"], modes
-    # the check came first (PARAM_REQUEST_READ GUID_OPTIONS), nothing was set
-    assert not _inbox(run, "PARAM_SET")
+    # the check came first (PARAM_REQUEST_READ GUID_OPTIONS), GUID_OPTIONS was not set; GUID_TIMEOUT was set to
+    # fly.offboard_loss_s (0.5 s) for the flight and restored to ArduPilot's 3 s after
+    sets = [(m.param_id, m.param_value) for _, m in _inbox(run, "PARAM_SET")]
+    assert sets == [("GUID_TIMEOUT", 0.5), ("GUID_TIMEOUT", 3.0)], sets
     arm = run.commands(px4.MAV_CMD_COMPONENT_ARM_DISARM)
     reads = [t for t, m in _inbox(run, "PARAM_REQUEST_READ") if m.param_id == "GUID_OPTIONS"]
     assert reads and arm and reads[0] < arm[0][0]
@@ -117,7 +119,7 @@ def test_set_params_sets_guid_options_flies_and_restores_it(viviani):
     assert r.reason is EndReason.COMPLETED and r.handover_mode == "BRAKE" and r.handover_acked is True, r
     used, true = _errors_6_14(mission, run)
     assert used < 0.02 and true < 0.02
-    sets = _inbox(run, "PARAM_SET")
+    sets = [(t, m) for t, m in _inbox(run, "PARAM_SET") if m.param_id == "GUID_OPTIONS"]
     assert [(m.param_id, m.param_value, m.param_type) for _, m in sets] == [
         ("GUID_OPTIONS", 8.0, px4.MAV_PARAM_TYPE_INT32),
         ("GUID_OPTIONS", 0.0, px4.MAV_PARAM_TYPE_INT32),
@@ -134,8 +136,8 @@ def test_a_stalled_setpoint_stream_ends_in_guided_levelled_at_its_altitude(vivia
     """The setpoints stop reaching the vehicle 4 s into GUIDED (the flyer goes on): after GUID_TIMEOUT the
     simulated ArduCopter stays in GUIDED, levels at its yaw and holds its altitude, as ``angle_control_run`` does."""
     mission, schedule = viviani
-    timeout_s = 1.0
-    dialect = ArduCopterSimDialect(guid_options=8, guid_timeout_s=timeout_s)
+    timeout_s = 0.5  # fly.offboard_loss_s: fly sets GUID_TIMEOUT (here 1 s) to it for the flight
+    dialect = ArduCopterSimDialect(guid_options=8, guid_timeout_s=1.0)
     stall: dict = {}
     samples: list = []
 
@@ -156,7 +158,7 @@ def test_a_stalled_setpoint_stream_ends_in_guided_levelled_at_its_altitude(vivia
     assert last.level_hold and last.t <= stall["t"]
     t_stall = last.t
     timeouts = [(t, text) for t, text in events if "timeout" in text]
-    assert len(timeouts) == 1 and timeouts[0][1] == "guided timeout: no setpoint for 1 s, levelling", events
+    assert len(timeouts) == 1 and timeouts[0][1] == "guided timeout: no setpoint for 0.5 s, levelling", events
     t_out = timeouts[0][0]
     assert timeout_s < t_out - t_stall <= timeout_s + 0.01
     # still GUIDED until the flyer's own hand-over (it never saw a mode change)

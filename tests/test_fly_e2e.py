@@ -679,6 +679,7 @@ def test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal(tmp_path):
     port = free_udp_port()
     stop_peer = threading.Event()
     received = []
+    params = {"COM_OF_LOSS_T": 1.0}
 
     def peer():
         conn = MavConnection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
@@ -700,8 +701,13 @@ def test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal(tmp_path):
                 for m in conn.drain():
                     if m.get_type() == "COMMAND_LONG":
                         received.append(m)
-                    elif m.get_type() == "PARAM_REQUEST_READ":  # parameters yes (fly's target probe), commands no
-                        conn.mav.param_value_send(b"SYS_AUTOSTART", 0.0, 6, 1, 0)
+                    elif m.get_type() == "PARAM_REQUEST_READ":  # parameters yes (the target probe, offboard
+                        # loss time), commands no
+                        name = m.param_id if m.param_index == -1 else "SYS_AUTOSTART"
+                        conn.mav.param_value_send(name.encode(), params.get(name, 0.0), 9, 2, 0)
+                    elif m.get_type() == "PARAM_SET":
+                        params[m.param_id] = m.param_value
+                        conn.mav.param_value_send(m.param_id.encode(), m.param_value, 9, 2, 0)
                 k += 1
                 time.sleep(0.02)
         finally:

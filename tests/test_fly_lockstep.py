@@ -143,7 +143,7 @@ def test_telemetry_pose_dropout_holds_after_exactly_the_pose_timeout(viviani):
     assert cfg.pose_timeout_s < reaction <= cfg.pose_timeout_s + 1.0 / cfg.rate_hz + 1e-9
     # (the pose is 1 ms old at each tick: lockstep.SETUP_TO_LOOP_S)
     assert r.detail == "newest pose is 101 ms old (timeout 100 ms)"
-    assert run.vehicle_events[-1][1].startswith("mode OFFBOARD -> AUTO.LOITER")
+    assert [e for _, e in run.vehicle_events if e.startswith("mode ")][-1].startswith("mode OFFBOARD -> AUTO.LOITER")
 
 
 def test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout(viviani):
@@ -163,7 +163,7 @@ def test_heartbeat_gap_ends_the_flight_after_the_heartbeat_timeout(viviani):
     delay = _hold_after(run, t_last_hb)
     print(f"Hold asked {delay:.4f} s after the last heartbeat (timeout {cfg.heartbeat_timeout_s:g} s)")
     assert cfg.heartbeat_timeout_s < delay <= cfg.heartbeat_timeout_s + 1.0 / cfg.rate_hz + 1e-9
-    assert run.vehicle_events[-1][1].startswith("mode OFFBOARD -> AUTO.LOITER")
+    assert [e for _, e in run.vehicle_events if e.startswith("mode ")][-1].startswith("mode OFFBOARD -> AUTO.LOITER")
 
 
 def test_an_autopilot_that_never_acks_is_refused_cleanly(viviani):

@@ -206,7 +206,7 @@ def test_max_stall_s_null_turns_the_stall_check_off(viviani):
 
 def test_the_offboard_loss_time_is_short_for_the_flight_and_restored_after(viviani):
     """fly.offboard_loss_s = 0.5: COM_OF_LOSS_T is set to 0.5 s before the switch (read back) and put back to the
-    vehicle's 1 s after the Hold; null (the default) leaves it alone. Before: COM_OF_LOSS_T stayed at 1 s."""
+    vehicle's 1 s after the Hold (0.5 is the default); null leaves it alone. Before: COM_OF_LOSS_T stayed at 1 s."""
     mission, schedule = viviani
     run = _fly(mission, schedule, _config(mission, offboard_loss_s=0.5))
     assert run.result.reason is EndReason.COMPLETED, run.result
@@ -216,7 +216,8 @@ def test_the_offboard_loss_time_is_short_for_the_flight_and_restored_after(vivia
     hold = run.commands(px4.MAV_CMD_DO_SET_MODE, HOLD_MODE)
     assert params[0][0] < t_on and params[1][0] >= hold[0][0], (params, t_on)
     assert any("COM_OF_LOSS_T set to 0.5 s" in text for _, text in run.events)
-    left = _fly(mission, schedule, _config(mission))  # the default: null
+    assert _config(mission).offboard_loss_s == 0.5  # the default
+    left = _fly(mission, schedule, _config(mission, offboard_loss_s=None))
     assert not any(text.startswith("param COM_OF_LOSS_T") for _, text in left.vehicle_events)
 
 

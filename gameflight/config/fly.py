@@ -368,9 +368,10 @@ class FlyConfig(_Strict):
     #: flight in Hold (``stalled``) instead of steering from stale poses (s; null: off; docs/safety.md)
     max_stall_s: Optional[float] = Field(0.1, gt=0.0, le=10.0)
     #: the autopilot's offboard-loss time for the flight (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT), set with
-    #: PARAM_SET before the switch, read back and restored at the end (s; null, the default: leave it; 0.5
-    #: recommended: a hung flyer then leaves the vehicle on its last setpoint half a second; docs/safety.md)
-    offboard_loss_s: Optional[float] = Field(None, gt=0.0, le=60.0)
+    #: PARAM_SET before the switch, read back and restored at the end (s; 0.5 by default: a hung flyer leaves
+    #: the vehicle on its last setpoint half a second, not PX4's 1 s or ArduPilot's 3 s; null: leave it as it
+    #: is; docs/safety.md)
+    offboard_loss_s: Optional[float] = Field(0.5, gt=0.0, le=60.0)
     #: after the schedule ends, keep commanding its final nominal point this long, then hand over (s)
     hold_s: float = Field(2.0, ge=0.0, le=600.0)
     #: what the autopilot is told at the end of a flight: AUTO.LOITER (Hold) or AUTO.LAND
