@@ -20,7 +20,12 @@ embedded core, no ``mavsdk_server``) on an event loop in a background thread:
   raw through ``MavlinkDirectAsync.subscribe_message`` so the same
   :class:`~gameflight.pose.mavlink.MavlinkPoseSource` and heartbeat logic apply.
   Each is stamped with ``time.monotonic()`` when MAVSDK's callback fires.
-- parameters (the dialect's hover thrust, PX4: MPC_THR_HOVER): ``ParamAsync.get_param_float``.
+- parameters (the dialect's hover thrust, PX4: MPC_THR_HOVER; the offboard-loss time fly sets for the flight):
+  ``ParamAsync.get_param_float`` / ``set_param_float`` (``_int`` for INT32 parameters).
+- the watch (issue 11): COMMAND_ACKs come raw too; one addressed to someone else is counted
+  (``foreign_acks``), one addressed to MAVSDK's ids (1, 195) for a command neither fly nor MAVSDK's own
+  machinery (:data:`MAVSDK_OWN_COMMANDS`) sent ends the flight as another controller's; the armed flag and
+  mode of every heartbeat are the session's, as on the pymavlink backend.
 - target: the (system, component) of the first autopilot HEARTBEAT (component 1,
   not MAV_AUTOPILOT_INVALID) that reaches us; the set-up then asks the dialect.
 - pose forwarding (``forward_odometry_hz``) is not offered: MAVSDK's Mocap
@@ -52,11 +57,15 @@ from gameflight.errors import LinkError
 from gameflight.flight.autopilot import TELEMETRY_MESSAGES
 from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
-from gameflight.link.connection import MavConnection, parse_url
+from gameflight.link.connection import MavConnection, ack_addressed_to, parse_url
 from gameflight.link.dialect import CommandResult
 from gameflight.link.logfile import LogSink, create_log
 
-__all__ = ["MavsdkLink", "mavsdk_url"]
+__all__ = ["MavsdkLink", "mavsdk_url", "MAVSDK_OWN_COMMANDS"]
+
+#: commands MAVSDK's plugins and core send by themselves (message rates, requests for messages and capabilities,
+#: the mode and arming of the plugins fly calls): an ACK for one of these is MAVSDK's business, not an intruder's
+MAVSDK_OWN_COMMANDS = frozenset({176, 400, 511, 512, 519, 520, 521, 2504, 2505})
 
 
 def mavsdk_url(url: str) -> str:
@@ -105,6 +114,8 @@ class MavsdkLink:
         self.received = 0
         self.failed_setpoints = 0
         self.forwarded = 0
+        self.foreign_acks = 0  #: COMMAND_ACKs from the autopilot addressed to someone else (ignored)
+        self.commands_sent: set[int] = set()  #: MAV_CMD ids fly asked MAVSDK to send
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._rx, self._tx = socket.socketpair()
         self._rx.setblocking(False)
@@ -118,7 +129,9 @@ class MavsdkLink:
             else None
         )
         self._tlog_flushed = clock()
-        self._enc = self._tap.mavlink.MAVLink(None, srcSystem=1, srcComponent=195)  # MAVSDK's companion ids
+        #: MAVSDK's own ids as a companion computer: what its messages carry, and what the ACKs for them address
+        self.own_ids = (1, 195)
+        self._enc = self._tap.mavlink.MAVLink(None, srcSystem=self.own_ids[0], srcComponent=self.own_ids[1])
         self._t_boot = clock()
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk", daemon=True)
@@ -163,7 +176,8 @@ class MavsdkLink:
         self.telemetry = TelemetryAsync(system)
         self.param = ParamAsync(system)
         self.direct = MavlinkDirectAsync(system)
-        kinds = ["HEARTBEAT"] + (list(self.mavlink_pose.message_types()) if self.mavlink_pose is not None else [])
+        kinds = ["HEARTBEAT", "COMMAND_ACK"]
+        kinds += list(self.mavlink_pose.message_types()) if self.mavlink_pose is not None else []
         for kind in kinds:
             self._tasks.append(asyncio.ensure_future(self._subscribe(kind)))
 
@@ -229,8 +243,27 @@ class MavsdkLink:
                     self.last_heartbeat = (t, msg)
                     if self.events is not None:
                         self.events.on_heartbeat(t, msg.base_mode, msg.custom_mode)
+            elif msg.get_type() == "COMMAND_ACK":
+                self._watch_ack(t, msg)
             elif self.mavlink_pose is not None and self.target is not None and msg.get_srcSystem() == self.target[0]:
                 self.mavlink_pose.feed(msg, t)
+
+    def _watch_ack(self, t: float, msg) -> None:
+        """The autopilot's COMMAND_ACKs, as MAVSDK heard them (its plugins match their own): one addressed to
+        someone else is counted (another ground station's answer); one addressed to MAVSDK's ids for a command
+        neither fly nor MAVSDK's own machinery sent is an intruder commanding the vehicle with our ids."""
+        if self.target is None or msg.get_srcSystem() != self.target[0]:
+            return
+        if not ack_addressed_to(msg, self.own_ids):
+            self.foreign_acks += 1
+            return
+        command = int(getattr(msg, "command", -1))
+        if command in self.commands_sent or command in MAVSDK_OWN_COMMANDS:
+            return
+        if self.events is not None and hasattr(self.events, "on_intruder"):
+            self.events.on_intruder(
+                t, f"a COMMAND_ACK for command {command} fly never sent, addressed to fly: another controller"
+            )
 
     def wait_heartbeat(self, timeout_s: float):
         deadline = self.clock() + timeout_s
@@ -282,6 +315,7 @@ class MavsdkLink:
         }
         call = calls[request.name]
         self._inflight.add(request.name)
+        self.commands_sent.add(int(request.command))
         p = [float(x) for x in request.params] + [0.0] * (7 - len(request.params))
         self._write_sent(self._enc.command_long_encode(self.target[0], self.target[1], request.command, 0, *p))
 
@@ -327,6 +361,24 @@ class MavsdkLink:
             return [f"telemetry rate for message {ids} not set ({exc}); flying at the autopilot's rate"]
         return []
 
+    def set_param(self, name: str, value: float, param_type: int, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """``ParamAsync.set_param_float`` / ``set_param_int`` by the MAV_PARAM_TYPE (6 INT32, 9 REAL32); the value
+        read back, or :class:`LinkError` (the caller checks it)."""
+
+        async def go():
+            if param_type == 6:
+                await self.param.set_param_int(name, int(round(value)))
+                return float(await self.param.get_param_int(name))
+            await self.param.set_param_float(name, float(value))
+            return float(await self.param.get_param_float(name))
+
+        try:
+            return float(self._run(go(), timeout_s * retries + 2.0))
+        except LinkError:
+            raise
+        except Exception as exc:
+            raise LinkError(f"the autopilot did not take {name} = {value:g} through MAVSDK: {exc}") from None
+
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
         async def go():
             return await self.param.get_param_float(name)
@@ -347,7 +399,13 @@ class MavsdkLink:
         return self._tlog.errors if self._tlog is not None else 0
 
     def stats_dict(self) -> dict:
-        return {"sent": self.sent, "received": self.received, "bad": self.failed_setpoints, "forwarded": self.forwarded}
+        return {
+            "sent": self.sent,
+            "received": self.received,
+            "bad": self.failed_setpoints,
+            "forwarded": self.forwarded,
+            "foreign_acks": self.foreign_acks,
+        }
 
     def close(self) -> None:
         async def shutdown():

@@ -122,6 +122,7 @@ class WireWatch:
         #: (a mocap glitch)
         self.pose_offset = pose_offset
         self.pose_offset_wall: float | None = None
+        self.tilt: list[tuple[float, float]] = []  #: (wall time, tilt deg) of every vehicle ATTITUDE_QUATERNION
         self.truth: list[
             tuple[float, float, float, float]
         ] = []  #: (monotonic s, x, y, z NED) of every vehicle LOCAL_POSITION_NED
@@ -153,7 +154,11 @@ class WireWatch:
                     abs(abs(w) - r) < 1e-6 for w, r in zip(vals[1:], self.rate_max)
                 ):
                     self.at_limits += 1
-            elif direction == "forward" and kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+            if direction == "forward" and kind == "ATTITUDE_QUATERNION" and m.get_srcComponent() == 1:
+                # tilt = angle between body z and world z: cos = 1 - 2 (qx^2 + qy^2) for a unit quaternion
+                c = 1.0 - 2.0 * (m.q2 * m.q2 + m.q3 * m.q3)
+                self.tilt.append((time.time(), math.degrees(math.acos(max(-1.0, min(1.0, c))))))
+            if direction == "forward" and kind == "HEARTBEAT" and m.get_srcComponent() == 1:
                 self.modes.append(
                     (time.time(), px4.Px4Mode.from_custom_mode(m.custom_mode).name, px4.is_armed(m.base_mode))
                 )
@@ -331,6 +336,11 @@ class Scenario:
     fly_config: dict | None = None  #: the mission's fly: section (e.g. command_retries)
     pose_offset: tuple | None = None  #: (start s, (dx, dy, dz) m NED): the UDP pose feed jumps and stays (pose="udp")
     pose_seed_offset_m: float = 0.0  #: fuzzed pose packets are mutations of poses this far (each axis) from the origin
+    #: an action of someone else on the link, ``action_at_s`` after the relay's origin (OFFBOARD; see ACTIONS)
+    action: str | None = None
+    action_at_s: float = 3.0
+    signed: bool = False  #: MAVLink 2 signing on both sides (a key file in the scenario's folder)
+    fly_file_limit_bytes: int | None = None  #: RLIMIT_FSIZE for fly (its log writes then fail EFBIG, as a full disk)
 
 
 def _viviani_errors(log_dir: Path, mission_path: Path, window: tuple[float, float] = (6.0, 14.0)) -> dict:
@@ -419,6 +429,12 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     relay_thread = threading.Thread(target=relay.run, args=(stop,), daemon=True, name="relay")
     relay_thread.start()
     log_dir = folder / "logs"
+    sign_args: list[str] = []
+    if sc.signed:
+        key = folder / "signing.key"
+        key.write_text(SIGNING_KEY_HEX)
+        key.chmod(0o600)
+        sign_args = ["--signing-key", str(key)]
     veh = subprocess.Popen(
         GAMEFLIGHT
         + [
@@ -429,6 +445,8 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
             "--duration",
             str(timeout_s + 30),
             *sc.sitl_args,
+            *sign_args,
+            *(["--signing-state", str(folder / "vehicle-signing.json")] if sc.signed else []),
         ],
         cwd=ROOT,
         env=ENV,
@@ -446,10 +464,25 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
         "--log-dir",
         str(log_dir),
         *sc.fly_args,
+        *sign_args,
     ]
     if pose_port:
         fly_cmd += ["--pose", f"udp://127.0.0.1:{pose_port}"]
-    fly = subprocess.Popen(fly_cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    fly = subprocess.Popen(
+        fly_cmd,
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=_file_limit(sc.fly_file_limit_bytes) if sc.fly_file_limit_bytes else None,
+    )
+    action_done: dict = {}
+    action_thread = None
+    if sc.action is not None:
+        ctx = ActionContext(sc, relay, watch, fly, fly_cmd, fly_port, folder, action_done)
+        action_thread = threading.Thread(target=_run_action, args=(ctx,), daemon=True, name="action")
+        action_thread.start()
     fuzz = None
     res: dict = {"scenario": sc.name, "fault": sc.what}
     try:
@@ -496,7 +529,10 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
             if fuzz.poll() is None:
                 fuzz.send_signal(signal.SIGTERM)
             fuzz_out, _ = fuzz.communicate(timeout=10)
-    time.sleep(2.5)  # the vehicle's own reaction after fly has gone (offboard loss is 1 s, heartbeats 1 Hz)
+    if action_thread is not None:
+        action_thread.join(timeout=30)
+        res["action"] = dict(action_done)
+    time.sleep(2.5)  # the vehicle's own reaction after fly has gone (offboard loss 0.5-1 s, heartbeats 1 Hz)
     stop.set()
     relay_thread.join(timeout=5)
     relay.close()
@@ -523,6 +559,7 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
             fly_link=s["link"],
             fly_pose=s["pose"],
             loop_overruns=s["loop"].get("overruns"),
+            log_health=(s.get("logs") or {}).get("health"),
         )
     if (log_dir / "flight.csv").exists():
         try:
@@ -555,12 +592,142 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
             if m.get_type() == "COMMAND_LONG" and m.command == 176 and (int(m.param2), int(m.param3)) == (4, 3)
         ]
         res["fault_wall"] = fault_wall
+        tilts = [d for t, d in watch.tilt if fault_wall <= t <= t_end_wall + 2.0]
+        if tilts:
+            res["max_tilt_after_fault_deg"] = max(tilts)
         if hold:
             res["hold_after_fault_ms"] = 1e3 * (hold[0]._timestamp - fault_wall)
         lost = [m for m in watch.modes if m[0] >= fault_wall and m[1] != "OFFBOARD"]
         if lost:
             res["vehicle_left_offboard_after_fault_s"] = lost[0][0] - fault_wall  # heartbeat resolution (1 Hz)
     return res
+
+
+# ----------------------------------------------------------------------------- someone else on the link
+SIGNING_KEY_HEX = "3c" * 32
+
+
+def _file_limit(limit_bytes: int):
+    import resource
+
+    def preexec() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of the signal (kept across exec)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return preexec
+
+
+@dataclass
+class ActionContext:
+    sc: Scenario
+    relay: LossyRelay
+    watch: WireWatch
+    fly: subprocess.Popen
+    fly_cmd: list
+    fly_port: int
+    folder: Path
+    out: dict  #: what the action did and saw, for the row
+
+
+def _gcs_command(command: int, *params: float) -> bytes:
+    """A COMMAND_LONG to the vehicle (1, 1) from a second ground station (system 254, component 190)."""
+    from gameflight.link.connection import mavlink_module
+
+    mav = mavlink_module().mavlink.MAVLink(None, srcSystem=254, srcComponent=190)
+    p = list(params) + [0.0] * (7 - len(params))
+    return bytes(mav.command_long_encode(1, 1, command, 0, *p).pack(mav))
+
+
+def _act_disarm_gcs(ctx: ActionContext) -> None:
+    """A second ground station force-disarms the vehicle, and re-arms it 4 s later (unsigned link)."""
+    from gameflight.link import px4
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.sendto(_gcs_command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0), ctx.relay.peer)
+        ctx.out["disarm_sent_wall"] = time.time()
+        time.sleep(4.0)
+        s.sendto(_gcs_command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), ctx.relay.peer)
+        ctx.out["rearm_sent_wall"] = time.time()
+
+
+def _act_sigstop(ctx: ActionContext, seconds: float) -> None:
+    """fly is stopped (SIGSTOP) ``seconds`` and continued: a hung flyer."""
+    ctx.fly.send_signal(signal.SIGSTOP)
+    time.sleep(seconds)
+    ctx.fly.send_signal(signal.SIGCONT)
+    ctx.out["stopped_s"] = seconds
+
+
+def _forge(genuine: bytes) -> bytes:
+    """A genuine signed frame with timestamp 2^48 - 1 and a made-up signature (no key needed)."""
+    import struct as _struct
+
+    from gameflight.link.signing import MAX_TIMESTAMP, signature_block
+
+    block = signature_block(genuine)
+    return genuine[:-13] + _struct.pack("<BQ", block.link_id, MAX_TIMESTAMP)[:7] + b"\x5a" * 6
+
+
+def _act_forged_timestamp(ctx: ActionContext) -> None:
+    """ONE forged frame in fly's stream to the vehicle and ONE in the vehicle's stream to fly (through the relay,
+    which fly's locked link accepts), each with the largest timestamp and a wrong signature."""
+    from gameflight.link.signing import is_signed_v2
+
+    back = next((d for d in reversed(ctx.watch.seeds["back"]) if is_signed_v2(d)), None)
+    fwd = next((d for d in reversed(ctx.watch.seeds["forward"]) if is_signed_v2(d)), None)
+    if back is None or fwd is None:
+        ctx.out["error"] = "no signed frame seen to forge from"
+        return
+    first = split_first_frame(back), split_first_frame(fwd)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.sendto(_forge(first[0]), ctx.relay.peer)
+    ctx.relay.inject("forward", _forge(first[1]))
+    ctx.out["forged_sent"] = 2
+
+
+def split_first_frame(datagram: bytes) -> bytes:
+    from gameflight.link.relay import split_mavlink_frames
+
+    return next(f for _, f in split_mavlink_frames(datagram))
+
+
+def _act_second_fly(ctx: ActionContext) -> None:
+    """A second ``fly`` on the same udpin port while the first flies: its exit and the reason it gives."""
+    cmd = list(ctx.fly_cmd)
+    cmd[cmd.index("--log-dir") + 1] = str(ctx.folder / "logs-second")
+    done = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
+    ctx.out["second_fly_exit"] = done.returncode
+    lines = [ln for ln in (done.stdout + done.stderr).splitlines() if "in use" in ln or "error" in ln.lower()]
+    ctx.out["second_fly_says"] = lines[0].strip() if lines else ""
+
+
+ACTIONS = {
+    "disarm_gcs": _act_disarm_gcs,
+    "sigstop0.3": lambda ctx: _act_sigstop(ctx, 0.3),
+    "sigstop0.9": lambda ctx: _act_sigstop(ctx, 0.9),
+    "forged_timestamp": _act_forged_timestamp,
+    "second_fly": _act_second_fly,
+}
+
+
+def _run_action(ctx: ActionContext) -> None:
+    deadline = time.monotonic() + 60
+    while ctx.relay.stats.origin_wall_s is None and ctx.fly.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    if ctx.relay.stats.origin_wall_s is None or ctx.fly.poll() is not None:
+        ctx.out["error"] = "the flight never reached OFFBOARD"
+        return
+    delay = ctx.relay.stats.origin_wall_s + ctx.sc.action_at_s - time.time()
+    if delay > 0:
+        time.sleep(delay)
+    if ctx.fly.poll() is not None:
+        ctx.out["error"] = "fly had ended before the action"
+        return
+    ctx.out["at_wall"] = time.time()
+    try:
+        ACTIONS[ctx.sc.action](ctx)
+    except Exception as exc:  # the row says so instead of the campaign dying
+        ctx.out["error"] = f"{type(exc).__name__}: {exc}"
 
 
 # ----------------------------------------------------------------------------- the scenarios
@@ -684,10 +851,64 @@ def scenarios(fuzz_rate_hz: float = 7000.0) -> list[Scenario]:
             fuzz_targets=("pose",),
             pose_seed_offset_m=50.0,
         ),
+        # issue 11: someone else on the link, a hung flyer, a full disk
+        Scenario(
+            "disarm_gcs",
+            "a second ground station force-disarms the vehicle 3 s into OFFBOARD, re-arms it 4 s later",
+            RelayOptions(origin="offboard"),
+            action="disarm_gcs",
+            fault_start_s=3.0,
+        ),
+        Scenario(
+            "sigstop0.3",
+            "fly stopped (SIGSTOP) 0.3 s, 3 s into OFFBOARD",
+            RelayOptions(origin="offboard"),
+            action="sigstop0.3",
+            fault_start_s=3.0,
+        ),
+        Scenario(
+            "sigstop0.9",
+            "fly stopped (SIGSTOP) 0.9 s, 3 s into OFFBOARD (past the 0.5 s offboard loss fly sets)",
+            RelayOptions(origin="offboard"),
+            action="sigstop0.9",
+            fault_start_s=3.0,
+        ),
+        Scenario(
+            "forged_timestamp",
+            "signed link; one forged frame (timestamp 2^48-1, wrong signature) to each side, 3 s into OFFBOARD",
+            RelayOptions(origin="offboard"),
+            action="forged_timestamp",
+            signed=True,
+        ),
+        Scenario(
+            "second_fly",
+            "a second fly started on the same udpin port 3 s into OFFBOARD",
+            RelayOptions(origin="offboard"),
+            action="second_fly",
+        ),
+        Scenario(
+            "disk_full",
+            "fly's files may not grow past 64 kB (RLIMIT_FSIZE: writes fail as on a full disk)",
+            fly_file_limit_bytes=64 * 1024,
+        ),
     ]
 
 
 def outcome_cell(r: dict) -> str:
+    health = r.get("log_health") or {}
+    csv_health = health.get("csv") or {}
+    if csv_health.get("errors") or health.get("tlog_errors"):
+        return (
+            f"flown to the end ({r.get('flown_s', float('nan')):.1f} s); logs stopped at the limit: CSV "
+            f"{csv_health.get('rows', '?')} rows written, {csv_health.get('rows_dropped', '?')} dropped "
+            f"({csv_health.get('error', '')}), tlog write errors {health.get('tlog_errors', 0)}"
+        )
+    if "second_fly_exit" in r.get("action", {}) and r.get("reason") == "completed" and "true_max_err_cm" in r:
+        a = r["action"]
+        return (
+            f"max {r['true_max_err_cm']:.2f} cm over [6, 14] s; the second fly: exit {a['second_fly_exit']}, "
+            f"{a['second_fly_says'][:90]}"
+        )
     if "true_max_err_cm" in r and r.get("reason") == "completed":
         w = r.get("error_window_s", (6, 14))
         text = f"max {r['true_max_err_cm']:.2f} cm, rms {r['true_rms_err_cm']:.2f} cm over [{w[0]:g}, {w[1]:g}] s"
@@ -697,7 +918,12 @@ def outcome_cell(r: dict) -> str:
             text += f" (poses fly used: max {r['max_err_6_14_cm']:.1f} cm)"
         return text
     if "hold_after_fault_ms" in r:
-        return f"Hold asked {r['hold_after_fault_ms']:.0f} ms after the fault began"
+        text = f"Hold asked {r['hold_after_fault_ms']:.0f} ms after the fault began"
+        if "stopped_s" in r.get("action", {}) and "max_tilt_after_fault_deg" in r:
+            text += f"; vehicle tilt at most {r['max_tilt_after_fault_deg']:.0f} deg"
+            if "vehicle_left_offboard_after_fault_s" in r:
+                text += f", out of OFFBOARD {r['vehicle_left_offboard_after_fault_s']:.1f} s after (1 Hz heartbeats)"
+        return text
     if "vehicle_left_offboard_after_fault_s" in r:
         return f"vehicle left OFFBOARD within {r['vehicle_left_offboard_after_fault_s']:.1f} s (1 Hz heartbeats)"
     return f"ended at t = {r.get('flown_s', float('nan')):.2f} s"
