@@ -29,11 +29,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from gameflight.link.dialect import CommandSpec, ParamRange, ParamRequirement
+from gameflight.link.dialect import CommandSpec, CommonArming, ParamRange, ParamRequirement
 from gameflight.link.px4 import (
-    ARM_DISARM_FORCE_MAGIC,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
-    MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -128,7 +126,7 @@ BRAKE = ArduMode(CopterMode.BRAKE)
 LAND = ArduMode(CopterMode.LAND)
 
 
-class ArduPilotDialect:
+class ArduPilotDialect(CommonArming):
     """ArduCopter behind :class:`gameflight.link.dialect.AutopilotDialect` (see the module docstring).
 
     - the flight is flown in GUIDED (4); the hand-over is BRAKE (17: stops and
@@ -180,15 +178,6 @@ class ArduPilotDialect:
     def mode_request(self, mode: ArduMode, armed: bool) -> CommandSpec:
         base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
         return CommandSpec(MAV_CMD_DO_SET_MODE, (float(base), float(mode.number), 0.0), f"DO_SET_MODE {mode.name}")
-
-    def arm_request(self) -> CommandSpec:
-        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
-
-    def force_disarm_request(self) -> CommandSpec:
-        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, float(ARM_DISARM_FORCE_MAGIC)), "force disarm")
-
-    def target_ids(self, system: int, component: int) -> tuple[int, int]:
-        return int(system), int(component)
 
     def __repr__(self) -> str:
         return "ArduPilotDialect()"

@@ -86,6 +86,24 @@ class CommandSpec:
     label: str
 
 
+#: MAVLink common: MAV_CMD_COMPONENT_ARM_DISARM, and its param2 that forces arming past checks / disarming in flight
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+ARM_DISARM_FORCE_MAGIC = 21196
+
+
+class CommonArming:
+    """What every dialect here shares from MAVLink common (a mixin): arming, forced disarming, target ids."""
+
+    def arm_request(self) -> CommandSpec:
+        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
+
+    def force_disarm_request(self) -> CommandSpec:
+        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, float(ARM_DISARM_FORCE_MAGIC)), "force disarm")
+
+    def target_ids(self, system: int, component: int) -> tuple[int, int]:
+        return int(system), int(component)
+
+
 @dataclass(frozen=True)
 class ParamRange:
     """An autopilot parameter and the range the autopilot itself allows (``low <= value <= high``, its unit)."""

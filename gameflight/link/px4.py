@@ -20,7 +20,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from gameflight.link.dialect import CommandResult, CommandSpec, ParamRange, command_result_name
+from gameflight.link.dialect import (  # the two arming numbers are MAVLink common's, kept here as PX4 uses them
+    ARM_DISARM_FORCE_MAGIC,  # noqa: F401
+    MAV_CMD_COMPONENT_ARM_DISARM,  # noqa: F401
+    CommandResult,
+    CommandSpec,
+    CommonArming,
+    ParamRange,
+    command_result_name,
+)
 
 # --- HEARTBEAT ---------------------------------------------------------------
 MAV_TYPE_QUADROTOR = 2
@@ -52,14 +60,11 @@ MAV_CMD_NAV_LOITER_UNLIM = 17
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_GET_HOME_POSITION = 410
 MAV_CMD_REQUEST_PROTOCOL_VERSION = 519
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
-#: param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces arming past checks / disarming in flight
-ARM_DISARM_FORCE_MAGIC = 21196
 
 # --- COMMAND_ACK.result -----------------------------------------------------------
 # (MAVLink common numbers, defined once in gameflight.link.dialect.CommandResult)
@@ -239,7 +244,7 @@ def result_name(result: int) -> str:
     return command_result_name(result)
 
 
-class Px4Dialect:
+class Px4Dialect(CommonArming):
     """PX4 behind :class:`gameflight.link.dialect.AutopilotDialect` (``px4_custom_mode.h``, ``commander``).
 
     - modes: :class:`Px4Mode`, ``custom_mode = main << 16 | sub << 24``; the
@@ -284,15 +289,6 @@ class Px4Dialect:
         return CommandSpec(
             MAV_CMD_DO_SET_MODE, (float(base), float(mode.main), float(mode.sub)), f"DO_SET_MODE {mode.name}"
         )
-
-    def arm_request(self) -> CommandSpec:
-        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
-
-    def force_disarm_request(self) -> CommandSpec:
-        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, float(ARM_DISARM_FORCE_MAGIC)), "force disarm")
-
-    def target_ids(self, system: int, component: int) -> tuple[int, int]:
-        return int(system), int(component)
 
     def __repr__(self) -> str:
         return "Px4Dialect()"
