@@ -61,6 +61,7 @@ REALTIME_FILES = {
     "test_safety_logs.py",
     "test_safety_replay.py",
     "test_mavsdk_watch.py",
+    "test_watch_campaign.py",
     "test_signing_spec.py",
     "test_vehicle_sim_link.py",
     "test_vehicle_sim_mavsdk.py",
