@@ -342,3 +342,18 @@ def test_gain_bound_is_about_100x_the_planners_gain_at_alpha_1e_6(mission, genui
     assert 1.0e3 < k_max < 1.1e3, k_max  # ~ 1/sqrt(alpha), the LQR scaling with unit weights
     assert 90 * k_max < MAX_GAIN_ABS < 110 * k_max
     assert float(np.abs(genuine.K).max()) < MAX_GAIN_ABS / 1000
+
+
+def test_a_hashless_schedule_is_refused_by_the_sitl_and_fly_commands(tmp_path, mission, genuine):
+    """Issue 11 item 5 through the real CLI: before, ``sitl --schedule`` of a schedule without ``mission_sha256``
+    flew it (244 m from the mission's curve for another mission's schedule) and exited 0; ``fly`` did too."""
+    path = _with(genuine, drop=["mission_sha256"]).save(tmp_path / "hashless.npz")
+    res = run_gameflight("sitl", MISSION, "--schedule", path, "--json", timeout=120)
+    assert res.returncode == 2 and "Traceback" not in res.stderr + res.stdout, res.stderr
+    assert "carries no mission hash" in " ".join(res.stderr.split()), res.stderr
+    fly = run_gameflight(
+        "fly", MISSION, "--schedule", path, "--connection", "udpin:127.0.0.1:0", "--no-dashboard", timeout=120
+    )
+    assert fly.returncode == 2 and "carries no mission hash" in " ".join(fly.stderr.split()), fly.stderr + fly.stdout
+    forced = run_gameflight("sitl", MISSION, "--schedule", path, "--force-schedule", "--json", timeout=120)
+    assert forced.returncode == 0, forced.stderr  # the user's explicit choice
