@@ -24,6 +24,7 @@ from gameflight.link.connection import MavConnection, mavlink_module
 from gameflight.link.pose_wire import pack_pose_packet
 from gameflight.pose.mavlink import MavlinkPoseSource
 from gameflight.pose.udp import UdpPoseSource
+from support.procs import free_udp_port
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_TIMESTAMPNS is Linux's")
 
@@ -64,7 +65,7 @@ def test_arrival_monotonic_takes_the_age_off_now_and_refuses_clock_steps():
 
 def test_mavlink_telemetry_that_waited_carries_its_age_into_the_pose():
     """LOCAL_POSITION_NED + ATTITUDE_QUATERNION sent, left 0.3 s in fly's socket, then read: the pose is 0.3 s old."""
-    port = _free_port()
+    port = free_udp_port()
     conn = MavConnection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
     assert conn.kernel_timestamps
     source = MavlinkPoseSource("local_position")
@@ -93,7 +94,7 @@ def test_mavlink_telemetry_that_waited_carries_its_age_into_the_pose():
 
 
 def test_a_udp_pose_packet_that_waited_carries_its_age():
-    port = _free_port()
+    port = free_udp_port()
     source = UdpPoseSource("127.0.0.1", port)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -108,14 +109,6 @@ def test_a_udp_pose_packet_that_waited_carries_its_age():
     finally:
         tx.close()
         source.close()
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_struct_layout_is_the_timespec_of_64_bit_linux():

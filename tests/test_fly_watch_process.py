@@ -4,52 +4,16 @@ loopback; ``fly`` is stopped with SIGSTOP mid-flight and continued. Wall-clock: 
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
-import sys
 import time
 
 import pytest
 
-from conftest import ROOT
+from support.procs import GAMEFLIGHT, ROOT, free_udp_port, popen_gameflight, stop, wait_for_line
 
 MISSION = ROOT / "missions" / "viviani.yaml"
-GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 
 pytestmark = [pytest.mark.slow, pytest.mark.timing]
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _popen(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        GAMEFLIGHT + list(args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
-
-
-def _wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> None:
-    import selectors
-
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    seen: list[str] = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not sel.select(timeout=0.2):
-            if proc.poll() is not None:
-                break
-            continue
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen.append(line)
-        if text in line:
-            return
-    raise AssertionError(f"{text!r} not seen within {timeout} s:\n{''.join(seen)}")
 
 
 def _stop_fly_in_tracking(tmp_path, stop_s: float) -> tuple[int, str, str]:
@@ -60,11 +24,11 @@ def _stop_fly_in_tracking(tmp_path, stop_s: float) -> tuple[int, str, str]:
         GAMEFLIGHT + ["plan", str(MISSION), "-o", str(schedule)], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert done.returncode == 0, done.stdout + done.stderr
-    port = _free_udp_port()
-    veh = _popen("sitl", str(MISSION), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "40")
+    port = free_udp_port()
+    veh = popen_gameflight("sitl", str(MISSION), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "40")
     fly = None
     try:
-        fly = _popen(
+        fly = popen_gameflight(
             "fly",
             str(MISSION),
             "--connection",
@@ -76,7 +40,7 @@ def _stop_fly_in_tracking(tmp_path, stop_s: float) -> tuple[int, str, str]:
             str(schedule),
             "--arm",
         )
-        _wait_for_line(fly, "tracking", timeout=30)
+        wait_for_line(fly, "tracking", timeout=30)
         time.sleep(2.0)
         fly.send_signal(signal.SIGSTOP)
         time.sleep(stop_s)
@@ -87,14 +51,7 @@ def _stop_fly_in_tracking(tmp_path, stop_s: float) -> tuple[int, str, str]:
         veh_out, _ = veh.communicate(timeout=10)
         return fly.returncode, out, veh_out
     finally:
-        for p in (fly, veh):
-            if p is not None and p.poll() is None:
-                p.kill()
-            if p is not None:
-                try:
-                    p.communicate(timeout=5)
-                except Exception:
-                    pass
+        stop(fly, veh)
 
 
 def test_a_flyer_stopped_briefly_holds_when_it_wakes_up(tmp_path):

@@ -11,62 +11,26 @@ from __future__ import annotations
 
 import json
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from gameflight.link.connection import mavlink_module
+from support.procs import ROOT, free_udp_port, popen_gameflight, stop, wait_for_line
 
-ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
-GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 
 pytest.importorskip("mavsdk")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _popen(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        GAMEFLIGHT + list(args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
-
-
-def _wait_for(proc: subprocess.Popen, text: str, timeout: float) -> str:
-    import selectors
-
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    seen = ""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not sel.select(timeout=0.2):
-            if proc.poll() is not None:
-                break
-            continue
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen += line
-        if text in line:
-            return seen
-    raise AssertionError(f"{text!r} not seen within {timeout} s:\n{seen}")
-
-
 def _flight(tmp_path: Path, intrude: bool) -> tuple[int, str, str, dict]:
-    port = _free_port()
-    veh = _popen("sitl", str(MISSION), "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "50")
+    port = free_udp_port()
+    veh = popen_gameflight("sitl", str(MISSION), "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "50")
     fly = None
     try:
         time.sleep(1.0)  # the vehicle's socket is bound before MAVSDK sends to it
-        fly = _popen(
+        fly = popen_gameflight(
             "fly",
             str(MISSION),
             "--connection",
@@ -80,7 +44,7 @@ def _flight(tmp_path: Path, intrude: bool) -> tuple[int, str, str, dict]:
             "--log-dir",
             str(tmp_path / "logs"),
         )
-        seen = _wait_for(fly, "tracking", timeout=60)
+        seen = "".join(wait_for_line(fly, "tracking", timeout=60))
         if intrude:
             time.sleep(2.0)
             # someone else commands the vehicle with MAVSDK's ids (system 1, component 195): a take-off
@@ -95,10 +59,7 @@ def _flight(tmp_path: Path, intrude: bool) -> tuple[int, str, str, dict]:
         summary = json.loads((tmp_path / "logs" / "summary.json").read_text())
         return fly.returncode, seen + out, veh_out, summary
     finally:
-        for p in (fly, veh):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.communicate(timeout=5)
+        stop(fly, veh)
 
 
 def test_mavsdk_backend_sets_the_offboard_loss_time_and_stops_on_an_intruders_ack(tmp_path):

@@ -7,11 +7,9 @@ now binds udpin exclusively: the second ``fly`` exits 3 and says who holds the p
 
 from __future__ import annotations
 
-import selectors
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -19,16 +17,9 @@ import pytest
 
 from gameflight.errors import LinkError
 from gameflight.link.connection import MavConnection, mavlink_module
+from support.procs import GAMEFLIGHT, ROOT, free_udp_port, wait_for_line
 
-ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
-GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _fly(port: int, log_dir: Path) -> list[str]:
@@ -45,32 +36,14 @@ def _fly(port: int, log_dir: Path) -> list[str]:
     ]
 
 
-def _wait_for(proc: subprocess.Popen, text: str, timeout: float) -> str:
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    seen = ""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if sel.select(0.2):
-            line = proc.stdout.readline()
-            if not line:
-                break
-            seen += line
-            if text in line:
-                return seen
-        elif proc.poll() is not None:
-            break
-    raise AssertionError(f"{text!r} not seen in {timeout} s:\n{seen}")
-
-
 @pytest.mark.slow
 def test_a_second_fly_on_the_same_port_is_refused_with_exit_3(tmp_path):
-    port = _free_port()
+    port = free_udp_port()
     first = subprocess.Popen(
         _fly(port, tmp_path / "first"), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
     try:
-        _wait_for(first, "waiting for an autopilot heartbeat", 120)
+        wait_for_line(first, "waiting for an autopilot heartbeat", 120)
         second = subprocess.run(_fly(port, tmp_path / "second"), cwd=ROOT, capture_output=True, text=True, timeout=120)
         err = " ".join(second.stderr.split())
         assert second.returncode == 3, second.stdout + second.stderr
@@ -89,7 +62,7 @@ def test_a_second_fly_on_the_same_port_is_refused_with_exit_3(tmp_path):
                 if msg is not None and msg.get_type() == "PARAM_REQUEST_READ":
                     vehicle.mav.param_value_send(b"SYS_AUTOSTART", 0.0, 6, 1, 0)
                     break
-            _wait_for(first, "autopilot system 1 component 1", 30)
+            wait_for_line(first, "autopilot system 1 component 1", 30)
         finally:
             vehicle.close()
     finally:

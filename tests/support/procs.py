@@ -1,0 +1,68 @@
+"""Real processes and ports for the tests: the ``gameflight`` command as a child, a free UDP port, its output read
+line by line until a text shows (one copy for every test file that starts processes)."""
+
+from __future__ import annotations
+
+import selectors
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+#: the CLI of the checkout under test, as a child process
+GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 nobody holds now (bound, read, released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def popen_gameflight(*args: str, **kwargs) -> subprocess.Popen:
+    """``gameflight ARGS`` in the repository, output (stderr merged) as text lines on ``stdout``."""
+    return subprocess.Popen(
+        GAMEFLIGHT + [str(a) for a in args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kwargs,
+    )
+
+
+def wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> list[str]:
+    """Read ``proc``'s output until a line contains ``text`` (the lines so far); AssertionError on timeout or
+    exit, with the output seen."""
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not sel.select(timeout=0.2):
+            if proc.poll() is not None:
+                break
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if text in line:
+            return lines
+    raise AssertionError(f"{text!r} not seen within {timeout} s; output so far:\n{''.join(lines)}")
+
+
+def stop(*procs: subprocess.Popen) -> None:
+    """Kill what still runs and reap it."""
+    for p in procs:
+        if p is None:
+            continue
+        if p.poll() is None:
+            p.kill()
+        try:
+            p.communicate(timeout=5)
+        except Exception:
+            pass
