@@ -95,6 +95,9 @@ class FlightResult:
     wall_time_s: float = math.nan
     #: the throttle path's series, or None when tau went to the plant directly
     throttle: Optional[ThrottleSeries] = None
+    #: the plant's actual body rates at each tick (after lag, saturation and rate bias: what a gyro measures),
+    #: rad/s, body FLU, shape (N, 3); None for a result built without them
+    omega_meas: Optional[np.ndarray] = None
 
     @property
     def p(self) -> np.ndarray:
@@ -267,6 +270,7 @@ def simulate(
     t = np.arange(n + 1) * dt
     xs = np.empty((n + 1, 10))
     us = np.empty((n + 1, 4))
+    omegas = np.empty((n + 1, 3))
     sat = np.zeros((n + 1, len(SATURATION_CHANNELS)), dtype=bool)
     every = max(1, int(round(rate)))
     wall0 = time.perf_counter()
@@ -297,9 +301,11 @@ def simulate(
             p, v, q = sensor.measure(tk)
             x = plant.x
         xs[k] = x
+        omega_k = plant.omega_body
+        omegas[k] = omega_k
         if path_on:
             tmap.measure(tk, p, v)
-        cmd = command_fn(tk, p, v, q, omega=plant.omega_body) if needs_rates else command_fn(tk, p, v, q)
+        cmd = command_fn(tk, p, v, q, omega=omega_k) if needs_rates else command_fn(tk, p, v, q)
         us[k, 0] = cmd.tau
         us[k, 1:4] = cmd.omega
         if not math.isfinite(us[k, 0] + us[k, 1] + us[k, 2] + us[k, 3]):
@@ -344,7 +350,10 @@ def simulate(
         "rate_hz": rate,
         "physics_rate_hz": sitl.plant.physics_rate_hz,
         "duration_s": duration,
+        "horizon_s": float(schedule.horizon),
         "seed": sitl.seed,
+        "plant": sitl.plant.model_dump(),
+        "g": float(mission.g),
         "sensors": sitl.sensors.model_dump() if sensor is not None else None,
         "game_extensions": schedule.augmentation.blocks,
         "n_state": schedule.augmentation.n_state,
@@ -366,6 +375,7 @@ def simulate(
         convergence_tol_m=sitl.metrics.convergence_tol_m,
         wall_time_s=wall,
         throttle=series,
+        omega_meas=omegas,
     )
 
 

@@ -11,7 +11,9 @@ Required columns (:data:`BASE_COLUMNS`)::
     t, x, y, z, yaw, x_ref, y_ref, z_ref, yaw_ref, tau, wx, wy, wz
 
 The SITL log adds :data:`SITL_COLUMNS` (velocity, attitude, reference
-velocity and attitude, nominal input, saturation flags).
+velocity and attitude, nominal input, saturation flags) and then
+:data:`SITL_IDENT_COLUMNS` (measured body rates, vertical acceleration and the
+throttle path: what ``gameflight identify`` and ``gameflight report`` read).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from gameflight.sim.metrics import score
 __all__ = [
     "BASE_COLUMNS",
     "SITL_COLUMNS",
+    "SITL_IDENT_COLUMNS",
     "CsvLogWriter",
     "FlightLog",
     "read_log",
@@ -87,6 +90,17 @@ SITL_COLUMNS: tuple[str, ...] = (
     "sat_rate_x",
     "sat_rate_y",
     "sat_rate_z",
+)
+
+#: the columns a SITL log has after :data:`SITL_COLUMNS` (added for identification; older logs lack them)
+SITL_IDENT_COLUMNS: tuple[str, ...] = (
+    "wx_meas",  #: the plant's actual body rate about body x at the tick (a gyro's reading), rad/s FLU
+    "wy_meas",
+    "wz_meas",
+    "a_up",  #: mean world-up acceleration over the tick's held command, (vz[k+1] - vz[k]) / dt, m/s^2 (last: NaN)
+    "thrust_norm",  #: throttle sent, 0..1 (NaN without the throttle path: tau went to the plant directly)
+    "hover_throttle_est",  #: the hover throttle the thrust map used for the tick (NaN without the throttle path)
+    "hover_throttle_true",  #: nature's hover throttle at the tick (NaN without the throttle path)
 )
 
 
@@ -260,6 +274,13 @@ def read_log(path: str | os.PathLike) -> FlightLog:
 
 def write_flight_log(result, path: str | os.PathLike) -> Path:
     """Write a :class:`~gameflight.sim.flight.FlightResult` as a SITL log (BASE + SITL columns)."""
+    n = len(result.t)
+    nan = np.full(n, np.nan)
+    omega = result.omega_meas if result.omega_meas is not None else np.full((n, 3), np.nan)
+    a_up = nan.copy()
+    if n > 1:
+        a_up[:-1] = np.diff(result.x[:, 5]) / np.diff(result.t)
+    thr = result.throttle
     arr = np.column_stack(
         [
             result.t,
@@ -272,6 +293,11 @@ def write_flight_log(result, path: str | os.PathLike) -> Path:
             result.x_ref[:, 3:10],
             result.u_ref,
             result.saturated.astype(float),
+            omega,
+            a_up,
+            thr.throttle if thr is not None else nan,
+            thr.hover_estimate if thr is not None else nan,
+            thr.hover_true if thr is not None else nan,
         ]
     )
     meta = dict(result.meta)
@@ -279,11 +305,11 @@ def write_flight_log(result, path: str | os.PathLike) -> Path:
     meta["format_version"] = 1
     meta["window_s"] = list(result.window_s)
     meta["convergence_tol_m"] = result.convergence_tol_m
-    with CsvLogWriter(path, SITL_COLUMNS, meta=meta) as w:
+    with CsvLogWriter(path, SITL_COLUMNS + SITL_IDENT_COLUMNS, meta=meta) as w:
         sat_cols = [w.columns.index(c) for c in SITL_COLUMNS if c.startswith("sat_")]
         text_rows = []
         for r in arr:
-            cells = [repr(float(v)) for v in r]
+            cells = [_fmt(float(v)) for v in r]
             for i in sat_cols:
                 cells[i] = "1" if r[i] else "0"
             text_rows.append(",".join(cells))

@@ -1,0 +1,233 @@
+"""gameflight's own logs as a :class:`~gameflight.logs.record.FlightRecord`: a ``sitl --log`` CSV, and a ``fly``
+flight folder (``flight.csv`` + ``flight.tlog`` + ``summary.json``).
+
+Phases:
+
+- sitl: ``entry`` = [0, t_a) (the convergence transient before the scored window), ``tracking`` = [t_a, horizon],
+  ``hold`` = (horizon, end] (the terminal hold past the schedule's horizon), t_a the window's start;
+- fly: ``entry`` = from the first setpoint the flyer sent (the offboard warm-up, from the tlog) to the first
+  tracking row, ``tracking`` and ``hold`` from the CSV's ``phase`` column (1, 2).
+
+The fly CSV and the tlog run on different clocks (the loop's monotonic clock, the wall clock); they are put
+on one by matching each row's thrust and body rates with the SET_ATTITUDE_TARGET the flyer sent for it
+(:func:`align_tlog`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from gameflight.errors import InputError
+from gameflight.frames import frd_to_flu
+from gameflight.link.tlog import TlogMessages, mode_name, read_tlog
+from gameflight.logs.record import FlightRecord, Interval, Series
+from gameflight.sim.log import FlightLog, read_log
+from gameflight.sim.metrics import resolve_window
+
+__all__ = ["read_sitl_log", "read_fly_folder", "align_tlog", "timeline_from_heartbeats"]
+
+_MAV_TYPE_GCS = 6
+_MAV_AUTOPILOT_INVALID = 8
+_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def _col(log: FlightLog, *names: str):
+    if all(n in log.columns for n in names):
+        arr = log.stack(*names) if len(names) > 1 else log[names[0]]
+        if np.isfinite(arr).any():
+            return arr
+    return None
+
+
+def read_sitl_log(path: Path, log: FlightLog | None = None) -> FlightRecord:
+    """A ``gameflight sitl --log`` CSV (docs/flight-log.md); older logs without the identification columns read
+    with those series absent."""
+    log = log if log is not None else read_log(path)
+    meta = log.meta
+    t = log["t"]
+    rec = FlightRecord(source="sitl", path=Path(path), meta=meta, g_m_s2=float(meta.get("g", 9.80665)))
+    rec.position = Series(t, log.stack("x", "y", "z"))
+    rec.position_ref = Series(t, log.stack("x_ref", "y_ref", "z_ref"))
+    rec.yaw = Series(t, log["yaw"])
+    rec.yaw_ref = Series(t, log["yaw_ref"])
+    rec.rates_cmd = Series(t, log.stack("wx", "wy", "wz"))
+    meas = _col(log, "wx_meas", "wy_meas", "wz_meas")
+    if meas is not None:
+        rec.rates_meas = Series(t, meas)
+    else:
+        rec.notes.append("no measured body rates (a log written before the wx_meas columns)")
+    for attr, name in (("thrust_sent", "thrust_norm"), ("hover_estimate", "hover_throttle_est")):
+        v = _col(log, name)
+        if v is not None:
+            setattr(rec, attr, Series(t, v))
+    v = _col(log, "hover_throttle_true")
+    if v is not None:
+        rec.hover_true = Series(t, v)
+    if rec.thrust_sent is None:
+        rec.notes.append("no throttle sent: tau went to the plant directly (no sitl.vehicle_truth, estimator off)")
+    a_up = _col(log, "a_up")
+    if a_up is None and "vz" in log.columns and len(t) > 2:
+        a_up = np.gradient(log["vz"], t)
+    if a_up is not None:
+        rec.a_up = Series(t, a_up)
+    q = _col(log, "qw", "qx", "qy", "qz")
+    if q is not None:
+        rec.tilt_cos = Series(t, 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2))
+    sat_names = tuple(c for c in log.columns if c.startswith("sat_"))
+    if sat_names:
+        rec.saturation = Series(t, log.stack(*sat_names))
+        rec.saturation_names = tuple(n.removeprefix("sat_") for n in sat_names)
+    if len(t) > 1:
+        rec.loop_period = Series(t[1:], np.diff(t))
+    t_end = float(t[-1]) if len(t) else 0.0
+    w = meta.get("window_s")
+    a, b = resolve_window(tuple(w) if w is not None else None, t_end)
+    rec.window_s = (a, min(b, t_end))
+    horizon = float(meta.get("horizon_s", t_end))
+    rec.phases = [Interval(0.0, a, "entry"), Interval(a, min(horizon, t_end), "tracking")]
+    if horizon < t_end:
+        rec.phases.append(Interval(horizon, t_end, "hold"))
+    rec.armed = [Interval(0.0, t_end, "armed")]
+    rec.modes = [Interval(0.0, t_end, "in-process sitl")]
+    return rec
+
+
+def align_tlog(log: FlightLog, sent: TlogMessages) -> float | None:
+    """Offset (s) with ``t_unix = t_flight + offset``, from the CSV rows matched to the SET_ATTITUDE_TARGET frames
+    sent for them (the same float32 thrust, in order); None when fewer than a tenth of the rows match."""
+    thr = sent.array("thrust").astype(np.float32)
+    tu = np.asarray(sent.t_unix_s)
+    rows_thr = log["thrust_norm"].astype(np.float32)
+    j = 0
+    diffs = []
+    for k in range(len(log)):
+        for jj in range(j, min(j + 400, len(thr))):
+            if thr[jj] == rows_thr[k]:
+                diffs.append(tu[jj] - log["t"][k])
+                j = jj + 1
+                break
+    if len(diffs) < max(3, len(log) // 10):
+        return None
+    return float(np.median(diffs))
+
+
+def timeline_from_heartbeats(hb: TlogMessages, to_flight) -> tuple[list, list, int | None]:
+    """(modes, armed) Intervals from the vehicle's HEARTBEATs (times mapped by ``to_flight``) and its sysid."""
+    types = hb.array("type")
+    autopilots = hb.array("autopilot")
+    vehicle = (types != _MAV_TYPE_GCS) & (autopilots != _MAV_AUTOPILOT_INVALID)
+    if not vehicle.any():
+        return [], [], None
+    hb = hb.select(vehicle)
+    t = to_flight(np.asarray(hb.t_unix_s))
+    sysid = hb.src[0][0]
+    custom = hb.array("custom_mode").astype(np.int64)
+    base = hb.array("base_mode").astype(np.int64)
+    ap = int(hb.array("autopilot")[0])
+    modes, armed = [], []
+    start = 0
+    for i in range(1, len(t) + 1):
+        if i == len(t) or custom[i] != custom[start]:
+            modes.append(Interval(float(t[start]), float(t[min(i, len(t) - 1)]), mode_name(ap, int(custom[start]))))
+            start = i
+    is_armed = (base & _ARMED) != 0
+    start = None
+    for i, a in enumerate(is_armed):
+        if a and start is None:
+            start = i
+        if start is not None and (not a or i == len(t) - 1):
+            armed.append(Interval(float(t[start]), float(t[i]), "armed"))
+            start = None
+    return modes, armed, sysid
+
+
+def read_fly_folder(folder: Path) -> FlightRecord:
+    """A ``fly`` flight folder: ``flight.csv`` (required), ``flight.tlog`` and ``summary.json`` (if there)."""
+    folder = Path(folder)
+    csv_path = folder / "flight.csv" if folder.is_dir() else folder
+    folder = csv_path.parent
+    log = read_log(csv_path)
+    if "t_mono" not in log.columns:
+        raise InputError(f"{csv_path}: not a fly log (no t_mono column); a sitl log is read as a file")
+    t = log["t"]
+    rec = FlightRecord(source="fly", path=folder, meta=log.meta)
+    rec.position = Series(t, log.stack("x", "y", "z"))
+    rec.position_ref = Series(t, log.stack("x_ref", "y_ref", "z_ref"))
+    rec.yaw = Series(t, log["yaw"])
+    rec.yaw_ref = Series(t, log["yaw_ref"])
+    rec.rates_cmd = Series(t, log.stack("wx", "wy", "wz"))
+    rec.thrust_sent = Series(t, log["thrust_norm"])
+    rec.hover_estimate = Series(t, log["hover_throttle_est"])
+    if len(t) > 2:
+        rec.a_up = Series(t, np.gradient(log["vz"], t))
+        rec.loop_period = Series(t[1:], np.diff(log["t_mono"]))
+    rec.pose_age = Series(t, log["pose_age_s"])
+    rec.saturation = Series(t, log["saturated"][:, None])
+    rec.saturation_names = ("any",)
+    phase = log["phase"]
+    for code, name in ((1, "tracking"), (2, "hold")):
+        m = phase == code
+        if m.any():
+            rec.phases.append(Interval(float(t[m][0]), float(t[m][-1]), name))
+    track = [p for p in rec.phases if p.label == "tracking"]
+    t_end_track = track[0].t1_s if track else float(t[-1])
+    rec.window_s = resolve_window(None, t_end_track)
+    summary_path = folder / "summary.json"
+    summary = {}
+    if summary_path.is_file():
+        try:
+            summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            rec.notes.append(f"summary.json unreadable ({exc})")
+    rec.meta = dict(log.meta) | {"summary": summary}
+    tlog_path = folder / "flight.tlog"
+    if not tlog_path.is_file():
+        rec.notes.append("no flight.tlog: no measured rates, mode or armed timeline")
+        _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
+        return rec
+    msgs = read_tlog(tlog_path, ("HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "STATUSTEXT"))
+    sent = msgs.get("SET_ATTITUDE_TARGET")
+    offset = align_tlog(log, sent) if sent is not None and len(log) else None
+    if offset is None:
+        rec.notes.append("the tlog could not be aligned with the CSV (no setpoint matched): tlog series left out")
+        _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
+        return rec
+
+    def to_flight(t_unix):
+        return np.asarray(t_unix, float) - offset
+
+    hb = msgs.get("HEARTBEAT")
+    sysid = None
+    if hb is not None:
+        rec.modes, rec.armed, sysid = timeline_from_heartbeats(hb, to_flight)
+    att = msgs.get("ATTITUDE")
+    if att is not None:
+        if sysid is not None:
+            att = att.select(np.array([s[0] == sysid for s in att.src]))
+        ta = to_flight(att.t_unix_s)
+        frd = np.column_stack([att.array("rollspeed"), att.array("pitchspeed"), att.array("yawspeed")])
+        rec.rates_meas = Series(ta, frd_to_flu(frd))
+        rec.tilt_cos = Series(ta, np.cos(att.array("roll")) * np.cos(att.array("pitch")))
+    if sent is not None:
+        t_first = float(to_flight(sent.t_unix_s[0]))
+        track_start = rec.phases[0].t0_s if rec.phases else float(t[0])
+        if t_first < track_start:
+            rec.phases.insert(0, Interval(t_first, track_start, "entry"))
+    st = msgs.get("STATUSTEXT")
+    if st is not None:
+        sev = st.array("severity")
+        for i in np.flatnonzero(sev <= 4):  # EMERGENCY .. WARNING
+            tt = float(to_flight(st.t_unix_s[i]))
+            rec.failsafes.append(Interval(tt, tt, str(st.fields["text"][i]).strip()))
+    _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
+    return rec
+
+
+def _end_reason(rec: FlightRecord, summary: dict, t_end: float) -> None:
+    reason = summary.get("reason")
+    if reason and reason != "completed" and math.isfinite(t_end):
+        rec.failsafes.append(Interval(t_end, t_end, f"end: {reason}"))
