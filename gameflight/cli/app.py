@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from gameflight.cli import fly, plan, relay, sitl, sweep
+from gameflight.cli import fly, plan, relay, report, sitl, sweep
 from gameflight.cli.console import console, styled
 from gameflight.errors import GameflightError
 
@@ -38,6 +38,8 @@ app.command()(fly.fly)
 app.command()(sitl.sitl)
 app.command()(sweep.sweep)
 app.command()(relay.relay)
+app.command()(report.report)
+app.command()(report.identify)
 
 
 def main() -> None:

@@ -62,6 +62,9 @@ def fly(
         "--heartbeat-timeout",
         help="Seconds to wait for the autopilot's first heartbeat (default: fly.connect_timeout_s).",
     ),
+    plot: bool = typer.Option(
+        False, "--plot", help="After the flight, write the report (figures and report.html) into FOLDER/report."
+    ),
     no_dashboard: bool = typer.Option(
         False, "--no-dashboard", help="No live dashboard (also off when not on a terminal)."
     ),
@@ -101,6 +104,11 @@ def fly(
         setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, on_event=render.event, live=render.live
     )
     render.summary(result.summary)
+    if plot:  # the same figures as `gameflight report FOLDER --html`
+        from gameflight.services.report import build_report
+
+        made = build_report(setup.log_dir, html=True)
+        console.print(f"report: {made.html_path} ({', '.join(made.figures)})")
     error = result.failsafe_error()
     if error is not None:
         raise error

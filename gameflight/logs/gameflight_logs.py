@@ -25,10 +25,10 @@ from gameflight.errors import InputError
 from gameflight.frames import frd_to_flu
 from gameflight.link.tlog import TlogMessages, mode_name, read_tlog
 from gameflight.logs.record import FlightRecord, Interval, Series
-from gameflight.sim.log import FlightLog, read_log
+from gameflight.sim.log import FlightLog, flight_log_of, read_log
 from gameflight.sim.metrics import resolve_window
 
-__all__ = ["read_sitl_log", "read_fly_folder", "align_tlog", "timeline_from_heartbeats"]
+__all__ = ["read_sitl_log", "record_of_result", "read_fly_folder", "align_tlog", "timeline_from_heartbeats"]
 
 _MAV_TYPE_GCS = 6
 _MAV_AUTOPILOT_INVALID = 8
@@ -76,7 +76,10 @@ def read_sitl_log(path: Path, log: FlightLog | None = None) -> FlightRecord:
         rec.a_up = Series(t, a_up)
     q = _col(log, "qw", "qx", "qy", "qz")
     if q is not None:
-        rec.tilt_cos = Series(t, 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2))
+        cos = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
+        if "a_up" in log.columns and len(cos) > 1:  # a_up is the mean over [t_k, t_k+1]: the tilt at its middle
+            cos = np.concatenate([0.5 * (cos[:-1] + cos[1:]), cos[-1:]])
+        rec.tilt_cos = Series(t, cos)
     sat_names = tuple(c for c in log.columns if c.startswith("sat_"))
     if sat_names:
         rec.saturation = Series(t, log.stack(*sat_names))
@@ -94,6 +97,11 @@ def read_sitl_log(path: Path, log: FlightLog | None = None) -> FlightRecord:
     rec.armed = [Interval(0.0, t_end, "armed")]
     rec.modes = [Interval(0.0, t_end, "in-process sitl")]
     return rec
+
+
+def record_of_result(result, name: str = "sitl flight") -> FlightRecord:
+    """The record of an in-process :class:`~gameflight.sim.flight.FlightResult`, as its log would read back."""
+    return read_sitl_log(Path(name), flight_log_of(result))
 
 
 def align_tlog(log: FlightLog, sent: TlogMessages) -> float | None:

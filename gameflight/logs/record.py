@@ -93,6 +93,7 @@ class FlightRecord:
     armed: list = field(default_factory=list)  #: Interval per armed stretch
     failsafes: list = field(default_factory=list)  #: Interval (or instant: t0 = t1) per failsafe / end reason
     phases: list = field(default_factory=list)  #: Interval per phase: entry, tracking, hold
+    in_air: list = field(default_factory=list)  #: Interval per stretch the autopilot's land detector says airborne
     window_s: Optional[tuple] = None  #: the scored window (t_a, t_b), s
     parameters: dict = field(default_factory=dict)  #: autopilot parameters the log holds (ULog)
     notes: list = field(default_factory=list)  #: sentences on what the log lacks
@@ -142,6 +143,8 @@ def _in(series: Optional[Series], t0: float, t1: float):
     if series is None:
         return None, None
     m = (series.t_s >= t0) & (series.t_s <= t1)
+    v = np.asarray(series.values)
+    m &= np.isfinite(v.reshape(len(v), -1)).all(axis=1)
     if not m.any():
         return None, None
     return series.t_s[m], np.asarray(series.values)[m]

@@ -15,6 +15,7 @@ Topics (fields looked up by name; a missing topic leaves its series out and says
 | motor_signal | actuator_outputs output[0..n-1] mean, scaled by PWM_MAIN_MIN/MAX (else 1000..2000 us, or 0..1) | 0..1 |
 | saturation | rate_ctrl_status / control_allocator_status unallocated thrust, when logged | flags |
 | modes, armed, failsafes | vehicle_status nav_state, arming_state (2 = armed), failsafe | intervals |
+| in_air | vehicle_land_detected landed == 0 | intervals |
 
 Time: microseconds since boot -> s from the log's start (``start_timestamp``). Phases by nav_state: ``entry``
 (takeoff, nav 17), ``tracking`` (offboard 14, mission 3, position 2, altitude 1, manual 0, acro 10, stabilized
@@ -74,6 +75,7 @@ _TOPICS = [
     "actuator_motors",
     "vehicle_status",
     "control_allocator_status",
+    "vehicle_land_detected",
 ]
 
 
@@ -189,6 +191,18 @@ def read_ulog(path: Path) -> FlightRecord:
         rec.saturation_names = ("thrust unallocated",)
     if rec.rates_cmd is not None and len(rec.rates_cmd) > 1:
         rec.loop_period = Series(rec.rates_cmd.t_s[1:], np.diff(rec.rates_cmd.t_s))
+    ld = _data(ulog, "vehicle_land_detected")
+    if ld is not None:
+        t_ld = ts(ld)
+        air = np.asarray(ld["landed"], int) == 0
+        t_end = float(rec.meta["duration_s"])
+        start = None
+        for i, a in enumerate(list(air) + [False]):
+            if a and start is None:
+                start = i
+            elif not a and start is not None:
+                rec.in_air.append(Interval(float(t_ld[start]), float(t_ld[i]) if i < len(t_ld) else t_end, "in air"))
+                start = None
     vs = _data(ulog, "vehicle_status")
     if vs is not None:
         _timeline(rec, ts(vs), vs)

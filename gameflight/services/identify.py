@@ -87,7 +87,9 @@ def _airborne(record: FlightRecord, t: np.ndarray, min_height_m: float) -> np.nd
     ok = np.ones(len(t), bool)
     if record.armed:
         ok &= np.any([(t >= iv.t0_s) & (t <= iv.t1_s) for iv in record.armed], axis=0)
-    if record.position is not None and len(record.position):
+    if record.in_air:  # the autopilot's land detector
+        ok &= np.any([(t >= iv.t0_s) & (t <= iv.t1_s) for iv in record.in_air], axis=0)
+    elif record.position is not None and len(record.position):
         z = record.position.at(t)[:, 2]
         z0 = float(np.nanmin(record.position.values[:, 2]))
         ok &= np.isfinite(z) & (z > z0 + min_height_m)
@@ -177,6 +179,16 @@ def identify_record(record: FlightRecord, *, min_height_m: float = 0.2, max_dela
     return IdentifyOutcome(record, hover, curve, signal_name, rates, notes=notes + list(record.notes))
 
 
+#: a fit is written to the vehicle file only when its 95 % interval's half-width is below this fraction of its value
+MAX_RELATIVE_HALF_WIDTH = 0.25
+
+
+def determined(est, low: float, high: float) -> bool:
+    """Whether an Estimate is physical (within [low, high]) and tight (:data:`MAX_RELATIVE_HALF_WIDTH`)."""
+    v = est.value
+    return bool(np.isfinite(v) and low < v < high and est.half_width <= MAX_RELATIVE_HALF_WIDTH * abs(v))
+
+
 def _vehicle_text(base: Vehicle, out: IdentifyOutcome, base_path: Optional[Path]) -> str:
     data = base.model_dump(mode="json")
     lines = [
@@ -185,32 +197,40 @@ def _vehicle_text(base: Vehicle, out: IdentifyOutcome, base_path: Optional[Path]
     ]
     if out.hover is not None:
         h = out.hover.hover_throttle
-        data["thrust"]["hover_throttle"] = round(h.value, 4)
-        lines.append(f"# hover throttle {h.value:.4f}, 95 % CI [{h.low:.4f}, {h.high:.4f}] ({out.hover.fit.n} samples)")
+        ok = determined(h, 0.0, 1.0)
+        if ok:
+            data["thrust"]["hover_throttle"] = round(h.value, 4)
+        lines.append(
+            f"# hover throttle {h.value:.4f}, 95 % CI [{h.low:.4f}, {h.high:.4f}] ({out.hover.fit.n} samples)"
+            + ("" if ok else ": not determined, kept from the base")
+        )
     else:
         lines.append("# hover throttle: not identified (kept from the base)")
     if out.curve is not None:
         k = out.curve.thr_mdl_fac
         lines.append(
             f"# thrust curve (PX4 THR_MDL_FAC form, signal: {out.curve_signal}): k = {k.value:.3f}, "
-            f"95 % CI [{k.low:.3f}, {k.high:.3f}]"
+            f"95 % CI [{k.low:.3f}, {k.high:.3f}]" + ("" if 0.0 <= k.value <= 1.0 else " (outside [0, 1]: not a curve)")
         )
         lines.append("#   (PX4 applies THR_MDL_FAC on its output side; the thrust gameflight sends stays linear)")
-    fits = [f for f in out.rates if f is not None]
-    if fits:
-        tc = list(data["rate_loop"]["time_constant_s"])
-        for i, f in enumerate(out.rates):
-            if f is not None:
-                tc[i] = round(max(f.time_constant_s.value, 1e-3), 5)
-                lines.append(
-                    f"# rate loop {AXES[i]}: T = {f.time_constant_s.value * 1e3:.1f} ms "
-                    f"[{f.time_constant_s.low * 1e3:.1f}, {f.time_constant_s.high * 1e3:.1f}], "
-                    f"delay {f.delay_s.value * 1e3:.1f} ms [{f.delay_s.low * 1e3:.1f}, {f.delay_s.high * 1e3:.1f}], "
-                    f"gain {f.gain.value:.3f}"
-                )
-            else:
-                lines.append(f"# rate loop {AXES[i]}: not identified (kept from the base)")
-        data["rate_loop"]["time_constant_s"] = tc
+    tc = list(data["rate_loop"]["time_constant_s"])
+    fits = []
+    for i, f in enumerate(out.rates):
+        if f is None:
+            lines.append(f"# rate loop {AXES[i]}: not identified (kept from the base)")
+            continue
+        ok = determined(f.time_constant_s, 0.0, 2.0)
+        if ok:
+            tc[i] = round(f.time_constant_s.value, 5)
+            fits.append(f)
+        lines.append(
+            f"# rate loop {AXES[i]}: T = {f.time_constant_s.value * 1e3:.1f} ms "
+            f"[{f.time_constant_s.low * 1e3:.1f}, {f.time_constant_s.high * 1e3:.1f}], "
+            f"delay {f.delay_s.value * 1e3:.1f} ms [{f.delay_s.low * 1e3:.1f}, {f.delay_s.high * 1e3:.1f}], "
+            f"gain {f.gain.value:.3f}" + ("" if ok else ": not determined, kept from the base")
+        )
+    data["rate_loop"]["time_constant_s"] = tc
+    if fits:  # one delay in the vehicle model: the median over the axes determined
         data["rate_loop"]["delay_s"] = round(float(np.median([f.delay_s.value for f in fits])), 5)
     text = "\n".join(lines) + "\n" + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
     return text

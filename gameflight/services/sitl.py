@@ -20,8 +20,9 @@ from gameflight.config.schedule_check import check_schedule_for
 from gameflight.config.sitl import SitlConfig, VehicleTruth
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
+from gameflight.logs.gameflight_logs import record_of_result
 from gameflight.planner import plan
-from gameflight.report.flight_plots import plot_flight
+from gameflight.report.flight_report import plot_overview
 from gameflight.sim.flight import FlightResult, make_controller, simulate
 from gameflight.sim.log import write_flight_log
 
@@ -210,8 +211,10 @@ def fly_sitl(
     if log is not None:
         write_flight_log(result, log)
         out["log_file"] = str(log)
-    if plot is not None:
-        plot_flight(result, plot, window=summary.window_s)
+    if plot is not None:  # the report's path and errors figures, the scored window labelled
+        record = record_of_result(result, name=f"{m.name}.csv")
+        record.window_s = tuple(summary.window_s)
+        plot_overview(record, plot)
         out["plot_file"] = str(plot)
     return SitlOutcome(
         mission_name=m.name, controller=controller, result=result, summary=out, log_path=log, plot_path=plot

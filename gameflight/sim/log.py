@@ -42,6 +42,7 @@ __all__ = [
     "FlightLog",
     "read_log",
     "write_flight_log",
+    "flight_log_of",
     "score_log",
     "LOG_MAGIC",
 ]
@@ -272,8 +273,8 @@ def read_log(path: str | os.PathLike) -> FlightLog:
     return FlightLog(columns={name: data[:, i].copy() for i, name in enumerate(header)}, meta=meta, path=path)
 
 
-def write_flight_log(result, path: str | os.PathLike) -> Path:
-    """Write a :class:`~gameflight.sim.flight.FlightResult` as a SITL log (BASE + SITL columns)."""
+def _sitl_rows(result) -> tuple[np.ndarray, dict]:
+    """The SITL log's rows (BASE + SITL + SITL_IDENT columns, in order) and metadata of a FlightResult."""
     n = len(result.t)
     nan = np.full(n, np.nan)
     omega = result.omega_meas if result.omega_meas is not None else np.full((n, 3), np.nan)
@@ -305,6 +306,22 @@ def write_flight_log(result, path: str | os.PathLike) -> Path:
     meta["format_version"] = 1
     meta["window_s"] = list(result.window_s)
     meta["convergence_tol_m"] = result.convergence_tol_m
+    return arr, meta
+
+
+def flight_log_of(result) -> FlightLog:
+    """The :class:`FlightLog` that :func:`write_flight_log` would write and :func:`read_log` read back
+    (up to float formatting: the numbers are the result's), without a file."""
+    arr, meta = _sitl_rows(result)
+    names = BASE_COLUMNS + SITL_COLUMNS + SITL_IDENT_COLUMNS
+    return FlightLog(
+        columns={c: arr[:, i].copy() for i, c in enumerate(names)}, meta=json.loads(json.dumps(meta, default=str))
+    )
+
+
+def write_flight_log(result, path: str | os.PathLike) -> Path:
+    """Write a :class:`~gameflight.sim.flight.FlightResult` as a SITL log (BASE + SITL + SITL_IDENT columns)."""
+    arr, meta = _sitl_rows(result)
     with CsvLogWriter(path, SITL_COLUMNS + SITL_IDENT_COLUMNS, meta=meta) as w:
         sat_cols = [w.columns.index(c) for c in SITL_COLUMNS if c.startswith("sat_")]
         text_rows = []
