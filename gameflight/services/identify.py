@@ -139,8 +139,8 @@ def identify_record(record: FlightRecord, *, min_height_m: float = 0.2, max_dela
         hover = fit_hover_throttle(thr * cos, a, g)
         s = sig if sig is not None else thr
         signal_name = "motor output" if sig is not None else "thrust sent"
-        if float(np.ptp(s)) < 0.05:
-            notes.append(f"thrust curve: the {signal_name} spans only {np.ptp(s):.3f} (need >= 0.05): not fitted")
+        if float(np.ptp(s)) < 0.02:
+            notes.append(f"thrust curve: the {signal_name} spans only {np.ptp(s):.3f} (need >= 0.02): not fitted")
         else:
             curve = fit_thrust_curve(s, (a + g) / cos, g)
     rates: list = [None, None, None]

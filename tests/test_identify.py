@@ -1,0 +1,132 @@
+"""gameflight identify on logs with known truth: three sitl logs, a PX4-like ULog generated from one, and the
+vehicle file it writes flown against the true one."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from gameflight.config.mission import load_vehicle
+from gameflight.errors import InputError
+from gameflight.services.identify import identify
+from gameflight.services.sitl import fly_sitl
+from gameflight.sim.log import read_log
+
+ROOT = Path(__file__).resolve().parents[1]
+VEHICLE = ROOT / "configs" / "vehicles" / "quad_690g.yaml"
+sys.path.insert(0, str(ROOT / "tests"))
+from support.px4_log import ulog_from_sitl_log  # noqa: E402
+
+#: (name, true hover throttle, true rate-loop time constant s, disturbance): three vehicles
+TRUTHS = [("a", 0.42, 0.03, "none"), ("b", 0.50, 0.05, "rate_bias"), ("c", 0.60, 0.08, "drag")]
+
+
+def _mission(tmp: Path, name: str, hover: float, tc: float, disturbance: str, *, vehicle: Path = VEHICLE,
+             rate_lag: bool = False) -> Path:  # fmt: skip
+    text = f"""version: 1
+name: ident_{name}
+reference: {{kind: viviani, a: 1.0, z0: 1.5, period_s: 16.0}}
+yaw: {{kind: constant, yaw_deg: 0.0}}
+game: {{alpha: 0.01, beta: .inf, rate_lag: {str(rate_lag).lower()}}}
+rate_hz: 200
+terminal_hold_s: 0
+vehicle: {vehicle}
+sitl:
+  disturbance: {disturbance}
+  plant: {{rate_time_constant_s: {tc}}}
+  vehicle_truth: {{hover_throttle: {hover}}}
+"""
+    path = tmp / f"ident_{name}.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sitl_logs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ident")
+    logs = {}
+    for name, hover, tc, dist in TRUTHS:
+        log = tmp / f"{name}.csv"
+        fly_sitl(_mission(tmp, name, hover, tc, dist), log=log)
+        logs[name] = log
+    return tmp, logs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, hover, tc, dist", TRUTHS)
+def test_identify_recovers_each_true_parameter_within_5_percent(sitl_logs, name, hover, tc, dist):
+    tmp, logs = sitl_logs
+    out = identify(logs[name], tmp / f"{name}_vehicle.yaml", base=VEHICLE)
+    h = out.hover.hover_throttle
+    assert h.value == pytest.approx(hover, rel=0.05)
+    assert h.low <= hover <= h.high or abs(h.value - hover) < 1e-3 * hover
+    for axis, fit in zip("xyz", out.rates):
+        assert fit is not None, axis
+        assert fit.time_constant_s.value == pytest.approx(tc, rel=0.05), axis
+        assert fit.delay_s.value < 0.05 * tc, axis  # the sitl plant has no delay
+        assert fit.gain.value == pytest.approx(1.0, rel=0.05), axis
+    # the sitl plant's thrust is linear in the throttle: THR_MDL_FAC 0. Not with body drag: tilted, the drag has a
+    # vertical part the curve's model lacks and k comes out biased (-0.12 on log c; docs/analysis.md)
+    if dist != "drag":
+        assert abs(out.curve.thr_mdl_fac.value) < 0.02
+    vehicle = load_vehicle(out.vehicle_path)  # it loads back, with the fitted values
+    assert vehicle.thrust.hover_throttle == pytest.approx(hover, rel=0.05)
+    assert vehicle.rate_loop.time_constant_s == pytest.approx((tc, tc, tc), rel=0.05)
+    assert vehicle.mass_kg == 0.69 and vehicle.max_body_rate_rad_s == (4.0, 4.0, 2.0)  # from the base
+    assert out.plot_path.stat().st_size > 10_000 and out.json_path.is_file()
+
+
+@pytest.mark.slow
+def test_the_identified_vehicle_flies_as_well_as_the_true_one(sitl_logs):
+    """Same mission, same true plant, the lag-aware game: planned on the identified vehicle file and on the
+    true one; max errors within 10 % of each other."""
+    tmp, logs = sitl_logs
+    name, hover, tc, dist = TRUTHS[2]
+    ident = identify(logs[name], tmp / "c_ident.yaml", base=VEHICLE).vehicle_path
+    true = tmp / "c_true.yaml"
+    data = yaml.safe_load(VEHICLE.read_text())
+    data["thrust"]["hover_throttle"] = hover
+    data["rate_loop"] = {"time_constant_s": [tc, tc, tc], "delay_s": 0.0}
+    true.write_text(yaml.safe_dump(data))
+    scores = {}
+    for label, vehicle in (("identified", ident), ("true", true)):
+        mission = _mission(tmp, f"fly_{label}", hover, tc, dist, vehicle=vehicle, rate_lag=True)
+        scores[label] = fly_sitl(mission).summary["max_error_m"]
+    assert scores["identified"] == pytest.approx(scores["true"], rel=0.10), scores
+
+
+@pytest.mark.slow
+def test_identify_on_a_generated_px4_ulog_recovers_curve_and_delay(sitl_logs):
+    """A ULog written from sitl log b with a true THR_MDL_FAC of 0.4 and a 10 ms rate-loop delay."""
+    tmp, logs = sitl_logs
+    ulg = ulog_from_sitl_log(read_log(logs["b"]), tmp / "b.ulg", thr_mdl_fac=0.4, delay_s=0.010)
+    out = identify(ulg, tmp / "b_ulog.yaml", base=VEHICLE)
+    assert out.record.source == "ulog" and out.curve_signal == "motor output"
+    assert out.hover.hover_throttle.value == pytest.approx(0.50, rel=0.05)
+    assert out.curve.thr_mdl_fac.value == pytest.approx(0.4, abs=0.02)
+    for fit in out.rates:
+        assert fit.time_constant_s.value == pytest.approx(0.05, rel=0.05)
+        assert fit.delay_s.value == pytest.approx(0.010, abs=0.001)
+    assert load_vehicle(out.vehicle_path).rate_loop.delay_s == pytest.approx(0.010, abs=0.001)
+
+
+def test_identify_cli_refuses_a_bad_output_name_and_a_missing_log(tmp_path):
+    with pytest.raises(InputError, match=r"\.yaml"):
+        identify(tmp_path / "x.csv", tmp_path / "vehicle.txt")
+    r = subprocess.run(
+        [
+            str(Path(sys.executable).with_name("gameflight")),
+            "identify",
+            str(tmp_path / "none.csv"),
+            "-o",
+            str(tmp_path / "v.yaml"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "no such log" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "v.yaml").exists()
