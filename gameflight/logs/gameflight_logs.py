@@ -104,23 +104,41 @@ def record_of_result(result, name: str = "sitl flight") -> FlightRecord:
     return read_sitl_log(Path(name), flight_log_of(result))
 
 
-def align_tlog(log: FlightLog, sent: TlogMessages) -> float | None:
-    """Offset (s) with ``t_unix = t_flight + offset``, from the CSV rows matched to the SET_ATTITUDE_TARGET frames
-    sent for them (the same float32 thrust, in order); None when fewer than a tenth of the rows match."""
+def align_tlog(log: FlightLog, sent: TlogMessages):
+    """The map wall-clock time (s since the epoch) -> flight time, or None when fewer than a tenth of the rows match.
+
+    Each CSV row is matched to the SET_ATTITUDE_TARGET frame sent for it (the same float32 thrust, in order).
+    Between matched pairs the map interpolates them; outside it keeps the end pair's offset (slope 1). On a real
+    flight both clocks run at the same rate and this is one offset; the lockstep harness's simulated clock does
+    not, and the pairs follow it.
+    """
     thr = sent.array("thrust").astype(np.float32)
     tu = np.asarray(sent.t_unix_s)
     rows_thr = log["thrust_norm"].astype(np.float32)
+    t_rows = log["t"]
     j = 0
-    diffs = []
+    pairs_unix, pairs_flight = [], []
     for k in range(len(log)):
         for jj in range(j, min(j + 400, len(thr))):
             if thr[jj] == rows_thr[k]:
-                diffs.append(tu[jj] - log["t"][k])
+                pairs_unix.append(tu[jj])
+                pairs_flight.append(t_rows[k])
                 j = jj + 1
                 break
-    if len(diffs) < max(3, len(log) // 10):
+    if len(pairs_unix) < max(3, len(log) // 10):
         return None
-    return float(np.median(diffs))
+    pu, pf = np.asarray(pairs_unix), np.asarray(pairs_flight)
+    keep = np.concatenate([[True], np.diff(pu) > 0])  # strictly increasing for interp
+    pu, pf = pu[keep], pf[keep]
+
+    def to_flight(t_unix):
+        t_unix = np.asarray(t_unix, float)
+        inside = np.interp(t_unix, pu, pf)
+        return np.where(
+            t_unix < pu[0], t_unix - pu[0] + pf[0], np.where(t_unix > pu[-1], t_unix - pu[-1] + pf[-1], inside)
+        )
+
+    return to_flight
 
 
 def timeline_from_heartbeats(hb: TlogMessages, to_flight) -> tuple[list, list, int | None]:
@@ -181,6 +199,8 @@ def read_fly_folder(folder: Path) -> FlightRecord:
         m = phase == code
         if m.any():
             rec.phases.append(Interval(float(t[m][0]), float(t[m][-1]), name))
+    for i in range(len(rec.phases) - 1):  # a phase ends where the next begins
+        rec.phases[i] = Interval(rec.phases[i].t0_s, rec.phases[i + 1].t0_s, rec.phases[i].label)
     track = [p for p in rec.phases if p.label == "tracking"]
     t_end_track = track[0].t1_s if track else float(t[-1])
     rec.window_s = resolve_window(None, t_end_track)
@@ -199,14 +219,11 @@ def read_fly_folder(folder: Path) -> FlightRecord:
         return rec
     msgs = read_tlog(tlog_path, ("HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "STATUSTEXT"))
     sent = msgs.get("SET_ATTITUDE_TARGET")
-    offset = align_tlog(log, sent) if sent is not None and len(log) else None
-    if offset is None:
+    to_flight = align_tlog(log, sent) if sent is not None and len(log) else None
+    if to_flight is None:
         rec.notes.append("the tlog could not be aligned with the CSV (no setpoint matched): tlog series left out")
         _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
         return rec
-
-    def to_flight(t_unix):
-        return np.asarray(t_unix, float) - offset
 
     hb = msgs.get("HEARTBEAT")
     sysid = None

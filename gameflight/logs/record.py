@@ -139,10 +139,10 @@ class PhaseMetrics:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def _in(series: Optional[Series], t0: float, t1: float):
+def _in(series: Optional[Series], t0: float, t1: float, closed: bool = True):
     if series is None:
         return None, None
-    m = (series.t_s >= t0) & (series.t_s <= t1)
+    m = (series.t_s >= t0) & ((series.t_s <= t1) if closed else (series.t_s < t1))
     v = np.asarray(series.values)
     m &= np.isfinite(v.reshape(len(v), -1)).all(axis=1)
     if not m.any():
@@ -151,28 +151,31 @@ def _in(series: Optional[Series], t0: float, t1: float):
 
 
 def phase_metrics(record: FlightRecord) -> list[PhaseMetrics]:
-    """:class:`PhaseMetrics` of each of ``record.phases`` (and of the scored window, labelled ``window``)."""
+    """:class:`PhaseMetrics` of each of ``record.phases`` (half-open ``[t0, t1)``, the last one closed) and of the
+    scored window (closed, labelled ``scored window``)."""
     rows = []
-    spans = list(record.phases)
-    if record.window_s is not None:
-        spans.append(Interval(float(record.window_s[0]), float(record.window_s[1]), "scored window"))
+    spans = [
+        (iv, i == len(record.phases) - 1) for i, iv in enumerate(record.phases)
+    ]  # phases [t0, t1), the last closed
+    if record.window_s is not None:  # closed, as gameflight.sim.metrics.score
+        spans.append((Interval(float(record.window_s[0]), float(record.window_s[1]), "scored window"), True))
     err = record.position_error()
     yerr = record.yaw_error()
-    for iv in spans:
-        t, e = _in(err, iv.t0_s, iv.t1_s)
+    for iv, closed in spans:
+        t, e = _in(err, iv.t0_s, iv.t1_s, closed)
         rms = mx = ise = None
         if e is not None:
             rms = float(math.sqrt(np.mean(e**2)))
             mx = float(np.max(e))
             ise = float(_trapezoid(e**2, t)) if len(t) > 1 else 0.0
-        _, ye = _in(yerr, iv.t0_s, iv.t1_s)
+        _, ye = _in(yerr, iv.t0_s, iv.t1_s, closed)
         myaw = float(np.degrees(np.max(np.abs(ye)))) if ye is not None else None
-        ts, sv = _in(record.saturation, iv.t0_s, iv.t1_s)
+        ts, sv = _in(record.saturation, iv.t0_s, iv.t1_s, closed)
         sat = None
         if sv is not None and len(ts) > 1:
             anyflag = (sv.reshape(len(ts), -1) > 0.5).any(axis=1)
             sat = float(np.sum(np.diff(ts)[anyflag[:-1]]))
-        _, thr = _in(record.thrust_sent, iv.t0_s, iv.t1_s)
+        _, thr = _in(record.thrust_sent, iv.t0_s, iv.t1_s, closed)
         mthr = float(np.nanmean(thr)) if thr is not None and np.isfinite(thr).any() else None
         rows.append(PhaseMetrics(iv.label, iv.t0_s, iv.t1_s, iv.t1_s - iv.t0_s, rms, mx, myaw, ise, sat, mthr))
     return rows
