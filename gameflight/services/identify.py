@@ -189,6 +189,17 @@ def determined(est, low: float, high: float) -> bool:
     return bool(np.isfinite(v) and low < v < high and est.half_width <= MAX_RELATIVE_HALF_WIDTH * abs(v))
 
 
+def rate_fit_determined(fit) -> bool:
+    """A rate-loop fit worth writing: T tight (:func:`determined`) and resolvable at the sample time (T >= Ts / 2),
+    a gain near one (0.5..2: the loop follows its command), the delay inside the searched range."""
+    return (
+        determined(fit.time_constant_s, 0.0, 2.0)
+        and fit.time_constant_s.value >= 0.5 * fit.ts_s
+        and 0.5 <= fit.gain.value <= 2.0
+        and fit.delay_s.value < 0.095
+    )
+
+
 def _vehicle_text(base: Vehicle, out: IdentifyOutcome, base_path: Optional[Path]) -> str:
     data = base.model_dump(mode="json")
     lines = [
@@ -219,7 +230,7 @@ def _vehicle_text(base: Vehicle, out: IdentifyOutcome, base_path: Optional[Path]
         if f is None:
             lines.append(f"# rate loop {AXES[i]}: not identified (kept from the base)")
             continue
-        ok = determined(f.time_constant_s, 0.0, 2.0)
+        ok = rate_fit_determined(f)
         if ok:
             tc[i] = round(f.time_constant_s.value, 5)
             fits.append(f)
