@@ -21,8 +21,12 @@ VEHICLE = ROOT / "configs" / "vehicles" / "quad_690g.yaml"
 sys.path.insert(0, str(ROOT / "tests"))
 from support.px4_log import ulog_from_sitl_log  # noqa: E402
 
-#: (name, true hover throttle, true rate-loop time constant s, disturbance): three vehicles
-TRUTHS = [("a", 0.42, 0.03, "none"), ("b", 0.50, 0.05, "rate_bias"), ("c", 0.60, 0.08, "drag")]
+#: (name, true hover throttle, true rate-loop time constant(s) about x, y, z in s, disturbance): three vehicles
+TRUTHS = [
+    ("a", 0.42, (0.03, 0.03, 0.03), "none"),
+    ("b", 0.50, (0.05, 0.05, 0.05), "rate_bias"),
+    ("c", 0.60, (0.06, 0.08, 0.10), "drag"),
+]
 
 
 def _mission(tmp: Path, name: str, hover: float, tc: float, disturbance: str, *, vehicle: Path = VEHICLE,
@@ -37,7 +41,7 @@ terminal_hold_s: 0
 vehicle: {vehicle}
 sitl:
   disturbance: {disturbance}
-  plant: {{rate_time_constant_s: {tc}}}
+  plant: {{rate_time_constant_s: {list(tc)}}}
   vehicle_truth: {{hover_throttle: {hover}}}
 """
     path = tmp / f"ident_{name}.yaml"
@@ -64,10 +68,10 @@ def test_identify_recovers_each_true_parameter_within_5_percent(sitl_logs, name,
     h = out.hover.hover_throttle
     assert h.value == pytest.approx(hover, rel=0.05)
     assert h.low <= hover <= h.high or abs(h.value - hover) < 1e-3 * hover
-    for axis, fit in zip("xyz", out.rates):
+    for axis, fit, tc_axis in zip("xyz", out.rates, tc):
         assert fit is not None, axis
-        assert fit.time_constant_s.value == pytest.approx(tc, rel=0.05), axis
-        assert fit.delay_s.value < 0.05 * tc, axis  # the sitl plant has no delay
+        assert fit.time_constant_s.value == pytest.approx(tc_axis, rel=0.05), axis
+        assert fit.delay_s.value < 0.05 * tc_axis, axis  # the sitl plant has no delay
         assert fit.gain.value == pytest.approx(1.0, rel=0.05), axis
     # the sitl plant's thrust is linear in the throttle: THR_MDL_FAC 0. Not with body drag: tilted, the drag has a
     # vertical part the curve's model lacks and k comes out biased (-0.12 on log c; docs/analysis.md)
@@ -75,7 +79,7 @@ def test_identify_recovers_each_true_parameter_within_5_percent(sitl_logs, name,
         assert abs(out.curve.thr_mdl_fac.value) < 0.02
     vehicle = load_vehicle(out.vehicle_path)  # it loads back, with the fitted values
     assert vehicle.thrust.hover_throttle == pytest.approx(hover, rel=0.05)
-    assert vehicle.rate_loop.time_constant_s == pytest.approx((tc, tc, tc), rel=0.05)
+    assert vehicle.rate_loop.time_constant_s == pytest.approx(tc, rel=0.05)
     assert vehicle.mass_kg == 0.69 and vehicle.max_body_rate_rad_s == (4.0, 4.0, 2.0)  # from the base
     assert out.plot_path.stat().st_size > 10_000 and out.json_path.is_file()
 
@@ -90,7 +94,7 @@ def test_the_identified_vehicle_flies_as_well_as_the_true_one(sitl_logs):
     true = tmp / "c_true.yaml"
     data = yaml.safe_load(VEHICLE.read_text())
     data["thrust"]["hover_throttle"] = hover
-    data["rate_loop"] = {"time_constant_s": [tc, tc, tc], "delay_s": 0.0}
+    data["rate_loop"] = {"time_constant_s": list(tc), "delay_s": 0.0}
     true.write_text(yaml.safe_dump(data))
     scores = {}
     for label, vehicle in (("identified", ident), ("true", true)):
@@ -109,7 +113,7 @@ def test_identify_on_a_generated_px4_ulog_recovers_curve_and_delay(sitl_logs):
     assert out.hover.hover_throttle.value == pytest.approx(0.50, rel=0.05)
     assert out.curve.thr_mdl_fac.value == pytest.approx(0.4, abs=0.02)
     for fit in out.rates:
-        assert fit.time_constant_s.value == pytest.approx(0.05, rel=0.05)
+        assert fit.time_constant_s.value == pytest.approx(TRUTHS[1][2][0], rel=0.05)
         assert fit.delay_s.value == pytest.approx(0.010, abs=0.001)
     assert load_vehicle(out.vehicle_path).rate_loop.delay_s == pytest.approx(0.010, abs=0.001)
 

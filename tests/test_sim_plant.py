@@ -217,3 +217,19 @@ def test_gusts_in_the_plant_match_the_vectorised_field():
 
     expect = simpson(integrand, x=s, axis=0)
     np.testing.assert_allclose(plant.state.v, expect, atol=1e-8)
+
+
+def test_rate_lag_per_axis_follows_each_closed_form():
+    """``rate_time_constant_s: [x, y, z]``: a rate step on every axis, omega_i(t) = w_i (1 - exp(-t / T_i));
+    an axis with 0 follows its command at once."""
+    for tcs in ((0.03, 0.05, 0.08), (0.04, 0.0, 0.02)):
+        plant = Plant(PlantConfig(ground=False, rate_time_constant_s=tcs), State.at_rest((0, 0, 5.0)))
+        cmd = Command(tau=G_STANDARD, omega=np.array([0.2, -0.3, 0.1]))
+        t = 0.0
+        for _ in range(40):
+            plant.step(cmd, 0.005)
+            t += 0.005
+            expected = [w * (1 - np.exp(-t / tc)) if tc > 0 else w for w, tc in zip(cmd.omega, tcs)]
+            assert plant.omega_body == pytest.approx(expected, rel=1e-6, abs=1e-12)  # RK4 at 1 kHz
+    with pytest.raises(ValueError):
+        PlantConfig(rate_time_constant_s=(0.03, -0.01, 0.02))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag, field_validator
 
 __all__ = ["PlantConfig", "RotorPyPlantConfig", "SinusoidWindConfig", "PlantSection"]
 
@@ -15,12 +15,28 @@ class PlantConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     physics_rate_hz: float = Field(1000.0, gt=0.0, le=1e6, description="RK4 substep rate, Hz")
-    rate_time_constant_s: float = Field(0.0, ge=0.0, description="first-order lag of body rates, s (0 = off)")
+    #: first-order lag of the body rates, s (0 = off): one for the three axes, or one per body axis [x, y, z]
+    rate_time_constant_s: Union[float, tuple[float, float, float]] = Field(
+        0.0, description="first-order lag of body rates, s (0 = off); a number or [x, y, z]"
+    )
     thrust_time_constant_s: float = Field(0.0, ge=0.0, description="first-order lag of thrust, s (0 = off)")
     ground: bool = Field(True, description="the vehicle cannot sink below z = 0")
     saturate: bool = Field(
         True, description="clip tau and body rates to the vehicle's limits (when a vehicle is given)"
     )
+
+    @field_validator("rate_time_constant_s")
+    @classmethod
+    def _nonnegative(cls, v):
+        values = v if isinstance(v, tuple) else (v,)
+        if any(not (x >= 0.0) for x in values):
+            raise ValueError("rate_time_constant_s must be >= 0 (each axis)")
+        return v
+
+    def rate_time_constants_xyz(self) -> tuple[float, float, float]:
+        """The rate lag per body axis (x, y, z), s."""
+        v = self.rate_time_constant_s
+        return tuple(float(x) for x in v) if isinstance(v, tuple) else (float(v),) * 3
 
 
 class _Strict(BaseModel):

@@ -14,6 +14,7 @@ origin). The full form, with the defaults (documented in docs/paper-reproduction
       #   wind: {velocity_m_s: [1, 0, 0], gusts: {rms_m_s: 0.5, modes: 6, min_hz: 0.05, max_hz: 1.0}}
       #   force: {per_mass_m_s2: [0, 0, 0]}          # constant world-frame force / mass, m/s^2
       plant: {physics_rate_hz: 1000, rate_time_constant_s: 0, thrust_time_constant_s: 0, ground: true, saturate: true}
+      # rate_time_constant_s: one number, or one per body axis [x, y, z]
       sensors: {pose_noise_m: 0, attitude_noise_rad: 0, velocity_noise_m_s: 0, latency_s: 0,
                 velocity_from_pose: false, mocap_rate_hz: 240, savgol_window: 9, savgol_polyorder: 2}
       duration_s: null             # default: the schedule's horizon

@@ -12,7 +12,7 @@ value by default:
       omega_a' = (sat(omega_c) - omega_a) / T_omega,   tau_a' = (sat(tau_c) - tau_a) / T_tau
 
   integrated inside the same RK4 step (T = 0 means the actual value equals
-  the saturated command);
+  the saturated command; T_omega may differ per body axis: ``rate_time_constant_s: [x, y, z]``);
 - saturation from the vehicle file: tau clipped to ``vehicle.thrust.tau_limits(g)``
   and each body rate to ``+/- vehicle.max_body_rate_rad_s``; the time spent
   clipped is counted per channel (:attr:`Plant.saturation_time_s`);
@@ -83,6 +83,7 @@ class Plant:
         rng: np.random.Generator | None = None,
     ):
         self.config = config
+        self._rate_tc = config.rate_time_constants_xyz()  #: rate lag per body axis (x, y, z), s
         self.g = float(g)
         self.vehicle = vehicle
         self.disturbance = disturbance if disturbance is not None else Disturbance()
@@ -186,16 +187,23 @@ class Plant:
         """
         cfg = self.config
         rhs = self.dynamics.rhs
-        t_w = cfg.rate_time_constant_s
+        t_wx, t_wy, t_wz = self._rate_tc
         t_t = cfg.thrust_time_constant_s
-        lag_w = t_w > 0.0
+        lag_w = t_wx > 0.0 or t_wy > 0.0 or t_wz > 0.0
         lag_t = t_t > 0.0
-        inv_w = 1.0 / t_w if lag_w else 0.0
+        # per axis; an axis without a lag has inv 0 and starts at its command, so it stays there
+        inv_x = 1.0 / t_wx if t_wx > 0.0 else 0.0
+        inv_y = 1.0 / t_wy if t_wy > 0.0 else 0.0
+        inv_z = 1.0 / t_wz if t_wz > 0.0 else 0.0
         inv_t = 1.0 / t_t if lag_t else 0.0
         ground = cfg.ground
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, ta = x
-        if not lag_w:
-            wx, wy, wz = wxc, wyc, wzc
+        if not t_wx > 0.0:
+            wx = wxc
+        if not t_wy > 0.0:
+            wy = wyc
+        if not t_wz > 0.0:
+            wz = wzc
         if not lag_t:
             ta = tau_c
         # stage values of the actuators; constant (the command) without lags
@@ -208,11 +216,11 @@ class Plant:
         h6 = h / 6.0
         for _ in range(n):
             if lag_w:
-                e1x, e1y, e1z = (wxc - wx) * inv_w, (wyc - wy) * inv_w, (wzc - wz) * inv_w
+                e1x, e1y, e1z = (wxc - wx) * inv_x, (wyc - wy) * inv_y, (wzc - wz) * inv_z
                 wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
-                e2x, e2y, e2z = (wxc - wx2) * inv_w, (wyc - wy2) * inv_w, (wzc - wz2) * inv_w
+                e2x, e2y, e2z = (wxc - wx2) * inv_x, (wyc - wy2) * inv_y, (wzc - wz2) * inv_z
                 wx3, wy3, wz3 = wx + h2 * e2x, wy + h2 * e2y, wz + h2 * e2z
-                e3x, e3y, e3z = (wxc - wx3) * inv_w, (wyc - wy3) * inv_w, (wzc - wz3) * inv_w
+                e3x, e3y, e3z = (wxc - wx3) * inv_x, (wyc - wy3) * inv_y, (wzc - wz3) * inv_z
                 wx4, wy4, wz4 = wx + h * e3x, wy + h * e3y, wz + h * e3z
             if lag_t:
                 f1 = (tau_c - ta) * inv_t
@@ -250,7 +258,7 @@ class Plant:
             qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
             qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
             if lag_w:
-                e4x, e4y, e4z = (wxc - wx4) * inv_w, (wyc - wy4) * inv_w, (wzc - wz4) * inv_w
+                e4x, e4y, e4z = (wxc - wx4) * inv_x, (wyc - wy4) * inv_y, (wzc - wz4) * inv_z
                 wx += h6 * (e1x + 2.0 * (e2x + e3x) + e4x)
                 wy += h6 * (e1y + 2.0 * (e2y + e3y) + e4y)
                 wz += h6 * (e1z + 2.0 * (e2z + e3z) + e4z)
