@@ -66,11 +66,11 @@ def _window_label(ax, record) -> None:
         return
     a, b = record.window_s
     ax.annotate(
-        "", xy=(b, 0.93), xytext=(a, 0.93), xycoords=ax.get_xaxis_transform(),
+        "", xy=(b, 0.85), xytext=(a, 0.85), xycoords=ax.get_xaxis_transform(),
         arrowprops={"arrowstyle": "<->", "color": "k", "lw": 0.9},
     )  # fmt: skip
     ax.text(
-        0.5 * (a + b), 0.95, f"scored window {a:g}-{b:g} s", transform=ax.get_xaxis_transform(), ha="center",
+        0.5 * (a + b), 0.87, f"scored window {a:.4g}-{b:.4g} s", transform=ax.get_xaxis_transform(), ha="center",
         va="bottom", fontsize=8, bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.6", "lw": 0.5},
     )  # fmt: skip
 
