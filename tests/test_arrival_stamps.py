@@ -31,6 +31,30 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO
 WAIT_S = 0.3
 
 
+@pytest.fixture(scope="module", autouse=True)
+def kernel_stamping_live():
+    """Linux turns receive timestamps on for the whole stack when the first socket asks, through deferred work
+    (the netstamp static key): until that work has run, a datagram gets no stamp on arrival and is stamped when
+    read. A flyer's socket is opened seconds before its flight; a test sends at once. So: keep one socket with the
+    option for the module, and wait until a probe datagram carries its arrival (a loaded machine runs the
+    deferred work late)."""
+    rx, tx = _pair()
+    assert enable_kernel_timestamps(rx)
+    deadline = time.monotonic() + 20.0
+    try:
+        while True:
+            tx.sendto(b"probe", rx.getsockname())
+            time.sleep(0.05)
+            _data, _addr, wall = recv_stamped(rx)
+            if wall is not None and time.time() - wall >= 0.04:
+                break
+            assert time.monotonic() < deadline, "the kernel never stamped a datagram on arrival"
+        yield
+    finally:
+        rx.close()
+        tx.close()
+
+
 def _pair():
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))

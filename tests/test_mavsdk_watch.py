@@ -17,22 +17,21 @@ from pathlib import Path
 import pytest
 
 from gameflight.link.connection import mavlink_module
-from support.procs import ROOT, free_udp_port, popen_gameflight, stop, wait_for_line
-
-MISSION = ROOT / "missions" / "viviani.yaml"
+from support.procs import free_udp_port, mission_for_a_loaded_machine, popen_gameflight, stop, wait_for_line
 
 pytest.importorskip("mavsdk")
 
 
 def _flight(tmp_path: Path, intrude: bool) -> tuple[int, str, str, dict]:
+    mission = mission_for_a_loaded_machine(tmp_path)
     port = free_udp_port()
-    veh = popen_gameflight("sitl", str(MISSION), "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "50")
+    veh = popen_gameflight("sitl", str(mission), "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "50")
     fly = None
     try:
         time.sleep(1.0)  # the vehicle's socket is bound before MAVSDK sends to it
         fly = popen_gameflight(
             "fly",
-            str(MISSION),
+            str(mission),
             "--connection",
             f"udpout:127.0.0.1:{port}",
             "--backend",

@@ -31,6 +31,7 @@ from gameflight.link.connection import mavlink_module
 from gameflight.link.relay import LossyRelay
 from gameflight.link.signing_state import load_signing_state
 from support.campaign import ENV, GAMEFLIGHT, ROOT, free_udp_port, write_mission
+from support.procs import LOADED_MACHINE_FLY
 
 KEY_HEX = "5a" * 32
 
@@ -43,7 +44,7 @@ def _vehicle(mission: Path, url: str, key: Path, state: str) -> subprocess.Popen
 
 def _record_a_signed_flight(tmp_path: Path, key: Path, state: str) -> tuple[Path, list[tuple[float, bytes]]]:
     """Fly a short signed session through a recording relay; return the mission and fly's datagrams."""
-    mission = write_mission(tmp_path, horizon_s=3.0)
+    mission = write_mission(tmp_path, horizon_s=3.0, fly=LOADED_MACHINE_FLY)
     listen, fly_port = free_udp_port(), free_udp_port()
     relay = LossyRelay(("127.0.0.1", listen), ("127.0.0.1", fly_port), RelayOptions(), np.random.default_rng(0))
     recorded: list[tuple[float, bytes]] = []

@@ -11,15 +11,20 @@ and ``fly --arm`` as processes, a relay between them, and someone else acting on
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from support.campaign import run_scenario, scenarios
+from support.procs import LOADED_MACHINE_FLY
 
 pytestmark = pytest.mark.slow
 
 
 def _scenario(name: str):
-    return next(s for s in scenarios() if s.name == name)
+    """The campaign's scenario, with a stall check a loaded CI machine cannot trip (the point here is the link)."""
+    sc = next(s for s in scenarios() if s.name == name)
+    return dataclasses.replace(sc, fly_config={**(sc.fly_config or {}), **LOADED_MACHINE_FLY})
 
 
 def test_a_second_ground_stations_disarm_ends_the_flight_and_its_rearm_never_restarts_it(tmp_path):

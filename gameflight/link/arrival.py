@@ -10,6 +10,11 @@ data of ``recvmsg``; :func:`arrival_monotonic` turns it into the monotonic
 clock the flight runs on (its age is measured now, on the wall clock, and
 taken off the monotonic now).
 
+Linux turns arrival stamping on for the whole stack through deferred work when
+the first socket asks; until it has run (milliseconds, later on a loaded
+machine) a datagram is stamped when read, as without the option. A flyer's
+socket is opened seconds before the switch, so its flight is stamped.
+
 Linux only (``SO_TIMESTAMPNS`` is 35 there, on every architecture Python runs
 on); elsewhere :func:`enable_kernel_timestamps` returns False and
 :func:`recv_stamped` gives ``None`` as the stamp: the caller stamps at read.

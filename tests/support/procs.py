@@ -66,3 +66,24 @@ def stop(*procs: subprocess.Popen) -> None:
             p.communicate(timeout=5)
         except Exception:
             pass
+
+
+#: what a real-time flight test that is not about stalls gives fly on a loaded machine: a stall check that a busy
+#: scheduler cannot trip (the default 0.1 s is fly's; 150 ms pauses were seen under a load average of 11 on 2 cores)
+LOADED_MACHINE_FLY = {"max_stall_s": 0.5}
+
+
+def mission_for_a_loaded_machine(folder: Path, source: Path | None = None, **fly) -> Path:
+    """A copy of ``source`` (default missions/viviani.yaml) in ``folder`` with an absolute vehicle path and a ``fly``
+    section with :data:`LOADED_MACHINE_FLY` (plus ``fly``): for real-time flight tests whose point is not timing."""
+    import yaml
+
+    source = source or ROOT / "missions" / "viviani.yaml"
+    doc = yaml.safe_load(source.read_text())
+    vehicle = doc.get("vehicle")
+    if isinstance(vehicle, str) and not Path(vehicle).is_absolute():
+        doc["vehicle"] = str((source.parent / vehicle).resolve())
+    doc["fly"] = {**(doc.get("fly") or {}), **LOADED_MACHINE_FLY, **fly}
+    path = Path(folder) / source.name
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
