@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from gameflight.cli import fly, plan, relay, report, sitl, sweep
+from gameflight.cli import campaign, fly, plan, relay, report, sitl, sweep
 from gameflight.cli.console import console, styled
 from gameflight.errors import GameflightError
 
@@ -37,6 +37,7 @@ app.command()(plan.plan)
 app.command()(fly.fly)
 app.command()(sitl.sitl)
 app.command()(sweep.sweep)
+app.command()(campaign.campaign)
 app.command()(relay.relay)
 app.command()(report.report)
 app.command()(report.identify)

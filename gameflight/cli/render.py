@@ -14,16 +14,27 @@ from contextlib import contextmanager
 
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from rich.text import Text
 
 from gameflight.report import format_beta
+from gameflight.services.campaign import CampaignFlight, CampaignOutcome
 from gameflight.services.plan import PlanOutcome
 from gameflight.services.sitl import SitlOutcome
 from gameflight.services.sweep import SweepOutcome
 
-__all__ = ["render_plan", "render_sitl", "render_sweep", "sitl_progress", "sweep_progress", "SWEEP_TABLE_ROWS"]
+__all__ = [
+    "render_plan",
+    "render_sitl",
+    "render_sweep",
+    "render_campaign",
+    "render_campaign_flight",
+    "sitl_progress",
+    "sweep_progress",
+    "campaign_progress",
+    "SWEEP_TABLE_ROWS",
+]
 
 SWEEP_TABLE_ROWS = 40  #: rows shown in the sweep table; the rest are in the CSV
 
@@ -242,6 +253,112 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
         console.print(f"({len(rows) - SWEEP_TABLE_ROWS} more rows in {outcome.csv_path})")
     figures = [str(f) for f in outcome.figures]
     console.print(f"CSV: {outcome.csv_path}; figures: {', '.join(figures) or 'none'}")
+
+
+# ---- campaign --------------------------------------------------------------------------
+class _FlightsPerSecond(ProgressColumn):
+    """Flights finished per second of this run (Rich's own speed estimate of the task)."""
+
+    def render(self, task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text("-- flights/s" if speed is None else f"{speed:.1f} flights/s")
+
+
+@contextmanager
+def campaign_progress(console: Console, label: str) -> Iterator[Callable[[int, int], None]]:
+    """A transient bar of flights done with flights per second; yields the ``on_progress(done, total)``."""
+    bar = Progress(
+        TextColumn("[bold]campaign[/] " + escape(label)),  # the column parses markup
+        BarColumn(),
+        MofNCompleteColumn(),
+        _FlightsPerSecond(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+    with _started_on_first_report(bar, "flights", int) as on_progress:
+        yield on_progress
+
+
+def _cm(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return "inf" if math.isinf(value) else f"{value * 100:.2f}"
+
+
+def render_campaign(outcome: CampaignOutcome, console: Console, *, json_out: bool = False) -> None:
+    """The summary per controller, the worst flights with their commands, the files; or all of it as JSON."""
+    d = outcome.as_dict()
+    if json_out:
+        print(json.dumps(_finite_or_null(d), indent=2, sort_keys=True, allow_nan=False))
+        return
+    c = outcome.campaign
+    title = (
+        f"gameflight campaign: {c.name}, {c.flights} worlds x {len(c.controllers)} controllers "
+        f"x {len(c.mission_configs)} mission(s), seed {c.seed}"
+    )
+    table = Table(title=title, title_justify="left")
+    for col in ("mission", "controller", "flights", "tracked", "success (95 % CI)", "P50 cm", "P95 cm", "P99 cm"):
+        table.add_column(col)
+    table.add_column("other outcomes")
+    for s in outcome.stats:
+        lo, hi = s.success_ci95
+        others = ", ".join(f"{k} {v}" for k, v in s.outcomes.items() if v and k != "tracked") or "-"
+        table.add_row(
+            s.mission,
+            s.controller,
+            str(s.flights),
+            str(s.outcomes.get("tracked", 0)),
+            f"{s.success_rate * 100:.1f} % ({lo * 100:.1f}-{hi * 100:.1f})" if s.flights else "-",
+            _cm(s.max_error_p50_m),
+            _cm(s.max_error_p95_m),
+            _cm(s.max_error_p99_m),
+            others,
+        )
+    console.print(table)
+    worst = Table(title="worst flights", title_justify="left")
+    for col in ("controller", "flight", "seed", "outcome", "max err cm"):
+        worst.add_column(col)
+    commands = []
+    for s in d["controllers_summary"]:
+        for k, r in enumerate(s["worst"]):
+            worst.add_row(s["controller"], str(r["flight"]), str(r["seed"]), r["outcome"], _cm(r["max_error_m"]))
+            if k == 0:
+                commands.append(r["command"])
+    console.print(worst)
+    if commands:
+        console.print("fly the worst flight of each controller again:")
+        for command in commands:
+            console.print("  " + command, soft_wrap=True)
+    speed = f"{outcome.flights_per_s:.2f} flights/s" if outcome.flown else "nothing left to fly"
+    console.print(
+        f"{outcome.flown} flights flown ({outcome.skipped} already in the file) in {outcome.wall_time_s:.1f} s "
+        f"on {outcome.where}: {speed}"
+    )
+    figures = ", ".join(str(f) for f in outcome.figures) or "none"
+    console.print(f"rows: {outcome.csv_path}; summary: {outcome.summary_path}; figures: {figures}")
+
+
+def render_campaign_flight(flight: CampaignFlight, console: Console, *, json_out: bool = False) -> None:
+    """One campaign flight flown alone: its row (the campaign's flights.csv row), as a table or JSON."""
+    if json_out:
+        print(json.dumps(_finite_or_null(flight.row), indent=2, sort_keys=True, allow_nan=False))
+        return
+    r = flight.row
+    table = Table(
+        title=f"gameflight sitl: campaign {flight.campaign.name}, flight {r['flight']}",
+        show_header=False,
+        title_justify="left",
+    )
+    table.add_column("quantity", style="bold")
+    table.add_column("value")
+    for key, value in r.items():
+        table.add_row(key, "" if value is None else (repr(value) if isinstance(value, float) else str(value)))
+    if flight.log_path is not None:
+        table.add_row("log", str(flight.log_path))
+    if flight.plot_path is not None:
+        table.add_row("figure", str(flight.plot_path))
+    console.print(table)
 
 
 @contextmanager

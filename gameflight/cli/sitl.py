@@ -111,8 +111,44 @@ def sitl(
         "restarted vehicle refuses replayed frames (default: ~/.local/state/gameflight/signing-FINGERPRINT.json; "
         "'none': not kept).",
     ),
+    from_campaign: Optional[Path] = typer.Option(
+        None,
+        "--from-campaign",
+        help="Fly one flight of this campaign file (with --flight N; --controller takes the campaign's names: "
+        "game, game_hover, game_integral, game_lag, game_all, geometric, cascade) and print its row.",
+    ),
+    flight: Optional[int] = typer.Option(None, "--flight", help="With --from-campaign: the flight (world) index."),
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
+    if from_campaign is not None or flight is not None:
+        _campaign_flight(
+            mission,
+            from_campaign,
+            flight,
+            controller,
+            log,
+            plot,
+            json_out,
+            {
+                "--disturbance": disturbance,
+                "--seed": seed,
+                "--alpha": alpha,
+                "--beta": beta,
+                "--window": window,
+                "--duration": duration,
+                "--schedule": schedule,
+                "--integral/--no-integral": integral,
+                "--rate-lag-aware/--no-rate-lag-aware": rate_lag_aware,
+                "--mavlink": mavlink,
+                "--true-hover-throttle": hover_throttle,
+                "--reported-hover-throttle": reported_hover_throttle,
+                "--hover-sag": hover_sag,
+                "--hover-estimator/--no-hover-estimator": hover_estimator,
+                "--signing-key": signing_key,
+                "--signing-state": None if signing_state == "default" else signing_state,
+            },
+        )
+        return
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
         from gameflight.errors import InputError
@@ -166,3 +202,18 @@ def sitl(
             hover_estimator=hover_estimator,
         )
     render_sitl(outcome, out, json_out=json_out)
+
+
+def _campaign_flight(mission, from_campaign, flight, controller, log, plot, json_out, others: dict) -> None:
+    """``--from-campaign FILE --flight N``: one campaign flight alone, its row printed (the campaign's options only)."""
+    from gameflight.cli.render import render_campaign_flight
+    from gameflight.errors import InputError
+    from gameflight.services.campaign import reproduce_flight
+
+    if from_campaign is None or flight is None:
+        raise InputError("--from-campaign FILE and --flight N go together")
+    given = [name for name, value in others.items() if value is not None]
+    if given:
+        raise InputError(f"--from-campaign flies the campaign's world as drawn: {', '.join(given)} cannot change it")
+    outcome = reproduce_flight(from_campaign, mission, flight=flight, controller=controller, log=log, plot=plot)
+    render_campaign_flight(outcome, console(), json_out=json_out)

@@ -348,14 +348,29 @@ def _first_line(exc: Exception) -> str:
     return text[0] if text else type(exc).__name__
 
 
-def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple = ()) -> list[Problem]:
+def _problems_from(
+    exc: ValidationError,
+    lines: dict,
+    fname: str,
+    prefix: tuple = (),
+    *,
+    union_fields: frozenset | set | None = None,
+    union_tags: frozenset | set | None = None,
+) -> list[Problem]:
+    """One :class:`Problem` per pydantic error, with its dotted path and YAML line.
+
+    ``union_fields`` / ``union_tags``: the fields holding a discriminated union and the union's tags
+    (default: the mission's); pydantic's tag in the location after such a field is dropped.
+    """
+    union_fields = _UNION_FIELDS if union_fields is None else union_fields
+    union_tags = _UNION_TAGS if union_tags is None else union_tags
     problems = []
     for err in exc.errors(include_url=False):
         raw_loc = err["loc"]
         # pydantic puts the tag of a discriminated union into the location (reference.viviani.a):
         # drop it where it follows a union field, keep real fields of the same name
         loc = tuple(
-            x for i, x in enumerate(raw_loc) if not (i > 0 and raw_loc[i - 1] in _UNION_FIELDS and x in _UNION_TAGS)
+            x for i, x in enumerate(raw_loc) if not (i > 0 and raw_loc[i - 1] in union_fields and x in union_tags)
         )
         if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
             loc = loc + ("kind",)

@@ -23,12 +23,25 @@ All inputs are time series on the controller's ticks ``t`` (N,), s:
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Optional
 
 import numpy as np
 
-__all__ = ["FlightSummary", "score", "wrap_angle", "resolve_window", "DEFAULT_WINDOW_S", "DEFAULT_TOL_M"]
+__all__ = [
+    "FlightSummary",
+    "score",
+    "wrap_angle",
+    "resolve_window",
+    "DEFAULT_WINDOW_S",
+    "DEFAULT_TOL_M",
+    "OUTCOMES",
+    "too_far_time",
+    "hover_failsafe_time",
+    "flight_outcome",
+    "wilson_interval",
+]
 
 DEFAULT_WINDOW_S: tuple[float, Optional[float]] = (6.0, None)
 DEFAULT_TOL_M = 0.05
@@ -147,3 +160,101 @@ def score(
         window_s=(a, b),
         convergence_tol_m=float(tol_m),
     )
+
+
+# ---- outcomes (Monte Carlo campaigns: docs/campaigns.md) --------------------------------------------------------
+#: what became of a flight, from best to worst but for the failsafes (which are what ``fly`` would have done)
+OUTCOMES = ("tracked", "degraded", "diverged", "failsafe: too far", "failsafe: hover estimate")
+
+
+def too_far_time(t: np.ndarray, error_m: np.ndarray, limit_m: Optional[float]) -> Optional[float]:
+    """When ``fly``'s distance limit would have ended the flight: the first tick whose error exceeds ``limit_m``
+    after the error has once been at most ``limit_m`` (the limit arms then: flight/session.py); None if never
+    (or ``limit_m`` None: the limit is off). ``t`` (N,) s, ``error_m`` (N,) m."""
+    if limit_m is None:
+        return None
+    err = np.asarray(error_m, dtype=float)
+    below = np.nonzero(err <= limit_m)[0]
+    if len(below) == 0:
+        return None
+    over = np.nonzero((err > limit_m) | ~np.isfinite(err))[0]
+    over = over[over > below[0]]
+    return float(t[over[0]]) if len(over) else None
+
+
+def hover_failsafe_time(t: np.ndarray, status: list, pinned_s: float) -> Optional[float]:
+    """When ``fly``'s hover-estimate failsafe would have ended the flight (ThrustMap.failsafe on the tick series):
+    the first tick whose status is ``never_converged``, or which has been ``pinned_low`` / ``pinned_high`` for
+    ``pinned_s`` (s) without a break; None if never. ``status`` holds the estimator's status value per tick."""
+    since = None
+    for k, s in enumerate(status):
+        if s == "never_converged":
+            return float(t[k])
+        if s in ("pinned_low", "pinned_high"):
+            since = float(t[k]) if since is None else since
+            if float(t[k]) - since >= pinned_s - 1e-9:
+                return float(t[k])
+        else:
+            since = None
+    return None
+
+
+def flight_outcome(
+    result,
+    summary: FlightSummary,
+    *,
+    tracked_max_error_m: float,
+    diverged_error_m: float,
+    max_position_error_m: Optional[float],
+    hover_pinned_s: float,
+) -> tuple[str, Optional[float]]:
+    """(outcome, time s or None) of a flight flown to its end (a ``FlightResult``: ``t``, ``position_error``,
+    ``throttle``), one of :data:`OUTCOMES`:
+
+    1. the failsafe ``fly`` would have hit first: ``failsafe: too far`` (:func:`too_far_time` with the mission's
+       ``fly.max_position_error_m``) or ``failsafe: hover estimate`` (:func:`hover_failsafe_time`, only when the
+       estimator ran), with its time;
+    2. ``diverged``: the final error is above ``diverged_error_m`` (m);
+    3. ``tracked``: converged within the window and its max error at most ``tracked_max_error_m`` (m);
+    4. else ``degraded``.
+
+    A flight that could not be flown to the end (a non-finite command) is ``diverged`` too; the caller knows it.
+    """
+    t = result.t
+    hits = []
+    far = too_far_time(t, result.position_error, max_position_error_m)
+    if far is not None:
+        hits.append((far, "failsafe: too far"))
+    series = getattr(result, "throttle", None)
+    if series is not None and series.summary.get("enabled"):
+        hover = hover_failsafe_time(t, series.status, hover_pinned_s)
+        if hover is not None:
+            hits.append((hover, "failsafe: hover estimate"))
+    if hits:
+        when, what = min(hits)
+        return what, when
+    if not summary.final_error_m <= diverged_error_m:
+        return "diverged", None
+    if (
+        summary.max_error_m is not None
+        and summary.convergence_time_s is not None
+        and summary.max_error_m <= tracked_max_error_m
+    ):
+        return "tracked", None
+    return "degraded", None
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (default 95 %, z = 1.96): for p = k/n,
+
+        (p + z^2/(2n) -+ z sqrt(p(1-p)/n + z^2/(4n^2))) / (1 + z^2/n)
+
+    ``(nan, nan)`` for n = 0."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    z2 = z * z
+    centre = p + z2 / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    den = 1 + z2 / n
+    return (max(0.0, (centre - half) / den), min(1.0, (centre + half) / den))

@@ -1,0 +1,106 @@
+"""Figures of a Monte Carlo campaign (matplotlib, Agg). Drawing only: every number comes computed
+(:mod:`gameflight.sim.campaign`).
+
+- :func:`plot_error_cdf`: the empirical CDF of the max position error, one curve per controller;
+- :func:`plot_error_vs_parameters`: the max error of every flight against each drawn quantity (which
+  uncertainty hurts), one colour per controller;
+- :func:`plot_outcomes`: the outcome counts per controller, stacked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_error_cdf", "plot_error_vs_parameters", "plot_outcomes"]
+
+#: the largest error drawn (m): a flight not flown to its end (an infinite error) is drawn here
+_CAP_M = 10.0
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, plt, path: Path) -> Path:
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_error_cdf(
+    cdfs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | Path, *, tracked_m: float, title: str = ""
+) -> Path:
+    """``cdfs[label] = (sorted max errors m, cumulative fraction)``; a dashed line at the ``tracked`` bound."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for i, (label, (err, frac)) in enumerate(cdfs.items()):
+        ax.step(np.clip(np.maximum(err, 1e-5), None, _CAP_M), frac, where="post", color=f"C{i}", label=label)
+    ax.axvline(tracked_m, color="k", ls="--", lw=0.8, label=f"tracked: {tracked_m * 100:g} cm")
+    ax.set_xscale("log")
+    ax.set_xlabel("max position error in the window (m)")
+    ax.set_ylabel("fraction of flights")
+    ax.set_ylim(0, 1.01)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title, fontsize=9)
+    return _save(fig, plt, Path(path))
+
+
+def plot_error_vs_parameters(
+    series: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
+    units: Mapping[str, str],
+    path: str | Path,
+    *,
+    tracked_m: float,
+    title: str = "",
+) -> Path:
+    """``series[quantity][label] = (drawn values, max errors m)``: one panel per drawn quantity."""
+    plt = _plt()
+    keys = list(series)
+    ncol = min(3, max(1, len(keys)))
+    nrow = max(1, -(-len(keys) // ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+    for ax in axes.flat[len(keys) :]:
+        ax.set_visible(False)
+    for ax, key in zip(axes.flat, keys):
+        for i, (label, (x, err)) in enumerate(series[key].items()):
+            ax.scatter(x, np.clip(np.maximum(err, 1e-5), None, _CAP_M), s=6, alpha=0.6, color=f"C{i}", label=label)
+        ax.axhline(tracked_m, color="k", ls="--", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_xlabel(f"{key} ({units.get(key, '')})", fontsize=8)
+        ax.set_ylabel("max error (m)", fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+    if keys:
+        axes.flat[0].legend(fontsize=6, loc="best", markerscale=2)
+    fig.suptitle(title, fontsize=9)
+    return _save(fig, plt, Path(path))
+
+
+def plot_outcomes(
+    counts: Mapping[str, Mapping[str, int]], outcomes: Sequence[str], path: str | Path, *, title: str = ""
+) -> Path:
+    """``counts[label][outcome]``: stacked bars, one per controller."""
+    plt = _plt()
+    labels = list(counts)
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(labels) + 2), 4.5))
+    bottom = np.zeros(len(labels))
+    colours = {"tracked": "C2", "degraded": "C1", "diverged": "C3", "failsafe: too far": "C4"}
+    for j, o in enumerate(outcomes):
+        h = np.array([counts[lab].get(o, 0) for lab in labels], dtype=float)
+        ax.bar(labels, h, bottom=bottom, label=o, color=colours.get(o, f"C{5 + j}"))
+        bottom += h
+    ax.set_ylabel("flights")
+    ax.legend(fontsize=8)
+    ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+    ax.set_title(title, fontsize=9)
+    return _save(fig, plt, Path(path))
