@@ -179,6 +179,7 @@ def run_campaign(
     batch_size: Optional[int] = None,
     figures: bool = True,
     on_progress: Optional[Callable[[int, int], None]] = None,
+    connect_timeout_s: float = 10.0,
 ) -> CampaignOutcome:
     """Fly the campaign; stream its rows to ``output/flights.csv``; summarise and draw.
 
@@ -192,6 +193,7 @@ def run_campaign(
     flights : fly this many worlds instead of the file's ``flights`` (the same first worlds: rows do not change).
     batch_size : flights per task instead of the file's ``batch_size``.
     on_progress : ``on_progress(done, total)`` in flights of this run: once with 0, then as batches finish.
+    connect_timeout_s : how long to try to reach the scheduler, s.
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for a bad file, option or output folder (nothing is
     written then); :class:`~gameflight.errors.LinkError` (exit 3) when the scheduler cannot be reached.
@@ -211,6 +213,7 @@ def run_campaign(
     for m in campaign.mission_configs:  # a game without a saddle point is bad input: found before writing
         for controller in campaign.controllers:
             schedule_for(m, controller)
+    client = _dask_client(scheduler, connect_timeout_s) if scheduler is not None else None  # before any file
     done = results.done_keys() if resume else set()
     tasks = _tasks(campaign, size, done)
     total = sum(len(t.flights) for t in tasks)
@@ -231,9 +234,9 @@ def run_campaign(
             on_progress(flown, total)
 
     try:
-        if scheduler is not None:
+        if client is not None:
             where = f"the Dask cluster at {scheduler}"
-            _run_dask(tasks, scheduler, finished)
+            _run_dask(tasks, client, finished)
         elif workers == 1 or len(tasks) <= 1:
             where = "this process"
             for task in tasks:
@@ -243,6 +246,8 @@ def run_campaign(
             _run_pool(tasks, workers, finished)
     finally:
         results.close()
+        if client is not None:
+            client.close()
     wall = time.perf_counter() - t0
     order = {
         (m.name, c): k
@@ -300,28 +305,31 @@ def _run_pool(tasks: list[CampaignTask], workers: int, finished: Callable) -> No
     pool.shutdown(wait=True)
 
 
-def _run_dask(tasks: list[CampaignTask], scheduler: str, finished: Callable) -> None:
-    """The tasks on a Dask distributed cluster (each one ``client.submit``); rows handed over as they complete."""
+def _dask_client(scheduler: str, timeout_s: float):
+    """A Dask distributed client of the scheduler at ``scheduler``; LinkError when it cannot be reached."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise InputError(
             "--scheduler needs Dask distributed: pip install 'gameflight[cluster]' (here and on the workers)"
         ) from None
     try:
-        client = Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError) as exc:
+        return Client(scheduler, timeout=f"{timeout_s}s")
+    except (OSError, TimeoutError, ValueError) as exc:
         raise LinkError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+
+
+def _run_dask(tasks: list[CampaignTask], client, finished: Callable) -> None:
+    """The tasks on a Dask distributed cluster (each one ``client.submit``); rows handed over as they complete."""
+    from distributed import as_completed
+
+    futures = [client.submit(fly_task, t, pure=False) for t in tasks]
     try:
-        futures = [client.submit(fly_task, t, pure=False) for t in tasks]
-        try:
-            for fut in as_completed(futures):
-                finished(fut.result())
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        client.close()
+        for fut in as_completed(futures):
+            finished(fut.result())
+    except BaseException:
+        client.cancel(futures)
+        raise
 
 
 def _json_safe(value):
