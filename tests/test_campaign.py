@@ -4,6 +4,7 @@ the sitl section, rows reproducible alone and independent of batching, a resume 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -15,8 +16,10 @@ import zlib
 import numpy as np
 import pytest
 import yaml
+from rich.console import Console
 
 from conftest import gameflight_cmd, run_gameflight
+from gameflight.cli.render import campaign_progress, render_campaign
 from gameflight.config.campaign import QUANTITY_BY_KEY, draw_world, flight_seed, flight_sitl, load_campaign
 from gameflight.core import distributions as dist
 from gameflight.core.quat import quat_conj, quat_mul
@@ -205,9 +208,22 @@ def test_rows_do_not_depend_on_batch_size_or_workers_and_each_flies_alone(tmp_pa
     assert r.returncode == 2 and "--seed" in r.stderr
 
 
-def test_summary_statistics_from_the_rows(tmp_path):
-    path = write_campaign(tmp_path, flights=8, controllers=("game_all",))
-    out = run_campaign(path, output=tmp_path / "o", workers=1, figures=False)
+def test_summary_statistics_from_the_rows_progress_and_rendering(tmp_path):
+    path = write_campaign(tmp_path, flights=8, controllers=("game_all",), batch_size=3)
+    calls = []
+    out = run_campaign(
+        path, output=tmp_path / "o", workers=1, figures=False, on_progress=lambda d, t: calls.append((d, t))
+    )
+    assert calls == [(0, 8), (3, 8), (6, 8), (8, 8)]
+    text = io.StringIO()
+    render_campaign(out, Console(file=text, width=200))
+    shown = text.getvalue()
+    assert "game_all" in shown and "success, 95 % CI" in shown and "--from-campaign" in shown
+    bar = io.StringIO()
+    with campaign_progress(Console(file=bar, width=120, force_terminal=True), "x") as on_progress:
+        for k in range(4):
+            on_progress(k, 3)
+    assert "flights/s" in bar.getvalue()
     rows = list(csv.DictReader(out.csv_path.open()))
     (s,) = out.stats
     ok = sum(r["outcome"] == "tracked" for r in rows)

@@ -298,23 +298,28 @@ def render_campaign(outcome: CampaignOutcome, console: Console, *, json_out: boo
         f"x {len(c.mission_configs)} mission(s), seed {c.seed}"
     )
     table = Table(title=title, title_justify="left")
-    for col in ("mission", "controller", "flights", "tracked", "success (95 % CI)", "P50 cm", "P95 cm", "P99 cm"):
+    several = len(c.mission_configs) > 1
+    heads = ["mission"] if several else []
+    heads += ["controller", "flights", "tracked", "success, 95 % CI", "P50 cm", "P95 cm", "P99 cm"]
+    heads += ["degraded", "diverged", "too far", "hover est."]
+    for col in heads:
         table.add_column(col)
-    table.add_column("other outcomes")
     for s in outcome.stats:
         lo, hi = s.success_ci95
-        others = ", ".join(f"{k} {v}" for k, v in s.outcomes.items() if v and k != "tracked") or "-"
-        table.add_row(
-            s.mission,
+        cells = [s.mission] if several else []
+        cells += [
             s.controller,
             str(s.flights),
             str(s.outcomes.get("tracked", 0)),
-            f"{s.success_rate * 100:.1f} % ({lo * 100:.1f}-{hi * 100:.1f})" if s.flights else "-",
+            f"{s.success_rate * 100:.1f} % [{lo * 100:.1f}, {hi * 100:.1f}]" if s.flights else "-",
             _cm(s.max_error_p50_m),
             _cm(s.max_error_p95_m),
             _cm(s.max_error_p99_m),
-            others,
-        )
+        ]
+        cells += [
+            str(s.outcomes.get(o, 0)) for o in ("degraded", "diverged", "failsafe: too far", "failsafe: hover estimate")
+        ]
+        table.add_row(*cells)
     console.print(table)
     worst = Table(title="worst flights", title_justify="left")
     for col in ("controller", "flight", "seed", "outcome", "max err cm"):

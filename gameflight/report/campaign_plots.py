@@ -2,8 +2,8 @@
 (:mod:`gameflight.sim.campaign`).
 
 - :func:`plot_error_cdf`: the empirical CDF of the max position error, one curve per controller;
-- :func:`plot_error_vs_parameters`: the max error of every flight against each drawn quantity (which
-  uncertainty hurts), one colour per controller;
+- :func:`plot_error_vs_parameters`: the median max error against each drawn quantity, in equal-count bins
+  (which uncertainty hurts), one line per controller;
 - :func:`plot_outcomes`: the outcome counts per controller, stacked.
 """
 
@@ -64,25 +64,28 @@ def plot_error_vs_parameters(
     tracked_m: float,
     title: str = "",
 ) -> Path:
-    """``series[quantity][label] = (drawn values, max errors m)``: one panel per drawn quantity."""
+    """``series[quantity][label] = (bin centres, median max error m)``: one panel per drawn quantity, one line
+    per controller (which uncertainty hurts: a line that climbs)."""
     plt = _plt()
     keys = list(series)
-    ncol = min(3, max(1, len(keys)))
+    ncol = min(4, max(1, len(keys)))
     nrow = max(1, -(-len(keys) // ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.8 * nrow), squeeze=False)
     for ax in axes.flat[len(keys) :]:
         ax.set_visible(False)
     for ax, key in zip(axes.flat, keys):
         for i, (label, (x, err)) in enumerate(series[key].items()):
-            ax.scatter(x, np.clip(np.maximum(err, 1e-5), None, _CAP_M), s=6, alpha=0.6, color=f"C{i}", label=label)
+            ax.plot(x, np.clip(np.maximum(err, 1e-5), None, _CAP_M), "o-", ms=3, lw=1, color=f"C{i}", label=label)
         ax.axhline(tracked_m, color="k", ls="--", lw=0.8)
         ax.set_yscale("log")
         ax.set_xlabel(f"{key} ({units.get(key, '')})", fontsize=8)
-        ax.set_ylabel("max error (m)", fontsize=8)
+        ax.set_ylabel("median max error (m)", fontsize=8)
+        ax.tick_params(labelsize=7)
         ax.grid(True, which="both", alpha=0.3)
     if keys:
-        axes.flat[0].legend(fontsize=6, loc="best", markerscale=2)
-    fig.suptitle(title, fontsize=9)
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower right", fontsize=8, ncol=2)
+    fig.suptitle(title + " (median over equal-count bins of each drawn quantity)", fontsize=9)
     return _save(fig, plt, Path(path))
 
 

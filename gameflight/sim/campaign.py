@@ -383,16 +383,37 @@ def error_cdfs(rows: Sequence[dict[str, Any]], campaign: Campaign) -> dict[str, 
 
 
 def error_by_parameter(
-    rows: Sequence[dict[str, Any]], campaign: Campaign
+    rows: Sequence[dict[str, Any]], campaign: Campaign, bins: int = 8
 ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """Per drawn quantity, per controller: (drawn values, max errors m)."""
+    """Per drawn quantity, per controller: (bin centres, median max error per bin, m).
+
+    The bins hold equal numbers of worlds (quantiles of the drawn values; a quantity with at most ``bins``
+    distinct values gets one bin per value), the same for every controller; a centre is the median value drawn
+    in its bin. A flight not flown to its end counts as an infinite error (the median stays finite while fewer
+    than half of a bin's flights are).
+    """
     out: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     groups = list(_groups(rows, campaign))
     for q in campaign.uncertain.drawn():
-        out[q.key] = {
-            label: (np.array([r[q.key] for r in mine], float), np.array([_max_error(r) for r in mine], float))
-            for label, mine in groups
-        }
+        out[q.key] = {}
+        for label, mine in groups:
+            x = np.array([r[q.key] for r in mine], float)
+            err = np.array([_max_error(r) for r in mine], float)
+            if len(x) == 0:
+                out[q.key][label] = (np.array([]), np.array([]))
+                continue
+            values = np.unique(x)
+            if len(values) <= bins:
+                index = np.searchsorted(values, x)
+                nbin = len(values)
+            else:
+                edges = np.quantile(x, np.linspace(0.0, 1.0, bins + 1))
+                index = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+                nbin = bins
+            keep = [b for b in range(nbin) if np.any(index == b)]
+            centres = np.array([np.median(x[index == b]) for b in keep])
+            medians = np.array([np.median(err[index == b]) for b in keep])
+            out[q.key][label] = (centres, medians)
     return out
 
 
