@@ -174,7 +174,7 @@ class Quantity:
 #: every uncertain quantity, in the order of the result columns. (Pose dropouts: the simulated sensor has no
 #: dropout model, so a campaign cannot draw them; docs/campaigns.md.)
 QUANTITIES: tuple[Quantity, ...] = (
-    Quantity("hover_throttle_error", "fraction", -0.9, 3.0, "vehicle_truth.hover_throttle = h_file (1 + e) (1 + m)"),
+    Quantity("hover_throttle_error", "fraction", -0.9, 3.0, "vehicle_truth.hover_throttle = h0 (1 + e) (1 + m)"),
     Quantity("mass_error", "fraction", -0.9, 3.0, "vehicle_truth.hover_throttle (thrust linear in throttle: h ~ mass)"),
     Quantity("hover_sag_per_s", "1/s", 0.0, 0.1, "vehicle_truth.hover_sag_per_s"),
     Quantity("rate_time_constant_s", "s", 0.0, 2.0, "plant.rate_time_constant_s (every body axis)"),
@@ -407,8 +407,8 @@ def _check_against_missions(campaign: Campaign, lines: dict, fname: str) -> list
     u = campaign.uncertain
     problems = []
     for m in campaign.mission_configs:
-        h_file = _hover_file(m)
-        h_max = h_file
+        h0 = _hover0(m)
+        h_max = h0
         for key in ("hover_throttle_error", "mass_error"):
             spec = getattr(u, key)
             if spec is not None:
@@ -419,7 +419,7 @@ def _check_against_missions(campaign: Campaign, lines: dict, fname: str) -> list
                 Problem(
                     path=f"uncertain.{key}",
                     message=(
-                        f"with {m.name}'s hover throttle {h_file:g} the true hover throttle can reach {h_max:.3g}: "
+                        f"with {m.name}'s hover throttle {h0:g} the true hover throttle can reach {h_max:.3g}: "
                         "a vehicle that cannot hover (give the draws a smaller high)"
                     ),
                     line=lines.get(("uncertain", key)),
@@ -463,8 +463,9 @@ def _check_against_missions(campaign: Campaign, lines: dict, fname: str) -> list
     return problems
 
 
-def _hover_file(mission: Mission) -> float:
-    """The hover throttle the flyer believes (vehicle file, or the ``auto`` assumption) before any estimate."""
+def _hover0(mission: Mission) -> float:
+    """h0, the mission's own true hover throttle: its ``sitl.vehicle_truth.hover_throttle``, else the vehicle
+    file's (``assumed_hover_throttle`` for ``auto``); a drawn error multiplies it."""
     truth = mission.sitl.vehicle_truth
     if truth is not None and truth.hover_throttle is not None:
         return float(truth.hover_throttle)
@@ -515,7 +516,7 @@ def flight_sitl(campaign: Campaign, mission: Mission, index: int) -> tuple[dict[
         truth = sitl.vehicle_truth.model_dump() if sitl.vehicle_truth is not None else {}
         if "hover_throttle_error" in world or "mass_error" in world:
             scale = (1.0 + world.get("hover_throttle_error", 0.0)) * (1.0 + world.get("mass_error", 0.0))
-            truth["hover_throttle"] = _hover_file(mission) * scale
+            truth["hover_throttle"] = _hover0(mission) * scale
         if "hover_sag_per_s" in world:
             truth["hover_sag_per_s"] = world["hover_sag_per_s"]
         update["vehicle_truth"] = VehicleTruth(**truth)
