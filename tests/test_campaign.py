@@ -295,3 +295,23 @@ def test_shipped_campaign_loads_and_its_worlds_are_plausible():
         assert 0.2 < sitl.vehicle_truth.hover_throttle < 0.6
     data = yaml.safe_load((ROOT / "campaigns" / "viviani_uncertain.yaml").read_text())
     assert set(data["uncertain"]) <= set(QUANTITY_BY_KEY)
+
+
+def test_two_missions_fly_the_same_worlds(tmp_path):
+    write_mission(tmp_path, "short")
+    write_mission(tmp_path, "shorter", horizon_s=3.5)
+    path = write_campaign(tmp_path, flights=2, controllers=("geometric",), missions=("short.yaml", "shorter.yaml"))
+    out = run_campaign(path, output=tmp_path / "o", workers=1)
+    rows = list(csv.DictReader(out.csv_path.open()))
+    assert [(r["mission"], r["flight"]) for r in rows] == [
+        ("short", "0"),
+        ("short", "1"),
+        ("shorter", "0"),
+        ("shorter", "1"),
+    ]
+    assert rows[0]["wind_speed_m_s"] == rows[2]["wind_speed_m_s"] and rows[0]["seed"] == rows[2]["seed"]
+    assert rows[0]["final_error_m"] != rows[2]["final_error_m"]  # another mission (3.5 s), another flight
+    assert [(s.mission, s.controller) for s in out.stats] == [("short", "geometric"), ("shorter", "geometric")]
+    twice = write_campaign(tmp_path, flights=1, missions=("short.yaml", "short.yaml"), name="twice")
+    with pytest.raises(Exception, match="named twice"):
+        load_campaign(twice)
