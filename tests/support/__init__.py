@@ -2,6 +2,7 @@
 
 - :mod:`support.fuzz`: the wire fuzzer (MAVLink frames and pose packets);
 - :mod:`support.campaign`: the fault campaign (real vehicle, relay, fly and fuzz processes);
+- :mod:`support.campaign_files`: small Monte Carlo campaign and mission files (``gameflight campaign`` tests);
 - :mod:`support.lockstep`: the flyer's loop and the simulated vehicle in one process on one
   simulated clock, over real UDP sockets on loopback.
 
