@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from gameflight.cli import fly, plan, relay, sitl, sweep
+from gameflight.cli import fly, missions, plan, relay, sitl, sweep
 from gameflight.cli.console import console, styled
 from gameflight.errors import GameflightError
 
@@ -28,8 +28,20 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from gameflight import __version__
+
+        console().print(f"gameflight {__version__}")
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(
+        False, "--version", help="Print the version and exit.", is_eager=True, callback=_print_version
+    ),
+) -> None:
     """Plan, simulate and fly robust trajectory tracking (the paper's LQ game against nature)."""
 
 
@@ -38,6 +50,7 @@ app.command()(fly.fly)
 app.command()(sitl.sitl)
 app.command()(sweep.sweep)
 app.command()(relay.relay)
+app.command()(missions.missions)
 
 
 def main() -> None:

@@ -26,6 +26,7 @@ from gameflight.config.references import (
     build_reference,
     kind_of,
 )
+from gameflight.config.shipped import find_mission, shipped_vehicle, shipped_vehicles
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
 from gameflight.core.augment import DEFAULT_INTEGRAL_LIMIT, DEFAULT_INTEGRAL_WEIGHT
@@ -121,7 +122,9 @@ class Mission(_Strict):
     game: GameSpec
     rate_hz: Annotated[float, Field(ge=10.0, le=1000.0, allow_inf_nan=False)] = 200.0  #: schedule and controller rate
     gravity_m_s2: Annotated[float, Field(gt=0.0, le=30.0, allow_inf_nan=False)] = G_STANDARD
-    vehicle: str  #: vehicle file, relative to the mission file (or a name under configs/vehicles/)
+    #: vehicle file, relative to the mission file, or a name: configs/vehicles/NAME.yaml beside the mission (or
+    #: above it, or in the working folder), else the shipped vehicle NAME (``gameflight missions`` lists them)
+    vehicle: str
     sitl: SitlConfig = SitlConfig()
     fly: FlyConfig = FlyConfig()
 
@@ -397,7 +400,9 @@ _UNION_TAGS = {kind_of(spec) for spec in PATH_SPECS + YAW_SPECS + (MavlinkPoseSp
 
 
 def _resolve_vehicle(name: str, base: Path) -> Path:
-    """A vehicle file: ``NAME.yaml``/``.yml`` beside the mission or as given, or a bare name under configs/vehicles/.
+    """A vehicle file: ``NAME.yaml``/``.yml`` beside the mission or as given; a bare name is
+    ``configs/vehicles/NAME.yaml`` beside the mission, in a folder above it or in the working folder,
+    else the shipped vehicle of that name (:mod:`gameflight.config.shipped`).
 
     Only a YAML name is ever opened: ``vehicle: /etc/passwd`` is "not found", its content is never read
     (nor echoed in an error).
@@ -406,6 +411,9 @@ def _resolve_vehicle(name: str, base: Path) -> Path:
         cand = [base / name, Path(name)]
     else:
         cand = [d / "configs" / "vehicles" / f"{name}.yaml" for d in [base, *base.parents, Path.cwd()]]
+        shipped = shipped_vehicle(name)
+        if shipped is not None:
+            cand.append(shipped)
     for c in cand:
         if c.is_file():
             return c
@@ -427,14 +435,14 @@ def _load_vehicle(path: Path) -> tuple[Vehicle, bytes]:
 
 
 def load_mission(path: str | Path) -> Mission:
-    """Load, validate and resolve a mission file.
+    """Load, validate and resolve a mission file: a path, or the bare name of a shipped mission (``viviani``).
 
     Raises
     ------
     MissionError
         With one :class:`~gameflight.errors.Problem` per fault (field path, YAML line).
     """
-    path = Path(path)
+    path, _ = find_mission(path)
     fname = str(path)
     data, lines, raw = load_yaml_file(path, what="mission")
     try:
@@ -450,8 +458,9 @@ def load_mission(path: str | Path) -> Mission:
                 Problem(
                     path="vehicle",
                     message=(
-                        f"vehicle file not found: {mission.vehicle!r} "
-                        "(a .yaml file beside the mission, or a name under configs/vehicles/)"
+                        f"vehicle file not found: {mission.vehicle!r} (a .yaml file beside the mission, "
+                        "or a name under configs/vehicles/ or of a shipped vehicle: "
+                        f"{', '.join(v.name for v in shipped_vehicles()) or 'none installed'})"
                     ),
                     line=lines.get(("vehicle",)),
                     file=fname,

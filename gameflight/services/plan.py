@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from gameflight.config.mission import load_mission
+from gameflight.config.shipped import find_mission
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError
 from gameflight.planner import critical_beta, plan
@@ -32,8 +33,12 @@ class PlanOutcome:
 
 
 def default_schedule_path(mission_path: Path) -> Path:
-    """Where a mission's schedule goes by default: beside it, ``MISSION.schedule.npz``."""
-    return mission_path.with_name(mission_path.stem + ".schedule.npz")
+    """Where a mission's schedule goes by default: beside it, ``MISSION.schedule.npz``; for a shipped
+    mission named by name (``gameflight plan viviani``), in the working folder (never into the package)."""
+    path, by_name = find_mission(mission_path)
+    if by_name:
+        return Path(path.stem + ".schedule.npz")
+    return path.with_name(path.stem + ".schedule.npz")
 
 
 def game_extensions(schedule: Schedule, mission) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from typing import Optional
 import numpy as np
 
 from gameflight.config.mission import load_mission
+from gameflight.config.shipped import shipped_root
 from gameflight.config.sitl import SensorConfig
 from gameflight.planner import plan
 from gameflight.report import format_beta
@@ -34,8 +35,10 @@ from gameflight.sim.sweep import SweepSpec, run_sweep
 __all__ = ["reproduce", "DEFAULT_OUTDIR"]
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = ROOT / "missions"
-DEFAULT_OUTDIR = ROOT / "docs" / "figures"
+#: the shipped missions (the source tree's missions/, or the wheel's package data)
+MISSIONS = (shipped_root() or ROOT) / "missions"
+#: the figures: the checkout's docs/figures, else (an installed package) ./figures
+DEFAULT_OUTDIR = ROOT / "docs" / "figures" if (ROOT / "docs").is_dir() else Path("figures")
 
 
 def _row(label, s) -> str:
