@@ -45,6 +45,7 @@ def root() -> Path:
 REALTIME_FILES = {
     "test_ardupilot_e2e.py",
     "test_ardupilot_wire.py",
+    "test_cli_edges.py",
     "test_faults_limits.py",
     "test_faults_link.py",
     "test_faults_mission.py",
@@ -59,6 +60,7 @@ REALTIME_FILES = {
     "test_pose.py",
     "test_safety_bind.py",
     "test_safety_logs.py",
+    "test_shipped.py",
     "test_signing_spec.py",
     "test_vehicle_sim_link.py",
     "test_vehicle_sim_mavsdk.py",

@@ -298,3 +298,73 @@ def test_dashboard_renders_the_flight_state():
         dash(s, out, LoopStats(ticks=5))
     text = buf.getvalue()
     assert "tracking" in text and "3.0 cm" in text and "7 ok, 2 dropped" in text and "sent 10" in text
+
+
+class _DashLink:
+    def stats_dict(self):
+        return {"sent": 1, "received": 2, "bad": 0, "forwarded": 0}
+
+
+class _DashSource:
+    name = "mavlink"
+
+    @property
+    def stats(self):
+        from gameflight.pose.base import PoseStats
+
+        return PoseStats(received=3, dropped={})
+
+
+def _frame(s, out, now):
+    """One dashboard frame (what the terminal shows), rendered on the session's clock at ``now``."""
+    import io
+
+    from rich.console import Console
+
+    from gameflight.cli.fly_dashboard import Dashboard
+
+    buf = io.StringIO()
+    console = Console(file=buf, width=140, color_system=None)
+    dash = Dashboard(console, "t", _DashLink(), _DashSource(), clock=lambda: now)  # its Live is never entered
+    dash.observe(out)
+    console.print(dash._render(s, out))
+    return buf.getvalue()
+
+
+def test_dashboard_before_tracking_shows_mode_armed_state_countdown_and_no_nan():
+    """Waiting to be armed: the vehicle's mode and armed state, the seconds left to arm, '—' (never 'nan cm')."""
+    s = make_session(arm=False)
+    outs = run(s, 0.0, 0.51)
+    assert s.phase is Phase.WAIT_ARMED
+    t_wait = s.phase_since
+    text = _frame(s, outs[-1][1], now=t_wait + 12.0)
+    assert "POSCTL, disarmed" in text
+    assert f"arm the vehicle within {s.arm_wait_s - 12.0:.0f} s" in text  # 30 s to arm: 18 s left
+    assert "nan" not in text.lower()
+    line = next(ln for ln in text.splitlines() if "position error" in ln)
+    assert "—" in line and "cm" not in line
+    assert "thrust" in text and f"{HOVER:.3f} of 1" in text  # the hover setpoint streamed before the switch
+    assert "altitude" in text and "1.00 m" in text
+
+
+def test_dashboard_while_tracking_shows_offboard_altitude_thrust_and_error():
+    s = make_session()
+    start_tracking(s)
+    s.on_heartbeat(0.61, ARMED, OFFBOARD)
+    s.on_pose(pose_at(0.61, p=(0.0, 0.0, 1.2)))
+    out = s.describe(s.tick(0.61))
+    text = _frame(s, out, now=0.62)
+    assert "OFFBOARD, ARMED" in text
+    assert "1.20 m (reference 1.00 m)" in text
+    assert "20.0 cm (max 20.0 cm)" in text
+    # tau = g - 2 (z - z*) = g - 0.4 (the schedule's gain); thrust = hover * tau / g
+    tau = G - 2.0 * 0.2
+    assert f"{HOVER * tau / G:.3f} of 1, tau {tau:.2f} m/s^2" in text
+    assert "nan" not in text.lower()
+
+
+def test_dashboard_before_any_heartbeat_says_so():
+    s = make_session()
+    s.custom_mode = None  # as before the first heartbeat
+    text = _frame(s, None, now=0.0)
+    assert "no heartbeat yet" in text and "nan" not in text.lower()

@@ -82,6 +82,7 @@ def fly(
     console = make_console()
     setup = prepare_flight(
         mission,
+        connection=connection,  # checked first: a bad URL or a missing serial device before any planning
         schedule_path=schedule,
         force_schedule=force_schedule,
         pose=pose,

@@ -1,5 +1,6 @@
-"""The live Rich dashboard of ``gameflight fly`` (a renderer of the command line): time, position error,
-loop rate, link statistics.
+"""The live Rich dashboard of ``gameflight fly`` (a renderer of the command line): the vehicle's mode and
+armed state, the phase (with a countdown while waiting to be armed), time, position error, altitude,
+thrust, loop rate, link and pose statistics.
 
 Shown only on a terminal and without ``--no-dashboard``; otherwise the flight
 prints one line per phase change. Updates are throttled (5 Hz) so the
@@ -8,6 +9,7 @@ real-time loop pays for a table build only every 200 ms.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -15,19 +17,31 @@ from rich.live import Live
 from rich.table import Table
 
 from gameflight.core.state import P
+from gameflight.flight.session import Phase
 
-__all__ = ["Dashboard", "PhasePrinter"]
+__all__ = ["Dashboard", "PhasePrinter", "NONE"]
+
+NONE = "—"  #: what a value not known yet shows (never "nan")
+
+
+def _cm(x_m: float) -> str:
+    return f"{100 * x_m:6.1f} cm" if math.isfinite(x_m) else NONE
 
 
 class Dashboard:
-    """A Rich ``Live`` table fed from the loop's ``on_tick`` callback."""
+    """A Rich ``Live`` table fed from the loop's ``on_tick`` callback.
 
-    def __init__(self, console, title: str, link, pose_source, refresh_hz: float = 5.0):
+    ``clock`` is the session's clock (``time.monotonic`` in a flight): the countdown while
+    waiting to be armed and the pose age are read on it.
+    """
+
+    def __init__(self, console, title: str, link, pose_source, refresh_hz: float = 5.0, clock=time.monotonic):
         self.console, self.title, self.link, self.pose_source = console, title, link, pose_source
+        self.clock = clock
         self.interval = 1.0 / refresh_hz
         self._next = 0.0
         self._err = float("nan")
-        self._max_err = 0.0
+        self._max_err = float("nan")
         self._ticks_at = (time.monotonic(), 0)
         self._rate = float("nan")
         self._live = Live(self._render(None, None), console=console, auto_refresh=False, transient=False)
@@ -40,9 +54,7 @@ class Dashboard:
         self._live.__exit__(*exc)
 
     def __call__(self, session, out, stats) -> None:
-        if out.t_flight is not None and out.pose is not None:
-            self._err = float(np.linalg.norm(out.pose.p - out.x_nom[P]))
-            self._max_err = max(self._max_err, self._err)
+        self.observe(out)
         now = time.monotonic()
         if now < self._next:
             return
@@ -53,6 +65,30 @@ class Dashboard:
         self._next = now + self.interval
         self._live.update(self._render(session, out), refresh=True)
 
+    def observe(self, out) -> None:
+        """Take the position error of a tracking period (every period: the maximum misses none)."""
+        if out is not None and out.t_flight is not None and out.pose is not None and out.x_nom is not None:
+            self._err = float(np.linalg.norm(out.pose.p - out.x_nom[P]))
+            self._max_err = self._err if not math.isfinite(self._max_err) else max(self._max_err, self._err)
+
+    def _vehicle(self, session) -> str:
+        if session.custom_mode is None:
+            return f"{NONE} (no heartbeat yet)"
+        try:
+            mode = session.dialect.decode_mode(session.custom_mode).name
+        except (ValueError, KeyError, AttributeError):
+            mode = f"custom mode {session.custom_mode}"
+        return f"{mode}, {'ARMED' if session.armed else 'disarmed'}"
+
+    def _phase(self, session) -> str:
+        text = session.phase.value
+        if session.phase is Phase.WAIT_ARMED:
+            left = max(0.0, session.arm_wait_s - (self.clock() - session.phase_since))
+            text += f": arm the vehicle within {left:.0f} s (then the flight ends, nothing commanded)"
+        elif session.phase is Phase.ARMING:
+            text += ": arming"
+        return text
+
     def _render(self, session, out):
         table = Table(title=self.title, show_header=False, expand=False)
         table.add_column(style="bold")
@@ -60,17 +96,36 @@ class Dashboard:
         if session is None:
             table.add_row("phase", "connecting")
             return table
-        t = f"{out.t_flight:7.2f} s / {session.horizon:.2f} s" if out.t_flight is not None else "-"
-        table.add_row("phase", session.phase.value)
+        t = f"{out.t_flight:7.2f} s / {session.horizon:.2f} s" if out is not None and out.t_flight is not None else NONE
+        table.add_row("vehicle", self._vehicle(session))
+        table.add_row("phase", self._phase(session))
         table.add_row("time", t)
-        table.add_row("position error", f"{100 * self._err:6.1f} cm (max {100 * self._max_err:.1f} cm)")
-        table.add_row("loop rate", f"{self._rate:6.1f} Hz (target {session.config.rate_hz or 0:.0f} Hz)")
+        max_txt = _cm(self._max_err).strip()
+        err = _cm(self._err)
+        table.add_row("position error", err if err == NONE else f"{err} (max {max_txt})")
+        pose = session.pose
+        if pose is not None and np.isfinite(pose.p[2]):
+            ref = ""
+            if out is not None and out.x_nom is not None:
+                ref = f" (reference {float(out.x_nom[P][2]):.2f} m)"
+            table.add_row("altitude", f"{float(pose.p[2]):6.2f} m{ref}")
+        else:
+            table.add_row("altitude", NONE)
+        sp = out.setpoint if out is not None else None
+        if sp is not None and math.isfinite(sp.thrust_norm):
+            tau = f", tau {out.tau:.2f} m/s^2" if out.tau is not None and math.isfinite(out.tau) else ""
+            hover = session.shaper.hover_throttle
+            table.add_row("thrust", f"{sp.thrust_norm:.3f} of 1{tau} (hover {hover:.3f})")
+        else:
+            table.add_row("thrust", NONE)
+        rate = f"{self._rate:6.1f} Hz" if math.isfinite(self._rate) else NONE
+        table.add_row("loop rate", f"{rate} (target {session.config.rate_hz or 0:.0f} Hz)")
         sat = session.shaper.counts
         table.add_row("saturated", f"{sat.any} of {sat.setpoints} setpoints")
         ls = self.link.stats_dict()
         table.add_row("link", f"sent {ls['sent']}  received {ls['received']}  bad {ls['bad']}")
         ps = self.pose_source.stats
-        age = f"{1e3 * (time.monotonic() - session.pose.t):.0f} ms" if session.pose is not None else "-"
+        age = f"{1e3 * (self.clock() - pose.t):.0f} ms" if pose is not None else NONE
         table.add_row("pose", f"{self.pose_source.name}: {ps.received} ok, {ps.dropped_total} dropped, age {age}")
         return table
 
@@ -92,4 +147,7 @@ class PhasePrinter:
         if session.phase is not self._phase:
             self._phase = session.phase
             t = f" at t = {out.t_flight:.2f} s" if out.t_flight is not None else ""
-            self.console.print(f"fly: {session.phase.value}{t}")
+            extra = ""
+            if session.phase is Phase.WAIT_ARMED:
+                extra = f": arm the vehicle within {session.arm_wait_s:.0f} s"
+            self.console.print(f"fly: {session.phase.value}{t}{extra}")

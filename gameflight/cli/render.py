@@ -127,6 +127,10 @@ def _finite_or_null(value):
     return value
 
 
+#: what the baseline controllers are (docs/controllers.md)
+_BASELINE_NAMES = {"geometric": "Lee 2010 geometric tracking, no game", "cascade": "PX4-style cascade, no game"}
+
+
 def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = False) -> None:
     """The flight's scores: a table, or with ``json_out`` the summary dict as JSON."""
     s = outcome.summary
@@ -136,9 +140,12 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     table = Table(title=f"gameflight sitl: {s['mission']}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
     table.add_column("value")
-    beta = s["beta"]
-    beta_txt = beta if beta == "inf" else format(beta, "g")
-    table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    if "alpha" in s:  # the game; a baseline controller has no alpha or beta
+        beta = s["beta"]
+        beta_txt = beta if beta == "inf" else format(beta, "g")
+        table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    else:
+        table.add_row("controller", f"{s['controller']} ({_BASELINE_NAMES.get(s['controller'], 'baseline')})")
     if "game_extensions" in s:
         ext = s["game_extensions"]
         names = " + ".join(ext["blocks"]) or "none (the paper's game)"

@@ -35,6 +35,9 @@ embedded core, no ``mavsdk_server``) on an event loop in a background thread:
   tap: those are written as re-encoded copies of what was handed to MAVSDK
   (type_mask 128, q zeros as MAVSDK sends, rates in rad/s; the command with
   its params), from MAVSDK's own ids. They are the content, not MAVSDK's bytes.
+- MAVSDK's own log (``[Info ]``, ``[Debug]`` lines) never reaches the terminal: it is
+  taken through ``mavsdk.log_subscribe`` and written to ``mavsdk.log`` in the flight's
+  folder once an autopilot was found (a failed connect is reported by its error alone).
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ import socket
 import struct
 import threading
 import time
+from collections import deque
 
 from gameflight.errors import LinkError
 from gameflight.flight.autopilot import TELEMETRY_MESSAGES
@@ -56,7 +60,49 @@ from gameflight.link.connection import MavConnection, parse_url
 from gameflight.link.dialect import CommandResult
 from gameflight.link.logfile import LogSink, create_log
 
-__all__ = ["MavsdkLink", "mavsdk_url"]
+__all__ = ["MavsdkLink", "mavsdk_url", "MAVSDK_LOG_LINES"]
+
+#: MAVSDK's own log lines kept for ``mavsdk.log`` (the oldest dropped beyond this many)
+MAVSDK_LOG_LINES = 20_000
+
+
+class _MavsdkLogRouter:
+    """MAVSDK's own log (``[04:56:14|Info ] MAVSDK version ...``) kept off the terminal.
+
+    MAVSDK logs through one process-wide callback (``mavsdk.log_subscribe``), called on its own
+    threads; subscribed once, it hands each line to the open :class:`MavsdkLink` (which writes them
+    to ``mavsdk.log`` in the flight's folder) and drops it when none is open. Returning True stops
+    MAVSDK's default printing.
+    """
+
+    def __init__(self):
+        self.sink = None  #: a collections.deque of lines, or None
+        self._subscribed = False
+        self._lock = threading.Lock()
+
+    def attach(self, sink) -> None:
+        with self._lock:
+            if not self._subscribed:
+                from mavsdk import log_subscribe
+
+                log_subscribe(self._on_line)
+                self._subscribed = True
+            self.sink = sink
+
+    def detach(self, sink) -> None:
+        with self._lock:
+            if self.sink is sink:
+                self.sink = None
+
+    def _on_line(self, level, message: str, file, line: int) -> bool:
+        sink = self.sink
+        if sink is not None:
+            where = f" ({file}:{line})" if file else ""
+            sink.append(f"{time.strftime('%H:%M:%S')} {getattr(level, 'name', level)} {message}{where}")
+        return True
+
+
+_LOG_ROUTER = _MavsdkLogRouter()
 
 
 def mavsdk_url(url: str) -> str:
@@ -93,9 +139,20 @@ class MavsdkLink:
     tag = " (MAVSDK)"
 
     def __init__(
-        self, url: str, *, tlog_path=None, mavlink_pose=None, connect_timeout_s: float = 10.0, clock=time.monotonic
+        self,
+        url: str,
+        *,
+        tlog_path=None,
+        mavlink_pose=None,
+        connect_timeout_s: float = 10.0,
+        clock=time.monotonic,
+        mavsdk_log_path=None,
     ):
         self.url = mavsdk_url(url)
+        #: MAVSDK's own log lines (never printed); written to ``mavsdk_log_path`` at close once an autopilot was found
+        self.mavsdk_log: deque[str] = deque(maxlen=MAVSDK_LOG_LINES)
+        self.mavsdk_log_path = mavsdk_log_path
+        self.system = None
         self.clock = clock
         self.mavlink_pose = mavlink_pose
         self.events = None
@@ -122,6 +179,7 @@ class MavsdkLink:
         self._t_boot = clock()
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk", daemon=True)
+        _LOG_ROUTER.attach(self.mavsdk_log)  # before MAVSDK starts: its first line is its version
         self._thread.start()
         try:
             self._run(self._connect(connect_timeout_s), connect_timeout_s + 5.0)
@@ -373,3 +431,15 @@ class MavsdkLink:
             self._tlog.close()
         self._rx.close()
         self._tx.close()
+        _LOG_ROUTER.detach(self.mavsdk_log)
+        self._write_mavsdk_log()
+
+    def _write_mavsdk_log(self) -> None:
+        """MAVSDK's lines to ``mavsdk.log``, when an autopilot was found (a failed connect leaves no file)."""
+        if self.mavsdk_log_path is None or self.system is None or not self.mavsdk_log:
+            return
+        try:
+            with create_log(self.mavsdk_log_path, replace=True) as fh:
+                fh.write("\n".join(self.mavsdk_log) + "\n")
+        except (OSError, ValueError):
+            pass  # the flight is over; its own logs stand

@@ -154,6 +154,7 @@ class Session:
         self.offboard: bool | None = None
         self.last_heartbeat_t: float | None = None
         self.last_mode_t: float | None = None  #: arrival of the newest heartbeat (mode known since)
+        self.custom_mode: int | None = None  #: the newest heartbeat's custom_mode (``dialect.decode_mode`` names it)
         self.pose: Pose | None = None
         self.stop_signal: str | None = None
         self._pending: _Pending | None = None
@@ -166,6 +167,7 @@ class Session:
         self.last_mode_t = now
         self.armed = self.dialect.is_armed(base_mode)
         self.offboard = self.dialect.in_offboard(custom_mode)
+        self.custom_mode = int(custom_mode)
 
     def on_pose(self, pose: Pose) -> None:
         self.pose = pose

@@ -51,6 +51,7 @@ import hashlib
 import os
 import re
 import socket
+import stat
 import struct
 import time
 from collections import Counter, deque
@@ -67,6 +68,7 @@ from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, S
 __all__ = [
     "Endpoint",
     "parse_url",
+    "check_url",
     "MavConnection",
     "open_connection",
     "mavlink_module",
@@ -135,6 +137,28 @@ def parse_url(url: str) -> Endpoint:
     if not hm or not (0 <= int(hm.group(2)) <= 65535):
         raise LinkError(f"bad address in connection URL {text!r}: expected {scheme}:HOST:PORT")
     return Endpoint(scheme, host=hm.group(1), port=int(hm.group(2)))
+
+
+def check_url(url: str) -> Endpoint:
+    """:func:`parse_url`, and for a serial link that its device exists and is one (:class:`LinkError`, exit 3).
+
+    Cheap and local (no port is opened): ``fly`` calls it before the mission is planned, so that a
+    typo in ``--connection`` or an unplugged autopilot is reported at once.
+    """
+    ep = parse_url(url)
+    if ep.scheme == "serial" and ep.device.startswith("/"):  # COM3 and the like: only opening tells
+        try:
+            st = os.stat(ep.device)
+        except FileNotFoundError:
+            raise LinkError(
+                f"serial device {ep.device} does not exist: is the autopilot plugged in and powered? "
+                "(its USB port is usually /dev/ttyACM0, a telemetry radio /dev/ttyUSB0)"
+            ) from None
+        except OSError as exc:
+            raise LinkError(f"cannot open the serial device {ep.device}: {exc.strerror or exc}") from None
+        if not stat.S_ISCHR(st.st_mode):
+            raise LinkError(f"{ep.device} is not a serial device (not a character device)")
+    return ep
 
 
 def mavlink_module():
@@ -296,7 +320,7 @@ class MavConnection:
         on_warning: Callable[[str], None] | None = None,
     ):
         self.on_warning = on_warning
-        self.endpoint = parse_url(url)
+        self.endpoint = check_url(url)
         if lock_peer and self.endpoint.scheme != "udpin":
             raise LinkError(f"lock_peer applies to udpin links only, not {self.endpoint}")
         self.url = str(url)

@@ -45,7 +45,7 @@ from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, 
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.preflight import check_required_params, shorten_offboard_loss
 from gameflight.flight.session import Session
-from gameflight.link.connection import MavConnection, load_signing_key, parse_url
+from gameflight.link.connection import MavConnection, check_url, load_signing_key, parse_url
 from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
 from gameflight.link.logfile import create_log, make_log_dir
 from gameflight.planner import plan
@@ -75,6 +75,31 @@ class FlightSetup:
     set_params: bool = False  #: --set-params: set the dialect's required parameters, restore them at the end
     #: filled by the flight: {"csv": CsvLogWriter.health(), "tlog_errors": n} (a failed log degrades, docs/safety.md)
     log_health: dict = field(default_factory=dict)
+    #: whether prepare_flight made the log folder (then a set-up that fails before writing a byte removes it)
+    log_dir_created: bool = False
+    #: the default ``flights/`` folder, when prepare_flight made it too (removed with the log folder if empty)
+    log_parent_created: Path | None = None
+
+    def discard_empty_log_dir(self) -> bool:
+        """Remove the log folder if this set-up created it and nothing was logged in it (only empty files).
+
+        A set-up that fails before the link carried a byte (a port in use, a serial device that cannot be
+        opened) leaves no empty ``flights/...`` folder behind. Returns whether it was removed.
+        """
+        if not self.log_dir_created:
+            return False
+        try:
+            entries = list(self.log_dir.iterdir())
+            if any(not e.is_file() or e.is_symlink() or e.stat().st_size > 0 for e in entries):
+                return False
+            for e in entries:
+                e.unlink()
+            self.log_dir.rmdir()
+            if self.log_parent_created is not None and not any(self.log_parent_created.iterdir()):
+                self.log_parent_created.rmdir()
+        except OSError:
+            return False
+        return True
 
     @property
     def tlog_path(self) -> Path:
@@ -138,6 +163,7 @@ def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False) -> 
 def prepare_flight(
     mission_path,
     *,
+    connection: str | None = None,
     schedule_path=None,
     pose=None,
     rate=None,
@@ -151,7 +177,13 @@ def prepare_flight(
     set_params: bool = False,
 ) -> FlightSetup:
     """Check the options, load the mission, load or plan the schedule, make the log folder
-    (:class:`InputError`, exit 2)."""
+    (:class:`InputError`, exit 2).
+
+    ``connection`` (the ``--connection`` URL), when given, is checked first (:func:`check_url`: its form,
+    a serial device that exists; :class:`LinkError`, exit 3), before anything is planned or created.
+    """
+    if connection is not None:
+        check_url(connection)
     if backend not in BACKENDS:
         raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
     if autopilot not in AUTOPILOT_CHOICES:
@@ -174,8 +206,11 @@ def prepare_flight(
         check_schedule_for(schedule, mission, force=force_schedule)  # docs/safety.md: schedules
     else:
         schedule = plan(mission)
+    created = log_dir is None or not Path(log_dir).exists()
+    parent_created = None
     if log_dir is None:  # flights/NAME-TIME-RANDOM/: a sanitised name, created exclusively (docs/safety.md)
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        parent_created = None if Path("flights").exists() else Path("flights")
         log_dir = make_log_dir("flights", mission.name, stamp)
     log_dir = Path(log_dir)
     try:
@@ -184,7 +219,18 @@ def prepare_flight(
             pass
     except OSError as exc:
         raise InputError(f"cannot write in the log folder {log_dir}: {exc.strerror or exc}") from None
-    return FlightSetup(mission, schedule, config, log_dir, backend, key, autopilot, set_params)
+    return FlightSetup(
+        mission,
+        schedule,
+        config,
+        log_dir,
+        backend,
+        key,
+        autopilot,
+        set_params,
+        log_dir_created=created,
+        log_parent_created=parent_created,
+    )
 
 
 # ----------------------------------------------------------------------------- the links
@@ -208,7 +254,13 @@ def _open_pymavlink(setup: FlightSetup, connection: str, mavlink_pose, wait_s: f
 
 def _open_mavsdk(setup: FlightSetup, connection: str, mavlink_pose, wait_s: float, on_event: EventCallback):
     on_event("info", f"MAVSDK {mavsdk_url(connection)}, waiting for an autopilot ({wait_s:g} s)")
-    return MavsdkLink(connection, tlog_path=setup.tlog_path, mavlink_pose=mavlink_pose, connect_timeout_s=wait_s)
+    return MavsdkLink(
+        connection,
+        tlog_path=setup.tlog_path,
+        mavlink_pose=mavlink_pose,
+        connect_timeout_s=wait_s,
+        mavsdk_log_path=setup.log_dir / "mavsdk.log",  # MAVSDK's own [Info]/[Debug] lines, off the terminal
+    )
 
 
 #: backend -> opener(setup, connection, mavlink_pose, wait_s, on_event) -> a link
@@ -256,7 +308,12 @@ def fly(
     """
     try:
         flight = _assemble_and_run(setup, connection, arm, heartbeat_timeout, on_event, live)
-    except KeyboardInterrupt:  # during the set-up; the loop handles its own signals
+    except BaseException as exc:  # a set-up that failed before logging a byte leaves no empty log folder
+        if setup.discard_empty_log_dir():
+            on_event("info", f"nothing was logged: the empty log folder {setup.log_dir} was removed")
+        if not isinstance(exc, KeyboardInterrupt):
+            raise
+        # during the set-up; the loop handles its own signals
         raise FlightAborted(
             "interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)"
         ) from None

@@ -59,6 +59,19 @@ def parse_signing_key(key: str | bytes | None) -> bytes | None:
     return signing_key_from_passphrase(text)
 
 
+#: the options of ``gameflight sitl --mavlink`` that set a :class:`VehicleSimOptions` field: errors name the option
+_OPTION_OF_FIELD = {
+    "true_hover_throttle": "--true-hover-throttle",
+    "reported_hover_throttle": "--reported-hover-throttle",
+    "hover_sag_per_s": "--hover-sag",
+}
+
+
+def _option_name(field: str) -> str:
+    """The user-facing name of a simulated-vehicle option (the command-line option where there is one)."""
+    return _OPTION_OF_FIELD.get(field, field)
+
+
 def serve_vehicle(
     mission,
     url: str,
@@ -92,7 +105,10 @@ def serve_vehicle(
     try:
         options = VehicleSimOptions(**fields)
     except ValidationError as exc:
-        details = "; ".join(f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors())
+        details = "; ".join(
+            f"{_option_name('.'.join(str(x) for x in e['loc']))}: {e['msg']} (got {e.get('input')!r})"
+            for e in exc.errors()
+        )
         raise InputError(f"bad simulated-vehicle option: {details}") from None
     options = options.with_truth(mission.sitl.vehicle_truth)  # what the simulated vehicle will be
     if on_start is not None:

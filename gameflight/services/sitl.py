@@ -38,7 +38,7 @@ class SitlOutcome:
     controller: str  #: game, geometric or cascade
     result: FlightResult  #: the whole flight (time series, meta)
     #: the scores (:class:`~gameflight.sim.metrics.FlightSummary` fields) plus mission, controller,
-    #: alpha, beta ("inf" when infinite), disturbance, seed, rates, wall time, speed, saturation
+    #: alpha and beta ("inf" when infinite; the game only), disturbance, seed, rates, wall time, speed, saturation
     #: by channel and, when written, log_file and plot_file: what ``gameflight sitl --json`` prints
     summary: dict[str, Any]
     log_path: Optional[Path] = None  #: the CSV flight log (docs/flight-log.md), when asked
@@ -153,6 +153,10 @@ def fly_sitl(
     _check_suffix(plot, ".png", "--plot")
     if controller not in CONTROLLERS:
         raise InputError(f"--controller {controller!r}: choose game, geometric or cascade")
+    if controller != "game" and (alpha is not None or beta is not None):
+        raise InputError(
+            f"--alpha/--beta tune the game; --controller {controller} plays none (it tracks the same reference)"
+        )
     if duration is not None and not duration > 0:
         raise InputError(f"--duration {duration}: must be > 0 s")
     if disturbance is not None:
@@ -186,8 +190,6 @@ def fly_sitl(
         {
             "mission": m.name,
             "controller": controller,
-            "alpha": m.game.alpha,
-            "beta": "inf" if math.isinf(m.game.beta) else m.game.beta,
             "disturbance": result.meta["disturbance"],
             "seed": sitl.seed,
             "rate_hz": result.meta["rate_hz"],
@@ -202,7 +204,9 @@ def fly_sitl(
     if result.throttle is not None:  # the throttle path was flown: what the vehicle was and what was estimated
         out["vehicle_truth"] = result.meta["vehicle_truth"]
         out["hover_estimate"] = result.throttle.summary
-    if controller == "game":  # which game flew: the paper's (no blocks, 10 states) or an extended one
+    if controller == "game":  # which game flew (alpha, beta; the paper's 10 states or an extended one)
+        out["alpha"] = m.game.alpha  # a baseline controller plays no game: no alpha or beta in its summary
+        out["beta"] = "inf" if math.isinf(m.game.beta) else m.game.beta
         aug = sched.augmentation
         out["game_extensions"] = {"blocks": aug.blocks, "n_state": aug.n_state}
         if aug.integral:

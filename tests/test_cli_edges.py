@@ -1,0 +1,153 @@
+"""The rough edges a new user hits (issue 14, item 4), each through the real command line.
+
+Every case runs ``gameflight ...`` as a user would (a subprocess), checks the exit code, the
+message and that no traceback is printed; the ``fly`` cases also check what is (not) left on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import pytest
+
+from conftest import ROOT, run_gameflight
+from gameflight import __version__
+
+MISSION = ROOT / "missions" / "viviani.yaml"
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+@pytest.fixture()
+def silent_port():
+    """A bound UDP port nobody answers on."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        yield s.getsockname()[1]
+
+
+def test_version():
+    res = run_gameflight("--version")
+    assert res.returncode == 0 and res.stdout.strip() == f"gameflight {__version__}"
+
+
+def test_pyserial_is_installed_with_the_package():
+    """pymavlink opens a serial link through pyserial: without it ``--connection /dev/ttyACM0`` was
+    ``ModuleNotFoundError: serial``. It is a declared dependency now."""
+    import importlib.metadata as md
+
+    requires = md.requires("gameflight") or []
+    assert any(r.lower().startswith("pyserial") for r in requires), requires
+    import serial  # noqa: F401
+
+
+def test_a_serial_device_that_does_not_exist_is_refused_before_planning(tmp_path):
+    res = run_gameflight("fly", MISSION, "--connection", "/dev/ttyACM97", cwd=tmp_path)
+    err = _one_line(res.stderr)
+    assert res.returncode == 3, res.stdout + res.stderr
+    assert "serial device /dev/ttyACM97 does not exist" in err and "plugged in" in err
+    assert "Traceback" not in res.stderr and "ModuleNotFoundError" not in res.stderr
+    assert "horizon" not in res.stdout  # refused before the mission was planned (nothing printed of it)
+    assert list(tmp_path.iterdir()) == []  # no flights/ folder
+
+
+@pytest.mark.parametrize(
+    "url, message",
+    [
+        ("carrier-pigeon", "unsupported connection URL"),
+        ("udpin:127.0.0.1", "expected udpin:HOST:PORT"),
+        ("serial:///etc/hostname", "/etc/hostname is not a serial device"),
+    ],
+)
+def test_a_bad_connection_url_is_found_before_planning(tmp_path, url, message):
+    res = run_gameflight("fly", MISSION, "--connection", url, cwd=tmp_path)
+    assert res.returncode == 3, res.stdout + res.stderr
+    assert message in _one_line(res.stderr) and "Traceback" not in res.stderr
+    assert res.stdout == ""  # nothing planned, no log folder announced
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_link_that_cannot_open_leaves_no_empty_log_folder(tmp_path):
+    """The URL is well formed but cannot be opened (an address this host does not have): exit 3, and the
+    ``flights/...`` folder made for the flight is gone again."""
+    res = run_gameflight("fly", MISSION, "--connection", "udpin:192.0.2.1:14540", cwd=tmp_path)
+    assert res.returncode == 3, res.stdout + res.stderr
+    assert "cannot open udpin:192.0.2.1:14540" in _one_line(res.stderr) and "Traceback" not in res.stderr
+    assert "empty log folder" in _one_line(res.stdout) and "was removed" in res.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_given_log_folder_that_existed_is_kept(tmp_path):
+    logs = tmp_path / "mine"
+    logs.mkdir()
+    res = run_gameflight("fly", MISSION, "--connection", "udpin:192.0.2.1:14540", "--log-dir", logs, cwd=tmp_path)
+    assert res.returncode == 3
+    assert logs.is_dir()  # the user's folder is never removed
+
+
+def test_mavsdk_prints_none_of_its_own_log_lines(tmp_path, silent_port):
+    """MAVSDK logs ``[hh:mm:ss|Info ] MAVSDK version ...`` at start: none of it reaches the terminal."""
+    res = run_gameflight(
+        "fly",
+        MISSION,
+        "--connection",
+        f"udpout:127.0.0.1:{silent_port}",
+        "--backend",
+        "mavsdk",
+        "--heartbeat-timeout",
+        "1",
+        "--no-dashboard",
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert res.returncode == 3, res.stdout + res.stderr
+    both = res.stdout + res.stderr
+    assert "no autopilot heartbeat" in _one_line(res.stderr)
+    assert "MAVSDK version" not in both and "|Info" not in both and "|Debug" not in both, both
+    assert not (tmp_path / "flights").exists() or not any((tmp_path / "flights").iterdir())
+
+
+def test_an_out_of_range_hover_throttle_is_named_by_its_option_with_mavlink(tmp_path):
+    res = run_gameflight("sitl", MISSION, "--mavlink", "udpin:127.0.0.1:0", "--hover-throttle", "1.5", cwd=tmp_path)
+    err = _one_line(res.stderr)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "--true-hover-throttle" in err and "(got 1.5)" in err
+    assert "true_hover_throttle" not in err  # the internal field name is never shown
+
+
+def test_an_out_of_range_hover_throttle_is_named_by_its_option_without_mavlink(tmp_path):
+    res = run_gameflight("sitl", MISSION, "--hover-throttle", "1.5", cwd=tmp_path)
+    err = _one_line(res.stderr)
+    assert res.returncode == 2 and "--true-hover-throttle" in err and "true_hover_throttle" not in err
+
+
+def test_hover_throttle_without_mavlink_is_applied_and_shown():
+    """``sitl --hover-throttle`` flies a vehicle whose true hover throttle is that (and says so)."""
+    plain = json.loads(run_gameflight("sitl", MISSION, "--json").stdout)
+    res = run_gameflight("sitl", MISSION, "--hover-throttle", "0.5", "--json")
+    assert res.returncode == 0, res.stderr
+    heavy = json.loads(res.stdout)
+    assert heavy["vehicle_truth"]["hover_throttle"] == 0.5 and "vehicle_truth" not in plain
+    assert heavy["ise_m2s"] != plain["ise_m2s"]  # a different vehicle was flown
+    table = run_gameflight("sitl", MISSION, "--hover-throttle", "0.5").stdout
+    assert "true 0.5" in table
+
+
+@pytest.mark.parametrize("controller", ["geometric", "cascade"])
+def test_a_baseline_controller_summary_has_no_alpha_or_beta(controller):
+    res = run_gameflight("sitl", MISSION, "--controller", controller)
+    assert res.returncode == 0, res.stderr
+    line = next(ln for ln in res.stdout.splitlines() if "controller" in ln)
+    assert controller in line and "alpha" not in line and "beta" not in line
+    data = json.loads(run_gameflight("sitl", MISSION, "--controller", controller, "--json").stdout)
+    assert "alpha" not in data and "beta" not in data and data["controller"] == controller
+    res = run_gameflight("sitl", MISSION, "--controller", controller, "--alpha", "0.1")
+    assert res.returncode == 2 and "--alpha/--beta tune the game" in _one_line(res.stderr)
+
+
+def test_the_game_summary_keeps_alpha_and_beta():
+    data = json.loads(run_gameflight("sitl", MISSION, "--json").stdout)
+    assert data["alpha"] == 0.01 and data["beta"] == "inf"
