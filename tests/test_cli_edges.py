@@ -151,3 +151,31 @@ def test_a_baseline_controller_summary_has_no_alpha_or_beta(controller):
 def test_the_game_summary_keeps_alpha_and_beta():
     data = json.loads(run_gameflight("sitl", MISSION, "--json").stdout)
     assert data["alpha"] == 0.01 and data["beta"] == "inf"
+
+
+def test_a_key_given_twice_is_refused_naming_the_key_and_both_lines(tmp_path):
+    """PyYAML keeps the last of two equal keys silently: ``alpha`` twice flew the second one. Refused now."""
+    text = MISSION.read_text().replace(
+        "../configs/vehicles/quad_690g.yaml", str(ROOT / "configs" / "vehicles" / "quad_690g.yaml")
+    )
+    lines = text.splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("  alpha:")) + 1
+    lines.insert(first + 1, "  alpha: 0.5       # a second alpha, further down")
+    mission = tmp_path / "dup.yaml"
+    mission.write_text("\n".join(lines) + "\n")
+    res = run_gameflight("plan", mission, "-o", tmp_path / "out.npz")
+    err = _one_line(res.stderr)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert f"{mission}:{first + 2}: game.alpha: key 'alpha' given twice" in err
+    assert f"(lines {first} and {first + 2})" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dup.yaml"]  # nothing written
+
+
+def test_a_key_given_twice_in_a_vehicle_file_is_refused(tmp_path):
+    vehicle = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").read_text() + "mass_kg: 2.0\n"
+    (tmp_path / "v.yaml").write_text(vehicle)
+    text = MISSION.read_text().replace("../configs/vehicles/quad_690g.yaml", "v.yaml")
+    (tmp_path / "m.yaml").write_text(text)
+    res = run_gameflight("plan", tmp_path / "m.yaml", "-o", tmp_path / "out.npz")
+    assert res.returncode == 2
+    assert "mass_kg: key 'mass_kg' given twice in the vehicle file" in _one_line(res.stderr)

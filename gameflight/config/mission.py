@@ -230,6 +230,49 @@ def _yaml_nodes_size(node, memo: dict) -> int:
     return size
 
 
+def _duplicate_keys(root, what: str, fname: str) -> list[Problem]:
+    """One :class:`Problem` per key given twice in one mapping (PyYAML would keep the last silently).
+
+    Named by field path, with both lines: ``game.alpha: key 'alpha' given twice (lines 17 and 19)``.
+    """
+    problems: list[Problem] = []
+    stack: list = [((), root)]
+    seen: set = set()
+    while stack:
+        path, node = stack.pop()
+        if id(node) in seen:  # an alias: checked where it was defined
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for k, v in node.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                    key = k.value
+                    line = k.start_mark.line + 1
+                    if key in first:
+                        dotted = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in (*path, key))
+                        problems.append(
+                            Problem(
+                                path=dotted.replace(".[", "["),
+                                message=(
+                                    f"key {key!r} given twice in the {what} file (lines {first[key]} and {line}): "
+                                    "keep one"
+                                ),
+                                line=line,
+                                file=fname,
+                            )
+                        )
+                    else:
+                        first[key] = line
+                    stack.append(((*path, key), v))
+                else:
+                    stack.append((path, v))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                stack.append(((*path, i), v))
+    return sorted(problems, key=lambda p: p.line or 0)
+
+
 def _line_map(node, path=(), out=None) -> dict:
     """Map each field path (tuple of keys / indices) to the 1-based line where it starts."""
     if out is None:
@@ -284,6 +327,9 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
                     "aliases too deep (a YAML bomb?)",
                     file=fname,
                 )
+            duplicates = _duplicate_keys(node, what, fname)
+            if duplicates:
+                raise MissionError(duplicates, file=fname)
             lines = _line_map(node)
             try:
                 data = loader.construct_document(node)
