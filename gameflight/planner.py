@@ -29,7 +29,16 @@ from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
 #: under 0.2 % a second at 200 Hz.
 SAMPLED_LOOP_LIMIT = 1.001
 
-__all__ = ["plan", "plan_reference", "PlanSummary", "linearization_along", "critical_beta", "sampled_loop_radius"]
+__all__ = [
+    "plan",
+    "plan_reference",
+    "PlanSummary",
+    "linearization_along",
+    "critical_beta",
+    "sampled_loop_radius",
+    "BetaLimit",
+    "smallest_beta",
+]
 
 
 @dataclass(frozen=True)
@@ -356,3 +365,67 @@ def critical_beta(
         else:
             lo = mid
     return hi
+
+
+@dataclass(frozen=True)
+class BetaLimit:
+    """How low beta may go for a mission (``gameflight plan --margin``)."""
+
+    #: the smallest beta :func:`plan` accepts for this mission (its horizon, rate, limits), rounded up to
+    #: 3 significant digits and planned once more as printed; None when no beta is accepted
+    beta_min: float | None
+    #: the smallest beta that keeps a saddle point on this horizon (:func:`critical_beta`, at up to 50 Hz)
+    beta_escape: float
+    #: what stops beta going lower: "saddle point" (eq. 20) or "sampled loop" (gains too fast for rate_hz)
+    limited_by: str
+
+
+def _round_up(x: float, digits: int = 3) -> float:
+    """``x`` rounded up to ``digits`` significant digits (what is printed is never below ``x``)."""
+    if not math.isfinite(x) or x <= 0.0:
+        return x
+    scale = 10.0 ** (math.floor(math.log10(x)) - digits + 1)
+    up = float(f"{math.ceil(x / scale) * scale:.{digits}g}")
+    return up if up >= x else float(f"{(math.ceil(x / scale) + 1) * scale:.{digits}g}")
+
+
+def smallest_beta(mission, *, iterations: int = 8) -> BetaLimit:
+    """The smallest beta that :func:`plan` accepts for ``mission`` (``mission.with_game(beta=...)`` planned).
+
+    Two limits meet: below :func:`critical_beta` the Riccati solution escapes (no saddle point on the
+    horizon); near it the gains grow without bound (at ``beta = alpha`` the game weight
+    ``s = 1/alpha - 1/beta`` is 0), so the zero-order-hold loop at ``rate_hz`` goes unstable first
+    (:class:`SampledLoopUnstable`, ``SAMPLED_LOOP_LIMIT``). The sampled-loop radius falls as beta rises,
+    so a bisection in log(beta) between the escape limit (refused) and an accepted beta (the mission's, or
+    doublings) finds the edge to ``2**(1/2**iterations)``; the result is rounded up to 3 significant digits
+    and planned again, so the number printed is one ``plan`` accepts.
+    """
+    alpha = float(mission.game.alpha)
+    escape = critical_beta(mission.build_reference(), alpha=alpha, rate_hz=min(mission.rate_hz, 50.0), g=mission.g)
+
+    def accepted(beta: float) -> bool:
+        try:
+            plan(mission.with_game(beta=beta))
+            return True
+        except (GameEscapeError, SampledLoopUnstable):
+            return False
+
+    start = _round_up(escape)
+    if accepted(start):
+        return BetaLimit(start, escape, "saddle point")
+    lo = start
+    hi = float(mission.game.beta) if math.isfinite(mission.game.beta) and mission.game.beta > lo else 2.0 * lo
+    doublings = 0
+    while not accepted(hi):
+        lo, hi = hi, 2.0 * hi
+        doublings += 1
+        if doublings > 40:
+            return BetaLimit(math.inf if accepted(math.inf) else None, escape, "sampled loop")
+    for _ in range(iterations):
+        mid = math.sqrt(lo * hi)
+        if accepted(mid):
+            hi = mid
+        else:
+            lo = mid
+    shown = _round_up(hi)
+    return BetaLimit(shown if shown == hi or accepted(shown) else hi, escape, "sampled loop")

@@ -179,3 +179,28 @@ def test_a_key_given_twice_in_a_vehicle_file_is_refused(tmp_path):
     res = run_gameflight("plan", tmp_path / "m.yaml", "-o", tmp_path / "out.npz")
     assert res.returncode == 2
     assert "mass_kg: key 'mass_kg' given twice in the vehicle file" in _one_line(res.stderr)
+
+
+def test_plan_margin_suggests_a_beta_that_plan_accepts(tmp_path):
+    """On viviani_drag the saddle point holds down to beta = alpha = 0.0005, where plan refuses the gains
+    (spectral radius 5e7 at 200 Hz). The suggestion is the smallest beta plan accepts: planned, it passes;
+    2 % below, plan refuses it (the bisection brackets the edge)."""
+    res = run_gameflight("plan", "viviani_drag", "--margin", "--json", "-o", tmp_path / "d.npz", timeout=300)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    beta_min = s["beta_min"]
+    assert s["beta_min_limited_by"] == "sampled loop" and s["beta_escape"] <= 0.0005 * 1.01
+    assert 0.0005 < beta_min < 0.001
+    assert beta_min == float(f"{beta_min:.3g}")  # as printed
+    text = (ROOT / "missions" / "viviani_drag.yaml").read_text()
+    text = text.replace("../configs/vehicles/quad_690g.yaml", str(ROOT / "configs" / "vehicles" / "quad_690g.yaml"))
+    assert "  beta: 0.001\n" in text
+    for beta, code in ((beta_min, 0), (round(beta_min * 0.98, 8), 2)):
+        m = tmp_path / f"b{code}.yaml"
+        m.write_text(text.replace("  beta: 0.001\n", f"  beta: {beta!r}\n"))
+        res = run_gameflight("plan", m, "-o", tmp_path / f"b{code}.npz")
+        assert res.returncode == code, (beta, res.stderr)
+        if code == 2:
+            assert "spectral radius" in _one_line(res.stderr) and "Traceback" not in res.stderr
+    table = run_gameflight("plan", "viviani_drag", "--margin", "-o", tmp_path / "d.npz", timeout=300).stdout
+    assert f"beta can go down to {beta_min:g}, the smallest beta plan accepts" in _one_line(table)

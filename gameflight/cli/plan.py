@@ -20,7 +20,8 @@ def plan(
     margin: bool = typer.Option(
         False,
         "--margin",
-        help="Also find the smallest beta that keeps a saddle point on this horizon (bisection, a few seconds).",
+        help="Also find the smallest beta plan accepts for this mission: a saddle point on this horizon and a "
+        "stable sampled loop at its rate (bisection, some seconds).",
     ),
 ) -> None:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""

@@ -51,13 +51,7 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     table.add_row("extensions", _extensions_text(s.get("game_extensions")))
     table.add_row("solvability", s["solvability"])
     if "beta_min" in s:
-        ratio = s["beta_over_beta_min"]
-        ratio_txt = "inf" if ratio == "inf" else f"{ratio:.3g}"
-        table.add_row(
-            "solvability limit",
-            f"beta can go down to {s['beta_min']:.4g} before the game loses its saddle point on this horizon "
-            f"(beta / beta_min = {ratio_txt})",
-        )
+        table.add_row("solvability limit", _beta_limit_text(s))
     rho = s["sampled_loop_radius"]
     loop = (
         f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
@@ -81,6 +75,22 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     if "plot_file" in s:
         table.add_row("figure", s["plot_file"])
     console.print(table)
+
+
+def _beta_limit_text(s: dict) -> str:
+    """The ``--margin`` line: the smallest beta ``plan`` accepts, and what stops it going lower."""
+    beta_min, escape = s["beta_min"], s["beta_escape"]
+    if beta_min is None:
+        return f"no beta is accepted at {s['rate_hz']:g} Hz (the gains are too fast for the sampled loop)"
+    ratio = s["beta_over_beta_min"]
+    ratio_txt = "" if ratio is None else f" (beta / beta_min = {'inf' if ratio == 'inf' else f'{ratio:.3g}'})"
+    text = f"beta can go down to {format_beta(beta_min)}, the smallest beta plan accepts{ratio_txt}: "
+    if s["beta_min_limited_by"] == "saddle point":
+        return text + "below it the game loses its saddle point on this horizon"
+    return text + (
+        f"below it the gains are too fast for the {s['rate_hz']:g} Hz sampled loop "
+        f"(the saddle point alone holds down to {escape:.4g} on this horizon)"
+    )
 
 
 def _extensions_text(ext: dict | None) -> str:

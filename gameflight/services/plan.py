@@ -12,7 +12,7 @@ from gameflight.config.mission import load_mission
 from gameflight.config.shipped import find_mission
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError
-from gameflight.planner import critical_beta, plan
+from gameflight.planner import plan, smallest_beta
 from gameflight.report.plan_plots import plot_schedule
 
 __all__ = ["PlanOutcome", "plan_mission", "default_schedule_path", "game_extensions"]
@@ -26,7 +26,8 @@ class PlanOutcome:
     schedule: Schedule
     schedule_path: Path  #: the .npz written
     #: the planner's summary (``schedule.meta["plan"]``) plus mission, schedule_file, vehicle and,
-    #: game_extensions (:func:`game_extensions`) and, when asked, beta_min, beta_over_beta_min and plot_file:
+    #: game_extensions (:func:`game_extensions`) and, when asked, beta_min, beta_escape, beta_min_limited_by,
+    #: beta_over_beta_min and plot_file:
     #: what ``gameflight plan --json`` prints
     summary: dict[str, Any]
     plot_path: Optional[Path] = None  #: the PNG of gains and nominal inputs, when asked
@@ -78,8 +79,9 @@ def plan_mission(
     mission_path : the mission YAML file.
     output : the schedule file (.npz); default :func:`default_schedule_path`.
     plot : draw the gains and nominal inputs to this PNG file.
-    margin : also find the smallest beta that keeps a saddle point on this horizon
-        (:func:`gameflight.planner.critical_beta`, bisection at up to 50 Hz).
+    margin : also find the smallest beta ``plan`` accepts for this mission
+        (:func:`gameflight.planner.smallest_beta`: the saddle point on this horizon, bisection at up to
+        50 Hz, and the sampled loop at ``rate_hz``; beta_min, beta_escape, beta_min_limited_by).
     before_write : called with the finished outcome before any file is written (the CLI renders
         its summary there first, so that a failure to render leaves nothing behind).
 
@@ -96,10 +98,15 @@ def plan_mission(
     summary.update({"mission": m.name, "schedule_file": str(out), "vehicle": m.vehicle_config.name})
     summary["game_extensions"] = game_extensions(sched, m)
     if margin:
-        beta_min = critical_beta(m.build_reference(), alpha=m.game.alpha, rate_hz=min(m.rate_hz, 50.0), g=m.g)
-        summary["beta_min"] = beta_min
+        limit = smallest_beta(m)
+        summary["beta_min"] = limit.beta_min
+        summary["beta_escape"] = limit.beta_escape
+        summary["beta_min_limited_by"] = limit.limited_by
         beta = m.game.beta
-        summary["beta_over_beta_min"] = "inf" if math.isinf(beta) else beta / beta_min
+        if limit.beta_min is None or math.isinf(limit.beta_min):
+            summary["beta_over_beta_min"] = None
+        else:
+            summary["beta_over_beta_min"] = "inf" if math.isinf(beta) else beta / limit.beta_min
     if plot is not None:
         summary["plot_file"] = str(plot)
     outcome = PlanOutcome(mission_name=m.name, schedule=sched, schedule_path=out, summary=summary, plot_path=plot)
