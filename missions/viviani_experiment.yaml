@@ -37,3 +37,6 @@ sitl:
     mocap_rate_hz: 240
     savgol_window: 9
     savgol_polyorder: 2
+  # scored as in docs/paper-reproduction.md (the experiment converges at about 4 s): [4 s, 2 s before the end]
+  metrics:
+    window_s: [4.0, null]

@@ -204,3 +204,53 @@ def test_plan_margin_suggests_a_beta_that_plan_accepts(tmp_path):
             assert "spectral radius" in _one_line(res.stderr) and "Traceback" not in res.stderr
     table = run_gameflight("plan", "viviani_drag", "--margin", "-o", tmp_path / "d.npz", timeout=300).stdout
     assert f"beta can go down to {beta_min:g}, the smallest beta plan accepts" in _one_line(table)
+
+
+def _doc_row(label: str) -> list[str]:
+    """The cells of the row ``label`` of a table in docs/paper-reproduction.md."""
+    text = (ROOT / "docs" / "paper-reproduction.md").read_text()
+    (line,) = [ln for ln in text.splitlines() if ln.startswith(f"| {label} |")][:1]
+    return [c.strip() for c in line.strip("|").split("|")][1:]
+
+
+def test_the_experiment_mission_prints_the_scores_the_docs_quote():
+    """docs/paper-reproduction.md scores the experiment over [4, t_end - 2] s; the mission now says so
+    (sitl.metrics.window_s), so ``gameflight sitl viviani_experiment`` prints the documented row."""
+    res = run_gameflight("sitl", "viviani_experiment", "--json", timeout=300)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["window_s"] == [4.0, 18.0]
+    ise, effort, rms_cm, max_cm, yaw_deg, conv, sat = _doc_row("game, sensors as in the mission")
+    assert f"{s['ise_m2s']:.4f}" == ise and f"{s['effort']:.4g}" == effort
+    assert f"{s['rms_error_m'] * 100:.3f}" == rms_cm and f"{s['max_error_m'] * 100:.3f}" == max_cm
+    assert f"{s['max_yaw_error_deg']:.4f}" == yaw_deg and f"{s['convergence_time_s']:.2f}" == conv
+    assert f"{s['saturation_time_s']:.3f}" == sat
+
+
+def test_the_sweep_table_shows_every_row_of_the_sweeps_the_docs_quote():
+    """docs/paper-reproduction.md quotes rows of its sweeps (alpha = 1, beta = inf is the last row of 42):
+    the default table holds every row of each sweep command the docs give."""
+    import re
+
+    from gameflight.cli.render import SWEEP_TABLE_ROWS
+    from gameflight.cli.sweep import parse_values
+
+    text = (ROOT / "docs" / "paper-reproduction.md").read_text()
+    commands = re.findall(r"gameflight sweep \S+ --alpha (\S+) --beta (\S+)", text)
+    assert len(commands) >= 2
+    for alphas, betas in commands:
+        flights = len(parse_values(alphas, "--alpha")) * len(parse_values(betas.rstrip("`.,"), "--beta"))
+        assert flights <= SWEEP_TABLE_ROWS, (alphas, betas, flights)
+
+
+def test_the_sweep_table_says_how_to_see_the_rows_it_leaves_out(tmp_path):
+    args = ("sweep", "viviani", "--alpha", "0.01,0.1,1", "--beta", "inf", "-o", tmp_path / "sw")
+    res = run_gameflight(*args, "--rows", "2", cwd=tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = _one_line(res.stdout)
+    assert "1 more row not shown: --rows 0 shows every row" in out and "sweep.csv" in out
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("│") and " ok " in ln]
+    assert len(rows) == 2
+    res = run_gameflight(*args, cwd=tmp_path, timeout=300)  # the default: all three, nothing left out
+    assert len([ln for ln in res.stdout.splitlines() if ln.startswith("│") and " ok " in ln]) == 3
+    assert "not shown" not in res.stdout

@@ -25,7 +25,7 @@ from gameflight.services.sweep import SweepOutcome
 
 __all__ = ["render_plan", "render_sitl", "render_sweep", "sitl_progress", "sweep_progress", "SWEEP_TABLE_ROWS"]
 
-SWEEP_TABLE_ROWS = 40  #: rows shown in the sweep table; the rest are in the CSV
+SWEEP_TABLE_ROWS = 100  #: rows shown in the sweep table by default (``--rows``); every row is in the CSV
 
 
 # ---- plan ------------------------------------------------------------------------------
@@ -228,8 +228,11 @@ def sweep_progress(console: Console, label: str) -> Iterator[Callable[[int, int]
         yield on_progress
 
 
-def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = False) -> None:
-    """The sweep: the first rows as a table and where the files are, or with ``json_out`` everything as JSON."""
+def render_sweep(
+    outcome: SweepOutcome, console: Console, *, json_out: bool = False, max_rows: int = SWEEP_TABLE_ROWS
+) -> None:
+    """The sweep: the first ``max_rows`` rows as a table (0: all) and where the files are, or with ``json_out``
+    everything as JSON. Rows left out are counted, with the way to see them."""
     if json_out:
         print(json.dumps(outcome.as_dict(rows=True), indent=2, sort_keys=True, default=str))
         return
@@ -238,7 +241,8 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
     table = Table(title=title, title_justify="left")
     for col in ("alpha", "beta", "seed", "status", "ISE m^2 s", "effort", "max err cm", "max yaw deg"):
         table.add_column(col)
-    for r in rows[:SWEEP_TABLE_ROWS]:
+    shown = rows if max_rows <= 0 else rows[:max_rows]
+    for r in shown:
         if r["status"] == "ok":
             table.add_row(
                 f"{r['alpha']:g}",
@@ -255,8 +259,12 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
                 f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), Text(str(r["status"]), style="red"), "", "", "", ""
             )
     console.print(table)
-    if len(rows) > SWEEP_TABLE_ROWS:
-        console.print(f"({len(rows) - SWEEP_TABLE_ROWS} more rows in {outcome.csv_path})")
+    if len(rows) > len(shown):
+        more = len(rows) - len(shown)
+        console.print(
+            f"({more} more row{'s' if more != 1 else ''} not shown: --rows 0 shows every row; "
+            f"all are in {outcome.csv_path})"
+        )
     figures = [str(f) for f in outcome.figures]
     console.print(f"CSV: {outcome.csv_path}; figures: {', '.join(figures) or 'none'}")
 

@@ -34,6 +34,9 @@ def sweep(
         None, "--window", help="Score window START END in s (default: sitl.metrics.window_s)."
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the rows as JSON on stdout."),
+    rows: int = typer.Option(
+        100, "--rows", help="Rows shown in the table (0: every row); all of them are in sweep.csv.", min=0
+    ),
 ) -> None:
     """Fly a grid of alpha x beta (x seeds) in parallel; write a CSV, the Pareto front (Fig. 5) and the \
 alpha/beta map (Figs. 6-7)."""
@@ -56,7 +59,7 @@ alpha/beta map (Figs. 6-7)."""
             window=window,
             on_progress=on_progress,
         )
-    render_sweep(outcome, out, json_out=json_out)
+    render_sweep(outcome, out, json_out=json_out, max_rows=rows)
 
 
 def parse_values(text: str, option: str) -> list[float]:

@@ -91,7 +91,7 @@ def sweep_mission(
     if workers < 1:
         raise InputError(f"--workers {workers}: at least 1")
     spec = SweepSpec(
-        mission_path=str(Path(mission_path).resolve()),
+        mission_path=m.source_path,  # the file found (a shipped mission named by name included)
         alphas=tuple(alpha_list),
         betas=tuple(beta_list),
         seeds=tuple(range(m.sitl.seed, m.sitl.seed + seeds)),
