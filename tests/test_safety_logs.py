@@ -15,6 +15,7 @@ import functools
 import io
 import json
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -208,8 +209,13 @@ def test_fly_puts_a_traversal_name_under_flights(tmp_path):
         timeout=120,
     )
     assert r.returncode == 3, r.stdout + r.stderr  # no autopilot: it got as far as the link
-    made = list((work / "flights").iterdir())
-    assert len(made) == 1 and made[0].name.startswith("escape_pwn-") and (made[0] / "flight.tlog").exists()
+    # the folder was made under flights/ with the sanitised name (announced), then removed again: nothing was
+    # logged in it (issue 14: a failed set-up leaves no empty log folder)
+    out = " ".join(r.stdout.split())
+    made = re.search(r"logs in (\S+)", out).group(1)
+    assert Path(made).parent == Path("flights") and Path(made).name.startswith("escape_pwn-"), out
+    assert f"the empty log folder {made} was removed" in out
+    assert not (work / "flights").exists()
     assert not (tmp_path / "escape").exists() and not (work / "escape").exists()
 
 
