@@ -248,7 +248,7 @@ def test_signed_link_drops_unsigned_input():
 @pytest.mark.parametrize(
     "args, code, text",
     [
-        (["--mavlink", "udpout:127.0.0.1:9", "--hover-throttle", "1.5"], 2, "true_hover_throttle"),
+        (["--mavlink", "udpout:127.0.0.1:9", "--hover-throttle", "1.5"], 2, "--true-hover-throttle"),
         (["--mavlink", "flight.tlog"], 3, "unsupported connection URL"),
     ],
 )
@@ -263,3 +263,4 @@ def test_bad_options_exit_with_a_clear_error(args, code, text):
     )
     assert res.returncode == code
     assert text in res.stderr and "Traceback" not in res.stderr + res.stdout
+    assert "true_hover_throttle" not in res.stderr  # the option's name, never the internal field's (issue 14)
