@@ -268,7 +268,9 @@ def test_the_hover_parameter_is_read_through_the_dialect_and_range_checked_on_bo
     with pytest.raises(LinkError, match=message):
         service.fly(x500_setup, "udpin:127.0.0.1:0", arm=True, on_event=lambda level, text: events.append(text))
     assert link.params == ["MPC_THR_HOVER"] and link.commands == [] and link.closed
-    assert events == ["autopilot system 1 component 1, mode POSCTL (fake)"]
+    # the fake link logs nothing, so the set-up's empty log folder is removed (and said so) after the refusal
+    assert events[0] == "autopilot system 1 component 1, mode POSCTL (fake)"
+    assert [e for e in events[1:] if "empty log folder" not in e] == []
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
