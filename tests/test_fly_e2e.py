@@ -289,6 +289,7 @@ def _fly_viviani_mavsdk(tmp_path):
         # MAVSDK's own log lines never reach the terminal (issue 14): they are in mavsdk.log
         assert "MAVSDK version" not in out and "|Info" not in out and "|Debug" not in out, out
         assert "MAVSDK version" in (tmp_path / "mavsdk.log").read_text()
+        assert summary["logs"]["mavsdk"] == str(tmp_path / "mavsdk.log")
         return max_err, summary, tlog_messages(tmp_path / "flight.tlog")
     finally:
         stop(*(p for p in (fly, veh) if p is not None))

@@ -335,6 +335,8 @@ def fly(
         "backend": setup.backend,
         "logs": {"tlog": str(setup.tlog_path), "csv": str(setup.csv_path)},
     }
+    if setup.backend == "mavsdk" and (setup.log_dir / "mavsdk.log").exists():
+        summary["logs"]["mavsdk"] = str(setup.log_dir / "mavsdk.log")  # MAVSDK's own log lines
     if setup.log_health:
         summary["logs"]["health"] = setup.log_health
     _write_summary(setup.summary_path, summary, on_event)
