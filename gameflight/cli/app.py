@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from gameflight.cli import fly, missions, plan, relay, sitl, sweep
+from gameflight.cli import fly, missions, plan, relay, report, sitl, sweep
 from gameflight.cli.console import console, styled
 from gameflight.errors import GameflightError
 
@@ -50,6 +50,8 @@ app.command()(fly.fly)
 app.command()(sitl.sitl)
 app.command()(sweep.sweep)
 app.command()(relay.relay)
+app.command()(report.report)
+app.command()(report.identify)
 app.command()(missions.missions)
 
 
