@@ -368,3 +368,24 @@ def test_dashboard_before_any_heartbeat_says_so():
     s.custom_mode = None  # as before the first heartbeat
     text = _frame(s, None, now=0.0)
     assert "no heartbeat yet" in text and "nan" not in text.lower()
+
+
+def test_phase_lines_without_a_dashboard_say_how_long_there_is_to_arm():
+    import io
+
+    from rich.console import Console
+
+    from gameflight.cli.fly_dashboard import PhasePrinter
+    from gameflight.flight.loop import LoopStats
+
+    buf = io.StringIO()
+    printer = PhasePrinter(Console(file=buf, width=120, color_system=None))
+    s = make_session(arm=False)
+    for k in range(60):  # 0.6 s at 100 Hz, a fresh pose each period: prestream, then waiting to be armed
+        t = k * 0.01
+        s.on_pose(pose_at(t))
+        printer(s, s.tick(t), LoopStats(ticks=k + 1))
+    assert buf.getvalue().splitlines() == [
+        "fly: prestream",
+        f"fly: wait armed: arm the vehicle within {s.arm_wait_s:.0f} s",
+    ]
