@@ -254,3 +254,36 @@ def test_the_sweep_table_says_how_to_see_the_rows_it_leaves_out(tmp_path):
     res = run_gameflight(*args, cwd=tmp_path, timeout=300)  # the default: all three, nothing left out
     assert len([ln for ln in res.stdout.splitlines() if ln.startswith("│") and " ok " in ln]) == 3
     assert "not shown" not in res.stdout
+
+
+def test_a_serial_link_opens_and_carries_mavlink_through_pyserial():
+    """A real serial device: a pseudo-terminal (its slave side is a tty pyserial opens and configures).
+    A HEARTBEAT written on the master side is decoded by the connection; its own heartbeat comes back."""
+    import os
+    import select
+    import time
+
+    from gameflight.link import px4
+    from gameflight.link.connection import MavConnection, mavlink_module
+
+    master, slave = os.openpty()
+    try:
+        conn = MavConnection(f"{os.ttyname(slave)}:57600")
+        try:
+            assert conn.endpoint.scheme == "serial"
+            mav = mavlink_module().mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+            frame = mav.heartbeat_encode(2, px4.MAV_AUTOPILOT_PX4, 0, 0, 4).pack(mav)
+            os.write(master, frame)
+            hb = conn.wait_heartbeat(5.0)
+            assert hb.get_srcSystem() == 1 and hb.autopilot == px4.MAV_AUTOPILOT_PX4
+            conn.send_heartbeat()
+            deadline, got = time.monotonic() + 5.0, b""
+            while time.monotonic() < deadline and len(got) < 12:
+                if select.select([master], [], [], 0.1)[0]:  # never a blocking read: a missing frame fails, not hangs
+                    got += os.read(master, 256)
+            assert got[:1] == b"\xfd"  # a MAVLink 2 frame went out on the serial line
+        finally:
+            conn.close()
+    finally:
+        os.close(master)
+        os.close(slave)
