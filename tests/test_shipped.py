@@ -145,3 +145,16 @@ def test_a_name_that_is_neither_file_nor_shipped_mission_is_refused(tmp_path):
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert "'vivianni' is neither a file nor a shipped mission" in res.stderr and "viviani_drag" in res.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_shipped_mission_copied_elsewhere_is_told_how_to_name_its_vehicle(tmp_path):
+    """Copied out of missions/, a shipped mission's ../configs/vehicles/quad_690g.yaml is not found: the message
+    says to name the shipped vehicle, and with that one line changed the copy plans."""
+    mine = tmp_path / "helix.yaml"
+    mine.write_text((ROOT / "missions" / "helix.yaml").read_text())
+    res = run_gameflight("plan", mine, cwd=tmp_path)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "to use the shipped one, say vehicle: quad_690g" in " ".join(res.stderr.split())
+    mine.write_text(mine.read_text().replace("vehicle: ../configs/vehicles/quad_690g.yaml", "vehicle: quad_690g"))
+    res = run_gameflight("plan", mine, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr

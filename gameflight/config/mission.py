@@ -466,6 +466,15 @@ def _resolve_vehicle(name: str, base: Path) -> Path:
     raise FileNotFoundError(name)
 
 
+def _shipped_hint(name: str) -> str:
+    """``; to use the shipped one, say vehicle: quad_690g`` when a missing path names a shipped vehicle's file
+    (a shipped mission copied out of its folder keeps ``../configs/vehicles/quad_690g.yaml``)."""
+    stem = Path(name).stem
+    if stem != name and shipped_vehicle(stem) is not None:
+        return f"; to use the shipped one, say vehicle: {stem}"
+    return ""
+
+
 def load_vehicle(path: str | Path) -> Vehicle:
     """Load and validate a vehicle file (configs/vehicles/*.yaml)."""
     return _load_vehicle(Path(path))[0]
@@ -507,6 +516,7 @@ def load_mission(path: str | Path) -> Mission:
                         f"vehicle file not found: {mission.vehicle!r} (a .yaml file beside the mission, "
                         "or a name under configs/vehicles/ or of a shipped vehicle: "
                         f"{', '.join(v.name for v in shipped_vehicles()) or 'none installed'})"
+                        + _shipped_hint(mission.vehicle)
                     ),
                     line=lines.get(("vehicle",)),
                     file=fname,
