@@ -45,6 +45,7 @@ def root() -> Path:
 REALTIME_FILES = {
     "test_ardupilot_e2e.py",
     "test_ardupilot_wire.py",
+    "test_cli_edges.py",
     "test_faults_limits.py",
     "test_faults_link.py",
     "test_faults_mission.py",
@@ -60,6 +61,7 @@ REALTIME_FILES = {
     "test_safety_bind.py",
     "test_safety_logs.py",
     "test_safety_replay.py",
+    "test_shipped.py",
     "test_mavsdk_watch.py",
     "test_watch_campaign.py",
     "test_signing_spec.py",

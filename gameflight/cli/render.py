@@ -36,7 +36,7 @@ __all__ = [
     "SWEEP_TABLE_ROWS",
 ]
 
-SWEEP_TABLE_ROWS = 40  #: rows shown in the sweep table; the rest are in the CSV
+SWEEP_TABLE_ROWS = 100  #: rows shown in the sweep table by default (``--rows``); every row is in the CSV
 
 
 # ---- plan ------------------------------------------------------------------------------
@@ -62,13 +62,7 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     table.add_row("extensions", _extensions_text(s.get("game_extensions")))
     table.add_row("solvability", s["solvability"])
     if "beta_min" in s:
-        ratio = s["beta_over_beta_min"]
-        ratio_txt = "inf" if ratio == "inf" else f"{ratio:.3g}"
-        table.add_row(
-            "solvability limit",
-            f"beta can go down to {s['beta_min']:.4g} before the game loses its saddle point on this horizon "
-            f"(beta / beta_min = {ratio_txt})",
-        )
+        table.add_row("solvability limit", _beta_limit_text(s))
     rho = s["sampled_loop_radius"]
     loop = (
         f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
@@ -92,6 +86,22 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     if "plot_file" in s:
         table.add_row("figure", s["plot_file"])
     console.print(table)
+
+
+def _beta_limit_text(s: dict) -> str:
+    """The ``--margin`` line: the smallest beta ``plan`` accepts, and what stops it going lower."""
+    beta_min, escape = s["beta_min"], s["beta_escape"]
+    if beta_min is None:
+        return f"no beta is accepted at {s['rate_hz']:g} Hz (the gains are too fast for the sampled loop)"
+    ratio = s["beta_over_beta_min"]
+    ratio_txt = "" if ratio is None else f" (beta / beta_min = {'inf' if ratio == 'inf' else f'{ratio:.3g}'})"
+    text = f"beta can go down to {format_beta(beta_min)}, the smallest beta plan accepts{ratio_txt}: "
+    if s["beta_min_limited_by"] == "saddle point":
+        return text + "below it the game loses its saddle point on this horizon"
+    return text + (
+        f"below it the gains are too fast for the {s['rate_hz']:g} Hz sampled loop "
+        f"(the saddle point alone holds down to {escape:.4g} on this horizon)"
+    )
 
 
 def _extensions_text(ext: dict | None) -> str:
@@ -138,6 +148,10 @@ def _finite_or_null(value):
     return value
 
 
+#: what the baseline controllers are (docs/controllers.md)
+_BASELINE_NAMES = {"geometric": "Lee 2010 geometric tracking, no game", "cascade": "PX4-style cascade, no game"}
+
+
 def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = False) -> None:
     """The flight's scores: a table, or with ``json_out`` the summary dict as JSON."""
     s = outcome.summary
@@ -147,9 +161,12 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     table = Table(title=f"gameflight sitl: {s['mission']}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
     table.add_column("value")
-    beta = s["beta"]
-    beta_txt = beta if beta == "inf" else format(beta, "g")
-    table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    if "alpha" in s:  # the game; a baseline controller has no alpha or beta
+        beta = s["beta"]
+        beta_txt = beta if beta == "inf" else format(beta, "g")
+        table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    else:
+        table.add_row("controller", f"{s['controller']} ({_BASELINE_NAMES.get(s['controller'], 'baseline')})")
     if "game_extensions" in s:
         ext = s["game_extensions"]
         names = " + ".join(ext["blocks"]) or "none (the paper's game)"
@@ -222,8 +239,11 @@ def sweep_progress(console: Console, label: str) -> Iterator[Callable[[int, int]
         yield on_progress
 
 
-def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = False) -> None:
-    """The sweep: the first rows as a table and where the files are, or with ``json_out`` everything as JSON."""
+def render_sweep(
+    outcome: SweepOutcome, console: Console, *, json_out: bool = False, max_rows: int = SWEEP_TABLE_ROWS
+) -> None:
+    """The sweep: the first ``max_rows`` rows as a table (0: all) and where the files are, or with ``json_out``
+    everything as JSON. Rows left out are counted, with the way to see them."""
     if json_out:
         print(json.dumps(outcome.as_dict(rows=True), indent=2, sort_keys=True, default=str))
         return
@@ -232,7 +252,8 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
     table = Table(title=title, title_justify="left")
     for col in ("alpha", "beta", "seed", "status", "ISE m^2 s", "effort", "max err cm", "max yaw deg"):
         table.add_column(col)
-    for r in rows[:SWEEP_TABLE_ROWS]:
+    shown = rows if max_rows <= 0 else rows[:max_rows]
+    for r in shown:
         if r["status"] == "ok":
             table.add_row(
                 f"{r['alpha']:g}",
@@ -249,8 +270,12 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
                 f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), Text(str(r["status"]), style="red"), "", "", "", ""
             )
     console.print(table)
-    if len(rows) > SWEEP_TABLE_ROWS:
-        console.print(f"({len(rows) - SWEEP_TABLE_ROWS} more rows in {outcome.csv_path})")
+    if len(rows) > len(shown):
+        more = len(rows) - len(shown)
+        console.print(
+            f"({more} more row{'s' if more != 1 else ''} not shown: --rows 0 shows every row; "
+            f"all are in {outcome.csv_path})"
+        )
     figures = [str(f) for f in outcome.figures]
     console.print(f"CSV: {outcome.csv_path}; figures: {', '.join(figures) or 'none'}")
 
