@@ -150,7 +150,7 @@ def test_validation_errors_name_field_and_line(tmp_path):
 
 def test_duplicate_keys_and_what_only_the_mission_tells(tmp_path):
     err = _bad(tmp_path, HEAD + "seed: 2\n")
-    assert "bad.yaml:6: seed: key given twice (first on line 5)" in err
+    assert "bad.yaml:6: seed: key 'seed' given twice in the campaign file (lines 5 and 6)" in err
     err = _bad(
         tmp_path,
         HEAD + "uncertain:\n  wind_speed_m_s: 2\n  hover_throttle_error: {kind: uniform, low: 0, high: 2}\n",

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, WindConfig
@@ -334,28 +333,6 @@ _CAMPAIGN_UNION_FIELDS = frozenset(q.key for q in QUANTITIES)
 _CAMPAIGN_UNION_TAGS = frozenset(spec.model_fields["kind"].annotation.__args__[0] for spec in DISTRIBUTION_SPECS)
 
 
-def _duplicate_keys(raw: bytes, fname: str) -> list[Problem]:
-    """A problem per key given twice in one mapping (PyYAML keeps the last one silently)."""
-    node = yaml.compose(raw.decode("utf-8"), Loader=yaml.SafeLoader)
-    problems, stack = [], [((), node)]
-    while stack:
-        path, n = stack.pop()
-        if isinstance(n, yaml.MappingNode):
-            seen: dict = {}
-            for k, v in n.value:
-                key = k.value if isinstance(k, yaml.ScalarNode) else None
-                if key is not None and key in seen:
-                    dotted = ".".join(str(p) for p in (*path, key))
-                    msg = f"key given twice (first on line {seen[key]})"
-                    problems.append(Problem(path=dotted, message=msg, line=k.start_mark.line + 1, file=fname))
-                elif key is not None:
-                    seen[key] = k.start_mark.line + 1
-                stack.append(((*path, key), v))
-        elif isinstance(n, yaml.SequenceNode):
-            stack.extend(((*path, i), v) for i, v in enumerate(n.value))
-    return sorted(problems, key=lambda p: p.line or 0)
-
-
 def load_campaign(path: str | Path) -> Campaign:
     """Load and validate a campaign file and its missions.
 
@@ -367,10 +344,7 @@ def load_campaign(path: str | Path) -> Campaign:
     """
     path = Path(path)
     fname = str(path)
-    data, lines, raw = load_yaml_file(path, what="campaign")
-    problems = _duplicate_keys(raw, fname)
-    if problems:
-        raise MissionError(problems, file=fname)
+    data, lines, raw = load_yaml_file(path, what="campaign")  # a key given twice is refused there, as in missions
     try:
         campaign = Campaign.model_validate(data)
     except ValidationError as exc:
