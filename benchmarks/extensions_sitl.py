@@ -28,7 +28,8 @@ from gameflight.config.mission import IntegralSpec, load_mission
 from gameflight.config.vehicle import RateLoop
 from gameflight.errors import FlightAborted, GameflightError
 from gameflight.planner import plan
-from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.flight import simulate
+from gameflight.sim.world import make_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 HOVER_FILE, HOVER_TRUE = 0.35, 0.5

@@ -21,7 +21,8 @@ from gameflight.config.mission import load_mission
 from gameflight.config.plant import PlantConfig, RotorPyPlantConfig
 from gameflight.config.sitl import InitialState
 from gameflight.planner import plan
-from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.flight import simulate
+from gameflight.sim.world import make_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 

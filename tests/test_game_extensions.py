@@ -21,7 +21,8 @@ from gameflight.planner import plan
 from gameflight.pose.mavlink import MavlinkPoseSource
 from gameflight.services.plan import plan_mission
 from gameflight.services.sitl import fly_sitl
-from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.flight import simulate
+from gameflight.sim.world import make_controller
 
 VEHICLE = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").as_posix()
 VIVIANI = ROOT / "missions" / "viviani.yaml"

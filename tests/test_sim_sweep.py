@@ -15,9 +15,10 @@ import pytest
 from gameflight.config.mission import load_mission
 from gameflight.core.baselines import attitude_from_force
 from gameflight.planner import plan
-from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.flight import simulate
 from gameflight.sim.log import read_log, score_log
 from gameflight.sim.sweep import SweepSpec, run_sweep, write_sweep_csv
+from gameflight.sim.world import make_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"

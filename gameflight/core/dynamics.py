@@ -18,7 +18,22 @@ term also gives its vectorised numpy form (:meth:`Term.acceleration`), the
 independent reference the tests integrate.
 
 A new term is one :class:`Term` subclass in a new module of
-:mod:`gameflight.core.terms`; the plant and the flights do not change. If it
+:mod:`gameflight.core.terms`; the plant and the flights do not change.
+
+The compiled engine (:mod:`gameflight.sim.kernel`, B flights stepped together) cannot call Python per
+substep, so it knows a fixed family of accelerations, and a term reaches it by declaring its
+coefficients in that family (:meth:`Term.acceleration_forms`):
+
+- :class:`DragForm`: ``-R(q) D R(q)^T (v - w0 - sum_k amp_k sin(omega_k t + phi_k))`` per world axis
+  (drag on the air velocity, a constant wind and gust sinusoids);
+- :class:`ForceForm`: a constant world-frame ``a_D``;
+- :class:`OscillationForm`: ``A sin(omega t + phi)``, world frame;
+
+and the thrust and rate biases (:attr:`Term.thrust_m_s2`, :attr:`Term.rate_rad_s`) of every term. A term
+whose acceleration is none of these returns None (the default for any term with an
+:meth:`~Term.acceleration_fn`): a flight with such a term is flown by the per-flight Python path
+(:func:`gameflight.sim.reference.simulate_reference`), and its meta says so (``engine``). The module of a
+new term may declare its forms, or not: it is still one module. If it
 declares its mission ``key`` and its parameters as marked dataclass fields
 (:mod:`gameflight.core.parameters`), defining it registers it in
 :data:`TERM_KINDS` and :mod:`gameflight.config.disturbance` derives its key of
@@ -38,10 +53,55 @@ import numpy as np
 
 from gameflight.core.parameters import check_parameters, parameters
 
-__all__ = ["AccelerationFn", "Term", "TERM_KINDS", "Disturbance", "Dynamics"]
+__all__ = [
+    "AccelerationFn",
+    "Term",
+    "TERM_KINDS",
+    "Disturbance",
+    "Dynamics",
+    "DragForm",
+    "ForceForm",
+    "OscillationForm",
+    "AccelerationForm",
+]
 
 #: a term's acceleration in float form: a(t, vx, vy, vz, qw, qx, qy, qz) -> (ax, ay, az), world, m/s^2
 AccelerationFn = Callable[[float, float, float, float, float, float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class DragForm:
+    """Drag on the air velocity (world, m/s^2)::
+
+        a_D = -R(q) D R(q)^T u,   u_i = v_i - w0_i - sum_k amp[i][k] sin(omega[i][k] t + phase[i][k])
+
+    ``d_per_s`` D = diag (1/s, body axes), ``wind_m_s`` w0 (world, m/s), ``gust_modes`` per world axis a
+    tuple of (amp m/s, omega rad/s, phase rad), the same number on each axis.
+    """
+
+    d_per_s: tuple[float, float, float]
+    wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_modes: tuple[tuple[tuple[float, float, float], ...], ...] = ((), (), ())
+
+
+@dataclass(frozen=True)
+class ForceForm:
+    """A constant a_D (world, m/s^2)."""
+
+    per_mass_m_s2: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class OscillationForm:
+    """a_D = A sin(omega t + phi) (world, m/s^2; omega rad/s, phi rad)."""
+
+    amplitude_m_s2: tuple[float, float, float]
+    omega_rad_s: float
+    phase_rad: float
+
+
+#: the accelerations the compiled engine knows (module docstring)
+AccelerationForm = DragForm | ForceForm | OscillationForm
 
 
 #: every term class a mission can name, by its ``key`` in ``sitl.disturbance`` (filled in by Term.__init_subclass__)
@@ -94,6 +154,13 @@ class Term:
     def acceleration(self, t, v: np.ndarray, q: np.ndarray) -> np.ndarray:
         """a_D (world, m/s^2), vectorised: t scalar or (N,), v (3,) or (N, 3), q (4,) or (N, 4)."""
         return np.zeros(np.broadcast_shapes(np.shape(v), np.shape(q)[:-1] + (3,)))
+
+    def acceleration_forms(self) -> Optional[tuple[AccelerationForm, ...]]:
+        """a_D as coefficients of the compiled engine's family (module docstring), or None if it is not.
+
+        By default: () for a term without acceleration, None (unknown to the engine) for any other.
+        """
+        return () if self.acceleration_fn() is None else None
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,10 @@ from gameflight.errors import InputError, MissionError
 from gameflight.logs.gameflight_logs import record_of_result
 from gameflight.planner import plan
 from gameflight.report.flight_report import plot_overview
-from gameflight.sim.flight import FlightResult, make_controller, simulate
+from gameflight.sim.flight import simulate
 from gameflight.sim.log import write_flight_log
+from gameflight.sim.result import FlightResult
+from gameflight.sim.world import make_controller
 
 __all__ = ["SitlOutcome", "fly_sitl", "CONTROLLERS"]
 

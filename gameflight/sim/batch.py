@@ -1,19 +1,572 @@
-"""B flights of one mission and one schedule, each with its own ``sitl`` section.
+"""The SITL engine: B flights of one mission and one schedule, each in its own world, stepped together.
 
-This is the per-flight loop (one :func:`gameflight.sim.flight.simulate` after the other): the reference the
-batched engine of issue 12 is measured against, and the API it keeps.
+:func:`simulate_batch` flies B flights, each with its own :class:`~gameflight.config.sitl.SitlConfig`
+(seed, vehicle truth, disturbance, sensors, initial state, plant options such as the rate lag), in the
+compiled kernel of :mod:`gameflight.sim.kernel`: every controller tick advances all B flights, with the
+game's gains interpolated once per tick for the batch (``u_b = U* - K e_b``). Element i of its answer
+is what :func:`gameflight.sim.flight.simulate` returns for ``sitl=sitls[i]`` (a
+:class:`~gameflight.sim.result.FlightResult`, the same series and meta, ``meta["engine"]`` saying which
+path flew it) or, with ``keep_series=False``, only its :meth:`~gameflight.sim.result.FlightResult.summary`
+(so 1000 flights fit in well under 1 GiB: the series are scored chunk by chunk and dropped).
+
+One engine: ``gameflight sitl`` (:func:`gameflight.sim.flight.simulate`) is this engine with B = 1, and
+``gameflight sweep`` flies each (alpha, beta) pair's seeds as one batch.
+
+What each flight's world is, built in Python before the kernel runs (:mod:`gameflight.sim.world`,
+shared with the per-flight reference): the disturbance drawn from ``default_rng(sitl.seed)`` (gusts),
+then, from the same Generator in the order the per-flight path draws them, the sensor noise (blocks of
+512 samples); the plant's initial state and limits (:class:`~gameflight.sim.plant.Plant`); the thrust
+map and hover-thrust estimator (:func:`~gameflight.sim.world.sitl_thrust_map`).
+
+How a disturbance term reaches the kernel: its :meth:`~gameflight.core.dynamics.Term.acceleration_forms`
+(coefficients of drag on the air velocity with wind and gust sinusoids, a constant force, an oscillating
+force) plus its thrust and rate biases. A flight the kernel cannot fly goes to the per-flight path
+(:func:`gameflight.sim.reference.simulate_reference`), alone, and its ``meta["engine"]`` names why:
+
+- a term whose acceleration has no compiled form (``acceleration_forms()`` is None);
+- the RotorPy plant (``sitl.plant: rotorpy``: RotorPy's Multirotor is Python, outside the kernel).
+
+:func:`engine_refusal` says beforehand whether (and why) a flight would leave the engine, so a campaign
+can refuse such a flight with an InputError instead.
+
+A flight whose controller returns a non-finite command stops there (the others go on): its result keeps
+the ticks up to and including that one, ``meta["aborted"]`` holds the message
+:class:`~gameflight.errors.FlightAborted` carries in :func:`~gameflight.sim.flight.simulate`, and its
+summary is an :class:`AbortedFlightSummary` (the scores of the ticks flown, and ``reason``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Optional
 
+import numpy as np
+
+from gameflight.config.plant import PlantConfig
 from gameflight.config.sitl import SitlConfig
+from gameflight.core.baselines import CascadeController, GeometricController
+from gameflight.core.controller import GameController
+from gameflight.core.dynamics import Disturbance, DragForm, ForceForm, OscillationForm
+from gameflight.core.hover_thrust import HoverThrustStatus
 from gameflight.core.schedule import Schedule
-from gameflight.sim.flight import FlightResult, make_controller, simulate
+from gameflight.core.state import State
+from gameflight.core.thrust_map import HoverEstimateSummary, ThrustMap
+from gameflight.errors import FlightAborted, InputError
+from gameflight.sim import kernel
 from gameflight.sim.metrics import FlightSummary
+from gameflight.sim.plant import SATURATION_CHANNELS, Plant
+from gameflight.sim.reference import simulate_reference
+from gameflight.sim.result import FlightResult, ThrottleSeries
+from gameflight.sim.sensors import PoseSensor
+from gameflight.sim.world import make_controller, physical_vehicle, resolve_disturbance, sitl_thrust_map, thrust_path_on
 
-__all__ = ["simulate_batch"]
+__all__ = [
+    "simulate_batch",
+    "engine_refusal",
+    "fly_engine",
+    "prepare_flight",
+    "AbortedFlightSummary",
+    "ENGINE",
+    "CHUNK_FLIGHTS",
+]
+
+#: ``meta["engine"]`` of a flight the compiled kernel flew
+ENGINE = "compiled"
+#: flights per kernel call: bounds the memory of the series (about 0.45 MB per 16 s flight at 200 Hz)
+CHUNK_FLIGHTS = 64
+
+Progress = Callable[[float, float], None]
+
+#: the estimator's status codes of the kernel (core.thrust_map.STATUS_CODES) back to their values
+_STATUS_NAMES = ("off",) + tuple(
+    s.value
+    for s in (
+        HoverThrustStatus.CONVERGING,
+        HoverThrustStatus.VALID,
+        HoverThrustStatus.PINNED_LOW,
+        HoverThrustStatus.PINNED_HIGH,
+        HoverThrustStatus.NEVER_CONVERGED,
+    )
+)
+
+
+@dataclass(frozen=True)
+class AbortedFlightSummary(FlightSummary):
+    """The summary of a flight stopped by a non-finite command: the scores of the ticks flown, and why."""
+
+    reason: str = ""
+
+
+def _controller_kind(controller, schedule: Schedule) -> tuple[Optional[int], Optional[str]]:
+    """(kernel controller code, None) or (None, why the kernel cannot fly this controller object)."""
+    if type(controller) is GameController:
+        if controller.schedule is not schedule:
+            return None, "the game controller flies another schedule than the one scored"
+        if controller.limits is not None:
+            return None, "a game controller with its own command limits"
+        return kernel.CTRL_GAME, None
+    if type(controller) in (GeometricController, CascadeController):
+        return None, f"the {controller.name} baseline flies the per-flight path"
+    return None, f"the controller {type(controller).__name__} is not one the engine knows"
+
+
+def engine_refusal(mission, sitl: SitlConfig, controller, schedule: Schedule, disturbance=None) -> Optional[str]:
+    """Why the compiled engine cannot fly this flight (None: it can).
+
+    ``controller`` is a name (game, geometric, cascade) or a controller object; ``disturbance`` a realised
+    :class:`~gameflight.core.dynamics.Disturbance` (its terms are checked) or None (not checked).
+    """
+    if not isinstance(sitl.plant, PlantConfig):
+        return "sitl.plant: rotorpy (RotorPy's Multirotor is Python, outside the compiled kernel)"
+    ctrl = make_controller(controller, schedule, mission) if isinstance(controller, str) else controller
+    _, why = _controller_kind(ctrl, schedule)
+    if why is not None:
+        return why
+    if disturbance is not None:
+        for term in disturbance.terms:
+            if term.acceleration_forms() is None:
+                return f"the disturbance term {type(term).__name__} has no compiled form (acceleration_forms)"
+    return None
+
+
+@dataclass
+class _Flight:
+    """One flight's world, prepared for the kernel (see the module docstring)."""
+
+    sitl: SitlConfig
+    n: int
+    duration: float
+    dist: Disturbance
+    plant: Plant
+    path_on: bool
+    hover0: float
+    sag: float
+    tmap: Optional[ThrustMap]
+    noise: Optional[np.ndarray]
+    forms: tuple
+
+
+def prepare_flight(
+    mission, schedule: Schedule, sitl: SitlConfig, rng, dist: Disturbance, duration, hover_estimator
+) -> _Flight:
+    rate = float(mission.rate_hz)
+    duration = float(duration or sitl.duration_s or schedule.horizon)
+    n = int(round(duration * rate))
+    if n < 1:
+        raise InputError(f"flight of {duration} s is shorter than one controller period")
+    init = sitl.initial_state
+    start = State(
+        p=np.array(init.position, float), v=np.array(init.velocity, float), q=np.array(init.quaternion, float)
+    )
+    vehicle = mission.vehicle_config
+    path_on = thrust_path_on(mission, sitl, hover_estimator)
+    hover0 = sag = math.nan
+    tmap = None
+    plant_vehicle = vehicle
+    if path_on:
+        truth = sitl.vehicle_truth
+        h0 = truth.hover_throttle if truth is not None and truth.hover_throttle is not None else None
+        hover0 = float(h0) if h0 is not None else float(vehicle.thrust.hover())
+        sag = float(truth.hover_sag_per_s) if truth is not None else 0.0
+        tmap = sitl_thrust_map(mission, sitl, hover_estimator)
+        plant_vehicle = physical_vehicle(vehicle, hover0)
+    plant = Plant(sitl.plant, start, g=mission.g, vehicle=plant_vehicle, disturbance=dist, rng=rng)
+    noise = None
+    if sitl.sensors.active:
+        # the samples the flight takes (j / mocap_rate_hz <= t_N), drawn as PoseSensor draws them
+        period = 1.0 / sitl.sensors.mocap_rate_hz
+        t_end = n * (1.0 / rate)
+        count = 0
+        while count * period <= t_end + 1e-12:
+            count += 1
+        blocks = [rng.standard_normal((512, 9)) for _ in range(-(-count // 512))]
+        noise = np.concatenate(blocks) if blocks else np.zeros((1, 9))
+    forms = tuple(f for term in dist.terms for f in term.acceleration_forms())
+    return _Flight(sitl, n, duration, dist, plant, path_on, hover0, sag, tmap, noise, forms)
+
+
+def _pack(flights: list[_Flight], mission, ctrl_kind: int):
+    """The kernel's parameter and state arrays for a chunk of flights."""
+    nb = len(flights)
+    fp = np.zeros((nb, kernel.N_F))
+    ip = np.zeros((nb, kernel.N_I), dtype=np.int64)
+    drags = [[f for f in fl.forms if isinstance(f, DragForm)] for fl in flights]
+    oscs = [[f for f in fl.forms if isinstance(f, OscillationForm)] for fl in flights]
+    nd = max(1, max(len(d) for d in drags))
+    no = max(1, max(len(o) for o in oscs))
+    kmax = max([1] + [len(f.gust_modes[0]) for d in drags for f in d])
+    drag = np.zeros((nb, nd, 6))
+    gust = np.zeros((nb, nd, 3, kmax, 3))
+    ngust = np.zeros((nb, nd), dtype=np.int64)
+    osc = np.zeros((nb, no, 5))
+    rows = max([1] + [len(fl.noise) for fl in flights if fl.noise is not None])
+    noise = np.zeros((nb, rows, 9))
+    x = np.zeros((nb, 14))
+    est = np.zeros((nb, kernel.N_EST))
+    est[:, kernel.E_VALID_SINCE] = math.nan
+    est[:, kernel.E_LAST_RATIO] = math.inf
+    est[:, kernel.E_LAST_MEAS_T] = math.nan
+    est[:, kernel.E_FIRST_MEAS_T] = math.nan
+    est[:, kernel.E_TTV] = math.nan
+    sens = np.zeros((nb, kernel.N_SENS))
+    sens[:, kernel.S_T_FED] = math.nan
+    win_w, keep_w, sg_w = 3, 2, 3
+    for b, fl in enumerate(flights):
+        cfg, plant, sitl = fl.sitl.plant, fl.plant, fl.sitl
+        row = fp[b]
+        ip[b, kernel.I_N_TICKS] = fl.n
+        row[kernel.F_PHYS_HZ] = cfg.physics_rate_hz
+        row[kernel.F_T_W] = cfg.rate_time_constant_s
+        row[kernel.F_T_T] = cfg.thrust_time_constant_s
+        row[kernel.F_GROUND] = float(bool(cfg.ground))
+        tau_lim, rate_lim = plant.limits()
+        if tau_lim is not None:
+            row[kernel.F_TAU_LO], row[kernel.F_TAU_HI], row[kernel.F_HAS_TAU_LIM] = tau_lim[0], tau_lim[1], 1.0
+        if rate_lim is not None:
+            row[kernel.F_RX], row[kernel.F_RY], row[kernel.F_RZ], row[kernel.F_HAS_RATE_LIM] = (
+                rate_lim[0],
+                rate_lim[1],
+                rate_lim[2],
+                1.0,
+            )
+        row[kernel.F_THRUST_BIAS] = fl.dist.thrust_bias_m_s2
+        row[kernel.F_BX], row[kernel.F_BY], row[kernel.F_BZ] = fl.dist.rate_bias_rad_s
+        for f in fl.forms:
+            if isinstance(f, ForceForm):
+                row[kernel.F_FX] += f.per_mass_m_s2[0]
+                row[kernel.F_FY] += f.per_mass_m_s2[1]
+                row[kernel.F_FZ] += f.per_mass_m_s2[2]
+        for i, f in enumerate(drags[b]):
+            drag[b, i, 0:3] = f.d_per_s
+            drag[b, i, 3:6] = f.wind_m_s
+            ngust[b, i] = len(f.gust_modes[0])
+            for axis in range(3):
+                for m, mode in enumerate(f.gust_modes[axis]):
+                    gust[b, i, axis, m] = mode
+        for i, f in enumerate(oscs[b]):
+            osc[b, i, 0:3] = f.amplitude_m_s2
+            osc[b, i, 3], osc[b, i, 4] = f.omega_rad_s, f.phase_rad
+        ip[b, kernel.I_N_DRAG], ip[b, kernel.I_N_OSC] = len(drags[b]), len(oscs[b])
+        x[b] = plant.internal_state
+        thrust = mission.vehicle_config.thrust
+        if fl.path_on:
+            tmap = fl.tmap
+            row[kernel.F_PATH_ON] = 1.0
+            row[kernel.F_HOVER0], row[kernel.F_SAG] = fl.hover0, fl.sag
+            row[kernel.F_THR_MIN], row[kernel.F_THR_MAX] = thrust.min_throttle, thrust.max_throttle
+            row[kernel.F_MAP_SEED], row[kernel.F_MAP_G] = tmap.seed, tmap.g
+            row[kernel.F_MIN_HEIGHT] = tmap.min_height_m
+            ip[b, kernel.I_MAP_WINDOW] = tmap.window
+            win_w = max(win_w, tmap.window)
+            est_obj = tmap.estimator
+            if est_obj is not None:
+                c = est_obj.config
+                row[kernel.F_EST_ON] = 1.0
+                row[kernel.F_HT_NOISE], row[kernel.F_ACC_GATE] = c.ht_noise, c.acc_gate
+                row[kernel.F_VXY_THR], row[kernel.F_VZ_THR], row[kernel.F_EST_G] = c.vxy_thr, c.vz_thr, c.g
+                row[kernel.F_ACC_VAR_MIN], row[kernel.F_ACC_VAR_MAX] = c.acc_var_min, c.acc_var_max
+                row[kernel.F_ADAPTIVE] = float(bool(c.adaptive_noise))
+                row[kernel.F_NOISE_TC], row[kernel.F_LPF_TC] = c.noise_learning_time_constant_s, c.lpf_time_constant_s
+                row[kernel.F_RECOVERY_RATIO], row[kernel.F_RECOVERY_FACTOR] = c.recovery_ratio, c.recovery_factor
+                row[kernel.F_VAR_MIN], row[kernel.F_VAR_MAX], row[kernel.F_VALID_VAR] = (
+                    c.var_min,
+                    c.var_max,
+                    c.valid_var,
+                )
+                row[kernel.F_VALID_HYST], row[kernel.F_CONVERGE_TIMEOUT] = c.valid_hysteresis_s, c.converge_timeout_s
+                row[kernel.F_DT_MIN], row[kernel.F_DT_MAX], row[kernel.F_BOUND_TOL] = (
+                    c.dt_min,
+                    c.dt_max,
+                    c.bound_tolerance,
+                )
+                row[kernel.F_TH_MIN], row[kernel.F_TH_MAX] = est_obj.th_min, est_obj.th_max
+                est[b, kernel.E_TH] = est_obj.hover_thrust
+                est[b, kernel.E_VAR] = est_obj.var
+                est[b, kernel.E_ACC_VAR] = est_obj.acc_var
+        if sitl.sensors.active:
+            s = sitl.sensors
+            row[kernel.F_SENS_ON] = 1.0
+            row[kernel.F_PERIOD] = 1.0 / s.mocap_rate_hz
+            row[kernel.F_LATENCY] = s.latency_s
+            row[kernel.F_POSE_NOISE], row[kernel.F_ATT_NOISE], row[kernel.F_VEL_NOISE] = (
+                s.pose_noise_m,
+                s.attitude_noise_rad,
+                (s.velocity_noise_m_s),
+            )
+            row[kernel.F_VFP] = float(bool(s.velocity_from_pose))
+            ip[b, kernel.I_SG_WINDOW], ip[b, kernel.I_SG_POLY] = s.savgol_window, s.savgol_polyorder
+            ip[b, kernel.I_KEEP] = PoseSensor.capacity(s)
+            keep_w = max(keep_w, ip[b, kernel.I_KEEP])
+            sg_w = max(sg_w, s.savgol_window)
+            noise[b, : len(fl.noise)] = fl.noise
+    n_max = max(fl.n for fl in flights)
+    return {
+        "fp": fp,
+        "ip": ip,
+        "drag": drag,
+        "gust": gust,
+        "ngust": ngust,
+        "osc": osc,
+        "noise": noise,
+        "x": x,
+        "pt": np.zeros(nb),
+        "ctrl": np.zeros((nb, kernel.N_CTRL)),
+        "est": est,
+        "win": np.zeros((nb, win_w, 2)),
+        "sent": np.zeros((nb, 4 * win_w, 2)),
+        "sens": sens,
+        "smp": np.zeros((nb, keep_w, 11)),
+        "sg": np.zeros((nb, sg_w, 4)),
+        "xs": np.zeros((nb, n_max + 1, 10)),
+        "us": np.zeros((nb, n_max + 1, 4)),
+        "sat": np.zeros((nb, n_max + 1, len(SATURATION_CHANNELS)), dtype=np.bool_),
+        "thr": np.zeros((nb, n_max + 1, 3)),
+        "status": np.zeros((nb, n_max + 1), dtype=np.int8),
+        "abort": np.full(nb, -1, dtype=np.int64),
+        "n_max": n_max,
+    }
+
+
+def _schedule_arrays(schedule: Schedule, controller) -> dict:
+    aug = schedule.augmentation
+    hold = getattr(controller, "hold", None)
+    n_state = schedule.K.shape[2]
+    return {
+        "integral": bool(aug.integral),
+        "rate_lag": bool(aug.rate_lag),
+        "integral_limit": float(getattr(controller, "integral_limit", 0.0)),
+        "ctrl_dt": float(getattr(controller, "dt", schedule.dt)),
+        "sched_t0": float(schedule.t[0]),
+        "sched_dt": float(schedule.dt),
+        "k_s": np.ascontiguousarray(schedule.K, dtype=float),
+        "x_s": np.ascontiguousarray(schedule.x_nom, dtype=float),
+        "u_s": np.ascontiguousarray(schedule.u_nom, dtype=float),
+        "w_s": np.ascontiguousarray(schedule.omega_nom if aug.rate_lag else np.zeros((len(schedule), 3)), dtype=float),
+        "horizon": float(schedule.horizon),
+        "has_hold": hold is not None,
+        "hold_k": np.ascontiguousarray(hold.K if hold is not None else np.zeros((4, n_state)), dtype=float),
+        "hold_x": np.ascontiguousarray(hold.x_ref if hold is not None else np.zeros(10), dtype=float),
+        "hold_u": np.ascontiguousarray(hold.u_ref if hold is not None else np.zeros(4), dtype=float),
+    }
+
+
+def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0: int, k1: int) -> None:
+    a, s = arrays, sched
+    kernel.run_ticks(
+        k0,
+        k1,
+        ctrl_kind,
+        s["integral"],
+        s["rate_lag"],
+        s["integral_limit"],
+        s["ctrl_dt"],
+        rate_dt,
+        g,
+        s["sched_t0"],
+        s["sched_dt"],
+        s["k_s"],
+        s["x_s"],
+        s["u_s"],
+        s["w_s"],
+        s["horizon"],
+        s["has_hold"],
+        s["hold_k"],
+        s["hold_x"],
+        s["hold_u"],
+        a["fp"],
+        a["ip"],
+        a["drag"],
+        a["gust"],
+        a["ngust"],
+        a["osc"],
+        a["noise"],
+        a["x"],
+        a["pt"],
+        a["ctrl"],
+        a["est"],
+        a["win"],
+        a["sent"],
+        a["sens"],
+        a["smp"],
+        a["sg"],
+        a["xs"],
+        a["us"],
+        a["sat"],
+        a["thr"],
+        a["status"],
+        a["abort"],
+    )
+
+
+def _meta(mission, schedule: Schedule, controller, fl: _Flight, engine: str) -> dict:
+    sitl = fl.sitl
+    meta = {
+        "mission": getattr(mission, "name", None),
+        "controller": getattr(controller, "name", type(controller).__name__),
+        "alpha": schedule.meta.get("alpha"),
+        "beta": schedule.meta.get("beta"),
+        "disturbance": fl.dist.describe(),
+        "rate_hz": float(mission.rate_hz),
+        "physics_rate_hz": sitl.plant.physics_rate_hz,
+        "duration_s": fl.duration,
+        "seed": sitl.seed,
+        "sensors": sitl.sensors.model_dump() if sitl.sensors.active else None,
+        "game_extensions": schedule.augmentation.blocks,
+        "n_state": schedule.augmentation.n_state,
+    }
+    return meta
+
+
+def _reference_series(schedule: Schedule, controller, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    x_ref, u_ref = schedule.sample(t)
+    hold = getattr(controller, "hold", None)
+    if hold is not None:  # past the horizon the reference is the controller's hold at the final point
+        past = t > schedule.horizon
+        x_ref[past], u_ref[past] = hold.x_ref, hold.u_ref
+    return x_ref, u_ref
+
+
+def _result(mission, schedule, controller, fl: _Flight, arrays: dict, b: int, wall: float, refs: dict):
+    n = fl.n
+    aborted_at = int(arrays["abort"][b])
+    last = n if aborted_at < 0 else aborted_at
+    dt = 1.0 / float(mission.rate_hz)
+    if n not in refs:
+        t_full = np.arange(n + 1) * dt
+        refs[n] = (t_full, *_reference_series(schedule, controller, t_full))
+    t_full, x_ref, u_ref = refs[n]
+    m = last + 1
+    meta = _meta(mission, schedule, controller, fl, ENGINE)
+    series = None
+    if fl.path_on:
+        tmap = fl.tmap
+        est_on = tmap.estimator is not None
+        est = arrays["est"][b]
+        codes = arrays["status"][b, :m]
+        statuses = [_STATUS_NAMES[c] for c in codes.tolist()]
+        if est_on:
+            final = float(est[kernel.E_TH])
+            code = kernel_status(arrays, b)
+            ttv = float(est[kernel.E_TTV])
+            summary = HoverEstimateSummary(
+                enabled=True,
+                seed=tmap.seed,
+                final=final,
+                status=_STATUS_NAMES[code],
+                time_to_valid_s=None if math.isnan(ttv) else ttv,
+                bounds=(tmap.estimator.th_min, tmap.estimator.th_max),
+                measurements=int(est[kernel.E_MEAS]),
+            )
+        else:
+            summary = HoverEstimateSummary(False, tmap.seed, tmap.seed, "off", None, None, 0)
+        thr = arrays["thr"][b]
+        series = ThrottleSeries(thr[:m, 0].copy(), thr[:m, 1].copy(), thr[:m, 2].copy(), statuses, summary.as_dict())
+        meta["hover_estimate"] = series.summary
+        meta["vehicle_truth"] = fl.sitl.vehicle_truth.model_dump() if fl.sitl.vehicle_truth is not None else None
+    meta["engine"] = ENGINE
+    if aborted_at >= 0:
+        meta["aborted"] = f"the controller returned a non-finite command at t = {t_full[aborted_at]:.3f} s"
+    return FlightResult(
+        t=t_full[:m].copy(),
+        x=arrays["xs"][b, :m].copy(),
+        x_ref=x_ref[:m].copy(),
+        u=arrays["us"][b, :m].copy(),
+        u_ref=u_ref[:m].copy(),
+        saturated=arrays["sat"][b, :m].copy(),
+        meta=meta,
+        window_s=fl.sitl.metrics.window_s,
+        convergence_tol_m=fl.sitl.metrics.convergence_tol_m,
+        wall_time_s=wall,
+        throttle=series,
+    )
+
+
+def kernel_status(arrays: dict, b: int) -> int:
+    """The estimator's status code of flight b now (HoverThrustEstimator.status)."""
+    return int(kernel._est_status(arrays["fp"][b], arrays["est"], b))
+
+
+def fly_engine(
+    mission,
+    schedule: Schedule,
+    controller,
+    flights: list[_Flight],
+    *,
+    keep_series: bool = True,
+    progress: Optional[Progress] = None,
+) -> list:
+    """Fly prepared flights in the kernel, :data:`CHUNK_FLIGHTS` at a time; results in order.
+
+    ``controller`` is the controller object whose parameters (gains' schedule, hold, integrator) every
+    flight uses; with one flight its final state (the integrator, the frozen count) is written back to it.
+    ``progress(t, duration)`` (one flight only) is called about every simulated second.
+    """
+    ctrl_kind, why = _controller_kind(controller, schedule)
+    if why is not None:
+        raise ValueError(why)
+    sched = _schedule_arrays(schedule, controller)
+    g = float(mission.g)
+    rate = float(mission.rate_hz)
+    rate_dt = 1.0 / rate
+    out: list = []
+    refs: dict = {}
+    for c0 in range(0, len(flights), CHUNK_FLIGHTS):
+        chunk = flights[c0 : c0 + CHUNK_FLIGHTS]
+        arrays = _pack(chunk, mission, ctrl_kind)
+        n_max = arrays["n_max"]
+        wall0 = time.perf_counter()
+        if progress is None:
+            _run(arrays, sched, ctrl_kind, g, rate_dt, 0, n_max + 1)
+        else:
+            every = max(1, int(round(rate)))
+            duration = chunk[0].duration
+            k = 0
+            while k <= n_max:
+                k1 = min(n_max + 1, k + 1 if k == 0 else k + every)
+                _run(arrays, sched, ctrl_kind, g, rate_dt, k, k1)
+                last = k1 - 1
+                if last % every == 0 and arrays["abort"][0] < 0:
+                    progress(last * rate_dt, duration)
+                k = k1
+            progress(duration, duration)
+        wall = (time.perf_counter() - wall0) / len(chunk)
+        for b, fl in enumerate(chunk):
+            r = _result(mission, schedule, controller, fl, arrays, b, wall, refs)
+            out.append(r if keep_series else summarize(r))
+        if len(flights) == 1 and ctrl_kind == kernel.CTRL_GAME:
+            st = arrays["ctrl"][0]
+            controller.xi = st[kernel.C_XI : kernel.C_XI + 3].copy()
+            controller.integrator_frozen_count = int(st[kernel.C_FROZEN])
+    return out
+
+
+def summarize(result: FlightResult) -> FlightSummary:
+    """``result.summary()``, or for an aborted flight an :class:`AbortedFlightSummary` of the ticks flown."""
+    reason = result.meta.get("aborted")
+    if reason is None:
+        return result.summary()
+    if len(result.t) >= 2:
+        s = result.summary()
+        fields = {k: getattr(s, k) for k in s.__dataclass_fields__}
+    else:
+        nan = math.nan
+        fields = dict(
+            duration_s=0.0,
+            ise_m2s=nan,
+            effort=nan,
+            rms_error_m=None,
+            max_error_m=None,
+            max_yaw_error_deg=None,
+            convergence_time_s=None,
+            saturation_time_s=0.0,
+            final_error_m=nan,
+            window_s=result.window_s if result.window_s[1] is not None else (result.window_s[0], nan),
+            convergence_tol_m=result.convergence_tol_m,
+        )
+    return AbortedFlightSummary(**fields, reason=reason)
 
 
 def simulate_batch(
@@ -25,19 +578,66 @@ def simulate_batch(
     hover_estimator: bool | None = None,
     keep_series: bool = True,
 ) -> list[FlightResult | FlightSummary]:
-    """Fly ``schedule`` once per ``sitls[b]`` with the controller called ``controller``; one result per flight.
+    """Fly ``len(sitls)`` flights of one mission and schedule, flight i in the world ``sitls[i]``.
 
-    ``keep_series=False`` returns each flight's :meth:`FlightResult.summary` instead of the whole flight.
-    A flight that cannot be flown to the end raises :class:`~gameflight.errors.FlightAborted`.
+    Parameters
+    ----------
+    mission : a loaded mission (its ``rate_hz``, ``g``, ``vehicle_config``, ``fly`` are used).
+    schedule : the gain schedule flown (and the reference scored).
+    sitls : one :class:`~gameflight.config.sitl.SitlConfig` per flight (seed, truth, disturbance, sensors,
+        initial state, plant, duration, metrics).
+    controller : ``game``, ``geometric`` or ``cascade``.
+    hover_estimator : as for :func:`~gameflight.sim.flight.simulate` (None: each sitl's own choice).
+    keep_series : False returns only each flight's summary (:class:`~gameflight.sim.metrics.FlightSummary`).
+
+    Returns
+    -------
+    list, in the order of ``sitls``: FlightResult (keep_series) or FlightSummary; an aborted flight has
+    ``meta["aborted"]`` (resp. is an :class:`AbortedFlightSummary`).
     """
-    out: list[FlightResult | FlightSummary] = []
-    for sitl in sitls:
-        result = simulate(
+    if not isinstance(controller, str):
+        raise InputError(f"simulate_batch: controller must be a name (game, geometric, cascade), got {controller!r}")
+    ctrl = make_controller(controller, schedule, mission)
+    results: list = [None] * len(sitls)
+    engine_flights: list[tuple[int, _Flight]] = []
+    for i, sitl in enumerate(sitls):
+        rng = np.random.default_rng(sitl.seed)
+        dist = resolve_disturbance(sitl, schedule, rng)
+        why = engine_refusal(mission, sitl, ctrl, schedule, dist)
+        if why is None:
+            engine_flights.append((i, prepare_flight(mission, schedule, sitl, rng, dist, None, hover_estimator)))
+            continue
+        results[i] = _fly_reference(mission, schedule, controller, sitl, rng, dist, hover_estimator, why, keep_series)
+    done = fly_engine(mission, schedule, ctrl, [fl for _, fl in engine_flights], keep_series=keep_series)
+    for (i, _), r in zip(engine_flights, done):
+        results[i] = r
+    return results
+
+
+def _fly_reference(mission, schedule, controller, sitl, rng, dist, hover_estimator, why, keep_series):
+    """One flight on the per-flight path (the engine refused it: ``why``)."""
+    try:
+        r = simulate_reference(
             mission,
             schedule,
             make_controller(controller, schedule, mission),
+            rng=rng,
+            disturbance=dist,
             sitl=sitl,
             hover_estimator=hover_estimator,
         )
-        out.append(result if keep_series else result.summary())
-    return out
+    except FlightAborted as exc:
+        empty = FlightResult(
+            t=np.zeros(0),
+            x=np.zeros((0, 10)),
+            x_ref=np.zeros((0, 10)),
+            u=np.zeros((0, 4)),
+            u_ref=np.zeros((0, 4)),
+            saturated=np.zeros((0, len(SATURATION_CHANNELS)), dtype=bool),
+            meta={"engine": f"per-flight: {why}", "aborted": exc.reason, "seed": sitl.seed},
+            window_s=sitl.metrics.window_s,
+            convergence_tol_m=sitl.metrics.convergence_tol_m,
+        )
+        return empty if keep_series else summarize(empty)
+    r.meta["engine"] = f"per-flight: {why}"
+    return r if keep_series else summarize(r)

@@ -320,7 +320,7 @@ def flight_log_of(result) -> FlightLog:
 
 
 def write_flight_log(result, path: str | os.PathLike) -> Path:
-    """Write a :class:`~gameflight.sim.flight.FlightResult` as a SITL log (BASE + SITL + SITL_IDENT columns)."""
+    """Write a :class:`~gameflight.sim.result.FlightResult` as a SITL log (BASE + SITL + SITL_IDENT columns)."""
     arr, meta = _sitl_rows(result)
     with CsvLogWriter(path, SITL_COLUMNS + SITL_IDENT_COLUMNS, meta=meta) as w:
         sat_cols = [w.columns.index(c) for c in SITL_COLUMNS if c.startswith("sat_")]

@@ -119,6 +119,11 @@ class Plant:
         return np.array(self._x[:N_STATE])
 
     @property
+    def internal_state(self) -> list[float]:
+        """The integrator's state [p, v, q, omega_a, tau_a] (14 floats, a copy), for the compiled engine."""
+        return list(self._x)
+
+    @property
     def omega_body(self) -> np.ndarray:
         b = self.disturbance.rate_bias_rad_s
         x = self._x

@@ -29,8 +29,9 @@ from gameflight.config.sitl import SensorConfig
 from gameflight.planner import plan
 from gameflight.report import format_beta
 from gameflight.report.flight_plots import plot_error_comparison, plot_flight, plot_sweep
-from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.flight import simulate
 from gameflight.sim.sweep import SweepSpec, run_sweep
+from gameflight.sim.world import make_controller
 
 __all__ = ["reproduce", "DEFAULT_OUTDIR"]
 

@@ -56,13 +56,17 @@ class PoseSensor:
         self.config = config
         self.rng = rng
         self.period = 1.0 / config.mocap_rate_hz
-        keep = max(config.savgol_window, 2) + int(np.ceil(config.latency_s / self.period)) + 2
-        self._samples: deque = deque(maxlen=keep)  # (stamp, p, v, q)
+        self._samples: deque = deque(maxlen=self.capacity(config))  # (stamp, p, v, q)
         self._block = np.empty((0, 9))
         self._block_i = 0
         self._velocity = SavitzkyGolayVelocity(config.savgol_window, config.savgol_polyorder)
         self._v_est = np.zeros(3)  #: the estimator's velocity at the newest sample fed to it (m/s, world)
         self._t_fed: float | None = None  #: stamp of the newest sample fed to the estimator (s)
+
+    @staticmethod
+    def capacity(config: SensorConfig) -> int:
+        """How many samples are kept: the velocity window plus those the latency holds back, plus 2."""
+        return max(config.savgol_window, 2) + int(np.ceil(config.latency_s / (1.0 / config.mocap_rate_hz))) + 2
 
     def _noise(self) -> np.ndarray:
         """Nine standard normal numbers (position, attitude, velocity), drawn in blocks of 512 samples."""

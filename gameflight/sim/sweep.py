@@ -22,7 +22,8 @@ from typing import Optional
 from gameflight.config.mission import load_mission
 from gameflight.errors import FlightAborted, GameEscapeError, SampledLoopUnstable
 from gameflight.planner import plan
-from gameflight.sim.flight import make_controller, simulate
+from gameflight.sim.flight import simulate
+from gameflight.sim.world import make_controller
 
 __all__ = ["SweepSpec", "run_sweep", "fly_pair", "write_sweep_csv", "SWEEP_COLUMNS"]
 

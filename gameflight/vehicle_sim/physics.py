@@ -18,9 +18,9 @@ from gameflight.core.state import G_STANDARD, Command, State
 from gameflight.core.thrust_map import true_hover_throttle
 from gameflight.errors import InputError
 from gameflight.planner import plan
-from gameflight.sim.flight import physical_vehicle
 from gameflight.sim.plant import Plant
 from gameflight.sim.rotorpy_plant import make_plant
+from gameflight.sim.world import physical_vehicle
 
 __all__ = ["VehiclePhysics", "build_physics"]
 

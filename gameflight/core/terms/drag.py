@@ -8,7 +8,7 @@ from typing import Optional
 
 import numpy as np
 
-from gameflight.core.dynamics import AccelerationFn, Term
+from gameflight.core.dynamics import AccelerationFn, DragForm, Term
 from gameflight.core.quat import quat_to_rot
 
 __all__ = ["GustField", "WindField", "RotorDrag"]
@@ -81,6 +81,19 @@ class RotorDrag(Term):
         d = np.asarray(self.d_per_s, dtype=float)
         v_body = np.einsum("...ji,...j->...i", r, v_air)  # R^T v_air
         return -np.einsum("...ij,...j->...i", r, d * v_body)
+
+    def acceleration_forms(self) -> tuple[DragForm, ...]:
+        """The compiled engine's form: exactly :meth:`acceleration_fn` (none when D = 0)."""
+        if not any(c != 0.0 for c in self.d_per_s):
+            return ()
+        modes = self.wind.gust.modes() if self.wind.gust is not None else [(), (), ()]
+        return (
+            DragForm(
+                d_per_s=tuple(float(c) for c in self.d_per_s),
+                wind_m_s=tuple(float(c) for c in self.wind.velocity_m_s),
+                gust_modes=tuple(tuple(axis) for axis in modes),
+            ),
+        )
 
     def acceleration_fn(self) -> Optional[AccelerationFn]:
         if not any(c != 0.0 for c in self.d_per_s):

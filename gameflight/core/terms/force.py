@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gameflight.core.dynamics import AccelerationFn, Term
+from gameflight.core.dynamics import AccelerationFn, ForceForm, Term
 
 __all__ = ["ConstantForce"]
 
@@ -20,6 +20,9 @@ class ConstantForce(Term):
     def acceleration(self, t, v, q):
         shape = np.broadcast_shapes(np.shape(v), np.shape(q)[:-1] + (3,))
         return np.broadcast_to(np.asarray(self.per_mass_m_s2, dtype=float), shape).copy()
+
+    def acceleration_forms(self) -> tuple[ForceForm, ...]:
+        return (ForceForm(tuple(float(c) for c in self.per_mass_m_s2)),)
 
     def acceleration_fn(self) -> AccelerationFn:
         a = tuple(float(c) for c in self.per_mass_m_s2)

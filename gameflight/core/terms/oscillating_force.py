@@ -8,7 +8,7 @@ from typing import Annotated, ClassVar
 
 import numpy as np
 
-from gameflight.core.dynamics import AccelerationFn, Term
+from gameflight.core.dynamics import AccelerationFn, OscillationForm, Term
 from gameflight.core.parameters import Finite, Positive, Unit, Vec3
 
 __all__ = ["OscillatingForce"]
@@ -34,6 +34,10 @@ class OscillatingForce(Term):
         shape = np.broadcast_shapes(np.shape(v), np.shape(q)[:-1] + (3,))
         s = np.sin(2.0 * np.pi * self.frequency_hz * np.asarray(t, dtype=float) + math.radians(self.phase_deg))
         return np.broadcast_to(np.asarray(s)[..., None] * np.asarray(self.amplitude_m_s2, dtype=float), shape).copy()
+
+    def acceleration_forms(self) -> tuple[OscillationForm, ...]:
+        amp = tuple(float(c) for c in self.amplitude_m_s2)
+        return (OscillationForm(amp, 2.0 * math.pi * float(self.frequency_hz), math.radians(self.phase_deg)),)
 
     def acceleration_fn(self) -> AccelerationFn:
         ax, ay, az = (float(c) for c in self.amplitude_m_s2)
