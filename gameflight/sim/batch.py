@@ -109,7 +109,9 @@ def _controller_kind(controller, schedule: Schedule) -> tuple[Optional[int], Opt
             return None, "a game controller with its own command limits"
         return kernel.CTRL_GAME, None
     if type(controller) in (GeometricController, CascadeController):
-        return None, f"the {controller.name} baseline flies the per-flight path"
+        if controller.schedule is not schedule:
+            return None, f"the {controller.name} controller flies another schedule than the one scored"
+        return kernel.CTRL_GEOMETRIC if type(controller) is GeometricController else kernel.CTRL_CASCADE, None
     return None, f"the controller {type(controller).__name__} is not one the engine knows"
 
 
@@ -330,13 +332,27 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
     }
 
 
+def _gains(controller) -> np.ndarray:
+    """The baselines' gains in the kernel's layout (kernel.N_GAINS; zeros for the game)."""
+    out = np.zeros(kernel.N_GAINS)
+    g = getattr(controller, "gains", None)
+    if isinstance(controller, GeometricController):
+        out[0:3], out[3:6], out[6:9] = g.kp, g.kv, g.kr
+    elif isinstance(controller, CascadeController):
+        out[0:3], out[3:6], out[6:9], out[9:12], out[12:15] = g.pos_p, g.vel_p, g.vel_i, g.vel_d, g.att_p
+        out[15], out[16] = g.max_vel_m_s, g.max_int_m_s2
+    return out
+
+
 def _schedule_arrays(schedule: Schedule, controller) -> dict:
     aug = schedule.augmentation
     hold = getattr(controller, "hold", None)
     n_state = schedule.K.shape[2]
+    game = isinstance(controller, GameController)
     return {
-        "integral": bool(aug.integral),
-        "rate_lag": bool(aug.rate_lag),
+        "gains": _gains(controller),
+        "integral": game and bool(aug.integral),
+        "rate_lag": game and bool(aug.rate_lag),
         "integral_limit": float(getattr(controller, "integral_limit", 0.0)),
         "ctrl_dt": float(getattr(controller, "dt", schedule.dt)),
         "sched_t0": float(schedule.t[0]),
@@ -359,6 +375,7 @@ def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0
         k0,
         k1,
         ctrl_kind,
+        s["gains"],
         s["integral"],
         s["rate_lag"],
         s["integral_limit"],

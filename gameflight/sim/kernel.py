@@ -43,7 +43,18 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["run_ticks", "N_F", "N_I", "N_CTRL", "N_EST", "N_SENS", "CTRL_GAME", "CTRL_GEOMETRIC"]
+__all__ = [
+    "run_ticks",
+    "N_GAINS",
+    "CTRL_CASCADE",
+    "N_F",
+    "N_I",
+    "N_CTRL",
+    "N_EST",
+    "N_SENS",
+    "CTRL_GAME",
+    "CTRL_GEOMETRIC",
+]
 
 CTRL_GAME = 0
 CTRL_GEOMETRIC = 1
@@ -667,16 +678,141 @@ def _step_to(x, pt, sens, b, t_target, g, fp, drag, gust, ngust, nd, osc, no):
 # ---------------------------------------------------------------------------------------- baselines
 @njit(cache=True)
 def _rot(qw, qx, qy, qz, r):
-    """quat_to_rot for a unit quaternion into r (3, 3)."""
-    r[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r[0, 1] = 2.0 * (qx * qy - qw * qz)
-    r[0, 2] = 2.0 * (qx * qz + qw * qy)
-    r[1, 0] = 2.0 * (qx * qy + qw * qz)
-    r[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r[1, 2] = 2.0 * (qy * qz - qw * qx)
-    r[2, 0] = 2.0 * (qx * qz - qw * qy)
-    r[2, 1] = 2.0 * (qy * qz + qw * qx)
-    r[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    """quat_to_rot into r (3, 3)."""
+    r[0, 0] = qw * qw + qx * qx - qy * qy - qz * qz
+    r[0, 1] = 2 * (qx * qy - qw * qz)
+    r[0, 2] = 2 * (qx * qz + qw * qy)
+    r[1, 0] = 2 * (qx * qy + qw * qz)
+    r[1, 1] = qw * qw - qx * qx + qy * qy - qz * qz
+    r[1, 2] = 2 * (qy * qz - qw * qx)
+    r[2, 0] = 2 * (qx * qz - qw * qy)
+    r[2, 1] = 2 * (qy * qz + qw * qx)
+    r[2, 2] = qw * qw - qx * qx - qy * qy + qz * qz
+
+
+@njit(cache=True)
+def _attitude_from_force(f, yaw, rd):
+    """baselines.attitude_from_force: R_des (3, 3) into rd, z_B along f (3,), heading yaw (rad)."""
+    n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if n > 1e-9:
+        z0, z1, z2 = f[0] / n, f[1] / n, f[2] / n
+    else:
+        z0, z1, z2 = 0.0, 0.0, 1.0
+    c0, c1 = -math.sin(yaw), math.cos(yaw)  # y_c = [-sin, cos, 0]
+    x0 = c1 * z2
+    x1 = -c0 * z2
+    x2 = c0 * z1 - c1 * z0
+    nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if nx > 1e-9:
+        x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
+    else:
+        x0, x1, x2 = math.cos(yaw), math.sin(yaw), 0.0
+    y0 = z1 * x2 - z2 * x1
+    y1 = z2 * x0 - z0 * x2
+    y2 = z0 * x1 - z1 * x0
+    rd[0, 0], rd[1, 0], rd[2, 0] = x0, x1, x2
+    rd[0, 1], rd[1, 1], rd[2, 1] = y0, y1, y2
+    rd[0, 2], rd[1, 2], rd[2, 2] = z0, z1, z2
+
+
+@njit(cache=True)
+def _rot_to_quat(r):
+    """quat.rot_to_quat (Shepperd, w >= 0, normalised) of r (3, 3): (w, x, y, z)."""
+    t0 = r[0, 0] + r[1, 1] + r[2, 2]
+    t1 = r[0, 0] - r[1, 1] - r[2, 2]
+    t2 = -r[0, 0] + r[1, 1] - r[2, 2]
+    t3 = -r[0, 0] - r[1, 1] + r[2, 2]
+    k, tk = 0, t0
+    if t1 > tk:
+        k, tk = 1, t1
+    if t2 > tk:
+        k, tk = 2, t2
+    if t3 > tk:
+        k, tk = 3, t3
+    s = math.sqrt(1.0 + tk) * 2.0
+    if k == 0:
+        w, x, y, z = 0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s
+    elif k == 1:
+        w, x, y, z = (r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s
+    elif k == 2:
+        w, x, y, z = (r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s
+    else:
+        w, x, y, z = (r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / n, x / n, y / n, z / n
+
+
+#: gains layout (shared by the batch): geometric kp (3), kv (3), kr (3); cascade pos_p, vel_p, vel_i, vel_d,
+#: att_p (3 each), max_vel_m_s, max_int_m_s2
+N_GAINS = 17
+
+
+@njit(cache=True)
+def _baseline(ctrl_kind, gains, ctrl, b, t, meas, xn, un, r, rd, f):
+    """GeometricController.command or CascadeController.command for flight b: (tau, wx, wy, wz)."""
+    qw, qx, qy, qz = xn[6], xn[7], xn[8], xn[9]
+    zq0 = 2 * (qw * qy + qx * qz)
+    zq1 = 2 * (qy * qz - qw * qx)
+    zq2 = qw * qw - qx * qx - qy * qy + qz * qz
+    yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    if ctrl_kind == CTRL_GEOMETRIC:
+        f[0] = un[0] * zq0 + gains[0] * (xn[0] - meas[0]) + gains[3] * (xn[3] - meas[3])
+        f[1] = un[0] * zq1 + gains[1] * (xn[1] - meas[1]) + gains[4] * (xn[4] - meas[4])
+        f[2] = un[0] * zq2 + gains[2] * (xn[2] - meas[2]) + gains[5] * (xn[5] - meas[5])
+    else:
+        v0 = xn[3] + gains[0] * (xn[0] - meas[0])
+        v1 = xn[4] + gains[1] * (xn[1] - meas[1])
+        v2 = xn[5] + gains[2] * (xn[2] - meas[2])
+        speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if speed > gains[15]:
+            sc = gains[15] / speed
+            v0, v1, v2 = v0 * sc, v1 * sc, v2 * sc
+        ev0, ev1, ev2 = v0 - meas[3], v1 - meas[4], v2 - meas[5]
+        dv0 = dv1 = dv2 = 0.0
+        if ctrl[b, C_HAS_LAST] != 0.0 and t > ctrl[b, C_LAST_T]:
+            h = t - ctrl[b, C_LAST_T]
+            lim = gains[16]
+            ctrl[b, C_INT] = min(max(ctrl[b, C_INT] + gains[6] * ev0 * h, -lim), lim)
+            ctrl[b, C_INT + 1] = min(max(ctrl[b, C_INT + 1] + gains[7] * ev1 * h, -lim), lim)
+            ctrl[b, C_INT + 2] = min(max(ctrl[b, C_INT + 2] + gains[8] * ev2 * h, -lim), lim)
+            dv0 = (meas[3] - ctrl[b, C_LAST_V]) / h
+            dv1 = (meas[4] - ctrl[b, C_LAST_V + 1]) / h
+            dv2 = (meas[5] - ctrl[b, C_LAST_V + 2]) / h
+        ctrl[b, C_LAST_T] = t
+        ctrl[b, C_HAS_LAST] = 1.0
+        ctrl[b, C_LAST_V], ctrl[b, C_LAST_V + 1], ctrl[b, C_LAST_V + 2] = meas[3], meas[4], meas[5]
+        f[0] = un[0] * zq0 + gains[3] * ev0 + ctrl[b, C_INT] - gains[9] * dv0
+        f[1] = un[0] * zq1 + gains[4] * ev1 + ctrl[b, C_INT + 1] - gains[10] * dv1
+        f[2] = un[0] * zq2 + gains[5] * ev2 + ctrl[b, C_INT + 2] - gains[11] * dv2
+    _rot(meas[6], meas[7], meas[8], meas[9], r)
+    tau = f[0] * r[0, 2] + f[1] * r[1, 2] + f[2] * r[2, 2]
+    _attitude_from_force(f, yaw, rd)
+    m = r.T @ rd  # R^T R_d
+    ff0 = m[0, 0] * un[1] + m[0, 1] * un[2] + m[0, 2] * un[3]
+    ff1 = m[1, 0] * un[1] + m[1, 1] * un[2] + m[1, 2] * un[3]
+    ff2 = m[2, 0] * un[1] + m[2, 1] * un[2] + m[2, 2] * un[3]
+    if ctrl_kind == CTRL_GEOMETRIC:
+        e = rd.T @ r - m  # R_d^T R - R^T R_d
+        er0 = 0.5 * (e[2, 1] - e[1, 2])
+        er1 = 0.5 * (e[0, 2] - e[2, 0])
+        er2 = 0.5 * (e[1, 0] - e[0, 1])
+        return tau, ff0 - gains[6] * er0, ff1 - gains[7] * er1, ff2 - gains[8] * er2
+    dw, dx, dy, dz = _rot_to_quat(rd)
+    # q_e = conj(q) (x) q_d
+    aw, ax, ay, az = meas[6], -meas[7], -meas[8], -meas[9]
+    ew = aw * dw - ax * dx - ay * dy - az * dz
+    ex = aw * dx + ax * dw + ay * dz - az * dy
+    ey = aw * dy - ax * dz + ay * dw + az * dx
+    ez = aw * dz + ax * dy - ay * dx + az * dw
+    sg = math.copysign(1.0, ew)
+    return (
+        tau,
+        2.0 * gains[12] * sg * ex + ff0,
+        2.0 * gains[13] * sg * ey + ff1,
+        2.0 * gains[14] * sg * ez + ff2,
+    )
 
 
 # ---------------------------------------------------------------------------------------- the loop
@@ -716,6 +852,7 @@ def run_ticks(
     k0,
     k1,
     ctrl_kind,
+    gains,
     integral,
     rate_lag,
     integral_limit,
@@ -777,13 +914,11 @@ def run_ticks(
     meas = np.empty(10)
     flags = np.zeros(5, dtype=np.bool_)
     rmat = np.empty((3, 3))
+    rdes = np.empty((3, 3))
+    fvec = np.empty(3)
     for k in range(k0, k1):
         tk = k * rate_dt
-        held = _nominal(
-            tk, sched_t0, sched_dt, k_s, x_s, u_s, w_s, horizon, has_hold, hold_k, hold_x, hold_u, kt, xn, un, wn
-        )
-        if ctrl_kind != CTRL_GAME and held:  # the baselines read schedule.at(t) past the horizon too
-            _nominal(tk, sched_t0, sched_dt, k_s, x_s, u_s, w_s, horizon, False, hold_k, hold_x, hold_u, kt, xn, un, wn)
+        _nominal(tk, sched_t0, sched_dt, k_s, x_s, u_s, w_s, horizon, has_hold, hold_k, hold_x, hold_u, kt, xn, un, wn)
         for b in range(nb):
             n = ip[b, I_N_TICKS]
             if k > n or abort[b] >= 0:
@@ -846,7 +981,7 @@ def run_ticks(
                         )
                     ctrl[b, C_HAS_XIB] = 1.0
             else:
-                u0, u1, u2, u3 = _baseline(ctrl_kind, ctrl, b, tk, meas, xn, un, rmat)
+                u0, u1, u2, u3 = _baseline(ctrl_kind, gains, ctrl, b, tk, meas, xn, un, rmat, rdes, fvec)
             us[b, k, 0] = u0
             us[b, k, 1] = u1
             us[b, k, 2] = u2
@@ -894,9 +1029,3 @@ def run_ticks(
                     )
                 sens[b, S_HAS_CMD] = 1.0
                 sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3] = tc, wxc, wyc, wzc
-
-
-@njit(cache=True)
-def _baseline(ctrl_kind, ctrl, b, t, meas, xn, un, rmat):
-    """Placeholder for the baselines (they fly the per-flight path); never called."""
-    return math.nan, math.nan, math.nan, math.nan
