@@ -75,3 +75,12 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in REALTIME_FILES:
             item.add_marker(pytest.mark.xdist_group("realtime"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _sitl_engine_compiled():
+    """Compile the SITL engine's kernel once per environment (numba, cached), before any test runs: the first
+    compile takes about a minute and must not land inside a subprocess test's timeout (docs/architecture.md)."""
+    from gameflight.sim.kernel import warm_up
+
+    warm_up()

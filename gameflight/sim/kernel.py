@@ -1029,3 +1029,19 @@ def run_ticks(
                     )
                 sens[b, S_HAS_CMD] = 1.0
                 sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3] = tc, wxc, wyc, wzc
+
+
+def warm_up() -> None:
+    """Compile (first time in an environment) or load from the cache the kernel, flying no tick.
+
+    The argument types are those :mod:`gameflight.sim.batch` passes, so no later call compiles again.
+    """
+    f3 = np.zeros((1, 1, 1))
+    run_ticks(
+        0, 0, CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, 0.01, 0.005, 9.81, 0.0, 0.01,
+        np.zeros((2, 4, 10)), np.zeros((2, 10)), np.zeros((2, 4)), np.zeros((2, 3)), 0.01, False,
+        np.zeros((4, 10)), np.zeros(10), np.zeros(4), np.zeros((1, N_F)), np.zeros((1, N_I), dtype=np.int64),
+        f3, np.zeros((1, 1, 3, 1, 3)), np.zeros((1, 1), dtype=np.int64), f3, f3, np.zeros((1, 14)), np.zeros(1),
+        np.zeros((1, N_CTRL)), np.zeros((1, N_EST)), f3, f3, np.zeros((1, N_SENS)), f3, f3, f3, f3,
+        np.zeros((1, 1, 5), dtype=np.bool_), f3, np.zeros((1, 1), dtype=np.int8), np.full(1, -1, dtype=np.int64),
+    )  # fmt: skip

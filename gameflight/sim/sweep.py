@@ -1,11 +1,11 @@
 """Parameter sweeps: many SITL flights over alpha x beta (x seeds) in parallel processes.
 
-Each (alpha, beta) pair is planned once in a worker process and flown for
-every seed; a pair for which the game has no saddle point (the Riccati
-solution escapes) gives rows with status ``no saddle point`` instead of
-scores. Rows are plain dicts (one per flight) with the
-:class:`~gameflight.sim.metrics.FlightSummary` fields, so they go straight
-to CSV and to the figures of :mod:`gameflight.report.flight_plots`.
+Each (alpha, beta) pair is planned once in a worker process and its seeds are
+flown as one batch of the SITL engine (:func:`gameflight.sim.batch.simulate_batch`);
+a pair for which the game has no saddle point (the Riccati solution escapes) gives
+rows with status ``no saddle point`` instead of scores. Rows are plain dicts (one
+per flight) with the :class:`~gameflight.sim.metrics.FlightSummary` fields, so they
+go straight to CSV and to the figures of :mod:`gameflight.report.flight_plots`.
 """
 
 from __future__ import annotations
@@ -20,10 +20,9 @@ from pathlib import Path
 from typing import Optional
 
 from gameflight.config.mission import load_mission
-from gameflight.errors import FlightAborted, GameEscapeError, SampledLoopUnstable
+from gameflight.errors import GameEscapeError, SampledLoopUnstable
 from gameflight.planner import plan
-from gameflight.sim.flight import simulate
-from gameflight.sim.world import make_controller
+from gameflight.sim.batch import simulate_batch
 
 __all__ = ["SweepSpec", "run_sweep", "fly_pair", "write_sweep_csv", "SWEEP_COLUMNS"]
 
@@ -96,19 +95,14 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     except SampledLoopUnstable:
         return [dict(base, seed=s, status="unstable at rate", disturbance=spec.disturbance or "") for s in spec.seeds]
     plan_time = time.perf_counter() - t0
+    update = {"disturbance": spec.disturbance} if spec.disturbance is not None else {}
+    sitls = [mission.sitl.model_copy(update=dict(update, seed=seed)) for seed in spec.seeds]
+    w0 = time.perf_counter()
+    results = simulate_batch(mission, schedule, sitls, spec.controller)
+    wall_each = (time.perf_counter() - w0) / len(sitls)
     rows = []
-    for seed in spec.seeds:
-        sitl = mission.sitl.model_copy(update={"seed": seed})
-        w0 = time.perf_counter()
-        try:
-            result = simulate(
-                mission,
-                schedule,
-                make_controller(spec.controller, schedule, mission),
-                disturbance=spec.disturbance,
-                sitl=sitl,
-            )
-        except FlightAborted:
+    for seed, result in zip(spec.seeds, results):
+        if "aborted" in result.meta:
             rows.append(
                 dict(base, seed=seed, status="diverged", disturbance=spec.disturbance or "", plan_time_s=plan_time)
             )
@@ -117,7 +111,7 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
         row = dict(base, seed=seed, status="ok", disturbance=result.meta["disturbance"])
         row.update({k: v for k, v in s.as_dict().items() if k in SWEEP_COLUMNS})
         row["plan_time_s"] = plan_time
-        row["wall_time_s"] = time.perf_counter() - w0 + (plan_time if seed == spec.seeds[0] else 0.0)
+        row["wall_time_s"] = wall_each + (plan_time if seed == spec.seeds[0] else 0.0)
         rows.append(row)
     return rows
 
