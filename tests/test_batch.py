@@ -1,0 +1,212 @@
+"""The SITL engine (gameflight.sim.batch, the compiled kernel of gameflight.sim.kernel) against the per-flight
+reference (gameflight.sim.reference: the Python loop over Plant, PoseSensor, ThrustMap and the controller objects).
+
+- every shipped mission (but the RotorPy one, which the kernel cannot fly: RotorPy's Multirotor is Python)
+  agrees with the reference to 1e-9 on states, commands, saturation flags, the throttle path and the printed
+  figures, for the game and both baselines;
+- a batch of B different worlds (seeds, drag, wind and gusts, forces, biases, lags, sensors, truth, initial
+  states, durations) equals B single flights bit for bit, whatever the flights' order in the batch, and each
+  agrees with the reference;
+- what the engine cannot fly goes to the per-flight path, named in meta; an aborted flight does not stop
+  the batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from gameflight.config.mission import load_mission
+from gameflight.config.sitl import SitlConfig
+from gameflight.core.dynamics import Disturbance, Term
+from gameflight.errors import FlightAborted
+from gameflight.planner import plan
+from gameflight.sim.batch import ENGINE, AbortedFlightSummary, simulate_batch
+from gameflight.sim.flight import simulate
+from gameflight.sim.metrics import FlightSummary
+from gameflight.sim.reference import simulate_reference
+from gameflight.sim.world import make_controller
+
+TOL = 1e-9
+MISSIONS = sorted(p.name for p in (ROOT / "missions").glob("*.yaml") if p.name != "viviani_rotorpy.yaml")
+
+_PLANS: dict = {}
+
+
+def _planned(name: str):
+    if name not in _PLANS:
+        m = load_mission(ROOT / "missions" / name)
+        _PLANS[name] = (m, plan(m))
+    return _PLANS[name]
+
+
+def _assert_agree(engine, ref, tol=TOL):
+    """Two FlightResults of the same flight agree to tol (states, commands, references, flags, throttle path)."""
+    assert engine.t.shape == ref.t.shape
+    np.testing.assert_array_equal(engine.t, ref.t)
+    np.testing.assert_allclose(engine.x, ref.x, rtol=0, atol=tol)
+    np.testing.assert_allclose(engine.u, ref.u, rtol=0, atol=tol)
+    np.testing.assert_allclose(engine.x_ref, ref.x_ref, rtol=0, atol=tol)
+    np.testing.assert_allclose(engine.u_ref, ref.u_ref, rtol=0, atol=tol)
+    np.testing.assert_array_equal(engine.saturated, ref.saturated)
+    assert (engine.throttle is None) == (ref.throttle is None)
+    if ref.throttle is not None:
+        for name in ("throttle", "hover_estimate", "hover_true"):
+            np.testing.assert_allclose(getattr(engine.throttle, name), getattr(ref.throttle, name), rtol=0, atol=tol)
+        assert engine.throttle.status == ref.throttle.status
+        es, rs = engine.throttle.summary, ref.throttle.summary
+        assert es.keys() == rs.keys()
+        for k in es:
+            if isinstance(rs[k], float):
+                assert es[k] == pytest.approx(rs[k], abs=tol), k
+            else:
+                assert es[k] == rs[k], k
+    se, sr = engine.summary().as_dict(), ref.summary().as_dict()
+    for k in sr:
+        if isinstance(sr[k], float):
+            assert se[k] == pytest.approx(sr[k], abs=tol), k
+        else:
+            assert se[k] == sr[k], k
+    meta = {k: v for k, v in engine.meta.items() if k not in ("engine", "hover_estimate")}
+    assert meta == {k: v for k, v in ref.meta.items() if k != "hover_estimate"}
+
+
+@pytest.mark.parametrize("name", MISSIONS)
+def test_every_shipped_mission_agrees_with_the_per_flight_path(name):
+    m, s = _planned(name)
+    engine = simulate(m, s)
+    assert engine.meta["engine"] == ENGINE
+    _assert_agree(engine, simulate_reference(m, s))
+
+
+@pytest.mark.parametrize("controller", ["geometric", "cascade"])
+@pytest.mark.parametrize("name", ["viviani.yaml", "viviani_experiment.yaml", "viviani_thrust.yaml"])
+def test_the_baselines_agree_with_the_per_flight_path(name, controller):
+    m, s = _planned(name)
+    engine = simulate(m, s, make_controller(controller, s, m))
+    assert engine.meta["engine"] == ENGINE
+    _assert_agree(engine, simulate_reference(m, s, make_controller(controller, s, m)))
+
+
+def test_the_printed_figures_are_the_recorded_ones():
+    """docs/paper-reproduction.md: `gameflight sitl missions/viviani.yaml` and viviani_drag (figures to the digit)."""
+    for name, max_error in (("viviani.yaml", 0.0070689500448145445), ("viviani_drag.yaml", 0.036361478606450996)):
+        m, s = _planned(name)
+        assert simulate(m, s).summary().max_error_m == pytest.approx(max_error, abs=1e-12)
+
+
+def _worlds(mission) -> list[SitlConfig]:
+    """Different worlds of the Viviani mission: every kind of term, truth, lag, sensors, start and length."""
+    base = mission.sitl.model_dump()
+    specs = [
+        {},
+        {"seed": 3, "disturbance": {"drag": {"d_per_s": [0.5, 0.4, 0.1]}, "body_rate_bias": {"rad_s": [0.05, 0, 0]}}},
+        {
+            "seed": 7,
+            "disturbance": {
+                "drag": {"d_per_s": [0.544, 0.386, 0.0]},
+                "wind": {"velocity_m_s": [1.5, -0.5, 0.0], "gusts": {"rms_m_s": 0.6, "modes": 5}},
+            },
+        },
+        {"disturbance": {"force": {"per_mass_m_s2": [0.3, 0.0, -0.4]}, "thrust_bias_m_s2": -0.3}},
+        {"disturbance": {"oscillating_force": {"amplitude_m_s2": [0.4, 0.2, 0.0], "frequency_hz": 0.7}}},
+        {"plant": {"rate_time_constant_s": 0.03, "thrust_time_constant_s": 0.02}},
+        {"vehicle_truth": {"hover_throttle": 0.48, "reported_hover_throttle": 0.42, "hover_sag_per_s": 0.003}},
+        {
+            "seed": 11,
+            "sensors": {"pose_noise_m": 0.001, "attitude_noise_rad": 0.001, "latency_s": 0.01},
+            "plant": {"physics_rate_hz": 800},
+        },
+        {"seed": 5, "sensors": {"pose_noise_m": 0.0005, "velocity_from_pose": True, "mocap_rate_hz": 100}},
+        {"initial_state": {"position": [0.3, -0.2, 1.0], "velocity": [0.1, 0.0, 0.0]}, "duration_s": 9.0},
+        {"duration_s": 18.5, "vehicle_truth": {"hover_throttle": 0.4}, "hover_estimator": False},
+    ]
+    worlds = []
+    for spec in specs:
+        d = dict(base)
+        d.update(spec)
+        worlds.append(SitlConfig.model_validate(d))
+    return worlds
+
+
+def test_a_batch_of_different_worlds_equals_single_flights_and_the_reference():
+    m, s = _planned("viviani.yaml")
+    worlds = _worlds(m)
+    batch = simulate_batch(m, s, worlds)
+    for world, got in zip(worlds, batch):
+        single = simulate(m, s, sitl=world)
+        for name in ("t", "x", "x_ref", "u", "u_ref", "saturated"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(single, name))
+        assert got.meta == single.meta
+        _assert_agree(got, simulate_reference(m, s, sitl=world))
+
+
+def test_flights_do_not_depend_on_their_place_in_the_batch():
+    m, s = _planned("viviani_px4.yaml")  # integral + rate-lag schedule: the controller's state is per flight
+    worlds = _worlds(m)
+    forward = simulate_batch(m, s, worlds)
+    order = np.random.default_rng(1).permutation(len(worlds))
+    shuffled = simulate_batch(m, s, [worlds[i] for i in order])
+    for j, i in enumerate(order):
+        np.testing.assert_array_equal(shuffled[j].x, forward[i].x)
+        np.testing.assert_array_equal(shuffled[j].u, forward[i].u)
+    alone = simulate_batch(m, s, [worlds[3]])[0]
+    np.testing.assert_array_equal(alone.x, forward[3].x)
+
+
+def test_summaries_only_are_the_summaries_of_the_series():
+    m, s = _planned("viviani.yaml")
+    worlds = _worlds(m)[:4]
+    full = simulate_batch(m, s, worlds, "cascade")
+    brief = simulate_batch(m, s, worlds, "cascade", keep_series=False)
+    assert all(type(b) is FlightSummary for b in brief)
+    assert [b.as_dict() for b in brief] == [f.summary().as_dict() for f in full]
+
+
+@dataclass(frozen=True)
+class _Swirl(Term):
+    """A term the engine does not know: a_D = c (-v_y, v_x, 0) (no compiled form)."""
+
+    c: float = 0.2
+
+    def acceleration_fn(self):
+        c = self.c
+
+        def a(t, vx, vy, vz, qw, qx, qy, qz):
+            return -c * vy, c * vx, 0.0
+
+        return a
+
+
+def test_a_term_without_a_compiled_form_flies_the_per_flight_path_named_in_meta():
+    m, s = _planned("viviani.yaml")
+    r = simulate(m, s, disturbance=Disturbance(terms=(_Swirl(),), parts=("swirl",)), duration=2.0)
+    assert r.meta["engine"].startswith("per-flight: the disturbance term _Swirl has no compiled form")
+
+
+def test_the_rotorpy_plant_is_named_as_the_per_flight_path():
+    pytest.importorskip("rotorpy")
+    m, s = _planned("viviani.yaml")
+    sitl = m.sitl.model_copy(update={"plant": load_mission(ROOT / "missions" / "viviani_rotorpy.yaml").sitl.plant})
+    r = simulate(m, s, sitl=sitl, duration=0.5)
+    assert r.meta["engine"].startswith("per-flight: sitl.plant: rotorpy")
+
+
+def test_an_aborted_flight_stops_alone():
+    m, s = _planned("viviani.yaml")
+    good = m.sitl
+    bad = SitlConfig.model_validate(dict(good.model_dump(), initial_state={"position": [math.nan, 0.0, 0.0]}))
+    with pytest.raises(FlightAborted, match="non-finite command at t = 0.000 s"):
+        simulate(m, s, sitl=bad)
+    with pytest.raises(FlightAborted, match="non-finite command at t = 0.000 s"):
+        simulate_reference(m, s, sitl=bad)
+    results = simulate_batch(m, s, [good, bad, good], keep_series=False)
+    assert type(results[0]) is FlightSummary and results[0].as_dict() == results[2].as_dict()
+    assert isinstance(results[1], AbortedFlightSummary) and "non-finite" in results[1].reason
+    series = simulate_batch(m, s, [bad])[0]
+    assert series.meta["aborted"].startswith("the controller returned a non-finite command")
+    assert len(series.t) == 1
