@@ -177,8 +177,22 @@ _NAN = math.nan
 
 
 @njit(cache=True)
-def _rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, fp, drag, gust, ngust, nd, osc, no):
-    """Eq. (1b), (1c) with the packed terms: (ax, ay, az, qw', qx', qy', qz') (dynamics.Dynamics.rhs)."""
+def _gusts(t, gust, ngust, nd, out):
+    """out[i, axis] = sum_m amp sin(omega t + phase) of drag term i's gusts at t (m/s, world)."""
+    for i in range(nd):
+        for axis in range(3):
+            total = 0.0
+            for m in range(ngust[i]):
+                total += gust[i, axis, m, 0] * math.sin(gust[i, axis, m, 1] * t + gust[i, axis, m, 2])
+            out[i, axis] = total
+
+
+@njit(cache=True)
+def _rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, fp, drag, gw, nd, osc, no):
+    """Eq. (1b), (1c) with the packed terms: (ax, ay, az, qw', qx', qy', qz') (dynamics.Dynamics.rhs).
+
+    ``gw`` (ND, 3): each drag term's gust velocity at t (:func:`_gusts`: the stages at t + h/2 share it, and
+    the last stage's is the next substep's first)."""
     tau = tau + fp[F_THRUST_BIAS]
     ox = 0.5 * (wx + fp[F_BX])
     oy = 0.5 * (wy + fp[F_BY])
@@ -187,15 +201,9 @@ def _rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, fp, drag, gust, ngus
     ay = tau * (2.0 * (qy * qz - qw * qx))
     az = tau * (qw * qw - qx * qx - qy * qy + qz * qz) - g
     for i in range(nd):
-        ux = vx - drag[i, 3]
-        uy = vy - drag[i, 4]
-        uz = vz - drag[i, 5]
-        for m in range(ngust[i]):
-            ux -= gust[i, 0, m, 0] * math.sin(gust[i, 0, m, 1] * t + gust[i, 0, m, 2])
-        for m in range(ngust[i]):
-            uy -= gust[i, 1, m, 0] * math.sin(gust[i, 1, m, 1] * t + gust[i, 1, m, 2])
-        for m in range(ngust[i]):
-            uz -= gust[i, 2, m, 0] * math.sin(gust[i, 2, m, 1] * t + gust[i, 2, m, 2])
+        ux = vx - drag[i, 3] - gw[i, 0]
+        uy = vy - drag[i, 4] - gw[i, 1]
+        uz = vz - drag[i, 5] - gw[i, 2]
         r00 = qw * qw + qx * qx - qy * qy - qz * qz
         r01 = 2.0 * (qx * qy - qw * qz)
         r02 = 2.0 * (qx * qz + qw * qy)
@@ -232,7 +240,7 @@ def _rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, fp, drag, gust, ngus
 
 
 @njit(cache=True)
-def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd, osc, no):
+def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd, osc, no, gbuf):
     """Plant.step for flight b: the clipped command held for dt, RK4 substeps (plant.Plant._rk4)."""
     if not dt > 0.0:
         return
@@ -262,7 +270,17 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
     t = pt[b]
     h2 = 0.5 * h
     h6 = h / 6.0
+    gusty = False
+    for i in range(nd):
+        gusty = gusty or ngust[i] > 0
+    if gusty:
+        _gusts(t, gust, ngust, nd, gbuf[0])
+    else:
+        gbuf[:, :, :] = 0.0
     for _ in range(n):
+        if gusty:
+            _gusts(t + h2, gust, ngust, nd, gbuf[1])
+            _gusts(t + h, gust, ngust, nd, gbuf[2])
         if lag_w:
             e1x, e1y, e1z = (wxc - wx) * inv_w, (wyc - wy) * inv_w, (wzc - wz) * inv_w
             wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
@@ -278,7 +296,7 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
             f3 = (tau_c - ta3) * inv_t
             ta4 = ta + h * f3
         a1x, a1y, a1z, d1w, d1x, d1y, d1z = _rhs(
-            t, vx, vy, vz, qw, qx, qy, qz, ta, wx, wy, wz, g, fp, drag, gust, ngust, nd, osc, no
+            t, vx, vy, vz, qw, qx, qy, qz, ta, wx, wy, wz, g, fp, drag, gbuf[0], nd, osc, no
         )
         v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
         a2x, a2y, a2z, d2w, d2x, d2y, d2z = _rhs(
@@ -297,8 +315,7 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
             g,
             fp,
             drag,
-            gust,
-            ngust,
+            gbuf[1],
             nd,
             osc,
             no,
@@ -320,8 +337,7 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
             g,
             fp,
             drag,
-            gust,
-            ngust,
+            gbuf[1],
             nd,
             osc,
             no,
@@ -343,8 +359,7 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
             g,
             fp,
             drag,
-            gust,
-            ngust,
+            gbuf[2],
             nd,
             osc,
             no,
@@ -367,6 +382,8 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
         if lag_t:
             f4 = (tau_c - ta4) * inv_t
             ta += h6 * (f1 + 2.0 * (f2 + f3) + f4)
+        if gusty:
+            gbuf[0, :, :] = gbuf[2]
         qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw *= qn
         qx *= qn
@@ -501,7 +518,7 @@ def _map_sent(est, sent, b, t_s, throttle, qw, qx, qy, qz):
 
 
 @njit(cache=True)
-def _map_measure(fp, ip, est, win, sent, b, t_s, p_up, vx, vy, vz):
+def _map_measure(fp, ip, est, win, sent, wbuf, b, t_s, p_up, vx, vy, vz):
     """ThrustMap.measure with the estimator on."""
     if p_up < fp[F_MIN_HEIGHT]:
         est[b, E_WIN_N] = 0.0
@@ -527,24 +544,34 @@ def _map_measure(fp, ip, est, win, sent, b, t_s, p_up, vx, vy, vz):
     ns = min(int(est[b, E_SENT_N]), sent.shape[1])
     if ns == 0 or sent[b, 0, 0] > win[b, 0, 0]:
         return
-    tt = win[b, :w, 0]
-    vv = win[b, :w, 1]
-    d = tt - tt.mean()
-    acc_up = (d @ (vv - vv.mean())) / (d @ d)
-    c = d / (d @ d)
+    # the slope of the LS line through (t_i, v_i), and the throttle averaged with the same interval weights
+    tm = 0.0
+    vm = 0.0
+    for i in range(w):
+        tm += win[b, i, 0]
+        vm += win[b, i, 1]
+    tm /= w
+    vm /= w
+    dd = 0.0
+    dv = 0.0
+    for i in range(w):
+        di = win[b, i, 0] - tm
+        dd += di * di
+        dv += di * (win[b, i, 1] - vm)
+    acc_up = dv / dd
+    tail = 0.0
+    for j in range(w - 1, 0, -1):  # w_j = (t_j - t_{j-1}) sum_{i >= j} c_i, c_i = (t_i - tbar) / sum (t_k - tbar)^2
+        tail += (win[b, j, 0] - tm) / dd
+        wbuf[j] = tail * (win[b, j, 0] - win[b, j - 1, 0])
     thrust_up = 0.0
     for j in range(1, w):
-        tail = 0.0
-        for i in range(w - 1, j - 1, -1):
-            tail += c[i]
-        wj = tail * (tt[j] - tt[j - 1])
-        mid = 0.5 * (tt[j] + tt[j - 1])
+        mid = 0.5 * (win[b, j, 0] + win[b, j - 1, 0])
         idx = 0
         for i in range(ns - 1, -1, -1):
             if sent[b, i, 0] <= mid:
                 idx = i
                 break
-        thrust_up += wj * sent[b, idx, 1]
+        thrust_up += wbuf[j] * sent[b, idx, 1]
     last = est[b, E_LAST_MEAS_T]
     dt = t_s - last if not math.isnan(last) else 1.0 / 200.0
     est[b, E_LAST_MEAS_T] = t_s
@@ -664,14 +691,14 @@ def _sensor_measure(fp, ip, sens, smp, sg, b, t, meas):
 
 
 @njit(cache=True)
-def _step_to(x, pt, sens, b, t_target, g, fp, drag, gust, ngust, nd, osc, no):
+def _step_to(x, pt, sens, b, t_target, g, fp, drag, gust, ngust, nd, osc, no, gbuf):
     """plant_step_to: advance flight b to t_target holding its last command (nothing before the first)."""
     h = t_target - pt[b]
     if sens[b, S_HAS_CMD] == 0.0 or h <= 1e-12:
         return
     _plant_step(
         x, pt, b, sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3], h, g, fp, drag,
-        gust, ngust, nd, osc, no,
+        gust, ngust, nd, osc, no, gbuf,
     )  # fmt: skip
 
 
@@ -914,6 +941,8 @@ def run_ticks(
     meas = np.empty(10)
     flags = np.zeros(5, dtype=np.bool_)
     rmat = np.empty((3, 3))
+    gbuf = np.zeros((3, drag.shape[1], 3))
+    wbuf = np.zeros(win.shape[1])
     rdes = np.empty((3, 3))
     fvec = np.empty(3)
     for k in range(k0, k1):
@@ -935,17 +964,17 @@ def run_ticks(
                 period = fpb[F_PERIOD]
                 while sens[b, S_J] * period <= tk + 1e-12:
                     tj = sens[b, S_J] * period
-                    _step_to(x, pt, sens, b, tj, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no)
+                    _step_to(x, pt, sens, b, tj, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf)
                     _sensor_sample(fpb, ip, sens, smp, noise, b, tj, x)
                     sens[b, S_J] += 1.0
-                _step_to(x, pt, sens, b, tk, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no)
+                _step_to(x, pt, sens, b, tk, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf)
                 _sensor_measure(fpb, ip, sens, smp, sg, b, tk, meas)
             for i in range(10):
                 xs[b, k, i] = x[b, i]
             path_on = fpb[F_PATH_ON] != 0.0
             est_on = fpb[F_EST_ON] != 0.0
             if path_on and est_on:
-                _map_measure(fpb, ip, est, win, sent, b, tk, meas[2], meas[3], meas[4], meas[5])
+                _map_measure(fpb, ip, est, win, sent, wbuf, b, tk, meas[2], meas[3], meas[4], meas[5])
             # 2. the command
             if ctrl_kind == CTRL_GAME:
                 for i in range(6):
@@ -1025,7 +1054,7 @@ def run_ticks(
             if k < n:
                 if not sensors:
                     _plant_step(
-                        x, pt, b, tc, wxc, wyc, wzc, rate_dt, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no
+                        x, pt, b, tc, wxc, wyc, wzc, rate_dt, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf
                     )
                 sens[b, S_HAS_CMD] = 1.0
                 sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3] = tc, wxc, wyc, wzc
