@@ -1,14 +1,18 @@
 """SITL speed: wall time per simulated second of one flight, and a 100-flight sweep on 2 cores.
 
 Targets (issue 3): one 16 s flight at least 50x faster than real time; a
-100-flight sweep in under 30 s with 2 worker processes.
+100-flight sweep in under 30 s with 2 worker processes. Issue 12: one flight
+(``gameflight sitl missions/viviani.yaml``, the engine with B = 1) at least 200x.
 
 Run:  .venv/bin/python benchmarks/bench_sitl.py [--repeats 5] [--workers 2]
 
 The single flight is the game controller on missions/viviani.yaml (no
 disturbance) and on missions/viviani_drag.yaml (drag + rate bias), controller
 200 Hz, plant RK4 at 1 kHz; the plan is made once, outside the timing, and the
-best and median of the repeats are printed. The sweep flies
+best and median of the repeats are printed: for :func:`gameflight.sim.flight.simulate`
+(the compiled engine, B = 1; the kernel loaded before the timing) and, as the
+baseline in the same run, the per-flight path it replaced
+(:func:`gameflight.sim.reference.simulate_reference`). The sweep flies
 missions/viviani_drag.yaml over 10 alphas (3e-4 to 0.1) x 10 betas (inf, 0.3 to 100):
 100 distinct (alpha, beta) pairs, all solvable, each planned in its worker
 (planning is part of the sweep time), timed from submission to the last row.
@@ -27,11 +31,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_flight(mission_file: str, repeats: int) -> dict:
+def bench_flight(mission_file: str, repeats: int, reference: bool = False) -> dict:
     from gameflight.config.mission import load_mission
     from gameflight.planner import plan
-    from gameflight.sim.flight import simulate
+    from gameflight.sim.flight import simulate as engine
+    from gameflight.sim.reference import simulate_reference
 
+    simulate = simulate_reference if reference else engine
     m = load_mission(ROOT / "missions" / mission_file)
     s = plan(m)
     simulate(m, s, duration=1.0)  # warm caches
@@ -43,12 +49,14 @@ def bench_flight(mission_file: str, repeats: int) -> dict:
     dur = float(r.t[-1])
     return {
         "mission": mission_file,
+        "path": "per-flight" if reference else r.meta["engine"],
         "sim_s": dur,
         "best_wall_s": min(walls),
         "median_wall_s": statistics.median(walls),
         "best_speed": dur / min(walls),
         "median_speed": dur / statistics.median(walls),
         "max_error_6_14_cm": r.summary(window=(6.0, 14.0)).max_error_m * 100,
+        "max_error_m": r.summary().max_error_m,
     }
 
 
@@ -80,13 +88,15 @@ def main() -> None:
     ap.add_argument("--no-sweep", action="store_true")
     args = ap.parse_args()
     for f in ("viviani.yaml", "viviani_drag.yaml"):
-        b = bench_flight(f, args.repeats)
-        print(
-            f"one flight {b['mission']}: {b['sim_s']:.1f} s simulated in {b['best_wall_s']:.3f} s best / "
-            f"{b['median_wall_s']:.3f} s median wall -> {b['best_speed']:.0f}x / {b['median_speed']:.0f}x real time "
-            f"({b['best_wall_s'] / b['sim_s'] * 1e3:.2f} ms wall per simulated s; target >= 50x); "
-            f"max error [6, 14] s {b['max_error_6_14_cm']:.3f} cm"
-        )
+        for reference in (False, True):
+            b = bench_flight(f, args.repeats, reference)
+            print(
+                f"one flight {b['mission']} ({b['path']}): {b['sim_s']:.1f} s simulated in {b['best_wall_s']:.3f} s "
+                f"best / {b['median_wall_s']:.3f} s median wall -> {b['best_speed']:.0f}x / "
+                f"{b['median_speed']:.0f}x real time ({b['best_wall_s'] / b['sim_s'] * 1e3:.2f} ms wall per simulated "
+                f"s; target >= 200x); max error [6, 14] s {b['max_error_6_14_cm']:.3f} cm, "
+                f"max error {b['max_error_m']!r} m"
+            )
     if not args.no_sweep:
         s = bench_sweep(args.workers)
         print(
