@@ -525,6 +525,7 @@ def fly_engine(
     if why is not None:
         raise ValueError(why)
     sched = _schedule_arrays(schedule, controller)
+    kernel.warm_up()  # the kernel's first call in a process loads it from the cache (about 1 s): not flight time
     g = float(mission.g)
     rate = float(mission.rate_hz)
     rate_dt = 1.0 / rate
