@@ -210,3 +210,21 @@ def test_an_aborted_flight_stops_alone():
     series = simulate_batch(m, s, [bad])[0]
     assert series.meta["aborted"].startswith("the controller returned a non-finite command")
     assert len(series.t) == 1
+
+
+def test_a_batch_larger_than_a_chunk_keeps_each_flight_its_own():
+    """More flights than one kernel call holds (CHUNK_FLIGHTS): the flights on either side of a chunk's edge
+    are the single flights of their worlds."""
+    from gameflight.sim.batch import CHUNK_FLIGHTS
+
+    m, s = _planned("viviani.yaml")
+    gusty = {"drag": {"d_per_s": [0.5, 0.4, 0.0]}, "wind": {"velocity_m_s": [1.0, 0, 0], "gusts": {"rms_m_s": 0.5}}}
+    worlds = [
+        SitlConfig.model_validate(dict(m.sitl.model_dump(), seed=i, duration_s=2.0, disturbance=gusty))
+        for i in range(CHUNK_FLIGHTS + 6)
+    ]
+    brief = simulate_batch(m, s, worlds, keep_series=False)
+    assert len(brief) == len(worlds)
+    for i in (0, CHUNK_FLIGHTS - 1, CHUNK_FLIGHTS, len(worlds) - 1):
+        assert brief[i].as_dict() == simulate(m, s, sitl=worlds[i]).summary().as_dict()
+    assert brief[0].as_dict() != brief[1].as_dict()  # the seeds draw different gusts

@@ -617,18 +617,24 @@ def simulate_batch(
         raise InputError(f"simulate_batch: controller must be a name (game, geometric, cascade), got {controller!r}")
     ctrl = make_controller(controller, schedule, mission)
     results: list = [None] * len(sitls)
-    engine_flights: list[tuple[int, _Flight]] = []
-    for i, sitl in enumerate(sitls):
-        rng = np.random.default_rng(sitl.seed)
-        dist = resolve_disturbance(sitl, schedule, rng)
-        why = engine_refusal(mission, sitl, ctrl, schedule, dist)
-        if why is None:
-            engine_flights.append((i, prepare_flight(mission, schedule, sitl, rng, dist, None, hover_estimator)))
-            continue
-        results[i] = _fly_reference(mission, schedule, controller, sitl, rng, dist, hover_estimator, why, keep_series)
-    done = fly_engine(mission, schedule, ctrl, [fl for _, fl in engine_flights], keep_series=keep_series)
-    for (i, _), r in zip(engine_flights, done):
-        results[i] = r
+    # prepared and flown a chunk at a time, so that the drawn worlds (sensor noise) are held for one chunk only
+    for c0 in range(0, len(sitls), CHUNK_FLIGHTS):
+        engine_flights: list[tuple[int, _Flight]] = []
+        for i in range(c0, min(c0 + CHUNK_FLIGHTS, len(sitls))):
+            sitl = sitls[i]
+            rng = np.random.default_rng(sitl.seed)
+            dist = resolve_disturbance(sitl, schedule, rng)
+            why = engine_refusal(mission, sitl, ctrl, schedule, dist)
+            if why is None:
+                engine_flights.append((i, prepare_flight(mission, schedule, sitl, rng, dist, None, hover_estimator)))
+            else:
+                results[i] = _fly_reference(
+                    mission, schedule, controller, sitl, rng, dist, hover_estimator, why, keep_series
+                )
+        if engine_flights:
+            done = fly_engine(mission, schedule, ctrl, [fl for _, fl in engine_flights], keep_series=keep_series)
+            for (i, _), r in zip(engine_flights, done):
+                results[i] = r
     return results
 
 
