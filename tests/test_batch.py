@@ -228,3 +228,49 @@ def test_a_batch_larger_than_a_chunk_keeps_each_flight_its_own():
     for i in (0, CHUNK_FLIGHTS - 1, CHUNK_FLIGHTS, len(worlds) - 1):
         assert brief[i].as_dict() == simulate(m, s, sitl=worlds[i]).summary().as_dict()
     assert brief[0].as_dict() != brief[1].as_dict()  # the seeds draw different gusts
+
+
+def _terms_with_forms():
+    from gameflight.core.terms.bias import RateBias, ThrustBias
+    from gameflight.core.terms.drag import GustField, RotorDrag, WindField
+    from gameflight.core.terms.force import ConstantForce
+    from gameflight.core.terms.oscillating_force import OscillatingForce
+
+    gust = GustField(
+        amp=np.array([[0.3, 0.1], [0.2, 0.05], [0.1, 0.0]]),
+        freq=np.array([0.2, 0.9]),
+        phase=np.array([[0.1, 2.0], [1.0, -0.5], [0.3, 0.0]]),
+    )
+    return [
+        RotorDrag((0.5, 0.4, 0.1), WindField((1.0, -0.5, 0.2), gust)),
+        RotorDrag((0.0, 0.0, 0.0), WindField((3.0, 0.0, 0.0))),  # D = 0: no drag, whatever the wind
+        ConstantForce((0.3, -0.1, 0.4)),
+        OscillatingForce((0.4, 0.2, -0.1), 0.7, 30.0),
+        ThrustBias(-0.5),
+        RateBias((0.01, 0.0, -0.02)),
+    ]
+
+
+@pytest.mark.parametrize("term", _terms_with_forms(), ids=lambda t: type(t).__name__)
+def test_each_shipped_term_declares_forms_that_give_its_acceleration(term):
+    """The compiled form of a term is its acceleration (random t, v, q), so the kernel flies the same term."""
+    from gameflight.core.dynamics import forms_acceleration
+
+    forms = term.acceleration_forms()
+    assert forms is not None
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        t = rng.uniform(0, 20)
+        v = rng.normal(size=3)
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        np.testing.assert_allclose(forms_acceleration(forms, t, v, q), term.acceleration(t, v, q), atol=1e-14)
+
+
+def test_every_mission_term_has_a_compiled_form():
+    """Every term a mission can name (TERM_KINDS, the derived specs) reaches the kernel; a new one that does not
+    would fly the per-flight path (named in meta): this test then asks for its forms or a decision."""
+    from gameflight.core.dynamics import TERM_KINDS, Term
+
+    for key, cls in TERM_KINDS.items():
+        assert cls.acceleration_forms is not Term.acceleration_forms, key

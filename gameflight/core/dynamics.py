@@ -63,6 +63,7 @@ __all__ = [
     "ForceForm",
     "OscillationForm",
     "AccelerationForm",
+    "forms_acceleration",
 ]
 
 #: a term's acceleration in float form: a(t, vx, vy, vz, qw, qx, qy, qz) -> (ax, ay, az), world, m/s^2
@@ -102,6 +103,32 @@ class OscillationForm:
 
 #: the accelerations the compiled engine knows (module docstring)
 AccelerationForm = DragForm | ForceForm | OscillationForm
+
+
+def forms_acceleration(forms, t: float, v: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """a_D (3,) of a tuple of forms at one t (s), v (3,) m/s, q (4,): the family's equations in numpy
+    (what the compiled kernel evaluates), to check a term's forms against its :meth:`Term.acceleration`."""
+    w, x, y, z = (float(c) for c in q)
+    r = np.array(
+        [
+            [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+        ]
+    )
+    total = np.zeros(3)
+    for f in forms:
+        if isinstance(f, DragForm):
+            gust = [sum(a * np.sin(om * t + ph) for a, om, ph in axis) for axis in f.gust_modes]
+            u = np.asarray(v, dtype=float) - np.asarray(f.wind_m_s) - np.asarray(gust, dtype=float)
+            total += -r @ (np.asarray(f.d_per_s) * (r.T @ u))
+        elif isinstance(f, ForceForm):
+            total += np.asarray(f.per_mass_m_s2, dtype=float)
+        elif isinstance(f, OscillationForm):
+            total += np.asarray(f.amplitude_m_s2, dtype=float) * np.sin(f.omega_rad_s * t + f.phase_rad)
+        else:
+            raise TypeError(f"not an acceleration form: {f!r}")
+    return total
 
 
 #: every term class a mission can name, by its ``key`` in ``sitl.disturbance`` (filled in by Term.__init_subclass__)
