@@ -53,6 +53,7 @@ def _assert_agree(engine, ref, tol=TOL):
     np.testing.assert_allclose(engine.x_ref, ref.x_ref, rtol=0, atol=tol)
     np.testing.assert_allclose(engine.u_ref, ref.u_ref, rtol=0, atol=tol)
     np.testing.assert_array_equal(engine.saturated, ref.saturated)
+    np.testing.assert_allclose(engine.omega_meas, ref.omega_meas, rtol=0, atol=tol)
     assert (engine.throttle is None) == (ref.throttle is None)
     if ref.throttle is not None:
         for name in ("throttle", "hover_estimate", "hover_true"):
@@ -115,6 +116,7 @@ def _worlds(mission) -> list[SitlConfig]:
         {"disturbance": {"force": {"per_mass_m_s2": [0.3, 0.0, -0.4]}, "thrust_bias_m_s2": -0.3}},
         {"disturbance": {"oscillating_force": {"amplitude_m_s2": [0.4, 0.2, 0.0], "frequency_hz": 0.7}}},
         {"plant": {"rate_time_constant_s": 0.03, "thrust_time_constant_s": 0.02}},
+        {"plant": {"rate_time_constant_s": [0.03, 0.05, 0.0]}},  # one lag per body axis, none about z
         {"vehicle_truth": {"hover_throttle": 0.48, "reported_hover_throttle": 0.42, "hover_sag_per_s": 0.003}},
         {
             "seed": 11,
@@ -139,7 +141,7 @@ def test_a_batch_of_different_worlds_equals_single_flights_and_the_reference():
     batch = simulate_batch(m, s, worlds)
     for world, got in zip(worlds, batch):
         single = simulate(m, s, sitl=world)
-        for name in ("t", "x", "x_ref", "u", "u_ref", "saturated"):
+        for name in ("t", "x", "x_ref", "u", "u_ref", "saturated", "omega_meas"):
             np.testing.assert_array_equal(getattr(got, name), getattr(single, name))
         assert got.meta == single.meta
         _assert_agree(got, simulate_reference(m, s, sitl=world))

@@ -221,7 +221,7 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
         row = fp[b]
         ip[b, kernel.I_N_TICKS] = fl.n
         row[kernel.F_PHYS_HZ] = cfg.physics_rate_hz
-        row[kernel.F_T_W] = cfg.rate_time_constant_s
+        row[kernel.F_T_W], row[kernel.F_T_WY], row[kernel.F_T_WZ] = cfg.rate_time_constants_xyz()
         row[kernel.F_T_T] = cfg.thrust_time_constant_s
         row[kernel.F_GROUND] = float(bool(cfg.ground))
         tau_lim, rate_lim = plant.limits()
@@ -327,6 +327,7 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
         "sat": np.zeros((nb, n_max + 1, len(SATURATION_CHANNELS)), dtype=np.bool_),
         "thr": np.zeros((nb, n_max + 1, 3)),
         "status": np.zeros((nb, n_max + 1), dtype=np.int8),
+        "om": np.zeros((nb, n_max + 1, 3)),
         "abort": np.full(nb, -1, dtype=np.int64),
         "n_max": n_max,
     }
@@ -414,6 +415,7 @@ def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0
         a["sat"],
         a["thr"],
         a["status"],
+        a["om"],
         a["abort"],
     )
 
@@ -429,7 +431,10 @@ def _meta(mission, schedule: Schedule, controller, fl: _Flight, engine: str) -> 
         "rate_hz": float(mission.rate_hz),
         "physics_rate_hz": sitl.plant.physics_rate_hz,
         "duration_s": fl.duration,
+        "horizon_s": float(schedule.horizon),
         "seed": sitl.seed,
+        "plant": sitl.plant.model_dump(),
+        "g": float(mission.g),
         "sensors": sitl.sensors.model_dump() if sitl.sensors.active else None,
         "game_extensions": schedule.augmentation.blocks,
         "n_state": schedule.augmentation.n_state,
@@ -498,6 +503,7 @@ def _result(mission, schedule, controller, fl: _Flight, arrays: dict, b: int, wa
         convergence_tol_m=fl.sitl.metrics.convergence_tol_m,
         wall_time_s=wall,
         throttle=series,
+        omega_meas=arrays["om"][b, :m].copy(),
     )
 
 

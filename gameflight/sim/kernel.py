@@ -118,7 +118,9 @@ F_POSE_NOISE = 52
 F_ATT_NOISE = 53
 F_VEL_NOISE = 54
 F_VFP = 55
-N_F = 56
+F_T_WY = 56  # the rate lag of body y and z (F_T_W: body x)
+F_T_WZ = 57
+N_F = 58
 
 
 # columns of the per-flight int parameters (B, N_I)
@@ -246,19 +248,26 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
         return
     n = max(1, math.ceil(dt * fp[F_PHYS_HZ] - 1e-9))
     h = dt / n
-    t_w = fp[F_T_W]
+    t_wx, t_wy, t_wz = fp[F_T_W], fp[F_T_WY], fp[F_T_WZ]
     t_t = fp[F_T_T]
-    lag_w = t_w > 0.0
+    lag_w = t_wx > 0.0 or t_wy > 0.0 or t_wz > 0.0
     lag_t = t_t > 0.0
-    inv_w = 1.0 / t_w if lag_w else 0.0
+    # per axis; an axis without a lag has inv 0 and starts at its command, so it stays there
+    inv_x = 1.0 / t_wx if t_wx > 0.0 else 0.0
+    inv_y = 1.0 / t_wy if t_wy > 0.0 else 0.0
+    inv_z = 1.0 / t_wz if t_wz > 0.0 else 0.0
     inv_t = 1.0 / t_t if lag_t else 0.0
     ground = fp[F_GROUND] != 0.0
     px, py, pz = x[b, 0], x[b, 1], x[b, 2]
     vx, vy, vz = x[b, 3], x[b, 4], x[b, 5]
     qw, qx, qy, qz = x[b, 6], x[b, 7], x[b, 8], x[b, 9]
     wx, wy, wz, ta = x[b, 10], x[b, 11], x[b, 12], x[b, 13]
-    if not lag_w:
-        wx, wy, wz = wxc, wyc, wzc
+    if not t_wx > 0.0:
+        wx = wxc
+    if not t_wy > 0.0:
+        wy = wyc
+    if not t_wz > 0.0:
+        wz = wzc
     if not lag_t:
         ta = tau_c
     wx2 = wx3 = wx4 = wx
@@ -282,11 +291,11 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
             _gusts(t + h2, gust, ngust, nd, gbuf[1])
             _gusts(t + h, gust, ngust, nd, gbuf[2])
         if lag_w:
-            e1x, e1y, e1z = (wxc - wx) * inv_w, (wyc - wy) * inv_w, (wzc - wz) * inv_w
+            e1x, e1y, e1z = (wxc - wx) * inv_x, (wyc - wy) * inv_y, (wzc - wz) * inv_z
             wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
-            e2x, e2y, e2z = (wxc - wx2) * inv_w, (wyc - wy2) * inv_w, (wzc - wz2) * inv_w
+            e2x, e2y, e2z = (wxc - wx2) * inv_x, (wyc - wy2) * inv_y, (wzc - wz2) * inv_z
             wx3, wy3, wz3 = wx + h2 * e2x, wy + h2 * e2y, wz + h2 * e2z
-            e3x, e3y, e3z = (wxc - wx3) * inv_w, (wyc - wy3) * inv_w, (wzc - wz3) * inv_w
+            e3x, e3y, e3z = (wxc - wx3) * inv_x, (wyc - wy3) * inv_y, (wzc - wz3) * inv_z
             wx4, wy4, wz4 = wx + h * e3x, wy + h * e3y, wz + h * e3z
         if lag_t:
             f1 = (tau_c - ta) * inv_t
@@ -375,7 +384,7 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
         qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
         qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
         if lag_w:
-            e4x, e4y, e4z = (wxc - wx4) * inv_w, (wyc - wy4) * inv_w, (wzc - wz4) * inv_w
+            e4x, e4y, e4z = (wxc - wx4) * inv_x, (wyc - wy4) * inv_y, (wzc - wz4) * inv_z
             wx += h6 * (e1x + 2.0 * (e2x + e3x) + e4x)
             wy += h6 * (e1y + 2.0 * (e2y + e3y) + e4y)
             wz += h6 * (e1z + 2.0 * (e2z + e3z) + e4z)
@@ -918,6 +927,7 @@ def run_ticks(
     sat,
     thr,
     status,
+    om,
     abort,
 ):
     """Fly ticks k0 <= k < k1 of every flight (module docstring); the states are updated in place.
@@ -928,8 +938,9 @@ def run_ticks(
     [A, omega, phase], noise (B, R, 9); states x (B, 14) (plant: p, v, q, omega_a, tau_a), pt (B,) plant
     time, ctrl (B, N_CTRL), est (B, N_EST), win (B, W, 2), sent (B, S, 2), sens (B, N_SENS),
     smp (B, KEEP, 11), sg (B, SGW, 4); outputs on the ticks: xs (B, N+1, 10), us (B, N+1, 4), sat
-    (B, N+1, 5), thr (B, N+1, 3) [throttle, h used, h true], status (B, N+1) and abort (B,) (the tick of a
-    non-finite command, or -1).
+    (B, N+1, 5), thr (B, N+1, 3) [throttle, h used, h true], status (B, N+1), om (B, N+1, 3) the plant's
+    actual body rates (rad/s, body FLU, after lag and bias: what a gyro measures) and abort (B,) (the tick
+    of a non-finite command, or -1).
     """
     nb = fp.shape[0]
     n_state = k_s.shape[2]
@@ -971,6 +982,9 @@ def run_ticks(
                 _sensor_measure(fpb, ip, sens, smp, sg, b, tk, meas)
             for i in range(10):
                 xs[b, k, i] = x[b, i]
+            om[b, k, 0] = x[b, 10] + fpb[F_BX]  # Plant.omega_body: what a gyro measures
+            om[b, k, 1] = x[b, 11] + fpb[F_BY]
+            om[b, k, 2] = x[b, 12] + fpb[F_BZ]
             path_on = fpb[F_PATH_ON] != 0.0
             est_on = fpb[F_EST_ON] != 0.0
             if path_on and est_on:
@@ -989,9 +1003,9 @@ def run_ticks(
                         ea[j + i] = ctrl[b, C_XI + i]
                     j += 3
                 if rate_lag:
-                    ea[j] = x[b, 10] + fpb[F_BX] - wn[0]
-                    ea[j + 1] = x[b, 11] + fpb[F_BY] - wn[1]
-                    ea[j + 2] = x[b, 12] + fpb[F_BZ] - wn[2]
+                    ea[j] = om[b, k, 0] - wn[0]
+                    ea[j + 1] = om[b, k, 1] - wn[1]
+                    ea[j + 2] = om[b, k, 2] - wn[2]
                 u0 = un[0]
                 u1 = un[1]
                 u2 = un[2]
@@ -1072,5 +1086,5 @@ def warm_up() -> None:
         np.zeros((4, 10)), np.zeros(10), np.zeros(4), np.zeros((1, N_F)), np.zeros((1, N_I), dtype=np.int64),
         f3, np.zeros((1, 1, 3, 1, 3)), np.zeros((1, 1), dtype=np.int64), f3, f3, np.zeros((1, 14)), np.zeros(1),
         np.zeros((1, N_CTRL)), np.zeros((1, N_EST)), f3, f3, np.zeros((1, N_SENS)), f3, f3, f3, f3,
-        np.zeros((1, 1, 5), dtype=np.bool_), f3, np.zeros((1, 1), dtype=np.int8), np.full(1, -1, dtype=np.int64),
+        np.zeros((1, 1, 5), dtype=np.bool_), f3, np.zeros((1, 1), dtype=np.int8), f3, np.full(1, -1, dtype=np.int64),
     )  # fmt: skip
