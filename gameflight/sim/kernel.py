@@ -179,14 +179,46 @@ _NAN = math.nan
 
 
 @njit(cache=True)
-def _gusts(t, gust, ngust, nd, out):
-    """out[i, axis] = sum_m amp sin(omega t + phase) of drag term i's gusts at t (m/s, world)."""
+def _gusts_start(t, h2, gust, ngust, nd, gsc, out):
+    """At the start of a plant step (time t, half substep h2): each gust mode's (sin, cos) of its phase
+    omega t + phi and of its half-substep advance omega h2 into gsc (4, ND, 3, K); out[i, axis] = the gust
+    velocity of drag term i at t (m/s, world): sum_m amp sin(omega t + phi)."""
     for i in range(nd):
         for axis in range(3):
             total = 0.0
             for m in range(ngust[i]):
-                total += gust[i, axis, m, 0] * math.sin(gust[i, axis, m, 1] * t + gust[i, axis, m, 2])
+                om = gust[i, axis, m, 1]
+                s0 = math.sin(om * t + gust[i, axis, m, 2])
+                gsc[0, i, axis, m] = s0
+                gsc[1, i, axis, m] = math.cos(om * t + gust[i, axis, m, 2])
+                gsc[2, i, axis, m] = math.sin(om * h2)
+                gsc[3, i, axis, m] = math.cos(om * h2)
+                total += gust[i, axis, m, 0] * s0
             out[i, axis] = total
+
+
+@njit(cache=True)
+def _gusts_advance(gust, ngust, nd, gsc, half, full):
+    """One substep on: the gust velocities at t + h/2 into half, at t + h into full (the phases rotated by
+    omega h/2 twice: sin(a + d) = sin a cos d + cos a sin d; exact to rounding, re-anchored every plant step)."""
+    for i in range(nd):
+        for axis in range(3):
+            th = 0.0
+            tf = 0.0
+            for m in range(ngust[i]):
+                sa, ca = gsc[0, i, axis, m], gsc[1, i, axis, m]
+                sd, cd = gsc[2, i, axis, m], gsc[3, i, axis, m]
+                sh = sa * cd + ca * sd
+                ch = ca * cd - sa * sd
+                sf = sh * cd + ch * sd
+                cf = ch * cd - sh * sd
+                gsc[0, i, axis, m] = sf
+                gsc[1, i, axis, m] = cf
+                amp = gust[i, axis, m, 0]
+                th += amp * sh
+                tf += amp * sf
+            half[i, axis] = th
+            full[i, axis] = tf
 
 
 @njit(cache=True)
@@ -242,7 +274,7 @@ def _rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, fp, drag, gw, nd, os
 
 
 @njit(cache=True)
-def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd, osc, no, gbuf):
+def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd, osc, no, gbuf, gsc):
     """Plant.step for flight b: the clipped command held for dt, RK4 substeps (plant.Plant._rk4)."""
     if not dt > 0.0:
         return
@@ -283,13 +315,12 @@ def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd
     for i in range(nd):
         gusty = gusty or ngust[i] > 0
     if gusty:
-        _gusts(t, gust, ngust, nd, gbuf[0])
+        _gusts_start(t, h2, gust, ngust, nd, gsc, gbuf[0])
     else:
         gbuf[:, :, :] = 0.0
     for _ in range(n):
         if gusty:
-            _gusts(t + h2, gust, ngust, nd, gbuf[1])
-            _gusts(t + h, gust, ngust, nd, gbuf[2])
+            _gusts_advance(gust, ngust, nd, gsc, gbuf[1], gbuf[2])
         if lag_w:
             e1x, e1y, e1z = (wxc - wx) * inv_x, (wyc - wy) * inv_y, (wzc - wz) * inv_z
             wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
@@ -700,14 +731,14 @@ def _sensor_measure(fp, ip, sens, smp, sg, b, t, meas):
 
 
 @njit(cache=True)
-def _step_to(x, pt, sens, b, t_target, g, fp, drag, gust, ngust, nd, osc, no, gbuf):
+def _step_to(x, pt, sens, b, t_target, g, fp, drag, gust, ngust, nd, osc, no, gbuf, gsc):
     """plant_step_to: advance flight b to t_target holding its last command (nothing before the first)."""
     h = t_target - pt[b]
     if sens[b, S_HAS_CMD] == 0.0 or h <= 1e-12:
         return
     _plant_step(
         x, pt, b, sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3], h, g, fp, drag,
-        gust, ngust, nd, osc, no, gbuf,
+        gust, ngust, nd, osc, no, gbuf, gsc,
     )  # fmt: skip
 
 
@@ -953,6 +984,7 @@ def run_ticks(
     flags = np.zeros(5, dtype=np.bool_)
     rmat = np.empty((3, 3))
     gbuf = np.zeros((3, drag.shape[1], 3))
+    gsc = np.zeros((4, gust.shape[1], 3, gust.shape[3]))
     wbuf = np.zeros(win.shape[1])
     rdes = np.empty((3, 3))
     fvec = np.empty(3)
@@ -975,10 +1007,10 @@ def run_ticks(
                 period = fpb[F_PERIOD]
                 while sens[b, S_J] * period <= tk + 1e-12:
                     tj = sens[b, S_J] * period
-                    _step_to(x, pt, sens, b, tj, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf)
+                    _step_to(x, pt, sens, b, tj, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf, gsc)
                     _sensor_sample(fpb, ip, sens, smp, noise, b, tj, x)
                     sens[b, S_J] += 1.0
-                _step_to(x, pt, sens, b, tk, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf)
+                _step_to(x, pt, sens, b, tk, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf, gsc)
                 _sensor_measure(fpb, ip, sens, smp, sg, b, tk, meas)
             for i in range(10):
                 xs[b, k, i] = x[b, i]
@@ -1068,7 +1100,24 @@ def run_ticks(
             if k < n:
                 if not sensors:
                     _plant_step(
-                        x, pt, b, tc, wxc, wyc, wzc, rate_dt, g, fpb, drag[b], gust[b], ngust[b], nd, osc[b], no, gbuf
+                        x,
+                        pt,
+                        b,
+                        tc,
+                        wxc,
+                        wyc,
+                        wzc,
+                        rate_dt,
+                        g,
+                        fpb,
+                        drag[b],
+                        gust[b],
+                        ngust[b],
+                        nd,
+                        osc[b],
+                        no,
+                        gbuf,
+                        gsc,
                     )
                 sens[b, S_HAS_CMD] = 1.0
                 sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3] = tc, wxc, wyc, wzc
