@@ -9,7 +9,9 @@ Run:  .venv/bin/python benchmarks/bench_sitl.py [--repeats 5] [--workers 2]
 The single flight is the game controller on missions/viviani.yaml (no
 disturbance) and on missions/viviani_drag.yaml (drag + rate bias), controller
 200 Hz, plant RK4 at 1 kHz; the plan is made once, outside the timing, and the
-best and median of the repeats are printed: for :func:`gameflight.sim.flight.simulate`
+best and median of the repeats are printed (the whole ``simulate`` call, which builds the
+controller and its end hold, and the flight loop alone, the figure ``gameflight sitl`` prints):
+for :func:`gameflight.sim.flight.simulate`
 (the compiled engine, B = 1; the kernel loaded before the timing) and, as the
 baseline in the same run, the per-flight path it replaced
 (:func:`gameflight.sim.reference.simulate_reference`). The sweep flies
@@ -41,11 +43,12 @@ def bench_flight(mission_file: str, repeats: int, reference: bool = False) -> di
     m = load_mission(ROOT / "missions" / mission_file)
     s = plan(m)
     simulate(m, s, duration=1.0)  # warm caches
-    walls = []
+    walls, flight_walls = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
         r = simulate(m, s)
         walls.append(time.perf_counter() - t0)
+        flight_walls.append(r.wall_time_s)
     dur = float(r.t[-1])
     return {
         "mission": mission_file,
@@ -55,6 +58,10 @@ def bench_flight(mission_file: str, repeats: int, reference: bool = False) -> di
         "median_wall_s": statistics.median(walls),
         "best_speed": dur / min(walls),
         "median_speed": dur / statistics.median(walls),
+        # what `gameflight sitl` prints: the flight loop alone (the engine's kernel, or the per-flight loop), without
+        # building the controller (the end hold's Riccati solve), the world and the result
+        "flight_best_speed": dur / min(flight_walls),
+        "flight_median_speed": dur / statistics.median(flight_walls),
         "max_error_6_14_cm": r.summary(window=(6.0, 14.0)).max_error_m * 100,
         "max_error_m": r.summary().max_error_m,
     }
@@ -94,7 +101,9 @@ def main() -> None:
                 f"one flight {b['mission']} ({b['path']}): {b['sim_s']:.1f} s simulated in {b['best_wall_s']:.3f} s "
                 f"best / {b['median_wall_s']:.3f} s median wall -> {b['best_speed']:.0f}x / "
                 f"{b['median_speed']:.0f}x real time ({b['best_wall_s'] / b['sim_s'] * 1e3:.2f} ms wall per simulated "
-                f"s; target >= 200x); max error [6, 14] s {b['max_error_6_14_cm']:.3f} cm, "
+                f"s; target >= 200x); the flight loop alone (as `gameflight sitl` prints it) "
+                f"{b['flight_best_speed']:.0f}x / {b['flight_median_speed']:.0f}x; max error [6, 14] s "
+                f"{b['max_error_6_14_cm']:.3f} cm, "
                 f"max error {b['max_error_m']!r} m"
             )
     if not args.no_sweep:
