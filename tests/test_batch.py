@@ -206,10 +206,12 @@ def test_an_aborted_flight_stops_alone():
         simulate(m, s, sitl=bad)
     with pytest.raises(FlightAborted, match="non-finite command at t = 0.000 s"):
         simulate_reference(m, s, sitl=bad)
-    results = simulate_batch(m, s, [good, bad, good], keep_series=False)
+    with pytest.raises(FlightAborted, match="non-finite command at t = 0.000 s"):
+        simulate_batch(m, s, [good, bad, good], keep_series=False)  # as one simulate after the other
+    results = simulate_batch(m, s, [good, bad, good], keep_series=False, aborted="keep")
     assert type(results[0]) is FlightSummary and results[0].as_dict() == results[2].as_dict()
     assert isinstance(results[1], AbortedFlightSummary) and "non-finite" in results[1].reason
-    series = simulate_batch(m, s, [bad])[0]
+    series = simulate_batch(m, s, [bad], aborted="keep")[0]
     assert series.meta["aborted"].startswith("the controller returned a non-finite command")
     assert len(series.t) == 1
 

@@ -29,10 +29,11 @@ force) plus its thrust and rate biases. A flight the kernel cannot fly goes to t
 :func:`engine_refusal` says beforehand whether (and why) a flight would leave the engine, so a campaign
 can refuse such a flight with an InputError instead.
 
-A flight whose controller returns a non-finite command stops there (the others go on): its result keeps
-the ticks up to and including that one, ``meta["aborted"]`` holds the message
-:class:`~gameflight.errors.FlightAborted` carries in :func:`~gameflight.sim.flight.simulate`, and its
-summary is an :class:`AbortedFlightSummary` (the scores of the ticks flown, and ``reason``).
+A flight whose controller returns a non-finite command stops there (the others go on). By default
+(``aborted="raise"``) :func:`simulate_batch` then raises :class:`~gameflight.errors.FlightAborted`, as one
+``simulate`` after the other would; with ``aborted="keep"`` it returns the flight marked: its result keeps
+the ticks up to and including that one, ``meta["aborted"]`` holds the message FlightAborted carries, and
+its summary is an :class:`AbortedFlightSummary` (the scores of the ticks flown, and ``reason``).
 """
 
 from __future__ import annotations
@@ -601,6 +602,7 @@ def simulate_batch(
     *,
     hover_estimator: bool | None = None,
     keep_series: bool = True,
+    aborted: str = "raise",
 ) -> list[FlightResult | FlightSummary]:
     """Fly ``len(sitls)`` flights of one mission and schedule, flight i in the world ``sitls[i]``.
 
@@ -613,12 +615,16 @@ def simulate_batch(
     controller : ``game``, ``geometric`` or ``cascade``.
     hover_estimator : as for :func:`~gameflight.sim.flight.simulate` (None: each sitl's own choice).
     keep_series : False returns only each flight's summary (:class:`~gameflight.sim.metrics.FlightSummary`).
+    aborted : what a flight stopped by a non-finite command does to the answer: ``raise`` (the default, as one
+        ``simulate`` after the other): :class:`~gameflight.errors.FlightAborted` for the first such flight, once
+        all are flown; ``keep``: it is returned, marked (``meta["aborted"]``, or an :class:`AbortedFlightSummary`).
 
     Returns
     -------
-    list, in the order of ``sitls``: FlightResult (keep_series) or FlightSummary; an aborted flight has
-    ``meta["aborted"]`` (resp. is an :class:`AbortedFlightSummary`).
+    list, in the order of ``sitls``: FlightResult (keep_series) or FlightSummary.
     """
+    if aborted not in ("raise", "keep"):
+        raise InputError(f"simulate_batch: aborted must be 'raise' or 'keep', got {aborted!r}")
     if not isinstance(controller, str):
         raise InputError(f"simulate_batch: controller must be a name (game, geometric, cascade), got {controller!r}")
     ctrl = make_controller(controller, schedule, mission)
@@ -641,6 +647,11 @@ def simulate_batch(
             done = fly_engine(mission, schedule, ctrl, [fl for _, fl in engine_flights], keep_series=keep_series)
             for (i, _), r in zip(engine_flights, done):
                 results[i] = r
+    if aborted == "raise":
+        for r in results:
+            reason = r.reason if isinstance(r, AbortedFlightSummary) else getattr(r, "meta", {}).get("aborted")
+            if reason is not None:
+                raise FlightAborted(reason, action="stop the simulation")
     return results
 
 

@@ -27,7 +27,6 @@ import numpy as np
 from gameflight.config.campaign import CONTROLLER_VARIANTS, Campaign, flight_sitl, variant_mission
 from gameflight.config.mission import Mission
 from gameflight.core.schedule import Schedule
-from gameflight.errors import FlightAborted
 from gameflight.planner import plan
 from gameflight.sim.batch import simulate_batch
 from gameflight.sim.metrics import OUTCOMES, flight_outcome, wilson_interval
@@ -135,8 +134,8 @@ def flight_row(
 def fly_task(task: CampaignTask) -> list[dict[str, Any]]:
     """Fly one batch; one row per flight, in the order of ``task.flights``.
 
-    A batch in which a flight cannot be flown to its end (:class:`~gameflight.errors.FlightAborted`) is flown
-    again one flight at a time, so that only that flight is ``diverged``.
+    A flight that cannot be flown to its end (a non-finite command: :class:`~gameflight.errors.FlightAborted`
+    in a single flight) stops alone in the engine's batch (``aborted="keep"``) and its row is ``diverged``.
     """
     campaign = task.campaign
     mission = campaign.mission_configs[task.mission_index]
@@ -145,21 +144,16 @@ def fly_task(task: CampaignTask) -> list[dict[str, Any]]:
     schedule = schedule_for(mission, task.controller)
     drawn = [flight_sitl(campaign, mission, i) for i in task.flights]
     sitls = [s for _, s in drawn]
-
-    def fly(batch):
-        return simulate_batch(
-            planned, schedule, batch, variant.base, hover_estimator=variant.hover_estimator, keep_series=True
-        )
-
-    try:
-        results = fly(sitls)
-    except FlightAborted:
-        results = []
-        for s in sitls:
-            try:
-                results.extend(fly([s]))
-            except FlightAborted:
-                results.append(None)
+    flown = simulate_batch(
+        planned,
+        schedule,
+        sitls,
+        variant.base,
+        hover_estimator=variant.hover_estimator,
+        keep_series=True,
+        aborted="keep",
+    )
+    results = [None if "aborted" in r.meta else r for r in flown]
     return [
         flight_row(campaign, mission, task.controller, i, world, sitl.seed, r)
         for i, (world, sitl), r in zip(task.flights, drawn, results)

@@ -98,7 +98,7 @@ def fly_pair(spec: SweepSpec, alpha: float, beta: float) -> list[dict]:
     update = {"disturbance": spec.disturbance} if spec.disturbance is not None else {}
     sitls = [mission.sitl.model_copy(update=dict(update, seed=seed)) for seed in spec.seeds]
     w0 = time.perf_counter()
-    results = simulate_batch(mission, schedule, sitls, spec.controller)
+    results = simulate_batch(mission, schedule, sitls, spec.controller, aborted="keep")
     wall_each = (time.perf_counter() - w0) / len(sitls)
     rows = []
     for seed, result in zip(spec.seeds, results):
