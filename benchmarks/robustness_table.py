@@ -40,7 +40,8 @@ from gameflight.config.plant import PlantConfig  # noqa: E402
 from gameflight.config.sitl import VehicleTruth  # noqa: E402
 from gameflight.errors import GameflightError  # noqa: E402
 from gameflight.planner import plan  # noqa: E402
-from gameflight.sim.flight import make_controller, simulate, sitl_disturbance_observer  # noqa: E402
+from gameflight.sim.flight import simulate  # noqa: E402
+from gameflight.sim.world import make_controller, sitl_disturbance_observer  # noqa: E402
 
 THRUST_ERROR = {"hover_throttle": 0.5, "reported_hover_throttle": 0.42}
 SAG = {"hover_sag_per_s": 0.004}

@@ -45,6 +45,7 @@ def root() -> Path:
 REALTIME_FILES = {
     "test_ardupilot_e2e.py",
     "test_ardupilot_wire.py",
+    "test_cli_edges.py",
     "test_faults_limits.py",
     "test_faults_link.py",
     "test_faults_mission.py",
@@ -59,6 +60,10 @@ REALTIME_FILES = {
     "test_pose.py",
     "test_safety_bind.py",
     "test_safety_logs.py",
+    "test_safety_replay.py",
+    "test_shipped.py",
+    "test_mavsdk_watch.py",
+    "test_watch_campaign.py",
     "test_signing_spec.py",
     "test_vehicle_sim_link.py",
     "test_vehicle_sim_mavsdk.py",
@@ -70,3 +75,12 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in REALTIME_FILES:
             item.add_marker(pytest.mark.xdist_group("realtime"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _sitl_engine_compiled():
+    """Compile the SITL engine's kernel once per environment (numba, cached), before any test runs: the first
+    compile takes about a minute and must not land inside a subprocess test's timeout (docs/architecture.md)."""
+    from gameflight.sim.kernel import warm_up
+
+    warm_up()

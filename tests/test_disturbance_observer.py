@@ -15,7 +15,8 @@ from gameflight.config.mission import load_mission
 from gameflight.core import quat
 from gameflight.core.disturbance_observer import DisturbanceObserver, shifted_nominal
 from gameflight.planner import plan
-from gameflight.sim.flight import disturbance_observer_on, make_controller, simulate, sitl_disturbance_observer
+from gameflight.sim.flight import simulate
+from gameflight.sim.world import disturbance_observer_on, make_controller, sitl_disturbance_observer
 
 G = 9.80665
 DT = 0.005

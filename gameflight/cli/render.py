@@ -14,18 +14,29 @@ from contextlib import contextmanager
 
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from rich.text import Text
 
 from gameflight.report import format_beta
+from gameflight.services.campaign import CampaignFlight, CampaignOutcome
 from gameflight.services.plan import PlanOutcome
 from gameflight.services.sitl import SitlOutcome
 from gameflight.services.sweep import SweepOutcome
 
-__all__ = ["render_plan", "render_sitl", "render_sweep", "sitl_progress", "sweep_progress", "SWEEP_TABLE_ROWS"]
+__all__ = [
+    "render_plan",
+    "render_sitl",
+    "render_sweep",
+    "render_campaign",
+    "render_campaign_flight",
+    "sitl_progress",
+    "sweep_progress",
+    "campaign_progress",
+    "SWEEP_TABLE_ROWS",
+]
 
-SWEEP_TABLE_ROWS = 40  #: rows shown in the sweep table; the rest are in the CSV
+SWEEP_TABLE_ROWS = 100  #: rows shown in the sweep table by default (``--rows``); every row is in the CSV
 
 
 # ---- plan ------------------------------------------------------------------------------
@@ -51,13 +62,7 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     table.add_row("extensions", _extensions_text(s.get("game_extensions")))
     table.add_row("solvability", s["solvability"])
     if "beta_min" in s:
-        ratio = s["beta_over_beta_min"]
-        ratio_txt = "inf" if ratio == "inf" else f"{ratio:.3g}"
-        table.add_row(
-            "solvability limit",
-            f"beta can go down to {s['beta_min']:.4g} before the game loses its saddle point on this horizon "
-            f"(beta / beta_min = {ratio_txt})",
-        )
+        table.add_row("solvability limit", _beta_limit_text(s))
     rho = s["sampled_loop_radius"]
     loop = (
         f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
@@ -81,6 +86,22 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     if "plot_file" in s:
         table.add_row("figure", s["plot_file"])
     console.print(table)
+
+
+def _beta_limit_text(s: dict) -> str:
+    """The ``--margin`` line: the smallest beta ``plan`` accepts, and what stops it going lower."""
+    beta_min, escape = s["beta_min"], s["beta_escape"]
+    if beta_min is None:
+        return f"no beta is accepted at {s['rate_hz']:g} Hz (the gains are too fast for the sampled loop)"
+    ratio = s["beta_over_beta_min"]
+    ratio_txt = "" if ratio is None else f" (beta / beta_min = {'inf' if ratio == 'inf' else f'{ratio:.3g}'})"
+    text = f"beta can go down to {format_beta(beta_min)}, the smallest beta plan accepts{ratio_txt}: "
+    if s["beta_min_limited_by"] == "saddle point":
+        return text + "below it the game loses its saddle point on this horizon"
+    return text + (
+        f"below it the gains are too fast for the {s['rate_hz']:g} Hz sampled loop "
+        f"(the saddle point alone holds down to {escape:.4g} on this horizon)"
+    )
 
 
 def _extensions_text(ext: dict | None) -> str:
@@ -129,6 +150,10 @@ def _finite_or_null(value):
     return value
 
 
+#: what the baseline controllers are (docs/controllers.md)
+_BASELINE_NAMES = {"geometric": "Lee 2010 geometric tracking, no game", "cascade": "PX4-style cascade, no game"}
+
+
 def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = False) -> None:
     """The flight's scores: a table, or with ``json_out`` the summary dict as JSON."""
     s = outcome.summary
@@ -138,9 +163,12 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     table = Table(title=f"gameflight sitl: {s['mission']}", show_header=False, title_justify="left")
     table.add_column("quantity", style="bold")
     table.add_column("value")
-    beta = s["beta"]
-    beta_txt = beta if beta == "inf" else format(beta, "g")
-    table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    if "alpha" in s:  # the game; a baseline controller has no alpha or beta
+        beta = s["beta"]
+        beta_txt = beta if beta == "inf" else format(beta, "g")
+        table.add_row("controller", f"{s['controller']} (alpha = {s['alpha']:g}, beta = {beta_txt})")
+    else:
+        table.add_row("controller", f"{s['controller']} ({_BASELINE_NAMES.get(s['controller'], 'baseline')})")
     if "game_extensions" in s:
         ext = s["game_extensions"]
         names = " + ".join(ext["blocks"]) or "none (the paper's game)"
@@ -213,8 +241,11 @@ def sweep_progress(console: Console, label: str) -> Iterator[Callable[[int, int]
         yield on_progress
 
 
-def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = False) -> None:
-    """The sweep: the first rows as a table and where the files are, or with ``json_out`` everything as JSON."""
+def render_sweep(
+    outcome: SweepOutcome, console: Console, *, json_out: bool = False, max_rows: int = SWEEP_TABLE_ROWS
+) -> None:
+    """The sweep: the first ``max_rows`` rows as a table (0: all) and where the files are, or with ``json_out``
+    everything as JSON. Rows left out are counted, with the way to see them."""
     if json_out:
         print(json.dumps(outcome.as_dict(rows=True), indent=2, sort_keys=True, default=str))
         return
@@ -223,7 +254,8 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
     table = Table(title=title, title_justify="left")
     for col in ("alpha", "beta", "seed", "status", "ISE m^2 s", "effort", "max err cm", "max yaw deg"):
         table.add_column(col)
-    for r in rows[:SWEEP_TABLE_ROWS]:
+    shown = rows if max_rows <= 0 else rows[:max_rows]
+    for r in shown:
         if r["status"] == "ok":
             table.add_row(
                 f"{r['alpha']:g}",
@@ -240,10 +272,125 @@ def render_sweep(outcome: SweepOutcome, console: Console, *, json_out: bool = Fa
                 f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), Text(str(r["status"]), style="red"), "", "", "", ""
             )
     console.print(table)
-    if len(rows) > SWEEP_TABLE_ROWS:
-        console.print(f"({len(rows) - SWEEP_TABLE_ROWS} more rows in {outcome.csv_path})")
+    if len(rows) > len(shown):
+        more = len(rows) - len(shown)
+        console.print(
+            f"({more} more row{'s' if more != 1 else ''} not shown: --rows 0 shows every row; "
+            f"all are in {outcome.csv_path})"
+        )
     figures = [str(f) for f in outcome.figures]
     console.print(f"CSV: {outcome.csv_path}; figures: {', '.join(figures) or 'none'}")
+
+
+# ---- campaign --------------------------------------------------------------------------
+class _FlightsPerSecond(ProgressColumn):
+    """Flights finished per second of this run (Rich's own speed estimate of the task)."""
+
+    def render(self, task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text("-- flights/s" if speed is None else f"{speed:.1f} flights/s")
+
+
+@contextmanager
+def campaign_progress(console: Console, label: str) -> Iterator[Callable[[int, int], None]]:
+    """A transient bar of flights done with flights per second; yields the ``on_progress(done, total)``."""
+    bar = Progress(
+        TextColumn("[bold]campaign[/] " + escape(label)),  # the column parses markup
+        BarColumn(),
+        MofNCompleteColumn(),
+        _FlightsPerSecond(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+    with _started_on_first_report(bar, "flights", int) as on_progress:
+        yield on_progress
+
+
+def _cm(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return "inf" if math.isinf(value) else f"{value * 100:.2f}"
+
+
+def render_campaign(outcome: CampaignOutcome, console: Console, *, json_out: bool = False) -> None:
+    """The summary per controller, the worst flights with their commands, the files; or all of it as JSON."""
+    d = outcome.as_dict()
+    if json_out:
+        print(json.dumps(_finite_or_null(d), indent=2, sort_keys=True, allow_nan=False))
+        return
+    c = outcome.campaign
+    title = (
+        f"gameflight campaign: {c.name}, {c.flights} worlds x {len(c.controllers)} controllers "
+        f"x {len(c.mission_configs)} mission(s), seed {c.seed}"
+    )
+    table = Table(title=title, title_justify="left")
+    several = len(c.mission_configs) > 1
+    heads = ["mission"] if several else []
+    heads += ["controller", "flights", "tracked", "success, 95 % CI", "P50 cm", "P95 cm", "P99 cm"]
+    heads += ["degraded", "diverged", "too far", "hover est."]
+    for col in heads:
+        table.add_column(col)
+    for s in outcome.stats:
+        lo, hi = s.success_ci95
+        cells = [s.mission] if several else []
+        cells += [
+            s.controller,
+            str(s.flights),
+            str(s.outcomes.get("tracked", 0)),
+            f"{s.success_rate * 100:.1f} % [{lo * 100:.1f}, {hi * 100:.1f}]" if s.flights else "-",
+            _cm(s.max_error_p50_m),
+            _cm(s.max_error_p95_m),
+            _cm(s.max_error_p99_m),
+        ]
+        cells += [
+            str(s.outcomes.get(o, 0)) for o in ("degraded", "diverged", "failsafe: too far", "failsafe: hover estimate")
+        ]
+        table.add_row(*cells)
+    console.print(table)
+    worst = Table(title="worst flights", title_justify="left")
+    for col in ("controller", "flight", "seed", "outcome", "max err cm"):
+        worst.add_column(col)
+    commands = []
+    for s in d["controllers_summary"]:
+        for k, r in enumerate(s["worst"]):
+            worst.add_row(s["controller"], str(r["flight"]), str(r["seed"]), r["outcome"], _cm(r["max_error_m"]))
+            if k == 0:
+                commands.append(r["command"])
+    console.print(worst)
+    if commands:
+        console.print("fly the worst flight of each controller again:")
+        for command in commands:
+            console.print("  " + command, soft_wrap=True)
+    speed = f"{outcome.flights_per_s:.2f} flights/s" if outcome.flown else "nothing left to fly"
+    console.print(
+        f"{outcome.flown} flights flown ({outcome.skipped} already in the file) in {outcome.wall_time_s:.1f} s "
+        f"on {outcome.where}: {speed}"
+    )
+    figures = ", ".join(str(f) for f in outcome.figures) or "none"
+    console.print(f"rows: {outcome.csv_path}; summary: {outcome.summary_path}; figures: {figures}")
+
+
+def render_campaign_flight(flight: CampaignFlight, console: Console, *, json_out: bool = False) -> None:
+    """One campaign flight flown alone: its row (the campaign's flights.csv row), as a table or JSON."""
+    if json_out:
+        print(json.dumps(_finite_or_null(flight.row), indent=2, sort_keys=True, allow_nan=False))
+        return
+    r = flight.row
+    table = Table(
+        title=f"gameflight sitl: campaign {flight.campaign.name}, flight {r['flight']}",
+        show_header=False,
+        title_justify="left",
+    )
+    table.add_column("quantity", style="bold")
+    table.add_column("value")
+    for key, value in r.items():
+        table.add_row(key, "" if value is None else (repr(value) if isinstance(value, float) else str(value)))
+    if flight.log_path is not None:
+        table.add_row("log", str(flight.log_path))
+    if flight.plot_path is not None:
+        table.add_row("figure", str(flight.plot_path))
+    console.print(table)
 
 
 @contextmanager

@@ -34,6 +34,11 @@ sets it), so a second process on the same port is refused (:class:`LinkError`,
 "already in use: another controller ... holds udpin:HOST:PORT") instead of
 sharing the vehicle's telemetry.
 
+Arrival stamps: on UDP the kernel stamps each datagram as it enters the socket
+(``SO_TIMESTAMPNS``, :mod:`gameflight.link.arrival`); :attr:`MavConnection.last_arrival_wall_s`
+is that stamp for the message :meth:`MavConnection.recv` returned last, so a message that
+waited in the socket (a stopped flyer) carries its real age, not the instant it was read.
+
 Peer locking (``lock_peer=True``, udpin only): pymavlink's udpin keeps every
 sender as a peer forever and sends every frame to all of them. A locked
 connection instead adds no peer until the first HEARTBEAT of an autopilot
@@ -51,6 +56,7 @@ import hashlib
 import os
 import re
 import socket
+import stat
 import struct
 import time
 from collections import Counter, deque
@@ -61,12 +67,14 @@ from typing import Any
 
 from gameflight.errors import InputError, LinkError
 from gameflight.link import px4
+from gameflight.link.arrival import enable_kernel_timestamps, recv_stamped
 from gameflight.link.logfile import LogSink, create_log
 from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, SignatureVerifier, Verdict, is_signed_v2
 
 __all__ = [
     "Endpoint",
     "parse_url",
+    "check_url",
     "MavConnection",
     "open_connection",
     "mavlink_module",
@@ -135,6 +143,28 @@ def parse_url(url: str) -> Endpoint:
     if not hm or not (0 <= int(hm.group(2)) <= 65535):
         raise LinkError(f"bad address in connection URL {text!r}: expected {scheme}:HOST:PORT")
     return Endpoint(scheme, host=hm.group(1), port=int(hm.group(2)))
+
+
+def check_url(url: str) -> Endpoint:
+    """:func:`parse_url`, and for a serial link that its device exists and is one (:class:`LinkError`, exit 3).
+
+    Cheap and local (no port is opened): ``fly`` calls it before the mission is planned, so that a
+    typo in ``--connection`` or an unplugged autopilot is reported at once.
+    """
+    ep = parse_url(url)
+    if ep.scheme == "serial" and ep.device.startswith("/"):  # COM3 and the like: only opening tells
+        try:
+            st = os.stat(ep.device)
+        except FileNotFoundError:
+            raise LinkError(
+                f"serial device {ep.device} does not exist: is the autopilot plugged in and powered? "
+                "(its USB port is usually /dev/ttyACM0, a telemetry radio /dev/ttyUSB0)"
+            ) from None
+        except OSError as exc:
+            raise LinkError(f"cannot open the serial device {ep.device}: {exc.strerror or exc}") from None
+        if not stat.S_ISCHR(st.st_mode):
+            raise LinkError(f"{ep.device} is not a serial device (not a character device)")
+    return ep
 
 
 def mavlink_module():
@@ -296,7 +326,7 @@ class MavConnection:
         on_warning: Callable[[str], None] | None = None,
     ):
         self.on_warning = on_warning
-        self.endpoint = parse_url(url)
+        self.endpoint = check_url(url)
         if lock_peer and self.endpoint.scheme != "udpin":
             raise LinkError(f"lock_peer applies to udpin links only, not {self.endpoint}")
         self.url = str(url)
@@ -331,6 +361,11 @@ class MavConnection:
         #: UDP: each datagram is parsed on its own (a MAVLink frame never spans two datagrams)
         self._datagrams = self.endpoint.scheme in ("udpin", "udpout")
         self._parsed: deque = deque()
+        #: the kernel stamps each UDP datagram as it enters the socket (link/arrival.py); False: stamped when read
+        self.kernel_timestamps = self._datagrams and enable_kernel_timestamps(self._master.port)
+        #: arrival (CLOCK_REALTIME s, the kernel's stamp) of the datagram of the message recv returned last; None
+        #: when unknown (no kernel stamps, a stream transport)
+        self.last_arrival_wall_s: float | None = None
         self.stats = LinkStats()
         self.listeners: list[Callable[[Any], None]] = []
         self._tlog = None
@@ -612,16 +647,17 @@ class MavConnection:
         what is left of a cut frame is dropped (counted in ``stats.bad``).
         """
         while self._parsed:
-            msg, addr = self._parsed.popleft()
+            msg, addr, stamp = self._parsed.popleft()
             if self.peer is not None and addr != self.peer:
                 self.stats.foreign += 1  # parsed before the lock, from another address
                 continue
             self._msg_addr = addr
+            self.last_arrival_wall_s = stamp
             return msg
         master = self._master
         for _ in range(10_000):
             try:
-                data, addr = master.port.recvfrom(65535)
+                data, addr, stamp = recv_stamped(master.port, 65535)
             except (BlockingIOError, InterruptedError):
                 return None
             except OSError as exc:
@@ -652,10 +688,10 @@ class MavConnection:
             self._reset_parser()
         for m in msgs:
             master.post_message(m)
-        self._parsed.extend((m, addr) for m in msgs)
+        self._parsed.extend((m, addr, stamp) for m in msgs)
         if not self._parsed:
             return None
-        msg, self._msg_addr = self._parsed.popleft()
+        msg, self._msg_addr, self.last_arrival_wall_s = self._parsed.popleft()
         return msg
 
     def drain(self, limit: int = 10_000) -> list:

@@ -20,10 +20,13 @@ from gameflight.config.schedule_check import check_schedule_for
 from gameflight.config.sitl import SitlConfig, VehicleTruth
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
+from gameflight.logs.gameflight_logs import record_of_result
 from gameflight.planner import plan
-from gameflight.report.flight_plots import plot_flight
-from gameflight.sim.flight import FlightResult, make_controller, simulate, sitl_disturbance_observer
+from gameflight.report.flight_report import plot_overview
+from gameflight.sim.flight import simulate
 from gameflight.sim.log import write_flight_log
+from gameflight.sim.result import FlightResult
+from gameflight.sim.world import make_controller, sitl_disturbance_observer
 
 __all__ = ["SitlOutcome", "fly_sitl", "CONTROLLERS"]
 
@@ -38,7 +41,7 @@ class SitlOutcome:
     controller: str  #: game, geometric or cascade
     result: FlightResult  #: the whole flight (time series, meta)
     #: the scores (:class:`~gameflight.sim.metrics.FlightSummary` fields) plus mission, controller,
-    #: alpha, beta ("inf" when infinite), disturbance, seed, rates, wall time, speed, saturation
+    #: alpha and beta ("inf" when infinite; the game only), disturbance, seed, rates, wall time, speed, saturation
     #: by channel and, when written, log_file and plot_file: what ``gameflight sitl --json`` prints
     summary: dict[str, Any]
     log_path: Optional[Path] = None  #: the CSV flight log (docs/flight-log.md), when asked
@@ -156,6 +159,10 @@ def fly_sitl(
     _check_suffix(plot, ".png", "--plot")
     if controller not in CONTROLLERS:
         raise InputError(f"--controller {controller!r}: choose game, geometric or cascade")
+    if controller != "game" and (alpha is not None or beta is not None):
+        raise InputError(
+            f"--alpha/--beta tune the game; --controller {controller} plays none (it tracks the same reference)"
+        )
     if duration is not None and not duration > 0:
         raise InputError(f"--duration {duration}: must be > 0 s")
     if disturbance is not None:
@@ -190,8 +197,6 @@ def fly_sitl(
         {
             "mission": m.name,
             "controller": controller,
-            "alpha": m.game.alpha,
-            "beta": "inf" if math.isinf(m.game.beta) else m.game.beta,
             "disturbance": result.meta["disturbance"],
             "seed": sitl.seed,
             "rate_hz": result.meta["rate_hz"],
@@ -208,7 +213,9 @@ def fly_sitl(
         out["hover_estimate"] = result.throttle.summary
     if observer is not None:  # the acceleration disturbance estimated at the end of the flight
         out["disturbance_observer"] = observer.as_dict()
-    if controller == "game":  # which game flew: the paper's (no blocks, 10 states) or an extended one
+    if controller == "game":  # which game flew (alpha, beta; the paper's 10 states or an extended one)
+        out["alpha"] = m.game.alpha  # a baseline controller plays no game: no alpha or beta in its summary
+        out["beta"] = "inf" if math.isinf(m.game.beta) else m.game.beta
         aug = sched.augmentation
         out["game_extensions"] = {"blocks": aug.blocks, "n_state": aug.n_state}
         if aug.integral:
@@ -218,8 +225,10 @@ def fly_sitl(
     if log is not None:
         write_flight_log(result, log)
         out["log_file"] = str(log)
-    if plot is not None:
-        plot_flight(result, plot, window=summary.window_s)
+    if plot is not None:  # the report's path and errors figures, the scored window labelled
+        record = record_of_result(result, name=f"{m.name}.csv")
+        record.window_s = tuple(summary.window_s)
+        plot_overview(record, plot)
         out["plot_file"] = str(plot)
     return SitlOutcome(
         mission_name=m.name, controller=controller, result=result, summary=out, log_path=log, plot_path=plot
