@@ -220,8 +220,6 @@ def fly_sitl(
         out["game_extensions"] = {"blocks": aug.blocks, "n_state": aug.n_state}
         if aug.integral:
             out["game_extensions"]["integrator_frozen_ticks"] = int(getattr(ctrl, "integrator_frozen_count", 0))
-            separated = int(getattr(ctrl, "integrator_separated_count", 0))
-            out["game_extensions"]["integrator_separated_ticks"] = separated
     if log is not None:
         write_flight_log(result, log)
         out["log_file"] = str(log)

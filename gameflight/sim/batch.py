@@ -348,6 +348,12 @@ def _gains(controller) -> np.ndarray:
     return out
 
 
+def _engage(controller) -> float:
+    """The integral separation threshold ||e_p|| (m) of a game controller; inf: integrate always."""
+    engage = getattr(controller, "integral_engage", None)
+    return float(engage) if engage is not None else math.inf
+
+
 def _schedule_arrays(schedule: Schedule, controller) -> dict:
     aug = schedule.augmentation
     hold = getattr(controller, "hold", None)
@@ -358,6 +364,7 @@ def _schedule_arrays(schedule: Schedule, controller) -> dict:
         "integral": game and bool(aug.integral),
         "rate_lag": game and bool(aug.rate_lag),
         "integral_limit": float(getattr(controller, "integral_limit", 0.0)),
+        "integral_engage": _engage(controller),
         "ctrl_dt": float(getattr(controller, "dt", schedule.dt)),
         "sched_t0": float(schedule.t[0]),
         "sched_dt": float(schedule.dt),
@@ -383,6 +390,7 @@ def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0
         s["integral"],
         s["rate_lag"],
         s["integral_limit"],
+        s["integral_engage"],
         s["ctrl_dt"],
         rate_dt,
         g,

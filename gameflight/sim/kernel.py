@@ -12,8 +12,9 @@ controller tick k (``t_k = k dt``) and each flight b:
    hover-thrust Kalman filter of :mod:`gameflight.core.hover_thrust`);
 3. the command: for the game (eq. 23) ``u = U*(t) - K(t) e_a`` with K(t), X*(t), U*(t) interpolated
    once per tick for the whole batch (the gains are the schedule's, shared by every flight), the
-   integral block's anti-windup, the rate-lag block fed the plant's actual body rates, and past t_f
-   the end hold of :mod:`gameflight.core.hold`; or a baseline of :mod:`gameflight.core.baselines`;
+   integral block's anti-windup (clamp, conditional integration, integral separation), the rate-lag
+   block fed the plant's actual body rates, and past t_f the end hold of :mod:`gameflight.core.hold`;
+   or a baseline of :mod:`gameflight.core.baselines`;
 4. the throttle path (``throttle = h_est tau / g`` clipped, ``tau_true = g throttle / h_true(t)``), the
    plant's clip and the saturation flags, ``note_clipped`` (the integral's anti-windup);
 5. the plant (:mod:`gameflight.sim.plant`): the command held, ``ceil(dt physics_rate_hz)`` RK4
@@ -923,6 +924,7 @@ def run_ticks(
     integral,
     rate_lag,
     integral_limit,
+    integral_engage,
     ctrl_dt,
     rate_dt,
     g,
@@ -1048,7 +1050,8 @@ def run_ticks(
                     u2 -= kt[2, i] * ea[i]
                     u3 -= kt[3, i] * ea[i]
                 ctrl[b, C_HAS_XIB] = 0.0
-                if integral:
+                # integral separation: no integration while ||e_p|| > integral_engage (inf: always)
+                if integral and ea[0] * ea[0] + ea[1] * ea[1] + ea[2] * ea[2] <= integral_engage * integral_engage:
                     for i in range(3):
                         ctrl[b, C_XIB + i] = ctrl[b, C_XI + i]
                         ctrl[b, C_XI + i] = min(
@@ -1130,7 +1133,7 @@ def warm_up() -> None:
     """
     f3 = np.zeros((1, 1, 1))
     run_ticks(
-        0, 0, CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, 0.01, 0.005, 9.81, 0.0, 0.01,
+        0, 0, CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, math.inf, 0.01, 0.005, 9.81, 0.0, 0.01,
         np.zeros((2, 4, 10)), np.zeros((2, 10)), np.zeros((2, 4)), np.zeros((2, 3)), 0.01, False,
         np.zeros((4, 10)), np.zeros(10), np.zeros(4), np.zeros((1, N_F)), np.zeros((1, N_I), dtype=np.int64),
         f3, np.zeros((1, 1, 3, 1, 3)), np.zeros((1, 1), dtype=np.int64), f3, f3, np.zeros((1, 14)), np.zeros(1),
