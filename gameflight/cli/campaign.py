@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from gameflight.cli.console import console
+from gameflight.cli.console import console, notice_engine_compile
 
 
 def campaign(
@@ -43,6 +43,7 @@ worst flights and how to fly them again) and draw the figures."""
     from gameflight.services.campaign import run_campaign
 
     out = console()
+    notice_engine_compile()
     with nullcontext(None) if json_out else campaign_progress(out, campaign_file.stem) as on_progress:
         outcome = run_campaign(
             campaign_file,

@@ -23,3 +23,15 @@ def styled(*parts):
     from rich.text import Text
 
     return Text.assemble(*parts)
+
+
+def notice_engine_compile() -> None:
+    """Say on stderr, before the first flight in a new environment, that the SITL engine compiles once."""
+    from gameflight.sim.kernel import compiled_in_cache
+
+    if not compiled_in_cache():
+        console(stderr=True).print(
+            "compiling the SITL engine once for this environment (numba; about a minute on 2 cores, "
+            "cached afterwards)...",
+            style="dim",
+        )

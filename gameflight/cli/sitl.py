@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from gameflight.cli.console import console
+from gameflight.cli.console import console, notice_engine_compile
 
 
 def sitl(
@@ -179,6 +179,7 @@ def sitl(
     from gameflight.services.sitl import fly_sitl
 
     out = console()
+    notice_engine_compile()
     with nullcontext(None) if json_out else sitl_progress(out, f"{mission.stem} ({controller})") as on_progress:
         outcome = fly_sitl(
             mission,

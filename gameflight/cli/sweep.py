@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from gameflight.cli.console import console
+from gameflight.cli.console import console, notice_engine_compile
 from gameflight.errors import InputError
 
 
@@ -46,6 +46,7 @@ alpha/beta map (Figs. 6-7)."""
     alpha_values = parse_values(alphas, "--alpha") if alphas else None
     beta_values = parse_values(betas, "--beta") if betas else None
     out = console()
+    notice_engine_compile()
     with nullcontext(None) if json_out else sweep_progress(out, mission.stem) as on_progress:
         outcome = sweep_mission(
             mission,

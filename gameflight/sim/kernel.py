@@ -39,6 +39,7 @@ arrays it is given, so the caller can report progress between calls.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit
@@ -1121,6 +1122,15 @@ def run_ticks(
                     )
                 sens[b, S_HAS_CMD] = 1.0
                 sens[b, S_CMD], sens[b, S_CMD + 1], sens[b, S_CMD + 2], sens[b, S_CMD + 3] = tc, wxc, wyc, wzc
+
+
+def compiled_in_cache() -> bool:
+    """Whether this environment holds the compiled kernel already (numba's cache index of :func:`run_ticks`);
+    True when that cannot be told (the caller then says nothing)."""
+    try:
+        return os.path.exists(run_ticks._cache._cache_file._index_path)
+    except Exception:  # numba's cache internals moved: no notice rather than a wrong one
+        return True
 
 
 def warm_up() -> None:
