@@ -19,9 +19,10 @@ from gameflight.core.controller import CommandLimits
 from gameflight.core.expm import expm_stack
 from gameflight.core.flatness import check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
+from gameflight.core.references.entry import with_entry
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
 from gameflight.core.state import G_STANDARD, Q
-from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
+from gameflight.errors import GameEscapeError, InfeasibleReference, InputError, SampledLoopUnstable
 
 #: the planner refuses gains whose sampled loop has a larger spectral radius. Not exactly 1:
 #: where the gains vanish (near t_f) the error dynamics are a chain of integrators, a
@@ -29,7 +30,18 @@ from gameflight.errors import GameEscapeError, InputError, SampledLoopUnstable
 #: under 0.2 % a second at 200 Hz.
 SAMPLED_LOOP_LIMIT = 1.001
 
-__all__ = ["plan", "plan_reference", "PlanSummary", "linearization_along", "critical_beta", "sampled_loop_radius"]
+__all__ = [
+    "plan",
+    "plan_entry",
+    "is_landed",
+    "EntryPlan",
+    "EntryTooFar",
+    "plan_reference",
+    "PlanSummary",
+    "linearization_along",
+    "critical_beta",
+    "sampled_loop_radius",
+]
 
 
 @dataclass(frozen=True)
@@ -276,18 +288,8 @@ def plan_reference(
     return sched, summary
 
 
-def plan(mission) -> Schedule:
-    """Plan the gain schedule of a loaded mission (``gameflight.load_mission``).
-
-    Raises
-    ------
-    InfeasibleReference, GameEscapeError
-        As :func:`plan_reference`.
-    SampledLoopUnstable
-        If the gains are too fast for the mission's control rate (a zero-order-hold loop
-        at ``rate_hz`` with these gains is unstable: the flight would diverge).
-    """
-    reference = mission.build_reference()
+def _mission_plan_args(mission) -> dict:
+    """The keyword arguments of :func:`plan_reference` for a mission (game, rate, limits, extensions, meta)."""
     vehicle = mission.vehicle_config
     limits = CommandLimits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
     game_spec = mission.game
@@ -298,13 +300,11 @@ def plan(mission) -> Schedule:
         if rate_loop is None:
             raise InputError("game.rate_lag needs the vehicle file's rate_loop (the mission has no resolved vehicle)")
         rate_lag = rate_loop.game_lag_s()
-    sched, _ = plan_reference(
-        reference,
+    return dict(
         alpha=mission.game.alpha,
         beta=mission.game.beta,
         rate_hz=mission.rate_hz,
         g=mission.g,
-        horizon_s=reference.duration,
         limits=limits,
         margin=vehicle.feasibility_margin if vehicle is not None else 1.0,
         meta={
@@ -317,6 +317,9 @@ def plan(mission) -> Schedule:
         integral_limit=integral.limit_m_s if integral is not None else None,
         rate_lag=rate_lag,
     )
+
+
+def _check_sampled_loop(sched: Schedule, mission) -> None:
     summary = sched.meta["plan"]
     if summary["sampled_loop_radius"] > SAMPLED_LOOP_LIMIT:
         raise SampledLoopUnstable(
@@ -326,7 +329,197 @@ def plan(mission) -> Schedule:
             summary["sampled_loop_radius"],
             summary["sampled_loop_worst_t"],
         )
+
+
+def plan(mission) -> Schedule:
+    """Plan the gain schedule of a loaded mission (``gameflight.load_mission``).
+
+    Raises
+    ------
+    InfeasibleReference, GameEscapeError
+        As :func:`plan_reference`.
+    SampledLoopUnstable
+        If the gains are too fast for the mission's control rate (a zero-order-hold loop
+        at ``rate_hz`` with these gains is unstable: the flight would diverge).
+    """
+    reference = mission.build_reference()
+    sched, _ = plan_reference(reference, horizon_s=reference.duration, **_mission_plan_args(mission))
+    _check_sampled_loop(sched, mission)
     return sched
+
+
+# ----------------------------------------------------------------------------- the entry
+
+
+class EntryTooFar(InputError):
+    """The vehicle is farther from the reference's start than ``fly.entry.max_distance_m`` (exit 2)."""
+
+
+@dataclass(frozen=True)
+class EntryPlan:
+    """A planned entry (:func:`plan_entry`): the one schedule of entry and mission, and what the entry is."""
+
+    schedule: Schedule  #: entry + mission, time 0 at the measured state; the mission's time 0 at ``entry_s``
+    kind: str  #: "takeoff" or "join"
+    entry_s: float  #: s
+    segments_s: tuple[float, ...]
+    distance_m: float  #: from the measured position to X*(0)
+    start_p_m: tuple[float, float, float]
+    peak_speed_m_s: float
+    peak_acc_m_s2: float
+    peak_tilt_deg: float
+    peak_rate_rad_s: float
+    stretch: int  #: how many times the first durations were lengthened (x 1.2 each) to meet the limits
+    plan_time_s: float  #: wall time of the whole entry plan (durations + game), s
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        del d["schedule"]
+        d["segments_s"] = list(self.segments_s)
+        d["start_p_m"] = list(self.start_p_m)
+        return d
+
+
+#: peak speed and acceleration of the rest-to-rest degree-7 polynomial over distance d in time T:
+#: 35/16 d/T and 7.513 d/T^2 (at tau = 0.276)
+_REST_PEAK_SPEED, _REST_PEAK_ACC = 35.0 / 16.0, 7.513
+#: lengthening factor of the duration search, and its number of tries (1.2^16 = 18.5)
+_STRETCH, _STRETCH_TRIES = 1.2, 16
+
+
+def _rest_span(distance_m: float, v_max: float, a_max: float, minimum_s: float = 1.0) -> float:
+    return max(minimum_s, _REST_PEAK_SPEED * distance_m / v_max, math.sqrt(_REST_PEAK_ACC * distance_m / a_max))
+
+
+def is_landed(p_m, v_m_s, entry_cfg) -> bool:
+    """Whether a measured pose is on the ground (``fly.entry.landed_height_m``, ``landed_speed_m_s``)."""
+    return float(p_m[2]) <= entry_cfg.landed_height_m and float(np.linalg.norm(v_m_s)) <= entry_cfg.landed_speed_m_s
+
+
+def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None, rate_hz: float | None = None):
+    """Plan the entry from a measured state to the mission's reference, and the game along both (issue 10).
+
+    The entry (:func:`gameflight.core.references.entry.with_entry`) is a take-off climb then a join when
+    ``landed`` (default :func:`is_landed`), else a join from the measured position, velocity and the
+    acceleration the attitude implies at hover thrust (``a = g (R e_z - e_z)``). Its durations start at
+    the rest-to-rest estimates for ``entry_cfg.max_speed_m_s`` and ``max_acc_m_s2`` (at least 1 s) and are
+    lengthened x1.2 until the entry's nominal (flatness, eqs. 9-16) keeps within the vehicle's thrust band
+    and body rates (its ``feasibility_margin``), the speed, acceleration and tilt limits (each at least the
+    reference's own at its start), and, from the ground, never below the ground. Then the game is solved
+    along entry and mission as one reference (:func:`plan_reference`, the mission's parameters), so the
+    gains along the entry are those of the same finite-horizon game.
+
+    Parameters
+    ----------
+    p_m, v_m_s : measured position (m), velocity (m/s), world frame ENU (3,)
+    q : measured attitude [w, x, y, z] body FLU to world ENU
+    entry_cfg : :class:`gameflight.config.fly.EntryConfig`
+
+    Raises
+    ------
+    EntryTooFar
+        The distance to X*(0) exceeds ``entry_cfg.max_distance_m`` (named in the message).
+    InputError
+        No durations within the limits (after 16 lengthenings), or the game fails as in :func:`plan`.
+    """
+    t_wall = time.perf_counter()
+    p0 = np.asarray(p_m, dtype=float).reshape(3)
+    v0 = np.asarray(v_m_s, dtype=float).reshape(3)
+    q0 = np.asarray(q, dtype=float).reshape(4)
+    g = mission.g
+    reference = mission.build_reference()
+    start = reference.sample(np.array([0.0]))
+    p_ref0, v_ref0, a_ref0 = start.pos[0], start.vel[0], start.acc[0]
+    distance = float(np.linalg.norm(p_ref0 - p0))
+    limit = entry_cfg.max_distance_m
+    if limit is not None and distance > limit:
+        raise EntryTooFar(
+            f"the vehicle at [{p0[0]:.2f}, {p0[1]:.2f}, {p0[2]:.2f}] m is {distance:.2f} m from the reference's "
+            f"start [{p_ref0[0]:.2f}, {p_ref0[1]:.2f}, {p_ref0[2]:.2f}] m, more than fly.entry.max_distance_m = "
+            f"{limit:g} m (--max-entry-distance): nothing was armed"
+        )
+    if landed is None:
+        landed = is_landed(p0, v0, entry_cfg)
+    args = _mission_plan_args(mission)
+    if rate_hz is not None:
+        args["rate_hz"] = float(rate_hz)
+    rate = args["rate_hz"]
+    limits, margin = args["limits"], args["margin"]
+    v_lim = max(entry_cfg.max_speed_m_s, float(np.linalg.norm(v_ref0)), float(np.linalg.norm(v0))) * (1.0 + 1e-6)
+    a_lim = max(entry_cfg.max_acc_m_s2, float(np.linalg.norm(a_ref0))) * (1.0 + 1e-6)
+    tilt_ref0 = math.degrees(math.atan2(math.hypot(a_ref0[0], a_ref0[1]), a_ref0[2] + g))
+    tilt_lim = max(entry_cfg.max_tilt_deg, tilt_ref0) * (1.0 + 1e-6)
+    yaw0 = float(quat.yaw_of(q0))
+    a0 = g * (quat.quat_to_rot(q0)[:, 2] - np.array([0.0, 0.0, 1.0]))
+    if landed:
+        climb = max(entry_cfg.min_climb_m, float(p_ref0[2] - p0[2]))
+        top = p0 + np.array([0.0, 0.0, climb])
+        gap = float(np.linalg.norm(p_ref0 - top))
+        spans = [
+            _rest_span(climb, min(entry_cfg.max_speed_m_s, v_lim), a_lim),
+            _rest_span(gap, entry_cfg.max_speed_m_s, a_lim) + float(np.linalg.norm(v_ref0)) / a_lim,
+        ]
+    else:
+        climb = 0.0
+        spans = [_rest_span(distance, entry_cfg.max_speed_m_s, a_lim) + float(np.linalg.norm(v_ref0 - v0)) / a_lim]
+    spans = [math.ceil(s * rate) / rate for s in spans]  # whole control periods: the mission's grid is kept
+    why = ""
+    for stretch in range(_STRETCH_TRIES):  # noqa: B007 (reported)
+        ref = with_entry(reference, p0, v0, yaw0, landed=landed, climb_m=climb, spans_s=tuple(spans), a0_m_s2=a0)
+        t = np.arange(0.0, ref.entry_s, 1.0 / min(rate, 100.0))
+        nom = nominal_trajectory(ref.sample(t), g)
+        speed = np.linalg.norm(nom.x[:, 3:6], axis=1)
+        acc_s = ref.sample(t).acc
+        acc = np.linalg.norm(acc_s, axis=1)
+        tilt = np.degrees(np.arctan2(np.hypot(acc_s[:, 0], acc_s[:, 1]), acc_s[:, 2] + g))
+        why, bad = "", None
+        checks = (
+            (speed > v_lim, lambda i, speed=speed: f"peak speed {speed[i]:.2f} m/s > {v_lim:.2f} m/s"),
+            (acc > a_lim, lambda i, acc=acc: f"peak acceleration {acc[i]:.2f} m/s^2 > {a_lim:.2f} m/s^2"),
+            (tilt > tilt_lim, lambda i, tilt=tilt: f"peak tilt {tilt[i]:.1f} deg > {tilt_lim:.1f} deg"),
+            (
+                (nom.x[:, 2] < float(p0[2]) - 1e-6) if landed else np.zeros(len(t), bool),
+                lambda i, z=nom.x[:, 2]: f"the entry dips to z = {z[i]:.2f} m, below the ground at {p0[2]:.2f} m",
+            ),
+        )
+        for over, say in checks:
+            if np.any(over):
+                bad = int(np.argmax(over))
+                why = say(bad)
+                break
+        if not why and limits is not None:
+            try:
+                check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, margin)
+            except InfeasibleReference as exc:
+                why = str(exc)
+                bad = int(np.searchsorted(t, exc.t)) if getattr(exc, "t", None) is not None else None
+        if not why:
+            break
+        # lengthen the segment where the limit is exceeded (both when it is not known)
+        seg = None if bad is None else int(np.searchsorted(np.cumsum(spans), t[min(bad, len(t) - 1)], side="right"))
+        spans = [
+            math.ceil(s * _STRETCH * rate) / rate if seg is None or i == min(seg, len(spans) - 1) else s
+            for i, s in enumerate(spans)
+        ]
+    else:
+        raise InputError(f"entry: no entry within the vehicle's limits ({why}, after {_STRETCH_TRIES} lengthenings)")
+    args["meta"] = dict(args["meta"], entry={"kind": ref.entry_kind, "entry_s": ref.entry_s})
+    sched, _ = plan_reference(ref, horizon_s=ref.duration, **args)
+    _check_sampled_loop(sched, mission)
+    return EntryPlan(
+        schedule=sched,
+        kind=ref.entry_kind,
+        entry_s=ref.entry_s,
+        segments_s=tuple(spans),
+        distance_m=distance,
+        start_p_m=tuple(float(x) for x in p0),
+        peak_speed_m_s=float(speed.max()),
+        peak_acc_m_s2=float(acc.max()),
+        peak_tilt_deg=float(tilt.max()),
+        peak_rate_rad_s=float(np.abs(nom.omega).max()),
+        stretch=stretch,
+        plan_time_s=time.perf_counter() - t_wall,
+    )
 
 
 def critical_beta(

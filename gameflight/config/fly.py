@@ -57,6 +57,9 @@ __all__ = [
     "parse_pose_spec",
     "FlyConfig",
     "HoverEstimatorConfig",
+    "EntryConfig",
+    "GeofenceConfig",
+    "DivergenceConfig",
 ]
 
 
@@ -139,6 +142,65 @@ class HoverEstimatorConfig(_Strict):
             min_height_m=self.min_height_m,
             pinned_s=self.pinned_s,
         )
+
+
+class EntryConfig(_Strict):
+    """``fly.entry``: how the measured state is joined to the reference at the switch (docs/flying.md, "Entry").
+
+    With ``mode: plan`` (the default of ``fly``) the flyer plans, once the first pose is there and before it
+    arms or asks for offboard, an entry from the measured state to X*(0) (:func:`gameflight.planner.plan_entry`:
+    a take-off climb when landed, a minimum-snap join otherwise) and flies entry and mission as one schedule.
+    ``none`` is the paper's step start (the schedule from its own X*(0), whatever the error). ``gameflight sitl``
+    flies ``none`` unless told ``--entry plan`` (its figures are the paper's).
+    """
+
+    mode: Literal["plan", "none"] = "plan"
+    #: refuse to start (exit 2, nothing armed) when the vehicle is farther than this from X*(0) (m; null: no limit)
+    max_distance_m: Optional[float] = Field(5.0, gt=0.0, le=1000.0)
+    #: peak speed of the entry (m/s; the reference's own speed at its start is always allowed)
+    max_speed_m_s: float = Field(1.0, gt=0.0, le=20.0)
+    #: peak acceleration of the entry (m/s^2; the reference's own at its start is always allowed)
+    max_acc_m_s2: float = Field(2.0, gt=0.0, le=30.0)
+    #: peak tilt of the entry's nominal attitude (deg; PX4 MPC_TILTMAX_AIR default 45)
+    max_tilt_deg: float = Field(30.0, gt=0.0, lt=90.0)
+    #: a pose at most this high (world z up, ground at 0) and slower than ``landed_speed_m_s`` is on the ground (m)
+    landed_height_m: float = Field(0.1, ge=-10.0, le=10.0)
+    landed_speed_m_s: float = Field(0.2, gt=0.0, le=5.0)
+    #: the take-off climbs to the reference's start height, but at least this much (m)
+    min_climb_m: float = Field(0.5, gt=0.0, le=100.0)
+
+
+class GeofenceConfig(_Strict):
+    """``fly.geofence``: an absolute box in the world frame (ENU, z up, m); a pose outside it ends the flight in Hold.
+
+    The ground start sits at z = 0: give ``min_m`` a z below it (a pose a few cm under 0 is noise).
+    """
+
+    min_m: tuple[float, float, float]  #: [x, y, z] lower corner, m
+    max_m: tuple[float, float, float]  #: [x, y, z] upper corner, m
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not all(lo < hi for lo, hi in zip(self.min_m, self.max_m)):
+            raise ValueError(f"geofence min_m {list(self.min_m)} must lie below max_m {list(self.max_m)} on every axis")
+        return self
+
+    def contains(self, p_enu) -> bool:
+        return all(lo <= float(x) <= hi for lo, x, hi in zip(self.min_m, p_enu, self.max_m))
+
+
+class DivergenceConfig(_Strict):
+    """``fly.divergence``: a flight whose position error grows while its commands saturate is ended in Hold.
+
+    Over the last ``window_s`` of tracking: at least ``saturated_fraction`` of the setpoints were clipped and the
+    position error grew by more than ``growth_m``. The linear design no longer describes such a loop
+    (issue 10: a far start saturated 2381 of 2502 setpoints, tilted 143 deg, and was reported completed).
+    """
+
+    enabled: bool = True
+    window_s: float = Field(1.0, gt=0.0, le=60.0)  #: s
+    growth_m: float = Field(0.3, gt=0.0, le=100.0)  #: m
+    saturated_fraction: float = Field(0.8, gt=0.0, le=1.0)
 
 
 # --------------------------------------------------------------------------- pose source specs
@@ -399,6 +461,12 @@ class FlyConfig(_Strict):
     velocity_filter: VelocityFilter = VelocityFilter()
     #: the in-flight hover-throttle estimate (on by default; docs/flying.md)
     hover_estimator: HoverEstimatorConfig = HoverEstimatorConfig()
+    #: the entry from the measured state to the reference (planned by default; docs/flying.md)
+    entry: EntryConfig = EntryConfig()
+    #: an absolute box (world frame ENU, m); a pose outside it ends the flight in Hold (null: none)
+    geofence: Optional[GeofenceConfig] = None
+    #: the divergence rule: error growing while saturated ends the flight in Hold
+    divergence: DivergenceConfig = DivergenceConfig()
 
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)

@@ -53,6 +53,18 @@ class EndReason(Enum):
         True,
     )
     STALLED = ("stalled", "the loop woke up later than fly.max_stall_s: its poses and setpoints are stale", True)
+    ENTRY_REFUSED = (
+        "entry refused",
+        "no entry was planned from where the vehicle is (too far from the reference's start, or none within the "
+        "limits): nothing was armed",
+        True,
+    )
+    GEOFENCE = ("geofence", "the vehicle left the box of fly.geofence", True)
+    DIVERGED = (
+        "diverged",
+        "the position error grew while the commands saturated (fly.divergence): the linear design no longer holds",
+        True,
+    )
     HANDOVER_UNACKED = (
         "hand-over not acknowledged",
         "the schedule was flown, but the autopilot did not acknowledge the hand-over (Hold or Land)",

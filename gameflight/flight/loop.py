@@ -79,6 +79,9 @@ class FlightResult:
     log_paths: dict = field(default_factory=dict)
     #: :meth:`~gameflight.core.thrust_map.HoverEstimateSummary.as_dict`: seed, final, status, time to valid
     hover_estimate: dict = field(default_factory=dict)
+    #: the planned entry (:attr:`~gameflight.flight.session.Session.entry_info`), None without one
+    entry: dict | None = None
+    horizon_s: float | None = None  #: the horizon of the schedule flown (entry + mission with an entry), s
 
 
 class _Realtime:
@@ -317,6 +320,8 @@ def run_flight(
         link_stats=link.stats_dict(),
         hover_throttle=session.shaper.hover_throttle,
         hover_estimate=session.shaper.thrust_map.summary().as_dict(),
+        entry=session.entry_info,
+        horizon_s=session.horizon,
     )
 
 

@@ -46,6 +46,8 @@ real-time loop around it.
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
@@ -53,6 +55,7 @@ import numpy as np
 
 from gameflight import frames
 from gameflight.core.state import P
+from gameflight.errors import InputError
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteCommand, Setpoint, SetpointShaper
 from gameflight.link.dialect import AutopilotDialect, AutopilotMode, CommandResult, CommandSpec, command_result_name
 from gameflight.pose.base import Pose
@@ -121,6 +124,12 @@ class Session:
         The autopilot's modes and commands (:func:`gameflight.link.dialects.dialect_for`).
     arm_wait_s : float
         How long to wait for someone else to arm without ``--arm``.
+    entry_planner : callable ``pose -> (controller, horizon_s, info)``, optional
+        ``fly.entry.mode: plan``: called once, at the end of PRESTREAM with the first fresh pose,
+        before anything is armed or switched; its controller and horizon replace the session's (the
+        schedule of entry and mission as one). An :class:`~gameflight.errors.InputError` it raises
+        ends the flight as ``entry refused`` with nothing commanded (exit 2). The distance limit is
+        then armed from the start (the entry begins at the vehicle).
     """
 
     def __init__(
@@ -136,6 +145,7 @@ class Session:
         now: float,
         dialect: AutopilotDialect,
         arm_wait_s: float = 30.0,
+        entry_planner: Callable | None = None,
     ):
         self.controller, self.horizon = controller, float(horizon)
         self.dialect = dialect
@@ -159,6 +169,10 @@ class Session:
         self._pending: _Pending | None = None
         self._last_setpoint: Setpoint = shaper.hover()
         self.converged = False  #: the position error has been below max_position_error_m (the distance limit is armed)
+        self.initial_error_m: float | None = None  #: position error at the first tracking tick (m)
+        self.entry_planner = entry_planner
+        self.entry_info: dict | None = None  #: what the entry planner returned (None: no entry planned)
+        self._recent: deque = deque()  #: (now, position error m, saturated) over fly.divergence.window_s
 
     # ------------------------------------------------------------------ events
     def on_heartbeat(self, now: float, base_mode: int, custom_mode: int) -> None:
@@ -334,18 +348,84 @@ class Session:
 
     def _too_far(self, now: float) -> bool:
         """The distance limit: True (and the flight ended) when the position error exceeds
-        ``max_position_error_m`` after it has once been below it (docs/safety.md)."""
+        ``max_position_error_m`` (docs/safety.md).
+
+        Armed from the start after a planned entry (it begins at the vehicle). From a step start
+        (``fly.entry.mode: none``) the error may first converge from its initial value e0: until it has
+        been below the limit once, the flight ends when it exceeds e0 + the limit (it grows instead).
+        """
         limit = self.config.max_position_error_m
         e = getattr(self.controller, "last_error", None)
         if limit is None or e is None:
             return False
         err = float(np.linalg.norm(e[P]))
+        if self.initial_error_m is None:
+            self.initial_error_m = err
         if err <= limit:
             self.converged = True
             return False
         if not self.converged:
-            return False  # still converging from the start: not armed yet
+            if err <= self.initial_error_m + limit:
+                return False  # still converging from the start
+            self._end(
+                now,
+                EndReason.TOO_FAR,
+                f"position error {err:.2f} m grew beyond its initial {self.initial_error_m:.2f} m plus "
+                f"fly.max_position_error_m = {limit:g} m",
+            )
+            return True
         self._end(now, EndReason.TOO_FAR, f"position error {err:.2f} m exceeds fly.max_position_error_m = {limit:g} m")
+        return True
+
+    def _outside(self, now: float) -> bool:
+        """The geofence (``fly.geofence``, world frame ENU): True (and the flight ended) when the pose is outside."""
+        fence = getattr(self.config, "geofence", None)
+        if fence is None or self.pose is None or fence.contains(self.pose.p):
+            return False
+        p = self.pose.p
+        self._end(
+            now,
+            EndReason.GEOFENCE,
+            f"position [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m is outside fly.geofence "
+            f"{list(fence.min_m)} .. {list(fence.max_m)} m",
+        )
+        return True
+
+    def _diverging(self, now: float) -> bool:
+        """The divergence rule (``fly.divergence``): True (and the flight ended) when, over the last window,
+        most setpoints were clipped and the position error grew by more than ``growth_m``."""
+        rule = getattr(self.config, "divergence", None)
+        e = getattr(self.controller, "last_error", None)
+        if rule is None or not rule.enabled or e is None:
+            return False
+        err = float(np.linalg.norm(e[P]))
+        recent = self._recent
+        recent.append((now, err, bool(self.shaper.last_saturated)))
+        while recent and now - recent[0][0] > rule.window_s:
+            recent.popleft()
+        if now - recent[0][0] < 0.95 * rule.window_s:
+            return False  # not a whole window yet
+        saturated = sum(1 for r in recent if r[2]) / len(recent)
+        growth = err - recent[0][1]
+        if saturated < rule.saturated_fraction or growth <= rule.growth_m:
+            return False
+        self._end(
+            now,
+            EndReason.DIVERGED,
+            f"position error grew {recent[0][1]:.2f} -> {err:.2f} m in {now - recent[0][0]:.2f} s with "
+            f"{100 * saturated:.0f} % of the setpoints saturated (fly.divergence)",
+        )
+        return True
+
+    def _plan_entry(self, now: float) -> bool:
+        """Plan the entry from the newest pose (once); False when it was refused (the flight is then over)."""
+        try:
+            controller, horizon, info = self.entry_planner(self.pose)
+        except InputError as exc:
+            self._end(now, EndReason.ENTRY_REFUSED, str(exc), ask_hold=False)
+            return False
+        self.controller, self.horizon, self.entry_info = controller, float(horizon), dict(info)
+        self.converged = True  # the entry starts at the vehicle: the distance limit holds from the start
         return True
 
     def describe(self, out: TickOutput) -> TickOutput:
@@ -372,6 +452,12 @@ class Session:
                 return self.tick(now) if self.phase is Phase.HANDOVER else TickOutput(None)
         if ph is Phase.PRESTREAM:
             if now - self.phase_since >= cfg.prestream_s and self._pose_fresh(now):
+                if self.entry_planner is not None and self.entry_info is None:
+                    # the entry is planned here, before anything is armed or switched; this tick took the
+                    # planning time, so the next one (a late one: harmless before the switch) goes on
+                    if not self._plan_entry(now):
+                        return TickOutput(None)
+                    return TickOutput(self.shaper.hover())
                 if self.armed:
                     self._enter(Phase.SWITCHING, now)
                 elif self.arm:
@@ -433,7 +519,9 @@ class Session:
             except NonFiniteCommand as exc:
                 self._end(now, EndReason.NON_FINITE, str(exc))
                 return self.tick(now)
-            if self._too_far(now) or self._hover_failed(now):  # this setpoint is not sent: Hold instead
+            if (
+                self._too_far(now) or self._outside(now) or self._diverging(now) or self._hover_failed(now)
+            ):  # this setpoint is not sent: Hold instead
                 return self.tick(now)
             return out
         if ph is Phase.HANDOVER:

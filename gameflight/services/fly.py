@@ -40,7 +40,7 @@ from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
 from gameflight.errors import FlightAborted, InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
-from gameflight.flight.failsafe import FailsafeMonitor, SetpointShaper
+from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
 from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, wait_for_input
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.preflight import check_required_params, shorten_offboard_loss
@@ -48,7 +48,7 @@ from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection, load_signing_key, parse_url
 from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
 from gameflight.link.logfile import create_log, make_log_dir
-from gameflight.planner import plan
+from gameflight.planner import plan, plan_entry
 from gameflight.sim.log import CsvLogWriter
 
 __all__ = ["BACKENDS", "FlightSetup", "FlyResult", "LINK_OPENERS", "flight_config", "fly", "fly_over", "prepare_flight"]
@@ -73,6 +73,9 @@ class FlightSetup:
     signing_key: bytes | None = None
     autopilot: str = "auto"  #: --autopilot: "auto" (from the heartbeat), "px4" or "ardupilot"
     set_params: bool = False  #: --set-params: set the dialect's required parameters, restore them at the end
+    #: "plan": plan an entry from the measured state at the switch (:func:`prepare_flight` takes ``fly.entry.mode``,
+    #: ``plan`` by default); "none": fly ``schedule`` from its own X*(0) (the paper's step start)
+    entry: str = "none"
     #: filled by the flight: {"csv": CsvLogWriter.health(), "tlog_errors": n} (a failed log degrades, docs/safety.md)
     log_health: dict = field(default_factory=dict)
 
@@ -97,27 +100,43 @@ class FlyResult:
     flight: FlightResult
     summary: dict
 
-    def failsafe_error(self) -> FlightAborted | None:
-        """The :class:`FlightAborted` (exit 4) to raise when a failsafe ended the flight, else None."""
+    def failsafe_error(self) -> FlightAborted | InputError | None:
+        """The :class:`FlightAborted` (exit 4) to raise when a failsafe ended the flight, an :class:`InputError`
+        (exit 2) when the entry was refused (nothing armed), else None."""
         r = self.flight
         if not r.reason.failsafe:
             return None
+        if r.reason is EndReason.ENTRY_REFUSED:  # bad input for this start, found before anything was armed
+            return InputError(f"{r.reason.key}: {r.detail}")
         action = r.handover_mode or "none (the autopilot's own mode stands)"
         if r.handover_mode and r.handover_acked is False:
             action += " (not acknowledged)"
         return FlightAborted(f"{r.reason.key}: {r.detail}", action=action)
 
 
-_OPTION_OF_FIELD = {"rate_hz": "--rate", "hold_s": "--hold-s", "pose": "--pose", "end_action": "--land"}
+_OPTION_OF_FIELD = {
+    "rate_hz": "--rate",
+    "hold_s": "--hold-s",
+    "pose": "--pose",
+    "end_action": "--land",
+    "entry.mode": "--entry",
+    "entry.max_distance_m": "--max-entry-distance",
+}
 BACKENDS = ("pymavlink", "mavsdk")
 
 
-def flight_config(mission, *, pose=None, rate=None, hold_s=None, land=False) -> FlyConfig:
+def flight_config(
+    mission, *, pose=None, rate=None, hold_s=None, land=False, entry=None, max_entry_distance=None
+) -> FlyConfig:
     """The mission's ``fly:`` section with the command-line overrides, validated (:class:`InputError` by field)."""
     merged = mission.fly.model_dump()
     for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
         if value is not None:
             merged[key] = value
+    if entry is not None:
+        merged["entry"]["mode"] = entry
+    if max_entry_distance is not None:
+        merged["entry"]["max_distance_m"] = max_entry_distance
     if land:
         merged["end_action"] = "land"
     if merged.get("rate_hz") is None:
@@ -149,9 +168,16 @@ def prepare_flight(
     force_schedule: bool = False,
     autopilot: str = "auto",
     set_params: bool = False,
+    entry: str | None = None,
+    max_entry_distance: float | None = None,
 ) -> FlightSetup:
     """Check the options, load the mission, load or plan the schedule, make the log folder
-    (:class:`InputError`, exit 2)."""
+    (:class:`InputError`, exit 2).
+
+    ``entry`` (``--entry``): ``plan`` or ``none``, default ``fly.entry.mode`` (``plan``); with ``--schedule``
+    the default is ``none`` (the file's gains are flown from its own start) and ``plan`` is refused.
+    ``max_entry_distance`` (``--max-entry-distance``, m) overrides ``fly.entry.max_distance_m``.
+    """
     if backend not in BACKENDS:
         raise InputError(f"--backend must be pymavlink or mavsdk, not {backend!r}")
     if autopilot not in AUTOPILOT_CHOICES:
@@ -161,8 +187,18 @@ def prepare_flight(
         if backend == "mavsdk":
             raise InputError("--signing-key is supported with --backend pymavlink only")
         key = load_signing_key(signing_key)
+    if entry is not None and entry not in ("plan", "none"):
+        raise InputError(f"--entry must be plan or none, not {entry!r}")
+    if entry == "plan" and schedule_path is not None:
+        raise InputError(
+            "--entry plan plans entry and mission at the switch: it cannot fly a --schedule file (use --entry none)"
+        )
     mission = load_mission(mission_path)
-    config = flight_config(mission, pose=pose, rate=rate, hold_s=hold_s, land=land)
+    if schedule_path is not None and entry is None:
+        entry = "none"
+    config = flight_config(
+        mission, pose=pose, rate=rate, hold_s=hold_s, land=land, entry=entry, max_entry_distance=max_entry_distance
+    )
     if backend == "mavsdk" and config.forward_odometry_hz > 0 and not config.pose.feeds_on_link:
         raise InputError(
             "fly.forward_odometry_hz: pose forwarding is supported with --backend pymavlink only "
@@ -184,7 +220,7 @@ def prepare_flight(
             pass
     except OSError as exc:
         raise InputError(f"cannot write in the log folder {log_dir}: {exc.strerror or exc}") from None
-    return FlightSetup(mission, schedule, config, log_dir, backend, key, autopilot, set_params)
+    return FlightSetup(mission, schedule, config, log_dir, backend, key, autopilot, set_params, config.entry.mode)
 
 
 # ----------------------------------------------------------------------------- the links
@@ -276,6 +312,8 @@ def fly(
         "pose": flight.pose_stats,
         "link": flight.link_stats,
         "backend": setup.backend,
+        "entry": flight.entry if flight.entry is not None else {"mode": setup.entry},
+        "schedule_horizon_s": flight.horizon_s,
         "logs": {"tlog": str(setup.tlog_path), "csv": str(setup.csv_path)},
     }
     if setup.log_health:
@@ -319,6 +357,30 @@ def _assemble_and_run(
         if link is not None:
             link.close()
             setup.log_health["tlog_errors"] = getattr(link, "tlog_errors", 0)  # a test double may have no tlog
+
+
+def _entry_planner(setup: FlightSetup, on_event: EventCallback):
+    """The session's entry planner (``fly.entry.mode: plan``): pose -> (controller, horizon, info).
+
+    :func:`gameflight.planner.plan_entry` from the pose (position, velocity, attitude; landed or in the
+    air), the mission's game along entry and mission; its wall time is on the critical path (reported as
+    ``plan_time_s``, benchmarks/bench_plan.py).
+    """
+    cfg, mission = setup.config, setup.mission
+
+    def plan_it(pose):
+        entry = plan_entry(mission, pose.p, pose.v, pose.q, cfg.entry)
+        info = {"mode": "plan", **entry.as_dict()}
+        on_event(
+            "info",
+            f"entry planned: {entry.kind} of {entry.entry_s:.2f} s from {entry.distance_m:.2f} m "
+            f"(peak {entry.peak_speed_m_s:.2f} m/s, {entry.peak_tilt_deg:.1f} deg; planned in "
+            f"{1e3 * entry.plan_time_s:.0f} ms); the mission starts at schedule time {entry.entry_s:.2f} s",
+        )
+        setup.schedule = entry.schedule  # the one schedule flown (and logged)
+        return GameController(entry.schedule, dt=1.0 / cfg.rate_hz), entry.schedule.horizon, info
+
+    return plan_it
 
 
 def fly_over(
@@ -399,6 +461,7 @@ def fly_over(
     shaper = SetpointShaper(vehicle, hover_override, mission.g, thrust_map=thrust_map)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
     controller = GameController(setup.schedule, dt=1.0 / cfg.rate_hz)  # dt: the integrator's step
+    entry_planner = _entry_planner(setup, on_event) if setup.entry == "plan" else None
     session = Session(
         controller,
         setup.schedule.horizon,
@@ -409,6 +472,7 @@ def fly_over(
         land=cfg.end_action == "land",
         now=clock(),
         dialect=dialect,
+        entry_planner=entry_planner,
     )
     link.attach(session)
     meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz}
