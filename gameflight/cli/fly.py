@@ -35,7 +35,21 @@ def fly(
         "the vehicle's limits are still checked (docs/safety.md).",
     ),
     arm: bool = typer.Option(False, "--arm", help="Arm the vehicle (otherwise wait for it to be armed)."),
-    land: bool = typer.Option(False, "--land", help="Land at the end instead of switching to Hold."),
+    land: bool = typer.Option(
+        False, "--land", help="After the calm end, the autopilot's Land (descent and disarm) instead of Hold."
+    ),
+    entry: Optional[str] = typer.Option(
+        None,
+        "--entry",
+        help="plan: join the measured state to the reference by a planned take-off or join (default, fly.entry); "
+        "none: the paper's step start (default with --schedule).",
+    ),
+    max_entry_distance: Optional[float] = typer.Option(
+        None,
+        "--max-entry-distance",
+        help="With --entry plan: refuse to start (exit 2, nothing armed) farther than this from the reference's "
+        "start, m (default fly.entry.max_distance_m, 5 m).",
+    ),
     pose: Optional[str] = typer.Option(
         None, "--pose", help="Pose source: mavlink (default), udp://HOST:PORT, mocap:TYPE://HOST (docs/pose-feed.md)."
     ),
@@ -96,6 +110,8 @@ def fly(
         signing_key=signing_key,
         autopilot=autopilot,
         set_params=set_params,
+        entry=entry,
+        max_entry_distance=max_entry_distance,
     )
     render = FlyRenderer(console, setup, dashboard=not no_dashboard and console.is_terminal)
     _sigterm_interrupts()

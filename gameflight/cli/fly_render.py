@@ -46,6 +46,16 @@ def summary_table(s: dict) -> Table:
     t.add_column()
     t.add_row("end", f"{s['reason']} ({s['detail']})")
     t.add_row("handover", f"{s['handover_mode']} acked={s['handover_acked']}")
+    entry = s.get("entry") or {}
+    if entry.get("mode") == "plan" and "entry_s" in entry:
+        t.add_row(
+            "entry",
+            f"{entry['kind']} {entry['entry_s']:.2f} s from {entry['distance_m']:.2f} m "
+            f"(peak {entry['peak_speed_m_s']:.2f} m/s, tilt {entry['peak_tilt_deg']:.1f} deg), planned in "
+            f"{1e3 * entry['plan_time_s']:.0f} ms; mission from schedule time {entry['entry_s']:.2f} s",
+        )
+    elif entry.get("mode"):
+        t.add_row("entry", str(entry["mode"]))
     t.add_row(
         "flown",
         f"{s['flown_s']:.2f} s; position error max {100 * s['max_error_m']:.1f} cm, "

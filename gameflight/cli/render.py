@@ -171,6 +171,16 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     busy = ", ".join(f"{k} {v:.3f} s" for k, v in sat.items() if v > 0) or "none"
     table.add_row("time in saturation", f"{s['saturation_time_s']:.3f} s ({busy})")
     table.add_row("final error", f"{s['final_error_m'] * 100:.3f} cm")
+    if "max_error_whole_flight_m" in s:
+        table.add_row("max error (whole flight)", f"{s['max_error_whole_flight_m'] * 100:.3f} cm")
+    entry = s.get("entry") or {}
+    if entry.get("mode") == "plan":
+        table.add_row(
+            "entry",
+            f"{entry['kind']} {entry['entry_s']:.2f} s from {entry['distance_m']:.2f} m (peak "
+            f"{entry['peak_speed_m_s']:.2f} m/s, tilt {entry['peak_tilt_deg']:.1f} deg), planned in "
+            f"{1e3 * entry['plan_time_s']:.0f} ms; the mission from t = {entry['entry_s']:.2f} s",
+        )
     if "hover_estimate" in s:
         truth = s.get("vehicle_truth") or {}
         h = s["hover_estimate"]

@@ -111,10 +111,26 @@ def sitl(
         "restarted vehicle refuses replayed frames (default: ~/.local/state/gameflight/signing-FINGERPRINT.json; "
         "'none': not kept).",
     ),
+    entry: str = typer.Option(
+        "none",
+        "--entry",
+        help="Without --mavlink: none (default: the paper's step start from the initial state) or plan (the entry "
+        "fly plans: take-off or join to the reference's start, flown with the mission as one schedule).",
+    ),
+    initial_position: Optional[tuple[float, float, float]] = typer.Option(
+        None,
+        "--initial-position",
+        help="Start the vehicle here at rest, level (X Y Z in m, world z up; Z = 0: on the ground) instead of "
+        "sitl.initial_state.",
+    ),
+    rate_lag: Optional[float] = typer.Option(
+        None, "--rate-lag", help="The plant's body-rate lag, s (sitl.plant.rate_time_constant_s)."
+    ),
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
+        from gameflight.config.mission import load_mission
         from gameflight.errors import InputError
         from gameflight.vehicle_sim.ardupilot import sim_dialect
 
@@ -123,9 +139,11 @@ def sitl(
                 "--hover-estimator/--no-hover-estimator: with --mavlink the estimator is the flyer's "
                 "(fly.hover_estimator of the mission gameflight fly flies)"
             )
+        if entry != "none":
+            raise InputError("--entry: with --mavlink the entry is the flyer's (gameflight fly --entry)")
 
         serve_command(
-            mission=mission,
+            mission=load_mission(mission).with_sitl_start(initial_position, rate_lag),
             url=mavlink,
             console=console(),
             disturbance=disturbance,
@@ -164,5 +182,8 @@ def sitl(
             reported_hover_throttle=reported_hover_throttle,
             hover_sag_per_s=hover_sag,
             hover_estimator=hover_estimator,
+            entry=entry,
+            initial_position=initial_position,
+            rate_lag=rate_lag,
         )
     render_sitl(outcome, out, json_out=json_out)

@@ -190,6 +190,36 @@ class Mission(_Strict):
             raise MissionError([problem], file=self.source_path) from None
         return self.model_copy(update={"game": game})
 
+    def with_sitl_start(
+        self, position: tuple[float, float, float] | None = None, rate_time_constant_s: float | None = None
+    ) -> Mission:
+        """This mission with the simulated vehicle's start and rate lag replaced (``sitl --initial-position``,
+        ``--rate-lag``), validated like the file.
+
+        ``position`` (m, world z up) starts the plant there at rest and level (yaw 0); ``z <= 0`` is on the
+        ground. ``rate_time_constant_s`` is the plant's first-order body-rate lag (s). ``None`` keeps the
+        mission's value. Raises :class:`~gameflight.errors.InputError` naming the option.
+        """
+        sitl = self.sitl
+        if position is not None:
+            try:
+                start = type(sitl.initial_state)(position=tuple(float(x) for x in position))
+            except (ValidationError, TypeError, ValueError) as exc:
+                raise InputError(f"--initial-position {position!r}: {_first_line(exc)}") from None
+            if not all(math.isfinite(x) for x in start.position):
+                raise InputError(f"--initial-position {list(position)}: must be three finite numbers (m)")
+            sitl = sitl.model_copy(update={"initial_state": start})
+        if rate_time_constant_s is not None:
+            try:
+                plant = type(sitl.plant).model_validate(
+                    {**sitl.plant.model_dump(), "rate_time_constant_s": float(rate_time_constant_s)}
+                )
+            except ValidationError as exc:
+                msg = exc.errors(include_url=False)[0]["msg"]
+                raise InputError(f"--rate-lag {rate_time_constant_s!r}: {msg}") from None
+            sitl = sitl.model_copy(update={"plant": plant})
+        return self if sitl is self.sitl else self.model_copy(update={"sitl": sitl})
+
     def with_extensions(self, integral: bool | None = None, rate_lag: bool | None = None) -> Mission:
         """This mission with the game's extensions switched on or off (``None`` keeps the mission's choice).
 

@@ -21,7 +21,7 @@ from gameflight.config.sitl import SitlConfig, VehicleTruth
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
 from gameflight.logs.gameflight_logs import record_of_result
-from gameflight.planner import plan
+from gameflight.planner import plan, plan_entry
 from gameflight.report.flight_report import plot_overview
 from gameflight.sim.flight import FlightResult, make_controller, simulate
 from gameflight.sim.log import write_flight_log
@@ -123,6 +123,9 @@ def fly_sitl(
     reported_hover_throttle: Optional[float] = None,
     hover_sag_per_s: Optional[float] = None,
     hover_estimator: Optional[bool] = None,
+    entry: str = "none",
+    initial_position: Optional[tuple[float, float, float]] = None,
+    rate_lag: Optional[float] = None,
 ) -> SitlOutcome:
     """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
 
@@ -146,6 +149,12 @@ def fly_sitl(
         (nature's thrust: docs/robustness.md); None keeps the mission's.
     hover_estimator : fly the hover-throttle estimator or not (None: ``sitl.hover_estimator``, unset: on when the
         vehicle differs from its file).
+    entry : ``none`` (the default: the paper's step start, section V's figures) or ``plan``: the entry ``fly``
+        plans (:func:`gameflight.planner.plan_entry`, ``fly.entry``) from the plant's initial state, flown with
+        the mission as one schedule; the score window is then shifted by the entry's length (mission time).
+    initial_position : start the plant here at rest, level (m; z <= 0: on the ground), instead of
+        ``sitl.initial_state``.
+    rate_lag : the plant's body-rate lag, s (``sitl.plant.rate_time_constant_s``).
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for bad options, mission or game;
     :class:`~gameflight.errors.FlightAborted` (exit 4) for a flight that diverges.
@@ -158,10 +167,23 @@ def fly_sitl(
         raise InputError(f"--duration {duration}: must be > 0 s")
     if disturbance is not None:
         preset(disturbance)  # fail early on a bad name
+    if entry not in ("plan", "none"):
+        raise InputError(f"--entry must be plan or none, not {entry!r}")
+    if entry == "plan" and schedule is not None:
+        raise InputError("--entry plan plans entry and mission together: it cannot fly a --schedule file")
     m = _with_game_options(load_mission(mission_path), alpha, beta).with_extensions(integral, rate_lag_aware)
+    m = m.with_sitl_start(initial_position, rate_lag)
     if schedule is not None and (integral is not None or rate_lag_aware is not None):
         raise InputError("--schedule flies a planned schedule: --integral/--rate-lag-aware cannot change it")
     sched = _schedule_for(m, schedule, alpha is not None or beta is not None, force_schedule)
+    entry_plan = None
+    if entry == "plan":
+        init = m.sitl.initial_state
+        entry_plan = plan_entry(m, init.position, init.velocity, init.quaternion, m.fly.entry)
+        sched = entry_plan.schedule
+        if window is None:  # the mission's window, in mission time
+            w0, w1 = m.sitl.metrics.window_s
+            window = (w0 + entry_plan.entry_s, (w1 + entry_plan.entry_s) if w1 is not None else None)
     sitl = _sitl_with_truth(
         _sitl_with_seed(m, seed),
         hover_throttle=true_hover_throttle,
@@ -196,6 +218,9 @@ def fly_sitl(
             "wall_time_s": result.wall_time_s,
             "speed_vs_real_time": summary.duration_s / result.wall_time_s if result.wall_time_s > 0 else None,
             "saturation_by_channel_s": result.saturation_time_by_channel(),
+            "max_error_whole_flight_m": float(result.position_error.max()),
+            "rate_lag_s": float(getattr(m.sitl.plant, "rate_time_constant_s", 0.0)),
+            "entry": {"mode": "plan", **entry_plan.as_dict()} if entry_plan is not None else {"mode": "none"},
         }
     )
     if summary.window_note is not None:  # the window scores are None (JSON null): say why
