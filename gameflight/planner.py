@@ -450,22 +450,45 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
     tilt_ref0 = math.degrees(math.atan2(math.hypot(a_ref0[0], a_ref0[1]), a_ref0[2] + g))
     tilt_lim = max(entry_cfg.max_tilt_deg, tilt_ref0) * (1.0 + 1e-6)
     yaw0 = float(quat.yaw_of(q0))
-    a0 = g * (quat.quat_to_rot(q0)[:, 2] - np.array([0.0, 0.0, 1.0]))
+    a0 = np.zeros(3) if landed else g * (quat.quat_to_rot(q0)[:, 2] - np.array([0.0, 0.0, 1.0]))
+    v_start = np.zeros(3) if landed else v0
+    moving = float(np.abs(np.stack([start.vel[0], start.acc[0], start.jerk[0]])).max()) > 1e-6
+    v_max = entry_cfg.max_speed_m_s
+    stops = []  # rest points: the top of the climb, the start of the join
+    spans = []
     if landed:
         climb = max(entry_cfg.min_climb_m, float(p_ref0[2] - p0[2]))
-        top = p0 + np.array([0.0, 0.0, climb])
-        gap = float(np.linalg.norm(p_ref0 - top))
-        spans = [
-            _rest_span(climb, min(entry_cfg.max_speed_m_s, v_lim), a_lim),
-            _rest_span(gap, entry_cfg.max_speed_m_s, a_lim) + float(np.linalg.norm(v_ref0)) / a_lim,
-        ]
+        stops.append(p0 + np.array([0.0, 0.0, climb]))
+        spans.append(_rest_span(climb, v_max, a_lim))
+    join_s = max(1.0, 3.0 * float(np.linalg.norm(v_ref0)) / a_lim) if moving else 0.0
+
+    def join_start(span: float) -> np.ndarray:
+        return p_ref0 - 0.5 * v_ref0 * span
+
+    here = stops[-1] if stops else p0
+    if moving:
+        p_b = join_start(join_s)
+        spans.append(
+            _rest_span(float(np.linalg.norm(p_b - here)), v_max, a_lim) + float(np.linalg.norm(v_start)) / a_lim
+        )
+        spans.append(join_s)
     else:
-        climb = 0.0
-        spans = [_rest_span(distance, entry_cfg.max_speed_m_s, a_lim) + float(np.linalg.norm(v_ref0 - v0)) / a_lim]
+        spans.append(_rest_span(distance if not landed else float(np.linalg.norm(p_ref0 - here)), v_max, a_lim))
+        spans[-1] += float(np.linalg.norm(v_start)) / a_lim
     spans = [math.ceil(s * rate) / rate for s in spans]  # whole control periods: the mission's grid is kept
     why = ""
     for stretch in range(_STRETCH_TRIES):  # noqa: B007 (reported)
-        ref = with_entry(reference, p0, v0, yaw0, landed=landed, climb_m=climb, spans_s=tuple(spans), a0_m_s2=a0)
+        rest = list(stops) + ([join_start(spans[-1])] if moving else [])
+        ref = with_entry(
+            reference,
+            p0,
+            v_start,
+            yaw0,
+            rest_points_m=rest,
+            spans_s=tuple(spans),
+            a0_m_s2=a0,
+            kind="takeoff" if landed else "join",
+        )
         t = np.arange(0.0, ref.entry_s, 1.0 / min(rate, 100.0))
         nom = nominal_trajectory(ref.sample(t), g)
         speed = np.linalg.norm(nom.x[:, 3:6], axis=1)
@@ -495,11 +518,11 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
                 bad = int(np.searchsorted(t, exc.t)) if getattr(exc, "t", None) is not None else None
         if not why:
             break
-        # lengthen the segment where the limit is exceeded (both when it is not known)
+        # lengthen the segment where the limit is exceeded (all of them when it is not known)
         seg = None if bad is None else int(np.searchsorted(np.cumsum(spans), t[min(bad, len(t) - 1)], side="right"))
         spans = [
-            math.ceil(s * _STRETCH * rate) / rate if seg is None or i == min(seg, len(spans) - 1) else s
-            for i, s in enumerate(spans)
+            math.ceil(x * _STRETCH * rate) / rate if seg is None or i == min(seg, len(spans) - 1) else x
+            for i, x in enumerate(spans)
         ]
     else:
         raise InputError(f"entry: no entry within the vehicle's limits ({why}, after {_STRETCH_TRIES} lengthenings)")

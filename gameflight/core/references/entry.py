@@ -8,13 +8,15 @@ and whose time ``entry_s`` is the original reference's time 0.
 Segments (world frame z up, m, s), each per axis the degree-7 polynomial in
 tau = (t - t_i) / T_i with position, velocity, acceleration and jerk given at both ends
 (8 conditions, 8 coefficients: the unique minimiser of the integrated squared snap with
-those end conditions, Mellinger & Kumar 2011)::
+those end conditions, Mellinger & Kumar 2011), chained through points where it stops::
 
-    take-off (landed):  (p0, 0, 0, 0)              -> (p0 + dz e_z, 0, 0, 0)        (vertical, rest to rest)
-    join:               (p_a, v_a, a_a, 0)          -> (p*(0), v*(0), a*(0), j*(0))
+    measured (p0, v0, a0, 0) -> rest at r_1 -> ... -> rest at r_K -> (p*(0), v*(0), a*(0), j*(0))
 
-A vehicle in the air gets only the join, from its measured position, velocity and
-acceleration; a landed one climbs first, then joins from rest. The yaw follows a degree-5
+The planner stops a landed vehicle at the top of a vertical climb (r_1 = p0 + dz e_z), and,
+when the reference starts moving, at the start of a short join r_K = p*(0) - v*(0) T_j / 2
+(the distance a smooth ramp from rest to v*(0) covers in T_j): one long segment matching the
+reference's acceleration and jerk would swing (those enter its end conditions as a T^2 and
+j T^3), a long transit is rest to rest instead. The yaw follows a degree-5
 polynomial over the whole entry from the measured yaw (at rest) to psi*(0) with its rate and
 acceleration (psi*(0) taken on the branch nearest the measured yaw). Durations are given
 here; choosing them within the vehicle's limits is the planner's job
@@ -155,44 +157,40 @@ def with_entry(
     v0_m_s,
     yaw0_rad: float,
     *,
-    landed: bool,
-    climb_m: float,
+    rest_points_m=(),
     spans_s: tuple[float, ...],
     a0_m_s2=None,
+    kind: str = "join",
 ) -> EntryReference:
     """``reference`` with an entry from the measured state in front (module docstring).
+
+    The entry is a chain of degree-7 segments: from the measured state (p0, v0, a0, jerk 0) to rest
+    at each of ``rest_points_m`` in turn, then to the reference's state at its time 0 (p, v, a, jerk).
 
     Parameters
     ----------
     reference : the mission's reference (time 0 is X*(0))
     p0_m, v0_m_s : measured position (m) and velocity (m/s), world frame z up, (3,)
     yaw0_rad : measured yaw (rad, about world z from world x)
-    landed : the vehicle is on the ground: climb ``climb_m`` vertically first (from rest, v0 ignored)
-    climb_m : height of the take-off climb, m (> 0 when landed)
-    spans_s : the segments' lengths, s: (climb, join) when landed, (join,) otherwise
-    a0_m_s2 : measured acceleration (m/s^2, (3,)) at the start of a join from the air; default 0
+    rest_points_m : (K, 3) positions the entry stops at (a take-off's top, the start of the join), m
+    spans_s : the K + 1 segments' lengths, s
+    a0_m_s2 : measured acceleration (m/s^2, (3,)) at the start; default 0
+    kind : one of :data:`ENTRY_KINDS` (reported)
     """
     p0 = np.asarray(p0_m, dtype=float).reshape(3)
-    v0 = np.zeros(3) if landed else np.asarray(v0_m_s, dtype=float).reshape(3)
-    a0 = np.zeros(3) if (landed or a0_m_s2 is None) else np.asarray(a0_m_s2, dtype=float).reshape(3)
-    spans = tuple(float(s) for s in spans_s)
-    if len(spans) != (2 if landed else 1) or not all(math.isfinite(s) and s > 0.0 for s in spans):
-        raise InputError(f"entry: segment lengths {spans} do not fit a {'take-off' if landed else 'join'}")
+    v0 = np.asarray(v0_m_s, dtype=float).reshape(3)
+    a0 = np.zeros(3) if a0_m_s2 is None else np.asarray(a0_m_s2, dtype=float).reshape(3)
+    rest = np.asarray(rest_points_m, dtype=float).reshape(-1, 3)
+    spans = tuple(float(x) for x in spans_s)
+    if len(spans) != rest.shape[0] + 1 or not all(math.isfinite(x) and x > 0.0 for x in spans):
+        raise InputError(f"entry: {len(spans)} segment lengths {spans} for {rest.shape[0]} stops")
+    if kind not in ENTRY_KINDS:
+        raise InputError(f"entry: kind must be one of {', '.join(ENTRY_KINDS)}, not {kind!r}")
     s = reference.sample(np.array([0.0]))
     end = np.stack([s.pos[0], s.vel[0], s.acc[0], s.jerk[0]])
-    segments = []
-    if landed:
-        if not climb_m > 0.0:
-            raise InputError(f"entry: a take-off needs a climb above 0 m, got {climb_m!r}")
-        top = p0 + np.array([0.0, 0.0, float(climb_m)])
-        zero = np.zeros(3)
-        segments.append(
-            join_coefficients(np.stack([p0, zero, zero, zero]), np.stack([top, zero, zero, zero]), spans[0])
-        )
-        start = np.stack([top, zero, zero, zero])
-    else:
-        start = np.stack([p0, v0, a0, np.zeros(3)])
-    segments.append(join_coefficients(start, end, spans[-1]))
+    zero = np.zeros(3)
+    states = [np.stack([p0, v0, a0, zero])] + [np.stack([r, zero, zero, zero]) for r in rest] + [end]
+    segments = [join_coefficients(states[i], states[i + 1], spans[i]) for i in range(len(spans))]
     knots = np.concatenate([[0.0], np.cumsum(spans)])
     entry_s = float(knots[-1])
     path = _EntryPath(base=reference.path, knots=frozen(knots), coeffs=frozen(np.stack(segments)))
@@ -213,7 +211,7 @@ def with_entry(
         path=path,
         yaw_policy=policy,
         entry_s=entry_s,
-        entry_kind="takeoff" if landed else "join",
+        entry_kind=kind,
         segments_s=spans,
         start_p=tuple(float(x) for x in p0),
         reference_end_s=entry_s + end_s,

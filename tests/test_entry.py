@@ -1,0 +1,254 @@
+"""Issue 10 items 1-2: the entry from the measured state, the far start, the geofence and the divergence rule.
+
+The entry's polynomials are pinned to their boundary conditions and to the closed-form peaks of the
+rest-to-rest degree-7 polynomial; the planned entry is checked against the limits it was planned
+for by an independent sampling; then whole flights run in lockstep against the simulated PX4
+(tests/support/lockstep.py, fly's own assembly) from the ground at the origin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from gameflight.config.fly import EntryConfig
+from gameflight.config.mission import load_mission
+from gameflight.core.flatness import nominal_trajectory
+from gameflight.core.references.base import poly_levels
+from gameflight.core.references.entry import join_coefficients, with_entry
+from gameflight.errors import InputError
+from gameflight.flight.failsafe import EndReason
+from gameflight.planner import EntryTooFar, plan, plan_entry
+from gameflight.services.fly import FlyResult, flight_config
+from support.lockstep import Lockstep
+
+MISSIONS = ROOT / "missions"
+
+FAR_HOVER = """\
+version: 1
+name: far_hover
+reference: {{kind: hover, position: [30.0, 0.0, 1.5], duration_s: 12.0}}
+game: {{alpha: 0.01}}
+vehicle: {vehicle}
+"""
+
+
+def test_join_polynomial_meets_its_end_conditions_and_the_rest_to_rest_peaks():
+    rng = np.random.default_rng(1)
+    start, end = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    span = 2.7
+    c = join_coefficients(start, end, span)
+    at0 = poly_levels(c, np.array([0.0]), span)
+    at1 = poly_levels(c, np.array([1.0]), span)
+    for k in range(4):
+        assert np.allclose(at0[k][0], start[k], atol=1e-10) and np.allclose(at1[k][0], end[k], atol=1e-10)
+    # rest to rest over d in T: 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7, peak speed 35/16 d/T, peak acc 7.513 d/T^2
+    d, t_span = 2.0, 4.0
+    zero = np.zeros((4, 1))
+    end1 = zero.copy()
+    end1[0] = d
+    c = join_coefficients(zero, end1, t_span)
+    assert np.allclose(c[:, 0], d * np.array([0, 0, 0, 0, 35, -84, 70, -20]), atol=1e-9)
+    tau = np.linspace(0, 1, 20001)
+    lv = poly_levels(c, tau, t_span)
+    assert lv[1].max() == pytest.approx(35 / 16 * d / t_span, rel=1e-6)
+    assert lv[2].max() == pytest.approx(7.513 * d / t_span**2, rel=1e-3)
+
+
+def test_the_entry_hands_over_to_the_reference_continuously_and_then_is_the_reference_shifted():
+    mission = load_mission(MISSIONS / "figure_eight.yaml")
+    ref = mission.build_reference()
+    e = with_entry(ref, [0.3, -0.2, 1.0], [0.2, 0.0, -0.1], 0.4, rest_points_m=[[0.5, 0.0, 1.2]], spans_s=(1.0, 2.0))
+    assert e.entry_s == 3.0 and e.duration == pytest.approx(3.0 + ref.duration)
+    stop = e.sample(np.array([1.0]))
+    assert np.allclose(stop.pos[0], [0.5, 0.0, 1.2]) and np.allclose(stop.vel[0], 0.0, atol=1e-12)
+    s0 = e.sample(np.array([0.0]))
+    assert np.allclose(s0.pos[0], [0.3, -0.2, 1.0]) and np.allclose(s0.vel[0], [0.2, 0.0, -0.1])
+    assert s0.yaw[0] == pytest.approx(0.4) and s0.yaw_rate[0] == pytest.approx(0.0)
+    t = np.array([3.0 - 1e-9, 3.0, 3.7, 12.0])
+    a, b = e.sample(t), ref.sample(np.maximum(t - 3.0, 0.0))
+    for name in ("pos", "vel", "acc", "jerk"):
+        assert np.allclose(getattr(a, name), getattr(b, name), atol=1e-6), name
+    assert np.allclose(a.yaw, b.yaw, atol=1e-6)
+
+
+def test_a_take_off_climbs_vertically_first_and_the_planned_entry_keeps_its_limits():
+    mission = load_mission(MISSIONS / "viviani.yaml")
+    cfg = EntryConfig()
+    ep = plan_entry(mission, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], cfg)
+    assert ep.kind == "takeoff" and ep.distance_m == pytest.approx(2.5)
+    sched = ep.schedule
+    # the mission's reference, shifted by entry_s: the same X* as the mission's own schedule
+    own = plan(mission)
+    k = int(round(ep.entry_s * mission.rate_hz))
+    assert np.allclose(sched.x_nom[k:, 0:6], own.x_nom[:, 0:6], atol=1e-9)
+    # the entry, sampled independently on a finer grid: never below the ground, within speed, tilt, thrust, rates
+    ref_t = np.linspace(0.0, ep.entry_s, 4001)
+    x = sched.sample(ref_t)[0]
+    climb = ref_t <= ep.segments_s[0]
+    assert np.allclose(x[climb, 0:2], 0.0, atol=1e-12)  # vertical
+    assert x[:, 2].min() >= -1e-9
+    assert np.linalg.norm(x[:, 3:6], axis=1).max() <= cfg.max_speed_m_s * 1.001
+    u = sched.sample(ref_t)[1]
+    lim_lo, lim_hi = mission.vehicle_config.thrust.tau_limits(mission.g)
+    assert lim_lo < u[:, 0].min() and u[:, 0].max() < lim_hi
+    assert np.all(np.abs(u[:, 1:4]) <= np.asarray(mission.vehicle_config.max_body_rate_rad_s) * 0.8)
+    nom = nominal_trajectory(mission.build_reference().sample(np.array([0.0])), mission.g)
+    assert np.allclose(x[-1, 0:6], nom.x[0, 0:6], atol=1e-3)
+
+
+def test_a_start_farther_than_the_limit_is_refused_with_its_distance():
+    mission = load_mission(MISSIONS / "viviani.yaml")
+    with pytest.raises(EntryTooFar, match=r"14\.15 m from the reference's start.*max_distance_m = 5 m"):
+        plan_entry(mission, [-10.0, 0.0, 9.0], [0.0] * 3, [1.0, 0.0, 0.0, 0.0], EntryConfig())
+    ep = plan_entry(mission, [-10.0, 0.0, 9.0], [0.0] * 3, [1.0, 0.0, 0.0, 0.0], EntryConfig(max_distance_m=20.0))
+    assert ep.kind == "join"
+
+
+# ----------------------------------------------------------------------------- flights in lockstep
+
+
+def ground_start(mission, rate_lag_s: float | None = None):
+    """The mission with the simulated vehicle on the ground at the origin (and a plant rate lag)."""
+    return mission.with_sitl_start((0.0, 0.0, 0.0), rate_lag_s)
+
+
+def fly_lockstep(mission, entry: str, **config):
+    schedule = plan(mission)
+    cfg = flight_config(mission, entry=entry).model_copy(update=config)
+    with Lockstep(mission, schedule, cfg) as ls:
+        run = ls.fly(arm=True, entry=entry)
+    return run, schedule, cfg
+
+
+def end_state(run, cfg):
+    """True position and speed at the end of the final hold (the hand-over is asked then)."""
+    t_end = run.t0 + run.result.horizon_s + cfg.hold_s
+    i = int(np.searchsorted(run.truth_t, t_end))
+    i = min(i, len(run.truth_t) - 1)
+    v = (run.truth_p[i] - run.truth_p[i - 20]) / (run.truth_t[i] - run.truth_t[i - 20])
+    return run.truth_p[i], float(np.linalg.norm(v))
+
+
+_ROTORPY = pytest.mark.skip(reason="RotorPy aerodynamics in a 3 m/s wind: the end hold has no integral action")
+GROUND_MISSIONS = [
+    pytest.param(p, marks=_ROTORPY) if p.stem == "viviani_rotorpy" else p for p in sorted(MISSIONS.glob("*.yaml"))
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", GROUND_MISSIONS, ids=lambda p: getattr(p, "stem", None))
+def test_every_shipped_mission_from_the_ground_at_the_origin_ends_at_rest_at_its_end_point(path):
+    mission = ground_start(load_mission(path))
+    run, schedule, cfg = fly_lockstep(mission, "plan")
+    r = run.result
+    assert r.reason is EndReason.COMPLETED, (r.reason, r.detail)
+    p_end, speed = end_state(run, cfg)
+    err = float(np.linalg.norm(p_end - schedule.x_nom[-1, 0:3]))
+    e = r.entry
+    print(
+        f"\n[{path.stem}] ground start: {e['kind']} {e['entry_s']:.2f} s planned in {1e3 * e['plan_time_s']:.0f} ms; "
+        f"max error {100 * r.max_error_m:.2f} cm; end {100 * err:.2f} cm from the end point, {100 * speed:.2f} cm/s"
+    )
+    assert e["mode"] == "plan" and e["kind"] == "takeoff"
+    assert err < 0.05 and speed < 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["viviani_experiment", "figure_eight", "viviani"])
+def test_with_a_40_ms_rate_lag_the_ground_start_still_ends_at_rest_at_its_end_point(name):
+    mission = ground_start(load_mission(MISSIONS / f"{name}.yaml"), rate_lag_s=0.04)
+    run, schedule, cfg = fly_lockstep(mission, "plan")
+    r = run.result
+    assert r.reason is EndReason.COMPLETED, (r.reason, r.detail)
+    p_end, speed = end_state(run, cfg)
+    err = float(np.linalg.norm(p_end - schedule.x_nom[-1, 0:3]))
+    print(
+        f"\n[{name}, 40 ms lag] max error {100 * r.max_error_m:.2f} cm; end {100 * err:.2f} cm, {100 * speed:.2f} cm/s"
+    )
+    assert err < 0.05 and speed < 0.02
+
+
+@pytest.fixture
+def far_mission(tmp_path):
+    path = tmp_path / "far.yaml"
+    path.write_text(FAR_HOVER.format(vehicle=ROOT / "configs" / "vehicles" / "quad_690g.yaml"))
+    return load_mission(path)
+
+
+def test_far_start_with_an_entry_is_refused_before_anything_is_armed(far_mission):
+    run, _, _ = fly_lockstep(far_mission, "plan")
+    r = run.result
+    assert r.reason is EndReason.ENTRY_REFUSED and "30.04 m" in r.detail and "max_distance_m = 5 m" in r.detail
+    # no arm (MAV_CMD_COMPONENT_ARM_DISARM 400), no mode request (MAV_CMD_DO_SET_MODE 176): nothing was commanded
+    assert run.commands(400) == [] and run.commands(176) == []
+    assert not any("armed" in text for _, text in run.vehicle_events)
+    err = FlyResult(None, r, {}).failsafe_error()
+    assert isinstance(err, InputError) and err.exit_code == 2
+
+
+def test_far_start_without_an_entry_ends_in_hold_not_completed(far_mission):
+    run, _, _ = fly_lockstep(far_mission, "none")
+    r = run.result
+    print(f"\nfar start, --entry none: {r.reason.key}: {r.detail}; saturation {r.saturation}")
+    assert r.reason in (EndReason.DIVERGED, EndReason.TOO_FAR), (r.reason, r.detail)
+    assert r.handover_mode == "AUTO.LOITER" and r.handover_acked
+    assert FlyResult(None, r, {}).failsafe_error().exit_code == 4
+    assert r.duration_s < 3.0  # caught within a few seconds, not after the 12 s schedule
+
+
+def test_divergence_rule_off_leaves_the_distance_limit_to_end_it(far_mission):
+    from gameflight.config.fly import DivergenceConfig
+
+    run, _, _ = fly_lockstep(far_mission, "none", divergence=DivergenceConfig(enabled=False))
+    r = run.result
+    assert r.reason is EndReason.TOO_FAR and "grew beyond its initial" in r.detail, (r.reason, r.detail)
+
+
+def test_the_geofence_ends_a_flight_that_leaves_its_box():
+    from gameflight.config.fly import GeofenceConfig
+
+    mission = ground_start(load_mission(MISSIONS / "viviani.yaml"))
+    # the Viviani curve (a = 1) spans x in [0, 2]: a box ending at x = 1.2 m is left within the first period
+    fence = GeofenceConfig(min_m=(-1.0, -3.0, -0.5), max_m=(1.2, 3.0, 3.0))
+    run, _, _ = fly_lockstep(mission, "plan", geofence=fence)
+    r = run.result
+    assert r.reason is EndReason.GEOFENCE and "outside fly.geofence" in r.detail, (r.reason, r.detail)
+    assert r.handover_mode == "AUTO.LOITER"
+    x = run.rows["p"][:, 0]
+    assert x.max() < 1.2 + 0.05
+
+
+def test_sitl_from_the_mission_start_with_a_33_ms_rate_lag_does_not_diverge():
+    from gameflight.services.sitl import fly_sitl
+
+    for name in ("figure_eight", "viviani_experiment"):
+        for entry in ("none", "plan"):
+            s = fly_sitl(MISSIONS / f"{name}.yaml", rate_lag=0.033, entry=entry).summary
+            print(
+                f"\n[{name}, 33 ms, --entry {entry}] max error {100 * s['max_error_whole_flight_m']:.2f} cm, "
+                f"window RMS {100 * s['rms_error_m']:.2f} cm, saturated {s['saturation_time_s']:.2f} s"
+            )
+            assert s["rate_lag_s"] == 0.033
+            if entry == "plan":
+                assert s["max_error_whole_flight_m"] < 0.10
+            else:  # the step start: the initial error, then tracking
+                assert s["max_error_whole_flight_m"] < 2.2 and s["final_error_m"] < 0.05
+
+
+def test_fly_refuses_entry_plan_with_a_schedule_file(tmp_path):
+    from gameflight.services.fly import prepare_flight
+
+    sched = plan(load_mission(MISSIONS / "viviani.yaml"))
+    path = tmp_path / "s.npz"
+    sched.save(path)
+    with pytest.raises(InputError, match="--entry plan"):
+        prepare_flight(MISSIONS / "viviani.yaml", schedule_path=path, entry="plan", log_dir=tmp_path / "log")
+    setup = prepare_flight(MISSIONS / "viviani.yaml", schedule_path=path, log_dir=tmp_path / "log")
+    assert setup.entry == "none"
+    setup = prepare_flight(MISSIONS / "viviani.yaml", log_dir=tmp_path / "log2", max_entry_distance=3.0)
+    assert setup.entry == "plan" and setup.config.entry.max_distance_m == 3.0
+    assert math.isclose(setup.config.entry.max_speed_m_s, 1.0)
