@@ -22,6 +22,18 @@ def plan(
         "--margin",
         help="Also find the smallest beta that keeps a saddle point on this horizon (bisection, a few seconds).",
     ),
+    check: bool = typer.Option(
+        True,
+        "--check/--no-check",
+        help="Fly the schedule in the SITL plant first, as fly would (entry, limits, rate lag); refuse it (exit 2) "
+        "when it diverges, warn when it saturates for long.",
+    ),
+    check_lag: Optional[float] = typer.Option(
+        None,
+        "--check-lag",
+        help="Body-rate lag of the check flight, s (default: sitl.plant.rate_time_constant_s, else the vehicle "
+        "file's rate_loop, else 0).",
+    ),
 ) -> None:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""
     import io
@@ -34,5 +46,7 @@ def plan(
     def rehearse(outcome) -> None:  # rendered off-screen before the schedule is written: a failure leaves no file
         render_plan(outcome, console(file=io.StringIO(), stderr=False), json_out=json_out)
 
-    outcome = plan_mission(mission, output=output, plot=plot, margin=margin, before_write=rehearse)
+    outcome = plan_mission(
+        mission, output=output, plot=plot, margin=margin, before_write=rehearse, check=check, check_lag=check_lag
+    )
     render_plan(outcome, out, json_out=json_out)

@@ -63,8 +63,20 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
         f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
         f"for a {s['rate_hz']:g} Hz zero-order-hold loop"
     )
-    loop += " (<= 1: stable)"
+    loop += " (<= 1: stable; the last 1 s is left out: the gains fall to zero at t_f)"
     table.add_row("sampled loop", loop)
+    fc = s.get("flight_check")
+    if fc is not None:
+        start = f"entry {fc['entry_s']:.2f} s" if fc["start"] == "entry" else "step start"
+        text = (
+            f"{fc['verdict']}: {fc['duration_s']:.1f} s from sitl.initial_state ({start}), rate lag "
+            f"{1e3 * fc['rate_lag_s']:.0f} ms ({fc['lag_source']}); max error {100 * fc['max_error_m']:.1f} cm, "
+            f"at the end {100 * fc['final_error_m']:.2f} cm; saturated {fc['saturation_time_s']:.2f} s "
+            f"(longest {fc['longest_saturation_s']:.2f} s)"
+        )
+        if fc["reasons"]:
+            text += "; " + "; ".join(fc["reasons"])
+        table.add_row("flight check", Text(text, style="yellow") if fc["verdict"] != "ok" else text)
     table.add_row(
         "solve time",
         f"{s['solve_time_s'] * 1e3:.1f} ms ({s['substeps']} Magnus step(s) per sample, "

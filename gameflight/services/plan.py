@@ -13,6 +13,7 @@ from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError
 from gameflight.planner import critical_beta, plan
 from gameflight.report.plan_plots import plot_schedule
+from gameflight.sim.plan_check import check_flight
 
 __all__ = ["PlanOutcome", "plan_mission", "default_schedule_path", "game_extensions"]
 
@@ -65,6 +66,8 @@ def plan_mission(
     plot: Optional[Path] = None,
     margin: bool = False,
     before_write: Optional[Callable[[PlanOutcome], None]] = None,
+    check: bool = True,
+    check_lag: Optional[float] = None,
 ) -> PlanOutcome:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule.
 
@@ -77,8 +80,14 @@ def plan_mission(
         (:func:`gameflight.planner.critical_beta`, bisection at up to 50 Hz).
     before_write : called with the finished outcome before any file is written (the CLI renders
         its summary there first, so that a failure to render leaves nothing behind).
+    check : fly the schedule in the SITL plant first, as ``fly`` would fly it
+        (:func:`gameflight.sim.plan_check.check_flight`: from the initial state through the planned entry,
+        with the vehicle's limits and a rate lag); a diverging flight is refused, a long saturation is a
+        warning; ``summary["flight_check"]`` says what it saw.
+    check_lag : the rate lag of the check, s (default :func:`gameflight.sim.plan_check.check_lag`).
 
-    Raises :class:`~gameflight.errors.InputError` (exit 2) for a bad suffix, mission or game.
+    Raises :class:`~gameflight.errors.InputError` (exit 2) for a bad suffix, mission or game, and for a
+    schedule whose check flight diverges (nothing is written).
     """
     if output is not None and output.suffix != ".npz":
         raise InputError(f"--output {output}: the schedule file must end in .npz")
@@ -90,6 +99,18 @@ def plan_mission(
     summary = dict(sched.meta["plan"])
     summary.update({"mission": m.name, "schedule_file": str(out), "vehicle": m.vehicle_config.name})
     summary["game_extensions"] = game_extensions(sched, m)
+    summary["sampled_loop_note"] = (
+        "the last 1 s of the horizon is left out of the sampled-loop radius: the gains fall to zero at t_f "
+        "by construction (P(t_f) = 0); the flight check flies it"
+    )
+    if check:
+        fc = check_flight(m, sched, rate_lag_s=check_lag)
+        summary["flight_check"] = fc.as_dict()
+        if fc.verdict == "refused":
+            raise InputError(
+                f"{m.name}: {'; '.join(fc.reasons)} (flight check: fly's entry from sitl.initial_state, the vehicle's "
+                "limits; plan --no-check skips it, --check-lag sets the lag): nothing was written"
+            )
     if margin:
         beta_min = critical_beta(m.build_reference(), alpha=m.game.alpha, rate_hz=min(m.rate_hz, 50.0), g=m.g)
         summary["beta_min"] = beta_min
