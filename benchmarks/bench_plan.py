@@ -5,9 +5,12 @@ equation, A(t) and B(t) evaluated from the reference at every call, gains
 taken on the same grid. Both solve the Viviani mission's game (alpha = 0.01,
 beta = inf) for horizons of 16, 64 and 256 s at 200 Hz; the gains must agree
 to 1e-6 (relative to the largest gain). Then the whole `gameflight plan`
-process is timed for missions/viviani.yaml.
+process is timed for missions/viviani.yaml (with --no-check, as before issue 10, and with its
+flight check). Then the entry `fly` plans at the switch (issue 10: on the critical path, between
+the first pose and the arm request): `plan_entry` from the ground at the origin for every shipped
+mission, best and median of 3.
 
-Run:  python benchmarks/bench_plan.py [--quick]
+Run:  python benchmarks/bench_plan.py [--quick] [--entry-only]
 (--quick skips the 256 s baseline, which takes minutes.)
 """
 
@@ -67,7 +70,11 @@ def best_of(fn, repeat):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip the 256 s baseline")
+    ap.add_argument("--entry-only", action="store_true", help="only the entry plan times")
     args = ap.parse_args()
+    if args.entry_only:
+        entry_times()
+        return
     mission = load_mission(ROOT / "missions" / "viviani.yaml")
     base_ref = mission.build_reference()
     alpha, beta, rate, g = mission.game.alpha, mission.game.beta, mission.rate_hz, mission.g
@@ -101,18 +108,31 @@ def main() -> None:
     exe = Path(sys.executable).parent / "gameflight"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "gameflight.cli"]
     with tempfile.TemporaryDirectory() as tmp:
+        for extra in (["--no-check"], []):
 
-        def run():
-            subprocess.run(
-                cmd + ["plan", str(ROOT / "missions" / "viviani.yaml"), "-o", f"{tmp}/v.npz"],
-                check=True,
-                capture_output=True,
-            )
+            def run(extra=extra):
+                subprocess.run(
+                    cmd + ["plan", str(ROOT / "missions" / "viviani.yaml"), "-o", f"{tmp}/v.npz", *extra],
+                    check=True,
+                    capture_output=True,
+                )
 
-        best, med, _ = best_of(run, 5)
-    print(
-        f"`gameflight plan missions/viviani.yaml` whole process: best {best:.3f} s, median {med:.3f} s (target < 1 s)"
-    )
+            best, med, _ = best_of(run, 5 if extra else 3)
+            label = " ".join(["gameflight plan missions/viviani.yaml", *extra])
+            print(f"`{label}` whole process: best {best:.3f} s, median {med:.3f} s")
+    entry_times()
+
+
+def entry_times() -> None:
+    """plan_entry from the ground at the origin (what fly computes between the first pose and arming)."""
+    from gameflight.config.fly import EntryConfig
+    from gameflight.planner import plan_entry
+
+    print(f"\n{'entry from the ground at the origin':<36} {'kind':>8} {'entry_s':>8} {'best':>9} {'median':>9}")
+    for path in sorted((ROOT / "missions").glob("*.yaml")):
+        m = load_mission(path)
+        best, med, ep = best_of(lambda m=m: plan_entry(m, [0, 0, 0], [0, 0, 0], [1, 0, 0, 0], EntryConfig()), 3)
+        print(f"{path.stem:<36} {ep.kind:>8} {ep.entry_s:7.2f}s {best * 1e3:7.0f}ms {med * 1e3:7.0f}ms")
 
 
 if __name__ == "__main__":

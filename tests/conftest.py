@@ -53,6 +53,7 @@ REALTIME_FILES = {
     "test_faults_signing.py",
     "test_faults_wire.py",
     "test_fly_cli.py",
+    "test_entry_e2e.py",
     "test_fly_e2e.py",
     "test_fly_link.py",
     "test_fly_watch_process.py",
