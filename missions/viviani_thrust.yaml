@@ -30,3 +30,8 @@ sitl:
     hover_throttle: 0.5                     # the vehicle's true hover throttle
     reported_hover_throttle: 0.42           # what MPC_THR_HOVER says (stale)
     hover_sag_per_s: 0.004                  # battery sag, 1/s after the start (sitl --mavlink: after arming)
+fly:
+  # the band of the in-flight estimate about the file's 0.35: +-0.3, not the default 0.25. The true hover throttle
+  # is 0.5 and sags 0.004/s from arming: with the entry from the ground (9.2 s) a flight plus its calm end lasts
+  # 27 s, and 0.5 + 0.004 * 27 = 0.61 leaves [0.10, 0.60] (the failsafe would rightly end it in Hold)
+  hover_estimator: {thr_range: 0.3}

@@ -76,11 +76,15 @@ def _setpoints_after(run, t: float) -> int:
 def test_a_disarm_by_another_ground_station_ends_the_flight_and_a_rearm_never_restarts_it(viviani):
     """A second ground station force-disarms 3 s into offboard and re-arms 1 s later: fly ends at the first
     heartbeat that says disarmed (exit 4, 'disarmed', nothing asked), and no setpoint follows, re-armed or not.
-    The distance limit is off here: it would end the falling vehicle's flight first ('too far', in Hold), and the
-    point is the heartbeat (PX4 sends it at 1 Hz). Before: fly streamed to the end and called it 'completed'."""
+    The distance limit and the divergence rule are off here: they would end the falling vehicle's flight first
+    ('too far' or 'diverged', in Hold), and the point is the heartbeat (PX4 sends it at 1 Hz). Before: fly streamed
+    to the end and called it 'completed'."""
+    from gameflight.config.fly import DivergenceConfig
+
     mission, schedule = viviani
     steps = AtOffboard((3.0, _gcs_arm_disarm(False)), (4.0, _gcs_arm_disarm(True)))
-    run = _fly(mission, schedule, _config(mission, max_position_error_m=None), on_step=steps)
+    cfg = _config(mission, max_position_error_m=None, divergence=DivergenceConfig(enabled=False))
+    run = _fly(mission, schedule, cfg, on_step=steps)
     r = run.result
     assert r.reason is EndReason.DISARMED and r.reason.failsafe and r.handover_mode is None, r
     t_disarm = steps.done[0]
