@@ -252,3 +252,49 @@ def test_fly_refuses_entry_plan_with_a_schedule_file(tmp_path):
     setup = prepare_flight(MISSIONS / "viviani.yaml", log_dir=tmp_path / "log2", max_entry_distance=3.0)
     assert setup.entry == "plan" and setup.config.entry.max_distance_m == 3.0
     assert math.isclose(setup.config.entry.max_speed_m_s, 1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_ground_to_ground_with_land_descends_and_disarms(autopilot):
+    """--land (fly.end_action: land): after the calm end the autopilot's Land through the dialect (PX4
+    AUTO.LAND, ArduCopter LAND), a controlled descent at its land speed and its own disarm on touchdown."""
+    from gameflight.link import ardupilot
+    from gameflight.vehicle_sim.ardupilot import ArduCopterSimDialect
+
+    mission = ground_start(load_mission(MISSIONS / "waypoints.yaml"))
+    schedule = plan(mission)
+    cfg = flight_config(mission, entry="plan", land=True)
+    dialect = ArduCopterSimDialect(guid_options=ardupilot.GUID_OPTIONS_THRUST_AS_THRUST) if autopilot != "px4" else None
+    with Lockstep(mission, schedule, cfg, **({"dialect": dialect} if dialect else {})) as ls:
+        run = ls.fly(arm=True, entry="plan")
+        t_handover = ls.clock()
+        ls.run_vehicle_until(t_handover + 12.0)  # the autopilot lands on its own
+        landed, armed, z = ls.sim.landed, ls.sim.armed, float(ls.sim.state.p[2])
+        events = [text for _, text in ls.sim.events]
+    r = run.result
+    assert r.reason is EndReason.COMPLETED and r.handover_acked, (r.reason, r.detail)
+    assert r.handover_mode == ("AUTO.LAND" if autopilot == "px4" else "LAND")
+    print(f"\n[{autopilot}] --land: events after the flight {events[-4:]}")
+    assert landed and not armed and abs(z) < 1e-6
+    assert any("on the ground" in e for e in events) and any("disarm" in e for e in events)
+
+
+@pytest.mark.slow
+def test_an_entry_from_the_air_joins_the_reference_and_the_flight_completes():
+    """A vehicle hovering under the autopilot (the simulated PX4 starts armed, holding at [0.5, 0.5, 1.0]):
+    the entry is a join (no take-off), the distance limit holds from the start, the flight completes."""
+    mission = load_mission(MISSIONS / "viviani.yaml").with_sitl_start((0.5, 0.5, 1.0))
+    run, schedule, cfg = fly_lockstep(mission, "plan")
+    r = run.result
+    assert r.reason is EndReason.COMPLETED, (r.reason, r.detail)
+    assert r.entry["kind"] == "join" and r.entry["distance_m"] == pytest.approx(np.linalg.norm([1.5, 0.5, 0.5]))
+    # the first tracked pose is where the entry starts: the error is small from the start (no step)
+    first = run.rows["p"][0] - run.rows["x_ref"][0]
+    assert np.linalg.norm(first) < 0.05, first
+    p_end, speed = end_state(run, cfg)
+    err = float(np.linalg.norm(p_end - schedule.x_nom[-1, 0:3]))
+    print(
+        f"\nair start: join {r.entry['entry_s']:.2f} s, max error {100 * r.max_error_m:.2f} cm, end {100 * err:.2f} cm"
+    )
+    assert r.max_error_m < 0.2 and err < 0.05 and speed < 0.02
