@@ -150,7 +150,10 @@ def test_a_stalled_setpoint_stream_ends_in_guided_levelled_at_its_altitude(vivia
             stall["t"] = ls.vehicle_now()
         samples.append((ls.vehicle_now(), ls.sim.state.p[2], ls.sim.state.v[2], quat_to_rot(ls.sim.state.q)[2, 2]))
 
-    cfg = _config(mission, hold_s=0.0, max_position_error_m=100.0)  # the flyer keeps flying blind to the end
+    from gameflight.config.fly import DivergenceConfig
+
+    # the flyer keeps flying blind to the end (no distance limit, no divergence rule)
+    cfg = _config(mission, hold_s=0.0, max_position_error_m=100.0, divergence=DivergenceConfig(enabled=False))
     with Lockstep(mission, schedule, cfg, dialect=dialect, vehicle_filter=deliver, on_step=on_step) as ls:
         ls.fly(arm=True)
         events = list(ls.sim.events)
