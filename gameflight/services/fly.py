@@ -38,7 +38,7 @@ from gameflight.config.mission import load_mission
 from gameflight.config.schedule_check import check_schedule_for
 from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
-from gameflight.errors import FlightAborted, InputError, LinkError
+from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
 from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, wait_for_input
@@ -90,6 +90,11 @@ class FlightSetup:
     @property
     def summary_path(self) -> Path:
         return self.log_dir / "summary.json"
+
+    @property
+    def schedule_path(self) -> Path:
+        """Where a planned entry's schedule (entry + mission) is written."""
+        return self.log_dir / "schedule.npz"
 
 
 @dataclass
@@ -378,6 +383,11 @@ def _entry_planner(setup: FlightSetup, on_event: EventCallback):
             f"{1e3 * entry.plan_time_s:.0f} ms); the mission starts at schedule time {entry.entry_s:.2f} s",
         )
         setup.schedule = entry.schedule  # the one schedule flown (and logged)
+        try:  # the schedule flown, beside the logs (gameflight sitl --schedule can replay it)
+            entry.schedule.save(setup.schedule_path)
+            info["schedule_file"] = str(setup.schedule_path)
+        except (OSError, ScheduleError) as exc:
+            on_event("warning", f"entry schedule not written: {exc} ({setup.schedule_path})")
         return GameController(entry.schedule, dt=1.0 / cfg.rate_hz), entry.schedule.horizon, info
 
     return plan_it
