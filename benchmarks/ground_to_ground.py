@@ -57,7 +57,7 @@ def ground_row(path: Path, lag: float | None) -> str:
     run, schedule, cfg = fly_lockstep(mission, "plan")
     r = run.result
     if r.entry is None or r.reason.key != "completed":
-        lag_txt = "0" if lag is None else f"{1e3 * lag:.0f} ms"
+        lag_txt = "own" if lag is None else f"{1e3 * lag:.0f} ms"
         return f"{path.stem:<20} {lag_txt:>6}  exit {exit_code(r)}: {r.reason.key}: {r.detail}"
     t_end = run.t0 + r.horizon_s + cfg.hold_s
     i = min(int(np.searchsorted(run.truth_t, t_end)), len(run.truth_t) - 1)
@@ -66,7 +66,7 @@ def ground_row(path: Path, lag: float | None) -> str:
     err = float(np.linalg.norm(p_end - schedule.x_nom[-1, 0:3]))
     e = r.entry
     return (
-        f"{path.stem:<20} {'0' if lag is None else f'{1e3 * lag:.0f} ms':>6}  exit {exit_code(r)} {r.reason.key:<10}"
+        f"{path.stem:<20} {'own' if lag is None else f'{1e3 * lag:.0f} ms':>6}  exit {exit_code(r)} {r.reason.key:<10}"
         f" {e['kind']} {e['entry_s']:5.2f} s plan {1e3 * e['plan_time_s']:5.0f} ms"
         f"  max err {100 * r.max_error_m:6.2f} cm  end {100 * err:5.2f} cm  {100 * np.linalg.norm(v):5.2f} cm/s"
         f"  sat {r.saturation['saturated']}/{r.saturation['setpoints']}"
@@ -80,7 +80,8 @@ def main() -> None:
     missions = sorted((ROOT / "missions").glob("*.yaml"))
     if args.quick:
         missions = [p for p in missions if p.stem in ("viviani", "figure_eight")]
-    print("1. fly --entry plan from the ground at the origin, lockstep against the simulated PX4 (lag: plant)")
+    print("1. fly --entry plan from the ground at the origin, lockstep against the simulated PX4")
+    print("   (rate lag: the mission's own, then 40 ms)")
     for path in missions:
         if path.stem == "viviani_rotorpy":
             print(f"{path.stem:<20}  skipped: RotorPy aerodynamics in a 3 m/s wind (the end hold has no integrator)")
