@@ -42,7 +42,7 @@ def _vehicle(port: int, duration: float) -> subprocess.Popen:
 
 def _fly(port: int, log_dir: Path, *extra: str) -> subprocess.Popen:
     cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir)]
-    cmd += ["--no-dashboard", "--arm", "--hold-s", "0.5", *extra]
+    cmd += ["--no-dashboard", "--arm", "--hold-s", "0.5", "--entry", "none", *extra]  # the step start its checks time
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 

@@ -102,6 +102,11 @@ def _sitl_with_truth(sitl: SitlConfig, **given) -> SitlConfig:
     return sitl.model_copy(update={"vehicle_truth": truth})
 
 
+def _json_lag(lag) -> float | list[float]:
+    """The plant's rate lag as JSON: one number, or [x, y, z] per body axis (s)."""
+    return [float(x) for x in lag] if isinstance(lag, (tuple, list)) else float(lag)
+
+
 def fly_sitl(
     mission_path: Path,
     *,
@@ -219,7 +224,7 @@ def fly_sitl(
             "speed_vs_real_time": summary.duration_s / result.wall_time_s if result.wall_time_s > 0 else None,
             "saturation_by_channel_s": result.saturation_time_by_channel(),
             "max_error_whole_flight_m": float(result.position_error.max()),
-            "rate_lag_s": float(getattr(m.sitl.plant, "rate_time_constant_s", 0.0)),
+            "rate_lag_s": _json_lag(getattr(m.sitl.plant, "rate_time_constant_s", 0.0)),
             "entry": {"mode": "plan", **entry_plan.as_dict()} if entry_plan is not None else {"mode": "none"},
         }
     )

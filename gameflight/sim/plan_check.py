@@ -70,14 +70,18 @@ def check_lag(mission, rate_lag_s: float | None = None) -> tuple[float, str]:
     ``rate_lag_s`` if given; else the mission's ``sitl.plant.rate_time_constant_s`` when it is above 0;
     else the vehicle file's ``rate_loop`` when the file gives one (its roll/pitch time constant plus its
     delay); else 0 (the file says nothing of its rate loop: the default 64 ms is a hypothesis, docs/planning.md).
+    A per-axis plant lag is checked at its largest axis (the same lag about x, y and z).
     """
     if rate_lag_s is not None:
         if not (rate_lag_s >= 0.0 and np.isfinite(rate_lag_s)):
             raise InputError(f"--check-lag {rate_lag_s!r}: must be a lag >= 0 s")
         return float(rate_lag_s), "--check-lag"
-    plant_lag = float(getattr(mission.sitl.plant, "rate_time_constant_s", 0.0))
+    plant = mission.sitl.plant
+    lags = plant.rate_time_constants_xyz() if isinstance(plant, PlantConfig) else (plant.rate_time_constant_s,) * 3
+    plant_lag = float(max(lags))
     if plant_lag > 0.0:
-        return plant_lag, "sitl.plant.rate_time_constant_s"
+        source = "sitl.plant.rate_time_constant_s" + ("" if len(set(lags)) == 1 else " (its largest axis)")
+        return plant_lag, source
     vehicle = mission.vehicle_config
     if vehicle is not None and "rate_loop" in vehicle.model_fields_set:
         loop = vehicle.rate_loop

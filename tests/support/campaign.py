@@ -461,6 +461,8 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
         f"udpin:127.0.0.1:{fly_port}",
         "--arm",
         "--no-dashboard",
+        "--entry",  # the paper's step start: the scenarios' fault times and the documented figures were measured
+        "none",  # on it (fly's default entry adds a take-off of about 9 s before the curve)
         "--log-dir",
         str(log_dir),
         *sc.fly_args,
