@@ -126,8 +126,47 @@ def sitl(
     rate_lag: Optional[float] = typer.Option(
         None, "--rate-lag", help="The plant's body-rate lag, s (sitl.plant.rate_time_constant_s)."
     ),
+    from_campaign: Optional[Path] = typer.Option(
+        None,
+        "--from-campaign",
+        help="Fly one flight of this campaign file (with --flight N; --controller takes the campaign's names: "
+        "game, game_hover, game_integral, game_lag, game_all, geometric, cascade) and print its row.",
+    ),
+    flight: Optional[int] = typer.Option(None, "--flight", help="With --from-campaign: the flight (world) index."),
 ) -> None:
     """Fly the mission in the built-in plant (eq. 1, RK4 at 1 kHz) faster than real time and print the scores."""
+    if from_campaign is not None or flight is not None:
+        _campaign_flight(
+            mission,
+            from_campaign,
+            flight,
+            controller,
+            log,
+            plot,
+            json_out,
+            {
+                "--disturbance": disturbance,
+                "--seed": seed,
+                "--alpha": alpha,
+                "--beta": beta,
+                "--window": window,
+                "--duration": duration,
+                "--schedule": schedule,
+                "--integral/--no-integral": integral,
+                "--rate-lag-aware/--no-rate-lag-aware": rate_lag_aware,
+                "--mavlink": mavlink,
+                "--true-hover-throttle": hover_throttle,
+                "--reported-hover-throttle": reported_hover_throttle,
+                "--hover-sag": hover_sag,
+                "--hover-estimator/--no-hover-estimator": hover_estimator,
+                "--signing-key": signing_key,
+                "--signing-state": None if signing_state == "default" else signing_state,
+                "--entry": None if entry == "none" else entry,
+                "--initial-position": initial_position,
+                "--rate-lag": rate_lag,
+            },
+        )
+        return
     if mavlink is not None:  # real time behind MAVLink 2 until --duration, Ctrl-C or SIGTERM
         from gameflight.cli.serve import serve_command
         from gameflight.config.mission import load_mission
@@ -187,3 +226,18 @@ def sitl(
             rate_lag=rate_lag,
         )
     render_sitl(outcome, out, json_out=json_out)
+
+
+def _campaign_flight(mission, from_campaign, flight, controller, log, plot, json_out, others: dict) -> None:
+    """``--from-campaign FILE --flight N``: one campaign flight alone, its row printed (the campaign's options only)."""
+    from gameflight.cli.render import render_campaign_flight
+    from gameflight.errors import InputError
+    from gameflight.services.campaign import reproduce_flight
+
+    if from_campaign is None or flight is None:
+        raise InputError("--from-campaign FILE and --flight N go together")
+    given = [name for name, value in others.items() if value is not None]
+    if given:
+        raise InputError(f"--from-campaign flies the campaign's world as drawn: {', '.join(given)} cannot change it")
+    outcome = reproduce_flight(from_campaign, mission, flight=flight, controller=controller, log=log, plot=plot)
+    render_campaign_flight(outcome, console(), json_out=json_out)

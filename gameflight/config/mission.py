@@ -26,6 +26,7 @@ from gameflight.config.references import (
     build_reference,
     kind_of,
 )
+from gameflight.config.shipped import find_mission, shipped_vehicle, shipped_vehicles
 from gameflight.config.sitl import SitlConfig
 from gameflight.config.vehicle import Vehicle
 from gameflight.core.augment import DEFAULT_INTEGRAL_LIMIT, DEFAULT_INTEGRAL_WEIGHT
@@ -121,7 +122,9 @@ class Mission(_Strict):
     game: GameSpec
     rate_hz: Annotated[float, Field(ge=10.0, le=1000.0, allow_inf_nan=False)] = 200.0  #: schedule and controller rate
     gravity_m_s2: Annotated[float, Field(gt=0.0, le=30.0, allow_inf_nan=False)] = G_STANDARD
-    vehicle: str  #: vehicle file, relative to the mission file (or a name under configs/vehicles/)
+    #: vehicle file, relative to the mission file, or a name: configs/vehicles/NAME.yaml beside the mission (or
+    #: above it, or in the working folder), else the shipped vehicle NAME (``gameflight missions`` lists them)
+    vehicle: str
     sitl: SitlConfig = SitlConfig()
     fly: FlyConfig = FlyConfig()
 
@@ -257,6 +260,49 @@ def _yaml_nodes_size(node, memo: dict) -> int:
     return size
 
 
+def _duplicate_keys(root, what: str, fname: str) -> list[Problem]:
+    """One :class:`Problem` per key given twice in one mapping (PyYAML would keep the last silently).
+
+    Named by field path, with both lines: ``game.alpha: key 'alpha' given twice (lines 17 and 19)``.
+    """
+    problems: list[Problem] = []
+    stack: list = [((), root)]
+    seen: set = set()
+    while stack:
+        path, node = stack.pop()
+        if id(node) in seen:  # an alias: checked where it was defined
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for k, v in node.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                    key = k.value
+                    line = k.start_mark.line + 1
+                    if key in first:
+                        dotted = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in (*path, key))
+                        problems.append(
+                            Problem(
+                                path=dotted.replace(".[", "["),
+                                message=(
+                                    f"key {key!r} given twice in the {what} file (lines {first[key]} and {line}): "
+                                    "keep one"
+                                ),
+                                line=line,
+                                file=fname,
+                            )
+                        )
+                    else:
+                        first[key] = line
+                    stack.append(((*path, key), v))
+                else:
+                    stack.append((path, v))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                stack.append(((*path, i), v))
+    return sorted(problems, key=lambda p: p.line or 0)
+
+
 def _line_map(node, path=(), out=None) -> dict:
     """Map each field path (tuple of keys / indices) to the 1-based line where it starts."""
     if out is None:
@@ -311,6 +357,9 @@ def load_yaml_file(path: Path, what: str = "mission") -> tuple[Any, dict, bytes]
                     "aliases too deep (a YAML bomb?)",
                     file=fname,
                 )
+            duplicates = _duplicate_keys(node, what, fname)
+            if duplicates:
+                raise MissionError(duplicates, file=fname)
             lines = _line_map(node)
             try:
                 data = loader.construct_document(node)
@@ -378,14 +427,29 @@ def _first_line(exc: Exception) -> str:
     return text[0] if text else type(exc).__name__
 
 
-def _problems_from(exc: ValidationError, lines: dict, fname: str, prefix: tuple = ()) -> list[Problem]:
+def _problems_from(
+    exc: ValidationError,
+    lines: dict,
+    fname: str,
+    prefix: tuple = (),
+    *,
+    union_fields: frozenset | set | None = None,
+    union_tags: frozenset | set | None = None,
+) -> list[Problem]:
+    """One :class:`Problem` per pydantic error, with its dotted path and YAML line.
+
+    ``union_fields`` / ``union_tags``: the fields holding a discriminated union and the union's tags
+    (default: the mission's); pydantic's tag in the location after such a field is dropped.
+    """
+    union_fields = _UNION_FIELDS if union_fields is None else union_fields
+    union_tags = _UNION_TAGS if union_tags is None else union_tags
     problems = []
     for err in exc.errors(include_url=False):
         raw_loc = err["loc"]
         # pydantic puts the tag of a discriminated union into the location (reference.viviani.a):
         # drop it where it follows a union field, keep real fields of the same name
         loc = tuple(
-            x for i, x in enumerate(raw_loc) if not (i > 0 and raw_loc[i - 1] in _UNION_FIELDS and x in _UNION_TAGS)
+            x for i, x in enumerate(raw_loc) if not (i > 0 and raw_loc[i - 1] in union_fields and x in union_tags)
         )
         if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
             loc = loc + ("kind",)
@@ -427,7 +491,9 @@ _UNION_TAGS = {kind_of(spec) for spec in PATH_SPECS + YAW_SPECS + (MavlinkPoseSp
 
 
 def _resolve_vehicle(name: str, base: Path) -> Path:
-    """A vehicle file: ``NAME.yaml``/``.yml`` beside the mission or as given, or a bare name under configs/vehicles/.
+    """A vehicle file: ``NAME.yaml``/``.yml`` beside the mission or as given; a bare name is
+    ``configs/vehicles/NAME.yaml`` beside the mission, in a folder above it or in the working folder,
+    else the shipped vehicle of that name (:mod:`gameflight.config.shipped`).
 
     Only a YAML name is ever opened: ``vehicle: /etc/passwd`` is "not found", its content is never read
     (nor echoed in an error).
@@ -436,10 +502,22 @@ def _resolve_vehicle(name: str, base: Path) -> Path:
         cand = [base / name, Path(name)]
     else:
         cand = [d / "configs" / "vehicles" / f"{name}.yaml" for d in [base, *base.parents, Path.cwd()]]
+        shipped = shipped_vehicle(name)
+        if shipped is not None:
+            cand.append(shipped)
     for c in cand:
         if c.is_file():
             return c
     raise FileNotFoundError(name)
+
+
+def _shipped_hint(name: str) -> str:
+    """``; to use the shipped one, say vehicle: quad_690g`` when a missing path names a shipped vehicle's file
+    (a shipped mission copied out of its folder keeps ``../configs/vehicles/quad_690g.yaml``)."""
+    stem = Path(name).stem
+    if stem != name and shipped_vehicle(stem) is not None:
+        return f"; to use the shipped one, say vehicle: {stem}"
+    return ""
 
 
 def load_vehicle(path: str | Path) -> Vehicle:
@@ -457,14 +535,14 @@ def _load_vehicle(path: Path) -> tuple[Vehicle, bytes]:
 
 
 def load_mission(path: str | Path) -> Mission:
-    """Load, validate and resolve a mission file.
+    """Load, validate and resolve a mission file: a path, or the bare name of a shipped mission (``viviani``).
 
     Raises
     ------
     MissionError
         With one :class:`~gameflight.errors.Problem` per fault (field path, YAML line).
     """
-    path = Path(path)
+    path, _ = find_mission(path)
     fname = str(path)
     data, lines, raw = load_yaml_file(path, what="mission")
     try:
@@ -480,8 +558,10 @@ def load_mission(path: str | Path) -> Mission:
                 Problem(
                     path="vehicle",
                     message=(
-                        f"vehicle file not found: {mission.vehicle!r} "
-                        "(a .yaml file beside the mission, or a name under configs/vehicles/)"
+                        f"vehicle file not found: {mission.vehicle!r} (a .yaml file beside the mission, "
+                        "or a name under configs/vehicles/ or of a shipped vehicle: "
+                        f"{', '.join(v.name for v in shipped_vehicles()) or 'none installed'})"
+                        + _shipped_hint(mission.vehicle)
                     ),
                     line=lines.get(("vehicle",)),
                     file=fname,
