@@ -24,7 +24,8 @@ pytestmark = pytest.mark.slow
 def _scenario(name: str):
     """The campaign's scenario, with a stall check a loaded CI machine cannot trip (the point here is the link)."""
     sc = next(s for s in scenarios() if s.name == name)
-    return dataclasses.replace(sc, fly_config={**(sc.fly_config or {}), **LOADED_MACHINE_FLY})
+    # and a pose timeout a busy scheduler cannot trip either: 100 ms pauses happen under load
+    return dataclasses.replace(sc, fly_config={**(sc.fly_config or {}), **LOADED_MACHINE_FLY, "pose_timeout_s": 0.3})
 
 
 def test_a_second_ground_stations_disarm_ends_the_flight_and_its_rearm_never_restarts_it(tmp_path):
