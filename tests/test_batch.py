@@ -4,9 +4,12 @@ reference (gameflight.sim.reference: the Python loop over Plant, PoseSensor, Thr
 - every shipped mission (but the RotorPy one, which the kernel cannot fly: RotorPy's Multirotor is Python)
   agrees with the reference to 1e-9 on states, commands, saturation flags, the throttle path and the printed
   figures, for the game and both baselines;
+- the game with its disturbance observer (each flight its own, in the kernel) agrees with the reference (the
+  Python DisturbanceObserver and shifted_nominal) to 1e-9, the observer's final estimate included, on the
+  missions that fly it: the thrust-map world, the integral + rate-lag schedule, drag and wind with a truth;
 - a batch of B different worlds (seeds, drag, wind and gusts, forces, biases, lags, sensors, truth, initial
-  states, durations) equals B single flights bit for bit, whatever the flights' order in the batch, and each
-  agrees with the reference;
+  states, durations; with and without the observer) equals B single flights bit for bit, whatever the
+  flights' order in the batch, and each agrees with the reference;
 - what the engine cannot fly goes to the per-flight path, named in meta; an aborted flight does not stop
   the batch.
 """
@@ -29,7 +32,7 @@ from gameflight.sim.batch import ENGINE, AbortedFlightSummary, simulate_batch
 from gameflight.sim.flight import simulate
 from gameflight.sim.metrics import FlightSummary
 from gameflight.sim.reference import simulate_reference
-from gameflight.sim.world import make_controller
+from gameflight.sim.world import disturbance_observer_on, make_controller, sitl_disturbance_observer
 
 TOL = 1e-9
 MISSIONS = sorted(p.name for p in (ROOT / "missions").glob("*.yaml") if p.name != "viviani_rotorpy.yaml")
@@ -100,6 +103,67 @@ def test_the_printed_figures_are_the_recorded_ones():
         assert simulate(m, s).summary().max_error_m == pytest.approx(max_error, abs=1e-12)
 
 
+#: a truth section with drag, wind and gusts: the observer is on by default (the vehicle is not the model)
+_DRAG_WIND_TRUTH = {
+    "seed": 21,
+    "vehicle_truth": {"hover_throttle": 0.4, "hover_sag_per_s": 0.002},
+    "disturbance": {
+        "drag": {"d_per_s": [0.5, 0.35, 0.1]},
+        "wind": {"velocity_m_s": [1.5, -0.8, 0.0], "gusts": {"rms_m_s": 0.4, "modes": 4}},
+    },
+    "plant": {"rate_time_constant_s": 0.03},
+}
+
+
+def _game(mission, schedule, sitl, observer=None):
+    """The game as ``gameflight sitl`` flies it in this world (a fresh observer when it is on)."""
+    return make_controller(
+        "game", schedule, mission, disturbance_observer=sitl_disturbance_observer(mission, sitl, observer)
+    )
+
+
+def _assert_observers_agree(engine_obs, ref_obs, tol=TOL):
+    assert engine_obs.updates == ref_obs.updates > 0
+    np.testing.assert_allclose(engine_obs.d_hat_m_s2, ref_obs.d_hat_m_s2, rtol=0, atol=tol)
+    np.testing.assert_allclose(engine_obs.d_dot_hat_m_s3, ref_obs.d_dot_hat_m_s3, rtol=0, atol=tol)
+    np.testing.assert_allclose(engine_obs._v_hat, ref_obs._v_hat, rtol=0, atol=tol)
+    assert engine_obs._skip == ref_obs._skip and engine_obs._last[:2] == pytest.approx(ref_obs._last[:2], abs=tol)
+
+
+@pytest.mark.parametrize(
+    "name, world",
+    [("viviani_thrust.yaml", None), ("viviani_px4.yaml", None), ("viviani.yaml", _DRAG_WIND_TRUTH)],
+    ids=["thrust", "px4", "drag_wind_truth"],
+)
+def test_the_disturbance_observer_flies_in_the_engine_as_in_the_per_flight_path(name, world):
+    m, s = _planned(name)
+    sitl = m.sitl if world is None else SitlConfig.model_validate(dict(m.sitl.model_dump(), **world))
+    engine_ctrl, ref_ctrl = _game(m, s, sitl, True), _game(m, s, sitl, True)
+    engine = simulate(m, s, engine_ctrl, sitl=sitl)
+    assert engine.meta["engine"] == ENGINE
+    _assert_agree(engine, simulate_reference(m, s, ref_ctrl, sitl=sitl))
+    _assert_observers_agree(engine_ctrl.disturbance_observer, ref_ctrl.disturbance_observer)
+    assert np.max(np.abs(engine_ctrl.disturbance_observer.d_hat_m_s2)) > 1e-4  # it estimated something
+    if name == "viviani_px4.yaml":  # the augmented path: the integrator and its anti-windup count come back too
+        np.testing.assert_allclose(engine_ctrl.xi, ref_ctrl.xi, rtol=0, atol=TOL)
+        assert engine_ctrl.integrator_frozen_count == ref_ctrl.integrator_frozen_count
+        assert engine_ctrl.integrator_separated_count == ref_ctrl.integrator_separated_count > 0
+
+
+def test_the_observer_changes_the_flight_and_is_per_flight():
+    """The same world with and without the observer in one batch: different flights, each its single flight."""
+    m, s = _planned("viviani.yaml")
+    world = SitlConfig.model_validate(dict(m.sitl.model_dump(), **_DRAG_WIND_TRUTH))
+    assert disturbance_observer_on(m, world)
+    off = world.model_copy(update={"disturbance_observer": False})
+    on_r, off_r = simulate_batch(m, s, [world, off])
+    assert float(np.max(np.abs(on_r.x - off_r.x))) > 1e-3
+    np.testing.assert_array_equal(off_r.x, simulate(m, s, sitl=off).x)
+    np.testing.assert_array_equal(on_r.x, simulate(m, s, _game(m, s, world), sitl=world).x)
+    forced = simulate_batch(m, s, [world, off], disturbance_observer=False)
+    np.testing.assert_array_equal(forced[0].x, off_r.x)
+
+
 def _worlds(mission) -> list[SitlConfig]:
     """Different worlds of the Viviani mission: every kind of term, truth, lag, sensors, start and length."""
     base = mission.sitl.model_dump()
@@ -126,6 +190,11 @@ def _worlds(mission) -> list[SitlConfig]:
         {"seed": 5, "sensors": {"pose_noise_m": 0.0005, "velocity_from_pose": True, "mocap_rate_hz": 100}},
         {"initial_state": {"position": [0.3, -0.2, 1.0], "velocity": [0.1, 0.0, 0.0]}, "duration_s": 9.0},
         {"duration_s": 18.5, "vehicle_truth": {"hover_throttle": 0.4}, "hover_estimator": False},
+        _DRAG_WIND_TRUTH,  # the observer on (a truth section), with sensors next:
+        dict(
+            _DRAG_WIND_TRUTH, seed=4, sensors={"pose_noise_m": 0.0005, "attitude_noise_rad": 0.001, "latency_s": 0.01}
+        ),
+        {"seed": 9, "disturbance": {"force": {"per_mass_m_s2": [0.4, -0.2, 0.0]}}, "disturbance_observer": True},
     ]
     worlds = []
     for spec in specs:
@@ -138,13 +207,14 @@ def _worlds(mission) -> list[SitlConfig]:
 def test_a_batch_of_different_worlds_equals_single_flights_and_the_reference():
     m, s = _planned("viviani.yaml")
     worlds = _worlds(m)
+    assert 0 < sum(disturbance_observer_on(m, w) for w in worlds) < len(worlds)  # with and without the observer
     batch = simulate_batch(m, s, worlds)
     for world, got in zip(worlds, batch):
-        single = simulate(m, s, sitl=world)
+        single = simulate(m, s, _game(m, s, world), sitl=world)
         for name in ("t", "x", "x_ref", "u", "u_ref", "saturated", "omega_meas"):
             np.testing.assert_array_equal(getattr(got, name), getattr(single, name))
         assert got.meta == single.meta
-        _assert_agree(got, simulate_reference(m, s, sitl=world))
+        _assert_agree(got, simulate_reference(m, s, _game(m, s, world), sitl=world))
 
 
 def test_flights_do_not_depend_on_their_place_in_the_batch():

@@ -50,6 +50,7 @@ from gameflight.config.plant import PlantConfig
 from gameflight.config.sitl import SitlConfig
 from gameflight.core.baselines import CascadeController, GeometricController
 from gameflight.core.controller import GameController
+from gameflight.core.disturbance_observer import MAX_STEP_S, DisturbanceObserver
 from gameflight.core.dynamics import Disturbance, DragForm, ForceForm, OscillationForm
 from gameflight.core.hover_thrust import HoverThrustStatus
 from gameflight.core.schedule import Schedule
@@ -62,7 +63,14 @@ from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 from gameflight.sim.reference import simulate_reference
 from gameflight.sim.result import FlightResult, ThrottleSeries
 from gameflight.sim.sensors import PoseSensor
-from gameflight.sim.world import make_controller, physical_vehicle, resolve_disturbance, sitl_thrust_map, thrust_path_on
+from gameflight.sim.world import (
+    make_controller,
+    physical_vehicle,
+    resolve_disturbance,
+    sitl_disturbance_observer,
+    sitl_thrust_map,
+    thrust_path_on,
+)
 
 __all__ = [
     "simulate_batch",
@@ -108,8 +116,6 @@ def _controller_kind(controller, schedule: Schedule) -> tuple[Optional[int], Opt
             return None, "the game controller flies another schedule than the one scored"
         if controller.limits is not None:
             return None, "a game controller with its own command limits"
-        if controller.disturbance_observer is not None:
-            return None, "a game controller with a disturbance observer (Python, outside the compiled kernel)"
         return kernel.CTRL_GAME, None
     if type(controller) in (GeometricController, CascadeController):
         if controller.schedule is not schedule:
@@ -152,10 +158,19 @@ class _Flight:
     tmap: Optional[ThrustMap]
     noise: Optional[np.ndarray]
     forms: tuple
+    #: the game's disturbance observer of this flight (its parameters; its final state is written back), or None
+    observer: Optional[DisturbanceObserver] = None
 
 
 def prepare_flight(
-    mission, schedule: Schedule, sitl: SitlConfig, rng, dist: Disturbance, duration, hover_estimator
+    mission,
+    schedule: Schedule,
+    sitl: SitlConfig,
+    rng,
+    dist: Disturbance,
+    duration,
+    hover_estimator,
+    observer: Optional[DisturbanceObserver] = None,
 ) -> _Flight:
     rate = float(mission.rate_hz)
     duration = float(duration or sitl.duration_s or schedule.horizon)
@@ -190,7 +205,7 @@ def prepare_flight(
         blocks = [rng.standard_normal((512, 9)) for _ in range(-(-count // 512))]
         noise = np.concatenate(blocks) if blocks else np.zeros((1, 9))
     forms = tuple(f for term in dist.terms for f in term.acceleration_forms())
-    return _Flight(sitl, n, duration, dist, plant, path_on, hover0, sag, tmap, noise, forms)
+    return _Flight(sitl, n, duration, dist, plant, path_on, hover0, sag, tmap, noise, forms, observer)
 
 
 def _pack(flights: list[_Flight], mission, ctrl_kind: int):
@@ -218,6 +233,8 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
     est[:, kernel.E_TTV] = math.nan
     sens = np.zeros((nb, kernel.N_SENS))
     sens[:, kernel.S_T_FED] = math.nan
+    ctrl = np.zeros((nb, kernel.N_CTRL))
+    ctrl[:, kernel.C_OB_SKIP] = 1.0  # DisturbanceObserver.reset: the first interval only sets v_hat
     win_w, keep_w, sg_w = 3, 2, 3
     for b, fl in enumerate(flights):
         cfg, plant, sitl = fl.sitl.plant, fl.plant, fl.sitl
@@ -256,6 +273,12 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
             osc[b, i, 3], osc[b, i, 4] = f.omega_rad_s, f.phase_rad
         ip[b, kernel.I_N_DRAG], ip[b, kernel.I_N_OSC] = len(drags[b]), len(oscs[b])
         x[b] = plant.internal_state
+        obs = fl.observer
+        if obs is not None and ctrl_kind == kernel.CTRL_GAME:
+            row[kernel.F_OBS_ON] = 1.0
+            row[kernel.F_OBS_W], row[kernel.F_OBS_W3] = obs.bandwidth_rad_s, obs.bandwidth_rad_s**3
+            row[kernel.F_OBS_LIM], row[kernel.F_OBS_G] = obs.limit_m_s2, obs.g
+            row[kernel.F_OBS_MIN_H], row[kernel.F_OBS_MAX_STEP] = obs.min_height_m, MAX_STEP_S
         thrust = mission.vehicle_config.thrust
         if fl.path_on:
             tmap = fl.tmap
@@ -318,7 +341,7 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
         "noise": noise,
         "x": x,
         "pt": np.zeros(nb),
-        "ctrl": np.zeros((nb, kernel.N_CTRL)),
+        "ctrl": ctrl,
         "est": est,
         "win": np.zeros((nb, win_w, 2)),
         "sent": np.zeros((nb, 4 * win_w, 2)),
@@ -348,6 +371,12 @@ def _gains(controller) -> np.ndarray:
     return out
 
 
+def _engage(controller) -> float:
+    """The integral separation threshold ||e_p|| (m) of a game controller; inf: integrate always."""
+    engage = getattr(controller, "integral_engage", None)
+    return float(engage) if engage is not None else math.inf
+
+
 def _schedule_arrays(schedule: Schedule, controller) -> dict:
     aug = schedule.augmentation
     hold = getattr(controller, "hold", None)
@@ -358,6 +387,7 @@ def _schedule_arrays(schedule: Schedule, controller) -> dict:
         "integral": game and bool(aug.integral),
         "rate_lag": game and bool(aug.rate_lag),
         "integral_limit": float(getattr(controller, "integral_limit", 0.0)),
+        "integral_engage": _engage(controller),
         "ctrl_dt": float(getattr(controller, "dt", schedule.dt)),
         "sched_t0": float(schedule.t[0]),
         "sched_dt": float(schedule.dt),
@@ -383,6 +413,7 @@ def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0
         s["integral"],
         s["rate_lag"],
         s["integral_limit"],
+        s["integral_engage"],
         s["ctrl_dt"],
         rate_dt,
         g,
@@ -561,13 +592,28 @@ def fly_engine(
             progress(duration, duration)
         wall = (time.perf_counter() - wall0) / len(chunk)
         for b, fl in enumerate(chunk):
+            if fl.observer is not None and ctrl_kind == kernel.CTRL_GAME:
+                _write_back_observer(fl.observer, arrays["ctrl"][b])
             r = _result(mission, schedule, controller, fl, arrays, b, wall, refs)
             out.append(r if keep_series else summarize(r))
         if len(flights) == 1 and ctrl_kind == kernel.CTRL_GAME:
             st = arrays["ctrl"][0]
             controller.xi = st[kernel.C_XI : kernel.C_XI + 3].copy()
             controller.integrator_frozen_count = int(st[kernel.C_FROZEN])
+            controller.integrator_separated_count = int(st[kernel.C_SEPARATED])
     return out
+
+
+def _write_back_observer(obs: DisturbanceObserver, c: np.ndarray) -> None:
+    """The kernel's observer state of one flight (its ctrl row) into its DisturbanceObserver, as if it had flown."""
+    obs.d_hat_m_s2 = c[kernel.C_OB_D : kernel.C_OB_D + 3].copy()
+    obs.d_dot_hat_m_s3 = c[kernel.C_OB_DD : kernel.C_OB_DD + 3].copy()
+    obs.updates = int(c[kernel.C_OB_UPDATES])
+    obs._v_hat = c[kernel.C_OB_VH : kernel.C_OB_VH + 3].copy() if c[kernel.C_OB_HAS_VH] != 0.0 else None
+    has_last = c[kernel.C_OB_HAS_LAST] != 0.0
+    q = c[kernel.C_OB_Q : kernel.C_OB_Q + 4].copy()
+    obs._last = (float(c[kernel.C_OB_T]), float(c[kernel.C_OB_TAU]), q) if has_last else None
+    obs._skip = bool(c[kernel.C_OB_SKIP] != 0.0)
 
 
 def summarize(result: FlightResult) -> FlightSummary:
@@ -603,6 +649,7 @@ def simulate_batch(
     controller: str = "game",
     *,
     hover_estimator: bool | None = None,
+    disturbance_observer: bool | None = None,
     keep_series: bool = True,
     aborted: str = "raise",
 ) -> list[FlightResult | FlightSummary]:
@@ -616,6 +663,9 @@ def simulate_batch(
         initial state, plant, duration, metrics).
     controller : ``game``, ``geometric`` or ``cascade``.
     hover_estimator : as for :func:`~gameflight.sim.flight.simulate` (None: each sitl's own choice).
+    disturbance_observer : the game flies its disturbance observer (True / False; None: each sitl's own choice,
+        :func:`~gameflight.sim.world.disturbance_observer_on`, as ``gameflight sitl`` flies it); each flight has
+        its own (parameters ``fly.disturbance_observer``). The baselines have none.
     keep_series : False returns only each flight's summary (:class:`~gameflight.sim.metrics.FlightSummary`).
     aborted : what a flight stopped by a non-finite command does to the answer: ``raise`` (the default, as one
         ``simulate`` after the other): :class:`~gameflight.errors.FlightAborted` for the first such flight, once
@@ -638,12 +688,14 @@ def simulate_batch(
             sitl = sitls[i]
             rng = np.random.default_rng(sitl.seed)
             dist = resolve_disturbance(sitl, schedule, rng)
+            obs = sitl_disturbance_observer(mission, sitl, disturbance_observer) if controller == "game" else None
             why = engine_refusal(mission, sitl, ctrl, schedule, dist)
             if why is None:
-                engine_flights.append((i, prepare_flight(mission, schedule, sitl, rng, dist, None, hover_estimator)))
+                fl = prepare_flight(mission, schedule, sitl, rng, dist, None, hover_estimator, obs)
+                engine_flights.append((i, fl))
             else:
                 results[i] = _fly_reference(
-                    mission, schedule, controller, sitl, rng, dist, hover_estimator, why, keep_series
+                    mission, schedule, controller, sitl, rng, dist, hover_estimator, obs, why, keep_series
                 )
         if engine_flights:
             done = fly_engine(mission, schedule, ctrl, [fl for _, fl in engine_flights], keep_series=keep_series)
@@ -657,13 +709,13 @@ def simulate_batch(
     return results
 
 
-def _fly_reference(mission, schedule, controller, sitl, rng, dist, hover_estimator, why, keep_series):
+def _fly_reference(mission, schedule, controller, sitl, rng, dist, hover_estimator, observer, why, keep_series):
     """One flight on the per-flight path (the engine refused it: ``why``)."""
     try:
         r = simulate_reference(
             mission,
             schedule,
-            make_controller(controller, schedule, mission),
+            make_controller(controller, schedule, mission, disturbance_observer=observer),
             rng=rng,
             disturbance=dist,
             sitl=sitl,

@@ -123,7 +123,8 @@ def simulate(
         return result
     if hasattr(controller, "reset"):
         controller.reset()
-    flight = prepare_flight(mission, schedule, sitl, rng, dist, duration, hover_estimator)
+    observer = getattr(controller, "disturbance_observer", None)  # the game's: flown in the kernel, state back
+    flight = prepare_flight(mission, schedule, sitl, rng, dist, duration, hover_estimator, observer)
     (result,) = fly_engine(mission, schedule, controller, [flight], progress=progress)
     assert result.meta["engine"] == ENGINE
     if "aborted" in result.meta:

@@ -12,10 +12,15 @@ controller tick k (``t_k = k dt``) and each flight b:
    hover-thrust Kalman filter of :mod:`gameflight.core.hover_thrust`);
 3. the command: for the game (eq. 23) ``u = U*(t) - K(t) e_a`` with K(t), X*(t), U*(t) interpolated
    once per tick for the whole batch (the gains are the schedule's, shared by every flight), the
-   integral block's anti-windup, the rate-lag block fed the plant's actual body rates, and past t_f
-   the end hold of :mod:`gameflight.core.hold`; or a baseline of :mod:`gameflight.core.baselines`;
+   integral block's anti-windup (clamp, conditional integration, integral separation), the rate-lag
+   block fed the plant's actual body rates, and past t_f the end hold of :mod:`gameflight.core.hold`;
+   with a flight's disturbance observer
+   (:mod:`gameflight.core.disturbance_observer`, per flight: its state in ``ctrl``, its parameters in ``fp``)
+   first the observer stepped with the measured velocity, then the nominal X*, U* (and omega*) shifted by
+   its estimate, the command reported to it afterwards; or a baseline of :mod:`gameflight.core.baselines`;
 4. the throttle path (``throttle = h_est tau / g`` clipped, ``tau_true = g throttle / h_true(t)``), the
-   plant's clip and the saturation flags, ``note_clipped`` (the integral's anti-windup);
+   plant's clip and the saturation flags, ``note_clipped`` (the integral's anti-windup; the observer
+   skips a clipped interval);
 5. the plant (:mod:`gameflight.sim.plant`): the command held, ``ceil(dt physics_rate_hz)`` RK4
    substeps of eq. (1) (:mod:`gameflight.core.dynamics`) with the actuator lags, the quaternion
    renormalised and the ground applied after each substep.
@@ -120,7 +125,14 @@ F_VEL_NOISE = 54
 F_VFP = 55
 F_T_WY = 56  # the rate lag of body y and z (F_T_W: body x)
 F_T_WZ = 57
-N_F = 58
+F_OBS_ON = 58  # the disturbance observer (core.disturbance_observer): on, w, w**3, limit, g, min height, max step
+F_OBS_W = 59
+F_OBS_W3 = 60
+F_OBS_LIM = 61
+F_OBS_G = 62
+F_OBS_MIN_H = 63
+F_OBS_MAX_STEP = 64
+N_F = 65
 
 
 # columns of the per-flight int parameters (B, N_I)
@@ -134,7 +146,9 @@ I_N_OSC = 6
 N_I = 7
 
 # controller state (B, N_CTRL): xi (3), xi_before (3), has_before, frozen count; cascade: integral (3),
-# last_t, has_last, last_v (3)
+# last_t, has_last, last_v (3); the game's disturbance observer: d_hat (3), d_dot_hat (3), v_hat (3), has v_hat,
+# the last command sent (t, tau, q (4)), has it, skip the next interval, intervals integrated; the integral
+# separation count
 C_XI = 0
 C_XIB = 3
 C_HAS_XIB = 6
@@ -143,7 +157,18 @@ C_INT = 8
 C_LAST_T = 11
 C_HAS_LAST = 12
 C_LAST_V = 13
-N_CTRL = 16
+C_OB_D = 16
+C_OB_DD = 19
+C_OB_VH = 22
+C_OB_HAS_VH = 25
+C_OB_T = 26
+C_OB_TAU = 27
+C_OB_Q = 28
+C_OB_HAS_LAST = 32
+C_OB_SKIP = 33
+C_OB_UPDATES = 34
+C_SEPARATED = 35  # ticks the integral was not integrated for ||e_p|| > integral_engage
+N_CTRL = 36
 
 # estimator and thrust-map state (B, N_EST)
 E_TH = 0
@@ -882,6 +907,105 @@ def _baseline(ctrl_kind, gains, ctrl, b, t, meas, xn, un, r, rd, f):
     )
 
 
+# ------------------------------------------------------------------------------ the disturbance observer
+@njit(cache=True)
+def _observe(fp, c, t, vx, vy, vz, height):
+    """DisturbanceObserver.observe for one flight: c its ctrl row, fp its parameters; the measured velocity
+    (m/s, world z up) and height (m) at t. The same operations in the same order."""
+    skip = c[C_OB_SKIP] != 0.0
+    c[C_OB_SKIP] = 0.0
+    if not height >= fp[F_OBS_MIN_H]:
+        skip = True
+    finite = math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)
+    if c[C_OB_HAS_LAST] == 0.0 or skip or c[C_OB_HAS_VH] == 0.0 or not finite:
+        if finite:
+            c[C_OB_VH], c[C_OB_VH + 1], c[C_OB_VH + 2] = vx, vy, vz
+            c[C_OB_HAS_VH] = 1.0
+        else:
+            c[C_OB_HAS_VH] = 0.0
+        return
+    dt = t - c[C_OB_T]
+    if not (0.0 < dt <= fp[F_OBS_MAX_STEP]):
+        c[C_OB_VH], c[C_OB_VH + 1], c[C_OB_VH + 2] = vx, vy, vz
+        return
+    w = fp[F_OBS_W]
+    tau = c[C_OB_TAU]
+    qw, qx, qy, qz = c[C_OB_Q], c[C_OB_Q + 1], c[C_OB_Q + 2], c[C_OB_Q + 3]
+    # a_model = tau z_B(q) - g z_W (quat.z_body)
+    ax = tau * (2 * (qw * qy + qx * qz)) - 0.0
+    ay = tau * (2 * (qy * qz - qw * qx)) - 0.0
+    az = tau * (qw * qw - qx * qx - qy * qy + qz * qz) - fp[F_OBS_G]
+    c1 = 3.0 * w * dt
+    c2 = 3.0 * w * w * dt
+    c3 = fp[F_OBS_W3] * dt
+    lim = fp[F_OBS_LIM]
+    v = (vx, vy, vz)
+    a = (ax, ay, az)
+    for i in range(3):
+        d = c[C_OB_D + i]
+        dd = c[C_OB_DD + i]
+        v_pred = c[C_OB_VH + i] + dt * (a[i] + d)
+        d_pred = d + dt * dd
+        r = v[i] - v_pred
+        c[C_OB_VH + i] = v_pred + c1 * r
+        d = d_pred + c2 * r
+        if d < -lim:
+            d = -lim
+        elif d > lim:
+            d = lim
+        dd = dd + c3 * r
+        if abs(d) >= lim and ((dd > 0.0 and d > 0.0) or (dd < 0.0 and d < 0.0)):
+            dd = 0.0  # anti-windup: no rate pushing further out
+        c[C_OB_D + i] = d
+        c[C_OB_DD + i] = dd
+    c[C_OB_UPDATES] += 1.0
+
+
+@njit(cache=True)
+def _shifted_nominal(xn, un, c, xo, uo):
+    """core.disturbance_observer.shifted_nominal: X* (10), U* (4) shifted by d_hat, d_dot_hat of the ctrl row c
+    into xo, uo (the thrust vector f* - d_hat; the rates' d_dot term)."""
+    for i in range(10):
+        xo[i] = xn[i]
+    for i in range(4):
+        uo[i] = un[i]
+    qw, qx, qy, qz = xn[6], xn[7], xn[8], xn[9]
+    z0x = 2 * (qw * qy + qx * qz)
+    z0y = 2 * (qy * qz - qw * qx)
+    z0z = qw * qw - qx * qx - qy * qy + qz * qz
+    fx = un[0] * z0x - c[C_OB_D]
+    fy = un[0] * z0y - c[C_OB_D + 1]
+    fz = un[0] * z0z - c[C_OB_D + 2]
+    tau = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if tau <= 0.0 or not math.isfinite(tau):
+        return
+    z1x, z1y, z1z = fx / tau, fy / tau, fz / tau
+    ax = z0y * z1z - z0z * z1y  # np.cross(z0, z1)
+    ay = z0z * z1x - z0x * z1z
+    az = z0x * z1y - z0y * z1x
+    s = math.sqrt(ax * ax + ay * ay + az * az)
+    if s > 1e-15:
+        half = 0.5 * math.atan2(s, z0x * z1x + z0y * z1y + z0z * z1z)
+        sh = math.sin(half)
+        rw, rx, ry, rz = math.cos(half), sh * ax / s, sh * ay / s, sh * az / s
+        xo[6] = rw * qw - rx * qx - ry * qy - rz * qz  # quat_mul(q_rot, q0)
+        xo[7] = rw * qx + rx * qw + ry * qz - rz * qy
+        xo[8] = rw * qy - rx * qz + ry * qw + rz * qx
+        xo[9] = rw * qz + rx * qy - ry * qx + rz * qw
+    uo[0] = tau
+    ddx, ddy, ddz = c[C_OB_DD], c[C_OB_DD + 1], c[C_OB_DD + 2]
+    if ddx != 0.0 or ddy != 0.0 or ddz != 0.0:
+        w, x, y, z = xo[6], xo[7], xo[8], xo[9]
+        r00 = w * w + x * x - y * y - z * z  # quat_to_rot: columns x_B, y_B
+        r10 = 2 * (x * y + w * z)
+        r20 = 2 * (x * z - w * y)
+        r01 = 2 * (x * y - w * z)
+        r11 = w * w - x * x + y * y - z * z
+        r21 = 2 * (y * z + w * x)
+        uo[1] += (r01 * ddx + r11 * ddy + r21 * ddz) / tau
+        uo[2] -= (r00 * ddx + r10 * ddy + r20 * ddz) / tau
+
+
 # ---------------------------------------------------------------------------------------- the loop
 @njit(cache=True)
 def _nominal(t, sched_t0, sched_dt, k_s, x_s, u_s, w_s, horizon, has_hold, hold_k, hold_x, hold_u, kt, xn, un, wn):
@@ -923,6 +1047,7 @@ def run_ticks(
     integral,
     rate_lag,
     integral_limit,
+    integral_engage,
     ctrl_dt,
     rate_dt,
     g,
@@ -979,6 +1104,9 @@ def run_ticks(
     xn = np.empty(10)
     un = np.empty(4)
     wn = np.empty(3)
+    xo = np.empty(10)  # the nominal shifted by a flight's disturbance estimate
+    uo = np.empty(4)
+    wo = np.empty(3)
     ea = np.empty(n_state)
     meas = np.empty(10)
     flags = np.zeros(5, dtype=np.bool_)
@@ -1023,38 +1151,56 @@ def run_ticks(
                 _map_measure(fpb, ip, est, win, sent, wbuf, b, tk, meas[2], meas[3], meas[4], meas[5])
             # 2. the command
             if ctrl_kind == CTRL_GAME:
+                obs_on = fpb[F_OBS_ON] != 0.0
+                if obs_on:  # GameController.command: observe, then the nominal shifted by the estimate
+                    _observe(fpb, ctrl[b], tk, meas[3], meas[4], meas[5], meas[2])
+                    _shifted_nominal(xn, un, ctrl[b], xo, uo)
+                    for i in range(3):  # the shift's rates (its d_dot term) are the actual rates' too
+                        wo[i] = wn[i] + (uo[i + 1] - un[i + 1])
+                    xe, ue, we = xo, uo, wo
+                else:
+                    xe, ue, we = xn, un, wn
                 for i in range(6):
-                    ea[i] = meas[i] - xn[i]
-                qdot = meas[6] * xn[6] + meas[7] * xn[7] + meas[8] * xn[8] + meas[9] * xn[9]
+                    ea[i] = meas[i] - xe[i]
+                qdot = meas[6] * xe[6] + meas[7] * xe[7] + meas[8] * xe[8] + meas[9] * xe[9]
                 sgn = -1.0 if qdot < 0.0 else 1.0
                 for i in range(6, 10):
-                    ea[i] = sgn * meas[i] - xn[i]
+                    ea[i] = sgn * meas[i] - xe[i]
                 j = 10
                 if integral:
                     for i in range(3):
                         ea[j + i] = ctrl[b, C_XI + i]
                     j += 3
                 if rate_lag:
-                    ea[j] = om[b, k, 0] - wn[0]
-                    ea[j + 1] = om[b, k, 1] - wn[1]
-                    ea[j + 2] = om[b, k, 2] - wn[2]
-                u0 = un[0]
-                u1 = un[1]
-                u2 = un[2]
-                u3 = un[3]
+                    ea[j] = om[b, k, 0] - we[0]
+                    ea[j + 1] = om[b, k, 1] - we[1]
+                    ea[j + 2] = om[b, k, 2] - we[2]
+                u0 = ue[0]
+                u1 = ue[1]
+                u2 = ue[2]
+                u3 = ue[3]
                 for i in range(n_state):
                     u0 -= kt[0, i] * ea[i]
                     u1 -= kt[1, i] * ea[i]
                     u2 -= kt[2, i] * ea[i]
                     u3 -= kt[3, i] * ea[i]
                 ctrl[b, C_HAS_XIB] = 0.0
-                if integral:
+                # integral separation: no integration while ||e_p|| > integral_engage (inf: always)
+                if integral and math.sqrt(ea[0] * ea[0] + ea[1] * ea[1] + ea[2] * ea[2]) <= integral_engage:
                     for i in range(3):
                         ctrl[b, C_XIB + i] = ctrl[b, C_XI + i]
                         ctrl[b, C_XI + i] = min(
                             max(ctrl[b, C_XI + i] + ctrl_dt * ea[i], -integral_limit), integral_limit
                         )
                     ctrl[b, C_HAS_XIB] = 1.0
+                elif integral:
+                    ctrl[b, C_SEPARATED] += 1.0
+                if obs_on:  # DisturbanceObserver.sent: the command's tau and the attitude measured
+                    ctrl[b, C_OB_T] = tk
+                    ctrl[b, C_OB_TAU] = u0
+                    for i in range(4):
+                        ctrl[b, C_OB_Q + i] = meas[6 + i]
+                    ctrl[b, C_OB_HAS_LAST] = 1.0
             else:
                 u0, u1, u2, u3 = _baseline(ctrl_kind, gains, ctrl, b, tk, meas, xn, un, rmat, rdes, fvec)
             us[b, k, 0] = u0
@@ -1091,6 +1237,8 @@ def run_ticks(
                 clipped = False
                 for i in range(5):
                     clipped = clipped or sat[b, k, i]
+                if clipped and fpb[F_OBS_ON] != 0.0:
+                    ctrl[b, C_OB_SKIP] = 1.0  # DisturbanceObserver.skip: the interval is not integrated
                 if clipped and ctrl[b, C_HAS_XIB] != 0.0:
                     for i in range(3):
                         ctrl[b, C_XI + i] = ctrl[b, C_XIB + i]
@@ -1130,7 +1278,7 @@ def warm_up() -> None:
     """
     f3 = np.zeros((1, 1, 1))
     run_ticks(
-        0, 0, CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, 0.01, 0.005, 9.81, 0.0, 0.01,
+        0, 0, CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, math.inf, 0.01, 0.005, 9.81, 0.0, 0.01,
         np.zeros((2, 4, 10)), np.zeros((2, 10)), np.zeros((2, 4)), np.zeros((2, 3)), 0.01, False,
         np.zeros((4, 10)), np.zeros(10), np.zeros(4), np.zeros((1, N_F)), np.zeros((1, N_I), dtype=np.int64),
         f3, np.zeros((1, 1, 3, 1, 3)), np.zeros((1, 1), dtype=np.int64), f3, f3, np.zeros((1, 14)), np.zeros(1),
