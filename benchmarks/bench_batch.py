@@ -8,7 +8,8 @@ Run:  .venv/bin/python benchmarks/bench_batch.py [--flights 1000] [--reference 2
 
 The flights (:func:`draw_worlds`, one master seed): missions/viviani.yaml (the game, alpha 0.01, controller
 200 Hz, RK4 at 1 kHz, 16 s) with, per flight, a true hover throttle 0.35 (1 + N(0, 0.1)) against the vehicle
-file's 0.35 and a battery sag U(0, 0.003)/s (the thrust path with the hover-throttle estimator on), rotor drag
+file's 0.35 and a battery sag U(0, 0.003)/s (the thrust path with the hover-throttle estimator and the game's
+disturbance observer on, as for any world with a truth section), rotor drag
 D = diag(U(0.3, 0.7), U(0.2, 0.5), 0) 1/s, a wind U(0, 2) m/s from a direction U(0, 360) deg with gusts of
 U(0, 0.5) m/s rms (6 modes, drawn from the flight's seed), and a rate-loop lag U(0.01, 0.05) s.
 
@@ -140,6 +141,7 @@ def main() -> None:
     from gameflight.planner import plan
     from gameflight.sim.batch import simulate_batch
     from gameflight.sim.reference import simulate_reference
+    from gameflight.sim.world import make_controller, sitl_disturbance_observer
 
     m = load_mission(MISSION)
     s = plan(m)
@@ -147,7 +149,13 @@ def main() -> None:
     idx = np.linspace(0, n - 1, min(args.reference, n)).round().astype(int)
     subset = [worlds[i] for i in idx]
     t0 = time.perf_counter()
-    refs = [simulate_reference(m, s, sitl=w) for w in subset]
+    # the game as the engine flies it in each world: with its own disturbance observer (a truth section: on)
+    refs = [
+        simulate_reference(
+            m, s, make_controller("game", s, m, disturbance_observer=sitl_disturbance_observer(m, w)), sitl=w
+        )
+        for w in subset
+    ]
     per_flight = (time.perf_counter() - t0) / len(subset)
     engine = simulate_batch(m, s, subset)
     dx = max(float(np.max(np.abs(e.x - r.x))) for e, r in zip(engine, refs))
