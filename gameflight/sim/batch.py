@@ -4,7 +4,8 @@
 (seed, vehicle truth, disturbance, sensors, initial state, plant options such as the rate lag), in the
 compiled kernel of :mod:`gameflight.sim.kernel`: every controller tick advances all B flights, with the
 game's gains interpolated once per tick for the batch (``u_b = U* - K e_b``). Element i of its answer
-is what :func:`gameflight.sim.flight.simulate` returns for ``sitl=sitls[i]`` (a
+is what :func:`gameflight.sim.flight.simulate` returns for ``sitl=sitls[i]`` with the game as ``gameflight sitl``
+flies it there (its own disturbance observer when :func:`~gameflight.sim.world.disturbance_observer_on`; a
 :class:`~gameflight.sim.result.FlightResult`, the same series and meta, ``meta["engine"]`` saying which
 path flew it) or, with ``keep_series=False``, only its :meth:`~gameflight.sim.result.FlightResult.summary`
 (so 1000 flights fit in well under 1 GiB: the series are scored chunk by chunk and dropped).
@@ -558,7 +559,8 @@ def fly_engine(
     """Fly prepared flights in the kernel, :data:`CHUNK_FLIGHTS` at a time; results in order.
 
     ``controller`` is the controller object whose parameters (gains' schedule, hold, integrator) every
-    flight uses; with one flight its final state (the integrator, the frozen count) is written back to it.
+    flight uses; with one flight its final state (the integrator, the frozen and separated counts) is written back
+    to it. Each flight's disturbance observer (``_Flight.observer``) gets its final state back.
     ``progress(t, duration)`` (one flight only) is called about every simulated second.
     """
     ctrl_kind, why = _controller_kind(controller, schedule)
