@@ -7,7 +7,8 @@ Targets (issue 3): one 16 s flight at least 50x faster than real time; a
 Run:  .venv/bin/python benchmarks/bench_sitl.py [--repeats 5] [--workers 2]
 
 The single flight is the game controller on missions/viviani.yaml (no
-disturbance) and on missions/viviani_drag.yaml (drag + rate bias), controller
+disturbance), on missions/viviani_drag.yaml (drag + rate bias) and on missions/viviani_thrust.yaml (a vehicle
+that is not its file: the throttle path, the hover-throttle estimate and the disturbance observer), controller
 200 Hz, plant RK4 at 1 kHz; the plan is made once, outside the timing, and the
 best and median of the repeats are printed (the whole ``simulate`` call, which builds the
 controller and its end hold, and the flight loop alone, the figure ``gameflight sitl`` prints):
@@ -38,15 +39,20 @@ def bench_flight(mission_file: str, repeats: int, reference: bool = False) -> di
     from gameflight.planner import plan
     from gameflight.sim.flight import simulate as engine
     from gameflight.sim.reference import simulate_reference
+    from gameflight.sim.world import make_controller, sitl_disturbance_observer
 
     simulate = simulate_reference if reference else engine
     m = load_mission(ROOT / "missions" / mission_file)
     s = plan(m)
-    simulate(m, s, duration=1.0)  # warm caches
+
+    def game():  # as `gameflight sitl` builds it: with the disturbance observer where the sitl flies it
+        return make_controller("game", s, m, disturbance_observer=sitl_disturbance_observer(m, m.sitl))
+
+    simulate(m, s, game(), duration=1.0)  # warm caches
     walls, flight_walls = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        r = simulate(m, s)
+        r = simulate(m, s, game())
         walls.append(time.perf_counter() - t0)
         flight_walls.append(r.wall_time_s)
     dur = float(r.t[-1])
@@ -94,7 +100,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-sweep", action="store_true")
     args = ap.parse_args()
-    for f in ("viviani.yaml", "viviani_drag.yaml"):
+    for f in ("viviani.yaml", "viviani_drag.yaml", "viviani_thrust.yaml"):
         for reference in (False, True):
             b = bench_flight(f, args.repeats, reference)
             print(
