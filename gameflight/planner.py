@@ -22,7 +22,14 @@ from gameflight.core.references import Reference
 from gameflight.core.references.entry import with_entry
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
 from gameflight.core.state import G_STANDARD, Q
-from gameflight.errors import GameEscapeError, InfeasibleReference, InputError, SampledLoopUnstable
+from gameflight.errors import (
+    GameEscapeError,
+    InfeasibleReference,
+    InputError,
+    MissionError,
+    Problem,
+    SampledLoopUnstable,
+)
 
 #: the planner refuses gains whose sampled loop has a larger spectral radius. Not exactly 1:
 #: where the gains vanish (near t_f) the error dynamics are a chain of integrators, a
@@ -171,6 +178,7 @@ def plan_reference(
     integral: float | bool | None = None,
     rate_lag: float | tuple[float, float, float] | None = None,
     integral_limit: float | None = None,
+    integral_engage_m: float | None = None,
 ) -> tuple[Schedule, PlanSummary]:
     """Plan a gain schedule for a reference.
 
@@ -191,6 +199,8 @@ def plan_reference(
         result is exactly the 10-state schedule of version 1.
     integral_limit : the clamp of each |xi_i| the controller applies, m s (stored in the schedule's
         meta.augmentation); default DEFAULT_INTEGRAL_LIMIT (2 m s)
+    integral_engage_m : the controller integrates only while ||e_p|| is below this, m (stored in
+        meta.augmentation); default None: always
 
     Raises
     ------
@@ -219,6 +229,7 @@ def plan_reference(
         integral_weight=integral if integral is not False else None,
         rate_lag_s=rate_lag,
         integral_limit=augment.DEFAULT_INTEGRAL_LIMIT if integral_limit is None else float(integral_limit),
+        integral_engage_m=integral_engage_m if integral is not False and integral is not None else None,
     )
     u_sched, omega_nom = nom.u, None
     if aug.empty:
@@ -296,6 +307,7 @@ def _mission_plan_args(mission) -> dict:
     limits = CommandLimits.from_vehicle(vehicle, mission.g) if vehicle is not None else None
     game_spec = mission.game
     integral = game_spec.integral
+    _refuse_integral_without_lag_model(mission)
     rate_lag = None
     if game_spec.rate_lag:
         rate_loop = vehicle.rate_loop if vehicle is not None else None
@@ -317,6 +329,7 @@ def _mission_plan_args(mission) -> dict:
         },
         integral=integral.weight if integral is not None else None,
         integral_limit=integral.limit_m_s if integral is not None else None,
+        integral_engage_m=integral.engage_m if integral is not None else None,
         rate_lag=rate_lag,
     )
 
@@ -343,6 +356,9 @@ def plan(mission) -> Schedule:
     SampledLoopUnstable
         If the gains are too fast for the mission's control rate (a zero-order-hold loop
         at ``rate_hz`` with these gains is unstable: the flight would diverge).
+    MissionError
+        At ``game.integral``: integral action without ``game.rate_lag`` on a vehicle whose file
+        declares ``rate_loop`` (:func:`_refuse_integral_without_lag_model`).
     """
     reference = mission.build_reference()
     sched, _ = plan_reference(reference, horizon_s=reference.duration, **_mission_plan_args(mission))
@@ -544,6 +560,38 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
         peak_rate_rad_s=float(np.abs(nom.omega).max()),
         stretch=stretch,
         plan_time_s=time.perf_counter() - t_wall,
+    )
+
+
+def _refuse_integral_without_lag_model(mission) -> None:
+    """Refuse ``game.integral`` without ``game.rate_lag`` on a vehicle whose file declares its rate loop.
+
+    The integral's gains, solved on a model whose rates are instant, are too fast for a lagging rate
+    loop: under a 40 ms lag the Viviani flight diverges (13 m over [6, 14] s in the in-process sitl,
+    docs/robustness.md), where the paper's game and the lag-aware game with the integral track within 2 cm.
+    A vehicle file that states ``rate_loop`` says the lag is real, so the combination is an input error.
+    """
+    vehicle = mission.vehicle_config
+    game_spec = mission.game
+    if game_spec.integral is None or game_spec.rate_lag or vehicle is None:
+        return
+    if "rate_loop" not in vehicle.model_fields_set:
+        return
+    lag_ms = "/".join(f"{1000 * t:g}" for t in vehicle.rate_loop.game_lag_s())
+    raise MissionError(
+        [
+            Problem(
+                path="game.integral",
+                message=(
+                    f"integral action without the rate-loop model on vehicle {vehicle.name!r}, whose file declares "
+                    f"a rate loop (rate_loop: {lag_ms} ms about x/y/z): the integral's gains assume instant body "
+                    "rates and diverge under a lag (docs/robustness.md). Set game.rate_lag: true (the lag-aware "
+                    "game), or remove game.integral"
+                ),
+                file=mission.source_path,
+            )
+        ],
+        file=mission.source_path,
     )
 
 

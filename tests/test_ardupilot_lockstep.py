@@ -152,8 +152,18 @@ def test_a_stalled_setpoint_stream_ends_in_guided_levelled_at_its_altitude(vivia
 
     from gameflight.config.fly import DivergenceConfig
 
-    # the flyer keeps flying blind to the end (no distance limit, no divergence rule)
-    cfg = _config(mission, hold_s=0.0, max_position_error_m=100.0, divergence=DivergenceConfig(enabled=False))
+    # the flyer keeps flying blind (until its hover-throttle estimate pins, 7.2 s in; no distance limit, no
+    # divergence rule), its disturbance observer off: a vehicle that no longer follows looks like a push to it,
+    # the shifted thrust pins the estimate sooner and the flyer's hand-over would come before the 2 s of GUIDED
+    # levelling this test watches
+    observer = {"enabled": False}
+    cfg = _config(
+        mission,
+        hold_s=0.0,
+        max_position_error_m=100.0,
+        divergence=DivergenceConfig(enabled=False),
+        disturbance_observer=observer,
+    )
     with Lockstep(mission, schedule, cfg, dialect=dialect, vehicle_filter=deliver, on_step=on_step) as ls:
         ls.fly(arm=True)
         events = list(ls.sim.events)

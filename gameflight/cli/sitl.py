@@ -99,6 +99,12 @@ def sitl(
         help="Without --mavlink: fly the hover-throttle estimator (fly.hover_estimator) or not (default: "
         "sitl.hover_estimator; unset: when the vehicle differs from its file, as fly would).",
     ),
+    disturbance_observer: Optional[bool] = typer.Option(
+        None,
+        "--disturbance-observer/--no-disturbance-observer",
+        help="Without --mavlink: fly the game with the disturbance observer (fly.disturbance_observer) or not "
+        "(default: sitl.disturbance_observer; unset: when the vehicle is not the model, as fly would).",
+    ),
     signing_key: Optional[str] = typer.Option(
         None,
         "--signing-key",
@@ -180,6 +186,11 @@ def sitl(
             )
         if entry != "none":
             raise InputError("--entry: with --mavlink the entry is the flyer's (gameflight fly --entry)")
+        if disturbance_observer is not None:
+            raise InputError(
+                "--disturbance-observer/--no-disturbance-observer: with --mavlink the observer is the flyer's "
+                "(fly.disturbance_observer of the mission gameflight fly flies)"
+            )
 
         serve_command(
             mission=load_mission(mission).with_sitl_start(initial_position, rate_lag),
@@ -225,6 +236,7 @@ def sitl(
             entry=entry,
             initial_position=initial_position,
             rate_lag=rate_lag,
+            disturbance_observer=disturbance_observer,
         )
     render_sitl(outcome, out, json_out=json_out)
 

@@ -38,6 +38,12 @@ from pydantic import (
     model_validator,
 )
 
+from gameflight.core.disturbance_observer import (
+    DEFAULT_BANDWIDTH_RAD_S,
+    DEFAULT_LIMIT_M_S2,
+    DEFAULT_MIN_HEIGHT_M,
+    DisturbanceObserver,
+)
 from gameflight.core.estimation import SavitzkyGolayVelocity
 from gameflight.core.hover_thrust import HoverThrustConfig, HoverThrustEstimator
 from gameflight.core.thrust_map import ThrustMap
@@ -60,6 +66,7 @@ __all__ = [
     "EntryConfig",
     "GeofenceConfig",
     "DivergenceConfig",
+    "DisturbanceObserverConfig",
 ]
 
 
@@ -201,6 +208,28 @@ class DivergenceConfig(_Strict):
     window_s: float = Field(1.0, gt=0.0, le=60.0)  #: s
     growth_m: float = Field(0.3, gt=0.0, le=100.0)  #: m
     saturated_fraction: float = Field(0.8, gt=0.0, le=1.0)
+
+
+class DisturbanceObserverConfig(_Strict):
+    """``fly.disturbance_observer``: estimate the unknown specific force (drag, wind, a thrust-map error) from the
+    velocity and fly the nominal shifted by it (:mod:`gameflight.core.disturbance_observer`; docs/robustness.md).
+
+    On by default in ``fly`` (a real vehicle always has drag and wind); the in-process ``sitl`` runs it when
+    the simulated vehicle is not the model (``sitl.disturbance_observer``).
+    """
+
+    enabled: bool = True  #: estimate d and shift the nominal by it
+    #: w, the observer's triple pole, rad/s: higher follows a changing drag closer and passes more velocity noise
+    bandwidth_rad_s: float = Field(DEFAULT_BANDWIDTH_RAD_S, gt=0.0, le=50.0)
+    #: clamp of each component of the estimate, m/s^2
+    limit_m_s2: float = Field(DEFAULT_LIMIT_M_S2, gt=0.0, le=20.0)
+    #: nothing is integrated below this height (world z up, ground at 0), m: the ground's reaction is no push
+    min_height_m: float = Field(DEFAULT_MIN_HEIGHT_M, ge=0.0, le=100.0)
+
+    def build(self, g: float, *, enabled: bool | None = None) -> DisturbanceObserver | None:
+        """The observer (None when off; ``enabled`` overrides)."""
+        on = self.enabled if enabled is None else enabled
+        return DisturbanceObserver(self.bandwidth_rad_s, self.limit_m_s2, g, self.min_height_m) if on else None
 
 
 # --------------------------------------------------------------------------- pose source specs
@@ -467,6 +496,8 @@ class FlyConfig(_Strict):
     geofence: Optional[GeofenceConfig] = None
     #: the divergence rule: error growing while saturated ends the flight in Hold
     divergence: DivergenceConfig = DivergenceConfig()
+    #: the acceleration-disturbance observer and the shifted nominal (on by default; docs/robustness.md)
+    disturbance_observer: DisturbanceObserverConfig = DisturbanceObserverConfig()
 
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)

@@ -26,7 +26,7 @@ from gameflight.report.flight_report import plot_overview
 from gameflight.sim.flight import simulate
 from gameflight.sim.log import write_flight_log
 from gameflight.sim.result import FlightResult
-from gameflight.sim.world import make_controller
+from gameflight.sim.world import make_controller, sitl_disturbance_observer
 
 __all__ = ["SitlOutcome", "fly_sitl", "CONTROLLERS"]
 
@@ -133,6 +133,7 @@ def fly_sitl(
     entry: str = "none",
     initial_position: Optional[tuple[float, float, float]] = None,
     rate_lag: Optional[float] = None,
+    disturbance_observer: Optional[bool] = None,
 ) -> SitlOutcome:
     """Fly the mission in the built-in plant (eq. 1, RK4 at the plant rate) faster than real time.
 
@@ -162,6 +163,8 @@ def fly_sitl(
     initial_position : start the plant here at rest, level (m; z <= 0: on the ground), instead of
         ``sitl.initial_state``.
     rate_lag : the plant's body-rate lag, s (``sitl.plant.rate_time_constant_s``).
+    disturbance_observer : fly the game with the disturbance observer or not (None: ``sitl.disturbance_observer``,
+        unset: on when the vehicle is not the model: a truth section or the RotorPy plant; docs/robustness.md).
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for bad options, mission or game;
     :class:`~gameflight.errors.FlightAborted` (exit 4) for a flight that diverges.
@@ -201,7 +204,8 @@ def fly_sitl(
         reported_hover_throttle=reported_hover_throttle,
         hover_sag_per_s=hover_sag_per_s,
     )
-    ctrl = make_controller(controller, sched, m)
+    observer = sitl_disturbance_observer(m, sitl, disturbance_observer) if controller == "game" else None
+    ctrl = make_controller(controller, sched, m, disturbance_observer=observer)
     if on_progress is not None:
         on_progress(0.0, float(duration or sitl.duration_s or sched.horizon))
     result = simulate(
@@ -237,6 +241,8 @@ def fly_sitl(
     if result.throttle is not None:  # the throttle path was flown: what the vehicle was and what was estimated
         out["vehicle_truth"] = result.meta["vehicle_truth"]
         out["hover_estimate"] = result.throttle.summary
+    if observer is not None:  # the acceleration disturbance estimated at the end of the flight
+        out["disturbance_observer"] = observer.as_dict()
     if controller == "game":  # which game flew (alpha, beta; the paper's 10 states or an extended one)
         out["alpha"] = m.game.alpha  # a baseline controller plays no game: no alpha or beta in its summary
         out["beta"] = "inf" if math.isinf(m.game.beta) else m.game.beta
@@ -244,6 +250,8 @@ def fly_sitl(
         out["game_extensions"] = {"blocks": aug.blocks, "n_state": aug.n_state}
         if aug.integral:
             out["game_extensions"]["integrator_frozen_ticks"] = int(getattr(ctrl, "integrator_frozen_count", 0))
+            separated = int(getattr(ctrl, "integrator_separated_count", 0))
+            out["game_extensions"]["integrator_separated_ticks"] = separated
     if log is not None:
         write_flight_log(result, log)
         out["log_file"] = str(log)
