@@ -68,8 +68,20 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
         f"spectral radius {rho:.4f} at worst (t = {s['sampled_loop_worst_t']:.2f} s) "
         f"for a {s['rate_hz']:g} Hz zero-order-hold loop"
     )
-    loop += " (<= 1: stable)"
+    loop += " (<= 1: stable; the last 1 s is left out: the gains fall to zero at t_f)"
     table.add_row("sampled loop", loop)
+    fc = s.get("flight_check")
+    if fc is not None:
+        start = f"entry {fc['entry_s']:.2f} s" if fc["start"] == "entry" else "step start"
+        text = (
+            f"{fc['verdict']}: {fc['duration_s']:.1f} s from sitl.initial_state ({start}), rate lag "
+            f"{1e3 * fc['rate_lag_s']:.0f} ms ({fc['lag_source']}); max error {100 * fc['max_error_m']:.1f} cm, "
+            f"at the end {100 * fc['final_error_m']:.2f} cm; saturated {fc['saturation_time_s']:.2f} s "
+            f"(longest {fc['longest_saturation_s']:.2f} s)"
+        )
+        if fc["reasons"]:
+            text += "; " + "; ".join(fc["reasons"])
+        table.add_row("flight check", Text(text, style="yellow") if fc["verdict"] != "ok" else text)
     table.add_row(
         "solve time",
         f"{s['solve_time_s'] * 1e3:.1f} ms ({s['substeps']} Magnus step(s) per sample, "
@@ -201,6 +213,16 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
     busy = ", ".join(f"{k} {v:.3f} s" for k, v in sat.items() if v > 0) or "none"
     table.add_row("time in saturation", f"{s['saturation_time_s']:.3f} s ({busy})")
     table.add_row("final error", f"{s['final_error_m'] * 100:.3f} cm")
+    if "max_error_whole_flight_m" in s:
+        table.add_row("max error (whole flight)", f"{s['max_error_whole_flight_m'] * 100:.3f} cm")
+    entry = s.get("entry") or {}
+    if entry.get("mode") == "plan":
+        table.add_row(
+            "entry",
+            f"{entry['kind']} {entry['entry_s']:.2f} s from {entry['distance_m']:.2f} m (peak "
+            f"{entry['peak_speed_m_s']:.2f} m/s, tilt {entry['peak_tilt_deg']:.1f} deg), planned in "
+            f"{1e3 * entry['plan_time_s']:.0f} ms; the mission from t = {entry['entry_s']:.2f} s",
+        )
     if "hover_estimate" in s:
         truth = s.get("vehicle_truth") or {}
         h = s["hover_estimate"]
