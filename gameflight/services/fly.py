@@ -446,7 +446,10 @@ def _entry_planner(setup: FlightSetup, on_event: EventCallback):
             info["schedule_file"] = str(setup.schedule_path)
         except (OSError, ScheduleError) as exc:
             on_event("warning", f"entry schedule not written: {exc} ({setup.schedule_path})")
-        return GameController(entry.schedule, dt=1.0 / cfg.rate_hz), entry.schedule.horizon, info
+        # the entry's schedule is flown by a new controller: with its own observer, as the mission's would be
+        observer = cfg.disturbance_observer.build(mission.g)
+        controller = GameController(entry.schedule, dt=1.0 / cfg.rate_hz, disturbance_observer=observer)
+        return controller, entry.schedule.horizon, info
 
     return plan_it
 
