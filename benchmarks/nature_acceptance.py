@@ -16,6 +16,7 @@ Wire figures move with the machine's load (a stalled fly process flies a worse c
 
     python benchmarks/nature_acceptance.py            # everything (about 4 minutes)
     python benchmarks/nature_acceptance.py --no-wire  # the in-process sitl only
+    python benchmarks/nature_acceptance.py --entry plan  # fly's default entry on the wire (see --help)
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def in_process(path: Path) -> float:
     return float(json.loads(out.stdout)["max_error_m"]) if out.returncode == 0 else float("nan")
 
 
-def on_the_wire(path: Path, folder: Path) -> dict:
+def on_the_wire(path: Path, folder: Path, entry: str = "none") -> dict:
     port = free_port()
     vehicle = subprocess.Popen(
         GAMEFLIGHT + ["sitl", str(path), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "45"],
@@ -100,7 +101,7 @@ def on_the_wire(path: Path, folder: Path) -> dict:
         fly = subprocess.run(
             GAMEFLIGHT
             + ["fly", str(path), "--connection", f"udpin:127.0.0.1:{port}", "--arm", "--no-dashboard", "--hold-s", "3"]
-            + ["--log-dir", str(logs)],
+            + ["--log-dir", str(logs), "--entry", entry],
             capture_output=True,
             text=True,
             timeout=120,
@@ -123,6 +124,15 @@ def on_the_wire(path: Path, folder: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-wire", action="store_true", help="only the in-process sitl")
+    ap.add_argument(
+        "--entry",
+        choices=("none", "plan"),
+        default="none",
+        help="fly's entry on the wire: none (default: issue 9's conditions are measured from the switch with the "
+        "paper's step start, 2.5 m from X*(0)) or plan (fly's default: a take-off from the ground first; the "
+        "flight is then about 27 s long and A's sag carries the true hover throttle past the estimator's band, "
+        "0.35 + 0.25: the hover-estimate failsafe ends it, by design)",
+    )
     args = ap.parse_args()
     verdict = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -133,7 +143,7 @@ def main() -> None:
             for variant in VARIANTS:
                 path = mission_file(folder, condition, variant)
                 sitl_cm = 100 * in_process(path)
-                wire = {} if args.no_wire else on_the_wire(path, folder)
+                wire = {} if args.no_wire else on_the_wire(path, folder, args.entry)
                 wire_cm = f"{wire['max_6_14_cm']:.2f} cm" if "max_6_14_cm" in wire else "-"
                 rest = f"{wire['end_cm']:.2f} cm, {wire['end_speed_cm_s']:.2f} cm/s" if "end_cm" in wire else "-"
                 print(
