@@ -104,16 +104,17 @@ class HoverEstimatorConfig(_Strict):
       0.057 behind (11 % of the thrust, about 1.1 m/s^2 of vertical bias, 10 cm of height error). 0.1 gives
       beta = 2 1/s and a lag of 0.002 (0.4 %, about 4 mm of height error at the game's gains); PX4 can afford the
       slow filter because its velocity loop has integral action and uses the estimate only as a feedforward.
-    - ``thr_range`` 0.25 (PX4 HTE_THR_RANGE 0.2): a vehicle file's hover throttle is often a guess (0.35 for a
-      vehicle that hovers at 0.5 in issue 9), and a 16 s flight sags by another 0.06; 0.25 still catches a vehicle
-      that is not the one in the file (a seed of 0.35 allows [0.10, 0.60]).
+    - ``thr_range`` 0.3 (PX4 HTE_THR_RANGE 0.2): a vehicle file's hover throttle is often a guess (0.35 for a
+      vehicle that hovers at 0.5 in issue 9), and a flight with its planned take-off (about 27 s armed for the
+      Viviani mission) sags by another 0.11 at 0.004/s: 0.61, past a band of 0.25. 0.3 still catches a vehicle
+      that is not the one in the file (a seed of 0.35 allows [0.05, 0.65]).
     """
 
     enabled: bool = True  #: estimate the hover throttle in flight and map tau with the estimate
     #: random-walk rate of the hover throttle, sigma_q (PX4 HTE_HT_NOISE, default 0.0036), 1/s; see the class docstring
     process_noise_1_s: float = Field(0.1, gt=0.0, le=10.0)
     #: the estimate is limited to the seed +- this (PX4 HTE_THR_RANGE, default 0.2; clamped to [0, 0.8] / [0.2, 0.9])
-    thr_range: float = Field(0.25, ge=0.0, lt=1.0)
+    thr_range: float = Field(0.3, ge=0.0, lt=1.0)
     #: never valid after this much estimation time: failsafe (s)
     converge_timeout_s: float = Field(10.0, gt=0.0, le=600.0)
     #: pinned at a bound this long: failsafe (s)
