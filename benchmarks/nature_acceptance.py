@@ -114,7 +114,14 @@ def on_the_wire(path: Path, folder: Path, entry: str = "none") -> dict:
     if csv.exists():
         log = read_log(csv)
         t, e = log["t"], np.linalg.norm(log.stack("x", "y", "z") - log.stack("x_ref", "y_ref", "z_ref"), axis=1)
-        w = (t >= 6.0) & (t <= 14.0)
+        # with a planned entry the schedule's time 0 is the switch and the mission starts entry_s later: score
+        # the mission's [6, 14] s
+        shift = 0.0
+        summary = logs / "summary.json"
+        if summary.exists():
+            shift = float((json.loads(summary.read_text()).get("entry") or {}).get("entry_s") or 0.0)
+        row["entry_s"] = shift
+        w = (t >= 6.0 + shift) & (t <= 14.0 + shift)
         row["max_6_14_cm"] = 100 * float(e[w].max()) if w.any() else float("nan")
         row["end_cm"] = 100 * float(e[-1])
         row["end_speed_cm_s"] = 100 * float(np.linalg.norm(log.stack("vx", "vy", "vz")[-1]))
@@ -129,9 +136,8 @@ def main() -> None:
         choices=("none", "plan"),
         default="none",
         help="fly's entry on the wire: none (default: issue 9's conditions are measured from the switch with the "
-        "paper's step start, 2.5 m from X*(0)) or plan (fly's default: a take-off from the ground first; the "
-        "flight is then about 27 s long and A's sag carries the true hover throttle past the estimator's band, "
-        "0.35 + 0.25: the hover-estimate failsafe ends it, by design)",
+        "paper's step start, 2.5 m from X*(0)) or plan (fly's default: a take-off from the ground first, scored "
+        "over the mission's [6, 14] s, entry_s after the switch)",
     )
     args = ap.parse_args()
     verdict = {}

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from support.procs import mission_for_a_loaded_machine
+from support.procs import LOADED_MACHINE_FLY, mission_for_a_loaded_machine
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
@@ -68,17 +68,18 @@ def viviani_schedule(tmp_path_factory):
 SCHEDULE: Path | None = None
 
 
-def start_fly(port: int, log_dir: Path, *extra: str) -> subprocess.Popen:
+def start_fly(port: int, log_dir: Path, *extra: str, mission: Path | None = None) -> subprocess.Popen:
+    """``fly`` of the module's mission with its planned schedule, or of ``mission`` (planned by fly itself)."""
+    planned = ["--schedule", str(SCHEDULE)] if mission is None else []
     cmd = GAMEFLIGHT + [
         "fly",
-        str(MISSION),
+        str(MISSION if mission is None else mission),
         "--connection",
         f"udpin:127.0.0.1:{port}",
         "--log-dir",
         str(log_dir),
         "--no-dashboard",
-        "--schedule",
-        str(SCHEDULE),
+        *planned,
         *extra,
     ]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -352,7 +353,18 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
     veh = start_vehicle(port, 30)
     fly = None
     try:
-        fly = start_fly(port, tmp_path, "--arm", "--pose", f"udp://127.0.0.1:{pose_port}")
+        # fly's own pose timeout (0.1 s), not the loaded machine's of the module's mission
+        mission = mission_for_a_loaded_machine(tmp_path, pose_timeout_s=0.1)
+        fly = start_fly(
+            port,
+            tmp_path / "logs",
+            "--arm",
+            "--entry",
+            "none",
+            "--pose",
+            f"udp://127.0.0.1:{pose_port}",
+            mission=mission,
+        )
         # feed 200 Hz poses at the reference's start point (ENU) until 0.5 s into tracking, then stop
         stop_feed = threading.Event()
         last_wall = [None]
@@ -381,7 +393,7 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
         out, _ = fly.communicate(timeout=20)
         assert fly.returncode == 4, out
         assert "pose timeout" in out
-        msgs = tlog_messages(tmp_path / "flight.tlog")
+        msgs = tlog_messages(tmp_path / "logs" / "flight.tlog")
         switch = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 6]
         assert switch, "the flight never reached offboard"
         hold = [
@@ -395,7 +407,7 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
         assert 0.1 <= reaction + 0.005 and reaction < 0.2, f"hold asked {1e3 * reaction:.0f} ms after the last pose"
         acks = [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == 176]
         assert acks[-1].result == 0
-        summary = json.loads((tmp_path / "summary.json").read_text())
+        summary = json.loads((tmp_path / "logs" / "summary.json").read_text())
         assert summary["reason"] == "pose timeout"
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
@@ -474,6 +486,7 @@ name: hover-x500
 reference: {{kind: hover, position: [0.0, 0.0, 1.0], duration_s: 8.0}}
 game: {{alpha: 0.01}}
 vehicle: {ROOT / "configs" / "vehicles" / "x500.yaml"}
+fly: {{max_stall_s: {LOADED_MACHINE_FLY["max_stall_s"]}, pose_timeout_s: {LOADED_MACHINE_FLY["pose_timeout_s"]}}}
 """
     )
     port = free_udp_port()

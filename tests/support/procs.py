@@ -68,9 +68,10 @@ def stop(*procs: subprocess.Popen) -> None:
             pass
 
 
-#: what a real-time flight test that is not about stalls gives fly on a loaded machine: a stall check that a busy
-#: scheduler cannot trip (the default 0.1 s is fly's; 150 ms pauses were seen under a load average of 11 on 2 cores)
-LOADED_MACHINE_FLY = {"max_stall_s": 0.5}
+#: what a real-time flight test that is not about stalls or pose timeouts gives fly on a loaded machine: a stall
+#: check and a pose timeout that a busy scheduler cannot trip (fly's defaults are 0.1 s each; pauses of 100-176 ms
+#: were seen under load on 2 cores, and poses carry their kernel arrival stamps, so a late loop sees their age)
+LOADED_MACHINE_FLY = {"max_stall_s": 0.5, "pose_timeout_s": 0.3}
 
 
 def mission_for_a_loaded_machine(folder: Path, source: Path | None = None, **fly) -> Path:
