@@ -83,9 +83,6 @@ def main() -> None:
     print("1. fly --entry plan from the ground at the origin, lockstep against the simulated PX4")
     print("   (rate lag: the mission's own, then 40 ms)")
     for path in missions:
-        if path.stem == "viviani_rotorpy":
-            print(f"{path.stem:<20}  skipped: RotorPy aerodynamics in a 3 m/s wind (the end hold has no integrator)")
-            continue
         print(ground_row(path, None), flush=True)
     for name in ("viviani_experiment", "figure_eight", "viviani"):
         print(ground_row(ROOT / "missions" / f"{name}.yaml", 0.04), flush=True)

@@ -133,10 +133,9 @@ def end_state(run, cfg):
     return run.truth_p[i], float(np.linalg.norm(v))
 
 
-_ROTORPY = pytest.mark.skip(reason="RotorPy aerodynamics in a 3 m/s wind: the end hold has no integral action")
-GROUND_MISSIONS = [
-    pytest.param(p, marks=_ROTORPY) if p.stem == "viviani_rotorpy" else p for p in sorted(MISSIONS.glob("*.yaml"))
-]
+#: every shipped mission, the RotorPy one in its 3 m/s wind too (its end is held against the wind by the
+#: disturbance observer, which the entry's controller carries as well: 0.22 cm from the end point)
+GROUND_MISSIONS = sorted(MISSIONS.glob("*.yaml"))
 
 
 @pytest.mark.slow
