@@ -22,19 +22,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from support.procs import LOADED_MACHINE_FLY, mission_for_a_loaded_machine
+from support.procs import LOADED_MACHINE_FLY, free_udp_port, mission_for_a_loaded_machine, stop, wait_for_line
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
 GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 
 pytestmark = pytest.mark.slow
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_vehicle(port: int, duration: float, *extra: str) -> subprocess.Popen:
@@ -83,38 +77,6 @@ def start_fly(port: int, log_dir: Path, *extra: str, mission: Path | None = None
         *extra,
     ]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def stop(*procs: subprocess.Popen) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.kill()
-        try:
-            p.communicate(timeout=5)
-        except Exception:
-            pass
-
-
-def wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> list[str]:
-    """Read the process's output until a line contains ``text``; fail on timeout or exit."""
-    import selectors
-
-    lines: list[str] = []
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not sel.select(timeout=0.2):
-            if proc.poll() is not None:
-                break
-            continue
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if text in line:
-            return lines
-    raise AssertionError(f"{text!r} not seen within {timeout} s; output so far:\n{''.join(lines)}")
 
 
 def tlog_messages(path: Path) -> list:

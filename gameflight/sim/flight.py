@@ -90,37 +90,29 @@ def simulate(
     rng = rng if rng is not None else np.random.default_rng(sitl.seed)
     if controller is None:
         controller = make_controller("game", schedule, mission)
+
+    def on_reference(why: str, disturbance_given) -> FlightResult:
+        result = simulate_reference(
+            mission,
+            schedule,
+            controller,
+            duration=duration,
+            rng=rng,
+            progress=progress,
+            disturbance=disturbance_given,
+            sitl=sitl,
+            hover_estimator=hover_estimator,
+        )
+        result.meta["engine"] = f"per-flight: {why}"
+        return result
+
     why = engine_refusal(mission, sitl, controller, schedule)
     if why is not None:  # the RotorPy plant or an unknown controller: the gusts are drawn by the reference
-        result = simulate_reference(
-            mission,
-            schedule,
-            controller,
-            duration=duration,
-            rng=rng,
-            progress=progress,
-            disturbance=disturbance,
-            sitl=sitl,
-            hover_estimator=hover_estimator,
-        )
-        result.meta["engine"] = f"per-flight: {why}"
-        return result
+        return on_reference(why, disturbance)
     dist = resolve_disturbance(sitl, schedule, rng, disturbance)
     why = engine_refusal(mission, sitl, controller, schedule, dist)
-    if why is not None:
-        result = simulate_reference(
-            mission,
-            schedule,
-            controller,
-            duration=duration,
-            rng=rng,
-            progress=progress,
-            disturbance=dist,
-            sitl=sitl,
-            hover_estimator=hover_estimator,
-        )
-        result.meta["engine"] = f"per-flight: {why}"
-        return result
+    if why is not None:  # a term outside the kernel's family: the reference flies the disturbance drawn here
+        return on_reference(why, dist)
     if hasattr(controller, "reset"):
         controller.reset()
     observer = getattr(controller, "disturbance_observer", None)  # the game's: flown in the kernel, state back
