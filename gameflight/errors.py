@@ -104,6 +104,12 @@ class LinkError(GameflightError, ConnectionError):
     exit_code = 3
 
 
+class EngineError(GameflightError, RuntimeError):
+    """The compiled SITL engine could not be built in this environment (numba failed to compile it) (exit 1)."""
+
+    exit_code = 1
+
+
 class FlightAborted(GameflightError, RuntimeError):
     """A flight ended in a failsafe (the vehicle was told to hold) (exit 4)."""
 

@@ -58,7 +58,7 @@ from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
 from gameflight.core.thrust_map import HoverEstimateSummary, ThrustMap
 from gameflight.errors import FlightAborted, InputError
-from gameflight.sim import kernel
+from gameflight.sim import kernel, kernel_cache
 from gameflight.sim.metrics import FlightSummary
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 from gameflight.sim.reference import simulate_reference
@@ -567,7 +567,7 @@ def fly_engine(
     if why is not None:
         raise ValueError(why)
     sched = _schedule_arrays(schedule, controller)
-    kernel.warm_up()  # the kernel's first call in a process loads it from the cache (about 1 s): not flight time
+    kernel_cache.ensure_compiled()  # the first call in a process loads it from the cache (about 1 s): not flight time
     g = float(mission.g)
     rate = float(mission.rate_hz)
     rate_dt = 1.0 / rate
