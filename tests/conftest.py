@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -39,49 +40,50 @@ def root() -> Path:
     return ROOT
 
 
-#: test files that run real processes, real sockets or wall-clock bounds: with pytest-xdist they all run in
-#: one worker, one after the other (``--dist loadgroup``), so that they never compete with each other; the
-#: other worker takes the simulated-clock and in-process tests, which do not care about load
-REALTIME_FILES = {
-    "test_ardupilot_e2e.py",
-    "test_ardupilot_wire.py",
-    "test_cli_edges.py",
-    "test_faults_limits.py",
-    "test_faults_link.py",
-    "test_faults_mission.py",
-    "test_faults_relay.py",
-    "test_faults_signals.py",
-    "test_faults_signing.py",
-    "test_faults_wire.py",
-    "test_fly_cli.py",
-    "test_entry_e2e.py",
-    "test_fly_e2e.py",
-    "test_fly_link.py",
-    "test_fly_watch_process.py",
-    "test_pose.py",
-    "test_safety_bind.py",
-    "test_safety_logs.py",
-    "test_safety_replay.py",
-    "test_shipped.py",
-    "test_mavsdk_watch.py",
-    "test_watch_campaign.py",
-    "test_signing_spec.py",
-    "test_vehicle_sim_link.py",
-    "test_vehicle_sim_mavsdk.py",
-    "test_vehicle_sim_wire.py",
-}
+#: the controller's compile failure, for the xdist workers (they inherit the environment and do not try again)
+_ENGINE_ERROR_ENV = "GAMEFLIGHT_TEST_ENGINE_ERROR"
 
 
 def pytest_collection_modifyitems(config, items):
+    """A test marked ``realtime`` (real processes, real sockets, wall-clock bounds) runs in one xdist group: all of
+    them on one worker, one after the other, so that they never compete with each other for the 2 cores; the
+    other worker takes the simulated-clock and in-process tests, which do not care about load."""
     for item in items:
-        if item.path.name in REALTIME_FILES:
+        if item.get_closest_marker("realtime") is not None:
             item.add_marker(pytest.mark.xdist_group("realtime"))
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _sitl_engine_compiled():
-    """Compile the SITL engine's kernel once per environment (numba, cached), before any test runs: the first
-    compile takes about a minute and must not land inside a subprocess test's timeout (docs/architecture.md)."""
-    from gameflight.sim.kernel import warm_up
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """Compile the SITL engine's kernel once, before any test and outside every test's timeout.
 
-    warm_up()
+    On the xdist controller (or the only process with ``-n 0``), before the workers start; the workers and the
+    subprocess tests then load numba's cache. ``kernel_cache.ensure_compiled`` holds an inter-process lock, so a
+    second test session started beside this one waits and loads instead of compiling too. A compile that
+    fails is said once here, and every test that flies the engine fails with that message.
+    """
+    from gameflight.errors import EngineError
+    from gameflight.sim import kernel_cache
+
+    if hasattr(session.config, "workerinput"):  # an xdist worker: the controller compiled (or failed) already
+        if os.environ.get(_ENGINE_ERROR_ENV):
+            kernel_cache.mark_failed(os.environ[_ENGINE_ERROR_ENV])
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+
+    def say(line: str, **markup) -> None:
+        if reporter is not None:
+            reporter.write_line(line, **markup)
+
+    words = {
+        "compile": "compiling the SITL engine (numba) once for this environment: 30-60 s on 2 cores ...",
+        "wait": "another process is compiling the SITL engine: waiting for its cache ...",
+    }
+    t0 = time.perf_counter()
+    try:
+        kernel_cache.ensure_compiled(notify=lambda what: say(words[what]))
+    except EngineError as exc:
+        os.environ[_ENGINE_ERROR_ENV] = str(exc)
+        say(f"{exc}: every test that flies the engine fails with this message", red=True, bold=True)
+        return
+    say(f"SITL engine ready in {time.perf_counter() - t0:.1f} s")
