@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
 GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 
-pytestmark = [pytest.mark.slow, pytest.mark.timing]
+pytestmark = [pytest.mark.realtime, pytest.mark.slow, pytest.mark.timing]
 
 
 def _port() -> int:

@@ -22,7 +22,7 @@ import pytest
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,6 +19,7 @@ from gameflight.core.schedule import Schedule
 from gameflight.core.state import G_STANDARD
 from gameflight.errors import ScheduleError
 from gameflight.planner import plan_reference
+from support.tolerances import assert_close_across_builds
 
 G = G_STANDARD
 LAG = (0.064, 0.064, 0.091)
@@ -39,10 +40,12 @@ def test_a_version_1_file_written_by_the_previous_code_loads_unchanged(tmp_path)
     old = Schedule.load(V1_FILE)
     assert old.meta["format_version"] == 1 and old.augmentation.empty and old.omega_nom is None
     assert old.K.shape == (51, 4, 10)
-    # today's planner writes the same numbers, bit for bit
+    # today's planner writes the same numbers: the same times exactly, the solution to rounding (the file was
+    # written by another numpy / scipy / BLAS build, whose sums round otherwise: tests/support/tolerances.py)
     new, _ = plan_reference(Reference(Viviani(duration=1.0)), alpha=0.01, beta=math.inf, rate_hz=50.0)
-    for name in ("t", "K", "x_nom", "u_nom"):
-        np.testing.assert_array_equal(getattr(new, name), getattr(old, name))
+    np.testing.assert_array_equal(new.t, old.t)
+    for name in ("K", "x_nom", "u_nom"):
+        assert_close_across_builds(getattr(new, name), getattr(old, name))
     assert new.meta["format_version"] == 1 and "augmentation" not in new.meta
     # the controller is eq. (23) on it, as before
     ctrl = GameController(old)

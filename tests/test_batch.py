@@ -33,6 +33,7 @@ from gameflight.sim.flight import simulate
 from gameflight.sim.metrics import FlightSummary
 from gameflight.sim.reference import simulate_reference
 from gameflight.sim.world import disturbance_observer_on, make_controller, sitl_disturbance_observer
+from support.tolerances import ACROSS_BUILDS_REL
 
 TOL = 1e-9
 MISSIONS = sorted(p.name for p in (ROOT / "missions").glob("*.yaml") if p.name != "viviani_rotorpy.yaml")
@@ -100,7 +101,8 @@ def test_the_printed_figures_are_the_recorded_ones():
     """docs/paper-reproduction.md: `gameflight sitl missions/viviani.yaml` and viviani_drag (figures to the digit)."""
     for name, max_error in (("viviani.yaml", 0.0070689500448145445), ("viviani_drag.yaml", 0.036361478606450996)):
         m, s = _planned(name)
-        assert simulate(m, s).summary().max_error_m == pytest.approx(max_error, abs=1e-12)
+        # recorded on one library build: tests/support/tolerances.py
+        assert simulate(m, s).summary().max_error_m == pytest.approx(max_error, rel=ACROSS_BUILDS_REL, abs=0)
 
 
 #: a truth section with drag, wind and gusts: the observer is on by default (the vehicle is not the model)

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "helix.yaml"
 GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
 def test_fly_from_the_ground_takes_off_flies_and_ends_at_rest_at_the_end_point(tmp_path):

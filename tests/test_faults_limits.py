@@ -68,6 +68,9 @@ from gameflight.flight.session import Phase, Session  # noqa: E402
 from gameflight.link import px4  # noqa: E402
 from gameflight.pose.base import Pose  # noqa: E402
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 VEH = Vehicle(name="t", mass_kg=0.7, thrust=ThrustModel(hover_throttle=0.35, min_throttle=0.05, max_throttle=0.95))
 ARMED = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
 REF = np.array([0.0, 0.0, 1.0])  #: the schedule's hover point

@@ -22,7 +22,7 @@ import pytest
 from gameflight.config.relay import Blackout, RelayOptions  # noqa: E402
 from support import campaign as fc  # noqa: E402
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 HORIZON_S = 8.0
 WINDOW = (5.0, 7.5)

@@ -35,6 +35,9 @@ from conftest import ROOT, gameflight_cmd, run_gameflight
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 VEHICLE = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").as_posix()
 
 # ----------------------------------------------------------------------------- valid missions

@@ -23,7 +23,7 @@ import pytest
 from conftest import ROOT, gameflight_cmd
 from gameflight.link.relay import split_mavlink_frames
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
 def _free_port() -> int:

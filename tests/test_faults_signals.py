@@ -22,7 +22,7 @@ import pytest
 from conftest import ROOT
 from support import campaign as fc  # noqa: E402
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
 def _wait_for(proc: subprocess.Popen, text: str, timeout: float) -> None:

@@ -24,7 +24,7 @@ from gameflight.errors import InputError
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection, load_signing_key
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 KEY = bytes(range(100, 132))
 

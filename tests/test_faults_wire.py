@@ -26,7 +26,7 @@ from gameflight.config.relay import RelayOptions  # noqa: E402
 from gameflight.link.connection import MavConnection, mavlink_module  # noqa: E402
 from support import campaign as fc  # noqa: E402
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 HORIZON_S = 8.0
 WINDOW = (5.0, 7.5)

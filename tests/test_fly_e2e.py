@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "viviani.yaml"
 GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
 def start_vehicle(port: int, duration: float, *extra: str) -> subprocess.Popen:

@@ -20,6 +20,9 @@ from gameflight.link.dialect import AutopilotDialect, CommandResult, command_res
 from gameflight.link.dialects import MAV_AUTOPILOT_NAMES, dialect_for
 from gameflight.pose.base import Pose
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 
 @pytest.fixture()
 def pair():

@@ -13,7 +13,7 @@ from support.procs import GAMEFLIGHT, ROOT, free_udp_port, popen_gameflight, sto
 
 MISSION = ROOT / "missions" / "viviani.yaml"
 
-pytestmark = [pytest.mark.slow, pytest.mark.timing]
+pytestmark = [pytest.mark.realtime, pytest.mark.slow, pytest.mark.timing]
 
 
 def _stop_fly_in_tracking(tmp_path, stop_s: float) -> tuple[int, str, str]:

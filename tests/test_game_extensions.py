@@ -23,10 +23,12 @@ from gameflight.services.plan import plan_mission
 from gameflight.services.sitl import fly_sitl
 from gameflight.sim.flight import simulate
 from gameflight.sim.world import make_controller
+from support.tolerances import ACROSS_BUILDS_REL
 
 VEHICLE = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").as_posix()
 VIVIANI = ROOT / "missions" / "viviani.yaml"
-#: pinned: `gameflight sitl missions/viviani.yaml --json` max_error_m of the paper's game (issue 9 must not move it)
+#: pinned: `gameflight sitl missions/viviani.yaml --json` max_error_m of the paper's game (issue 9 must not move it);
+#: recorded on one library build, so compared to ACROSS_BUILDS_REL (tests/support/tolerances.py)
 VIVIANI_MAX_ERROR_M = 0.0070689500448145445
 
 GOOD = f"""\
@@ -250,10 +252,10 @@ def test_note_clipped_undoes_the_last_integration():
 # ---- sitl -------------------------------------------------------------------------------------------
 def test_sitl_paper_figure_unchanged_and_extensions_switchable():
     paper = fly_sitl(VIVIANI)
-    assert paper.summary["max_error_m"] == VIVIANI_MAX_ERROR_M
+    assert paper.summary["max_error_m"] == pytest.approx(VIVIANI_MAX_ERROR_M, rel=ACROSS_BUILDS_REL, abs=0)
     assert paper.summary["game_extensions"] == {"blocks": [], "n_state": 10}
     off = fly_sitl(VIVIANI, integral=False, rate_lag_aware=False)
-    assert off.summary["max_error_m"] == VIVIANI_MAX_ERROR_M
+    assert off.summary["max_error_m"] == paper.summary["max_error_m"]  # same process: bit for bit
     both = fly_sitl(VIVIANI, integral=True, rate_lag_aware=True)
     ext = both.summary["game_extensions"]
     assert ext["blocks"] == ["integral", "rate_lag"] and ext["n_state"] == 16 and ext["integrator_frozen_ticks"] > 0

@@ -19,6 +19,9 @@ import pytest
 from gameflight.link.connection import mavlink_module
 from support.procs import free_udp_port, mission_for_a_loaded_machine, popen_gameflight, stop, wait_for_line
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 pytest.importorskip("mavsdk")
 
 

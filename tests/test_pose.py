@@ -20,6 +20,9 @@ from gameflight.pose.mavlink import MavlinkPoseSource
 from gameflight.pose.mocap import MocapPoseSource
 from gameflight.pose.udp import UdpPoseSource
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 
 def _send(addr, data: bytes) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

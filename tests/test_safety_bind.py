@@ -19,6 +19,9 @@ from gameflight.errors import LinkError
 from gameflight.link.connection import MavConnection, mavlink_module
 from support.procs import GAMEFLIGHT, ROOT, free_udp_port, wait_for_line
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 MISSION = ROOT / "missions" / "viviani.yaml"
 
 

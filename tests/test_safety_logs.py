@@ -28,6 +28,9 @@ from gameflight.errors import InputError
 from gameflight.link.logfile import LogSink, create_log, make_log_dir, safe_name
 from gameflight.sim.log import CsvLogWriter
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 ROOT = Path(__file__).resolve().parents[1]
 VIVIANI = ROOT / "missions" / "viviani.yaml"
 VEHICLE = ROOT / "configs" / "vehicles" / "quad_690g.yaml"

@@ -33,6 +33,9 @@ from gameflight.link.signing_state import load_signing_state
 from support.campaign import ENV, GAMEFLIGHT, ROOT, free_udp_port, write_mission
 from support.procs import LOADED_MACHINE_FLY
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 KEY_HEX = "5a" * 32
 
 

@@ -23,7 +23,7 @@ import pytest
 
 from conftest import ROOT, run_gameflight
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
 def _shipped_sources() -> dict[str, bytes]:

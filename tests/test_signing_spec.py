@@ -30,6 +30,9 @@ from gameflight.link.signing import (
     timestamp_now,
 )
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 KEY = bytes(range(7, 39))
 OTHER_KEY = bytes(32)
 

@@ -10,6 +10,9 @@ from gameflight.errors import LinkError
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection, mavlink_module, parse_url, signing_key_from_passphrase
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 
 def test_parse_url_forms():
     assert str(parse_url("udpin:0.0.0.0:14540")) == "udpin:0.0.0.0:14540"

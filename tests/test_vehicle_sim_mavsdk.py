@@ -21,7 +21,7 @@ import pytest
 
 from gameflight.core.quat import quat_to_rot
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.80665

@@ -25,7 +25,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection, signing_key_from_passphrase
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.80665

@@ -18,7 +18,7 @@ import pytest
 from support.campaign import run_scenario, scenarios
 from support.procs import LOADED_MACHINE_FLY
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
 def _scenario(name: str):
