@@ -9,6 +9,10 @@
    arming (exit 2), with ``--entry none`` ended in Hold (exit 4).
 3. In-process ``sitl`` from the mission start with a 33 ms rate lag on the figure-eight and the experiment
    mission, ``--entry none`` and ``--entry plan``: the max error over the whole flight.
+4. The calm end: ``fly`` of every shipped mission from the mission's own start (lockstep, ``--entry none``),
+   the end reason and where the vehicle is at the end of the final hold (true state).
+
+The suite flies a few of these (tests/test_entry.py, tests/test_calm_end.py); every mission is this benchmark's.
 
 Run:  python benchmarks/ground_to_ground.py [--quick]   (--quick: only viviani and figure_eight in 1.)
 """
@@ -110,6 +114,24 @@ def main() -> None:
                 f" window RMS {100 * s['rms_error_m']:.2f} cm, final {100 * s['final_error_m']:.2f} cm, "
                 f"saturated {s['saturation_time_s']:.2f} s"
             )
+
+    print("\n4. calm end: fly from each mission's own start, lockstep (--entry none)")
+    for path in missions:
+        mission = load_mission(path)
+        schedule = plan(mission)
+        cfg = flight_config(mission)
+        with Lockstep(mission, schedule, cfg) as ls:
+            run = ls.fly(arm=True)
+        r = run.result
+        t_end = run.t0 + schedule.horizon + cfg.hold_s
+        i = min(int(np.searchsorted(run.truth_t, t_end)), len(run.truth_t) - 1)
+        v = (run.truth_p[i] - run.truth_p[i - 20]) / (run.truth_t[i] - run.truth_t[i - 20])
+        err = float(np.linalg.norm(run.truth_p[i] - schedule.x_nom[-1, 0:3]))
+        print(
+            f"{path.stem:<20} exit {exit_code(r)} {r.reason.key:<10} end {100 * err:5.2f} cm from the end point,"
+            f" {100 * np.linalg.norm(v):5.2f} cm/s",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -26,7 +26,11 @@ from support.lockstep import Lockstep
 #: every shipped mission, the RotorPy one included: its aerodynamics in a 3 m/s wind left the hold (no integrator)
 #: a steady 7 cm downwind until fly's disturbance observer (on by default) shifted the hold's nominal by the push
 #: (sitl --duration horizon+3: 7.2 cm before, 0.01 cm with it; docs/robustness.md)
-MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
+#: the shipped missions whose calm end the suite flies with fly (lockstep); the three long ones (waypoints'
+#: 20 s course, viviani_thrust's sag, RotorPy's Python plant: minutes each) are flown with every other by
+#: `python benchmarks/ground_to_ground.py` (section 4)
+LONG_MISSIONS = ("waypoints", "viviani_thrust", "viviani_rotorpy")
+MISSIONS = [p for p in sorted((ROOT / "missions").glob("*.yaml")) if p.stem not in LONG_MISSIONS]
 
 
 @pytest.mark.parametrize("alpha, beta, yaw", [(0.01, math.inf, 0.0), (0.0005, 0.001, 0.0), (0.002, 0.01, 1.2)])
@@ -101,7 +105,7 @@ def _fly_to_the_end(path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", MISSIONS, ids=lambda p: getattr(p, "stem", None))
-def test_every_shipped_mission_flown_with_fly_ends_completed_at_rest_at_its_end_point(path):
+def test_shipped_missions_flown_with_fly_end_completed_at_rest_at_their_end_point(path):
     r, err, speed = _fly_to_the_end(path)
     assert r.reason is EndReason.COMPLETED, r
     assert err < 0.05 and speed < 0.02

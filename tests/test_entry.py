@@ -133,14 +133,16 @@ def end_state(run, cfg):
     return run.truth_p[i], float(np.linalg.norm(v))
 
 
-#: every shipped mission, the RotorPy one in its 3 m/s wind too (its end is held against the wind by the
-#: disturbance observer, which the entry's controller carries as well: 0.22 cm from the end point)
-GROUND_MISSIONS = sorted(MISSIONS.glob("*.yaml"))
+#: two shipped missions from the ground in the suite: one under drag and a rate bias, one climbing with its yaw
+#: held; every shipped mission (the RotorPy one in its 3 m/s wind too: its end is held against the wind by the
+#: disturbance observer, which the entry's controller carries as well) is a figure of
+#: `python benchmarks/ground_to_ground.py` (minutes of lockstep flight: a benchmark, not a unit test)
+GROUND_MISSIONS = [MISSIONS / "viviani_drag.yaml", MISSIONS / "helix.yaml"]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", GROUND_MISSIONS, ids=lambda p: getattr(p, "stem", None))
-def test_every_shipped_mission_from_the_ground_at_the_origin_ends_at_rest_at_its_end_point(path):
+def test_shipped_missions_from_the_ground_at_the_origin_end_at_rest_at_their_end_point(path):
     mission = ground_start(load_mission(path))
     run, schedule, cfg = fly_lockstep(mission, "plan")
     r = run.result
@@ -157,7 +159,7 @@ def test_every_shipped_mission_from_the_ground_at_the_origin_ends_at_rest_at_its
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["viviani_experiment", "figure_eight", "viviani"])
+@pytest.mark.parametrize("name", ["viviani_experiment"])  # the low-alpha one; the others: ground_to_ground.py
 def test_with_a_40_ms_rate_lag_the_ground_start_still_ends_at_rest_at_its_end_point(name):
     mission = ground_start(load_mission(MISSIONS / f"{name}.yaml"), rate_lag_s=0.04)
     run, schedule, cfg = fly_lockstep(mission, "plan")
