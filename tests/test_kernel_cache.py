@@ -42,9 +42,8 @@ def test_a_failure_learnt_from_another_process_is_not_tried_again(fresh_state, m
         kernel_cache.ensure_compiled()
 
 
-def test_a_process_waits_for_the_one_that_holds_the_lock_and_then_loads(fresh_state):
-    """A real second process holds the lock (as one compiling would): this one says "wait", blocks until the
-    other lets go, and then loads the kernel."""
+def _hold_the_lock() -> subprocess.Popen:
+    """A real second process that takes the lock (as one compiling would) and keeps it until a line on stdin."""
     holder = subprocess.Popen(
         [
             sys.executable,
@@ -59,8 +58,17 @@ def test_a_process_waits_for_the_one_that_holds_the_lock_and_then_loads(fresh_st
         stdout=subprocess.PIPE,
         text=True,
     )
+    assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def test_a_fresh_environment_waits_for_the_process_that_compiles_and_then_loads_its_cache(fresh_state, monkeypatch):
+    """No cache yet, another process holds the lock: this one says "wait", blocks until the other lets go (its
+    cache written), and then loads it without compiling again."""
+    cache = {"written": False}
+    monkeypatch.setattr(kernel, "compiled_in_cache", lambda: cache["written"])
+    holder = _hold_the_lock()
     try:
-        assert holder.stdout.readline().strip() == "held"
         said: list[str] = []
         done = threading.Event()
         worker = threading.Thread(target=lambda: (kernel_cache.ensure_compiled(notify=said.append), done.set()))
@@ -70,11 +78,25 @@ def test_a_process_waits_for_the_one_that_holds_the_lock_and_then_loads(fresh_st
             time.sleep(0.01)
         assert said == ["wait"]
         assert not done.wait(0.3)  # still blocked: the other process holds the lock
+        cache["written"] = True  # what the other process did before it let go
         holder.stdin.write("\n")
         holder.stdin.flush()
         assert done.wait(120.0)
         worker.join()
         assert kernel_cache._STATE is True
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_with_a_cache_loading_takes_no_turn(fresh_state, monkeypatch):
+    """Loads need no turn-taking: with the cache written, a held lock does not delay this process."""
+    monkeypatch.setattr(kernel, "compiled_in_cache", lambda: True)
+    holder = _hold_the_lock()
+    try:
+        said: list[str] = []
+        kernel_cache.ensure_compiled(notify=said.append)
+        assert said == [] and kernel_cache._STATE is True
     finally:
         holder.kill()
         holder.wait()

@@ -65,15 +65,23 @@ def ensure_compiled(notify: Optional[Callable[[str], None]] = None) -> None:
         return
     if isinstance(_STATE, str):
         raise EngineError(_STATE)
+    if kernel.compiled_in_cache():  # the common case: load, no lock (loads need no turn-taking)
+        _load()
+        return
     with _exclusive(notify):
-        if notify is not None and not kernel.compiled_in_cache():
+        if notify is not None and not kernel.compiled_in_cache():  # not compiled by the one we waited for
             notify("compile")
-        try:
-            kernel.warm_up()
-        except Exception as exc:  # numba's errors are many classes; what the user needs is its reason
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-            mark_failed(f"the SITL engine failed to compile (numba): {type(exc).__name__}: {first}")
-            raise EngineError(_STATE) from exc
+        _load()
+
+
+def _load() -> None:
+    global _STATE
+    try:
+        kernel.warm_up()
+    except Exception as exc:  # numba's errors are many classes; what the user needs is its reason
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        mark_failed(f"the SITL engine failed to compile (numba): {type(exc).__name__}: {first}")
+        raise EngineError(_STATE) from exc
     _STATE = True
 
 
