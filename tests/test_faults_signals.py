@@ -97,11 +97,13 @@ def test_sigkill_leaves_readable_recent_logs(tmp_path):
         msgs.append(m)
     assert not any(m.get_type() == "BAD_DATA" for m in msgs)
     sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
-    assert len(sp) > 200, len(sp)
+    # 3.3 s of tracking: ~660 setpoints at 200 Hz on an idle machine; the loop's rate is a benchmark's figure
+    # (benchmarks/companion.py), what this test needs is a log that holds the flight up to the kill
+    assert len(sp) > 60, len(sp)
     assert np.all(np.isfinite([[m.thrust, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate] for m in sp]))
     assert kill_wall - msgs[-1]._timestamp < 1.5, kill_wall - msgs[-1]._timestamp  # flushed at least every second
     log = read_log(logs / "flight.csv")
     t = log["t"]
-    assert len(t) > 200 and np.all(np.diff(t) > 0)
+    assert len(t) > 60 and np.all(np.diff(t) > 0)
     assert 3.3 - 1.5 < t[-1] < 3.3 + 0.5, t[-1]  # rows up to about a second before the kill
     assert np.all(np.isfinite(log.stack("x", "y", "z", "tau", "wx", "wy", "wz")))

@@ -96,8 +96,11 @@ def test_the_wheel_carries_exactly_the_shipped_files(wheel):
     assert got == want
 
 
-def test_installed_package_flies_a_shipped_mission_by_name_from_any_folder(installed, tmp_path):
-    res = _run(installed, "sitl", "viviani", "--json", cwd=tmp_path)
+def test_installed_package_plans_a_shipped_mission_by_name_from_any_folder(installed, tmp_path):
+    """By name from a folder far from the checkout. `--no-check`: the flight check would compile the installed
+    copy's SITL kernel (numba caches per source file: a minute of a unit test's time); the installed package
+    flying `sitl viviani` is benchmarks/install_check.py's (a real `pip install .`)."""
+    res = _run(installed, "plan", "viviani", "--no-check", "--json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     assert summary["mission"] == "viviani" and summary["alpha"] == 0.01
@@ -108,7 +111,7 @@ def test_installed_package_flies_a_shipped_mission_by_name_from_any_folder(insta
     assert names["viviani"]["file"].endswith("/gameflight/shipped/missions/viviani.yaml")
     assert {v["name"] for v in listed["vehicles"]} >= {"quad_690g", "x500"}
     # plan by name writes the schedule in the working folder, never into the installed package
-    res = _run(installed, "plan", "helix", cwd=tmp_path)
+    res = _run(installed, "plan", "helix", "--no-check", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "helix.schedule.npz").is_file()
 
@@ -119,12 +122,12 @@ def test_installed_package_resolves_a_bare_vehicle_name(installed, tmp_path):
     assert "vehicle: ../configs/vehicles/quad_690g.yaml" in text
     mine = tmp_path / "mine.yaml"
     mine.write_text(text.replace("vehicle: ../configs/vehicles/quad_690g.yaml", "vehicle: quad_690g"))
-    res = _run(installed, "plan", mine, "--json", cwd=tmp_path)
+    res = _run(installed, "plan", mine, "--no-check", "--json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["vehicle"] == "quad_690g"
     bad = tmp_path / "bad.yaml"
     bad.write_text(text.replace("vehicle: ../configs/vehicles/quad_690g.yaml", "vehicle: quad_999"))
-    res = _run(installed, "plan", bad, cwd=tmp_path)
+    res = _run(installed, "plan", bad, "--no-check", cwd=tmp_path)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert "quad_999" in res.stderr and "quad_690g, x500" in res.stderr
 
