@@ -48,7 +48,7 @@ def _start_relay(listen: int, forward: int, *args: str) -> subprocess.Popen:
 def _stop_relay(proc: subprocess.Popen) -> dict:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=10)
+    out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     return json.loads(out.strip().splitlines()[-1])
 

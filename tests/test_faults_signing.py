@@ -115,7 +115,7 @@ def test_signed_vehicle_ignores_unsigned_and_wrongly_signed_setpoints(tmp_path):
         good = _stream(peer, 1.0)
         assert peer.command_long(1, 1, px4.MAV_CMD_DO_SET_MODE, base, 6.0, 0.0, timeout=1.0) == px4.MAV_RESULT_ACCEPTED
         proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=10)
+        out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()

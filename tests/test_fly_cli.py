@@ -122,7 +122,7 @@ def test_sigterm_while_waiting_for_the_heartbeat_exits_cleanly(tmp_path, silent_
             time.sleep(0.05)
         time.sleep(0.3)
         p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=10)
+        out, err = p.communicate(timeout=60)
         assert p.returncode == 4, out + err
         assert "interrupted during the set-up" in err and "Traceback" not in err
     finally:

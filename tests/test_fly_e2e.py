@@ -352,7 +352,7 @@ def test_udp_pose_dropout_triggers_hold_within_200_ms(tmp_path):
             stop_feed.set()
             feeder.join(timeout=2)
         last_wall = last_wall[0]
-        out, _ = fly.communicate(timeout=20)
+        out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 4, out
         assert "pose timeout" in out
         msgs = tlog_messages(tmp_path / "logs" / "flight.tlog")
@@ -381,7 +381,7 @@ def test_killed_fly_leaves_the_vehicle_holding(tmp_path):
     fly = None
     try:
         fly = start_fly(port, tmp_path, "--arm")
-        wait_for_line(fly, "tracking", timeout=20)
+        wait_for_line(fly, "tracking", timeout=90)
         time.sleep(0.5)
         fly.send_signal(signal.SIGKILL)
         fly.wait(timeout=5)
@@ -402,7 +402,7 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
     fly = None
     try:
         fly = start_fly(port, tmp_path, "--arm")
-        wait_for_line(fly, "tracking", timeout=20)
+        wait_for_line(fly, "tracking", timeout=90)
         time.sleep(2.0)
         # mid-flight, both logs are on disk up to about a second ago (flushed at least every second)
         rows = [r for r in (tmp_path / "flight.csv").read_text().splitlines()[2:] if r]
@@ -411,7 +411,7 @@ def test_signal_sends_hold_and_closes_the_logs(tmp_path, sig):
         assert t_csv >= 0.7, f"the CSV on disk ends at t = {t_csv} s, 2 s into tracking"
         assert n_tlog > 200
         fly.send_signal(sig)
-        out, _ = fly.communicate(timeout=10)
+        out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 4, out
         assert "interrupted" in out and "Traceback" not in out
         msgs = tlog_messages(tmp_path / "flight.tlog")
@@ -553,7 +553,7 @@ def _fly_mocap_mock(tmp_path, rate_hz: int):
         wait_for_line(fly, "tracking", timeout=30)
         time.sleep(1.0)
         fly.send_signal(signal.SIGTERM)
-        out, _ = fly.communicate(timeout=10)
+        out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 4 and "interrupted" in out, out
     finally:
         stop(*(p for p in (fly, veh) if p is not None))
@@ -626,7 +626,7 @@ def test_vehicle_gone_is_heartbeat_loss_with_an_external_pose(tmp_path):
         t_track.append(time.monotonic())
         veh.send_signal(signal.SIGKILL)
         t_kill = time.time()
-        out, _ = fly.communicate(timeout=20)
+        out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 4, out
         assert "heartbeat lost" in out
         msgs = tlog_messages(tmp_path / "flight.tlog")

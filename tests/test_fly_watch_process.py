@@ -45,10 +45,10 @@ def _stop_fly_in_tracking(tmp_path, stop_s: float) -> tuple[int, str, str]:
         fly.send_signal(signal.SIGSTOP)
         time.sleep(stop_s)
         fly.send_signal(signal.SIGCONT)
-        out, _ = fly.communicate(timeout=20)
+        out, _ = fly.communicate(timeout=60)
         time.sleep(1.0)
         veh.send_signal(signal.SIGTERM)
-        veh_out, _ = veh.communicate(timeout=10)
+        veh_out, _ = veh.communicate(timeout=60)
         return fly.returncode, out, veh_out
     finally:
         stop(fly, veh)

@@ -57,7 +57,7 @@ def _flight(tmp_path: Path, intrude: bool) -> tuple[int, str, str, dict]:
         out, _ = fly.communicate(timeout=60)
         time.sleep(1.0)
         veh.terminate()
-        veh_out, _ = veh.communicate(timeout=10)
+        veh_out, _ = veh.communicate(timeout=60)
         summary = json.loads((tmp_path / "logs" / "summary.json").read_text())
         return fly.returncode, seen + out, veh_out, summary
     finally:

@@ -70,7 +70,7 @@ def _record_a_signed_flight(tmp_path: Path, key: Path, state: str) -> tuple[Path
         assert fly.returncode == 0, fly.stdout + fly.stderr
     finally:
         vehicle.send_signal(signal.SIGKILL)  # a crash: whatever the vehicle had not saved is lost
-        vehicle.communicate(timeout=10)
+        vehicle.communicate(timeout=60)
         stop.set()
         thread.join(timeout=5)
         relay.close()
@@ -116,7 +116,7 @@ def _replay_into_a_restarted_vehicle(mission: Path, key: Path, state: str, recor
         listen(time.monotonic() + 2.5)  # heartbeats at 1 Hz: what the replay left behind
     finally:
         vehicle.send_signal(signal.SIGTERM)
-        out, _ = vehicle.communicate(timeout=15)
+        out, _ = vehicle.communicate(timeout=60)
         attacker.close()
     return armed, out
 

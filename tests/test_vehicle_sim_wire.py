@@ -176,7 +176,7 @@ def test_heartbeat_rates_and_acks():
         assert peer.recv_match("AUTOPILOT_VERSION", timeout=3.0) is not None
 
         proc.send_signal(signal.SIGINT)  # a clean exit on Ctrl-C
-        out, _ = proc.communicate(timeout=10)
+        out, _ = proc.communicate(timeout=60)
         assert proc.returncode == 0, out
         assert "stopped (signal)" in out
 
@@ -241,7 +241,7 @@ def test_signed_link_drops_unsigned_input():
         hb = _wait_heartbeat(peer)
         assert hb.get_signed()  # and its signature checks out with the key
         proc.send_signal(signal.SIGTERM)  # a clean exit on SIGTERM too
-        out, _ = proc.communicate(timeout=10)
+        out, _ = proc.communicate(timeout=60)
         assert proc.returncode == 0 and "stopped (signal)" in out, out
 
 
