@@ -1,6 +1,7 @@
 """The live Rich dashboard of ``gameflight fly`` (a renderer of the command line): the vehicle's mode and
 armed state, the phase (with a countdown while waiting to be armed), time, position error, altitude,
-thrust, loop rate, link and pose statistics.
+thrust, loop rate (and, while the loop runs below it, how long and how slow), the scheduling the loop got,
+link and pose statistics.
 
 Shown only on a terminal and without ``--no-dashboard``; otherwise the flight
 prints one line per phase change. Updates are throttled (5 Hz) so the
@@ -16,6 +17,7 @@ import numpy as np
 from rich.live import Live
 from rich.table import Table
 
+from gameflight.cli.console import styled
 from gameflight.core.state import P
 from gameflight.flight.session import Phase
 
@@ -63,7 +65,7 @@ class Dashboard:
             self._rate = (stats.ticks - n_prev) / (now - t_prev)
         self._ticks_at = (now, stats.ticks)
         self._next = now + self.interval
-        self._live.update(self._render(session, out), refresh=True)
+        self._live.update(self._render(session, out, stats), refresh=True)
 
     def observe(self, out) -> None:
         """Take the position error of a tracking period (every period: the maximum misses none)."""
@@ -89,7 +91,27 @@ class Dashboard:
             text += ": arming"
         return text
 
-    def _render(self, session, out):
+    def _loop_rate(self, rate: str, session, stats):
+        """The measured rate and the target; while the loop runs below its rate, that too (highlighted)."""
+        text = f"{rate} (target {session.config.rate_hz or 0:.0f} Hz)"
+        watch = stats.rate if stats is not None else None
+        if watch is None:
+            return text
+        if watch.below:
+            since = watch.current.start
+            return styled(
+                text + ", ",
+                (
+                    f"BELOW RATE: {watch.rate_hz:.0f} Hz over {watch.window_s:g} s for {self.clock() - since:.1f} s "
+                    f"({stats.overruns} overruns)",
+                    "bold yellow",
+                ),
+            )
+        if watch.below_s > 0:
+            text += f", {watch.below_s:.1f} s below rate so far"
+        return text
+
+    def _render(self, session, out, stats=None):
         table = Table(title=self.title, show_header=False, expand=False)
         table.add_column(style="bold")
         table.add_column()
@@ -119,7 +141,9 @@ class Dashboard:
         else:
             table.add_row("thrust", NONE)
         rate = f"{self._rate:6.1f} Hz" if math.isfinite(self._rate) else NONE
-        table.add_row("loop rate", f"{rate} (target {session.config.rate_hz or 0:.0f} Hz)")
+        table.add_row("loop rate", self._loop_rate(rate, session, stats))
+        if stats is not None and stats.scheduling is not None:
+            table.add_row("scheduling", stats.scheduling.text())
         sat = session.shaper.counts
         table.add_row("saturated", f"{sat.any} of {sat.setpoints} setpoints")
         ls = self.link.stats_dict()

@@ -65,9 +65,29 @@ def summary_table(s: dict) -> Table:
     if "period_err_p99_ms" in loop:
         t.add_row(
             "loop",
-            f"{loop['ticks']} setpoints, period error p99 {loop['period_err_p99_ms']:.3f} ms, "
-            f"{loop['overruns']} overruns",
+            f"{loop['ticks']} setpoints, period p50 {loop['period_p50_ms']:.2f} ms p99 {loop['period_p99_ms']:.2f} ms "
+            f"(error p99 {loop['period_err_p99_ms']:.3f} ms), {loop['overruns']} overruns, "
+            f"{loop.get('stalls', 0)} stalls",
         )
+    if loop.get("below_rate_episodes"):
+        lowest = loop.get("lowest_rate_hz")
+        t.add_row(
+            "below rate",
+            styled(
+                (
+                    f"{loop['below_rate_s']:.2f} s of {loop['watched_s']:.2f} s below "
+                    f"{loop['rate_threshold_hz']:.0f} Hz (target {loop['rate_target_hz']:g} Hz) in "
+                    f"{loop['below_rate_episodes']} episode{'s' if loop['below_rate_episodes'] > 1 else ''}"
+                    + (f", lowest {lowest:.0f} Hz" if lowest is not None else ""),
+                    "yellow",
+                )
+            ),
+        )
+    elif "watched_s" in loop:
+        t.add_row("below rate", f"never ({loop['watched_s']:.2f} s watched)")
+    sched = loop.get("scheduling")
+    if sched:
+        t.add_row("scheduling", sched["text"])
     if "latency_p99_ms" in loop:
         t.add_row("pose -> setpoint", f"p50 {loop['latency_p50_ms']:.3f} ms, p99 {loop['latency_p99_ms']:.3f} ms")
     sat = s["saturation"]

@@ -472,9 +472,17 @@ class FlyConfig(_Strict):
     telemetry_rate_hz: float = Field(200.0, gt=0.0, le=1000.0)
     #: which MAVLink message(s) give the pose when ``pose: mavlink``
     mavlink_pose: Literal["local_position", "odometry"] = "local_position"
-    #: Linux SCHED_FIFO priority of the flying process during the loop (1..99; 0: normal scheduling).
-    #: Needs CAP_SYS_NICE (root); refused silently otherwise (the summary says which was used)
-    realtime_priority: int = Field(0, ge=0, le=99)
+    #: Linux SCHED_FIFO priority of the loop's thread during the flight (1..99; 0: do not ask). Needs root,
+    #: CAP_SYS_NICE or an RLIMIT_RTPRIO that allows it; where refused, ``nice`` is asked instead (the start line,
+    #: the dashboard and the summary say what the loop got; docs/flying.md, Timing)
+    realtime_priority: int = Field(10, ge=0, le=99)
+    #: the nice value asked for the loop's thread when SCHED_FIFO is not asked or refused (-20..0; 0: do not ask;
+    #: needs root, CAP_SYS_NICE or RLIMIT_NICE; a thread already as nice or nicer is left as it is)
+    nice: int = Field(-10, ge=-20, le=0)
+    #: pin the loop's thread to these cores during the flight (Linux core ids, as ``taskset -c`` takes them; null:
+    #: wherever the scheduler puts it); checked against the cores this process may run on before anything is
+    #: planned or commanded
+    cpu: Optional[list[Annotated[int, Field(ge=0, le=4095)]]] = Field(None, min_length=1, max_length=64)
     #: busy-wait this long before each deadline instead of sleeping (s): trades CPU for less wake-up jitter
     spin_s: float = Field(0.0, ge=0.0, le=0.002)
     #: with ``trigger: clock``: compute each setpoint this long before its deadline and send it on the
@@ -503,6 +511,13 @@ class FlyConfig(_Strict):
     #: our MAVLink identity (an onboard computer of system 255 by default)
     source_system: int = Field(255, ge=1, le=255)
     source_component: int = Field(191, ge=0, le=255)
+
+    @field_validator("cpu")
+    @classmethod
+    def _distinct_cores(cls, value):
+        if value is not None and len(set(value)) != len(value):
+            raise ValueError(f"core ids must be distinct, not {value}")
+        return value
 
     def pose_gate(self) -> PoseGate:
         """A fresh plausibility gate with this section's limits (``pose_max_speed_m_s``, ``pose_jump_slack_m``,

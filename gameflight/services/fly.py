@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -51,7 +52,17 @@ from gameflight.link.logfile import create_log, make_log_dir
 from gameflight.planner import plan, plan_entry
 from gameflight.sim.log import CsvLogWriter
 
-__all__ = ["BACKENDS", "FlightSetup", "FlyResult", "LINK_OPENERS", "flight_config", "fly", "fly_over", "prepare_flight"]
+__all__ = [
+    "BACKENDS",
+    "FlightSetup",
+    "FlyResult",
+    "LINK_OPENERS",
+    "check_cpu",
+    "flight_config",
+    "fly",
+    "fly_over",
+    "prepare_flight",
+]
 
 #: on_event(level, text): level "info" or "warning"
 EventCallback = Callable[[str, str], None]
@@ -184,6 +195,23 @@ def flight_config(
     return config
 
 
+def check_cpu(config: FlyConfig) -> None:
+    """``fly.cpu`` against the cores this process may run on (``os.sched_getaffinity``): :class:`InputError` naming
+    the field and the cores allowed otherwise (exit 2, before anything is planned or commanded)."""
+    if config.cpu is None:
+        return
+    if not hasattr(os, "sched_getaffinity"):
+        raise InputError("fly.cpu: this system cannot pin a thread to cores (no sched_setaffinity); remove fly.cpu")
+    allowed = sorted(os.sched_getaffinity(0))
+    missing = [c for c in config.cpu if c not in allowed]
+    if missing:
+        raise InputError(
+            f"fly.cpu: core{'s' if len(missing) > 1 else ''} {', '.join(map(str, missing))} "
+            f"{'are' if len(missing) > 1 else 'is'} not one this process may run on (allowed: "
+            f"{', '.join(map(str, allowed))})"
+        )
+
+
 def prepare_flight(
     mission_path,
     *,
@@ -234,6 +262,7 @@ def prepare_flight(
     config = flight_config(
         mission, pose=pose, rate=rate, hold_s=hold_s, land=land, entry=entry, max_entry_distance=max_entry_distance
     )
+    check_cpu(config)
     if backend == "mavsdk" and config.forward_odometry_hz > 0 and not config.pose.feeds_on_link:
         raise InputError(
             "fly.forward_odometry_hz: pose forwarding is supported with --backend pymavlink only "
@@ -475,6 +504,7 @@ def fly_over(
     :func:`gameflight.flight.loop.run_flight`) and a ``before_loop`` hook. Closes nothing.
     """
     cfg, mission = setup.config, setup.mission
+    check_cpu(cfg)
     vehicle = mission.vehicle_config
     feeds_on_link = pose_source.feeds_on_link
     hb = link.wait_heartbeat(heartbeat_timeout_s if heartbeat_timeout_s is not None else cfg.connect_timeout_s)
@@ -564,7 +594,15 @@ def fly_over(
     try:
         with restore_params, live(link, pose_source) as on_tick:
             return run_flight(
-                link, pose_source, session, target=link.target, csv_log=csv_log, on_tick=on_tick, clock=clock, wait=wait
+                link,
+                pose_source,
+                session,
+                target=link.target,
+                csv_log=csv_log,
+                on_tick=on_tick,
+                clock=clock,
+                wait=wait,
+                on_event=on_event,
             )
     finally:
         csv_log.close()

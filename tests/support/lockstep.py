@@ -30,6 +30,8 @@ out in real time, with the simulated clock standing still).
 Limits: the pose must come from MAVLink (the UDP and mocap pose sources stamp
 ``time.monotonic()`` themselves); the loop must have ``spin_s = 0`` and
 ``send_lead_s = 0`` (a busy-wait on a clock that only moves in ``wait`` never ends).
+The flyer's scheduling asks for nothing (``realtime_priority = nice = 0``): a loop faster than
+real time at SCHED_FIFO would only take a core from the machine's other work.
 
 The flyer side is gameflight's own assembly, :func:`gameflight.services.fly.fly_over`
 (what ``gameflight fly`` runs once its link is open), given this harness's link,
@@ -310,6 +312,9 @@ class Lockstep:
             raise ValueError(
                 f"a lockstep flight takes its pose from MAVLink, not {str(config.pose)!r} (it stamps real time)"
             )
+        # the lockstep loop is not real time (it runs as fast as it can): at SCHED_FIFO or a raised nice it would
+        # only take a core from everyone else on the machine. Its scheduling is asked for nothing (it says so).
+        config = config.model_copy(update={"realtime_priority": 0, "nice": 0})
         self.mission, self.schedule, self.config = mission, schedule, config
         self.clock = SimClock(t0_s)
         self.boot = self.clock()
