@@ -70,6 +70,8 @@ def _world_swap(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     if v.shape[-1] != 3:
         raise ValueError(f"expected a vector of shape (3,) or (N, 3), got shape {v.shape}")
+    if v.ndim == 1:  # one vector (a pose, a setpoint): no stacking machinery, the same values
+        return np.array([v[1], v[0], -v[2]])
     return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
 
 
@@ -77,6 +79,8 @@ def _body_flip(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     if v.shape[-1] != 3:
         raise ValueError(f"expected a vector of shape (3,) or (N, 3), got shape {v.shape}")
+    if v.ndim == 1:
+        return np.array([v[0], -v[1], -v[2]])
     return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
 
 

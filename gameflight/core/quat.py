@@ -40,6 +40,17 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a (x) b`` of scalar-first quaternions, shapes (..., 4)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.shape == (4,) and b.shape == (4,):  # one product (fly's tick, a pose): the same sums on Python floats,
+        aw, ax, ay, az = a.tolist()  # bit for bit, without the array machinery's per-call cost (issue 19)
+        bw, bx, by, bz = b.tolist()
+        return np.array(
+            [
+                aw * bw - ax * bx - ay * by - az * bz,
+                aw * bx + ax * bw + ay * bz - az * by,
+                aw * by - ax * bz + ay * bw + az * bx,
+                aw * bz + ax * by - ay * bx + az * bw,
+            ]
+        )
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
     return np.stack(
@@ -134,6 +145,9 @@ def rot_to_quat(r: np.ndarray) -> np.ndarray:
 def z_body(q: np.ndarray) -> np.ndarray:
     """Thrust axis z_B(q) in the world (NOTES.md conventions; B_tau of eq. 17), shape (..., 3)."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):  # one quaternion: the same sums on Python floats, bit for bit (see quat_mul)
+        w, x, y, z = q.tolist()
+        return np.array([2 * (w * y + x * z), 2 * (y * z - w * x), w * w - x * x - y * y + z * z])
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack([2 * (w * y + x * z), 2 * (y * z - w * x), w * w - x * x - y * y + z * z], axis=-1)
 
