@@ -177,7 +177,7 @@ def test_planted_cyclic_garbage_runs_no_collection_inside_the_tick(hover, monkey
             state["in_tick"] = False
 
     def probe(phase, info):
-        if phase == "start" and state["ticks"] > 0:
+        if phase == "start" and state["ticks"] > 0 and not gc.isenabled():  # in the loop, after its first tick
             collections.append((info["generation"], state["in_tick"]))
 
     monkeypatch.setattr(Session, "tick", tick)

@@ -42,14 +42,21 @@ class LoopStats:
     latencies: list[float] = field(default_factory=list)  #: setpoint send time minus pose arrival (s), fresh poses only
     compute: list[float] = field(default_factory=list)  #: time spent in Session.tick per period (s)
     period_s: float = 0.0  #: the nominal period (s)
-    stalls: int = 0  #: periods that started later than fly.max_stall_s after their deadline
+    overruns_in_flight: int = 0  #: of those, while the controller flew (tracking, final hold)
+    stalls: int = 0  #: periods that started later than fly.max_stall_s after their deadline, from the switch on
     realtime: bool = False  #: SCHED_FIFO was in force
     scheduling: Scheduling | None = None  #: what scheduling the loop got (:class:`_Scheduler`)
     rate: RateWatch | None = None  #: the loop's rate while the controller flew (tracking and final hold)
     gc: FlightGc | None = None  #: the collections run in the slack
 
     def summary(self) -> dict:
-        out = {"ticks": self.ticks, "overruns": self.overruns, "stalls": self.stalls, "realtime": self.realtime}
+        out = {
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "overruns_in_flight": self.overruns_in_flight,
+            "stalls": self.stalls,
+            "realtime": self.realtime,
+        }
         if self.scheduling is not None:
             out["scheduling"] = self.scheduling.as_dict()
         if self.compute:
@@ -128,9 +135,9 @@ class FlightGc:
     def __enter__(self):
         self._was_enabled = gc.isenabled()
         self._threshold = gc.get_threshold()
-        gc.disable()
         gc.collect()
         gc.freeze()
+        gc.disable()
         self.frozen = gc.get_freeze_count()
         return self
 
@@ -340,6 +347,8 @@ RATE_RECOVER_S = 1.0
 
 #: the phases in which the controller flies (the pose trigger waits for a pose in them)
 _CONTROLLED = (Phase.TRACKING, Phase.FINAL_HOLD)
+#: the phases in which a stall ends the flight (:meth:`~gameflight.flight.session.Session.on_stall`)
+_STALL_CHECKED = (Phase.SWITCHING, Phase.TRACKING, Phase.FINAL_HOLD)
 
 
 def _no_event(level: str, text: str) -> None:
@@ -471,11 +480,13 @@ def run_flight(
             now = clock()
             late = stall_late_s(now, deadline, cfg.max_stall_s)
             if late is not None:  # stopped or starved: the poses and the autopilot's state aged meanwhile
-                stats.stalls += 1
+                stats.stalls += session.phase in _STALL_CHECKED  # (the entry's planning tick is late by design)
                 session.on_stall(now, late)
             if now - deadline > period:  # late by more than a period: skip the missed deadlines
                 skipped = int((now - deadline) / period)
                 stats.overruns += skipped
+                if session.phase in _CONTROLLED:
+                    stats.overruns_in_flight += skipped
                 k += skipped
             if pose_trigger and session.phase in _CONTROLLED:
                 pump(deadline + period, pose_after=deadline)  # compute on the first pose after the deadline
