@@ -122,19 +122,23 @@ def vehicle_prefix(case: str, core: int) -> list[str]:
 
 
 def window_errors(log_dir: Path, summary: dict) -> tuple[float, float]:
-    """Max and RMS (m) of |p - X*| over the mission's window, shifted by the planned entry's length."""
+    """Max and RMS (m) of the position error over the mission's window (``sitl.metrics.window_s``; its end null:
+    2 s before the reference's end), against the reference's closed form, not the logged X* (which the
+    disturbance observer shifts): the pose logged at schedule time t was sampled ``pose_age_s`` earlier, and with a
+    planned entry the mission's time 0 is ``entry_s`` after the switch."""
     mission = load_mission(MISSION)
+    ref = mission.build_reference()
     start, end = mission.sitl.metrics.window_s
     if end is None:
-        end = float(mission.build_reference().duration) - 2.0
+        end = float(ref.duration) - 2.0
     shift = float((summary.get("entry") or {}).get("entry_s") or 0.0)
     log = read_log(log_dir / "flight.csv")
-    t = log["t"]
-    e = np.linalg.norm(log.stack("x", "y", "z") - log.stack("x_ref", "y_ref", "z_ref"), axis=1)
-    w = (t >= start + shift) & (t <= end + shift)
+    t_mission = log["t"] - log["pose_age_s"] - shift
+    w = (t_mission >= start) & (t_mission <= end)
     if not w.any():
         return float("nan"), float("nan")
-    return float(e[w].max()), float(np.sqrt(np.mean(e[w] ** 2)))
+    e = np.linalg.norm(log.stack("x", "y", "z")[w] - ref.path.derivatives(t_mission[w])[0], axis=1)
+    return float(e.max()), float(np.sqrt(np.mean(e**2)))
 
 
 def run_case(case: str, folder: Path, core: int) -> dict:
