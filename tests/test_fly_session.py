@@ -389,3 +389,42 @@ def test_phase_lines_without_a_dashboard_say_how_long_there_is_to_arm():
         "fly: prestream",
         f"fly: wait armed: arm the vehicle within {s.arm_wait_s:.0f} s",
     ]
+
+
+def test_dashboard_shows_a_loop_below_its_rate_and_the_scheduling_it_got():
+    """While the rate watch is in an episode the loop-rate row says BELOW RATE, how slow and since when; the
+    scheduling row says what the loop got; back at rate, the time spent below stays on the row."""
+    import io
+
+    from rich.console import Console
+
+    from gameflight.cli.fly_dashboard import Dashboard
+    from gameflight.flight.loop import LoopStats, Scheduling
+    from gameflight.flight.watch import RateWatch
+
+    s = make_session()
+    start_tracking(s)
+    s.on_pose(pose_at(0.61, p=(0.0, 0.03, 1.0)))
+    out = s.describe(s.tick(0.61))
+    watch = RateWatch(200.0)
+    for i in range(200):  # 1 s at 200 Hz, then 1 s at 100 Hz: an episode from t = 100 + 1.1 s
+        watch.sent(100.0 + 0.005 * i)
+    for i in range(100):
+        watch.sent(101.0 + 0.010 * i)
+    assert watch.below
+    stats = LoopStats(ticks=300, overruns=100, rate=watch, scheduling=Scheduling("SCHED_FIFO", priority=10, cpu=(1,)))
+
+    def frame(now):
+        buf = io.StringIO()
+        console = Console(file=buf, width=160, color_system=None)
+        dash = Dashboard(console, "t", _DashLink(), _DashSource(), clock=lambda: now)
+        console.print(dash._render(s, out, stats))
+        return buf.getvalue()
+
+    text = frame(102.0)
+    assert "BELOW RATE: 100 Hz over 0.5 s for 0.9 s (100 overruns)" in text
+    assert "SCHED_FIFO priority 10 on core 1" in text
+    for i in range(1, 400):  # back at 200 Hz for 2 s: the episode ends
+        watch.sent(102.0 + 0.005 * i)
+    assert not watch.below
+    assert "BELOW RATE" not in frame(104.0) and "s below rate so far" in frame(104.0)

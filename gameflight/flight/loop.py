@@ -441,7 +441,6 @@ def run_flight(
     feeds_on_link = pose_source.feeds_on_link
     forward_hz = cfg.forward_odometry_hz if not feeds_on_link else 0.0
     pose_trigger = cfg.trigger == "pose"
-    send_setpoint, send_command = link.send_setpoint, link.send_command
     compute, period_errors, latencies = stats.compute, stats.period_errors, stats.latencies
 
     def pump(deadline: float, pose_after: float | None = None) -> None:
@@ -498,9 +497,9 @@ def run_flight(
             while lead > 0 and clock() < deadline:
                 pass  # at most `lead` seconds
             if out.command is not None:
-                send_command(out.command, target)
+                link.send_command(out.command, target)
             if out.setpoint is not None:
-                send_setpoint(out.setpoint, target)
+                link.send_setpoint(out.setpoint, target)
                 t_sent = clock()
                 stats.ticks += 1
                 compute.append(t_computed - now)
