@@ -66,7 +66,8 @@ def summary_table(s: dict) -> Table:
         t.add_row(
             "loop",
             f"{loop['ticks']} setpoints, period p50 {loop['period_p50_ms']:.2f} ms p99 {loop['period_p99_ms']:.2f} ms "
-            f"(error p99 {loop['period_err_p99_ms']:.3f} ms), {loop['overruns']} overruns, "
+            f"(error p99 {loop['period_err_p99_ms']:.3f} ms), {loop['overruns']} overruns "
+            f"({loop.get('overruns_in_flight', 0)} in flight), "
             f"{loop.get('stalls', 0)} stalls",
         )
     if loop.get("below_rate_episodes"):
