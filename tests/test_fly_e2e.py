@@ -529,7 +529,9 @@ def _fly_mocap_mock(tmp_path, rate_hz: int):
     ``forward_odometry_hz: 50``, stopped by SIGTERM 1 s into tracking: the CSV log and fly's own ODOMETRY messages."""
     from gameflight.sim.log import read_log
 
-    mission = mission_for_a_loaded_machine(tmp_path, forward_odometry_hz=50)
+    # the mock body stays at rest while the entry's reference moves off: after about a second the divergence rule
+    # ends the flight, a race with the SIGTERM that a loaded machine delays (this test is not about divergence)
+    mission = mission_for_a_loaded_machine(tmp_path, forward_odometry_hz=50, divergence={"enabled": False})
     port = free_udp_port()
     veh = start_vehicle(port, 30)
     fly = None
