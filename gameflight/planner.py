@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -17,7 +18,7 @@ from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
 from gameflight.core import augment, game, quat
 from gameflight.core.controller import CommandLimits
 from gameflight.core.expm import expm_stack
-from gameflight.core.flatness import check_feasible, nominal_trajectory
+from gameflight.core.flatness import Nominal, check_feasible, nominal_trajectory
 from gameflight.core.references import Reference
 from gameflight.core.references.entry import with_entry
 from gameflight.core.schedule import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_AUGMENTED, Schedule
@@ -40,6 +41,9 @@ SAMPLED_LOOP_LIMIT = 1.001
 __all__ = [
     "plan",
     "plan_entry",
+    "plan_mission",
+    "MissionPlan",
+    "warm_entry_solver",
     "is_landed",
     "EntryPlan",
     "EntryTooFar",
@@ -130,6 +134,11 @@ def sampled_loop_radius(t, x_nom, a, b, k, dt: float, every: int = 10) -> tuple[
     idx = np.arange(0, int(np.searchsorted(t, end, side="right")), every)
     if len(idx) == 0:
         idx = np.array([0])
+    return _loop_radius_at(idx, t, x_nom, a, b, k, dt)
+
+
+def _loop_radius_at(idx, t, x_nom, a, b, k, dt: float) -> tuple[float, float]:
+    """:func:`sampled_loop_radius` at the grid indices ``idx``: (largest radius, its time)."""
     n, m = a.shape[1], b.shape[2]
     aug = np.zeros((len(idx), n + m, n + m))
     aug[:, :n, :n] = a[idx] * dt
@@ -206,6 +215,55 @@ def plan_reference(
     ------
     InfeasibleReference, GameEscapeError
     """
+    sched, summary, _ = _plan_reference(
+        reference,
+        alpha=alpha,
+        beta=beta,
+        rate_hz=rate_hz,
+        g=g,
+        horizon_s=horizon_s,
+        limits=limits,
+        margin=margin,
+        substeps=substeps,
+        meta=meta,
+        integral=integral,
+        rate_lag=rate_lag,
+        integral_limit=integral_limit,
+        integral_engage_m=integral_engage_m,
+    )
+    return sched, summary
+
+
+def _augmentation(integral, rate_lag, integral_limit, integral_engage_m) -> augment.Augmentation:
+    """The augmentation of :func:`plan_reference`'s keyword arguments (one place: mission and entry agree)."""
+    if integral is True:
+        integral = augment.DEFAULT_INTEGRAL_WEIGHT
+    return augment.Augmentation(
+        integral_weight=integral if integral is not False else None,
+        rate_lag_s=rate_lag,
+        integral_limit=augment.DEFAULT_INTEGRAL_LIMIT if integral_limit is None else float(integral_limit),
+        integral_engage_m=integral_engage_m if integral is not False and integral is not None else None,
+    )
+
+
+def _plan_reference(
+    reference: Reference,
+    *,
+    alpha: float,
+    beta: float,
+    rate_hz: float = 200.0,
+    g: float = G_STANDARD,
+    horizon_s: float | None = None,
+    limits: CommandLimits | None = None,
+    margin: float = 1.0,
+    substeps: int | None = None,
+    meta: dict | None = None,
+    integral: float | bool | None = None,
+    rate_lag: float | tuple[float, float, float] | None = None,
+    integral_limit: float | None = None,
+    integral_engage_m: float | None = None,
+):
+    """:func:`plan_reference`, and its Riccati solution (P on the grid: the mission's P(0) starts the entry)."""
     t0 = time.perf_counter()
     horizon = float(horizon_s if horizon_s is not None else reference.duration)
     if not (math.isfinite(horizon) and horizon * rate_hz >= 1.0 and horizon * rate_hz <= MAX_SCHEDULE_SAMPLES):
@@ -223,14 +281,7 @@ def plan_reference(
     a_grid, b_grid = game.linearize(nom.x, nom.u)
     lin = linearization_along(reference, g, q_grid=nom.x[:, Q], t_grid=t)
 
-    if integral is True:
-        integral = augment.DEFAULT_INTEGRAL_WEIGHT
-    aug = augment.Augmentation(
-        integral_weight=integral if integral is not False else None,
-        rate_lag_s=rate_lag,
-        integral_limit=augment.DEFAULT_INTEGRAL_LIMIT if integral_limit is None else float(integral_limit),
-        integral_engage_m=integral_engage_m if integral is not False and integral is not None else None,
-    )
+    aug = _augmentation(integral, rate_lag, integral_limit, integral_engage_m)
     u_sched, omega_nom = nom.u, None
     if aug.empty:
         sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
@@ -298,7 +349,7 @@ def plan_reference(
         full_meta["augmentation"] = aug.to_meta()
     full_meta.update(meta or {})
     sched = Schedule(t=t, K=k, x_nom=nom.x, u_nom=u_sched, meta=full_meta, omega_nom=omega_nom)
-    return sched, summary
+    return sched, summary, sol
 
 
 def _mission_plan_args(mission) -> dict:
@@ -360,10 +411,34 @@ def plan(mission) -> Schedule:
         At ``game.integral``: integral action without ``game.rate_lag`` on a vehicle whose file
         declares ``rate_loop`` (:func:`_refuse_integral_without_lag_model`).
     """
+    return plan_mission(mission).schedule
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    """The mission's schedule (:func:`plan`) and what an entry is solved from (:func:`plan_entry`).
+
+    Planned before the flight; at the switch only the entry segment is solved, backward from ``p0``.
+    """
+
+    schedule: Schedule
+    p0: np.ndarray  #: P(0) of the mission's game Riccati solution, (n, n) (n = 10, more when augmented)
+    reference: Reference  #: the mission's reference (time 0 is X*(0))
+    rate_hz: float
+
+
+def plan_mission(mission, rate_hz: float | None = None) -> MissionPlan:
+    """:func:`plan` keeping the Riccati solution's P(0) (and the reference), for :func:`plan_entry`.
+
+    ``rate_hz`` overrides the mission's rate (the schedule grid). Raises as :func:`plan`.
+    """
     reference = mission.build_reference()
-    sched, _ = plan_reference(reference, horizon_s=reference.duration, **_mission_plan_args(mission))
+    args = _mission_plan_args(mission)
+    if rate_hz is not None:
+        args["rate_hz"] = float(rate_hz)
+    sched, _, sol = _plan_reference(reference, horizon_s=reference.duration, **args)
     _check_sampled_loop(sched, mission)
-    return sched
+    return MissionPlan(schedule=sched, p0=sol.P[0].copy(), reference=reference, rate_hz=float(args["rate_hz"]))
 
 
 # ----------------------------------------------------------------------------- the entry
@@ -388,11 +463,14 @@ class EntryPlan:
     peak_tilt_deg: float
     peak_rate_rad_s: float
     stretch: int  #: how many times the first durations were lengthened (x 1.2 each) to meet the limits
-    plan_time_s: float  #: wall time of the whole entry plan (durations + game), s
+    plan_time_s: float  #: wall time of the entry plan (durations + the entry segment's game + the join), s
+    #: wall time spent planning the mission's own schedule inside :func:`plan_entry` (0 when it was given), s
+    mission_plan_s: float = 0.0
+    reference: Reference | None = None  #: entry + mission as one reference (:func:`with_entry`)
 
     def as_dict(self) -> dict:
         d = asdict(self)
-        del d["schedule"]
+        del d["schedule"], d["reference"]
         d["segments_s"] = list(self.segments_s)
         d["start_p_m"] = list(self.start_p_m)
         return d
@@ -414,7 +492,17 @@ def is_landed(p_m, v_m_s, entry_cfg) -> bool:
     return float(p_m[2]) <= entry_cfg.landed_height_m and float(np.linalg.norm(v_m_s)) <= entry_cfg.landed_speed_m_s
 
 
-def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None, rate_hz: float | None = None):
+def plan_entry(
+    mission,
+    p_m,
+    v_m_s,
+    q,
+    entry_cfg,
+    *,
+    landed: bool | None = None,
+    rate_hz: float | None = None,
+    mission_plan: MissionPlan | None = None,
+):
     """Plan the entry from a measured state to the mission's reference, and the game along both (issue 10).
 
     The entry (:func:`gameflight.core.references.entry.with_entry`) is a take-off climb then a join when
@@ -425,13 +513,19 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
     and body rates (its ``feasibility_margin``), the speed, acceleration and tilt limits (each at least the
     reference's own at its start), and, from the ground, never below the ground. Then the game is solved
     along entry and mission as one reference (:func:`plan_reference`, the mission's parameters), so the
-    gains along the entry are those of the same finite-horizon game.
+    gains along the entry are those of the same finite-horizon game. Only the entry
+    segment is solved here: backward from the mission's own P(0) (``mission_plan``, planned before the
+    flight; :func:`plan_mission` here when it is not given) over [0, entry_s], and joined to the mission's
+    schedule, whose gains are kept (:func:`_entry_schedule`). The Riccati flow composes, so this is the
+    solution over entry and mission as one horizon (equal to solving it whole to rounding: K within 1e-9
+    relative, tests/test_entry.py), in the time of the entry's few hundred Magnus steps.
 
     Parameters
     ----------
     p_m, v_m_s : measured position (m), velocity (m/s), world frame ENU (3,)
     q : measured attitude [w, x, y, z] body FLU to world ENU
     entry_cfg : :class:`gameflight.config.fly.EntryConfig`
+    mission_plan : the mission's :func:`plan_mission` at the same rate (planned before the flight)
 
     Raises
     ------
@@ -440,12 +534,19 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
     InputError
         No durations within the limits (after 16 lengthenings), or the game fails as in :func:`plan`.
     """
+    t_mission = time.perf_counter()
+    rate = float(rate_hz) if rate_hz is not None else float(mission.rate_hz)
+    if mission_plan is None or mission_plan.rate_hz != rate:
+        mission_plan = plan_mission(mission, rate)
+        mission_plan_s = time.perf_counter() - t_mission
+    else:
+        mission_plan_s = 0.0
     t_wall = time.perf_counter()
     p0 = np.asarray(p_m, dtype=float).reshape(3)
     v0 = np.asarray(v_m_s, dtype=float).reshape(3)
     q0 = np.asarray(q, dtype=float).reshape(4)
     g = mission.g
-    reference = mission.build_reference()
+    reference = mission_plan.reference
     start = reference.sample(np.array([0.0]))
     p_ref0, v_ref0, a_ref0 = start.pos[0], start.vel[0], start.acc[0]
     distance = float(np.linalg.norm(p_ref0 - p0))
@@ -459,9 +560,7 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
     if landed is None:
         landed = is_landed(p0, v0, entry_cfg)
     args = _mission_plan_args(mission)
-    if rate_hz is not None:
-        args["rate_hz"] = float(rate_hz)
-    rate = args["rate_hz"]
+    args["rate_hz"] = rate
     limits, margin = args["limits"], args["margin"]
     v_lim = max(entry_cfg.max_speed_m_s, float(np.linalg.norm(v_ref0)), float(np.linalg.norm(v0))) * (1.0 + 1e-6)
     a_lim = max(entry_cfg.max_acc_m_s2, float(np.linalg.norm(a_ref0))) * (1.0 + 1e-6)
@@ -544,8 +643,7 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
         ]
     else:
         raise InputError(f"entry: no entry within the vehicle's limits ({why}, after {_STRETCH_TRIES} lengthenings)")
-    args["meta"] = dict(args["meta"], entry={"kind": ref.entry_kind, "entry_s": ref.entry_s})
-    sched, _ = plan_reference(ref, horizon_s=ref.duration, **args)
+    sched = _entry_schedule(ref, mission_plan, args)
     _check_sampled_loop(sched, mission)
     return EntryPlan(
         schedule=sched,
@@ -560,6 +658,173 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
         peak_rate_rad_s=float(np.abs(nom.omega).max()),
         stretch=stretch,
         plan_time_s=time.perf_counter() - t_wall,
+        mission_plan_s=mission_plan_s,
+        reference=ref,
+    )
+
+
+#: the compiled :func:`gameflight.core.game.riccati_rk4_backward` (numba, nogil: the planning thread leaves the
+#: flight loop the interpreter), made by :func:`warm_entry_solver`; the plain function where numba is missing
+_RK4_SOLVER = None
+
+
+def warm_entry_solver():
+    """Compile (or load from numba's cache) the entry's Riccati solver and run it once; returns it.
+
+    Called before the flight (``fly``'s set-up), so that the entry planned at the switch pays no compilation.
+    """
+    global _RK4_SOLVER
+    if _RK4_SOLVER is None:
+        try:
+            import numba
+        except ImportError:  # pragma: no cover - numba is a dependency; the plain function is the same law
+            solver = game.riccati_rk4_backward
+        else:
+            solver = numba.njit(cache=True, nogil=True)(game.riccati_rk4_backward)
+        a = np.zeros((3, 2, 2))
+        b = np.ones((3, 2, 1))
+        solver(a, b, 1.0, np.eye(2), np.zeros((2, 2)), 0.01, np.zeros((2, 2, 2)))
+        _RK4_SOLVER = solver
+    return _RK4_SOLVER
+
+
+def _entry_riccati(t_e, a_f, b_f, alpha, beta, aug, p_final, ref, g, x_e) -> game.RiccatiSolution:
+    """P on the entry grid ``t_e`` from P(entry_s) = ``p_final``: RK4 steps (compiled), else Magnus.
+
+    ``a_f``, ``b_f`` hold A, B at the grid and its midpoints (augmented when ``aug`` is not empty). The RK4
+    solution is kept when it stays finite and, for a game that can escape (alpha > beta), positive
+    semidefinite; otherwise the segment is solved by :func:`gameflight.core.game.solve_game_riccati`, whose
+    exponentials are exact on fast modes and which refuses an escape (:class:`GameEscapeError`).
+    """
+    s = game.game_weight(alpha, beta)
+    n_state = a_f.shape[1]
+    q_weight = np.eye(n_state) if aug.empty else aug.state_weight()
+    p_out = np.empty((len(t_e), n_state, n_state))
+    h = float(t_e[1] - t_e[0]) if len(t_e) > 1 else 0.0
+    broken = (
+        warm_entry_solver()(
+            np.ascontiguousarray(a_f),
+            np.ascontiguousarray(b_f),
+            float(s),
+            q_weight,
+            np.array(p_final, dtype=float),
+            h,
+            p_out,
+        )
+        if len(t_e) > 1
+        else -1
+    )
+    if len(t_e) == 1:
+        p_out[0] = p_final
+    ok = broken < 0
+    if ok and s < 0.0:
+        lam = np.linalg.eigvalsh(p_out)
+        ok = bool(np.all(lam[:, 0] >= -1e-9 * np.maximum(1.0, lam[:, -1])))
+    if ok:
+        return game.RiccatiSolution(t=t_e, P=p_out, substeps=1, cond_max=1.0)
+    lin = linearization_along(ref, g, q_grid=x_e[:, Q], t_grid=t_e)
+    if aug.empty:
+        return game.solve_game_riccati(t_e, lin, alpha, beta, 1, p_final=p_final)
+    return augment.solve_augmented_game(t_e, lin, b_f[::2, :10, :], alpha, beta, aug, 1, p_final=p_final)[0]
+
+
+def _entry_schedule(ref, mission_plan: MissionPlan, args: dict) -> Schedule:
+    """The one schedule of entry and mission: the entry segment solved from the mission's P(0), joined.
+
+    On the grid of the whole horizon (``t_k = k / rate``, the entry whole periods long, so the mission's
+    grid is kept), the entry's nominal X*, U* on [0, entry_s] (its quaternion in the sign of the mission's
+    q*(0), so the series is continuous into the mission's) and the game Riccati equation solved backward
+    over [0, entry_s] from P(entry_s) = P_mission(0) (:func:`gameflight.core.game.solve_game_riccati`,
+    ``p_final``), the same Magnus steps the whole-horizon solve takes there. The samples from entry_s on
+    are the mission's own (K, X*, U*, omega*); the junction sample too. The summary is the whole
+    schedule's (the mission's figures combined with the entry's); the sampled-loop radius of the entry
+    part is taken at every 10th sample up to the junction (the mission's at its own).
+    """
+    t_wall = time.perf_counter()
+    ms = mission_plan.schedule
+    rate, g = float(args["rate_hz"]), float(args["g"])
+    alpha, beta = args["alpha"], args["beta"]
+    n_e = int(round(ref.entry_s * rate)) + 1
+    cut = n_e - 1  # entry samples kept: [0, entry_s); the mission's from entry_s on
+    n = cut + len(ms.t)
+    horizon = float(ref.duration)
+    t = np.linspace(0.0, (n - 1) / rate, n)
+    t_e = t[:n_e]
+    # the nominal on the grid and at the midpoints between (RK4's stages), one sampling
+    nom_f = nominal_trajectory(ref.sample(np.arange(2 * cut + 1) * (0.5 / rate)), g)
+    x_f = nom_f.x.copy()
+    if float(x_f[-1, Q] @ ms.x_nom[0, Q]) < 0.0:  # q and -q: the mission's sign at the junction
+        x_f[:, Q] *= -1.0
+    nom = Nominal(t=t_e, x=x_f[::2], u=nom_f.u[::2], heading_sine=nom_f.heading_sine[::2])
+    limits = args["limits"]
+    if limits is not None:
+        check_feasible(nom, (limits.tau_min, limits.tau_max), limits.omega_max, args["margin"])
+    x_e = nom.x
+    aug = _augmentation(args["integral"], args["rate_lag"], args["integral_limit"], args["integral_engage_m"])
+    a_f, b_f = game.linearize(x_f, nom_f.u)
+    if not aug.empty:
+        a_f, b_f = augment.augment_linearization(a_f, b_f, aug)
+    a_e, b_e = a_f[::2], b_f[::2]
+    sol = _entry_riccati(t_e, a_f, b_f, alpha, beta, aug, mission_plan.p0, ref, g, x_e)
+    k_e = game.gains(sol.P, b_e, alpha)
+    u_e = nom.u
+    if not aug.empty:
+        if aug.rate_lag:  # omega_c* = omega* + T omega*_dot, the difference across the junction as the whole's
+            w = np.concatenate([nom.omega[:cut], ms.omega_nom[: min(3, len(ms.t))]])
+            u_e = nom.u.copy()
+            joined = min(n_e, len(w) - 1)  # the junction too: a central difference (the mission's own is one-sided)
+            u_e[:joined, 1:4] = augment.lag_feedforward(t[: len(w)], w, aug)[:joined]
+    solve_time = time.perf_counter() - t_wall
+    if cut > 0:
+        radius, worst_t = _loop_radius_at(np.arange(0, cut, 10), t_e, x_e, a_e, b_e, k_e, 1.0 / rate)
+    else:
+        radius, worst_t = -math.inf, 0.0
+    mp = ms.meta["plan"]
+    if mp["sampled_loop_radius"] >= radius:
+        radius, worst_t = float(mp["sampled_loop_radius"]), float(mp["sampled_loop_worst_t"]) + float(ref.entry_s)
+    k = np.concatenate([k_e[:cut], ms.K])
+    knorm = np.linalg.norm(k_e[:cut], axis=(1, 2)) if cut > 0 else np.array([mp["gain_norm_min"]])
+    end_s = float(ref.reference_end_s)
+    s = game.game_weight(alpha, beta)
+    summary = PlanSummary(
+        horizon_s=horizon,
+        reference_end_s=min(end_s, horizon),
+        terminal_hold_s=max(0.0, horizon - end_s),
+        brake_s=float(ref.brake_s),
+        samples=n,
+        rate_hz=rate,
+        substeps=int(sol.substeps),
+        cond_max=max(sol.cond_max, float(mp["cond_max"])),
+        solve_time_s=solve_time,
+        alpha=float(alpha),
+        beta=float(beta),
+        game_weight=s,
+        solvability=_solvability_note(alpha, beta, s),
+        gain_max_abs=float(np.abs(k).max()),
+        gain_norm_min=min(float(knorm.min()), float(mp["gain_norm_min"])),
+        gain_norm_max=max(float(knorm.max()), float(mp["gain_norm_max"])),
+        p_norm_max=max(float(np.abs(sol.P).max()), float(mp["p_norm_max"])),
+        sampled_loop_radius=radius,
+        sampled_loop_worst_t=worst_t,
+        tau_min_m_s2=min(float(nom.tau.min()), float(mp["tau_min_m_s2"])),
+        tau_max_m_s2=max(float(nom.tau.max()), float(mp["tau_max_m_s2"])),
+        omega_max_abs_rad_s=tuple(
+            max(float(a), float(b)) for a, b in zip(np.abs(nom.omega).max(axis=0), mp["omega_max_abs_rad_s"])
+        ),
+        heading_sine_min=min(float(nom.heading_sine.min()), float(mp["heading_sine_min"])),
+    )
+    meta = json.loads(json.dumps(ms.meta))  # a deep copy of the mission's (JSON, as stored)
+    meta["horizon_s"] = horizon
+    meta["plan"] = summary.as_dict()
+    meta["entry"] = {"kind": ref.entry_kind, "entry_s": ref.entry_s}
+    omega_nom = None if ms.omega_nom is None else np.concatenate([nom.omega[:cut], ms.omega_nom])
+    return Schedule(
+        t=t,
+        K=k,
+        x_nom=np.concatenate([x_e[:cut], ms.x_nom]),
+        u_nom=np.concatenate([u_e[:cut], u_e[cut:n_e], ms.u_nom[1:]]),
+        meta=meta,
+        omega_nom=omega_nom,
     )
 
 

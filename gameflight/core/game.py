@@ -39,6 +39,7 @@ __all__ = [
     "RiccatiSolution",
     "solve_game_riccati",
     "riccati_rhs",
+    "riccati_rk4_backward",
     "gains",
     "ESCAPE_NORM",
 ]
@@ -151,8 +152,9 @@ def solve_game_riccati(
     substeps: int = 1,
     chunk: int = 1024,
     q_weight: np.ndarray | None = None,
+    p_final: np.ndarray | None = None,
 ) -> RiccatiSolution:
-    """Integrate the game Riccati equation backward from P(t_f) = 0.
+    """Integrate the game Riccati equation backward from P(t_f) = 0 (or ``p_final``).
 
     In backward time tau = t_f - t, P solves dP/dtau = A^T P + P A - s P B B^T P + I
     (s = 1/alpha - 1/beta). With P = Y X^-1 this is the linear Hamiltonian system::
@@ -177,6 +179,9 @@ def solve_game_riccati(
     substeps : Magnus steps per grid interval
     chunk : steps per call of ``linearization``
     q_weight : (n, n) symmetric state weight Q_w of the cost; None is the paper's I
+    p_final : (n, n) symmetric terminal condition P(t_f); None is the paper's 0. A segment [t_0, t_1] of a
+        longer horizon solved from the P(t_1) of the part after it is that part of the whole solution (the
+        Riccati flow composes): the entry is solved this way from the mission's P(0) (planner.plan_entry).
 
     Returns
     -------
@@ -215,6 +220,11 @@ def solve_game_riccati(
                 raise ValueError(f"q_weight has shape {np.shape(q_weight)}, the linearisation has {ns} states")
             p_grid = np.zeros((n, ns, ns))
             p = np.zeros((ns, ns))
+            if p_final is not None:
+                if np.shape(p_final) != (ns, ns):
+                    raise ValueError(f"p_final has shape {np.shape(p_final)}, the linearisation has {ns} states")
+                p = 0.5 * (np.asarray(p_final, dtype=float) + np.asarray(p_final, dtype=float).T)
+                p_grid[-1] = p
             eye_n = np.eye(ns)
         bbt1 = b1 @ np.transpose(b1, (0, 2, 1))
         bbt2 = b2 @ np.transpose(b2, (0, 2, 1))
@@ -286,6 +296,99 @@ def solve_game_riccati(
         cond_max = max(cond_max, float(np.linalg.cond(zs[0, :ns])))
         hi = lo
     return RiccatiSolution(t=t, P=p_grid, substeps=substeps, cond_max=cond_max)
+
+
+def riccati_rk4_backward(
+    a: np.ndarray, b: np.ndarray, s: float, q_weight: np.ndarray, p_final: np.ndarray, h: float, p_out: np.ndarray
+) -> int:
+    """The game Riccati equation integrated backward over a segment by classical RK4 steps on P itself.
+
+    In backward time, dP/dtau = A^T P + P A - s P B B^T P + Q_w (:func:`riccati_rhs`, NOTES.md item 6),
+    from P = ``p_final`` at the segment's end, M steps of length h (a grid interval): the step from t_k+1
+    back to t_k takes A, B at t_k+1, at the midpoint and at t_k. This is the entry's solver
+    (planner.plan_entry): a short segment, solved at the switch, started from the mission's P(0). Unlike
+    :func:`solve_game_riccati` (Magnus exponentials of the Hamiltonian, exact on fast modes), RK4 needs
+    h |lambda| small for the closed loop's fastest mode lambda; at 200 Hz for the shipped games the two
+    agree to ~1e-7 relative in K (the truncation of both fourth-order methods, tests/test_entry.py), and a
+    caller falls back to :func:`solve_game_riccati` when this one leaves the finite range.
+
+    Written on plain arrays and loops (no allocation beyond a few (n, n) temporaries) so that it runs as it
+    is and compiled (planner wraps it in numba, outside core).
+
+    Parameters
+    ----------
+    a : (2M + 1, n, n) A at t_0, t_0 + h/2, t_1, ..., t_M (C-contiguous)
+    b : (2M + 1, n, m) B at the same times
+    s : 1/alpha - 1/beta
+    q_weight : (n, n) state weight Q_w
+    p_final : (n, n) P(t_M)
+    h : step, s
+    p_out : (M + 1, n, n), filled with P(t_k)
+
+    Returns
+    -------
+    -1, or the index k of the first P(t_k) (going backward) that was not finite or exceeded ``ESCAPE_NORM``
+    (p_out is then filled from k + 1 on only).
+    """
+    m_steps = p_out.shape[0] - 1
+    n, m = a.shape[1], b.shape[2]
+    sixth = h / 6.0
+    p = p_final.copy()
+    p_out[m_steps] = p
+    y = np.empty((n, n))  # the stage's argument
+    kk = np.zeros((n, n))  # the stage's slope
+    acc = np.empty((n, n))  # k1 + 2 k2 + 2 k3 + k4
+    pa = np.empty((n, n))  # Y A (Y symmetric: A^T Y + Y A = Y A + (Y A)^T)
+    pb = np.empty((n, m))  # Y B
+    for k in range(m_steps - 1, -1, -1):
+        acc[:, :] = 0.0
+        for stage in range(4):
+            if stage == 0:  # the step's start in backward time: t_k+1; then the midpoint twice; then t_k
+                c, idx, w = 0.0, 2 * k + 2, 1.0
+            elif stage == 1:
+                c, idx, w = 0.5 * h, 2 * k + 1, 2.0
+            elif stage == 2:
+                c, idx, w = 0.5 * h, 2 * k + 1, 2.0
+            else:
+                c, idx, w = h, 2 * k, 1.0
+            for i in range(n):
+                for j in range(n):
+                    y[i, j] = p[i, j] + c * kk[i, j]
+                    pa[i, j] = 0.0
+                for r in range(m):
+                    pb[i, r] = 0.0
+            for el in range(n):  # A and B are sparse (eq. 17): skip their zeros
+                for j in range(n):
+                    alj = a[idx, el, j]
+                    if alj != 0.0:
+                        for i in range(n):
+                            pa[i, j] += y[i, el] * alj
+                for r in range(m):
+                    blr = b[idx, el, r]
+                    if blr != 0.0:
+                        for i in range(n):
+                            pb[i, r] += y[i, el] * blr
+            for i in range(n):
+                for j in range(i, n):
+                    gij = 0.0
+                    for r in range(m):
+                        gij += pb[i, r] * pb[j, r]
+                    v = pa[i, j] + pa[j, i] - s * gij + q_weight[i, j]
+                    kk[i, j] = v
+                    kk[j, i] = v
+                    acc[i, j] += w * v
+        finite = True
+        for i in range(n):
+            for j in range(i, n):
+                v = p[i, j] + sixth * acc[i, j]
+                p[i, j] = v
+                p[j, i] = v
+                if not (abs(v) <= ESCAPE_NORM):  # also NaN
+                    finite = False
+        if not finite:
+            return k
+        p_out[k] = p
+    return -1
 
 
 def gains(p: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
