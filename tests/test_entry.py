@@ -21,6 +21,7 @@ from gameflight.core.references.base import poly_levels
 from gameflight.core.references.entry import join_coefficients, with_entry
 from gameflight.errors import InputError
 from gameflight.flight.failsafe import EndReason
+from gameflight.flight.session import Phase
 from gameflight.planner import EntryTooFar, plan, plan_entry
 from gameflight.services.fly import FlyResult, flight_config
 from support.lockstep import Lockstep
@@ -297,3 +298,213 @@ def test_an_entry_from_the_air_joins_the_reference_and_the_flight_completes():
         f"\nair start: join {r.entry['entry_s']:.2f} s, max error {100 * r.max_error_m:.2f} cm, end {100 * err:.2f} cm"
     )
     assert r.max_error_m < 0.2 and err < 0.05 and speed < 0.02
+
+
+# ----------------------------------------------------------------------------- the entry planned at the switch, fast
+
+
+def _whole_horizon_solve(mission, ep):
+    """Today's (1e8e2b2) entry schedule: the game solved over entry and mission as one horizon, from P(t_f) = 0."""
+    from gameflight.planner import _mission_plan_args, plan_reference
+
+    full, _ = plan_reference(ep.reference, horizon_s=ep.reference.duration, **_mission_plan_args(mission))
+    return full
+
+
+@pytest.mark.parametrize(
+    "name, start",
+    [
+        ("viviani", ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])),  # take-off
+        ("viviani_px4", ([0.4, -0.3, 1.2], [0.2, 0.0, -0.1])),  # join from the air, the augmented game (integral, lag)
+    ],
+)
+def test_the_entry_joined_to_the_mission_is_the_whole_horizon_solve(name, start):
+    """The entry segment solved backward from the mission's own P(0) and joined to its schedule equals the game
+    solved over entry and mission as one horizon (the Riccati flow composes): X*, U* to rounding, K within 1e-6
+    relative on every sample of the entry (the two integrators' truncation: RK4 steps against Magnus steps, both
+    fourth order at the control period; ~1e-7 measured), and from entry_s on exactly the mission's own K."""
+    from gameflight.core.state import Q
+    from gameflight.planner import plan_mission
+
+    mission = load_mission(MISSIONS / f"{name}.yaml")
+    mp = plan_mission(mission)
+    ep = plan_entry(mission, *start, [1.0, 0.0, 0.0, 0.0], EntryConfig(), mission_plan=mp)
+    full = _whole_horizon_solve(mission, ep)
+    st = ep.schedule
+    assert st.K.shape == full.K.shape and np.allclose(st.t, full.t, rtol=0, atol=1e-12)
+    k0 = int(round(ep.entry_s * mission.rate_hz))
+    assert np.array_equal(st.K[k0:], mp.schedule.K) and np.array_equal(st.x_nom[k0:], mp.schedule.x_nom)
+    # q and -q are one attitude: compare in the whole solve's sign (the controller flips the measured q alike)
+    sign = np.sign(np.einsum("ij,ij->i", st.x_nom[:, Q], full.x_nom[:, Q]))
+    k_full = full.K.copy()
+    k_full[:, :, 6:10] *= sign[:, None, None]
+    x_full = full.x_nom.copy()
+    x_full[:, Q] *= sign[:, None]
+    assert np.abs(st.x_nom - x_full).max() < 1e-9 and np.abs(st.u_nom - full.u_nom).max() < 1e-9
+    scale = np.abs(k_full).max(axis=(1, 2))
+    live = scale > 1e-9 * scale.max()  # the end of the horizon, where K -> 0
+    rel = np.abs(st.K - k_full).max(axis=(1, 2))[live] / scale[live]
+    print(f"\n[{name}] {ep.kind} {ep.entry_s:.2f} s: K max relative difference {rel.max():.2e} (entry part)")
+    assert rel.max() < 1e-6
+    assert (
+        st.meta["entry"] == {"kind": ep.kind, "entry_s": ep.entry_s} and st.meta["horizon_s"] == full.meta["horizon_s"]
+    )
+    assert st.meta["plan"]["sampled_loop_radius"] == pytest.approx(full.meta["plan"]["sampled_loop_radius"], abs=1e-3)
+
+
+def test_the_entry_riccati_steps_compiled_and_plain_agree():
+    """The compiled solver (numba, planner) is the core's plain function: the same numbers, to rounding."""
+    from gameflight.core.game import riccati_rk4_backward
+    from gameflight.planner import warm_entry_solver
+
+    rng = np.random.default_rng(3)
+    m_steps, n, m = 40, 10, 4
+    a = rng.normal(size=(2 * m_steps + 1, n, n)) * 0.5
+    b = rng.normal(size=(2 * m_steps + 1, n, m))
+    p_final = np.eye(n) * 0.3
+    outs = []
+    for solver in (riccati_rk4_backward, warm_entry_solver()):
+        p = np.empty((m_steps + 1, n, n))
+        assert solver(a, b, 50.0, np.eye(n), p_final, 0.005, p) == -1
+        outs.append(p)
+    assert np.allclose(outs[0], outs[1], rtol=1e-12, atol=1e-12)
+    # and against the ODE itself: one step is RK4 of dP/dtau = A^T P + P A - s P B B^T P + I (game.riccati_rhs)
+    from gameflight.core.game import riccati_rhs
+
+    h, p1 = 0.005, p_final
+    k1 = riccati_rhs(p1, a[-1], b[-1], 50.0)
+    k2 = riccati_rhs(p1 + 0.5 * h * k1, a[-2], b[-2], 50.0)
+    k3 = riccati_rhs(p1 + 0.5 * h * k2, a[-2], b[-2], 50.0)
+    k4 = riccati_rhs(p1 + h * k3, a[-3], b[-3], 50.0)
+    step = p1 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert np.allclose(outs[0][-2], 0.5 * (step + step.T), rtol=1e-13, atol=1e-13)
+
+
+# ----------------------------------------------------------------------------- planned off the tick (issue 22 item 5)
+
+
+class PlanRunner:
+    """An entry runner whose plans finish when the test says so (``finish``): a plan that takes any time."""
+
+    def __init__(self):
+        self.jobs = []  #: (fn, Future)
+
+    def __call__(self, fn):
+        from concurrent.futures import Future
+
+        future = Future()
+        self.jobs.append((fn, future))
+        return future
+
+    def finish(self, i=-1):
+        fn, future = self.jobs[i]
+        future.set_result(fn())
+
+
+def entry_session(runner, cfg=None):
+    """A session over the hover schedule of tests/test_fly_session.py whose entry planner records its poses."""
+    from test_fly_session import POSCTL, make_session
+
+    from gameflight.link import px4
+
+    s = make_session(
+        cfg
+        or flight_config(load_mission(MISSIONS / "viviani.yaml")).model_copy(
+            update={"rate_hz": 100.0, "prestream_s": 0.5, "hold_s": 0.2}
+        )
+    )
+    s.planned_from = []
+
+    def planner(pose):
+        s.planned_from.append(pose.p.copy())
+        return s.controller, s.horizon, {"kind": "takeoff"}
+
+    s.entry_planner, s.entry_runner = planner, runner
+    s.on_heartbeat(0.0, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL)
+    return s
+
+
+def test_while_the_entry_is_planned_the_prestream_streams_and_heartbeats_are_read_and_nothing_is_armed():
+    from test_fly_session import POSCTL, run
+
+    runner = PlanRunner()
+    s = entry_session(runner)
+    outs = run(s, 0.0, 2.6, heartbeat_mode=POSCTL)  # the plan starts at 0.5 s and is still running at 2.6 s
+    assert len(runner.jobs) == 1 and s.phase is Phase.PRESTREAM
+    during = [o for t, o in outs if t >= 0.5]
+    assert len(during) >= 200 and all(o.setpoint is not None and o.command is None for o in during)  # 100 Hz on
+    assert s.last_heartbeat_t == pytest.approx(2.0)  # the heartbeats of the plan's 2.1 s were taken in
+    runner.finish()
+    outs = run(s, 2.6, 2.7, heartbeat_mode=POSCTL)
+    assert s.entry_info["kind"] == "takeoff" and s.entry_info["planned_s"] == pytest.approx(2.1)
+    assert s.entry_info["replans"] == 0
+    assert [o.command.name for _, o in outs if o.command is not None] == ["arm"]
+
+
+def test_a_vehicle_that_moved_while_its_entry_was_planned_is_planned_again_from_the_newest_pose():
+    from test_fly_session import POSCTL, pose_at
+
+    runner = PlanRunner()
+    s = entry_session(runner)
+    t = 0.0
+    while t < 0.6:  # the plan starts from (0, 0, 1) at 0.5 s
+        s.on_pose(pose_at(t))
+        s.tick(t)
+        t = round(t + 0.01, 9)
+    s.on_pose(pose_at(0.6, (0.06, 0.0, 1.0)))  # 6 cm: more than ENTRY_REPLAN_M = 5 cm
+    runner.finish()
+    s.on_heartbeat(0.6, 1, POSCTL)
+    assert s.tick(0.6).command is None and len(runner.jobs) == 2 and s.entry_info is None
+    s.on_pose(pose_at(0.61, (0.07, 0.0, 1.0)))  # 1 cm more while the second plan ran: kept
+    runner.finish()
+    s.tick(0.61)
+    s.on_pose(pose_at(0.62, (0.07, 0.0, 1.0)))
+    out = s.tick(0.62)
+    assert np.allclose(s.planned_from[1], [0.06, 0.0, 1.0]) and s.entry_info["replans"] == 1
+    assert out.command is not None and out.command.name == "arm"
+
+
+def test_a_vehicle_that_keeps_moving_while_its_entry_is_planned_is_refused_unarmed():
+    from test_fly_session import pose_at
+
+    from gameflight.flight.session import ENTRY_MAX_REPLANS
+
+    runner = PlanRunner()
+    s = entry_session(runner)
+    t, x, commands = 0.0, 0.0, []
+    while not s.done and t < 5.0:
+        if len(runner.jobs) and t > 0.5:
+            x += 0.1  # 10 cm each period: every plan comes back from where the vehicle was
+            s.on_pose(pose_at(t, (x, 0.0, 1.0)))
+            if not runner.jobs[-1][1].done():
+                runner.finish()
+        else:
+            s.on_pose(pose_at(t))
+        out = s.tick(t)
+        if out.command is not None:
+            commands.append(out.command)
+        t = round(t + 0.01, 9)
+    assert s.reason is EndReason.ENTRY_REFUSED and "kept moving" in s.detail
+    assert len(runner.jobs) == ENTRY_MAX_REPLANS + 1 and commands == []
+
+
+def test_nothing_is_armed_on_a_stale_heartbeat_or_a_stale_pose():
+    """Arming waits for a heartbeat at most half fly.heartbeat_timeout_s old (1.5 s) and a pose at most
+    fly.pose_timeout_s old: a plan of 2 s that began 0.5 s after the last heartbeat does not arm at its end."""
+    from test_fly_session import POSCTL, pose_at, run
+
+    runner = PlanRunner()
+    s = entry_session(runner)
+    run(s, 0.0, 0.5)
+    s.on_heartbeat(0.5, 1, POSCTL)  # the last heartbeat for a while
+    run(s, 0.5, 2.5)
+    runner.finish()
+    outs = run(s, 2.5, 2.9)  # the plan is in; the heartbeat is 2.0-2.4 s old (timeout 3 s)
+    assert s.entry_info is not None and all(o.command is None and o.setpoint is not None for _, o in outs)
+    outs = run(s, 2.9, 3.1, pose=False)  # the poses stop too
+    s.on_heartbeat(3.1, 1, POSCTL)
+    outs += run(s, 3.1, 3.2, pose=False)  # a fresh heartbeat, but the newest pose is 0.21-0.3 s old
+    assert all(o.command is None and o.setpoint is not None for _, o in outs)
+    s.on_pose(pose_at(3.2))
+    out = s.tick(3.2)
+    assert out.command is not None and out.command.name == "arm"

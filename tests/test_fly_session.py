@@ -219,6 +219,7 @@ def test_no_ack_to_arm_gives_up_without_a_mode_change():
 def test_heartbeat_loss_ends_the_flight_in_hold():
     cfg = FlyConfig(rate_hz=100.0, prestream_s=0.5, heartbeat_timeout_s=0.8)
     s = make_session(cfg)
+    s.on_heartbeat(0.45, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL)  # arming wants one <= 0.4 s old
     start_tracking(s)
     s.on_heartbeat(0.6, ARMED, OFFBOARD)
     outs = run(s, 0.61, 3.0, until=lambda s: s.phase is not Phase.TRACKING)

@@ -14,7 +14,9 @@ import math
 import os
 import select
 import signal
+import threading
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +28,7 @@ from gameflight.flight.session import CommandRequest, Phase, Session, TickOutput
 from gameflight.flight.watch import stall_late_s
 from gameflight.pose.base import Pose
 
-__all__ = ["FlightResult", "LoopStats", "run_flight", "wait_for_input", "FLY_EXTRA_COLUMNS"]
+__all__ = ["FlightResult", "LoopStats", "run_flight", "run_in_thread", "wait_for_input", "FLY_EXTRA_COLUMNS"]
 
 
 @dataclass
@@ -167,6 +169,34 @@ class _Signals:
     def __exit__(self, *exc):
         for sig, old in self._old.items():
             signal.signal(sig, old)
+
+
+def run_in_thread(fn) -> Future:
+    """Run ``fn()`` on a daemon thread at normal scheduling priority; its :class:`Future` at once.
+
+    The session's entry runner in ``fly`` (:class:`~gameflight.flight.session.Session`, ``entry_runner``):
+    the entry is planned beside the loop, which goes on reading the link and streaming the prestream. The
+    thread leaves SCHED_FIFO (inherited from a real-time loop) for SCHED_OTHER where it can, so the plan never
+    competes with the loop; the compiled Riccati steps release the interpreter lock.
+    """
+    future: Future = Future()
+
+    def work() -> None:
+        if hasattr(os, "sched_setscheduler"):
+            try:
+                if os.sched_getscheduler(0) != os.SCHED_OTHER:
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # this thread only (Linux)
+            except OSError:
+                pass
+        if not future.set_running_or_notify_cancel():
+            return
+        try:
+            future.set_result(fn())
+        except BaseException as exc:  # handed to whoever reads the result
+            future.set_exception(exc)
+
+    threading.Thread(target=work, name="gameflight-entry-plan", daemon=True).start()
+    return future
 
 
 def wait_for_input(fds: list[int], timeout_s: float) -> None:

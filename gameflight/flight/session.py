@@ -60,7 +60,41 @@ from gameflight.flight.failsafe import EndReason, FailsafeMonitor, NonFiniteComm
 from gameflight.link.dialect import AutopilotDialect, AutopilotMode, CommandResult, CommandSpec, command_result_name
 from gameflight.pose.base import Pose
 
-__all__ = ["Phase", "CommandRequest", "TickOutput", "Session"]
+__all__ = [
+    "Phase",
+    "CommandRequest",
+    "TickOutput",
+    "Session",
+    "ENTRY_REPLAN_M",
+    "ENTRY_REPLAN_M_S",
+    "ENTRY_MAX_REPLANS",
+]
+
+#: a vehicle that moved more than this (m) while its entry was planned is planned again from the newest pose
+ENTRY_REPLAN_M = 0.05
+#: ... or whose velocity changed by more than this (m/s)
+ENTRY_REPLAN_M_S = 0.1
+#: re-plans after which a vehicle still moving ends the flight as ``entry refused`` (nothing armed)
+ENTRY_MAX_REPLANS = 5
+
+
+class _Done:
+    """A finished computation with the interface of :class:`concurrent.futures.Future` (``done``, ``result``)."""
+
+    def __init__(self, fn):
+        self._value, self._error = None, None
+        try:
+            self._value = fn()
+        except Exception as exc:  # returned by result(), as a Future does
+            self._error = exc
+
+    def done(self) -> bool:
+        return True
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 class Phase(Enum):
@@ -125,11 +159,24 @@ class Session:
     arm_wait_s : float
         How long to wait for someone else to arm without ``--arm``.
     entry_planner : callable ``pose -> (controller, horizon_s, info)``, optional
-        ``fly.entry.mode: plan``: called once, at the end of PRESTREAM with the first fresh pose,
+        ``fly.entry.mode: plan``: called at the end of PRESTREAM with the first fresh pose,
         before anything is armed or switched; its controller and horizon replace the session's (the
         schedule of entry and mission as one). An :class:`~gameflight.errors.InputError` it raises
         ends the flight as ``entry refused`` with nothing commanded (exit 2). The distance limit is
         then armed from the start (the entry begins at the vehicle).
+    entry_runner : callable ``fn -> future``, optional
+        How the planner is run: ``fn()`` (no arguments) wrapped in an object with ``done()`` and
+        ``result()`` (a :class:`concurrent.futures.Future`). The default runs it at once, inside the tick;
+        ``fly`` runs it on a thread (:func:`gameflight.flight.loop.run_in_thread`), so the loop goes on
+        reading the link and streaming the prestream while it plans. When the plan is back, a vehicle
+        that moved more than :data:`ENTRY_REPLAN_M` (or changed its speed by :data:`ENTRY_REPLAN_M_S`)
+        since the pose it was planned from is planned again from the newest pose (at most
+        :data:`ENTRY_MAX_REPLANS` times; then ``entry refused``); a plan that takes longer than
+        ``connect_timeout_s`` is refused.
+
+    Arming and the switch wait (streaming the prestream) until the newest heartbeat is at most half
+    ``heartbeat_timeout_s`` old and the newest pose at most ``pose_timeout_s`` (:meth:`_link_fresh`):
+    nothing is armed on data a stall or a long plan left stale.
     """
 
     def __init__(
@@ -146,6 +193,7 @@ class Session:
         dialect: AutopilotDialect,
         arm_wait_s: float = 30.0,
         entry_planner: Callable | None = None,
+        entry_runner: Callable | None = None,
     ):
         self.controller, self.horizon = controller, float(horizon)
         self.dialect = dialect
@@ -172,7 +220,10 @@ class Session:
         self.converged = False  #: the position error has been below max_position_error_m (the distance limit is armed)
         self.initial_error_m: float | None = None  #: position error at the first tracking tick (m)
         self.entry_planner = entry_planner
+        self.entry_runner = entry_runner if entry_runner is not None else _Done
         self.entry_info: dict | None = None  #: what the entry planner returned (None: no entry planned)
+        self._entry_job = None  #: the plan under way: (future, pose it started from, when)
+        self.entry_replans = 0  #: how many times the entry was planned again (the vehicle moved meanwhile)
         self._recent: deque = deque()  #: (now, position error m, saturated) over fly.divergence.window_s
 
     # ------------------------------------------------------------------ events
@@ -419,16 +470,57 @@ class Session:
         )
         return True
 
+    def _start_entry(self, now: float) -> None:
+        pose, planner = self.pose, self.entry_planner
+        self._entry_job = (self.entry_runner(lambda: planner(pose)), pose, now)
+
     def _plan_entry(self, now: float) -> bool:
-        """Plan the entry from the newest pose (once); False when it was refused (the flight is then over)."""
+        """Plan the entry from the newest pose (off the tick with a thread runner): True once it is planned
+        from where the vehicle still is; False while it is under way or when it was refused (then DONE)."""
+        if self._entry_job is None:
+            self._start_entry(now)
+        job, start_pose, started = self._entry_job
+        if not job.done():
+            limit = self.config.connect_timeout_s
+            if now - started > limit:
+                self._end(
+                    now,
+                    EndReason.ENTRY_REFUSED,
+                    f"the entry plan took longer than {limit:g} s (fly.connect_timeout_s); nothing was armed",
+                    ask_hold=False,
+                )
+            return False
+        self._entry_job = None
         try:
-            controller, horizon, info = self.entry_planner(self.pose)
+            controller, horizon, info = job.result()
         except InputError as exc:
             self._end(now, EndReason.ENTRY_REFUSED, str(exc), ask_hold=False)
             return False
-        self.controller, self.horizon, self.entry_info = controller, float(horizon), dict(info)
+        moved = float(np.linalg.norm(self.pose.p - start_pose.p))
+        dv = float(np.linalg.norm(self.pose.v - start_pose.v))
+        if moved > ENTRY_REPLAN_M or dv > ENTRY_REPLAN_M_S:  # planned from where the vehicle no longer is
+            if self.entry_replans >= ENTRY_MAX_REPLANS:
+                self._end(
+                    now,
+                    EndReason.ENTRY_REFUSED,
+                    f"the vehicle kept moving while its entry was planned ({moved:.2f} m, {dv:.2f} m/s during the "
+                    f"last of {self.entry_replans + 1} plans); nothing was armed",
+                    ask_hold=False,
+                )
+                return False
+            self.entry_replans += 1
+            self._start_entry(now)
+            return False
+        info = dict(info, replans=self.entry_replans, planned_s=now - started, moved_m=moved)
+        self.controller, self.horizon, self.entry_info = controller, float(horizon), info
         self.converged = True  # the entry starts at the vehicle: the distance limit holds from the start
         return True
+
+    def _link_fresh(self, now: float) -> bool:
+        """Whether arming and the switch may go on: the newest heartbeat at most half ``heartbeat_timeout_s``
+        old (a 1 Hz heartbeat always is) and the newest pose at most ``pose_timeout_s`` old."""
+        hb = self.last_heartbeat_t
+        return hb is not None and now - hb <= 0.5 * self.monitor.heartbeat_timeout_s and self._pose_fresh(now)
 
     def describe(self, out: TickOutput) -> TickOutput:
         """Fill in the logging fields of a tracking output (X*, tau and omega FLU as sent); done after the send."""
@@ -455,10 +547,12 @@ class Session:
         if ph is Phase.PRESTREAM:
             if now - self.phase_since >= cfg.prestream_s and self._pose_fresh(now):
                 if self.entry_planner is not None and self.entry_info is None:
-                    # the entry is planned here, before anything is armed or switched; this tick took the
-                    # planning time, so the next one (a late one: harmless before the switch) goes on
-                    if not self._plan_entry(now):
-                        return TickOutput(None)
+                    # the entry is planned here, before anything is armed or switched, while the prestream
+                    # streams on; the tick it is accepted in goes no further (with the default runner it took
+                    # the planning time: the next one, with fresh data, goes on)
+                    self._plan_entry(now)
+                    return TickOutput(None) if self.phase is Phase.DONE else TickOutput(self.shaper.hover())
+                if not self._link_fresh(now):  # nothing armed on stale data: stream on until it is fresh
                     return TickOutput(self.shaper.hover())
                 if self.armed:
                     self._enter(Phase.SWITCHING, now)
@@ -477,6 +571,8 @@ class Session:
                 return TickOutput(None)
             return TickOutput(self.shaper.hover())
         if ph is Phase.ARMING:
+            if not self._link_fresh(now):
+                return TickOutput(self.shaper.hover())
             arm = self.dialect.arm_request()
             req = self._want(now, CommandRequest("arm", arm.command, arm.params))
             if self.phase is Phase.DONE:
@@ -491,6 +587,8 @@ class Session:
                 return TickOutput(None)
             return TickOutput(self.shaper.hover())
         if ph is Phase.SWITCHING:
+            if not self._link_fresh(now):
+                return TickOutput(self.shaper.hover())
             req = self._want(now, self._mode_request("offboard", self.dialect.offboard_mode))
             if self.phase is Phase.HANDOVER:
                 return self.tick(now)

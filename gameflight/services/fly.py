@@ -41,14 +41,14 @@ from gameflight.core.schedule import Schedule
 from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
-from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, wait_for_input
+from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, run_in_thread, wait_for_input
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.preflight import check_required_params, shorten_offboard_loss
 from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection, check_url, load_signing_key, parse_url
 from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
 from gameflight.link.logfile import create_log, make_log_dir
-from gameflight.planner import plan, plan_entry
+from gameflight.planner import MissionPlan, plan, plan_entry, plan_mission, warm_entry_solver
 from gameflight.sim.log import CsvLogWriter
 
 __all__ = ["BACKENDS", "FlightSetup", "FlyResult", "LINK_OPENERS", "flight_config", "fly", "fly_over", "prepare_flight"]
@@ -82,6 +82,9 @@ class FlightSetup:
     log_dir_created: bool = False
     #: the default ``flights/`` folder, when prepare_flight made it too (removed with the log folder if empty)
     log_parent_created: Path | None = None
+    #: the mission's plan with its P(0) (``entry: plan``): at the switch only the entry segment is solved
+    #: (:func:`gameflight.planner.plan_entry`); :func:`fly_over` plans it when it is missing
+    mission_plan: MissionPlan | None = None
 
     def discard_empty_log_dir(self) -> bool:
         """Remove the log folder if this set-up created it and nothing was logged in it (only empty files).
@@ -240,9 +243,13 @@ def prepare_flight(
             "(MAVSDK's Mocap plugin does not send the LOCAL_NED vision ODOMETRY the pymavlink backend sends); "
             "set it to 0 or fly with --backend pymavlink"
         )
+    mission_plan = None
     if schedule_path is not None:
         schedule = Schedule.load(schedule_path)
         check_schedule_for(schedule, mission, force=force_schedule)  # docs/safety.md: schedules
+    elif config.entry.mode == "plan":  # the mission's P(0) too: at the switch only the entry is solved
+        mission_plan = plan_mission(mission)
+        schedule = mission_plan.schedule
     else:
         schedule = plan(mission)
     created = log_dir is None or not Path(log_dir).exists()
@@ -270,6 +277,7 @@ def prepare_flight(
         entry=config.entry.mode,
         log_dir_created=created,
         log_parent_created=parent_created,
+        mission_plan=mission_plan,
     )
 
 
@@ -426,13 +434,14 @@ def _entry_planner(setup: FlightSetup, on_event: EventCallback):
     """The session's entry planner (``fly.entry.mode: plan``): pose -> (controller, horizon, info).
 
     :func:`gameflight.planner.plan_entry` from the pose (position, velocity, attitude; landed or in the
-    air), the mission's game along entry and mission; its wall time is on the critical path (reported as
-    ``plan_time_s``, benchmarks/bench_plan.py).
+    air), the entry segment of the mission's game solved from the mission's P(0) (``setup.mission_plan``,
+    planned before the flight) and joined to its schedule; run on a thread while the prestream streams
+    (reported as ``plan_time_s``, benchmarks/bench_entry.py).
     """
     cfg, mission = setup.config, setup.mission
 
     def plan_it(pose):
-        entry = plan_entry(mission, pose.p, pose.v, pose.q, cfg.entry)
+        entry = plan_entry(mission, pose.p, pose.v, pose.q, cfg.entry, mission_plan=setup.mission_plan)
         info = {"mode": "plan", **entry.as_dict()}
         on_event(
             "info",
@@ -467,14 +476,20 @@ def fly_over(
     clock: Callable[[], float] = time.monotonic,
     wait=wait_for_input,
     before_loop: Callable[[], None] | None = None,
+    entry_runner: Callable = run_in_thread,
 ) -> FlightResult:
     """The flight over an open link: heartbeat, dialect, telemetry rates, hover parameter, session, loop.
 
     The one assembly of both backends (``link`` is an :class:`AutopilotLink` or a :class:`MavsdkLink`)
     and of the lockstep tests, which pass their simulated ``clock`` and ``wait`` (see
-    :func:`gameflight.flight.loop.run_flight`) and a ``before_loop`` hook. Closes nothing.
+    :func:`gameflight.flight.loop.run_flight`), a ``before_loop`` hook and, if they like, the
+    ``entry_runner`` of the session (a thread by default). Closes nothing.
     """
     cfg, mission = setup.config, setup.mission
+    if setup.entry == "plan":  # before the link is read: the switch then solves only the entry segment
+        if setup.mission_plan is None:
+            setup.mission_plan = plan_mission(mission)
+        warm_entry_solver()  # compiled (or loaded from numba's cache) now, not at the switch
     vehicle = mission.vehicle_config
     feeds_on_link = pose_source.feeds_on_link
     hb = link.wait_heartbeat(heartbeat_timeout_s if heartbeat_timeout_s is not None else cfg.connect_timeout_s)
@@ -548,6 +563,7 @@ def fly_over(
         now=clock(),
         dialect=dialect,
         entry_planner=entry_planner,
+        entry_runner=entry_runner,
     )
     link.attach(session)
     meta = {"mission": mission.name, "connection": connection, "pose": cfg.pose, "rate_hz": cfg.rate_hz}

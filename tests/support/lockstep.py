@@ -27,6 +27,10 @@ a flight is the same every time and runs faster than real time. The one real
 wait left is a set-up request that is never answered (its ``recv_match`` times
 out in real time, with the simulated clock standing still).
 
+An entry planned at the switch runs on fly's thread (as in ``fly``); while it runs, the simulated clock
+is paced to real time (:meth:`Lockstep.wait` sleeps the step), so the plan takes as long in simulated time
+as it does on the wall clock, with the link read and the prestream streamed meanwhile.
+
 Limits: the pose must come from MAVLink (the UDP and mocap pose sources stamp
 ``time.monotonic()`` themselves); the loop must have ``spin_s = 0`` and
 ``send_lead_s = 0`` (a busy-wait on a clock that only moves in ``wait`` never ends).
@@ -53,7 +57,7 @@ from gameflight.config.fly import FlyConfig
 from gameflight.config.vehicle_sim import VehicleSimOptions
 from gameflight.errors import InputError, LinkError
 from gameflight.flight.autopilot import AutopilotLink
-from gameflight.flight.loop import FlightResult
+from gameflight.flight.loop import FlightResult, run_in_thread
 from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection
 from gameflight.services.fly import FlightSetup, fly_over
@@ -335,6 +339,7 @@ class Lockstep:
         self.truth: list = []
         self.rows: list = []
         self._in_service = False
+        self._plans: list = []  #: the session's entry plans (futures): while one runs, simulated time runs at real time
         # MavConnection's own send callback (counters, tlog): keep it, then carry the datagram over
         sent = self.fconn.mav.send_callback
 
@@ -389,8 +394,17 @@ class Lockstep:
         # A control tick due right now is computed at the start of the vehicle's next physics step, which
         # needs time to pass (SimulatedPx4 integrates only past now + 1e-9 s): then wake 1 us later.
         wake_v = max(self.sim.next_wakeup(now_v), now_v + VEHICLE_MIN_STEP_S)
-        self.clock.advance_to(min(deadline, self.boot + wake_v))
+        target = min(deadline, self.boot + wake_v)
+        if any(not f.done() for f in self._plans):  # a plan on fly's thread takes real time: so does the vehicle's
+            time.sleep(max(0.0, target - self.clock()))
+        self.clock.advance_to(target)
         self._vehicle_step()
+
+    def _entry_runner(self, fn):
+        """fly's own runner (:func:`~gameflight.flight.loop.run_in_thread`), its futures kept for :meth:`wait`."""
+        future = run_in_thread(fn)
+        self._plans.append(future)
+        return future
 
     # ------------------------------------------------------------------ the flyer's side
     def _record(self, session: Session, out, stats) -> None:
@@ -438,6 +452,7 @@ class Lockstep:
                 clock=self.clock,
                 wait=self.wait,
                 before_loop=lambda: self.run_vehicle_until(self.clock() + SETUP_TO_LOOP_S),
+                entry_runner=self._entry_runner,
             )
             self._carry()  # what the flyer sent last, and what is still on the wire to the vehicle
         except (LinkError, InputError) as exc:
