@@ -9,6 +9,7 @@ code, the vehicle's own LOCAL_POSITION_NED in the flyer's tlog at the end (its t
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -113,3 +114,80 @@ def test_fly_refuses_a_far_start_before_arming_exit_2(tmp_path):
     assert modes and not any(armed for _, _, armed in modes), modes
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["reason"] == "entry refused" and summary["saturation"]["setpoints"] == 0
+
+
+SHORT = """version: 1
+name: short_hover
+reference: {{kind: hover, position: [0.0, 0.0, 1.0], duration_s: 3.0}}
+game: {{alpha: 0.01}}
+vehicle: {vehicle}
+"""
+
+#: ``gameflight`` with the entry planner made 2 s slower (a busy companion computer's worst plan, issue 22 item 5)
+SLOW_PLAN_FLY = [
+    sys.executable,
+    "-c",
+    "import sys, time; import gameflight.services.fly as f; real = f.plan_entry\n"
+    "def slow(*a, **k):\n    time.sleep(2.0)\n    return real(*a, **k)\n"
+    "f.plan_entry = slow; sys.argv[0] = 'gameflight'\n"
+    "from gameflight.cli.app import main; main()",
+]
+
+
+def test_a_2_s_entry_plan_keeps_the_link_read_and_arms_only_on_fresh_data(tmp_path):
+    """Issue 22 item 5, real processes on loopback: ``fly --arm`` whose entry plan takes 2 s more (a planner that
+    sleeps) against ``sitl --mavlink`` on the ground. While it plans, fly reads the link (no gap over 0.25 s in the
+    vehicle's telemetry it logged; heartbeats in) and streams the prestream; it arms on a heartbeat at most 1.5 s
+    and a pose at most 0.1 s old (as read), and the flight completes. Before (the plan inside the tick) the link
+    went unread for the 2 s and the flight did not complete this way."""
+    from test_fly_e2e import tlog_messages
+
+    mission = tmp_path / "short.yaml"
+    mission.write_text(SHORT.format(vehicle=ROOT / "configs" / "vehicles" / "quad_690g.yaml"))
+    port = free_udp_port()
+    vehicle = subprocess.Popen(
+        GAMEFLIGHT
+        + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "60"]
+        + ["--initial-position", "0", "0", "0"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    fly = None
+    try:
+        cmd = SLOW_PLAN_FLY + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm"]
+        cmd += ["--log-dir", str(tmp_path / "log"), "--no-dashboard", "--hold-s", "1"]
+        fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        out, _ = fly.communicate(timeout=120)
+    finally:
+        stop(*(p for p in (fly, vehicle) if p is not None))
+    summary = json.loads((tmp_path / "log" / "summary.json").read_text())
+    entry = summary["entry"]
+    msgs = tlog_messages(tmp_path / "log" / "flight.tlog")
+    arm = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 400 and m.param1 == 1.0]
+    assert arm, out
+    t_arm = arm[0]._timestamp
+    t_plan = t_arm - 2.0  # inside the plan (it took 2 s at least, and arming followed it)
+    got = [m for m in msgs if m.get_srcSystem() == 1]
+    pos_t = np.array([m._timestamp for m in got if m.get_type() == "LOCAL_POSITION_NED"])
+    hb_t = np.array([m._timestamp for m in got if m.get_type() == "HEARTBEAT"])
+    sent_sp = [m._timestamp for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET" and t_plan <= m._timestamp <= t_arm]
+    during = pos_t[(pos_t >= t_plan) & (pos_t <= t_arm)]
+    gaps = np.diff(np.concatenate([[t_plan], during, [t_arm]]))
+    hb_during = int(((hb_t >= t_plan) & (hb_t <= t_arm)).sum())
+    hb_age, pose_age = t_arm - hb_t[hb_t <= t_arm].max(), t_arm - pos_t[pos_t <= t_arm].max()
+    print(
+        f"\nslow plan: {entry.get('planned_s', math.nan):.2f} s; in its last 2 s fly read {len(during)} poses "
+        f"(largest gap {1e3 * gaps.max():.0f} ms) and {hb_during} heartbeats and sent {len(sent_sp)} setpoints; "
+        f"at the arm the heartbeat was {1e3 * hb_age:.0f} ms and the pose {1e3 * pose_age:.0f} ms old; "
+        f"{summary['reason']}"
+    )
+    assert gaps.max() < 0.25 and hb_during >= 1  # the link was read while planning
+    from gameflight.config.mission import load_mission
+
+    period = 1.0 / load_mission(mission).rate_hz  # the prestream streamed at the loop's rate through the plan
+    assert len(sent_sp) > 2 and np.median(np.diff(sent_sp)) < 2.0 * period and np.max(np.diff(sent_sp)) < 0.25
+    assert hb_age <= 1.5 and pose_age <= 0.1  # armed on fresh data
+    assert entry["planned_s"] >= 2.0 and entry["replans"] == 0
+    assert fly.returncode == 0 and summary["reason"] == "completed", out
