@@ -766,7 +766,7 @@ def _entry_schedule(ref, mission_plan: MissionPlan, args: dict) -> Schedule:
         a_f, b_f = augment.augment_linearization(a_f, b_f, aug)
     a_e, b_e = a_f[::2], b_f[::2]
     sol = _entry_riccati(t_e, a_f, b_f, alpha, beta, aug, mission_plan.p0, ref, g, x_e)
-    k_e = game.gains(sol.P, b_e, alpha)
+    k_e = np.matmul(np.transpose(b_e, (0, 2, 1)), sol.P) / alpha  # game.gains, as one batched product
     u_e = nom.u
     if not aug.empty:
         if aug.rate_lag:  # omega_c* = omega* + T omega*_dot, the difference across the junction as the whole's

@@ -70,6 +70,24 @@ def join_coefficients(start: np.ndarray, end: np.ndarray, span_s: float) -> np.n
     return np.linalg.solve(a, rhs)
 
 
+def _segment_levels(coeffs: np.ndarray, tau: np.ndarray, span_s: float) -> list[np.ndarray]:
+    """:func:`~gameflight.core.references.base.poly_levels` for one coefficient set (D+1, m) at many tau:
+    d^k c / dt^k = sum_n n!/(n-k)! c_n tau^(n-k) / span^k, as a (N, D+1-k) @ (D+1-k, m) product."""
+    degree = coeffs.shape[0] - 1
+    powers = np.empty((tau.shape[0], degree + 1))  # tau^0 .. tau^D by products (no pow per element)
+    powers[:, 0] = 1.0
+    for j in range(1, degree + 1):
+        powers[:, j] = powers[:, j - 1] * tau
+    out = []
+    for k in range(N_LEVELS):
+        if k > degree:
+            out.append(np.zeros((tau.shape[0], coeffs.shape[1])))
+            continue
+        basis = falling(np.arange(k, degree + 1), k)[None, :] * powers[:, : degree + 1 - k]
+        out.append((basis @ coeffs[k:]) / span_s**k)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class _EntryPath(PositionPath):
     """Entry segments on [0, entry_s], then the base path shifted by entry_s."""
@@ -96,10 +114,13 @@ class _EntryPath(PositionPath):
         before = ~after
         if np.any(before):
             knots, spans = self.knots, np.diff(self.knots)
-            seg = np.clip(np.searchsorted(knots, t[before], side="right") - 1, 0, len(spans) - 1)
-            tau = np.clip((t[before] - knots[seg]) / spans[seg], 0.0, 1.0)
-            for out, lv in zip(levels, poly_levels(self.coeffs[seg], tau, spans[seg])):
-                out[before] = lv
+            where = np.flatnonzero(before)
+            seg = np.clip(np.searchsorted(knots, t[where], side="right") - 1, 0, len(spans) - 1)
+            for i in np.unique(seg):  # a segment at a time: one coefficient set, so a matrix product per level
+                idx = where[seg == i]
+                tau = np.clip((t[idx] - knots[i]) / spans[i], 0.0, 1.0)
+                for out, lv in zip(levels, _segment_levels(self.coeffs[i], tau, float(spans[i]))):
+                    out[idx] = lv
         return shaped(levels, shape)
 
 
