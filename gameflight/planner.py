@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from dataclasses import asdict, dataclass
 
@@ -666,26 +667,32 @@ def plan_entry(
 #: the compiled :func:`gameflight.core.game.riccati_rk4_backward` (numba, nogil: the planning thread leaves the
 #: flight loop the interpreter), made by :func:`warm_entry_solver`; the plain function where numba is missing
 _RK4_SOLVER = None
+_RK4_LOCK = threading.Lock()  # one compilation: a plan that comes while the set-up's warm-up runs waits for it
 
 
 def warm_entry_solver():
     """Compile (or load from numba's cache) the entry's Riccati solver and run it once; returns it.
 
-    Called before the flight (``fly``'s set-up), so that the entry planned at the switch pays no compilation.
+    Called before the flight (``fly``'s set-up starts it on a thread), so that the entry planned at the switch
+    pays no compilation (it waits for one under way).
     """
     global _RK4_SOLVER
-    if _RK4_SOLVER is None:
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - numba is a dependency; the plain function is the same law
-            solver = game.riccati_rk4_backward
-        else:
-            solver = numba.njit(cache=True, nogil=True)(game.riccati_rk4_backward)
-        a = np.zeros((3, 2, 2))
-        b = np.ones((3, 2, 1))
-        solver(a, b, 1.0, np.eye(2), np.zeros((2, 2)), 0.01, np.zeros((2, 2, 2)))
-        _RK4_SOLVER = solver
+    with _RK4_LOCK:
+        if _RK4_SOLVER is None:
+            _RK4_SOLVER = _compile_entry_solver()
     return _RK4_SOLVER
+
+
+def _compile_entry_solver():
+    """numba's ``njit(cache=True, nogil=True)`` of the core's plain solver, run once on a 2-state problem."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency; the plain function is the same law
+        solver = game.riccati_rk4_backward
+    else:
+        solver = numba.njit(cache=True, nogil=True)(game.riccati_rk4_backward)
+    solver(np.zeros((3, 2, 2)), np.ones((3, 2, 1)), 1.0, np.eye(2), np.zeros((2, 2)), 0.01, np.zeros((2, 2, 2)))
+    return solver
 
 
 def _entry_riccati(t_e, a_f, b_f, alpha, beta, aug, p_final, ref, g, x_e) -> game.RiccatiSolution:

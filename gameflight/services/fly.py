@@ -489,7 +489,7 @@ def fly_over(
     if setup.entry == "plan":  # before the link is read: the switch then solves only the entry segment
         if setup.mission_plan is None:
             setup.mission_plan = plan_mission(mission)
-        warm_entry_solver()  # compiled (or loaded from numba's cache) now, not at the switch
+        run_in_thread(warm_entry_solver)  # compiled (or loaded from numba's cache) beside the set-up, not at the switch
     vehicle = mission.vehicle_config
     feeds_on_link = pose_source.feeds_on_link
     hb = link.wait_heartbeat(heartbeat_timeout_s if heartbeat_timeout_s is not None else cfg.connect_timeout_s)
