@@ -134,3 +134,117 @@ def test_identify_cli_refuses_a_bad_output_name_and_a_missing_log(tmp_path):
     )
     assert r.returncode == 2 and "no such log" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "v.yaml").exists()
+
+
+def _without_columns(src: Path, dst: Path, drop: tuple[str, ...]) -> Path:
+    """A copy of a sitl log without the ``drop`` columns (a log written before they existed)."""
+    lines = src.read_text().splitlines()
+    head = [ln for ln in lines if ln.startswith("#")]
+    rows = [ln.split(",") for ln in lines if not ln.startswith("#")]
+    keep = [i for i, name in enumerate(rows[0]) if name not in drop]
+    dst.write_text("\n".join(head + [",".join(r[i] for i in keep) for r in rows]) + "\n")
+    return dst
+
+
+@pytest.fixture(scope="module")
+def log_without_measured_rates(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ident_norates")
+    log = tmp / "full.csv"
+    fly_sitl(_mission(tmp, "norates", 0.5, (0.05, 0.05, 0.05), "none"), log=log)
+    return _without_columns(log, tmp / "norates.csv", ("wx_meas", "wy_meas", "wz_meas"))
+
+
+@pytest.mark.slow
+def test_identify_writes_no_rate_loop_it_did_not_measure(log_without_measured_rates, tmp_path):
+    """The log has no measured rates: the rate loop is not identified. The base (quad_690g) has no rate_loop, so
+    the file written has none either (plan would otherwise check the flight with a lag nobody measured)."""
+    out = identify(log_without_measured_rates, tmp_path / "v.yaml", base=VEHICLE)
+    assert out.rates == [None, None, None]
+    assert out.hover.hover_throttle.value == pytest.approx(0.5, rel=0.05)
+    text = out.vehicle_path.read_text()
+    assert "rate_loop" not in yaml.safe_load(text)
+    assert "rate_loop: not written" in text
+    assert "rate_loop" not in load_vehicle(out.vehicle_path).model_fields_set
+
+
+@pytest.mark.slow
+def test_identify_keeps_the_base_rate_loop_and_says_so(log_without_measured_rates, tmp_path):
+    base = tmp_path / "base.yaml"
+    data = yaml.safe_load(VEHICLE.read_text())
+    data["rate_loop"] = {"time_constant_s": [0.02, 0.021, 0.03], "delay_s": 0.004}
+    base.write_text(yaml.safe_dump(data))
+    out = identify(log_without_measured_rates, tmp_path / "v.yaml", base=base)
+    text = out.vehicle_path.read_text()
+    assert yaml.safe_load(text)["rate_loop"] == {"time_constant_s": [0.02, 0.021, 0.03], "delay_s": 0.004}
+    assert f"3 of 3 axes not measured here: those values are the base's ({base})" in text
+
+
+@pytest.mark.parametrize("bad", ["a\nrate_loop: {delay_s: 0.3}\n#.csv", "a\rb.csv", "a\x1bb.csv", "a\u2028b.csv"])
+def test_identify_refuses_a_log_name_with_control_characters(tmp_path, bad):
+    """A log's name is written into the vehicle file's comments: a newline in it would inject YAML lines."""
+    log = tmp_path / bad
+    log.write_text("# not read\n")
+    with pytest.raises(InputError, match="control characters"):
+        identify(log, tmp_path / "v.yaml", base=VEHICLE)
+    with pytest.raises(InputError, match="control characters"):
+        identify(tmp_path / "x.csv", tmp_path / "v.yaml", base=log)
+    assert not (tmp_path / "v.yaml").exists()
+
+
+def _tlog_without(src: Path, dst: Path, drop: str) -> int:
+    """A copy of a tlog without the ``drop`` messages (a vehicle that does not stream them); how many it dropped."""
+    import struct
+
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(src), dialect="common")
+    dropped = 0
+    with open(dst, "wb") as fh:
+        while (msg := mlog.recv_match()) is not None:
+            if msg.get_type() == drop:
+                dropped += 1
+                continue
+            if msg.get_type() != "BAD_DATA":
+                fh.write(struct.pack(">Q", int(round(msg._timestamp * 1e6))) + msg.get_msgbuf())
+    mlog.close()
+    return dropped
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_identify_on_a_fly_folder_with_attitude_quaternion_only(tmp_path):
+    """A lockstep fly flight (the flyer against the simulated PX4 over loopback UDP: true hover throttle 0.5 sagging
+    0.004/s, rate loop T = 40 ms); its tlog stripped of ATTITUDE, as from a PX4 streaming only what fly asks for
+    (ATTITUDE_QUATERNION, LOCAL_POSITION_NED): the hover throttle and the rate loop come out of it, as from the
+    full tlog."""
+    import shutil
+
+    from gameflight.config.fly import FlyConfig
+    from gameflight.config.mission import load_mission
+    from gameflight.planner import plan
+    from gameflight.services import fly as fly_service
+    from support.lockstep import Lockstep
+
+    mission = load_mission(ROOT / "missions" / "viviani_thrust.yaml")
+    cfg = fly_service.flight_config(mission, hold_s=1.0)
+    cfg = FlyConfig.model_validate({**cfg.model_dump(), "spin_s": 0.0, "send_lead_s": 0.0})
+    full, quat = tmp_path / "full", tmp_path / "quat"
+    full.mkdir()
+    with Lockstep(mission, plan(mission), cfg) as ls:
+        ls.fconn.open_tlog(full / "flight.tlog")
+        run = ls.fly(arm=True, log_dir=full)
+    assert run.error is None and run.result.reason.key == "completed"
+    shutil.copytree(full, quat)
+    assert _tlog_without(full / "flight.tlog", quat / "flight.tlog", "ATTITUDE") > 100
+    ref = identify(full, tmp_path / "full.yaml", base=VEHICLE)
+    out = identify(quat, tmp_path / "quat.yaml", base=VEHICLE)
+    assert any("from the tlog's ATTITUDE_QUATERNION" in n for n in out.notes), out.notes
+    h = out.hover.hover_throttle.value
+    assert 0.5 <= h <= 0.5 + 0.004 * 27.0, h  # the true one, sagging over the 27 s flight (the mission's note)
+    assert h == pytest.approx(ref.hover.hover_throttle.value, rel=1e-3)
+    for axis, fit, fit_ref in zip("xyz", out.rates, ref.rates):
+        assert fit is not None, (axis, out.notes)
+        assert fit.time_constant_s.value == pytest.approx(fit_ref.time_constant_s.value, rel=1e-6), axis
+    for fit in out.rates[:2]:
+        assert fit.time_constant_s.value == pytest.approx(0.04, rel=0.15)
+    assert "rate_loop" in yaml.safe_load(out.vehicle_path.read_text())

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from gameflight.errors import InputError
-from gameflight.frames import frd_to_flu
+from gameflight.frames import euler_ned_frd, frd_to_flu
 from gameflight.link.tlog import TlogMessages, mode_name, read_tlog
 from gameflight.logs.record import FlightRecord, Interval, Series
 from gameflight.sim.log import FlightLog, flight_log_of, read_log
@@ -217,7 +217,7 @@ def read_fly_folder(folder: Path) -> FlightRecord:
         rec.notes.append("no flight.tlog: no measured rates, mode or armed timeline")
         _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
         return rec
-    msgs = read_tlog(tlog_path, ("HEARTBEAT", "ATTITUDE", "SET_ATTITUDE_TARGET", "STATUSTEXT"))
+    msgs = read_tlog(tlog_path, ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET", "STATUSTEXT"))
     sent = msgs.get("SET_ATTITUDE_TARGET")
     to_flight = align_tlog(log, sent) if sent is not None and len(log) else None
     if to_flight is None:
@@ -229,14 +229,7 @@ def read_fly_folder(folder: Path) -> FlightRecord:
     sysid = None
     if hb is not None:
         rec.modes, rec.armed, sysid = timeline_from_heartbeats(hb, to_flight)
-    att = msgs.get("ATTITUDE")
-    if att is not None:
-        if sysid is not None:
-            att = att.select(np.array([s[0] == sysid for s in att.src]))
-        ta = to_flight(att.t_unix_s)
-        frd = np.column_stack([att.array("rollspeed"), att.array("pitchspeed"), att.array("yawspeed")])
-        rec.rates_meas = Series(ta, frd_to_flu(frd))
-        rec.tilt_cos = Series(ta, np.cos(att.array("roll")) * np.cos(att.array("pitch")))
+    _attitude_series(rec, msgs, sysid, to_flight)
     if sent is not None:
         t_first = float(to_flight(sent.t_unix_s[0]))
         track_start = rec.phases[0].t0_s if rec.phases else float(t[0])
@@ -250,6 +243,33 @@ def read_fly_folder(folder: Path) -> FlightRecord:
             rec.failsafes.append(Interval(tt, tt, str(st.fields["text"][i]).strip()))
     _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
     return rec
+
+
+def _attitude_series(rec: FlightRecord, msgs: dict, sysid, to_flight) -> None:
+    """Measured body rates (FLU) and tilt from the vehicle's ATTITUDE or ATTITUDE_QUATERNION (what fly asks a PX4
+    for, at its telemetry rate: rollspeed, pitchspeed, yawspeed body FRD, q1..q4 = w, x, y, z NED -> FRD),
+    whichever the tlog holds more of (the rate loop's fit needs the denser one)."""
+    found = {}
+    for kind in ("ATTITUDE", "ATTITUDE_QUATERNION"):
+        att = msgs.get(kind)
+        if att is not None and sysid is not None:
+            att = att.select(np.array([s[0] == sysid for s in att.src], bool))
+        if att is not None and len(att.t_unix_s) > 1:
+            found[kind] = att
+    if found:
+        kind = max(found, key=lambda k: len(found[k].t_unix_s))
+        att = found[kind]
+        ta = to_flight(att.t_unix_s)
+        frd = np.column_stack([att.array("rollspeed"), att.array("pitchspeed"), att.array("yawspeed")])
+        rec.rates_meas = Series(ta, frd_to_flu(frd))
+        if kind == "ATTITUDE":
+            roll, pitch = att.array("roll"), att.array("pitch")
+        else:
+            q_ned_frd = np.column_stack([att.array(f"q{i}") for i in range(1, 5)])
+            rpy = euler_ned_frd(q_ned_frd)
+            roll, pitch = rpy[:, 0], rpy[:, 1]
+        rec.tilt_cos = Series(ta, np.cos(roll) * np.cos(pitch))
+        rec.notes.append(f"measured rates and attitude from the tlog's {kind} ({len(att.t_unix_s)} messages)")
 
 
 def _end_reason(rec: FlightRecord, summary: dict, t_end: float) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -224,11 +225,13 @@ def _vehicle_text(base: Vehicle, out: IdentifyOutcome, base_path: Optional[Path]
             f"95 % CI [{k.low:.3f}, {k.high:.3f}]" + ("" if 0.0 <= k.value <= 1.0 else " (outside [0, 1]: not a curve)")
         )
         lines.append("#   (PX4 applies THR_MDL_FAC on its output side; the thrust gameflight sends stays linear)")
+    base_has_loop = "rate_loop" in base.model_fields_set
     tc = list(data["rate_loop"]["time_constant_s"])
     fits = []
     for i, f in enumerate(out.rates):
+        kept = "kept from the base" if base_has_loop else "the base has none"
         if f is None:
-            lines.append(f"# rate loop {AXES[i]}: not identified (kept from the base)")
+            lines.append(f"# rate loop {AXES[i]}: not identified ({kept})")
             continue
         ok = rate_fit_determined(f)
         if ok:
@@ -238,11 +241,28 @@ def _vehicle_text(base: Vehicle, out: IdentifyOutcome, base_path: Optional[Path]
             f"# rate loop {AXES[i]}: T = {f.time_constant_s.value * 1e3:.1f} ms "
             f"[{f.time_constant_s.low * 1e3:.1f}, {f.time_constant_s.high * 1e3:.1f}], "
             f"delay {f.delay_s.value * 1e3:.1f} ms [{f.delay_s.low * 1e3:.1f}, {f.delay_s.high * 1e3:.1f}], "
-            f"gain {f.gain.value:.3f}" + ("" if ok else ": not determined, kept from the base")
+            f"gain {f.gain.value:.3f}" + ("" if ok else f": not determined ({kept})")
         )
-    data["rate_loop"]["time_constant_s"] = tc
-    if fits:  # one delay in the vehicle model: the median over the axes determined
-        data["rate_loop"]["delay_s"] = round(float(np.median([f.delay_s.value for f in fits])), 5)
+    if base_has_loop:
+        data["rate_loop"]["time_constant_s"] = tc
+        if fits:  # one delay in the vehicle model: the median over the axes determined
+            data["rate_loop"]["delay_s"] = round(float(np.median([f.delay_s.value for f in fits])), 5)
+        if len(fits) < 3:
+            lines.append(
+                f"# rate_loop: {3 - len(fits)} of 3 axes not measured here: those values are the base's "
+                f"({base_path if base_path is not None else 'defaults'})"
+            )
+    elif len(fits) == 3:  # written only when every axis was measured (the base gives none to fall back on)
+        data["rate_loop"] = {
+            "time_constant_s": tc,
+            "delay_s": round(float(np.median([f.delay_s.value for f in fits])), 5),
+        }
+    else:
+        data.pop("rate_loop", None)
+        lines.append(
+            f"# rate_loop: not written ({len(fits)} of 3 axes determined, and the base vehicle has none: "
+            "nothing measured to stand for the rest)"
+        )
     text = "\n".join(lines) + "\n" + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
     return text
 
@@ -258,6 +278,8 @@ def identify(
     """Read ``log``, fit, write the vehicle file ``out`` (.yaml) and the figure (``plot``, default
     ``<out stem>.fit.png`` beside it). Raises InputError when nothing could be identified or a path is wrong."""
     out = Path(out)
+    for what, p in (("log", log), ("--base", base), ("-o", out)):
+        _refuse_control_characters(what, p)
     if out.suffix.lower() not in (".yaml", ".yml"):
         raise InputError(f"-o {out}: the vehicle file must end in .yaml")
     plot = Path(plot) if plot is not None else out.with_name(out.stem + ".fit.png")
@@ -283,6 +305,20 @@ def identify(
     with create_log(result.json_path, replace=True) as fh:
         fh.write(json.dumps(result.as_dict(), indent=2, default=_num) + "\n")
     return result
+
+
+def _refuse_control_characters(what: str, path: Optional[Path]) -> None:
+    """A path goes into the vehicle file's comments: a newline or other control character in it would start a
+    line of YAML of its own (a key the file never measured). Refused, before anything is written."""
+    if path is None:
+        return
+    text = str(path)
+    bad = sorted({c for c in text if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")})
+    if bad:
+        names = ", ".join(repr(c) for c in bad)
+        raise InputError(
+            f"{what} {text!r}: the file name contains control characters ({names}); rename the file (nothing written)"
+        )
 
 
 def _num(v):
