@@ -112,3 +112,12 @@ class FlightAborted(GameflightError, RuntimeError):
     def __init__(self, reason: str, action: str = "hold"):
         self.reason, self.action = reason, action
         super().__init__(f"flight ended by failsafe: {reason}; vehicle commanded to {action}")
+
+
+class SetupInterrupted(FlightAborted):
+    """Ctrl-C or SIGTERM before the flight loop began: no failsafe ran, nothing was commanded (exit 4, as any
+    flight that did not end as planned)."""
+
+    def __init__(self):
+        self.reason, self.action = "interrupted during set-up", "nothing"
+        GameflightError.__init__(self, "interrupted during set-up (nothing was commanded)")

@@ -121,7 +121,8 @@ def test_sigterm_while_waiting_for_the_heartbeat_exits_cleanly(tmp_path, silent_
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=10)
         assert p.returncode == 4, out + err
-        assert "interrupted during the set-up" in err and "Traceback" not in err
+        assert "interrupted during set-up (nothing was commanded)" in err and "Traceback" not in err
+        assert "failsafe" not in err and "commanded to" not in err, err
     finally:
         if p.poll() is None:
             p.kill()

@@ -38,7 +38,7 @@ from gameflight.config.mission import load_mission
 from gameflight.config.schedule_check import check_schedule_for
 from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
-from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError
+from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError, SetupInterrupted
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
 from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, wait_for_input
@@ -354,9 +354,7 @@ def fly(
         if not isinstance(exc, KeyboardInterrupt):
             raise
         # during the set-up; the loop handles its own signals
-        raise FlightAborted(
-            "interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)"
-        ) from None
+        raise SetupInterrupted() from None
     summary = {
         "reason": flight.reason.key,
         "detail": flight.detail,
