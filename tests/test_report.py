@@ -115,7 +115,7 @@ def test_report_of_a_fly_folder_aligns_the_tlog(tmp_path):
     out = build_report(tmp_path / "flight", html=True)
     rec = out.record
     assert rec.source == "fly" and rec.rates_meas is not None, rec.notes
-    assert [p.label for p in rec.phases] == ["entry", "tracking", "hold"]
+    assert [p.label for p in rec.phases] == ["prestream", "tracking", "end"]
     assert any(m.label == "OFFBOARD" for m in rec.modes) and rec.armed
     # aligned: the measured roll rate follows the command (the simulated rate loop), not a second off
     t = rec.rates_cmd.t_s
@@ -127,6 +127,91 @@ def test_report_of_a_fly_folder_aligns_the_tlog(tmp_path):
     best_lag = list(lags)[int(np.argmax(corr))]
     assert 0 <= best_lag <= 20 and max(corr) > 0.9, (best_lag, max(corr))
     for path in out.figures.values():
+        _assert_drawn(path)
+
+
+@pytest.fixture(scope="module")
+def planned_entry_flight(tmp_path_factory):
+    """A lockstep flight from the ground with fly's planned take-off, its folder as fly writes it (CSV, tlog,
+    summary.json through :func:`gameflight.services.fly.flight_summary`)."""
+    import json
+
+    from gameflight.config.fly import FlyConfig
+    from gameflight.config.mission import load_mission
+    from gameflight.planner import plan
+    from gameflight.services import fly as fly_service
+    from gameflight.services.fly import FlightSetup, flight_summary
+    from support.lockstep import Lockstep
+
+    mission = load_mission(VIVIANI_THRUST)
+    schedule = plan(mission)
+    cfg = fly_service.flight_config(mission, hold_s=1.0)
+    cfg = FlyConfig.model_validate({**cfg.model_dump(), "spin_s": 0.0, "send_lead_s": 0.0})
+    folder = tmp_path_factory.mktemp("entry") / "viviani-entry"
+    folder.mkdir()
+    with Lockstep(mission, schedule, cfg) as ls:
+        ls.fconn.open_tlog(folder / "flight.tlog")
+        run = ls.fly(arm=True, log_dir=folder, entry="plan")
+    assert run.error is None and run.result.reason.key == "completed"
+    summary = flight_summary(FlightSetup(mission, schedule, cfg, folder, entry="plan"), run.result)
+    (folder / "summary.json").write_text(json.dumps(summary, default=str))
+    return folder, summary
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_report_of_a_planned_entry_reads_what_fly_wrote(planned_entry_flight, tmp_path):
+    """Phases prestream / take-off / tracking / end at the summary's entry_s; the scored window shifted by the
+    entry as ``sitl --entry plan`` shifts it (the default [6 s, end - 2 s] of mission time); the handover to
+    LOITER on the timeline; report.html carries the flight summary."""
+    folder, summary = planned_entry_flight
+    entry_s = summary["entry"]["entry_s"]
+    assert summary["entry"]["kind"] == "takeoff" and entry_s > 5.0
+    out = build_report(folder, tmp_path / "rep", html=True)
+    rec = out.record
+    assert [p.label for p in rec.phases] == ["prestream", "take-off", "tracking", "end"]
+    prestream, takeoff, tracking, end = rec.phases
+    assert prestream.t1_s == takeoff.t0_s and takeoff.t1_s == pytest.approx(entry_s) == tracking.t0_s
+    assert tracking.t1_s == pytest.approx(summary["schedule_horizon_s"], abs=0.01) and end.t1_s > end.t0_s
+    assert rec.window_s == pytest.approx((6.0 + entry_s, summary["schedule_horizon_s"] - 2.0), abs=0.01)
+    window = next(m for m in out.metrics if m.phase == "scored window")
+    assert window.t0_s == pytest.approx(6.0 + entry_s) and window.max_error_m < 0.01  # not the take-off's metres
+    assert rec.modes[-1].label == "AUTO.LOITER" and rec.modes[-2].label == "OFFBOARD"
+    assert rec.modes[-1].t0_s >= end.t0_s
+    page = out.html_path.read_text()
+    for text in ("end reason", "completed", "handover", "AUTO.LOITER (acknowledged)", "overruns", "hover estimate"):
+        assert text in page, text
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_report_takes_several_folders_and_a_tlog_only_one(planned_entry_flight, tmp_path):
+    """``gameflight report A B``: each reported (the README's ``flights/viviani-*/`` with two flights); a folder
+    with only flight.tlog (and summary.json) reads the telemetry alone."""
+    folder, _ = planned_entry_flight
+    tlog_only = tmp_path / "tlog-only"
+    tlog_only.mkdir()
+    shutil.copy(folder / "flight.tlog", tlog_only / "flight.tlog")
+    shutil.copy(folder / "summary.json", tlog_only / "summary.json")
+    r = subprocess.run(
+        [str(Path(sys.executable).with_name("gameflight")), "report", str(folder), str(tlog_only), "--json"],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, COLUMNS="160"),
+    )
+    assert r.returncode == 0, r.stderr
+    import json
+
+    a, b = json.loads(r.stdout)
+    assert a["source"] == "fly" and b["source"] == "tlog"
+    assert (folder / "report" / "timeline.png").is_file() and (tlog_only / "report" / "timeline.png").is_file()
+    rec = read_flight(tlog_only)
+    full = read_flight(folder)
+    assert rec.rates_cmd is not None and rec.position is not None and rec.thrust_sent is not None
+    # the vehicle's position at the end of the tlog is where the CSV's last pose says (ENU, metres)
+    assert np.allclose(rec.position.values[-1], full.position.values[-1], atol=0.05)
+    assert rec.modes[-1].label == "AUTO.LOITER"
+    for path in build_report(tlog_only, tmp_path / "rep").figures.values():
         _assert_drawn(path)
 
 
@@ -157,7 +242,7 @@ def test_report_refuses_what_it_cannot_read(tmp_path):
     with pytest.raises(InputError, match="not a readable ULog"):
         build_report(tmp_path / "bad.ulg")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(InputError, match="flight.csv"):
+    with pytest.raises(InputError, match="flight.csv nor flight.tlog"):
         build_report(tmp_path / "empty")
 
 

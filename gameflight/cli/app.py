@@ -25,6 +25,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # help texts are plain text: "pip install 'gameflight[cluster]'" must print its brackets, not be read as Rich
+    # markup (which swallowed "[cluster]")
+    rich_markup_mode=None,
 )
 
 

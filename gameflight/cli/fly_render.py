@@ -6,6 +6,7 @@ from rich.table import Table
 
 from gameflight.cli.console import styled
 from gameflight.cli.fly_dashboard import Dashboard, PhasePrinter
+from gameflight.cli.tables import emit
 
 __all__ = ["FlyRenderer", "summary_table"]
 
@@ -36,7 +37,7 @@ class FlyRenderer:
         return PhasePrinter(self.console)
 
     def summary(self, summary: dict) -> None:
-        self.console.print(summary_table(summary))
+        emit(self.console, summary_table(summary))
 
 
 def summary_table(s: dict) -> Table:

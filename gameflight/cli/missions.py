@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from gameflight.cli.console import console
+from gameflight.cli.tables import emit
 
 
 def missions(
@@ -41,5 +42,5 @@ def missions(
         table.add_column("file", no_wrap=True)
         for f in files:
             table.add_row(f.name, f.description, str(f.path.relative_to(root)))
-        out.print(table)
+        emit(out, table)
     out.print("Name one instead of a file: gameflight sitl viviani; in a mission, vehicle: quad_690g.")

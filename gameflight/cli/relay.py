@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from gameflight.cli.console import console
+from gameflight.cli.tables import emit
 
 
 def render_start(con, start) -> None:
@@ -33,7 +34,7 @@ def render_counters(con, summary: dict) -> None:
         table.add_column(n.replace("_", " "), justify="right")
     for d in ("forward", "back"):
         table.add_row(d, *(str(summary[d][n]) for n in names))
-    con.print(table)
+    emit(con, table)
 
 
 def relay(

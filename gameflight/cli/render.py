@@ -18,6 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColum
 from rich.table import Table
 from rich.text import Text
 
+from gameflight.cli.tables import emit
 from gameflight.report import format_beta
 from gameflight.services.campaign import CampaignFlight, CampaignOutcome
 from gameflight.services.plan import PlanOutcome
@@ -97,7 +98,7 @@ def render_plan(outcome: PlanOutcome, console: Console, *, json_out: bool = Fals
     table.add_row("schedule file", s["schedule_file"])
     if "plot_file" in s:
         table.add_row("figure", s["plot_file"])
-    console.print(table)
+    emit(console, table)
 
 
 def _beta_limit_text(s: dict) -> str:
@@ -241,7 +242,7 @@ def render_sitl(outcome: SitlOutcome, console: Console, *, json_out: bool = Fals
         table.add_row("log", s["log_file"])
     if "plot_file" in s:
         table.add_row("figure", s["plot_file"])
-    console.print(table)
+    emit(console, table)
 
 
 # ---- sweep -----------------------------------------------------------------------------
@@ -293,7 +294,7 @@ def render_sweep(
             table.add_row(
                 f"{r['alpha']:g}", f"{r['beta']:g}", str(r["seed"]), Text(str(r["status"]), style="red"), "", "", "", ""
             )
-    console.print(table)
+    emit(console, table)
     if len(rows) > len(shown):
         more = len(rows) - len(shown)
         console.print(
@@ -369,7 +370,7 @@ def render_campaign(outcome: CampaignOutcome, console: Console, *, json_out: boo
             str(s.outcomes.get(o, 0)) for o in ("degraded", "diverged", "failsafe: too far", "failsafe: hover estimate")
         ]
         table.add_row(*cells)
-    console.print(table)
+    emit(console, table)
     worst = Table(title="worst flights", title_justify="left")
     for col in ("controller", "flight", "seed", "outcome", "max err cm"):
         worst.add_column(col)
@@ -379,7 +380,7 @@ def render_campaign(outcome: CampaignOutcome, console: Console, *, json_out: boo
             worst.add_row(s["controller"], str(r["flight"]), str(r["seed"]), r["outcome"], _cm(r["max_error_m"]))
             if k == 0:
                 commands.append(r["command"])
-    console.print(worst)
+    emit(console, worst)
     if commands:
         console.print("fly the worst flight of each controller again:")
         for command in commands:
@@ -412,7 +413,7 @@ def render_campaign_flight(flight: CampaignFlight, console: Console, *, json_out
         table.add_row("log", str(flight.log_path))
     if flight.plot_path is not None:
         table.add_row("figure", str(flight.plot_path))
-    console.print(table)
+    emit(console, table)
 
 
 @contextmanager

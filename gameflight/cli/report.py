@@ -9,42 +9,65 @@ from typing import Optional
 import typer
 
 from gameflight.cli.console import console, styled
+from gameflight.cli.tables import emit
 
 
 def report(
-    log: Path = typer.Argument(
-        ..., help="A fly flight folder (flight.csv + flight.tlog), a sitl --log CSV, or a PX4 .ulg."
+    logs: list[Path] = typer.Argument(
+        ...,
+        help="Fly flight folders (flight.csv + flight.tlog, or flight.tlog alone), sitl --log CSVs, .tlog or PX4 "
+        ".ulg files; each is reported.",
     ),
     outdir: Optional[Path] = typer.Option(
-        None, "-o", "--output", help="Folder for the figures (default: FOLDER/report, or LOG_report beside a file)."
+        None,
+        "-o",
+        "--output",
+        help="Folder for the figures (default: FOLDER/report, or LOG_report beside a file); with several logs, "
+        "each goes into OUTPUT/NAME.",
     ),
     html: bool = typer.Option(False, "--html", help="Also write one self-contained report.html (figures embedded)."),
-    json_out: bool = typer.Option(False, "--json", help="Print what was written and the metrics as JSON."),
+    json_out: bool = typer.Option(
+        False, "--json", help="Print what was written and the metrics as JSON (a list with several logs)."
+    ),
 ) -> None:
     """Figures of a flight (path, errors with the scored window, rates, thrust, timing, modes) and metrics per phase."""
-    from rich.table import Table
-
-    from gameflight.services.report import build_report
+    from gameflight.services.report import build_reports
 
     out = console()
-    outcome = build_report(log, outdir, html=html)
+    outcomes = build_reports(logs, outdir, html=html)
     if json_out:
-        out.print_json(json.dumps(outcome.as_dict(), default=_num))
+        data = [o.as_dict() for o in outcomes]
+        out.print_json(json.dumps(data[0] if len(data) == 1 else data, default=_num))
         return
-    table = Table(title=f"{log} ({outcome.record.source})")
-    for col in ("phase", "from (s)", "to (s)", "RMS error (m)", "max error (m)", "max yaw (deg)", "saturated (s)"):
-        table.add_column(col, justify="right")
+    for log, outcome in zip(logs, outcomes):
+        _render_report(out, log, outcome)
+
+
+def _render_report(out, log: Path, outcome) -> None:
+    from gameflight.cli.tables import table
+    from gameflight.report.flight_report import flight_summary_rows
+
+    t = table(
+        f"{log} ({outcome.record.source})",
+        ("phase", "from (s)", "to (s)", "RMS error (m)", "max error (m)", "max yaw (deg)", "saturated (s)"),
+        out,
+    )
     for m in outcome.metrics:
-        table.add_row(
+        t.add_row(
             m.phase,
             *(_fmt(v) for v in (m.t0_s, m.t1_s, m.rms_error_m, m.max_error_m, m.max_yaw_error_deg, m.saturation_s)),
         )
-    out.print(table)
+    if outcome.metrics:
+        emit(out, t)
+    else:
+        out.print(f"{log} ({outcome.record.source}): no metrics (the log holds no reference)", markup=False)
+    for label, text in flight_summary_rows(outcome.record.meta.get("summary") or {}):
+        out.print(f"{label}: {text}", markup=False)
     for note in outcome.record.notes:
         out.print(styled(("note: ", "yellow"), note))
-    out.print(f"figures: {outcome.outdir}/ ({', '.join(outcome.figures)})")
+    out.print(f"figures: {outcome.outdir}/ ({', '.join(outcome.figures)})", markup=False)
     if outcome.html_path is not None:
-        out.print(f"page: {outcome.html_path}")
+        out.print(f"page: {outcome.html_path}", markup=False)
 
 
 def identify(

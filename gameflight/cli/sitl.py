@@ -113,6 +113,7 @@ def sitl(
     signing_state: str = typer.Option(
         "default",
         "--signing-state",
+        show_default=False,
         help="With --mavlink --signing-key: the file keeping the signing timestamps across restarts, so that a "
         "restarted vehicle refuses replayed frames (default: ~/.local/state/gameflight/signing-FINGERPRINT.json; "
         "'none': not kept).",

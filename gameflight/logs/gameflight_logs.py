@@ -5,8 +5,9 @@ Phases:
 
 - sitl: ``entry`` = [0, t_a) (the convergence transient before the scored window), ``tracking`` = [t_a, horizon],
   ``hold`` = (horizon, end] (the terminal hold past the schedule's horizon), t_a the window's start;
-- fly: ``entry`` = from the first setpoint the flyer sent (the offboard warm-up, from the tlog) to the first
-  tracking row, ``tracking`` and ``hold`` from the CSV's ``phase`` column (1, 2).
+- fly: ``prestream`` = from the first setpoint the flyer sent (the offboard warm-up, from the tlog) to the first
+  CSV row; ``take-off`` or ``join`` = the planned entry (summary.json), ``tracking``, and ``end`` (the calm end)
+  from the CSV's ``phase`` column (1, 2); the scored window starts after the entry, as ``sitl --entry plan``'s.
 
 The fly CSV and the tlog run on different clocks (the loop's monotonic clock, the wall clock); they are put
 on one by matching each row's thrust and body rates with the SET_ATTITUDE_TARGET the flyer sent for it
@@ -22,13 +23,20 @@ from pathlib import Path
 import numpy as np
 
 from gameflight.errors import InputError
-from gameflight.frames import euler_ned_frd, frd_to_flu
+from gameflight.frames import euler_ned_frd, frd_to_flu, ned_to_enu, yaw_ned_to_enu
 from gameflight.link.tlog import TlogMessages, mode_name, read_tlog
 from gameflight.logs.record import FlightRecord, Interval, Series
 from gameflight.sim.log import FlightLog, flight_log_of, read_log
-from gameflight.sim.metrics import resolve_window
+from gameflight.sim.metrics import DEFAULT_WINDOW_S, resolve_window
 
-__all__ = ["read_sitl_log", "record_of_result", "read_fly_folder", "align_tlog", "timeline_from_heartbeats"]
+__all__ = [
+    "read_sitl_log",
+    "record_of_result",
+    "read_fly_folder",
+    "read_tlog_flight",
+    "align_tlog",
+    "timeline_from_heartbeats",
+]
 
 _MAV_TYPE_GCS = 6
 _MAV_AUTOPILOT_INVALID = 8
@@ -194,16 +202,6 @@ def read_fly_folder(folder: Path) -> FlightRecord:
     rec.pose_age = Series(t, log["pose_age_s"])
     rec.saturation = Series(t, log["saturated"][:, None])
     rec.saturation_names = ("any",)
-    phase = log["phase"]
-    for code, name in ((1, "tracking"), (2, "hold")):
-        m = phase == code
-        if m.any():
-            rec.phases.append(Interval(float(t[m][0]), float(t[m][-1]), name))
-    for i in range(len(rec.phases) - 1):  # a phase ends where the next begins
-        rec.phases[i] = Interval(rec.phases[i].t0_s, rec.phases[i + 1].t0_s, rec.phases[i].label)
-    track = [p for p in rec.phases if p.label == "tracking"]
-    t_end_track = track[0].t1_s if track else float(t[-1])
-    rec.window_s = resolve_window(None, t_end_track)
     summary_path = folder / "summary.json"
     summary = {}
     if summary_path.is_file():
@@ -212,12 +210,24 @@ def read_fly_folder(folder: Path) -> FlightRecord:
         except (OSError, json.JSONDecodeError) as exc:
             rec.notes.append(f"summary.json unreadable ({exc})")
     rec.meta = dict(log.meta) | {"summary": summary}
+    _fly_phases(rec, log["phase"], t, summary)
     tlog_path = folder / "flight.tlog"
     if not tlog_path.is_file():
         rec.notes.append("no flight.tlog: no measured rates, mode or armed timeline")
         _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
         return rec
-    msgs = read_tlog(tlog_path, ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET", "STATUSTEXT"))
+    msgs = read_tlog(
+        tlog_path,
+        (
+            "HEARTBEAT",
+            "ATTITUDE",
+            "ATTITUDE_QUATERNION",
+            "SET_ATTITUDE_TARGET",
+            "STATUSTEXT",
+            "COMMAND_LONG",
+            "COMMAND_ACK",
+        ),
+    )
     sent = msgs.get("SET_ATTITUDE_TARGET")
     to_flight = align_tlog(log, sent) if sent is not None and len(log) else None
     if to_flight is None:
@@ -234,7 +244,8 @@ def read_fly_folder(folder: Path) -> FlightRecord:
         t_first = float(to_flight(sent.t_unix_s[0]))
         track_start = rec.phases[0].t0_s if rec.phases else float(t[0])
         if t_first < track_start:
-            rec.phases.insert(0, Interval(t_first, track_start, "entry"))
+            rec.phases.insert(0, Interval(t_first, track_start, "prestream"))
+    _handover(rec, msgs, to_flight, summary, float(t[-1]) if len(t) else 0.0)
     st = msgs.get("STATUSTEXT")
     if st is not None:
         sev = st.array("severity")
@@ -243,6 +254,68 @@ def read_fly_folder(folder: Path) -> FlightRecord:
             rec.failsafes.append(Interval(tt, tt, str(st.fields["text"][i]).strip()))
     _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
     return rec
+
+
+#: the planned entry's kind (summary.json ``entry.kind``) -> its phase's name
+ENTRY_PHASE = {"takeoff": "take-off", "join": "join"}
+
+
+def _fly_phases(rec: FlightRecord, phase: np.ndarray, t: np.ndarray, summary: dict) -> None:
+    """The phases of a fly CSV: the planned entry (``summary.json``: its kind and ``entry_s``; the CSV's tracking
+    rows start at schedule time 0, the entry's first), ``tracking``, ``end`` (the calm end, phase 2), and the
+    scored window shifted by the entry as ``sitl --entry plan`` shifts it (the default window after the entry)."""
+    runs = []
+    for code, name in ((1, "tracking"), (2, "end")):
+        m = phase == code
+        if m.any():
+            runs.append(Interval(float(t[m][0]), float(t[m][-1]), name))
+    for i in range(len(runs) - 1):  # a phase ends where the next begins
+        runs[i] = Interval(runs[i].t0_s, runs[i + 1].t0_s, runs[i].label)
+    entry = summary.get("entry") or {}
+    entry_s = entry.get("entry_s") if entry.get("mode") == "plan" else None
+    shift = 0.0
+    if runs and runs[0].label == "tracking" and isinstance(entry_s, (int, float)) and entry_s > 0:
+        track = runs[0]
+        t_switch = min(max(float(entry_s), track.t0_s), track.t1_s)
+        label = ENTRY_PHASE.get(str(entry.get("kind")), "entry")
+        runs[0:1] = [Interval(track.t0_s, t_switch, label), Interval(t_switch, track.t1_s, "tracking")]
+        shift = float(entry_s)
+    rec.phases = runs
+    track = [p for p in rec.phases if p.label == "tracking"]
+    t_end_track = track[0].t1_s if track else (float(t[-1]) if len(t) else 0.0)
+    w0, w1 = DEFAULT_WINDOW_S
+    rec.window_s = resolve_window((w0 + shift, (w1 + shift) if w1 is not None else None), t_end_track)
+
+
+_CMD_DO_SET_MODE = 176
+
+
+def _handover(rec: FlightRecord, msgs: dict, to_flight, summary: dict, t_end: float) -> None:
+    """The handover at the end (summary.json ``handover_mode``): the vehicle's heartbeat in the new mode often
+    comes after the tlog closed; the flyer's last DO_SET_MODE and its COMMAND_ACK are in it. The mode timeline
+    then ends in the handover's mode from the command on (``(not acknowledged)`` without an accepting ack)."""
+    mode = summary.get("handover_mode")
+    cmds = msgs.get("COMMAND_LONG")
+    if not mode or cmds is None or not rec.modes or rec.modes[-1].label == mode:
+        return
+    idx = [i for i, c in enumerate(cmds.fields.get("command", [])) if int(c) == _CMD_DO_SET_MODE]
+    if not idx:
+        return
+    t_cmd_unix = cmds.t_unix_s[idx[-1]]
+    t_cmd = float(to_flight(t_cmd_unix))
+    if t_cmd < rec.modes[-1].t0_s:
+        return
+    acks = msgs.get("COMMAND_ACK")
+    acked = False
+    if acks is not None:
+        for tu, c, r in zip(acks.t_unix_s, acks.fields.get("command", []), acks.fields.get("result", [])):
+            if tu >= t_cmd_unix and int(c) == _CMD_DO_SET_MODE:
+                acked = int(r) == 0
+                break
+    last = rec.modes[-1]
+    rec.modes[-1] = Interval(last.t0_s, t_cmd, last.label)
+    label = mode if acked or summary.get("handover_acked") else f"{mode} (not acknowledged)"
+    rec.modes.append(Interval(t_cmd, max(t_cmd + 0.5, t_end, last.t1_s), label))  # held from then on: drawn 0.5 s
 
 
 def _attitude_series(rec: FlightRecord, msgs: dict, sysid, to_flight) -> None:
@@ -270,6 +343,86 @@ def _attitude_series(rec: FlightRecord, msgs: dict, sysid, to_flight) -> None:
             roll, pitch = rpy[:, 0], rpy[:, 1]
         rec.tilt_cos = Series(ta, np.cos(roll) * np.cos(pitch))
         rec.notes.append(f"measured rates and attitude from the tlog's {kind} ({len(att.t_unix_s)} messages)")
+
+
+def read_tlog_flight(tlog_path: Path) -> FlightRecord:
+    """A flight from its telemetry log alone (a fly folder whose CSV is missing, or any ``.tlog``): the vehicle's
+    position (LOCAL_POSITION_NED), attitude and rates (ATTITUDE / ATTITUDE_QUATERNION), the setpoints sent
+    (SET_ATTITUDE_TARGET: body rates, thrust), modes and arming. Time 0 is the first setpoint sent (else the first
+    message). No reference: no tracking error, no phases beyond those the summary.json beside it gives none of."""
+    tlog_path = Path(tlog_path)
+    msgs = read_tlog(
+        tlog_path,
+        ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "STATUSTEXT",
+         "COMMAND_LONG", "COMMAND_ACK"),
+    )  # fmt: skip
+    if not msgs:
+        raise InputError(f"{tlog_path}: no MAVLink messages in it (not a telemetry log)")
+    sent = msgs.get("SET_ATTITUDE_TARGET")
+    firsts = [m.t_unix_s[0] for m in msgs.values() if m.t_unix_s]
+    t0_unix = sent.t_unix_s[0] if sent is not None and sent.t_unix_s else min(firsts)
+
+    def to_flight(t_unix):
+        return np.asarray(t_unix, float) - t0_unix
+
+    folder = tlog_path.parent
+    summary = {}
+    if (folder / "summary.json").is_file():
+        try:
+            summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            summary = {}
+            note = f"summary.json unreadable ({exc})"
+        else:
+            note = None
+    else:
+        note = None
+    rec = FlightRecord(source="tlog", path=tlog_path, meta={"summary": summary})
+    if note:
+        rec.notes.append(note)
+    rec.notes.append("telemetry log only (no flight.csv): no reference, no tracking error")
+    sysid = None
+    hb = msgs.get("HEARTBEAT")
+    if hb is not None:
+        rec.modes, rec.armed, sysid = timeline_from_heartbeats(hb, to_flight)
+
+    def own(kind):
+        m = msgs.get(kind)
+        if m is not None and sysid is not None:
+            m = m.select(np.array([s[0] == sysid for s in m.src], bool))
+        return m if m is not None and len(m.t_unix_s) else None
+
+    pos = own("LOCAL_POSITION_NED")
+    if pos is not None:
+        tp = to_flight(pos.t_unix_s)
+        rec.position = Series(tp, ned_to_enu(np.column_stack([pos.array(c) for c in ("x", "y", "z")])))
+        v_enu = ned_to_enu(np.column_stack([pos.array(c) for c in ("vx", "vy", "vz")]))
+        if len(tp) > 2:
+            rec.a_up = Series(tp, np.gradient(v_enu[:, 2], tp))
+    _attitude_series(rec, msgs, sysid, to_flight)
+    q = own("ATTITUDE_QUATERNION")
+    att = own("ATTITUDE")
+    if q is not None:
+        rpy = euler_ned_frd(np.column_stack([q.array(f"q{i}") for i in range(1, 5)]))
+        rec.yaw = Series(to_flight(q.t_unix_s), np.asarray(yaw_ned_to_enu(rpy[:, 2])))
+    elif att is not None:
+        rec.yaw = Series(to_flight(att.t_unix_s), np.asarray(yaw_ned_to_enu(att.array("yaw"))))
+    if sent is not None and sent.t_unix_s:
+        ts = to_flight(sent.t_unix_s)
+        frd = np.column_stack([sent.array(c) for c in ("body_roll_rate", "body_pitch_rate", "body_yaw_rate")])
+        rec.rates_cmd = Series(ts, frd_to_flu(frd))
+        rec.thrust_sent = Series(ts, sent.array("thrust"))
+        if len(ts) > 1:
+            rec.loop_period = Series(ts[1:], np.diff(ts))
+    st = msgs.get("STATUSTEXT")
+    if st is not None:
+        for i in np.flatnonzero(st.array("severity") <= 4):
+            tt = float(to_flight(st.t_unix_s[i]))
+            rec.failsafes.append(Interval(tt, tt, str(st.fields["text"][i]).strip()))
+    t_end = rec.t_span_s[1]
+    _handover(rec, msgs, to_flight, summary, t_end)
+    _end_reason(rec, summary, t_end)
+    return rec
 
 
 def _end_reason(rec: FlightRecord, summary: dict, t_end: float) -> None:

@@ -26,10 +26,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FIGURES", "draw_figure", "write_figures", "plot_overview", "html_page", "figure_png"]
+__all__ = ["FIGURES", "draw_figure", "write_figures", "plot_overview", "html_page", "figure_png", "flight_summary_rows"]
 
 FIGURES = ("path", "errors", "rates", "thrust", "timing", "timeline")
-_PHASE_COLOURS = {"entry": "#f3e1c7", "tracking": "#dbe9f6", "hold": "#e0f0dc"}
+_PHASE_COLOURS = {
+    "entry": "#f3e1c7",
+    "prestream": "#eeeeee",
+    "take-off": "#f3e1c7",
+    "join": "#f3e1c7",
+    "tracking": "#dbe9f6",
+    "hold": "#e0f0dc",
+    "end": "#e0f0dc",
+}
 
 
 def _plt():
@@ -312,6 +320,40 @@ _COLUMNS = (
 )
 
 
+def flight_summary_rows(summary: dict) -> list[tuple[str, str]]:
+    """(label, text) of a fly flight's ``summary.json``: how it ended, the handover, the loop's overruns, the hover
+    estimate, the planned entry; [] without a summary."""
+    if not summary:
+        return []
+    rows = []
+    if summary.get("reason"):
+        detail = f" ({summary['detail']})" if summary.get("detail") else ""
+        rows.append(("end reason", f"{summary['reason']}{detail}"))
+    if summary.get("handover_mode"):
+        acked = "acknowledged" if summary.get("handover_acked") else "not acknowledged"
+        rows.append(("handover", f"{summary['handover_mode']} ({acked})"))
+    loop = summary.get("loop") or {}
+    if "overruns" in loop:
+        rows.append(("overruns", f"{loop['overruns']} of {loop.get('ticks', '?')} ticks"))
+    hov = summary.get("hover_estimate") or {}
+    if hov.get("enabled"):
+        final = hov.get("final")
+        final_txt = f"{final:.4f}" if isinstance(final, (int, float)) else str(final)
+        rows.append(("hover estimate", f"{final_txt} ({hov.get('status')}; seed {hov.get('seed')})"))
+    elif hov:
+        rows.append(("hover estimate", "off"))
+    entry = summary.get("entry") or {}
+    if entry.get("mode") == "plan" and entry.get("entry_s") is not None:
+        rows.append(
+            ("entry", f"{entry.get('kind')} of {entry['entry_s']:.2f} s from {entry.get('distance_m', 0):.2f} m")
+        )
+    elif entry:
+        rows.append(("entry", str(entry.get("mode"))))
+    if summary.get("flown_s") is not None:
+        rows.append(("flown", f"{summary['flown_s']:.2f} s"))
+    return rows
+
+
 def html_page(record, metrics: list, pngs: dict[str, bytes], *, extra: dict | None = None) -> str:
     """One self-contained HTML page: the metrics table per phase, the figures (base64 PNG), notes, metadata."""
     title = f"gameflight report: {Path(str(record.path)).name}"
@@ -328,6 +370,14 @@ def html_page(record, metrics: list, pngs: dict[str, bytes], *, extra: dict | No
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in record.notes) or "<li>none</li>"
     info = {"source": record.source, "log": str(record.path)} | (extra or {})
     info_rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{_cell(v)}</td></tr>" for k, v in info.items())
+    flight = flight_summary_rows(record.meta.get("summary") or {})
+    flight_html = (
+        '<h2>Flight</h2><table id="flight">'
+        + "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in flight)
+        + "</table>"
+        if flight
+        else ""
+    )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <meta http-equiv="Content-Security-Policy" content="default-src 'none'; img-src data:; style-src 'unsafe-inline'">
@@ -342,6 +392,7 @@ figure {{ margin: 1em 0; }} img {{ max-width: 100%; border: 1px solid #ddd; }}
 <body>
 <h1>{html.escape(title)}</h1>
 <table id="info">{info_rows}</table>
+{flight_html}
 <h2>Metrics per phase</h2>
 <table id="metrics"><thead><tr>{head}</tr></thead><tbody>
 {rows}

@@ -355,6 +355,13 @@ def fly(
             raise
         # during the set-up; the loop handles its own signals
         raise SetupInterrupted() from None
+    summary = flight_summary(setup, flight)
+    _write_summary(setup.summary_path, summary, on_event)
+    return FlyResult(setup, flight, summary)
+
+
+def flight_summary(setup: FlightSetup, flight: FlightResult) -> dict:
+    """``summary.json``'s content: how the flight ended, its handover, loop, hover estimate, entry and logs."""
     summary = {
         "reason": flight.reason.key,
         "detail": flight.detail,
@@ -379,8 +386,7 @@ def fly(
         summary["logs"]["mavsdk"] = str(setup.log_dir / "mavsdk.log")  # MAVSDK's own log lines
     if setup.log_health:
         summary["logs"]["health"] = setup.log_health
-    _write_summary(setup.summary_path, summary, on_event)
-    return FlyResult(setup, flight, summary)
+    return summary
 
 
 def _write_summary(path: Path, summary: dict, on_event: EventCallback) -> None:

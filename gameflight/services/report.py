@@ -16,7 +16,7 @@ from gameflight.logs import read_flight
 from gameflight.logs.record import FlightRecord, PhaseMetrics, phase_metrics
 from gameflight.report.flight_report import FIGURES, draw_figure, figure_png, html_page
 
-__all__ = ["ReportOutcome", "build_report", "report_record", "default_outdir"]
+__all__ = ["ReportOutcome", "build_report", "build_reports", "report_record", "default_outdir"]
 
 
 @dataclass(eq=False)
@@ -75,3 +75,21 @@ def build_report(log: Path, outdir: Optional[Path] = None, *, html: bool = False
     """Read ``log`` and write its report into ``outdir`` (default :func:`default_outdir`)."""
     record = read_flight(log)
     return report_record(record, Path(outdir) if outdir is not None else default_outdir(Path(log)), html=html)
+
+
+def build_reports(logs: list, outdir: Optional[Path] = None, *, html: bool = False) -> list[ReportOutcome]:
+    """:func:`build_report` of each log; with several and ``outdir``, each into ``outdir/<log name>`` (two logs of
+    one name refused). Every log is read before anything is written: a bad one names itself, nothing half-done."""
+    logs = [Path(p) for p in logs]
+    if not logs:
+        raise InputError("no log given")
+    if outdir is not None and len(logs) > 1:
+        names = [p.name if p.is_dir() else p.stem for p in logs]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise InputError(f"-o {outdir} with several logs named {', '.join(dup)}: each needs its own -o")
+        dirs = [Path(outdir) / n for n in names]
+    else:
+        dirs = [Path(outdir) if outdir is not None else default_outdir(p) for p in logs]
+    records = [read_flight(p) for p in logs]
+    return [report_record(r, d, html=html) for r, d in zip(records, dirs)]
