@@ -23,7 +23,9 @@ def fly(
         ...,
         "--connection",
         "-c",
-        help="MAVLink URL of the autopilot: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device.",
+        help="MAVLink URL of the autopilot: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a "
+        "serial device /dev/ttyACM0:57600; MAVSDK's udp://:14540, udpin://, udpout://, tcpout://, tcpin://, "
+        "serial:// too.",
     ),
     schedule: Optional[Path] = typer.Option(
         None, "--schedule", help="Gain schedule (.npz from `gameflight plan`); default: plan the mission now."

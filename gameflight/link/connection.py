@@ -4,12 +4,12 @@ Everything in gameflight that touches pymavlink goes through this module;
 pymavlink is imported here (lazily, on first use) with ``MAVLINK20=1`` set
 first, so the wire protocol is MAVLink 2 from the first byte.
 
-URLs (pymavlink's forms, plus MAVSDK's ``scheme://`` spelling)::
+URLs (pymavlink's forms, plus MAVSDK's ``scheme://`` forms, translated by :func:`pymavlink_url`)::
 
-    udpin:HOST:PORT      listen on HOST:PORT, reply to whoever sent (udpin://0.0.0.0:14540 too)
-    udpout:HOST:PORT     send to HOST:PORT (PX4 SITL's offboard port is 14540)
+    udpin:HOST:PORT      listen on HOST:PORT, reply to whoever sent (udpin://0.0.0.0:14540, udp://:14540 too)
+    udpout:HOST:PORT     send to HOST:PORT (PX4 SITL's offboard port is 14540; udpout://HOST:PORT)
     udp:HOST:PORT        same as udpin
-    tcp:HOST:PORT        TCP client;  tcpin:HOST:PORT  TCP server (one client)
+    tcp:HOST:PORT        TCP client (tcp://, tcpout://);  tcpin:HOST:PORT  TCP server (one client; tcpin://)
     /dev/ttyACM0[:BAUD]  serial device (also /dev/ttyUSB0,921600 and serial:///dev/ttyACM0:57600)
 
 A connection counts what it sent and received, can verify and sign messages
@@ -74,6 +74,7 @@ from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, S
 __all__ = [
     "Endpoint",
     "parse_url",
+    "pymavlink_url",
     "check_url",
     "MavConnection",
     "open_connection",
@@ -113,6 +114,56 @@ class Endpoint:
         return f"{self.scheme}:{self.host}:{self.port}"
 
 
+#: MAVSDK's URL schemes (``scheme://...``, cli_arg.cpp; ``udp://`` and ``tcp://`` its deprecated spellings of
+#: ``udpin://`` and ``tcpout://``) -> pymavlink's (mavutil: ``udpin:`` listens, ``udpout:`` sends, ``tcp:`` is a
+#: client, ``tcpin:`` a server)
+_MAVSDK_SCHEMES = {
+    "udp": "udpin",
+    "udpin": "udpin",
+    "udpout": "udpout",
+    "tcp": "tcp",
+    "tcpout": "tcp",
+    "tcpin": "tcpin",
+}
+
+
+def pymavlink_url(url: str) -> str:
+    """A connection URL in pymavlink's spelling: MAVSDK's ``scheme://`` forms translated, pymavlink's kept.
+
+    ==================================  =====================================================
+    MAVSDK                              pymavlink (what it means)
+    ==================================  =====================================================
+    ``udp://:14540``, ``udp://H:P``     ``udpin:0.0.0.0:14540``, ``udpin:H:P`` (listen; no host: every interface)
+    ``udpin://0.0.0.0:14540``           ``udpin:0.0.0.0:14540`` (listen)
+    ``udpout://H:P``                    ``udpout:H:P`` (send to H:P)
+    ``tcp://H:P``, ``tcpout://H:P``     ``tcp:H:P`` (connect to a TCP server)
+    ``tcpin://H:P``, ``tcpin://:P``     ``tcpin:H:P`` (TCP server; no host: every interface)
+    ``serial:///dev/ttyACM0:57600``     ``/dev/ttyACM0:57600``
+    ==================================  =====================================================
+
+    Also ``tcpout:H:P`` (rust-mavlink's spelling) is ``tcp:H:P``. The one place URLs are translated: the pymavlink
+    backend opens the result, the MAVSDK backend (:func:`gameflight.flight.mavsdk_backend.mavsdk_url`) spells the
+    parsed :class:`Endpoint` back in MAVSDK's form. ``serial_flowcontrol://`` is refused (pymavlink sets no flow
+    control from a URL).
+    """
+    text = str(url).strip()
+    m = re.match(r"^([a-z_]+)://(.*)$", text)
+    if m is None:
+        m2 = re.match(r"^tcpout:(?!//)(.*)$", text)
+        return f"tcp:{m2.group(1)}" if m2 else text
+    scheme, rest = m.group(1), m.group(2)
+    if scheme == "serial":
+        return rest  # serial:///dev/ttyACM0:57600 -> /dev/ttyACM0:57600 (a COM port: serial://COM3:57600)
+    if scheme == "serial_flowcontrol":
+        raise LinkError(f"{text!r}: serial with flow control is not supported; use serial://DEVICE:BAUD")
+    if scheme not in _MAVSDK_SCHEMES:
+        return text  # parse_url names what is wrong
+    target = _MAVSDK_SCHEMES[scheme]
+    if rest.startswith(":") and target in ("udpin", "tcpin"):
+        rest = "0.0.0.0" + rest  # MAVSDK: an empty bind host is every interface
+    return f"{target}:{rest}"
+
+
 def parse_url(url: str) -> Endpoint:
     """Parse a connection URL (see the module docstring); raise :class:`LinkError` if it is not one.
 
@@ -122,6 +173,7 @@ def parse_url(url: str) -> Endpoint:
     text = str(url).strip()
     if not text:
         raise LinkError("empty connection URL")
+    text = pymavlink_url(text)
     m = re.match(r"^([a-z]+):(?://)?(.*)$", text)
     if m and m.group(1) in _SCHEMES:
         scheme, rest = m.group(1), m.group(2)
@@ -130,7 +182,8 @@ def parse_url(url: str) -> Endpoint:
     else:
         raise LinkError(
             f"unsupported connection URL {text!r}: use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-            "tcpin:HOST:PORT or a serial device such as /dev/ttyACM0:57600"
+            "tcpin:HOST:PORT or a serial device such as /dev/ttyACM0:57600 (or MAVSDK's udpin://HOST:PORT, "
+            "udp://:PORT, udpout://HOST:PORT, tcpout://HOST:PORT, tcpin://HOST:PORT, serial:///dev/ttyACM0:57600)"
         )
     if scheme == "serial":
         sm = re.match(r"^(.+?)(?:[:,](\d+))?$", rest)
