@@ -6,8 +6,11 @@
    ``gameflight/shipped/configs/vehicles/``, the same layout, so a mission's
    ``vehicle: ../configs/vehicles/quad_690g.yaml`` resolves in the installed package
    too (gameflight/config/shipped.py finds them; an editable install reads the tree).
-2. The build tree (``build/lib``, ``build/bdist.*``) lives in a temporary folder removed
-   at the end, so ``pip install .`` leaves no ``build/`` in the checkout.
+   The shipped campaigns (``campaigns/*.yaml``, whose missions are ``../missions/...``) go to
+   ``gameflight/shipped/campaigns/`` the same way.
+2. The build tree (``build/lib``, ``build/bdist.*``) and the metadata folder
+   (``gameflight.egg-info``) live in temporary folders removed at the end, so ``pip install .``
+   leaves neither ``build/`` nor ``gameflight.egg-info/`` in the checkout.
 """
 
 from __future__ import annotations
@@ -20,10 +23,11 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build import build
 from setuptools.command.build_py import build_py
+from setuptools.command.egg_info import egg_info
 
 HERE = Path(__file__).resolve().parent
 #: source folder (relative to the checkout) -> the same path under gameflight/shipped/ in the wheel
-SHIPPED = ("missions", "configs/vehicles")
+SHIPPED = ("missions", "configs/vehicles", "campaigns")
 
 
 class BuildInTemp(build):
@@ -33,6 +37,16 @@ class BuildInTemp(build):
         super().initialize_options()
         self.build_base = tempfile.mkdtemp(prefix="gameflight-build-")
         atexit.register(shutil.rmtree, self.build_base, True)
+
+
+class EggInfoInTemp(egg_info):
+    """``egg_info`` writing ``gameflight.egg-info`` into a temporary folder unless a caller names one (pip's
+    metadata step and ``editable_wheel`` do)."""
+
+    def initialize_options(self):
+        super().initialize_options()
+        self.egg_base = tempfile.mkdtemp(prefix="gameflight-egg-")
+        atexit.register(shutil.rmtree, self.egg_base, True)
 
 
 class BuildPyWithShipped(build_py):
@@ -49,4 +63,4 @@ class BuildPyWithShipped(build_py):
                 self.copy_file(str(src), str(target / src.name))
 
 
-setup(cmdclass={"build": BuildInTemp, "build_py": BuildPyWithShipped})
+setup(cmdclass={"build": BuildInTemp, "build_py": BuildPyWithShipped, "egg_info": EggInfoInTemp})

@@ -712,3 +712,27 @@ def test_an_autopilot_that_never_acks_is_flown_to_a_clean_refusal(tmp_path):
         if fly is not None and fly.poll() is None:
             fly.kill()
             fly.communicate()
+
+
+@pytest.mark.realtime
+def test_fly_json_prints_the_summary_on_stdout(tmp_path):
+    """``fly --json``: stdout is the summary as JSON and nothing else (summary.json's content), as ``sitl``,
+    ``plan`` and ``report`` print theirs; the set-up lines go to stderr."""
+    import json
+
+    port = free_udp_port()
+    vehicle = start_vehicle(port, 60.0)
+    fly = None
+    try:
+        cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir",
+                            str(tmp_path / "f"), "--schedule", str(SCHEDULE), "--arm", "--json",
+                            "--hold-s", "0.5"]  # fmt: skip
+        fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        out, err = fly.communicate(timeout=120)
+        assert fly.returncode == 0, out + err
+        printed = json.loads(out)
+        assert printed == json.loads((tmp_path / "f" / "summary.json").read_text())
+        assert printed["reason"] == "completed" and printed["handover_acked"] is True
+        assert "fly: " in err and "fly summary" not in out + err
+    finally:
+        stop(fly, vehicle)

@@ -28,7 +28,7 @@ pytestmark = pytest.mark.slow
 
 def _shipped_sources() -> dict[str, bytes]:
     out = {}
-    for sub in ("missions", "configs/vehicles"):
+    for sub in ("missions", "configs/vehicles", "campaigns"):
         for path in sorted((ROOT / sub).glob("*.yaml")):
             out[f"gameflight/shipped/{sub}/{path.name}"] = path.read_bytes()
     return out
@@ -39,6 +39,7 @@ def wheel(tmp_path_factory) -> Path:
     """The wheel of this checkout, built as ``pip install .`` builds it (build isolation, setup.py's step)."""
     out = tmp_path_factory.mktemp("wheel")
     had_build = (ROOT / "build").exists()
+    had_egg_info = (ROOT / "gameflight.egg-info").exists()
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(out)],
         check=True,
@@ -47,6 +48,8 @@ def wheel(tmp_path_factory) -> Path:
     )
     if not had_build:
         assert not (ROOT / "build").exists(), "building the wheel left build/ in the checkout"
+    if not had_egg_info:
+        assert not (ROOT / "gameflight.egg-info").exists(), "building the wheel left gameflight.egg-info/ behind"
     (whl,) = out.glob("gameflight-*.whl")
     return whl
 
@@ -111,6 +114,26 @@ def test_installed_package_flies_a_shipped_mission_by_name_from_any_folder(insta
     res = _run(installed, "plan", "helix", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "helix.schedule.npz").is_file()
+
+
+def test_installed_package_runs_the_shipped_campaign_by_name(installed, tmp_path):
+    """``gameflight campaign viviani_uncertain`` from any folder: the campaign is package data, its mission
+    ``../missions/viviani.yaml`` resolves in the package; one of its flights flies again by names alone."""
+    res = _run(installed, "campaign", "viviani_uncertain", "--flights", "1", "--workers", "1", "--no-figures",
+               "--json", "-o", tmp_path / "c", cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["campaign"] == "viviani_uncertain" and (tmp_path / "c" / "flights.csv").is_file()
+    listed = json.loads(_run(installed, "missions", "--json", cwd=tmp_path).stdout)
+    (camp,) = [c for c in listed["campaigns"] if c["name"] == "viviani_uncertain"]
+    assert camp["file"].endswith("/gameflight/shipped/campaigns/viviani_uncertain.yaml")
+    res = _run(installed, "sitl", "viviani", "--from-campaign", "viviani_uncertain", "--flight", "0", "--controller",
+               "game", "--json", cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    res = _run(installed, "campaign", "viviani_uncertainn", cwd=tmp_path)
+    assert (
+        res.returncode == 2 and "neither a file nor a shipped campaign" in res.stderr and "Traceback" not in res.stderr
+    )
 
 
 def test_installed_package_resolves_a_bare_vehicle_name(installed, tmp_path):

@@ -12,7 +12,11 @@ from gameflight.cli.console import console, notice_engine_compile
 
 
 def campaign(
-    campaign_file: Path = typer.Argument(..., metavar="CAMPAIGN", help="Campaign YAML file (docs/campaigns.md)."),
+    campaign_file: Path = typer.Argument(
+        ...,
+        metavar="CAMPAIGN",
+        help="Campaign YAML file, or a shipped campaign's name (viviani_uncertain; docs/campaigns.md).",
+    ),
     output: Optional[Path] = typer.Option(
         None, "-o", "--output", help="Folder for flights.csv, summary.json and the figures (default: campaign/NAME)."
     ),

@@ -84,6 +84,12 @@ def fly(
     no_dashboard: bool = typer.Option(
         False, "--no-dashboard", help="No live dashboard (also off when not on a terminal)."
     ),
+    json_out: bool = typer.Option(
+        False,
+        "--json",
+        help="Print the summary (summary.json's content) as JSON on stdout; the set-up and phase lines go to "
+        "stderr, no dashboard.",
+    ),
     signing_key: Optional[Path] = typer.Option(
         None,
         "--signing-key",
@@ -98,7 +104,7 @@ def fly(
     from gameflight.services.fly import fly as fly_flight
     from gameflight.services.fly import prepare_flight
 
-    console = make_console()
+    console = make_console(stderr=json_out)  # with --json, stdout carries the JSON alone
     setup = prepare_flight(
         mission,
         connection=connection,  # checked first: a bad URL or a missing serial device before any planning
@@ -116,13 +122,18 @@ def fly(
         entry=entry,
         max_entry_distance=max_entry_distance,
     )
-    render = FlyRenderer(console, setup, dashboard=not no_dashboard and console.is_terminal)
+    render = FlyRenderer(console, setup, dashboard=not no_dashboard and not json_out and console.is_terminal)
     _sigterm_interrupts()
     render.start()
     result = fly_flight(
         setup, connection, arm=arm, heartbeat_timeout=heartbeat_timeout, on_event=render.event, live=render.live
     )
-    render.summary(result.summary)
+    if json_out:
+        import json
+
+        print(json.dumps(result.summary, indent=2, sort_keys=True, default=str))
+    else:
+        render.summary(result.summary)
     if plot:  # the same figures as `gameflight report FOLDER --html`
         from gameflight.services.report import build_report
 

@@ -15,18 +15,18 @@ from gameflight.cli.tables import emit
 def missions(
     json_out: bool = typer.Option(False, "--json", help="Print the lists as JSON on stdout instead of tables."),
 ) -> None:
-    """List the shipped missions and vehicles; name one instead of a file (`gameflight sitl viviani`)."""
+    """List the shipped missions, vehicles and campaigns; name one instead of a file (`gameflight sitl viviani`)."""
     import json
 
     from rich.table import Table
 
-    from gameflight.config.shipped import shipped_missions, shipped_root, shipped_vehicles
+    from gameflight.config.shipped import shipped_campaigns, shipped_missions, shipped_root, shipped_vehicles
     from gameflight.errors import InputError
 
     root = shipped_root()
     if root is None:
         raise InputError("no shipped missions: this installation of gameflight has no package data")
-    found = {"missions": shipped_missions(), "vehicles": shipped_vehicles()}
+    found = {"missions": shipped_missions(), "vehicles": shipped_vehicles(), "campaigns": shipped_campaigns()}
     out = console()
     if json_out:
         data = {

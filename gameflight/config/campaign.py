@@ -26,6 +26,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, WindConfig
 from gameflight.config.mission import Mission, _problems_from, load_mission, load_yaml_file
+from gameflight.config.shipped import find_campaign, find_mission
 from gameflight.config.sitl import SitlConfig, VehicleTruth
 from gameflight.core import distributions as dist
 from gameflight.core.quat import quat_mul, quat_normalize
@@ -321,8 +322,12 @@ class Campaign(_Strict):
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def mission_index(self, mission_path: str | Path) -> int:
-        """The index of the campaign's mission read from ``mission_path`` (same file); -1 if none."""
-        target = Path(mission_path).resolve()
+        """The index of the campaign's mission read from ``mission_path`` (same file, or a shipped mission's bare
+        name); -1 if none."""
+        try:
+            target = find_mission(mission_path)[0].resolve()
+        except MissionError:
+            return -1
         for i, m in enumerate(self.mission_configs):
             if m.source_path is not None and Path(m.source_path) == target:
                 return i
@@ -340,9 +345,9 @@ def load_campaign(path: str | Path) -> Campaign:
     ------
     MissionError
         With one :class:`~gameflight.errors.Problem` per fault (field path, YAML line); a mission file's own
-        faults are reported in that file.
+        faults are reported in that file. ``path`` may be a shipped campaign's bare name (``viviani_uncertain``).
     """
-    path = Path(path)
+    path = find_campaign(path)
     fname = str(path)
     data, lines, raw = load_yaml_file(path, what="campaign")  # a key given twice is refused there, as in missions
     try:

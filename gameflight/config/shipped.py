@@ -1,7 +1,7 @@
-"""The missions and vehicles that travel with the package: found by name from any directory.
+"""The missions, vehicles and campaigns that travel with the package: found by name from any directory.
 
-The one copy of each file is the source tree's ``missions/*.yaml`` and
-``configs/vehicles/*.yaml``. A wheel (``pip install .``) carries them as package
+The one copy of each file is the source tree's ``missions/*.yaml``,
+``configs/vehicles/*.yaml`` and ``campaigns/*.yaml``. A wheel (``pip install .``) carries them as package
 data under ``gameflight/shipped/`` in the same layout (``setup.py`` copies them at
 build time), so a shipped mission's ``vehicle: ../configs/vehicles/quad_690g.yaml``
 resolves there too. An editable install or a checkout reads the source tree itself.
@@ -10,6 +10,7 @@ resolves there too. An editable install or a checkout reads the source tree itse
 - :func:`shipped_missions`, :func:`shipped_vehicles`: what is there (name, description, file).
 - :func:`find_mission`: a mission argument (a path, or the bare name of a shipped mission) -> its file.
 - :func:`shipped_vehicle`: a bare vehicle name -> its shipped file, or None.
+- :func:`shipped_campaigns`, :func:`find_campaign`: the same for campaigns (``gameflight campaign viviani_uncertain``).
 """
 
 from __future__ import annotations
@@ -29,12 +30,15 @@ __all__ = [
     "shipped_vehicles",
     "shipped_vehicle",
     "find_mission",
+    "shipped_campaigns",
+    "find_campaign",
     "is_bare_name",
 ]
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # gameflight/
 MISSIONS_DIR = "missions"
 VEHICLES_DIR = "configs/vehicles"
+CAMPAIGNS_DIR = "campaigns"
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,11 @@ def shipped_vehicles() -> list[ShippedFile]:
     return _listing(VEHICLES_DIR)
 
 
+def shipped_campaigns() -> list[ShippedFile]:
+    """The shipped campaigns, by name."""
+    return _listing(CAMPAIGNS_DIR)
+
+
 def is_bare_name(text: str) -> bool:
     """Whether ``text`` is a bare name (``viviani``, ``viviani.yaml``): no folder, nothing else."""
     return bool(text) and "/" not in text and "\\" not in text and text not in (".", "..")
@@ -111,6 +120,35 @@ def shipped_vehicle(name: str) -> Optional[Path]:
         return None
     path = root / VEHICLES_DIR / f"{name}.yaml"
     return path if path.is_file() else None
+
+
+def _find(arg: str | Path, sub: str) -> Optional[Path]:
+    path = Path(arg)
+    text = str(arg)
+    if path.exists():
+        return path
+    if is_bare_name(text):
+        stem = text[: -len(path.suffix)] if path.suffix in (".yaml", ".yml") else text
+        root = shipped_root()
+        if root is not None:
+            cand = root / sub / f"{stem}.yaml"
+            if cand.is_file():
+                return cand
+    return None
+
+
+def find_campaign(arg: str | Path) -> Path:
+    """The campaign file an argument names: an existing path, else a shipped campaign's bare name
+    (``viviani_uncertain``); :class:`~gameflight.errors.MissionError` (exit 2) naming the shipped ones."""
+    found = _find(arg, CAMPAIGNS_DIR)
+    if found is not None:
+        return found
+    names = ", ".join(c.name for c in shipped_campaigns()) or "none installed"
+    raise MissionError(
+        f"campaign file not found: {str(arg)!r} is neither a file nor a shipped campaign "
+        f"(shipped: {names}; `gameflight missions` lists them)",
+        file=str(arg),
+    )
 
 
 def find_mission(arg: str | Path) -> tuple[Path, bool]:
