@@ -249,10 +249,11 @@ def test_the_sweep_table_says_how_to_see_the_rows_it_leaves_out(tmp_path):
     assert res.returncode == 0, res.stderr
     out = _one_line(res.stdout)
     assert "1 more row not shown: --rows 0 shows every row" in out and "sweep.csv" in out
-    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("│") and " ok " in ln]
+    # not a terminal: the table is plain text with ASCII borders (gameflight/cli/tables.py)
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("|") and " ok " in ln]
     assert len(rows) == 2
     res = run_gameflight(*args, cwd=tmp_path, timeout=300)  # the default: all three, nothing left out
-    assert len([ln for ln in res.stdout.splitlines() if ln.startswith("│") and " ok " in ln]) == 3
+    assert len([ln for ln in res.stdout.splitlines() if ln.startswith("|") and " ok " in ln]) == 3
     assert "not shown" not in res.stdout
 
 

@@ -65,7 +65,10 @@ def fly(
         help="Set the parameters the flight needs (ArduPilot: GUID_OPTIONS bit 3), restore them at the end.",
     ),
     log_dir: Optional[Path] = typer.Option(
-        None, "--log-dir", help="Folder for flight.tlog, flight.csv, summary.json (default: flights/MISSION-TIME/)."
+        None,
+        "--log-dir",
+        help="Folder for flight.tlog, flight.csv, summary.json (default: flights/MISSION-UTCTIME-RANDOM/, e.g. "
+        "flights/viviani-20260101T120000Z-k3j9x_2q/).",
     ),
     rate: Optional[float] = typer.Option(
         None, "--rate", help="Control loop rate in Hz (default: the mission's rate_hz; up to 1000)."
