@@ -357,8 +357,8 @@ def plan(mission) -> Schedule:
         If the gains are too fast for the mission's control rate (a zero-order-hold loop
         at ``rate_hz`` with these gains is unstable: the flight would diverge).
     MissionError
-        At ``game.integral``: integral action without ``game.rate_lag`` on a vehicle whose file
-        declares ``rate_loop`` (:func:`_refuse_integral_without_lag_model`).
+        At ``game.integral``: integral action without ``game.rate_lag``
+        (:func:`_refuse_integral_without_lag_model`).
     """
     reference = mission.build_reference()
     sched, _ = plan_reference(reference, horizon_s=reference.duration, **_mission_plan_args(mission))
@@ -564,29 +564,36 @@ def plan_entry(mission, p_m, v_m_s, q, entry_cfg, *, landed: bool | None = None,
 
 
 def _refuse_integral_without_lag_model(mission) -> None:
-    """Refuse ``game.integral`` without ``game.rate_lag`` on a vehicle whose file declares its rate loop.
+    """Refuse ``game.integral`` without ``game.rate_lag``.
 
     The integral's gains, solved on a model whose rates are instant, are too fast for a lagging rate
     loop: under a 40 ms lag the Viviani flight diverges (13 m over [6, 14] s in the in-process sitl,
     docs/robustness.md), where the paper's game and the lag-aware game with the integral track within 2 cm.
-    A vehicle file that states ``rate_loop`` says the lag is real, so the combination is an input error.
+    Every real rate loop lags; a vehicle file silent about its ``rate_loop`` does not make it instant: on the
+    100 first worlds of campaigns/viviani_uncertain.yaml (rate loops drawn as a real fleet's) the integral
+    alone left the reference in 53 (docs/campaigns.md), with the lag model (the vehicle file's ``rate_loop``,
+    else the default 64/64/91 ms hypothesis) in 2. So the combination is an input error, with the reason.
     """
     vehicle = mission.vehicle_config
     game_spec = mission.game
     if game_spec.integral is None or game_spec.rate_lag or vehicle is None:
         return
-    if "rate_loop" not in vehicle.model_fields_set:
-        return
+    declared = "rate_loop" in vehicle.model_fields_set
     lag_ms = "/".join(f"{1000 * t:g}" for t in vehicle.rate_loop.game_lag_s())
+    whose = (
+        f"whose file declares a rate loop (rate_loop: {lag_ms} ms about x/y/z)"
+        if declared
+        else f"whose file gives no rate_loop (the lag model would take the default {lag_ms} ms)"
+    )
     raise MissionError(
         [
             Problem(
                 path="game.integral",
                 message=(
-                    f"integral action without the rate-loop model on vehicle {vehicle.name!r}, whose file declares "
-                    f"a rate loop (rate_loop: {lag_ms} ms about x/y/z): the integral's gains assume instant body "
-                    "rates and diverge under a lag (docs/robustness.md). Set game.rate_lag: true (the lag-aware "
-                    "game), or remove game.integral"
+                    f"integral action without the rate-loop model on vehicle {vehicle.name!r}, {whose}: the "
+                    "integral's gains assume instant body rates and diverge under the lag every rate loop has "
+                    "(53 of 100 campaign worlds too far, 2 with the lag model; docs/robustness.md). Set "
+                    "game.rate_lag: true (the lag-aware game), or remove game.integral"
                 ),
                 file=mission.source_path,
             )

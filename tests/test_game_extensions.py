@@ -131,10 +131,23 @@ def test_integral_without_the_lag_model_is_refused_on_a_vehicle_that_declares_it
     res = run_gameflight("plan", tmp_path / "alone.yaml", "-o", tmp_path / "o.npz")
     assert res.returncode == 2 and "game.rate_lag: true" in res.stderr + res.stdout and "Traceback" not in res.stderr
     assert not (tmp_path / "o.npz").exists()
-    # with the lag model, or without the integral, or on a vehicle file silent about its rate loop: planned
+    # with the lag model, or without the integral: planned
     assert plan(load_mission(write(tmp_path, alone.replace("integral: true", "integral: true\n  rate_lag: true"))))
     assert plan(load_mission(write(tmp_path, GOOD.replace(VEHICLE, v.as_posix()), "paper.yaml")))
-    assert plan(load_mission(write(tmp_path, GOOD.replace("  beta: .inf\n", "  beta: .inf\n  integral: true\n"))))
+
+
+def test_integral_without_the_lag_model_is_refused_on_a_vehicle_silent_about_its_rate_loop(tmp_path):
+    """A vehicle file without ``rate_loop`` does not make the rate loop instant: the integral alone left the
+    reference in 53 of the first 100 campaign worlds (2 with the lag model), so it is refused there too, saying
+    which lag the model would take."""
+    silent = GOOD.replace("  beta: .inf\n", "  beta: .inf\n  integral: true\n")
+    with pytest.raises(MissionError) as info:
+        plan(load_mission(write(tmp_path, silent, "silent.yaml")))
+    (p,) = info.value.problems
+    assert p.path == "game.integral" and "gives no rate_loop" in p.message and "64/64/91 ms" in p.message
+    assert "game.rate_lag: true" in p.message
+    ok = silent.replace("integral: true", "integral: true\n  rate_lag: true")
+    assert plan(load_mission(write(tmp_path, ok, "with_lag.yaml")))
 
 
 def test_paper_mission_plans_the_version_1_schedule_and_with_game_keeps_extensions():
@@ -232,14 +245,15 @@ def test_mavlink_pose_carries_the_autopilots_rates_in_flu():
 
 # ---- the controller's anti-windup for downstream limits -------------------------------------------
 def test_note_clipped_undoes_the_last_integration():
-    m = load_mission(VIVIANI).with_extensions(integral=True)
+    m = load_mission(VIVIANI).with_extensions(integral=True, rate_lag=True)  # the integral needs the lag model
     s = plan(m)
     ctrl = GameController(s, dt=0.005)
     x = s.x_nom[100]
     p = x[0:3] + np.array([0.1, 0.0, -0.2])
-    ctrl.command(s.t[100], p, x[3:6], x[6:10])
+    w = np.zeros(3)  # measured body rates (the lag model's state)
+    ctrl.command(s.t[100], p, x[3:6], x[6:10], omega=w)
     np.testing.assert_allclose(ctrl.xi, 0.005 * np.array([0.1, 0.0, -0.2]))
-    ctrl.command(s.t[101], p, x[3:6], x[6:10])
+    ctrl.command(s.t[101], p, x[3:6], x[6:10], omega=w)
     ctrl.note_clipped(True)  # the second command was clipped downstream: frozen
     np.testing.assert_allclose(ctrl.xi, 0.005 * np.array([0.1, 0.0, -0.2]))
     assert ctrl.integrator_frozen_count == 1
@@ -284,9 +298,11 @@ def test_sitl_extended_game_removes_a_hover_mismatch_under_a_lag():
 
 
 def test_cli_sitl_options_reported(tmp_path):
-    res = run_gameflight("sitl", VIVIANI, "--integral", "--no-rate-lag-aware")
+    res = run_gameflight("sitl", VIVIANI, "--integral", "--rate-lag-aware")
     assert res.returncode == 0, res.stderr
-    assert "game extensions" in res.stdout and "integral: 13 states" in res.stdout
+    assert "game extensions" in res.stdout and "integral" in res.stdout and "16 states" in res.stdout
+    res = run_gameflight("sitl", VIVIANI, "--integral", "--no-rate-lag-aware")  # the integral alone: refused
+    assert res.returncode == 2 and "game.rate_lag: true" in " ".join(res.stderr.split()), res.stderr
 
 
 # ---- the fly session ----------------------------------------------------------------------------

@@ -57,7 +57,8 @@ def sitl(
     integral: Optional[bool] = typer.Option(
         None,
         "--integral/--no-integral",
-        help="Game integral action on (the mission's game.integral, or its defaults) or off (default: the mission's).",
+        help="Game integral action on (the mission's game.integral, or its defaults) or off (default: the mission's); "
+        "on needs the rate-lag model (--rate-lag-aware): the integral alone is refused.",
     ),
     rate_lag_aware: Optional[bool] = typer.Option(
         None,

@@ -245,7 +245,8 @@ class ControllerVariant:
 CONTROLLER_VARIANTS: dict[str, ControllerVariant] = {
     "game": ControllerVariant("game", None, None, False, "the mission's game as planned, no hover estimate"),
     "game_hover": ControllerVariant("game", None, None, True, "+ the hover-throttle estimate"),
-    "game_integral": ControllerVariant("game", True, None, False, "+ integral action"),
+    # the integral only with the rate-lag model it needs (the planner refuses it alone: 53 of 100 worlds too far)
+    "game_integral": ControllerVariant("game", True, True, False, "+ integral action (with the rate-lag model)"),
     "game_lag": ControllerVariant("game", None, True, False, "+ the rate-loop-lag model"),
     "game_all": ControllerVariant("game", True, True, True, "+ hover estimate, integral and rate-lag model"),
     "geometric": ControllerVariant("geometric", None, None, False, "Lee et al. 2010 (baseline)"),
