@@ -26,6 +26,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from gameflight.config.disturbance import DisturbanceConfig, DragConfig, GustConfig, WindConfig
 from gameflight.config.mission import Mission, _problems_from, load_mission, load_yaml_file
+from gameflight.config.shipped import find_campaign, find_mission
 from gameflight.config.sitl import SitlConfig, VehicleTruth
 from gameflight.core import distributions as dist
 from gameflight.core.quat import quat_mul, quat_normalize
@@ -244,7 +245,8 @@ class ControllerVariant:
 CONTROLLER_VARIANTS: dict[str, ControllerVariant] = {
     "game": ControllerVariant("game", None, None, False, "the mission's game as planned, no hover estimate"),
     "game_hover": ControllerVariant("game", None, None, True, "+ the hover-throttle estimate"),
-    "game_integral": ControllerVariant("game", True, None, False, "+ integral action"),
+    # the integral only with the rate-lag model it needs (the planner refuses it alone: 53 of 100 worlds too far)
+    "game_integral": ControllerVariant("game", True, True, False, "+ integral action (with the rate-lag model)"),
     "game_lag": ControllerVariant("game", None, True, False, "+ the rate-loop-lag model"),
     "game_all": ControllerVariant("game", True, True, True, "+ hover estimate, integral and rate-lag model"),
     "geometric": ControllerVariant("geometric", None, None, False, "Lee et al. 2010 (baseline)"),
@@ -321,8 +323,12 @@ class Campaign(_Strict):
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def mission_index(self, mission_path: str | Path) -> int:
-        """The index of the campaign's mission read from ``mission_path`` (same file); -1 if none."""
-        target = Path(mission_path).resolve()
+        """The index of the campaign's mission read from ``mission_path`` (same file, or a shipped mission's bare
+        name); -1 if none."""
+        try:
+            target = find_mission(mission_path)[0].resolve()
+        except MissionError:
+            return -1
         for i, m in enumerate(self.mission_configs):
             if m.source_path is not None and Path(m.source_path) == target:
                 return i
@@ -340,9 +346,9 @@ def load_campaign(path: str | Path) -> Campaign:
     ------
     MissionError
         With one :class:`~gameflight.errors.Problem` per fault (field path, YAML line); a mission file's own
-        faults are reported in that file.
+        faults are reported in that file. ``path`` may be a shipped campaign's bare name (``viviani_uncertain``).
     """
-    path = Path(path)
+    path = find_campaign(path)
     fname = str(path)
     data, lines, raw = load_yaml_file(path, what="campaign")  # a key given twice is refused there, as in missions
     try:

@@ -39,7 +39,7 @@ from gameflight.config.mission import load_mission
 from gameflight.config.schedule_check import check_schedule_for
 from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
-from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError
+from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError, SetupInterrupted
 from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
 from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, run_in_thread, wait_for_input
@@ -391,9 +391,14 @@ def fly(
         if not isinstance(exc, KeyboardInterrupt):
             raise
         # during the set-up; the loop handles its own signals
-        raise FlightAborted(
-            "interrupted during the set-up (nothing was commanded)", action="nothing (the vehicle was not commanded)"
-        ) from None
+        raise SetupInterrupted() from None
+    summary = flight_summary(setup, flight)
+    _write_summary(setup.summary_path, summary, on_event)
+    return FlyResult(setup, flight, summary)
+
+
+def flight_summary(setup: FlightSetup, flight: FlightResult) -> dict:
+    """``summary.json``'s content: how the flight ended, its handover, loop, hover estimate, entry and logs."""
     summary = {
         "reason": flight.reason.key,
         "detail": flight.detail,
@@ -418,8 +423,7 @@ def fly(
         summary["logs"]["mavsdk"] = str(setup.log_dir / "mavsdk.log")  # MAVSDK's own log lines
     if setup.log_health:
         summary["logs"]["health"] = setup.log_health
-    _write_summary(setup.summary_path, summary, on_event)
-    return FlyResult(setup, flight, summary)
+    return summary
 
 
 def _write_summary(path: Path, summary: dict, on_event: EventCallback) -> None:
