@@ -91,20 +91,42 @@ def test_an_upward_import_breaks_the_contract(tmp_path, victim, planted, message
     assert message in " ".join(r.stdout.split()), r.stdout
 
 
+#: the lazy imports of gameflight's own modules allowed outside the CLI, (file, module) -> why. Each is a module
+#: whose import is a heavy third-party package's, kept out of the commands that never use it
+#: (tests/test_startup.py checks they stay out).
+ALLOWED_LAZY = {
+    ("gameflight/sim/batch.py", "gameflight.sim.kernel"): (
+        "the compiled engine: importing it imports numba (about 0.3 s of CPU) and defines its jitted functions; "
+        "imported by the first flight, so `gameflight plan --no-check` and the Python API's planning never load numba"
+    ),
+}
+
+
+def _targets(node: ast.Import | ast.ImportFrom) -> set[str]:
+    """The modules (or module.name) an import statement names: ``from a.b import c`` -> {"a.b.c"}."""
+    if isinstance(node, ast.Import):
+        return {a.name for a in node.names}
+    return {f"{node.module}.{a.name}" for a in node.names}
+
+
 def _lazy_gameflight_imports(path: Path, root: Path = ROOT) -> list[str]:
-    """Function-level imports of gameflight modules in one file (module-top imports are fine)."""
+    """Function-level imports of gameflight modules in one file (module-top imports are fine), less those of
+    :data:`ALLOWED_LAZY`."""
     tree = ast.parse(path.read_text(), filename=str(path))
     top = {id(node) for node in tree.body}
+    rel = path.relative_to(root).as_posix()
     found = []
     for node in ast.walk(tree):
         if id(node) in top or not isinstance(node, (ast.Import, ast.ImportFrom)):
+            continue
+        if not getattr(node, "level", 0) and all((rel, t) in ALLOWED_LAZY for t in _targets(node)):
             continue
         names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
         if isinstance(node, ast.ImportFrom) and node.level:
             names = ["gameflight (relative)"]
         for name in names:
             if name == "gameflight" or name.startswith("gameflight"):
-                found.append(f"{path.relative_to(root).as_posix()}:{node.lineno} imports {name} lazily")
+                found.append(f"{rel}:{node.lineno} imports {name} lazily")
     return found
 
 
@@ -128,3 +150,19 @@ def test_the_lazy_import_check_finds_a_planted_one(tmp_path):
     planted.write_text("import numpy\n\ndef f():\n    from gameflight.core import quat\n    return quat\n")
     found = _lazy_gameflight_imports(planted, root=tmp_path)
     assert found == ["gameflight/core/_planted_lazy_test.py:4 imports gameflight.core lazily"]
+
+
+def test_an_allowed_lazy_import_is_allowed_only_where_listed(tmp_path):
+    """ALLOWED_LAZY names a file and a module: the same lazy import elsewhere, or another module beside it, is found."""
+    body = "def f():\n    from gameflight.sim import kernel\n    return kernel\n"
+    for rel, expect in [
+        ("gameflight/sim/batch.py", []),
+        ("gameflight/sim/flight.py", ["gameflight/sim/flight.py:2 imports gameflight.sim lazily"]),
+    ]:
+        path = tmp_path / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(body)
+        assert _lazy_gameflight_imports(path, root=tmp_path) == expect
+    both = tmp_path / "gameflight" / "sim" / "batch.py"
+    both.write_text("def f():\n    from gameflight.sim import kernel, world\n    return kernel, world\n")
+    assert _lazy_gameflight_imports(both, root=tmp_path) == ["gameflight/sim/batch.py:2 imports gameflight.sim lazily"]

@@ -11,6 +11,7 @@ import json
 import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.markup import escape
@@ -19,10 +20,12 @@ from rich.table import Table
 from rich.text import Text
 
 from gameflight.report import format_beta
-from gameflight.services.campaign import CampaignFlight, CampaignOutcome
-from gameflight.services.plan import PlanOutcome
-from gameflight.services.sitl import SitlOutcome
-from gameflight.services.sweep import SweepOutcome
+
+if TYPE_CHECKING:  # annotations only: each command imports its own service (plan must not load the campaigns')
+    from gameflight.services.campaign import CampaignFlight, CampaignOutcome
+    from gameflight.services.plan import PlanOutcome
+    from gameflight.services.sitl import SitlOutcome
+    from gameflight.services.sweep import SweepOutcome
 
 __all__ = [
     "render_plan",

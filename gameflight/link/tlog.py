@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pymavlink import mavutil
 
 from gameflight.errors import InputError
 from gameflight.link.dialects import DIALECTS
@@ -48,6 +47,8 @@ def read_tlog(path: str | os.PathLike, types: tuple[str, ...] | None = None) -> 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"no such telemetry log: {path}")
+    from pymavlink import mavutil  # lazily: a command that reads no tlog (sitl, plan) does not load pymavlink
+
     try:
         mlog = mavutil.mavlink_connection(str(path), robust_parsing=True, dialect="common")
     except OSError as exc:

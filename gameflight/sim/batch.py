@@ -58,7 +58,6 @@ from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
 from gameflight.core.thrust_map import HoverEstimateSummary, ThrustMap
 from gameflight.errors import FlightAborted, InputError
-from gameflight.sim import kernel
 from gameflight.sim.metrics import FlightSummary
 from gameflight.sim.plant import SATURATION_CHANNELS, Plant
 from gameflight.sim.reference import simulate_reference
@@ -103,6 +102,16 @@ _STATUS_NAMES = ("off",) + tuple(
 )
 
 
+def _kernel():
+    """The compiled engine, :mod:`gameflight.sim.kernel`, imported by the first flight rather than with this module:
+    its import is numba's (about 0.3 s of CPU, more on a loaded machine) and its first call loads the compiled code
+    from numba's cache (about as much again), which ``gameflight plan --no-check`` and the Python API's planning
+    never need (tests/test_startup.py)."""
+    from gameflight.sim import kernel
+
+    return kernel
+
+
 @dataclass(frozen=True)
 class AbortedFlightSummary(FlightSummary):
     """The summary of a flight stopped by a non-finite command: the scores of the ticks flown, and why."""
@@ -112,6 +121,7 @@ class AbortedFlightSummary(FlightSummary):
 
 def _controller_kind(controller, schedule: Schedule) -> tuple[Optional[int], Optional[str]]:
     """(kernel controller code, None) or (None, why the kernel cannot fly this controller object)."""
+    kernel = _kernel()
     if type(controller) is GameController:
         if controller.schedule is not schedule:
             return None, "the game controller flies another schedule than the one scored"
@@ -211,6 +221,7 @@ def prepare_flight(
 
 def _pack(flights: list[_Flight], mission, ctrl_kind: int):
     """The kernel's parameter and state arrays for a chunk of flights."""
+    kernel = _kernel()
     nb = len(flights)
     fp = np.zeros((nb, kernel.N_F))
     ip = np.zeros((nb, kernel.N_I), dtype=np.int64)
@@ -362,6 +373,7 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
 
 def _gains(controller) -> np.ndarray:
     """The baselines' gains in the kernel's layout (kernel.N_GAINS; zeros for the game)."""
+    kernel = _kernel()
     out = np.zeros(kernel.N_GAINS)
     g = getattr(controller, "gains", None)
     if isinstance(controller, GeometricController):
@@ -405,6 +417,7 @@ def _schedule_arrays(schedule: Schedule, controller) -> dict:
 
 
 def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0: int, k1: int) -> None:
+    kernel = _kernel()
     a, s = arrays, sched
     kernel.run_ticks(
         k0,
@@ -487,6 +500,7 @@ def _reference_series(schedule: Schedule, controller, t: np.ndarray) -> tuple[np
 
 
 def _result(mission, schedule, controller, fl: _Flight, arrays: dict, b: int, wall: float, refs: dict):
+    kernel = _kernel()
     n = fl.n
     aborted_at = int(arrays["abort"][b])
     last = n if aborted_at < 0 else aborted_at
@@ -544,6 +558,7 @@ def _result(mission, schedule, controller, fl: _Flight, arrays: dict, b: int, wa
 
 def kernel_status(arrays: dict, b: int) -> int:
     """The estimator's status code of flight b now (HoverThrustEstimator.status)."""
+    kernel = _kernel()
     return int(kernel._est_status(arrays["fp"][b], arrays["est"], b))
 
 
@@ -563,6 +578,7 @@ def fly_engine(
     to it. Each flight's disturbance observer (``_Flight.observer``) gets its final state back.
     ``progress(t, duration)`` (one flight only) is called about every simulated second.
     """
+    kernel = _kernel()
     ctrl_kind, why = _controller_kind(controller, schedule)
     if why is not None:
         raise ValueError(why)
@@ -608,6 +624,7 @@ def fly_engine(
 
 def _write_back_observer(obs: DisturbanceObserver, c: np.ndarray) -> None:
     """The kernel's observer state of one flight (its ctrl row) into its DisturbanceObserver, as if it had flown."""
+    kernel = _kernel()
     obs.d_hat_m_s2 = c[kernel.C_OB_D : kernel.C_OB_D + 3].copy()
     obs.d_dot_hat_m_s3 = c[kernel.C_OB_DD : kernel.C_OB_DD + 3].copy()
     obs.updates = int(c[kernel.C_OB_UPDATES])

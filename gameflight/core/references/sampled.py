@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
 from gameflight.core.references.base import (
     N_LEVELS,
@@ -39,6 +38,8 @@ class SampledPath(PositionPath):
         p = as_points("sampled path", self.positions, t.shape[0])
         object.__setattr__(self, "times_s", tuple(float(x) for x in t))
         object.__setattr__(self, "positions", tuple(tuple(float(c) for c in row) for row in p))
+        from scipy.interpolate import make_interp_spline  # lazily: scipy.interpolate is ~1 s of a cold start
+
         spline = make_interp_spline(t, p, k=5, axis=0)
         object.__setattr__(self, "_t", frozen(t))
         object.__setattr__(self, "_splines", tuple([spline] + [spline.derivative(k) for k in range(1, N_LEVELS)]))

@@ -6,7 +6,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from gameflight.core.references.base import (
     PositionPath,
@@ -49,6 +48,8 @@ class GivenYaw(YawPolicy):
         psi = np.unwrap(psi)
         object.__setattr__(self, "times_s", tuple(float(x) for x in t))
         object.__setattr__(self, "yaw_rad", tuple(float(x) for x in psi))
+        from scipy.interpolate import CubicSpline  # lazily: scipy.interpolate is ~1 s of a cold start
+
         spline = CubicSpline(t, psi, bc_type="clamped" if self.end_rates_zero else "not-a-knot")
         object.__setattr__(self, "_t", frozen(t))
         object.__setattr__(self, "_spline", spline)
