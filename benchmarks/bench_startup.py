@@ -8,6 +8,9 @@ on a fresh environment, compiles the SITL kernel); best and median wall are prin
 the load average before and after (the machine is shared: compare figures from one run). The CPU time
 (user + system) of the process is printed too: on a loaded machine wall time is mostly waiting for a core,
 and the CPU time is the figure that compares across loads (on an idle machine wall is about CPU + 0.05 s).
+It says whether gameflight's modules have their bytecode (.pyc): an installed package does, an editable
+checkout gets it on its first run unless PYTHONDONTWRITEBYTECODE is set (as on the shared machine), and without
+it every run compiles the package from source (``python -m compileall gameflight`` once).
 
 Targets (issue 19, on the idle 2-core machine): ``--help`` and ``--version`` < 0.3 s, ``plan viviani``
 (with its flight check) < 1 s, ``sitl viviani`` < 1.5 s.
@@ -76,6 +79,13 @@ def main() -> None:
     ).stdout.strip()
     print(f"command: {' '.join(base)}    python {sys.version.split()[0]}    cpus {os.cpu_count()}")
     print(f"gameflight from: {source}")
+    package = Path(source).parent
+    compiled = sum(1 for _ in package.rglob("__pycache__/*.pyc"))
+    print(
+        f"gameflight's bytecode: {compiled} .pyc files"
+        + ("; PYTHONDONTWRITEBYTECODE is set" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "")
+        + ("" if compiled else " (every run compiles the package from source: python -m compileall first)")
+    )
     print(f"load average (1, 5, 15 min) before: {load()}")
     print(
         f"{'command':<26} {'best s':>8} {'median s':>9} {'target s':>9}  {'best ok':>7}  {'CPU med s':>9}  load (1 min)"

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
 from gameflight.errors import InputError
 from gameflight.services.plan import plan_mission
-from gameflight.sim.plan_check import check_lag
+from gameflight.sim.plan_check import _longest_run, check_lag
 
 MISSIONS = ROOT / "missions"
 
@@ -43,3 +44,18 @@ def test_long_saturation_is_a_warning_with_its_reason(tmp_path):
     print(f"\nviviani_experiment, 40 ms: {fc['verdict']}: {fc['reasons']}")
     assert fc["verdict"] == "warning" and any("saturate" in r for r in fc["reasons"])
     assert (tmp_path / "e.npz").exists()
+
+
+@pytest.mark.parametrize(
+    "flags, ticks",
+    [
+        ([], 0),
+        ([False] * 7, 0),
+        ([True] * 5, 5),
+        ([True, False, True, True, False, True, True, True, False], 3),
+        ([False, True, True, False, True], 2),  # a run at the end counts
+        ([True, True, False, True], 2),  # and one at the start
+    ],
+)
+def test_the_longest_saturated_run_is_counted_in_ticks(flags, ticks):
+    assert _longest_run(np.array(flags, dtype=bool), 0.005) == ticks * 0.005

@@ -90,11 +90,10 @@ def check_lag(mission, rate_lag_s: float | None = None) -> tuple[float, str]:
 
 
 def _longest_run(flags: np.ndarray, dt: float) -> float:
-    best = run = 0
-    for f in flags:
-        run = run + 1 if f else 0
-        best = max(best, run)
-    return best * dt
+    """The longest run of true ``flags``, s (``dt`` a flag): from the edges of the runs, no loop over the ticks."""
+    edges = np.diff(np.concatenate(([0], np.asarray(flags, dtype=np.int8), [0])))
+    runs = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+    return int(runs.max(initial=0)) * dt
 
 
 def check_flight(mission, schedule, *, rate_lag_s: float | None = None, entry: str = "plan") -> FlightCheck:
