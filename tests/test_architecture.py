@@ -99,6 +99,9 @@ ALLOWED_LAZY = {
         "the compiled engine: importing it imports numba (about 0.3 s of CPU) and defines its jitted functions; "
         "imported by the first flight, so `gameflight plan --no-check` and the Python API's planning never load numba"
     ),
+    ("gameflight/sim/batch.py", "gameflight.sim.kernel_cache"): (
+        "the compiled engine's once-per-environment compile: it imports the kernel (numba) at its top"
+    ),
 }
 
 

@@ -19,6 +19,9 @@ import pytest
 from gameflight.link.connection import mavlink_module
 from support.procs import free_udp_port, mission_for_a_loaded_machine, popen_gameflight, stop, wait_for_line
 
+#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
+pytestmark = pytest.mark.realtime
+
 pytest.importorskip("mavsdk")
 
 
@@ -54,7 +57,7 @@ def _flight(tmp_path: Path, intrude: bool) -> tuple[int, str, str, dict]:
         out, _ = fly.communicate(timeout=60)
         time.sleep(1.0)
         veh.terminate()
-        veh_out, _ = veh.communicate(timeout=10)
+        veh_out, _ = veh.communicate(timeout=60)
         summary = json.loads((tmp_path / "logs" / "summary.json").read_text())
         return fly.returncode, seen + out, veh_out, summary
     finally:

@@ -583,7 +583,9 @@ def fly_engine(
     if why is not None:
         raise ValueError(why)
     sched = _schedule_arrays(schedule, controller)
-    kernel.warm_up()  # the kernel's first call in a process loads it from the cache (about 1 s): not flight time
+    from gameflight.sim import kernel_cache  # lazily, as the kernel: it imports it (and numba)
+
+    kernel_cache.ensure_compiled()  # the first call in a process loads it from the cache (about 1 s): not flight time
     g = float(mission.g)
     rate = float(mission.rate_hz)
     rate_dt = 1.0 / rate
