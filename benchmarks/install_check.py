@@ -45,7 +45,11 @@ def main() -> int:
             "missions": [gf, "missions", "--json"],
             "sitl viviani": [gf, "sitl", "viviani", "--json"],
             "plan viviani_drag": [gf, "plan", "viviani_drag", "--json"],
-        }
+            "campaign viviani_uncertain": [gf, "campaign", "viviani_uncertain", "--flights", "1", "--workers", "1",
+                                           "--no-figures", "--json", "-o", str(work / "campaign")],
+            "sitl --from-campaign": [gf, "sitl", "viviani", "--from-campaign", "viviani_uncertain", "--flight", "0",
+                                     "--controller", "game", "--json"],
+        }  # fmt: skip
         failed = 0
         for name, cmd in checks.items():
             res = _run(cmd, cwd=work)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import compileall
 import os
 import subprocess
 import sys
@@ -70,6 +71,9 @@ def pytest_sessionstart(session):
             kernel_cache.mark_failed(os.environ[_ENGINE_ERROR_ENV])
         return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    # the package's bytecode written once: with PYTHONDONTWRITEBYTECODE set (as on these machines) every
+    # `gameflight` process of a subprocess test would otherwise compile the whole package from source again
+    compileall.compile_dir(str(ROOT / "gameflight"), quiet=1, workers=1)
 
     def say(line: str, **markup) -> None:
         if reporter is not None:

@@ -119,20 +119,16 @@ def test_installed_package_plans_a_shipped_mission_by_name_from_any_folder(insta
     assert (tmp_path / "helix.schedule.npz").is_file()
 
 
-def test_installed_package_runs_the_shipped_campaign_by_name(installed, tmp_path):
-    """``gameflight campaign viviani_uncertain`` from any folder: the campaign is package data, its mission
-    ``../missions/viviani.yaml`` resolves in the package; one of its flights flies again by names alone."""
-    res = _run(installed, "campaign", "viviani_uncertain", "--flights", "1", "--workers", "1", "--no-figures",
-               "--json", "-o", tmp_path / "c", cwd=tmp_path)  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    summary = json.loads(res.stdout)
-    assert summary["campaign"] == "viviani_uncertain" and (tmp_path / "c" / "flights.csv").is_file()
+def test_installed_package_ships_the_campaign_by_name(installed, tmp_path):
+    """The campaign is package data, listed and named like missions; a misspelt name is refused with the reason.
+    Flying it (`campaign viviani_uncertain`, `sitl --from-campaign viviani_uncertain`) compiles the installed
+    copy's SITL kernel (numba caches per source file): benchmarks/install_check.py does that with a real
+    `pip install .`."""
     listed = json.loads(_run(installed, "missions", "--json", cwd=tmp_path).stdout)
     (camp,) = [c for c in listed["campaigns"] if c["name"] == "viviani_uncertain"]
+    assert camp["file"].startswith(str(installed.parent))  # the venv's copy, not the checkout's
     assert camp["file"].endswith("/gameflight/shipped/campaigns/viviani_uncertain.yaml")
-    res = _run(installed, "sitl", "viviani", "--from-campaign", "viviani_uncertain", "--flight", "0", "--controller",
-               "game", "--json", cwd=tmp_path)  # fmt: skip
-    assert res.returncode == 0, res.stderr
+    assert (Path(camp["file"]).parent.parent / "missions" / "viviani.yaml").is_file()  # its ../missions/viviani.yaml
     res = _run(installed, "campaign", "viviani_uncertainn", cwd=tmp_path)
     assert (
         res.returncode == 2 and "neither a file nor a shipped campaign" in res.stderr and "Traceback" not in res.stderr
