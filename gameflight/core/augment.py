@@ -64,7 +64,6 @@ __all__ = [
     "augmented_dynamics",
     "lag_feedforward",
     "solve_augmented_game",
-    "augmented_error",
 ]
 
 #: default w_xi: the weight on xi (m s)^2 in the cost, the same unit weight the paper puts on
@@ -325,21 +324,3 @@ def solve_augmented_game(
     _, b_a = augment_linearization(np.zeros((len(t), N_STATE, N_STATE)), b_grid, aug)
     k = game.gains(sol.P, b_a, alpha)
     return sol, k
-
-
-def augmented_error(
-    e: np.ndarray, xi: np.ndarray | None, omega_meas: np.ndarray | None, omega_nom: np.ndarray, aug: Augmentation
-) -> np.ndarray:
-    """e_a = [e (10), xi (3), omega_meas - omega* (3)] over the present blocks, shape (n,).
-
-    e : (10,) [p - p*, v - v*, q - q*]; xi : (3,) m s; omega_meas : (3,) measured body rates, rad/s;
-    omega_nom : (3,) omega*(t), rad/s (the nominal actual rate, not the command omega_c*).
-    """
-    parts = [np.asarray(e, dtype=float)]
-    if aug.integral:
-        parts.append(np.asarray(xi, dtype=float))
-    if aug.rate_lag:
-        if omega_meas is None:
-            raise ValueError("this schedule models the rate-loop lag: the controller needs the measured body rates")
-        parts.append(np.asarray(omega_meas, dtype=float) - np.asarray(omega_nom, dtype=float))
-    return np.concatenate(parts)

@@ -33,17 +33,93 @@ held closed loop. A schedule whose meta lacks alpha, beta or gravity keeps its l
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from gameflight.core.augment import augmented_error
-from gameflight.core.disturbance_observer import DisturbanceObserver, shifted_nominal
+from gameflight.core.disturbance_observer import DisturbanceObserver, shift_nominal
 from gameflight.core.hold import HoldGains, hold_for_schedule
 from gameflight.core.schedule import Schedule
-from gameflight.core.state import Command, P, Q, V
+from gameflight.core.state import Command
 
-__all__ = ["GameController", "CommandLimits"]
+__all__ = ["GameController", "CommandLimits", "game_nominal", "game_command", "integrate_xi"]
+
+
+# ------------------------------------------------------------------------------------------------------------
+# The law as plain functions on floats and arrays (outputs preallocated): GameController calls them, and the
+# compiled engine (gameflight.sim.kernel, through gameflight.sim.compiled) calls the same functions compiled.
+
+
+def game_nominal(t, t0, dt, horizon, has_hold, k_s, x_s, u_s, w_s, hold_k, hold_x, hold_u, kt, xn, un, wn):
+    """K (4, n), X* (10), U* (4), omega* (3) at t into kt, xn, un, wn: the schedule's samples (k_s (N, 4, n),
+    x_s (N, 10), u_s (N, 4), w_s (N, 3); grid t0 + i dt) linearly interpolated, q* renormalised; past the
+    horizon with a hold (``has_hold``) the hold's K, X_h, U_h and omega* = 0. Returns whether the hold is in
+    force."""
+    if has_hold and t > horizon:
+        kt[:, :] = hold_k
+        xn[:] = hold_x
+        un[:] = hold_u
+        wn[:] = 0.0
+        return True
+    xx = (t - t0) / dt
+    n1 = k_s.shape[0] - 1
+    if not xx > 0.0:  # also NaN: the first sample
+        i, w = 0, 0.0
+    elif xx >= n1:
+        i, w = n1 - 1, 1.0
+    else:
+        i = int(xx)
+        w = xx - i
+    kt[:, :] = k_s[i] + w * (k_s[i + 1] - k_s[i])
+    xn[:] = x_s[i] + w * (x_s[i + 1] - x_s[i])
+    qn = math.sqrt(xn[6] * xn[6] + xn[7] * xn[7] + xn[8] * xn[8] + xn[9] * xn[9])
+    for j in range(6, 10):
+        xn[j] = xn[j] / qn
+    un[:] = u_s[i] + w * (u_s[i + 1] - u_s[i])
+    wn[:] = w_s[i] + w * (w_s[i + 1] - w_s[i])
+    return False
+
+
+def game_command(kt, xe, ue, we, meas, xi, omega_meas, integral, rate_lag, ea, u):
+    """Eq. (23) with its blocks: e_a = [X - X* (q flipped to q*'s hemisphere), xi, omega_meas - omega*] over
+    the present blocks into ea (n,), U = U* - K e_a into u (4,).
+
+    kt (4, n), xe (10) X*, ue (4) U*, we (3) omega* (the nominal, shifted or not); meas (10) the measured
+    [p, v, q]; xi (3) the integral state (m s); omega_meas (3) the measured body rates (rad/s, body FLU)."""
+    for i in range(6):
+        ea[i] = meas[i] - xe[i]
+    qdot = meas[6] * xe[6] + meas[7] * xe[7] + meas[8] * xe[8] + meas[9] * xe[9]
+    sgn = -1.0 if qdot < 0.0 else 1.0
+    for i in range(6, 10):
+        ea[i] = sgn * meas[i] - xe[i]
+    j = 10
+    if integral:
+        for i in range(3):
+            ea[j + i] = xi[i]
+        j += 3
+    if rate_lag:
+        for i in range(3):
+            ea[j + i] = omega_meas[i] - we[i]
+    u0, u1, u2, u3 = ue[0], ue[1], ue[2], ue[3]
+    for i in range(kt.shape[1]):
+        u0 -= kt[0, i] * ea[i]
+        u1 -= kt[1, i] * ea[i]
+        u2 -= kt[2, i] * ea[i]
+        u3 -= kt[3, i] * ea[i]
+    u[0], u[1], u[2], u[3] = u0, u1, u2, u3
+
+
+def integrate_xi(xi, xi_before, ea, dt, limit, engage):
+    """The integral block's step after a command: xi += dt e_p, each component clamped to +-limit (m s), xi's
+    value before it into xi_before; not while ||e_p|| > engage (m; inf: always), integral separation.
+    Returns whether xi was integrated."""
+    if not math.sqrt(ea[0] * ea[0] + ea[1] * ea[1] + ea[2] * ea[2]) <= engage:
+        return False
+    for i in range(3):
+        xi_before[i] = xi[i]
+        xi[i] = min(max(xi[i] + dt * ea[i], -limit), limit)
+    return True
 
 
 @dataclass(frozen=True)
@@ -114,6 +190,11 @@ class GameController:
         #: the steady-state hold used for t > horizon (None: the last sample, as before)
         self.hold: HoldGains | None = hold_for_schedule(schedule, limits)
         self._xi_before: np.ndarray | None = None  #: xi before the last command's integration (note_clipped)
+        # the law's arrays: omega* (zeros without the rate-lag block), the hold's K, X_h, U_h (zeros: no hold)
+        n = schedule.K.shape[2]
+        self._w_s = schedule.omega_nom if schedule.omega_nom is not None else np.zeros((len(schedule), 3))
+        h = self.hold
+        self._hold_arrays = (h.K, h.x_ref, h.u_ref) if h is not None else (np.zeros((4, n)), np.zeros(10), np.zeros(4))
 
     @property
     def needs_body_rates(self) -> bool:
@@ -131,35 +212,41 @@ class GameController:
         if self.disturbance_observer is not None:
             self.disturbance_observer.reset()
 
+    def _law_nominal(self, t: float):
+        """K, X*, U*, omega* at t (:func:`game_nominal`, unshifted) and whether the hold is in force."""
+        s, hold = self.schedule, self.hold
+        kt, xn, un, wn = np.empty(s.K.shape[1:]), np.empty(10), np.empty(4), np.empty(3)
+        held = game_nominal(
+            t, float(s.t[0]), s.dt, s.horizon, hold is not None, s.K, s.x_nom, s.u_nom, self._w_s,
+            *self._hold_arrays, kt, xn, un, wn,
+        )  # fmt: skip
+        return kt, xn, un, wn, held
+
+    def _shifted(self, xn, un, wn):
+        """X*, U*, omega* shifted by the observer's estimate (:func:`shift_nominal`), or as they are."""
+        obs = self.disturbance_observer
+        if obs is None:
+            return xn, un, wn
+        xo, uo, wo = np.empty(10), np.empty(4), np.empty(3)
+        shift_nominal(xn, un, wn, obs.d_hat_m_s2, obs.d_dot_hat_m_s3, xo, uo, wo)
+        return xo, uo, wo
+
     def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """K (4, n), X* (10,), U* (4,) at t: the schedule's, or the hold's past the horizon; with a
-        disturbance observer, X* and U* shifted by its current estimate (:func:`shifted_nominal`)."""
-        k, x_nom, u_nom = self._unshifted_nominal(t)
-        obs = self.disturbance_observer
-        if obs is not None:
-            x_nom, u_nom = shifted_nominal(x_nom, u_nom, obs.d_hat_m_s2, obs.d_dot_hat_m_s3)
-        return k, x_nom, u_nom
-
-    def _unshifted_nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self.hold is not None and t > self.schedule.horizon:
-            return self.hold.K, self.hold.x_ref.copy(), self.hold.u_ref.copy()
-        return self.schedule.at(t)
+        disturbance observer, X* and U* shifted by its current estimate (:func:`shift_nominal`)."""
+        kt, xn, un, wn, _ = self._law_nominal(t)
+        xe, ue, _ = self._shifted(xn, un, wn)
+        return kt, xe, ue
 
     def error(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray) -> np.ndarray:
         """e = X - X*(t) with the measured q flipped to q*'s hemisphere, shape (10,)."""
-        _, x_nom, _ = self.nominal(t)
-        return self._error(x_nom, p, v, q)
-
-    @staticmethod
-    def _error(x_nom, p, v, q) -> np.ndarray:
-        e = np.empty(10)
-        e[P] = np.subtract(p, x_nom[P])
-        e[V] = np.subtract(v, x_nom[V])
-        q = np.asarray(q, dtype=float)
-        if q @ x_nom[Q] < 0.0:
-            q = -q
-        e[Q] = q - x_nom[Q]
-        return e
+        kt, xe, ue = self.nominal(t)
+        ea, u = np.empty(10), np.empty(4)
+        game_command(
+            kt[:, :10], xe, ue, np.zeros(3), np.concatenate([p, v, q]).astype(float), self.xi, np.zeros(3),
+            False, False, ea, u,
+        )  # fmt: skip
+        return ea
 
     def command(
         self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray, omega: np.ndarray | None = None
@@ -172,45 +259,25 @@ class GameController:
         obs = self.disturbance_observer
         if obs is not None:
             obs.observe(t, v, float(p[2]))
-            cmd = (
-                self._command_augmented(t, p, v, q, omega) if not self.augmentation.empty else self._command(t, p, v, q)
-            )
-            obs.sent(t, cmd.tau, q)
-            return cmd
-        if not self.augmentation.empty:
-            return self._command_augmented(t, p, v, q, omega)
-        return self._command(t, p, v, q)
-
-    def _command(self, t, p, v, q) -> Command:
-        """U = U* - K e (the paper's eq. 23), clipped when the controller has limits."""
-        k, x_nom, u_nom = self.nominal(t)
-        e = self._error(x_nom, p, v, q)
-        self.last_error = e
-        u = u_nom - k @ e
-        tau, omega = float(u[0]), u[1:4]
-        if self.limits is not None:
-            tau, omega, sat = self.limits.clip(tau, omega)
-            self.last_saturated = sat
-            self.saturation_count += int(sat)
-        return Command(tau=tau, omega=omega)
-
-    def _command_augmented(self, t, p, v, q, omega_meas) -> Command:
-        """U = U* - K e_a, e_a = [e, xi, omega_meas - omega*]; then the anti-windup integration of xi."""
-        aug = self.augmentation
-        k, x_nom, u_nom = self._unshifted_nominal(t)
-        held = self.hold is not None and t > self.schedule.horizon
-        omega_nom = (np.zeros(3) if held else self.schedule.omega_at(t)) if aug.rate_lag else None
-        obs = self.disturbance_observer
+        cmd = self._command(t, p, v, q, omega)
         if obs is not None:
-            w_before = u_nom[1:4].copy()
-            x_nom, u_nom = shifted_nominal(x_nom, u_nom, obs.d_hat_m_s2, obs.d_dot_hat_m_s3)
-            if omega_nom is not None:  # the shift's rates (its d_dot term) are the actual rates' too
-                omega_nom = omega_nom + (u_nom[1:4] - w_before)
-        e = self._error(x_nom, p, v, q)
-        self.last_error = e
-        e_a = augmented_error(e, self.xi, omega_meas, omega_nom, aug)
-        self.last_augmented_error = e_a
-        u = u_nom - k @ e_a
+            obs.sent(t, cmd.tau, q)
+        return cmd
+
+    def _command(self, t, p, v, q, omega_meas) -> Command:
+        """U = U* - K e_a (:func:`game_command`; e_a = e for a version-1 schedule), clipped when the controller
+        has limits; then the integral block's anti-windup integration (:func:`integrate_xi`)."""
+        aug = self.augmentation
+        if aug.rate_lag and omega_meas is None:
+            raise ValueError("this schedule models the rate-loop lag: the controller needs the measured body rates")
+        kt, xn, un, wn, _ = self._law_nominal(t)
+        xe, ue, we = self._shifted(xn, un, wn)
+        ea, u = np.empty(kt.shape[1]), np.empty(4)
+        omega_meas = np.zeros(3) if omega_meas is None else np.asarray(omega_meas, dtype=float)
+        meas = np.concatenate([p, v, q]).astype(float)
+        game_command(kt, xe, ue, we, meas, self.xi, omega_meas, aug.integral, aug.rate_lag, ea, u)
+        self.last_error = ea[:10].copy()
+        self.last_augmented_error = ea
         tau, omega = float(u[0]), u[1:4]
         sat = False
         if self.limits is not None:
@@ -221,12 +288,13 @@ class GameController:
         if aug.integral:
             if sat:
                 self.integrator_frozen_count += 1
-            elif self.integral_engage is not None and float(np.linalg.norm(e[P])) > self.integral_engage:
-                self.integrator_separated_count += 1  # integral separation: far from the curve, no integration
             else:
-                lim = self.integral_limit
-                self._xi_before = self.xi
-                self.xi = np.clip(self.xi + self.dt * e[P], -lim, lim)
+                xi, before = self.xi.copy(), np.empty(3)
+                engage = math.inf if self.integral_engage is None else self.integral_engage
+                if integrate_xi(xi, before, ea, self.dt, self.integral_limit, engage):
+                    self._xi_before, self.xi = before, xi
+                else:
+                    self.integrator_separated_count += 1  # integral separation: far from the curve, no integration
         return Command(tau=tau, omega=omega)
 
     def note_clipped(self, clipped: bool) -> None:

@@ -45,6 +45,8 @@ that acts through the drag) has a hand-written spec there.
 
 from __future__ import annotations
 
+import math
+import types
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar, Optional
@@ -64,6 +66,18 @@ __all__ = [
     "OscillationForm",
     "AccelerationForm",
     "forms_acceleration",
+    "rhs_base",
+    "drag_acceleration",
+    "oscillation_acceleration",
+    "forms_rhs",
+    "gusts_start",
+    "gusts_advance",
+    "rk4_substeps",
+    "rk4_substeps_with",
+    "PackedForms",
+    "pack_forms",
+    "plant_record",
+    "N_PP",
 ]
 
 #: a term's acceleration in float form: a(t, vx, vy, vz, qw, qx, qy, qz) -> (ax, ay, az), world, m/s^2
@@ -250,30 +264,350 @@ class Dynamics:
         a_rest = accel[1:]
 
         def rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz):
-            tau = tau + tb
-            ox, oy, oz = 0.5 * (wx + bx), 0.5 * (wy + by), 0.5 * (wz + bz)  # q' = 1/2 [Q^T; W] omega
-            # z_B(q), third column of R(q)
-            ax = tau * (2.0 * (qx * qz + qw * qy))
-            ay = tau * (2.0 * (qy * qz - qw * qx))
-            az = tau * (qw * qw - qx * qx - qy * qy + qz * qz) - g
+            ax, ay, az, dw, dx, dy, dz = rhs_base(tau + tb, wx + bx, wy + by, wz + bz, qw, qx, qy, qz, g)
             if a_first is not None:
-                dx, dy, dz = a_first(t, vx, vy, vz, qw, qx, qy, qz)
-                ax += dx
-                ay += dy
-                az += dz
+                ex, ey, ez = a_first(t, vx, vy, vz, qw, qx, qy, qz)
+                ax += ex
+                ay += ey
+                az += ez
                 for a_term in a_rest:
-                    dx, dy, dz = a_term(t, vx, vy, vz, qw, qx, qy, qz)
-                    ax += dx
-                    ay += dy
-                    az += dz
-            return (
-                ax,
-                ay,
-                az,
-                -qx * ox - qy * oy - qz * oz,
-                qw * ox - qz * oy + qy * oz,
-                qz * ox + qw * oy - qx * oz,
-                -qy * ox + qx * oy + qw * oz,
-            )
+                    ex, ey, ez = a_term(t, vx, vy, vz, qw, qx, qy, qz)
+                    ax += ex
+                    ay += ey
+                    az += ez
+            return ax, ay, az, dw, dx, dy, dz
 
         return rhs
+
+
+# ------------------------------------------------------------------------------------------------------------
+# The laws as plain functions on floats and arrays: written once, called by the Python classes (uncompiled, or
+# compiled by gameflight.sim.compiled) and by the compiled engine (gameflight.sim.kernel). No Python object
+# inside, outputs preallocated by the caller, so that numba compiles them as they are.
+
+#: the plant's record (one float array, :func:`plant_record`): physics rate (Hz), the rate lags of body x, y, z
+#: and the thrust lag (s, 0: none), ground contact (0/1), the thrust bias tau_D (m/s^2), the rate bias omega_D
+#: (rad/s, body FLU) and the constant force (world, m/s^2) of the disturbance
+PP_PHYS_HZ = 0
+PP_T_WX = 1
+PP_T_WY = 2
+PP_T_WZ = 3
+PP_T_T = 4
+PP_GROUND = 5
+PP_TAU_BIAS = 6
+PP_BX = 7
+PP_BY = 8
+PP_BZ = 9
+PP_FX = 10
+PP_FY = 11
+PP_FZ = 12
+N_PP = 13
+
+
+def rhs_base(tau, wx, wy, wz, qw, qx, qy, qz, g):
+    """Eq. (1b) without a_D and (1c): (ax, ay, az, qw', qx', qy', qz') for the thrust tau (m/s^2) and the body
+    rates (rad/s, body FLU), each with its bias already added."""
+    ox = 0.5 * wx  # q' = 1/2 [Q^T; W] omega
+    oy = 0.5 * wy
+    oz = 0.5 * wz
+    # z_B(q), third column of R(q)
+    ax = tau * (2.0 * (qx * qz + qw * qy))
+    ay = tau * (2.0 * (qy * qz - qw * qx))
+    az = tau * (qw * qw - qx * qx - qy * qy + qz * qz) - g
+    return (
+        ax,
+        ay,
+        az,
+        -qx * ox - qy * oy - qz * oz,
+        qw * ox - qz * oy + qy * oz,
+        qz * ox + qw * oy - qx * oz,
+        -qy * ox + qx * oy + qw * oz,
+    )
+
+
+def drag_acceleration(d0, d1, d2, ux, uy, uz, qw, qx, qy, qz):
+    """:class:`DragForm`'s law: -R(q) D R(q)^T u (world, m/s^2) for the air velocity u (world, m/s) and
+    D = diag(d0, d1, d2) (1/s, body axes)."""
+    r00 = qw * qw + qx * qx - qy * qy - qz * qz
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = qw * qw - qx * qx + qy * qy - qz * qz
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = qw * qw - qx * qx - qy * qy + qz * qz
+    # body-frame air velocity R^T u, scaled by D, rotated back
+    b0 = d0 * (r00 * ux + r10 * uy + r20 * uz)
+    b1 = d1 * (r01 * ux + r11 * uy + r21 * uz)
+    b2 = d2 * (r02 * ux + r12 * uy + r22 * uz)
+    return (
+        -(r00 * b0 + r01 * b1 + r02 * b2),
+        -(r10 * b0 + r11 * b1 + r12 * b2),
+        -(r20 * b0 + r21 * b1 + r22 * b2),
+    )
+
+
+def oscillation_acceleration(t, ax, ay, az, omega, phase):
+    """:class:`OscillationForm`'s law: (ax, ay, az) sin(omega t + phase) (world, m/s^2)."""
+    s = math.sin(omega * t + phase)
+    return ax * s, ay * s, az * s
+
+
+def forms_rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, pp, drag, gw, nd, osc, no):
+    """Eq. (1b), (1c) with a disturbance packed by :func:`pack_forms`: (ax, ay, az, qw', qx', qy', qz').
+
+    ``pp`` the plant's record (its biases and constant force), ``drag`` (ND, 6) [D, w0] of which the first
+    ``nd`` rows, ``gw`` (ND, 3) each drag term's gust velocity at t, ``osc`` (NO, 5) [A, omega, phase]."""
+    ax, ay, az, dw, dx, dy, dz = rhs_base(
+        tau + pp[PP_TAU_BIAS], wx + pp[PP_BX], wy + pp[PP_BY], wz + pp[PP_BZ], qw, qx, qy, qz, g
+    )
+    for i in range(nd):
+        ex, ey, ez = drag_acceleration(
+            drag[i, 0], drag[i, 1], drag[i, 2],
+            vx - drag[i, 3] - gw[i, 0], vy - drag[i, 4] - gw[i, 1], vz - drag[i, 5] - gw[i, 2],
+            qw, qx, qy, qz,
+        )  # fmt: skip
+        ax += ex
+        ay += ey
+        az += ez
+    if pp[PP_FX] != 0.0 or pp[PP_FY] != 0.0 or pp[PP_FZ] != 0.0:
+        ax += pp[PP_FX]
+        ay += pp[PP_FY]
+        az += pp[PP_FZ]
+    for i in range(no):
+        ex, ey, ez = oscillation_acceleration(t, osc[i, 0], osc[i, 1], osc[i, 2], osc[i, 3], osc[i, 4])
+        ax += ex
+        ay += ey
+        az += ez
+    return ax, ay, az, dw, dx, dy, dz
+
+
+def gusts_start(t, h2, gust, ngust, nd, gsc, out):
+    """At the start of a plant step (time t, half substep h2): each gust mode's (sin, cos) of its phase
+    omega t + phi and of its half-substep advance omega h2 into gsc (4, ND, 3, K); out[i, axis] = the gust
+    velocity of drag term i at t (m/s, world): sum_m amp sin(omega t + phi). ``gust`` (ND, 3, K, 3)
+    [amp, omega, phase], ``ngust`` (ND,) the modes of each term."""
+    for i in range(nd):
+        for axis in range(3):
+            total = 0.0
+            for m in range(ngust[i]):
+                om = gust[i, axis, m, 1]
+                s0 = math.sin(om * t + gust[i, axis, m, 2])
+                gsc[0, i, axis, m] = s0
+                gsc[1, i, axis, m] = math.cos(om * t + gust[i, axis, m, 2])
+                gsc[2, i, axis, m] = math.sin(om * h2)
+                gsc[3, i, axis, m] = math.cos(om * h2)
+                total += gust[i, axis, m, 0] * s0
+            out[i, axis] = total
+
+
+def gusts_advance(gust, ngust, nd, gsc, half, full):
+    """One substep on: the gust velocities at t + h/2 into half, at t + h into full (the phases rotated by
+    omega h/2 twice: sin(a + d) = sin a cos d + cos a sin d; exact to rounding, re-anchored every plant step)."""
+    for i in range(nd):
+        for axis in range(3):
+            th = 0.0
+            tf = 0.0
+            for m in range(ngust[i]):
+                sa, ca = gsc[0, i, axis, m], gsc[1, i, axis, m]
+                sd, cd = gsc[2, i, axis, m], gsc[3, i, axis, m]
+                sh = sa * cd + ca * sd
+                ch = ca * cd - sa * sd
+                sf = sh * cd + ch * sd
+                cf = ch * cd - sh * sd
+                gsc[0, i, axis, m] = sf
+                gsc[1, i, axis, m] = cf
+                amp = gust[i, axis, m, 0]
+                th += amp * sh
+                tf += amp * sf
+            half[i, axis] = th
+            full[i, axis] = tf
+
+
+def rk4_substeps(x, t, n, h, tau_c, wxc, wyc, wzc, pp, g, drag, gust, ngust, nd, osc, no, gbuf, gsc):
+    """``n`` RK4 substeps of length ``h`` from time t of eq. (1) (:func:`forms_rhs`) and the actuator lags,
+    the clipped command (tau_c m/s^2, omega_c rad/s body) held; x (14,) [p, v, q, omega_a, tau_a] in place.
+
+    The lags (the plant's record ``pp``) are linear with a held input, so their stage values are computed
+    alongside; an axis without a lag has its command as its actual value. The quaternion is renormalised
+    and the ground (``pp[PP_GROUND]``: the vehicle cannot sink below z = 0) applied after each substep.
+    ``gbuf`` (3, ND, 3), ``gsc`` (4, ND, 3, K): the gusts' scratch (:func:`gusts_start`)."""
+    t_wx, t_wy, t_wz, t_t = pp[PP_T_WX], pp[PP_T_WY], pp[PP_T_WZ], pp[PP_T_T]
+    lag_w = t_wx > 0.0 or t_wy > 0.0 or t_wz > 0.0
+    lag_t = t_t > 0.0
+    # per axis; an axis without a lag has inv 0 and starts at its command, so it stays there
+    inv_x = 1.0 / t_wx if t_wx > 0.0 else 0.0
+    inv_y = 1.0 / t_wy if t_wy > 0.0 else 0.0
+    inv_z = 1.0 / t_wz if t_wz > 0.0 else 0.0
+    inv_t = 1.0 / t_t if lag_t else 0.0
+    ground = pp[PP_GROUND] != 0.0
+    px, py, pz = x[0], x[1], x[2]
+    vx, vy, vz = x[3], x[4], x[5]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz, ta = x[10], x[11], x[12], x[13]
+    if not t_wx > 0.0:
+        wx = wxc
+    if not t_wy > 0.0:
+        wy = wyc
+    if not t_wz > 0.0:
+        wz = wzc
+    if not lag_t:
+        ta = tau_c
+    # stage values of the actuators; constant (the command) without lags
+    wx2 = wx3 = wx4 = wx
+    wy2 = wy3 = wy4 = wy
+    wz2 = wz3 = wz4 = wz
+    ta2 = ta3 = ta4 = ta
+    e1x = e1y = e1z = e2x = e2y = e2z = e3x = e3y = e3z = 0.0
+    f1 = f2 = f3 = 0.0
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    gusty = False
+    for i in range(nd):
+        gusty = gusty or ngust[i] > 0
+    if gusty:
+        gusts_start(t, h2, gust, ngust, nd, gsc, gbuf[0])
+    else:
+        gbuf[:, :, :] = 0.0
+    for _ in range(n):
+        if gusty:
+            gusts_advance(gust, ngust, nd, gsc, gbuf[1], gbuf[2])
+        if lag_w:
+            e1x, e1y, e1z = (wxc - wx) * inv_x, (wyc - wy) * inv_y, (wzc - wz) * inv_z
+            wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
+            e2x, e2y, e2z = (wxc - wx2) * inv_x, (wyc - wy2) * inv_y, (wzc - wz2) * inv_z
+            wx3, wy3, wz3 = wx + h2 * e2x, wy + h2 * e2y, wz + h2 * e2z
+            e3x, e3y, e3z = (wxc - wx3) * inv_x, (wyc - wy3) * inv_y, (wzc - wz3) * inv_z
+            wx4, wy4, wz4 = wx + h * e3x, wy + h * e3y, wz + h * e3z
+        if lag_t:
+            f1 = (tau_c - ta) * inv_t
+            ta2 = ta + h2 * f1
+            f2 = (tau_c - ta2) * inv_t
+            ta3 = ta + h2 * f2
+            f3 = (tau_c - ta3) * inv_t
+            ta4 = ta + h * f3
+        a1x, a1y, a1z, d1w, d1x, d1y, d1z = forms_rhs(
+            t, vx, vy, vz, qw, qx, qy, qz, ta, wx, wy, wz, g, pp, drag, gbuf[0], nd, osc, no
+        )
+        v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
+        a2x, a2y, a2z, d2w, d2x, d2y, d2z = forms_rhs(
+            t + h2, v2x, v2y, v2z, qw + h2 * d1w, qx + h2 * d1x, qy + h2 * d1y, qz + h2 * d1z,
+            ta2, wx2, wy2, wz2, g, pp, drag, gbuf[1], nd, osc, no,
+        )  # fmt: skip
+        v3x, v3y, v3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
+        a3x, a3y, a3z, d3w, d3x, d3y, d3z = forms_rhs(
+            t + h2, v3x, v3y, v3z, qw + h2 * d2w, qx + h2 * d2x, qy + h2 * d2y, qz + h2 * d2z,
+            ta3, wx3, wy3, wz3, g, pp, drag, gbuf[1], nd, osc, no,
+        )  # fmt: skip
+        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+        a4x, a4y, a4z, d4w, d4x, d4y, d4z = forms_rhs(
+            t + h, v4x, v4y, v4z, qw + h * d3w, qx + h * d3x, qy + h * d3y, qz + h * d3z,
+            ta4, wx4, wy4, wz4, g, pp, drag, gbuf[2], nd, osc, no,
+        )  # fmt: skip
+        # combine (p' = v at each stage)
+        px += h6 * (vx + 2.0 * (v2x + v3x) + v4x)
+        py += h6 * (vy + 2.0 * (v2y + v3y) + v4y)
+        pz += h6 * (vz + 2.0 * (v2z + v3z) + v4z)
+        vx += h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
+        vy += h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
+        vz += h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
+        qw += h6 * (d1w + 2.0 * (d2w + d3w) + d4w)
+        qx += h6 * (d1x + 2.0 * (d2x + d3x) + d4x)
+        qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
+        qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
+        if lag_w:
+            e4x, e4y, e4z = (wxc - wx4) * inv_x, (wyc - wy4) * inv_y, (wzc - wz4) * inv_z
+            wx += h6 * (e1x + 2.0 * (e2x + e3x) + e4x)
+            wy += h6 * (e1y + 2.0 * (e2y + e3y) + e4y)
+            wz += h6 * (e1z + 2.0 * (e2z + e3z) + e4z)
+        if lag_t:
+            f4 = (tau_c - ta4) * inv_t
+            ta += h6 * (f1 + 2.0 * (f2 + f3) + f4)
+        if gusty:
+            gbuf[0, :, :] = gbuf[2]
+        qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw *= qn
+        qx *= qn
+        qy *= qn
+        qz *= qn
+        if ground and pz < 0.0:
+            pz = 0.0
+            if vz < 0.0:
+                vz = 0.0
+        t += h
+    x[0], x[1], x[2] = px, py, pz
+    x[3], x[4], x[5] = vx, vy, vz
+    x[6], x[7], x[8], x[9] = qw, qx, qy, qz
+    x[10], x[11], x[12], x[13] = wx, wy, wz, ta
+
+
+def rk4_substeps_with(rhs):
+    """:func:`rk4_substeps` with ``rhs`` (the signature of :func:`forms_rhs`) in place of :func:`forms_rhs`: the
+    same RK4 for a disturbance the packed forms do not hold (a term without :meth:`Term.acceleration_forms`),
+    in Python."""
+    glb = dict(rk4_substeps.__globals__)
+    glb["forms_rhs"] = rhs
+    return types.FunctionType(rk4_substeps.__code__, glb, rk4_substeps.__name__)
+
+
+@dataclass(frozen=True)
+class PackedForms:
+    """A disturbance's forms as the arrays of :func:`forms_rhs` (built by :func:`pack_forms`, the one place)."""
+
+    drag: np.ndarray  #: (ND, 6) [D (1/s), w0 (m/s)], ND >= 1
+    gust: np.ndarray  #: (ND, 3, K, 3) [amp m/s, omega rad/s, phase rad], K >= 1
+    ngust: np.ndarray  #: (ND,) int64, the modes of each drag term
+    nd: int  #: drag terms in use
+    osc: np.ndarray  #: (NO, 5) [A (m/s^2), omega rad/s, phase rad], NO >= 1
+    no: int  #: oscillations in use
+    force: tuple[float, float, float]  #: the constant forces summed (world, m/s^2)
+
+
+def pack_forms(forms) -> PackedForms:
+    """The arrays of a tuple of :data:`AccelerationForm`."""
+    drags = [f for f in forms if isinstance(f, DragForm)]
+    oscs = [f for f in forms if isinstance(f, OscillationForm)]
+    kmax = max([1] + [len(f.gust_modes[0]) for f in drags])
+    drag = np.zeros((max(1, len(drags)), 6))
+    gust = np.zeros((max(1, len(drags)), 3, kmax, 3))
+    ngust = np.zeros(max(1, len(drags)), dtype=np.int64)
+    osc = np.zeros((max(1, len(oscs)), 5))
+    force = [0.0, 0.0, 0.0]
+    for f in forms:
+        if isinstance(f, ForceForm):
+            for i in range(3):
+                force[i] += f.per_mass_m_s2[i]
+        elif not isinstance(f, DragForm | OscillationForm):
+            raise TypeError(f"not an acceleration form: {f!r}")
+    for i, f in enumerate(drags):
+        drag[i, 0:3] = f.d_per_s
+        drag[i, 3:6] = f.wind_m_s
+        ngust[i] = len(f.gust_modes[0])
+        for axis in range(3):
+            for m, mode in enumerate(f.gust_modes[axis]):
+                gust[i, axis, m] = mode
+    for i, f in enumerate(oscs):
+        osc[i, 0:3] = f.amplitude_m_s2
+        osc[i, 3], osc[i, 4] = f.omega_rad_s, f.phase_rad
+    return PackedForms(drag, gust, ngust, len(drags), osc, len(oscs), tuple(force))
+
+
+def plant_record(
+    physics_rate_hz: float,
+    rate_time_constants_s: tuple[float, float, float],
+    thrust_time_constant_s: float,
+    ground: bool,
+    disturbance: Disturbance,
+    force: tuple[float, float, float],
+) -> np.ndarray:
+    """The plant's record (N_PP,) (the ``PP_*`` columns): the one place it is built."""
+    pp = np.zeros(N_PP)
+    pp[PP_PHYS_HZ] = physics_rate_hz
+    pp[PP_T_WX], pp[PP_T_WY], pp[PP_T_WZ] = rate_time_constants_s
+    pp[PP_T_T] = thrust_time_constant_s
+    pp[PP_GROUND] = float(bool(ground))
+    pp[PP_TAU_BIAS] = disturbance.thrust_bias_m_s2
+    pp[PP_BX], pp[PP_BY], pp[PP_BZ] = disturbance.rate_bias_rad_s
+    pp[PP_FX], pp[PP_FY], pp[PP_FZ] = force
+    return pp

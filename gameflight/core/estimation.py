@@ -8,14 +8,66 @@ Pure numpy, no I/O.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from gameflight.core.quat import quat_conj, quat_mul
 from gameflight.errors import InputError
 
-__all__ = ["SavitzkyGolayVelocity", "savgol_velocity", "body_rate_between", "BodyRateFromAttitude"]
+__all__ = [
+    "SavitzkyGolayVelocity",
+    "savgol_velocity",
+    "polyfit_velocity",
+    "sg_push",
+    "sg_velocity",
+    "body_rate_between",
+    "BodyRateFromAttitude",
+]
+
+
+def polyfit_velocity(t_s, p, n, degree, out):
+    """The law of :func:`savgol_velocity` on arrays: the first n samples of t_s (s) and p (rows, any unit u),
+    the velocity (u/s) at the n-th into out (p.shape[1],)."""
+    tt = t_s[:n] - t_s[n - 1]
+    scale = max(-tt[0], 1e-9)  # conditions the Vandermonde matrix: s in [-1, 0]
+    vander = np.empty((n, degree + 1))  # columns 1, s, s^2, ...
+    for i in range(n):
+        s = tt[i] / scale
+        v = 1.0
+        for j in range(degree + 1):
+            vander[i, j] = v
+            v = v * s
+    coef = np.linalg.lstsq(vander, np.ascontiguousarray(p[:n]), -1.0)[0]
+    for c in range(p.shape[1]):
+        out[c] = coef[1, c] / scale
+
+
+def sg_push(buf, n, t_s, px, py, pz):
+    """Add the sample p(t) (m, at ``t_s`` s) to the window buf (W, 4) [t, p] holding n samples, oldest first (a
+    repeated or older stamp replaces the newest; a full window drops its oldest); returns the samples held."""
+    w = buf.shape[0]
+    if n > 0 and t_s <= buf[n - 1, 0]:
+        slot = n - 1
+    elif n >= w:
+        for i in range(w - 1):
+            for c in range(4):
+                buf[i, c] = buf[i + 1, c]
+        slot = w - 1
+    else:
+        slot = n
+        n += 1
+    buf[slot, 0], buf[slot, 1], buf[slot, 2], buf[slot, 3] = t_s, px, py, pz
+    return n
+
+
+def sg_velocity(buf, n, polyorder, out):
+    """The velocity (3,) (m/s) at the newest of the n samples of the window buf (W, 4) into out: the fit of
+    :meth:`SavitzkyGolayVelocity.degree` (none with one sample, a line while the window fills)."""
+    w = buf.shape[0]
+    d = 0 if n <= 1 else (polyorder if n >= w else 1)
+    if d == 0:
+        out[0], out[1], out[2] = 0.0, 0.0, 0.0
+        return
+    polyfit_velocity(buf[:, 0], buf[:, 1:4], n, d, out)
 
 
 def savgol_velocity(t_s: np.ndarray, p: np.ndarray, degree: int) -> np.ndarray:
@@ -42,11 +94,11 @@ def savgol_velocity(t_s: np.ndarray, p: np.ndarray, degree: int) -> np.ndarray:
     -------
     np.ndarray, shape (m,), u/s
     """
-    tt = np.asarray(t_s, dtype=float) - float(t_s[-1])
-    scale = max(-tt[0], 1e-9)  # conditions the Vandermonde matrix: s in [-1, 0]
-    vander = np.vander(tt / scale, degree + 1, increasing=True)  # columns 1, s, s^2, ...
-    coef, *_ = np.linalg.lstsq(vander, np.asarray(p, dtype=float), rcond=None)
-    return coef[1] / scale
+    t = np.asarray(t_s, dtype=float)
+    pts = np.asarray(p, dtype=float)
+    out = np.empty(pts.shape[1])
+    polyfit_velocity(t, pts, len(t), int(degree), out)
+    return out
 
 
 class SavitzkyGolayVelocity:
@@ -85,12 +137,12 @@ class SavitzkyGolayVelocity:
         if polyorder < 1 or window < polyorder + 1:
             raise InputError(f"Savitzky-Golay filter needs 1 <= polyorder < window (got {polyorder}, {window})")
         self.window, self.polyorder = int(window), int(polyorder)
-        self._t: deque[float] = deque(maxlen=self.window)
-        self._p: deque[np.ndarray] = deque(maxlen=self.window)
+        self._buf = np.zeros((self.window, 4))  #: the window [t, p], oldest first (:func:`sg_push`)
+        self._n = 0
 
     def __len__(self) -> int:
         """Number of samples held (at most ``window``)."""
-        return len(self._t)
+        return self._n
 
     def degree(self, n: int) -> int:
         """Degree of the fit with ``n`` samples held (0: no fit, the velocity is zero); see the class table."""
@@ -99,21 +151,15 @@ class SavitzkyGolayVelocity:
         return self.polyorder if n >= self.window else 1
 
     def reset(self) -> None:
-        self._t.clear()
-        self._p.clear()
+        self._n = 0
 
     def update(self, t_s: float, p: np.ndarray) -> np.ndarray:
         """Add the sample p(t) (shape (3,), m, at ``t_s`` s) and return the velocity at it (shape (3,), m/s)."""
-        if self._t and t_s <= self._t[-1]:
-            self._t[-1], self._p[-1] = float(t_s), np.array(p, dtype=float)
-        else:
-            self._t.append(float(t_s))
-            self._p.append(np.array(p, dtype=float))
-        n = len(self._t)
-        d = self.degree(n)
-        if d == 0:
-            return np.zeros(len(self._p[-1]))
-        return savgol_velocity(np.fromiter(self._t, float, n), np.stack(self._p), d)
+        px, py, pz = (float(c) for c in p)
+        self._n = sg_push(self._buf, self._n, float(t_s), px, py, pz)
+        out = np.empty(3)
+        sg_velocity(self._buf, self._n, self.polyorder, out)
+        return out
 
 
 def body_rate_between(q0: np.ndarray, q1: np.ndarray, dt_s: float) -> np.ndarray:

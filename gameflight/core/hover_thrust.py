@@ -39,6 +39,8 @@ import enum
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from gameflight.core.state import G_STANDARD
 
 __all__ = [
@@ -135,6 +137,154 @@ class HoverThrustStep:
     status: HoverThrustStatus
 
 
+#: the filter's state (one float array, :attr:`HoverThrustEstimator.state`): Th, P, the measurement variance,
+#: the residual's and the signed test ratio's low-pass, the fused running time (s), since when validity is
+#: pending (s; nan: not pending), valid, ever valid, the last test ratio
+HT_TH = 0
+HT_VAR = 1
+HT_ACC_VAR = 2
+HT_RES_LPF = 3
+HT_SR_LPF = 4
+HT_RUN = 5
+HT_VALID_SINCE = 6
+HT_VALID = 7
+HT_EVER_VALID = 8
+HT_LAST_RATIO = 9
+N_HT = 10
+
+#: the filter's parameters (one float array, :func:`hover_parameters`): :class:`HoverThrustConfig`'s numbers
+#: and the bounds Th_min, Th_max
+HP_HT_NOISE = 0
+HP_ACC_GATE = 1
+HP_VXY_THR = 2
+HP_VZ_THR = 3
+HP_G = 4
+HP_ACC_VAR_MIN = 5
+HP_ACC_VAR_MAX = 6
+HP_ADAPTIVE = 7
+HP_NOISE_TC = 8
+HP_LPF_TC = 9
+HP_RECOVERY_RATIO = 10
+HP_RECOVERY_FACTOR = 11
+HP_VAR_MIN = 12
+HP_VAR_MAX = 13
+HP_VALID_VAR = 14
+HP_VALID_HYST = 15
+HP_CONVERGE_TIMEOUT = 16
+HP_DT_MIN = 17
+HP_DT_MAX = 18
+HP_BOUND_TOL = 19
+HP_TH_MIN = 20
+HP_TH_MAX = 21
+N_HP = 22
+
+#: :func:`hover_status`'s codes, in the order of :class:`HoverThrustStatus` (0: no estimator)
+_STATUS_BY_CODE = (
+    None,
+    HoverThrustStatus.CONVERGING,
+    HoverThrustStatus.VALID,
+    HoverThrustStatus.PINNED_LOW,
+    HoverThrustStatus.PINNED_HIGH,
+    HoverThrustStatus.NEVER_CONVERGED,
+)
+
+
+def hover_parameters(config: HoverThrustConfig, th_min: float, th_max: float) -> np.ndarray:
+    """The parameter array (N_HP,) of a configuration and its bounds: the one place it is built."""
+    c = config
+    hp = np.empty(N_HP)
+    hp[HP_HT_NOISE], hp[HP_ACC_GATE], hp[HP_VXY_THR], hp[HP_VZ_THR], hp[HP_G] = (
+        c.ht_noise, c.acc_gate, c.vxy_thr, c.vz_thr, c.g,
+    )  # fmt: skip
+    hp[HP_ACC_VAR_MIN], hp[HP_ACC_VAR_MAX], hp[HP_ADAPTIVE] = c.acc_var_min, c.acc_var_max, float(c.adaptive_noise)
+    hp[HP_NOISE_TC], hp[HP_LPF_TC] = c.noise_learning_time_constant_s, c.lpf_time_constant_s
+    hp[HP_RECOVERY_RATIO], hp[HP_RECOVERY_FACTOR] = c.recovery_ratio, c.recovery_factor
+    hp[HP_VAR_MIN], hp[HP_VAR_MAX], hp[HP_VALID_VAR] = c.var_min, c.var_max, c.valid_var
+    hp[HP_VALID_HYST], hp[HP_CONVERGE_TIMEOUT] = c.valid_hysteresis_s, c.converge_timeout_s
+    hp[HP_DT_MIN], hp[HP_DT_MAX], hp[HP_BOUND_TOL] = c.dt_min, c.dt_max, c.bound_tolerance
+    hp[HP_TH_MIN], hp[HP_TH_MAX] = th_min, th_max
+    return hp
+
+
+def hover_status(st, hp):
+    """The status of the state st (N_HT,) as a code: 1 converging, 2 valid, 3 pinned low, 4 pinned high,
+    5 never converged (:class:`HoverThrustStatus`, module docstring)."""
+    th = st[HT_TH]
+    if th <= hp[HP_TH_MIN] + hp[HP_BOUND_TOL]:
+        return 3
+    if th >= hp[HP_TH_MAX] - hp[HP_BOUND_TOL]:
+        return 4
+    if st[HT_VALID] != 0.0:
+        return 2
+    if st[HT_RUN] >= hp[HP_CONVERGE_TIMEOUT] and st[HT_EVER_VALID] == 0.0:
+        return 5
+    return 1
+
+
+def hover_update(st, hp, dt, thrust_up, acc_up, v_xy, v_z, out):
+    """One predict + fuse step of the filter (module docstring) on the state st (N_HT,) with the parameters hp
+    (N_HP,); out (6,) gets [fused, innovation, innovation variance, test ratio, gain, H] of the step. Returns
+    whether it ran (dt within (dt_min, dt_max) and finite inputs)."""
+    if not (hp[HP_DT_MIN] < dt < hp[HP_DT_MAX]) or not (math.isfinite(thrust_up) and math.isfinite(acc_up)):
+        return False
+    g = hp[HP_G]
+    var_min, var_max = hp[HP_VAR_MIN], hp[HP_VAR_MAX]
+    st[HT_RUN] += dt
+    st[HT_VAR] = min(max(st[HT_VAR] + (hp[HP_HT_NOISE] * dt) ** 2, var_min), var_max)  # predict
+    th = st[HT_TH]
+    p = st[HT_VAR]
+    hh = -g * thrust_up / (th * th)
+    s = max(1.0, abs(v_z) - hp[HP_VZ_THR] + 1.0, abs(v_xy) - hp[HP_VXY_THR] + 1.0)  # the speed scale of R
+    r_noise = st[HT_ACC_VAR] * s * s
+    innov_var = max(hh * hh * p + r_noise, r_noise)
+    innov = acc_up - (g * thrust_up / th - g)
+    gain = p * hh / innov_var
+    ratio = innov * innov / (hp[HP_ACC_GATE] ** 2 * innov_var)
+    fused = ratio < 1.0
+    residual = innov
+    if fused:
+        st[HT_TH] = min(max(th + gain * innov, hp[HP_TH_MIN]), hp[HP_TH_MAX])
+        st[HT_VAR] = min(max(p - gain * hh * p, var_min), var_max)
+        residual = acc_up - (g * thrust_up / st[HT_TH] - g)  # Th changed: residual != innovation
+    elif abs(st[HT_SR_LPF]) > hp[HP_RECOVERY_RATIO]:
+        st[HT_VAR] = min(max(p + hp[HP_RECOVERY_FACTOR] * (hp[HP_HT_NOISE] * dt) ** 2, var_min), var_max)
+    a_lpf = dt / (hp[HP_LPF_TC] + dt)
+    signed = math.copysign(min(ratio, 1.0), innov)
+    st[HT_SR_LPF] += a_lpf * (signed - st[HT_SR_LPF])
+    st[HT_RES_LPF] += a_lpf * (residual - st[HT_RES_LPF])
+    if hp[HP_ADAPTIVE] != 0.0:
+        a_r = dt / (hp[HP_NOISE_TC] + dt)
+        res_nb = residual - st[HT_RES_LPF]
+        target = res_nb * res_nb + hh * hh * st[HT_VAR]
+        st[HT_ACC_VAR] = min(max((1.0 - a_r) * st[HT_ACC_VAR] + a_r * target, hp[HP_ACC_VAR_MIN]), hp[HP_ACC_VAR_MAX])
+    st[HT_LAST_RATIO] = ratio
+    # validity: P below valid_var with the measurement passing the gate, held valid_hysteresis_s; PX4 drops
+    # validity only outside the run condition (a single gated sample keeps it)
+    candidate = st[HT_VAR] < hp[HP_VALID_VAR] and ratio < 1.0
+    if not candidate:
+        st[HT_VALID_SINCE] = math.nan
+        if st[HT_VAR] >= hp[HP_VALID_VAR]:
+            st[HT_VALID] = 0.0
+    elif st[HT_VALID] == 0.0:
+        if math.isnan(st[HT_VALID_SINCE]):
+            st[HT_VALID_SINCE] = st[HT_RUN]
+        if st[HT_RUN] - st[HT_VALID_SINCE] >= hp[HP_VALID_HYST] - 1e-12:
+            st[HT_VALID] = 1.0
+            st[HT_EVER_VALID] = 1.0
+    out[0], out[1], out[2], out[3], out[4], out[5] = 1.0 if fused else 0.0, innov, innov_var, ratio, gain, hh
+    return True
+
+
+def _state_field(index: int, doc: str, kind=float):
+    def get(self):
+        return kind(self.state[index])
+
+    def put(self, value):
+        self.state[index] = float(value)
+
+    return property(get, put, doc=doc)
+
+
 class HoverThrustEstimator:
     """One-state hover-throttle Kalman filter (see the module docstring for every equation).
 
@@ -143,7 +293,20 @@ class HoverThrustEstimator:
     hover_throttle : the seed, e.g. the vehicle's configured hover throttle (PX4's MPC_THR_HOVER);
         normalised 0..1. The bounds are ``hover_thrust_bounds(seed, config.thr_range)``.
     config : :class:`HoverThrustConfig` (PX4 defaults if omitted)
+
+    Its state is one array, :attr:`state` (the ``HT_*`` layout), stepped by :func:`hover_update` with the
+    parameters :attr:`params` (the compiled engine steps the same function on its own copy).
     """
+
+    hover_thrust = _state_field(HT_TH, "Th, the hover throttle estimate (normalised)")
+    var = _state_field(HT_VAR, "P, its variance")
+    acc_var = _state_field(HT_ACC_VAR, "the measurement variance, (m/s^2)^2")
+    residual_lpf = _state_field(HT_RES_LPF, "the residual's low-pass, m/s^2")
+    signed_ratio_lpf = _state_field(HT_SR_LPF, "the signed test ratio's low-pass")
+    run_time_s = _state_field(HT_RUN, "fused running time, s")
+    valid = _state_field(HT_VALID, "the estimate is valid", bool)
+    ever_valid = _state_field(HT_EVER_VALID, "it was valid once", bool)
+    last_test_ratio = _state_field(HT_LAST_RATIO, "the last step's test ratio")
 
     def __init__(self, hover_throttle: float, config: HoverThrustConfig | None = None):
         self.config = config or HoverThrustConfig()
@@ -151,22 +314,26 @@ class HoverThrustEstimator:
             raise ValueError(f"the hover throttle seed must be in (0, 1), got {hover_throttle!r}")
         self.seed = float(hover_throttle)
         self.th_min, self.th_max = hover_thrust_bounds(self.seed, self.config.thr_range)
+        self.params = hover_parameters(self.config, self.th_min, self.th_max)
+        self.state = np.zeros(N_HT)
+        self._out = np.zeros(6)
         self.reset()
 
     # ---- state ----------------------------------------------------------------
     def reset(self) -> None:
         """Back to the seed (PX4 does this on disarm): Th = clamp(seed, 0.1, 0.9), P = ht_err_init^2."""
         c = self.config
+        self.state[:] = 0.0
         self.hover_thrust = min(max(self.seed, 0.1), 0.9)
         self.var = c.ht_err_init**2
         self.acc_var = c.acc_var_init
-        self.residual_lpf = 0.0
-        self.signed_ratio_lpf = 0.0
-        self.run_time_s = 0.0
-        self._valid_since: float | None = None
-        self.valid = False
-        self.ever_valid = False
+        self.state[HT_VALID_SINCE] = math.nan
         self.last_test_ratio = math.inf
+
+    @property
+    def _valid_since(self) -> float | None:
+        v = float(self.state[HT_VALID_SINCE])
+        return None if math.isnan(v) else v
 
     @property
     def std(self) -> float:
@@ -183,16 +350,7 @@ class HoverThrustEstimator:
 
     @property
     def status(self) -> HoverThrustStatus:
-        c = self.config
-        if self.hover_thrust <= self.th_min + c.bound_tolerance:
-            return HoverThrustStatus.PINNED_LOW
-        if self.hover_thrust >= self.th_max - c.bound_tolerance:
-            return HoverThrustStatus.PINNED_HIGH
-        if self.valid:
-            return HoverThrustStatus.VALID
-        if self.run_time_s >= c.converge_timeout_s and not self.ever_valid:
-            return HoverThrustStatus.NEVER_CONVERGED
-        return HoverThrustStatus.CONVERGING
+        return _STATUS_BY_CODE[hover_status(self.state, self.params)]
 
     # ---- the filter -------------------------------------------------------------
     def predict(self, dt: float) -> None:
@@ -207,7 +365,7 @@ class HoverThrustEstimator:
     def update(
         self, dt: float, thrust_up: float, acc_up: float, v_xy: float = 0.0, v_z: float = 0.0
     ) -> HoverThrustStep:
-        """One predict + fuse step.
+        """One predict + fuse step (:func:`hover_update`).
 
         Parameters
         ----------
@@ -216,56 +374,15 @@ class HoverThrustEstimator:
         acc_up : z, measured kinematic vertical acceleration, world z up, m/s^2
         v_xy, v_z : horizontal speed and vertical velocity, m/s (for the speed scale of R)
         """
-        c = self.config
-        if not (c.dt_min < dt < c.dt_max) or not (math.isfinite(thrust_up) and math.isfinite(acc_up)):
+        out = self._out
+        ran = hover_update(
+            self.state, self.params, float(dt), float(thrust_up), float(acc_up), float(v_xy), float(v_z), out
+        )
+        if not ran:
             return HoverThrustStep(
                 False, False, math.nan, math.nan, math.nan, math.nan, math.nan, self.hover_thrust, self.var, self.status
             )
-        self.run_time_s += dt
-        self.predict(dt)
-        th = self.hover_thrust
-        p = self.var
-        H = -c.g * thrust_up / (th * th)
-        s = self.speed_scale(v_xy, v_z)
-        r_noise = self.acc_var * s * s
-        innov_var = max(H * H * p + r_noise, r_noise)
-        innov = acc_up - (c.g * thrust_up / th - c.g)
-        gain = p * H / innov_var
-        ratio = innov * innov / (c.acc_gate**2 * innov_var)
-        fused = ratio < 1.0
-        residual = innov
-        if fused:
-            self.hover_thrust = min(max(th + gain * innov, self.th_min), self.th_max)
-            self.var = min(max(p - gain * H * p, c.var_min), c.var_max)
-            residual = acc_up - (c.g * thrust_up / self.hover_thrust - c.g)  # Th changed: residual != innovation
-        elif abs(self.signed_ratio_lpf) > c.recovery_ratio:
-            self.var = min(max(p + c.recovery_factor * (c.ht_noise * dt) ** 2, c.var_min), c.var_max)
-        a_lpf = dt / (c.lpf_time_constant_s + dt)
-        signed = math.copysign(min(ratio, 1.0), innov)
-        self.signed_ratio_lpf += a_lpf * (signed - self.signed_ratio_lpf)
-        self.residual_lpf += a_lpf * (residual - self.residual_lpf)
-        if c.adaptive_noise:
-            a_r = dt / (c.noise_learning_time_constant_s + dt)
-            res_nb = residual - self.residual_lpf
-            target = res_nb * res_nb + H * H * self.var
-            self.acc_var = min(max((1.0 - a_r) * self.acc_var + a_r * target, c.acc_var_min), c.acc_var_max)
-        self.last_test_ratio = ratio
-        self._update_validity(ratio)
-        return HoverThrustStep(True, fused, innov, innov_var, ratio, gain, H, self.hover_thrust, self.var, self.status)
-
-    def _update_validity(self, ratio: float) -> None:
-        c = self.config
-        candidate = self.var < c.valid_var and ratio < 1.0
-        if not candidate:
-            self._valid_since = None
-            # PX4 drops validity only outside the run condition; a single gated sample keeps it
-            if self.var >= c.valid_var:
-                self.valid = False
-            return
-        if self.valid:
-            return
-        if self._valid_since is None:
-            self._valid_since = self.run_time_s
-        if self.run_time_s - self._valid_since >= c.valid_hysteresis_s - 1e-12:
-            self.valid = True
-            self.ever_valid = True
+        fused, innov, innov_var, ratio, gain, hh = (float(c) for c in out)
+        return HoverThrustStep(
+            True, fused != 0.0, innov, innov_var, ratio, gain, hh, self.hover_thrust, self.var, self.status
+        )

@@ -41,17 +41,31 @@ Pure arithmetic; no clock, no I/O.
 
 from __future__ import annotations
 
-import bisect
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from gameflight.core.hover_thrust import HoverThrustEstimator, HoverThrustStatus, HoverThrustStep
+from gameflight.core.hover_thrust import (
+    HoverThrustEstimator,
+    HoverThrustStatus,
+    HoverThrustStep,
+    hover_status,
+    hover_update,
+)
 from gameflight.core.state import G_STANDARD
 
-__all__ = ["ThrustMap", "HoverEstimateSummary", "STATUS_CODES", "true_hover_throttle", "vertical_acceleration"]
+__all__ = [
+    "ThrustMap",
+    "HoverEstimateSummary",
+    "STATUS_CODES",
+    "true_hover_throttle",
+    "vertical_acceleration",
+    "map_sent",
+    "map_measure",
+    "map_state_reset",
+    "N_MS",
+]
 
 #: the number a CSV log writes for the estimator's status (logs are numeric: docs/flight-log.md); 0: no estimator
 STATUS_CODES: dict[str, int] = {
@@ -81,6 +95,117 @@ def vertical_acceleration(t_s: np.ndarray, v_up: np.ndarray) -> float:
     """Slope (m/s^2) of the least-squares line through ``(t_i, v_up_i)`` (shape (n,), s and m/s), n >= 2."""
     tt = t_s - t_s.mean()
     return float(tt @ (v_up - v_up.mean()) / (tt @ tt))
+
+
+#: the map's measurement state (one float array, after the filter's state in the engine's rows): the last and
+#: the first measurement's time (s; nan: none), the time to valid (s; nan: not yet), the estimator updates that
+#: ran, the samples in the acceleration window, the throttles recorded (the newest ``sent.shape[0]`` are held)
+MS_LAST_T = 0
+MS_FIRST_T = 1
+MS_TTV = 2
+MS_MEAS = 3
+MS_WIN_N = 4
+MS_SENT_N = 5
+N_MS = 6
+
+
+def map_state_reset(ms):
+    """A map that has measured nothing into ms (N_MS,)."""
+    ms[:] = 0.0
+    ms[MS_LAST_T] = ms[MS_FIRST_T] = ms[MS_TTV] = math.nan
+
+
+def map_sent(ms, sent, t_s, throttle, qx, qy):
+    """:meth:`ThrustMap.sent`'s law: the throttle's upward component ``throttle R(q)[2, 2]`` at t_s (s) into the
+    ring sent (S, 2) [t, T] (a repeated or older stamp replaces the newest)."""
+    zb_up = 1.0 - 2.0 * (qx * qx + qy * qy)  # R(q)[2, 2]
+    n = int(ms[MS_SENT_N])
+    cap = sent.shape[0]
+    if n > 0 and t_s <= sent[min(n, cap) - 1, 0]:
+        sent[min(n, cap) - 1, 1] = throttle * zb_up
+        return
+    if n >= cap:
+        for i in range(cap - 1):
+            sent[i, 0] = sent[i + 1, 0]
+            sent[i, 1] = sent[i + 1, 1]
+        sent[cap - 1, 0] = t_s
+        sent[cap - 1, 1] = throttle * zb_up
+    else:
+        sent[n, 0] = t_s
+        sent[n, 1] = throttle * zb_up
+    ms[MS_SENT_N] = n + 1
+
+
+def map_measure(ms, win, sent, wbuf, est, hp, hout, t_s, p_up, vx, vy, vz, min_height):
+    """:meth:`ThrustMap.measure`'s law: a pose sample (t_s s; height p_up m and velocity m/s, world z up) into
+    the window win (W, 2) [t, v_z]; once it is full, the LS slope of v_z (acc_up) and the throttle sent averaged
+    with the same interval weights (thrust_up, wbuf (W,) scratch) are one step of the filter (est (N_HT,), hp,
+    hout: :func:`~gameflight.core.hover_thrust.hover_update`). Returns -1 (no step: on the ground, not a new
+    sample, the window filling, no throttle sent before it began), 0 (the filter skipped the step) or 1."""
+    if p_up < min_height:  # on the ground: the window empties, the estimate is kept
+        ms[MS_WIN_N] = 0.0
+        ms[MS_LAST_T] = math.nan
+        return -1
+    w = win.shape[0]
+    n = int(ms[MS_WIN_N])
+    if n > 0 and t_s <= win[n - 1, 0]:
+        return -1  # not a new sample
+    if n >= w:
+        for i in range(w - 1):
+            win[i, 0] = win[i + 1, 0]
+            win[i, 1] = win[i + 1, 1]
+        win[w - 1, 0] = t_s
+        win[w - 1, 1] = vz
+    else:
+        win[n, 0] = t_s
+        win[n, 1] = vz
+        n += 1
+        ms[MS_WIN_N] = n
+    if n < w:
+        return -1
+    ns = min(int(ms[MS_SENT_N]), sent.shape[0])
+    if ns == 0 or sent[0, 0] > win[0, 0]:
+        return -1
+    # the slope of the LS line through (t_i, v_i), and the throttle averaged with the same interval weights
+    tm = 0.0
+    vm = 0.0
+    for i in range(w):
+        tm += win[i, 0]
+        vm += win[i, 1]
+    tm /= w
+    vm /= w
+    dd = 0.0
+    dv = 0.0
+    for i in range(w):
+        di = win[i, 0] - tm
+        dd += di * di
+        dv += di * (win[i, 1] - vm)
+    acc_up = dv / dd
+    tail = 0.0
+    for j in range(w - 1, 0, -1):  # w_j = (t_j - t_{j-1}) sum_{i >= j} c_i, c_i = (t_i - tbar) / sum (t_k - tbar)^2
+        tail += (win[j, 0] - tm) / dd
+        wbuf[j] = tail * (win[j, 0] - win[j - 1, 0])
+    thrust_up = 0.0
+    for j in range(1, w):
+        mid = 0.5 * (win[j, 0] + win[j - 1, 0])
+        idx = 0
+        for i in range(ns - 1, -1, -1):
+            if sent[i, 0] <= mid:
+                idx = i
+                break
+        thrust_up += wbuf[j] * sent[idx, 1]
+    last = ms[MS_LAST_T]
+    dt = t_s - last if not math.isnan(last) else 1.0 / 200.0
+    ms[MS_LAST_T] = t_s
+    v_xy = math.hypot(vx, vy)
+    if not hover_update(est, hp, dt, thrust_up, acc_up, v_xy, vz, hout):
+        return 0
+    ms[MS_MEAS] += 1.0
+    if math.isnan(ms[MS_FIRST_T]):
+        ms[MS_FIRST_T] = t_s
+    if math.isnan(ms[MS_TTV]) and hover_status(est, hp) == 2:
+        ms[MS_TTV] = t_s - ms[MS_FIRST_T]
+    return 1
 
 
 @dataclass(frozen=True)
@@ -140,15 +265,15 @@ class ThrustMap:
         self.window = int(window)
         self.min_height_m = float(min_height_m)
         self.pinned_s = float(pinned_s)
-        self._t: deque[float] = deque(maxlen=self.window)
-        self._vz: deque[float] = deque(maxlen=self.window)
-        self._sent_t: list[float] = []
-        self._sent_T: list[float] = []
-        self._last_measure_t: float | None = None
-        self._first_measure_t: float | None = None
+        #: the measurement state (:data:`N_MS`, the ``MS_*`` layout), the window [t, v_z] and the ring of the
+        #: throttles sent [t, T] (the newest 4 windows' worth): what :func:`map_sent` and :func:`map_measure` step
+        self.measure_state = np.zeros(N_MS)
+        map_state_reset(self.measure_state)
+        self._win = np.zeros((self.window, 2))
+        self._sent = np.zeros((4 * self.window, 2))
+        self._wbuf = np.zeros(self.window)
+        self._hout = np.zeros(6)
         self._pinned_since: float | None = None
-        self.time_to_valid_s: float | None = None
-        self.measurements = 0
         self.last_step: HoverThrustStep | None = None
 
     # ------------------------------------------------------------------ the map
@@ -176,29 +301,32 @@ class ThrustMap:
         return STATUS_CODES[status.value if status is not None else "off"]
 
     # ------------------------------------------------------------------ the measurement
+    @property
+    def measurements(self) -> int:
+        """Estimator updates that ran."""
+        return int(self.measure_state[MS_MEAS])
+
+    @property
+    def time_to_valid_s(self) -> float | None:
+        """From the first measurement to VALID, s (None: not yet)."""
+        v = float(self.measure_state[MS_TTV])
+        return None if math.isnan(v) else v
+
     def sent(self, t_s: float, throttle: float, q_wxyz: np.ndarray) -> None:
         """Record the throttle sent at ``t_s`` (s, after clipping) with the attitude it was sent at (body->world)."""
         if self.estimator is None:
             return
-        w, x, y, _z = (float(c) for c in q_wxyz)
-        zb_up = 1.0 - 2.0 * (x * x + y * y)  # R(q)[2, 2]
-        if self._sent_t and t_s <= self._sent_t[-1]:
-            self._sent_T[-1] = throttle * zb_up
-            return
-        self._sent_t.append(float(t_s))
-        self._sent_T.append(throttle * zb_up)
-        if len(self._sent_t) > 8 * self.window:  # keep what the window can reach
-            del self._sent_t[: 4 * self.window]
-            del self._sent_T[: 4 * self.window]
+        _w, x, y, _z = (float(c) for c in q_wxyz)
+        map_sent(self.measure_state, self._sent, float(t_s), float(throttle), x, y)
 
     def pause(self) -> None:
         """Estimation stops (not tracking, or on the ground): the window empties; the estimate is kept."""
-        self._t.clear()
-        self._vz.clear()
-        self._last_measure_t = None
+        self.measure_state[MS_WIN_N] = 0.0
+        self.measure_state[MS_LAST_T] = math.nan
 
     def measure(self, t_s: float, p_enu: np.ndarray, v_enu: np.ndarray) -> HoverThrustStep | None:
-        """A new pose sample (time s, position m and velocity m/s, world ENU): one estimator update, when possible.
+        """A new pose sample (time s, position m and velocity m/s, world ENU): one estimator update, when possible
+        (:func:`map_measure`).
 
         None without an estimator, on the ground (the window empties), while the window fills, or when no
         throttle was sent before the window began.
@@ -206,39 +334,29 @@ class ThrustMap:
         est = self.estimator
         if est is None:
             return None
-        if float(p_enu[2]) < self.min_height_m:
-            self.pause()
+        vx, vy, vz = (float(c) for c in v_enu)
+        code = map_measure(
+            self.measure_state, self._win, self._sent, self._wbuf, est.state, est.params, self._hout,
+            float(t_s), float(p_enu[2]), vx, vy, vz, self.min_height_m,
+        )  # fmt: skip
+        if code < 0:
             return None
-        if self._t and t_s <= self._t[-1]:
-            return None  # not a new sample
-        self._t.append(float(t_s))
-        self._vz.append(float(v_enu[2]))
-        if len(self._t) < self.window:
-            return None
-        t = np.fromiter(self._t, float, self.window)
-        if not self._sent_t or self._sent_t[0] > t[0]:
-            return None
-        acc_up = vertical_acceleration(t, np.fromiter(self._vz, float, self.window))
-        w = _slope_weights(t)
-        mid = 0.5 * (t[1:] + t[:-1])
-        idx = [max(bisect.bisect_right(self._sent_t, m) - 1, 0) for m in mid]
-        thrust_up = float(sum(wj * self._sent_T[i] for wj, i in zip(w, idx)))
-        dt = t_s - self._last_measure_t if self._last_measure_t is not None else 1.0 / 200.0
-        self._last_measure_t = float(t_s)
-        v_xy = math.hypot(float(v_enu[0]), float(v_enu[1]))
-        step = est.update(dt, thrust_up, acc_up, v_xy, float(v_enu[2]))
-        self.last_step = step
-        if step.ran:
-            self.measurements += 1
-            if self._first_measure_t is None:
-                self._first_measure_t = float(t_s)
-            if self.time_to_valid_s is None and step.status is HoverThrustStatus.VALID:
-                self.time_to_valid_s = float(t_s) - self._first_measure_t
-            pinned = step.status in (HoverThrustStatus.PINNED_LOW, HoverThrustStatus.PINNED_HIGH)
+        status = est.status
+        if code == 0:
+            step = HoverThrustStep(
+                False, False, math.nan, math.nan, math.nan, math.nan, math.nan, est.hover_thrust, est.var, status
+            )
+        else:
+            fused, innov, innov_var, ratio, gain, hh = (float(c) for c in self._hout)
+            step = HoverThrustStep(
+                True, fused != 0.0, innov, innov_var, ratio, gain, hh, est.hover_thrust, est.var, status
+            )
+            pinned = status in (HoverThrustStatus.PINNED_LOW, HoverThrustStatus.PINNED_HIGH)
             if not pinned:
                 self._pinned_since = None
             elif self._pinned_since is None:
                 self._pinned_since = float(t_s)
+        self.last_step = step
         return step
 
     def failsafe(self, t_s: float) -> HoverThrustStatus | None:

@@ -51,9 +51,9 @@ from gameflight.config.plant import PlantConfig
 from gameflight.config.sitl import SitlConfig
 from gameflight.core.baselines import CascadeController, GeometricController
 from gameflight.core.controller import GameController
-from gameflight.core.disturbance_observer import MAX_STEP_S, DisturbanceObserver
-from gameflight.core.dynamics import Disturbance, DragForm, ForceForm, OscillationForm
-from gameflight.core.hover_thrust import HoverThrustStatus
+from gameflight.core.disturbance_observer import MAX_STEP_S, N_OB, DisturbanceObserver
+from gameflight.core.dynamics import N_PP, Disturbance
+from gameflight.core.hover_thrust import N_HP, N_HT, HoverThrustStatus, hover_status
 from gameflight.core.schedule import Schedule
 from gameflight.core.state import State
 from gameflight.core.thrust_map import HoverEstimateSummary, ThrustMap
@@ -214,11 +214,10 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
     nb = len(flights)
     fp = np.zeros((nb, kernel.N_F))
     ip = np.zeros((nb, kernel.N_I), dtype=np.int64)
-    drags = [[f for f in fl.forms if isinstance(f, DragForm)] for fl in flights]
-    oscs = [[f for f in fl.forms if isinstance(f, OscillationForm)] for fl in flights]
-    nd = max(1, max(len(d) for d in drags))
-    no = max(1, max(len(o) for o in oscs))
-    kmax = max([1] + [len(f.gust_modes[0]) for d in drags for f in d])
+    packed = [fl.plant.forms for fl in flights]  # core.dynamics.pack_forms, by each flight's Plant
+    nd = max(p.drag.shape[0] for p in packed)
+    no = max(p.osc.shape[0] for p in packed)
+    kmax = max(p.gust.shape[2] for p in packed)
     drag = np.zeros((nb, nd, 6))
     gust = np.zeros((nb, nd, 3, kmax, 3))
     ngust = np.zeros((nb, nd), dtype=np.int64)
@@ -238,13 +237,10 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
     ctrl[:, kernel.C_OB_SKIP] = 1.0  # DisturbanceObserver.reset: the first interval only sets v_hat
     win_w, keep_w, sg_w = 3, 2, 3
     for b, fl in enumerate(flights):
-        cfg, plant, sitl = fl.sitl.plant, fl.plant, fl.sitl
+        plant, sitl = fl.plant, fl.sitl
         row = fp[b]
         ip[b, kernel.I_N_TICKS] = fl.n
-        row[kernel.F_PHYS_HZ] = cfg.physics_rate_hz
-        row[kernel.F_T_W], row[kernel.F_T_WY], row[kernel.F_T_WZ] = cfg.rate_time_constants_xyz()
-        row[kernel.F_T_T] = cfg.thrust_time_constant_s
-        row[kernel.F_GROUND] = float(bool(cfg.ground))
+        row[:N_PP] = plant.record
         tau_lim, rate_lim = plant.limits()
         if tau_lim is not None:
             row[kernel.F_TAU_LO], row[kernel.F_TAU_HI], row[kernel.F_HAS_TAU_LIM] = tau_lim[0], tau_lim[1], 1.0
@@ -255,24 +251,12 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
                 rate_lim[2],
                 1.0,
             )
-        row[kernel.F_THRUST_BIAS] = fl.dist.thrust_bias_m_s2
-        row[kernel.F_BX], row[kernel.F_BY], row[kernel.F_BZ] = fl.dist.rate_bias_rad_s
-        for f in fl.forms:
-            if isinstance(f, ForceForm):
-                row[kernel.F_FX] += f.per_mass_m_s2[0]
-                row[kernel.F_FY] += f.per_mass_m_s2[1]
-                row[kernel.F_FZ] += f.per_mass_m_s2[2]
-        for i, f in enumerate(drags[b]):
-            drag[b, i, 0:3] = f.d_per_s
-            drag[b, i, 3:6] = f.wind_m_s
-            ngust[b, i] = len(f.gust_modes[0])
-            for axis in range(3):
-                for m, mode in enumerate(f.gust_modes[axis]):
-                    gust[b, i, axis, m] = mode
-        for i, f in enumerate(oscs[b]):
-            osc[b, i, 0:3] = f.amplitude_m_s2
-            osc[b, i, 3], osc[b, i, 4] = f.omega_rad_s, f.phase_rad
-        ip[b, kernel.I_N_DRAG], ip[b, kernel.I_N_OSC] = len(drags[b]), len(oscs[b])
+        pk = packed[b]
+        drag[b, : pk.drag.shape[0]] = pk.drag
+        gust[b, : pk.gust.shape[0], :, : pk.gust.shape[2]] = pk.gust
+        ngust[b, : pk.ngust.shape[0]] = pk.ngust
+        osc[b, : pk.osc.shape[0]] = pk.osc
+        ip[b, kernel.I_N_DRAG], ip[b, kernel.I_N_OSC] = pk.nd, pk.no
         x[b] = plant.internal_state
         obs = fl.observer
         if obs is not None and ctrl_kind == kernel.CTRL_GAME:
@@ -292,29 +276,9 @@ def _pack(flights: list[_Flight], mission, ctrl_kind: int):
             win_w = max(win_w, tmap.window)
             est_obj = tmap.estimator
             if est_obj is not None:
-                c = est_obj.config
                 row[kernel.F_EST_ON] = 1.0
-                row[kernel.F_HT_NOISE], row[kernel.F_ACC_GATE] = c.ht_noise, c.acc_gate
-                row[kernel.F_VXY_THR], row[kernel.F_VZ_THR], row[kernel.F_EST_G] = c.vxy_thr, c.vz_thr, c.g
-                row[kernel.F_ACC_VAR_MIN], row[kernel.F_ACC_VAR_MAX] = c.acc_var_min, c.acc_var_max
-                row[kernel.F_ADAPTIVE] = float(bool(c.adaptive_noise))
-                row[kernel.F_NOISE_TC], row[kernel.F_LPF_TC] = c.noise_learning_time_constant_s, c.lpf_time_constant_s
-                row[kernel.F_RECOVERY_RATIO], row[kernel.F_RECOVERY_FACTOR] = c.recovery_ratio, c.recovery_factor
-                row[kernel.F_VAR_MIN], row[kernel.F_VAR_MAX], row[kernel.F_VALID_VAR] = (
-                    c.var_min,
-                    c.var_max,
-                    c.valid_var,
-                )
-                row[kernel.F_VALID_HYST], row[kernel.F_CONVERGE_TIMEOUT] = c.valid_hysteresis_s, c.converge_timeout_s
-                row[kernel.F_DT_MIN], row[kernel.F_DT_MAX], row[kernel.F_BOUND_TOL] = (
-                    c.dt_min,
-                    c.dt_max,
-                    c.bound_tolerance,
-                )
-                row[kernel.F_TH_MIN], row[kernel.F_TH_MAX] = est_obj.th_min, est_obj.th_max
-                est[b, kernel.E_TH] = est_obj.hover_thrust
-                est[b, kernel.E_VAR] = est_obj.var
-                est[b, kernel.E_ACC_VAR] = est_obj.acc_var
+                row[kernel.F_HP : kernel.F_HP + N_HP] = est_obj.params  # core.hover_thrust.hover_parameters
+                est[b, :N_HT] = est_obj.state
         if sitl.sensors.active:
             s = sitl.sensors
             row[kernel.F_SENS_ON] = 1.0
@@ -544,7 +508,7 @@ def _result(mission, schedule, controller, fl: _Flight, arrays: dict, b: int, wa
 
 def kernel_status(arrays: dict, b: int) -> int:
     """The estimator's status code of flight b now (HoverThrustEstimator.status)."""
-    return int(kernel._est_status(arrays["fp"][b], arrays["est"], b))
+    return int(hover_status(arrays["est"][b], arrays["fp"][b, kernel.F_HP : kernel.F_HP + N_HP]))
 
 
 def fly_engine(
@@ -608,14 +572,7 @@ def fly_engine(
 
 def _write_back_observer(obs: DisturbanceObserver, c: np.ndarray) -> None:
     """The kernel's observer state of one flight (its ctrl row) into its DisturbanceObserver, as if it had flown."""
-    obs.d_hat_m_s2 = c[kernel.C_OB_D : kernel.C_OB_D + 3].copy()
-    obs.d_dot_hat_m_s3 = c[kernel.C_OB_DD : kernel.C_OB_DD + 3].copy()
-    obs.updates = int(c[kernel.C_OB_UPDATES])
-    obs._v_hat = c[kernel.C_OB_VH : kernel.C_OB_VH + 3].copy() if c[kernel.C_OB_HAS_VH] != 0.0 else None
-    has_last = c[kernel.C_OB_HAS_LAST] != 0.0
-    q = c[kernel.C_OB_Q : kernel.C_OB_Q + 4].copy()
-    obs._last = (float(c[kernel.C_OB_T]), float(c[kernel.C_OB_TAU]), q) if has_last else None
-    obs._skip = bool(c[kernel.C_OB_SKIP] != 0.0)
+    obs.state[:] = c[kernel.C_OB : kernel.C_OB + N_OB]
 
 
 def summarize(result: FlightResult) -> FlightSummary:

@@ -49,6 +49,39 @@ import os
 import numpy as np
 from numba import njit
 
+from gameflight.core.disturbance_observer import N_OB, OB_D, OB_DD, OB_SKIP
+from gameflight.core.dynamics import (
+    PP_BX,
+    PP_BY,
+    PP_BZ,
+    PP_FX,
+    PP_FY,
+    PP_FZ,
+    PP_GROUND,
+    PP_PHYS_HZ,
+    PP_T_T,
+    PP_T_WX,
+    PP_T_WY,
+    PP_T_WZ,
+    PP_TAU_BIAS,
+)
+from gameflight.core.hover_thrust import HT_ACC_VAR, HT_LAST_RATIO, HT_TH, HT_VALID_SINCE, HT_VAR, N_HP, N_HT
+from gameflight.core.thrust_map import MS_FIRST_T, MS_LAST_T, MS_MEAS, MS_TTV, N_MS
+from gameflight.sim.compiled import (
+    game_command,
+    game_nominal,
+    hover_status,
+    integrate_xi,
+    map_measure,
+    map_sent,
+    observer_sent,
+    observer_step,
+    rk4_substeps,
+    sg_push,
+    sg_velocity,
+    shift_nominal,
+)
+
 __all__ = [
     "run_ticks",
     "N_GAINS",
@@ -67,65 +100,44 @@ CTRL_GEOMETRIC = 1
 CTRL_CASCADE = 2
 
 
-# columns of the per-flight float parameters (B, N_F)
-F_PHYS_HZ = 0
-F_T_W = 1
-F_T_T = 2
-F_GROUND = 3
-F_TAU_LO = 4
-F_TAU_HI = 5
-F_HAS_TAU_LIM = 6
-F_RX = 7
-F_RY = 8
-F_RZ = 9
-F_HAS_RATE_LIM = 10
-F_THRUST_BIAS = 11
-F_BX = 12
-F_BY = 13
-F_BZ = 14
-F_FX = 15
-F_FY = 16
-F_FZ = 17
-F_PATH_ON = 18
-F_HOVER0 = 19
-F_SAG = 20
-F_THR_MIN = 21
-F_THR_MAX = 22
-F_EST_ON = 23
-F_MAP_SEED = 24
-F_MAP_G = 25
-F_MIN_HEIGHT = 26
-F_HT_NOISE = 27
-F_ACC_GATE = 28
-F_VXY_THR = 29
-F_VZ_THR = 30
-F_EST_G = 31
-F_ACC_VAR_MIN = 32
-F_ACC_VAR_MAX = 33
-F_ADAPTIVE = 34
-F_NOISE_TC = 35
-F_LPF_TC = 36
-F_RECOVERY_RATIO = 37
-F_RECOVERY_FACTOR = 38
-F_VAR_MIN = 39
-F_VAR_MAX = 40
-F_VALID_VAR = 41
-F_VALID_HYST = 42
-F_CONVERGE_TIMEOUT = 43
-F_DT_MIN = 44
-F_DT_MAX = 45
-F_BOUND_TOL = 46
-F_TH_MIN = 47
-F_TH_MAX = 48
-F_SENS_ON = 49
-F_PERIOD = 50
-F_LATENCY = 51
-F_POSE_NOISE = 52
-F_ATT_NOISE = 53
-F_VEL_NOISE = 54
-F_VFP = 55
-F_T_WY = 56  # the rate lag of body y and z (F_T_W: body x)
-F_T_WZ = 57
+# columns of the per-flight float parameters (B, N_F): the plant's record first (core.dynamics.plant_record)
+F_PHYS_HZ = PP_PHYS_HZ
+F_T_W = PP_T_WX
+F_T_WY = PP_T_WY
+F_T_WZ = PP_T_WZ
+F_T_T = PP_T_T
+F_GROUND = PP_GROUND
+F_THRUST_BIAS = PP_TAU_BIAS
+F_BX = PP_BX
+F_BY = PP_BY
+F_BZ = PP_BZ
+F_FX = PP_FX
+F_FY = PP_FY
+F_FZ = PP_FZ
+F_TAU_LO = 13
+F_TAU_HI = 14
+F_HAS_TAU_LIM = 15
+F_RX = 16
+F_RY = 17
+F_RZ = 18
+F_HAS_RATE_LIM = 19
+F_PATH_ON = 20
+F_HOVER0 = 21
+F_SAG = 22
+F_THR_MIN = 23
+F_THR_MAX = 24
+F_EST_ON = 25
+F_MAP_SEED = 26
+F_MAP_G = 27
+F_MIN_HEIGHT = 28
+F_HP = 29  # the hover-thrust filter's parameters (core.hover_thrust.hover_parameters, N_HP columns)
+F_SENS_ON = F_HP + N_HP
+F_PERIOD = 52
+F_LATENCY = 53
+F_POSE_NOISE = 54
+F_ATT_NOISE = 55
+F_VEL_NOISE = 56
+F_VFP = 57
 F_OBS_ON = 58  # the disturbance observer (core.disturbance_observer): on, w, w**3, limit, g, min height, max step
 F_OBS_W = 59
 F_OBS_W3 = 60
@@ -158,37 +170,25 @@ C_INT = 8
 C_LAST_T = 11
 C_HAS_LAST = 12
 C_LAST_V = 13
-C_OB_D = 16
-C_OB_DD = 19
-C_OB_VH = 22
-C_OB_HAS_VH = 25
-C_OB_T = 26
-C_OB_TAU = 27
-C_OB_Q = 28
-C_OB_HAS_LAST = 32
-C_OB_SKIP = 33
-C_OB_UPDATES = 34
-C_SEPARATED = 35  # ticks the integral was not integrated for ||e_p|| > integral_engage
+C_OB = 16  # the observer's state (core.disturbance_observer, N_OB columns in its layout)
+C_OB_D = C_OB + OB_D
+C_OB_DD = C_OB + OB_DD
+C_OB_SKIP = C_OB + OB_SKIP
+C_SEPARATED = C_OB + N_OB  # ticks the integral was not integrated for ||e_p|| > integral_engage
 N_CTRL = 36
 
 # estimator and thrust-map state (B, N_EST)
-E_TH = 0
-E_VAR = 1
-E_ACC_VAR = 2
-E_RES_LPF = 3
-E_SR_LPF = 4
-E_RUN = 5
-E_VALID_SINCE = 6  # nan: None
-E_VALID = 7
-E_EVER_VALID = 8
-E_LAST_RATIO = 9
-E_LAST_MEAS_T = 10  # nan: None
-E_FIRST_MEAS_T = 11  # nan: None
-E_TTV = 12  # nan: None
-E_MEAS = 13
-E_WIN_N = 14  # samples in the acceleration window
-E_SENT_N = 15  # throttles recorded (ring of S_SENT)
-N_EST = 16
+E_TH = HT_TH  # the hover-thrust filter's state first (core.hover_thrust, N_HT columns)
+E_VAR = HT_VAR
+E_ACC_VAR = HT_ACC_VAR
+E_VALID_SINCE = HT_VALID_SINCE  # nan: None
+E_LAST_RATIO = HT_LAST_RATIO
+E_MS = N_HT  # then the thrust map's measurement state (core.thrust_map, N_MS columns)
+E_LAST_MEAS_T = E_MS + MS_LAST_T  # nan: None
+E_FIRST_MEAS_T = E_MS + MS_FIRST_T  # nan: None
+E_TTV = E_MS + MS_TTV  # nan: None
+E_MEAS = E_MS + MS_MEAS
+N_EST = N_HT + N_MS
 
 # sensor state (B, N_SENS)
 S_J = 0  # next mocap sample index
@@ -205,265 +205,13 @@ _NAN = math.nan
 
 
 @njit(cache=True)
-def _gusts_start(t, h2, gust, ngust, nd, gsc, out):
-    """At the start of a plant step (time t, half substep h2): each gust mode's (sin, cos) of its phase
-    omega t + phi and of its half-substep advance omega h2 into gsc (4, ND, 3, K); out[i, axis] = the gust
-    velocity of drag term i at t (m/s, world): sum_m amp sin(omega t + phi)."""
-    for i in range(nd):
-        for axis in range(3):
-            total = 0.0
-            for m in range(ngust[i]):
-                om = gust[i, axis, m, 1]
-                s0 = math.sin(om * t + gust[i, axis, m, 2])
-                gsc[0, i, axis, m] = s0
-                gsc[1, i, axis, m] = math.cos(om * t + gust[i, axis, m, 2])
-                gsc[2, i, axis, m] = math.sin(om * h2)
-                gsc[3, i, axis, m] = math.cos(om * h2)
-                total += gust[i, axis, m, 0] * s0
-            out[i, axis] = total
-
-
-@njit(cache=True)
-def _gusts_advance(gust, ngust, nd, gsc, half, full):
-    """One substep on: the gust velocities at t + h/2 into half, at t + h into full (the phases rotated by
-    omega h/2 twice: sin(a + d) = sin a cos d + cos a sin d; exact to rounding, re-anchored every plant step)."""
-    for i in range(nd):
-        for axis in range(3):
-            th = 0.0
-            tf = 0.0
-            for m in range(ngust[i]):
-                sa, ca = gsc[0, i, axis, m], gsc[1, i, axis, m]
-                sd, cd = gsc[2, i, axis, m], gsc[3, i, axis, m]
-                sh = sa * cd + ca * sd
-                ch = ca * cd - sa * sd
-                sf = sh * cd + ch * sd
-                cf = ch * cd - sh * sd
-                gsc[0, i, axis, m] = sf
-                gsc[1, i, axis, m] = cf
-                amp = gust[i, axis, m, 0]
-                th += amp * sh
-                tf += amp * sf
-            half[i, axis] = th
-            full[i, axis] = tf
-
-
-@njit(cache=True)
-def _rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, fp, drag, gw, nd, osc, no):
-    """Eq. (1b), (1c) with the packed terms: (ax, ay, az, qw', qx', qy', qz') (dynamics.Dynamics.rhs).
-
-    ``gw`` (ND, 3): each drag term's gust velocity at t (:func:`_gusts`: the stages at t + h/2 share it, and
-    the last stage's is the next substep's first)."""
-    tau = tau + fp[F_THRUST_BIAS]
-    ox = 0.5 * (wx + fp[F_BX])
-    oy = 0.5 * (wy + fp[F_BY])
-    oz = 0.5 * (wz + fp[F_BZ])
-    ax = tau * (2.0 * (qx * qz + qw * qy))
-    ay = tau * (2.0 * (qy * qz - qw * qx))
-    az = tau * (qw * qw - qx * qx - qy * qy + qz * qz) - g
-    for i in range(nd):
-        ux = vx - drag[i, 3] - gw[i, 0]
-        uy = vy - drag[i, 4] - gw[i, 1]
-        uz = vz - drag[i, 5] - gw[i, 2]
-        r00 = qw * qw + qx * qx - qy * qy - qz * qz
-        r01 = 2.0 * (qx * qy - qw * qz)
-        r02 = 2.0 * (qx * qz + qw * qy)
-        r10 = 2.0 * (qx * qy + qw * qz)
-        r11 = qw * qw - qx * qx + qy * qy - qz * qz
-        r12 = 2.0 * (qy * qz - qw * qx)
-        r20 = 2.0 * (qx * qz - qw * qy)
-        r21 = 2.0 * (qy * qz + qw * qx)
-        r22 = qw * qw - qx * qx - qy * qy + qz * qz
-        b0 = drag[i, 0] * (r00 * ux + r10 * uy + r20 * uz)
-        b1 = drag[i, 1] * (r01 * ux + r11 * uy + r21 * uz)
-        b2 = drag[i, 2] * (r02 * ux + r12 * uy + r22 * uz)
-        ax += -(r00 * b0 + r01 * b1 + r02 * b2)
-        ay += -(r10 * b0 + r11 * b1 + r12 * b2)
-        az += -(r20 * b0 + r21 * b1 + r22 * b2)
-    if fp[F_FX] != 0.0 or fp[F_FY] != 0.0 or fp[F_FZ] != 0.0:
-        ax += fp[F_FX]
-        ay += fp[F_FY]
-        az += fp[F_FZ]
-    for i in range(no):
-        s = math.sin(osc[i, 3] * t + osc[i, 4])
-        ax += osc[i, 0] * s
-        ay += osc[i, 1] * s
-        az += osc[i, 2] * s
-    return (
-        ax,
-        ay,
-        az,
-        -qx * ox - qy * oy - qz * oz,
-        qw * ox - qz * oy + qy * oz,
-        qz * ox + qw * oy - qx * oz,
-        -qy * ox + qx * oy + qw * oz,
-    )
-
-
-@njit(cache=True)
 def _plant_step(x, pt, b, tau_c, wxc, wyc, wzc, dt, g, fp, drag, gust, ngust, nd, osc, no, gbuf, gsc):
-    """Plant.step for flight b: the clipped command held for dt, RK4 substeps (plant.Plant._rk4)."""
+    """Plant.step for flight b: the clipped command held for dt, ``ceil(dt physics_rate_hz)`` substeps of
+    core.dynamics.rk4_substeps (fp: the flight's row, the plant's record first)."""
     if not dt > 0.0:
         return
     n = max(1, math.ceil(dt * fp[F_PHYS_HZ] - 1e-9))
-    h = dt / n
-    t_wx, t_wy, t_wz = fp[F_T_W], fp[F_T_WY], fp[F_T_WZ]
-    t_t = fp[F_T_T]
-    lag_w = t_wx > 0.0 or t_wy > 0.0 or t_wz > 0.0
-    lag_t = t_t > 0.0
-    # per axis; an axis without a lag has inv 0 and starts at its command, so it stays there
-    inv_x = 1.0 / t_wx if t_wx > 0.0 else 0.0
-    inv_y = 1.0 / t_wy if t_wy > 0.0 else 0.0
-    inv_z = 1.0 / t_wz if t_wz > 0.0 else 0.0
-    inv_t = 1.0 / t_t if lag_t else 0.0
-    ground = fp[F_GROUND] != 0.0
-    px, py, pz = x[b, 0], x[b, 1], x[b, 2]
-    vx, vy, vz = x[b, 3], x[b, 4], x[b, 5]
-    qw, qx, qy, qz = x[b, 6], x[b, 7], x[b, 8], x[b, 9]
-    wx, wy, wz, ta = x[b, 10], x[b, 11], x[b, 12], x[b, 13]
-    if not t_wx > 0.0:
-        wx = wxc
-    if not t_wy > 0.0:
-        wy = wyc
-    if not t_wz > 0.0:
-        wz = wzc
-    if not lag_t:
-        ta = tau_c
-    wx2 = wx3 = wx4 = wx
-    wy2 = wy3 = wy4 = wy
-    wz2 = wz3 = wz4 = wz
-    ta2 = ta3 = ta4 = ta
-    e1x = e1y = e1z = e2x = e2y = e2z = e3x = e3y = e3z = 0.0
-    f1 = f2 = f3 = 0.0
-    t = pt[b]
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    gusty = False
-    for i in range(nd):
-        gusty = gusty or ngust[i] > 0
-    if gusty:
-        _gusts_start(t, h2, gust, ngust, nd, gsc, gbuf[0])
-    else:
-        gbuf[:, :, :] = 0.0
-    for _ in range(n):
-        if gusty:
-            _gusts_advance(gust, ngust, nd, gsc, gbuf[1], gbuf[2])
-        if lag_w:
-            e1x, e1y, e1z = (wxc - wx) * inv_x, (wyc - wy) * inv_y, (wzc - wz) * inv_z
-            wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
-            e2x, e2y, e2z = (wxc - wx2) * inv_x, (wyc - wy2) * inv_y, (wzc - wz2) * inv_z
-            wx3, wy3, wz3 = wx + h2 * e2x, wy + h2 * e2y, wz + h2 * e2z
-            e3x, e3y, e3z = (wxc - wx3) * inv_x, (wyc - wy3) * inv_y, (wzc - wz3) * inv_z
-            wx4, wy4, wz4 = wx + h * e3x, wy + h * e3y, wz + h * e3z
-        if lag_t:
-            f1 = (tau_c - ta) * inv_t
-            ta2 = ta + h2 * f1
-            f2 = (tau_c - ta2) * inv_t
-            ta3 = ta + h2 * f2
-            f3 = (tau_c - ta3) * inv_t
-            ta4 = ta + h * f3
-        a1x, a1y, a1z, d1w, d1x, d1y, d1z = _rhs(
-            t, vx, vy, vz, qw, qx, qy, qz, ta, wx, wy, wz, g, fp, drag, gbuf[0], nd, osc, no
-        )
-        v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
-        a2x, a2y, a2z, d2w, d2x, d2y, d2z = _rhs(
-            t + h2,
-            v2x,
-            v2y,
-            v2z,
-            qw + h2 * d1w,
-            qx + h2 * d1x,
-            qy + h2 * d1y,
-            qz + h2 * d1z,
-            ta2,
-            wx2,
-            wy2,
-            wz2,
-            g,
-            fp,
-            drag,
-            gbuf[1],
-            nd,
-            osc,
-            no,
-        )
-        v3x, v3y, v3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
-        a3x, a3y, a3z, d3w, d3x, d3y, d3z = _rhs(
-            t + h2,
-            v3x,
-            v3y,
-            v3z,
-            qw + h2 * d2w,
-            qx + h2 * d2x,
-            qy + h2 * d2y,
-            qz + h2 * d2z,
-            ta3,
-            wx3,
-            wy3,
-            wz3,
-            g,
-            fp,
-            drag,
-            gbuf[1],
-            nd,
-            osc,
-            no,
-        )
-        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-        a4x, a4y, a4z, d4w, d4x, d4y, d4z = _rhs(
-            t + h,
-            v4x,
-            v4y,
-            v4z,
-            qw + h * d3w,
-            qx + h * d3x,
-            qy + h * d3y,
-            qz + h * d3z,
-            ta4,
-            wx4,
-            wy4,
-            wz4,
-            g,
-            fp,
-            drag,
-            gbuf[2],
-            nd,
-            osc,
-            no,
-        )
-        px += h6 * (vx + 2.0 * (v2x + v3x) + v4x)
-        py += h6 * (vy + 2.0 * (v2y + v3y) + v4y)
-        pz += h6 * (vz + 2.0 * (v2z + v3z) + v4z)
-        vx += h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
-        vy += h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
-        vz += h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
-        qw += h6 * (d1w + 2.0 * (d2w + d3w) + d4w)
-        qx += h6 * (d1x + 2.0 * (d2x + d3x) + d4x)
-        qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
-        qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
-        if lag_w:
-            e4x, e4y, e4z = (wxc - wx4) * inv_x, (wyc - wy4) * inv_y, (wzc - wz4) * inv_z
-            wx += h6 * (e1x + 2.0 * (e2x + e3x) + e4x)
-            wy += h6 * (e1y + 2.0 * (e2y + e3y) + e4y)
-            wz += h6 * (e1z + 2.0 * (e2z + e3z) + e4z)
-        if lag_t:
-            f4 = (tau_c - ta4) * inv_t
-            ta += h6 * (f1 + 2.0 * (f2 + f3) + f4)
-        if gusty:
-            gbuf[0, :, :] = gbuf[2]
-        qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw *= qn
-        qx *= qn
-        qy *= qn
-        qz *= qn
-        if ground and pz < 0.0:
-            pz = 0.0
-            if vz < 0.0:
-                vz = 0.0
-        t += h
-    x[b, 0], x[b, 1], x[b, 2] = px, py, pz
-    x[b, 3], x[b, 4], x[b, 5] = vx, vy, vz
-    x[b, 6], x[b, 7], x[b, 8], x[b, 9] = qw, qx, qy, qz
-    x[b, 10], x[b, 11], x[b, 12], x[b, 13] = wx, wy, wz, ta
+    rk4_substeps(x[b], pt[b], n, dt / n, tau_c, wxc, wyc, wzc, fp, g, drag, gust, ngust, nd, osc, no, gbuf, gsc)
     pt[b] = pt[b] + dt
 
 
@@ -495,162 +243,6 @@ def _clip(fp, tau, wx, wy, wz, flags):
 
 
 # ---------------------------------------------------------------------------------------- thrust map
-@njit(cache=True)
-def _est_status(fp, est, b):
-    """STATUS_CODES of HoverThrustEstimator.status: 1 converging, 2 valid, 3/4 pinned low/high, 5 never."""
-    th = est[b, E_TH]
-    if th <= fp[F_TH_MIN] + fp[F_BOUND_TOL]:
-        return 3
-    if th >= fp[F_TH_MAX] - fp[F_BOUND_TOL]:
-        return 4
-    if est[b, E_VALID] != 0.0:
-        return 2
-    if est[b, E_RUN] >= fp[F_CONVERGE_TIMEOUT] and est[b, E_EVER_VALID] == 0.0:
-        return 5
-    return 1
-
-
-@njit(cache=True)
-def _est_update(fp, est, b, dt, thrust_up, acc_up, v_xy, v_z):
-    """HoverThrustEstimator.update; returns whether the step ran."""
-    if not (fp[F_DT_MIN] < dt < fp[F_DT_MAX]) or not (math.isfinite(thrust_up) and math.isfinite(acc_up)):
-        return False
-    g = fp[F_EST_G]
-    var_min, var_max = fp[F_VAR_MIN], fp[F_VAR_MAX]
-    est[b, E_RUN] += dt
-    est[b, E_VAR] = min(max(est[b, E_VAR] + (fp[F_HT_NOISE] * dt) ** 2, var_min), var_max)
-    th = est[b, E_TH]
-    p = est[b, E_VAR]
-    hh = -g * thrust_up / (th * th)
-    s = max(1.0, abs(v_z) - fp[F_VZ_THR] + 1.0, abs(v_xy) - fp[F_VXY_THR] + 1.0)
-    r_noise = est[b, E_ACC_VAR] * s * s
-    innov_var = max(hh * hh * p + r_noise, r_noise)
-    innov = acc_up - (g * thrust_up / th - g)
-    gain = p * hh / innov_var
-    ratio = innov * innov / (fp[F_ACC_GATE] ** 2 * innov_var)
-    residual = innov
-    if ratio < 1.0:
-        est[b, E_TH] = min(max(th + gain * innov, fp[F_TH_MIN]), fp[F_TH_MAX])
-        est[b, E_VAR] = min(max(p - gain * hh * p, var_min), var_max)
-        residual = acc_up - (g * thrust_up / est[b, E_TH] - g)
-    elif abs(est[b, E_SR_LPF]) > fp[F_RECOVERY_RATIO]:
-        est[b, E_VAR] = min(max(p + fp[F_RECOVERY_FACTOR] * (fp[F_HT_NOISE] * dt) ** 2, var_min), var_max)
-    a_lpf = dt / (fp[F_LPF_TC] + dt)
-    signed = math.copysign(min(ratio, 1.0), innov)
-    est[b, E_SR_LPF] += a_lpf * (signed - est[b, E_SR_LPF])
-    est[b, E_RES_LPF] += a_lpf * (residual - est[b, E_RES_LPF])
-    if fp[F_ADAPTIVE] != 0.0:
-        a_r = dt / (fp[F_NOISE_TC] + dt)
-        res_nb = residual - est[b, E_RES_LPF]
-        target = res_nb * res_nb + hh * hh * est[b, E_VAR]
-        est[b, E_ACC_VAR] = min(
-            max((1.0 - a_r) * est[b, E_ACC_VAR] + a_r * target, fp[F_ACC_VAR_MIN]), fp[F_ACC_VAR_MAX]
-        )
-    est[b, E_LAST_RATIO] = ratio
-    # _update_validity
-    candidate = est[b, E_VAR] < fp[F_VALID_VAR] and ratio < 1.0
-    if not candidate:
-        est[b, E_VALID_SINCE] = _NAN
-        if est[b, E_VAR] >= fp[F_VALID_VAR]:
-            est[b, E_VALID] = 0.0
-    elif est[b, E_VALID] == 0.0:
-        if math.isnan(est[b, E_VALID_SINCE]):
-            est[b, E_VALID_SINCE] = est[b, E_RUN]
-        if est[b, E_RUN] - est[b, E_VALID_SINCE] >= fp[F_VALID_HYST] - 1e-12:
-            est[b, E_VALID] = 1.0
-            est[b, E_EVER_VALID] = 1.0
-    return True
-
-
-@njit(cache=True)
-def _map_sent(est, sent, b, t_s, throttle, qw, qx, qy, qz):
-    """ThrustMap.sent: record the throttle's upward component (ring of the newest sent.shape[1])."""
-    zb_up = 1.0 - 2.0 * (qx * qx + qy * qy)
-    n = int(est[b, E_SENT_N])
-    cap = sent.shape[1]
-    if n > 0 and t_s <= sent[b, min(n, cap) - 1, 0]:
-        sent[b, min(n, cap) - 1, 1] = throttle * zb_up
-        return
-    if n >= cap:
-        for i in range(cap - 1):
-            sent[b, i, 0] = sent[b, i + 1, 0]
-            sent[b, i, 1] = sent[b, i + 1, 1]
-        sent[b, cap - 1, 0] = t_s
-        sent[b, cap - 1, 1] = throttle * zb_up
-    else:
-        sent[b, n, 0] = t_s
-        sent[b, n, 1] = throttle * zb_up
-    est[b, E_SENT_N] = n + 1
-
-
-@njit(cache=True)
-def _map_measure(fp, ip, est, win, sent, wbuf, b, t_s, p_up, vx, vy, vz):
-    """ThrustMap.measure with the estimator on."""
-    if p_up < fp[F_MIN_HEIGHT]:
-        est[b, E_WIN_N] = 0.0
-        est[b, E_LAST_MEAS_T] = _NAN
-        return
-    w = ip[b, I_MAP_WINDOW]
-    n = int(est[b, E_WIN_N])
-    if n > 0 and t_s <= win[b, n - 1, 0]:
-        return
-    if n >= w:
-        for i in range(w - 1):
-            win[b, i, 0] = win[b, i + 1, 0]
-            win[b, i, 1] = win[b, i + 1, 1]
-        win[b, w - 1, 0] = t_s
-        win[b, w - 1, 1] = vz
-    else:
-        win[b, n, 0] = t_s
-        win[b, n, 1] = vz
-        n += 1
-        est[b, E_WIN_N] = n
-    if n < w:
-        return
-    ns = min(int(est[b, E_SENT_N]), sent.shape[1])
-    if ns == 0 or sent[b, 0, 0] > win[b, 0, 0]:
-        return
-    # the slope of the LS line through (t_i, v_i), and the throttle averaged with the same interval weights
-    tm = 0.0
-    vm = 0.0
-    for i in range(w):
-        tm += win[b, i, 0]
-        vm += win[b, i, 1]
-    tm /= w
-    vm /= w
-    dd = 0.0
-    dv = 0.0
-    for i in range(w):
-        di = win[b, i, 0] - tm
-        dd += di * di
-        dv += di * (win[b, i, 1] - vm)
-    acc_up = dv / dd
-    tail = 0.0
-    for j in range(w - 1, 0, -1):  # w_j = (t_j - t_{j-1}) sum_{i >= j} c_i, c_i = (t_i - tbar) / sum (t_k - tbar)^2
-        tail += (win[b, j, 0] - tm) / dd
-        wbuf[j] = tail * (win[b, j, 0] - win[b, j - 1, 0])
-    thrust_up = 0.0
-    for j in range(1, w):
-        mid = 0.5 * (win[b, j, 0] + win[b, j - 1, 0])
-        idx = 0
-        for i in range(ns - 1, -1, -1):
-            if sent[b, i, 0] <= mid:
-                idx = i
-                break
-        thrust_up += wbuf[j] * sent[b, idx, 1]
-    last = est[b, E_LAST_MEAS_T]
-    dt = t_s - last if not math.isnan(last) else 1.0 / 200.0
-    est[b, E_LAST_MEAS_T] = t_s
-    v_xy = math.hypot(vx, vy)
-    ran = _est_update(fp, est, b, dt, thrust_up, acc_up, v_xy, vz)
-    if ran:
-        est[b, E_MEAS] += 1.0
-        if math.isnan(est[b, E_FIRST_MEAS_T]):
-            est[b, E_FIRST_MEAS_T] = t_s
-        if math.isnan(est[b, E_TTV]) and _est_status(fp, est, b) == 2:
-            est[b, E_TTV] = t_s - est[b, E_FIRST_MEAS_T]
-
-
 # ---------------------------------------------------------------------------------------- sensors
 @njit(cache=True)
 def _sensor_sample(fp, ip, sens, smp, noise, b, t, x):
@@ -690,42 +282,12 @@ def _sensor_sample(fp, ip, sens, smp, noise, b, t, x):
 
 @njit(cache=True)
 def _sg_update(ip, sens, sg, b, t_s, px, py, pz):
-    """SavitzkyGolayVelocity.update; the velocity into sens[b, S_VX:S_VX+3]."""
-    w = ip[b, I_SG_WINDOW]
-    n = int(sens[b, S_SG_N])
-    if n > 0 and t_s <= sg[b, n - 1, 0]:
-        slot = n - 1
-    elif n >= w:
-        for i in range(w - 1):
-            for c in range(4):
-                sg[b, i, c] = sg[b, i + 1, c]
-        slot = w - 1
-    else:
-        slot = n
-        n += 1
-        sens[b, S_SG_N] = n
-    sg[b, slot, 0], sg[b, slot, 1], sg[b, slot, 2], sg[b, slot, 3] = t_s, px, py, pz
-    if n <= 1:
-        d = 0
-    elif n >= w:
-        d = ip[b, I_SG_POLY]
-    else:
-        d = 1
-    if d == 0:
-        sens[b, S_VX], sens[b, S_VX + 1], sens[b, S_VX + 2] = 0.0, 0.0, 0.0
-        return
-    tt = sg[b, :n, 0] - sg[b, n - 1, 0]
-    scale = max(-tt[0], 1e-9)
-    vander = np.empty((n, d + 1))
-    for i in range(n):
-        s = tt[i] / scale
-        v = 1.0
-        for j in range(d + 1):
-            vander[i, j] = v
-            v = v * s
-    pts = np.ascontiguousarray(sg[b, :n, 1:4])
-    coef = np.linalg.lstsq(vander, pts)[0]
-    sens[b, S_VX], sens[b, S_VX + 1], sens[b, S_VX + 2] = coef[1, 0] / scale, coef[1, 1] / scale, coef[1, 2] / scale
+    """SavitzkyGolayVelocity.update (core.estimation's sg_push, sg_velocity); the velocity into
+    sens[b, S_VX:S_VX+3]."""
+    buf = sg[b, : ip[b, I_SG_WINDOW]]
+    n = sg_push(buf, int(sens[b, S_SG_N]), t_s, px, py, pz)
+    sens[b, S_SG_N] = n
+    sg_velocity(buf, n, ip[b, I_SG_POLY], sens[b, S_VX : S_VX + 3])
 
 
 @njit(cache=True)
@@ -908,137 +470,7 @@ def _baseline(ctrl_kind, gains, ctrl, b, t, meas, xn, un, r, rd, f):
     )
 
 
-# ------------------------------------------------------------------------------ the disturbance observer
-@njit(cache=True)
-def _observe(fp, c, t, vx, vy, vz, height):
-    """DisturbanceObserver.observe for one flight: c its ctrl row, fp its parameters; the measured velocity
-    (m/s, world z up) and height (m) at t. The same operations in the same order."""
-    skip = c[C_OB_SKIP] != 0.0
-    c[C_OB_SKIP] = 0.0
-    if not height >= fp[F_OBS_MIN_H]:
-        skip = True
-    finite = math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)
-    if c[C_OB_HAS_LAST] == 0.0 or skip or c[C_OB_HAS_VH] == 0.0 or not finite:
-        if finite:
-            c[C_OB_VH], c[C_OB_VH + 1], c[C_OB_VH + 2] = vx, vy, vz
-            c[C_OB_HAS_VH] = 1.0
-        else:
-            c[C_OB_HAS_VH] = 0.0
-        return
-    dt = t - c[C_OB_T]
-    if not (0.0 < dt <= fp[F_OBS_MAX_STEP]):
-        c[C_OB_VH], c[C_OB_VH + 1], c[C_OB_VH + 2] = vx, vy, vz
-        return
-    w = fp[F_OBS_W]
-    tau = c[C_OB_TAU]
-    qw, qx, qy, qz = c[C_OB_Q], c[C_OB_Q + 1], c[C_OB_Q + 2], c[C_OB_Q + 3]
-    # a_model = tau z_B(q) - g z_W (quat.z_body)
-    ax = tau * (2 * (qw * qy + qx * qz)) - 0.0
-    ay = tau * (2 * (qy * qz - qw * qx)) - 0.0
-    az = tau * (qw * qw - qx * qx - qy * qy + qz * qz) - fp[F_OBS_G]
-    c1 = 3.0 * w * dt
-    c2 = 3.0 * w * w * dt
-    c3 = fp[F_OBS_W3] * dt
-    lim = fp[F_OBS_LIM]
-    v = (vx, vy, vz)
-    a = (ax, ay, az)
-    for i in range(3):
-        d = c[C_OB_D + i]
-        dd = c[C_OB_DD + i]
-        v_pred = c[C_OB_VH + i] + dt * (a[i] + d)
-        d_pred = d + dt * dd
-        r = v[i] - v_pred
-        c[C_OB_VH + i] = v_pred + c1 * r
-        d = d_pred + c2 * r
-        if d < -lim:
-            d = -lim
-        elif d > lim:
-            d = lim
-        dd = dd + c3 * r
-        if abs(d) >= lim and ((dd > 0.0 and d > 0.0) or (dd < 0.0 and d < 0.0)):
-            dd = 0.0  # anti-windup: no rate pushing further out
-        c[C_OB_D + i] = d
-        c[C_OB_DD + i] = dd
-    c[C_OB_UPDATES] += 1.0
-
-
-@njit(cache=True)
-def _shifted_nominal(xn, un, c, xo, uo):
-    """core.disturbance_observer.shifted_nominal: X* (10), U* (4) shifted by d_hat, d_dot_hat of the ctrl row c
-    into xo, uo (the thrust vector f* - d_hat; the rates' d_dot term)."""
-    for i in range(10):
-        xo[i] = xn[i]
-    for i in range(4):
-        uo[i] = un[i]
-    qw, qx, qy, qz = xn[6], xn[7], xn[8], xn[9]
-    z0x = 2 * (qw * qy + qx * qz)
-    z0y = 2 * (qy * qz - qw * qx)
-    z0z = qw * qw - qx * qx - qy * qy + qz * qz
-    fx = un[0] * z0x - c[C_OB_D]
-    fy = un[0] * z0y - c[C_OB_D + 1]
-    fz = un[0] * z0z - c[C_OB_D + 2]
-    tau = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if tau <= 0.0 or not math.isfinite(tau):
-        return
-    z1x, z1y, z1z = fx / tau, fy / tau, fz / tau
-    ax = z0y * z1z - z0z * z1y  # np.cross(z0, z1)
-    ay = z0z * z1x - z0x * z1z
-    az = z0x * z1y - z0y * z1x
-    s = math.sqrt(ax * ax + ay * ay + az * az)
-    if s > 1e-15:
-        half = 0.5 * math.atan2(s, z0x * z1x + z0y * z1y + z0z * z1z)
-        sh = math.sin(half)
-        rw, rx, ry, rz = math.cos(half), sh * ax / s, sh * ay / s, sh * az / s
-        xo[6] = rw * qw - rx * qx - ry * qy - rz * qz  # quat_mul(q_rot, q0)
-        xo[7] = rw * qx + rx * qw + ry * qz - rz * qy
-        xo[8] = rw * qy - rx * qz + ry * qw + rz * qx
-        xo[9] = rw * qz + rx * qy - ry * qx + rz * qw
-    uo[0] = tau
-    ddx, ddy, ddz = c[C_OB_DD], c[C_OB_DD + 1], c[C_OB_DD + 2]
-    if ddx != 0.0 or ddy != 0.0 or ddz != 0.0:
-        w, x, y, z = xo[6], xo[7], xo[8], xo[9]
-        r00 = w * w + x * x - y * y - z * z  # quat_to_rot: columns x_B, y_B
-        r10 = 2 * (x * y + w * z)
-        r20 = 2 * (x * z - w * y)
-        r01 = 2 * (x * y - w * z)
-        r11 = w * w - x * x + y * y - z * z
-        r21 = 2 * (y * z + w * x)
-        uo[1] += (r01 * ddx + r11 * ddy + r21 * ddz) / tau
-        uo[2] -= (r00 * ddx + r10 * ddy + r20 * ddz) / tau
-
-
 # ---------------------------------------------------------------------------------------- the loop
-@njit(cache=True)
-def _nominal(t, sched_t0, sched_dt, k_s, x_s, u_s, w_s, horizon, has_hold, hold_k, hold_x, hold_u, kt, xn, un, wn):
-    """GameController.nominal (+ omega*): K (4, n), X* (10), U* (4), omega* (3) at t into kt, xn, un, wn.
-
-    Returns whether the hold is in force."""
-    held = has_hold and t > horizon
-    if held:
-        kt[:, :] = hold_k
-        xn[:] = hold_x
-        un[:] = hold_u
-        wn[:] = 0.0
-        return True
-    xx = (t - sched_t0) / sched_dt
-    n1 = k_s.shape[0] - 1
-    if not xx > 0.0:
-        i, w = 0, 0.0
-    elif xx >= n1:
-        i, w = n1 - 1, 1.0
-    else:
-        i = int(xx)
-        w = xx - i
-    kt[:, :] = k_s[i] + w * (k_s[i + 1] - k_s[i])
-    xn[:] = x_s[i] + w * (x_s[i + 1] - x_s[i])
-    qn = math.sqrt(xn[6] * xn[6] + xn[7] * xn[7] + xn[8] * xn[8] + xn[9] * xn[9])
-    for j in range(6, 10):
-        xn[j] = xn[j] / qn
-    un[:] = u_s[i] + w * (u_s[i + 1] - u_s[i])
-    wn[:] = w_s[i] + w * (w_s[i + 1] - w_s[i])
-    return False
-
-
 @njit(cache=True)
 def run_ticks(
     k0,
@@ -1109,17 +541,21 @@ def run_ticks(
     uo = np.empty(4)
     wo = np.empty(3)
     ea = np.empty(n_state)
+    ug = np.empty(4)
     meas = np.empty(10)
     flags = np.zeros(5, dtype=np.bool_)
     rmat = np.empty((3, 3))
     gbuf = np.zeros((3, drag.shape[1], 3))
     gsc = np.zeros((4, gust.shape[1], 3, gust.shape[3]))
     wbuf = np.zeros(win.shape[1])
+    hout = np.zeros(6)
     rdes = np.empty((3, 3))
     fvec = np.empty(3)
     for k in range(k0, k1):
         tk = k * rate_dt
-        _nominal(tk, sched_t0, sched_dt, k_s, x_s, u_s, w_s, horizon, has_hold, hold_k, hold_x, hold_u, kt, xn, un, wn)
+        game_nominal(
+            tk, sched_t0, sched_dt, horizon, has_hold, k_s, x_s, u_s, w_s, hold_k, hold_x, hold_u, kt, xn, un, wn
+        )
         for b in range(nb):
             n = ip[b, I_N_TICKS]
             if k > n or abort[b] >= 0:
@@ -1149,59 +585,34 @@ def run_ticks(
             path_on = fpb[F_PATH_ON] != 0.0
             est_on = fpb[F_EST_ON] != 0.0
             if path_on and est_on:
-                _map_measure(fpb, ip, est, win, sent, wbuf, b, tk, meas[2], meas[3], meas[4], meas[5])
+                map_measure(
+                    est[b, E_MS:], win[b, : ip[b, I_MAP_WINDOW]], sent[b], wbuf, est[b, :N_HT], fpb[F_HP : F_HP + N_HP],
+                    hout, tk, meas[2], meas[3], meas[4], meas[5], fpb[F_MIN_HEIGHT],
+                )  # fmt: skip
             # 2. the command
             if ctrl_kind == CTRL_GAME:
                 obs_on = fpb[F_OBS_ON] != 0.0
                 if obs_on:  # GameController.command: observe, then the nominal shifted by the estimate
-                    _observe(fpb, ctrl[b], tk, meas[3], meas[4], meas[5], meas[2])
-                    _shifted_nominal(xn, un, ctrl[b], xo, uo)
-                    for i in range(3):  # the shift's rates (its d_dot term) are the actual rates' too
-                        wo[i] = wn[i] + (uo[i + 1] - un[i + 1])
+                    ob = ctrl[b, C_OB : C_OB + N_OB]
+                    observer_step(
+                        ob, tk, meas[3], meas[4], meas[5], meas[2], fpb[F_OBS_W], fpb[F_OBS_W3], fpb[F_OBS_LIM],
+                        fpb[F_OBS_G], fpb[F_OBS_MIN_H], fpb[F_OBS_MAX_STEP],
+                    )  # fmt: skip
+                    shift_nominal(xn, un, wn, ctrl[b, C_OB_D : C_OB_D + 3], ctrl[b, C_OB_DD : C_OB_DD + 3], xo, uo, wo)
                     xe, ue, we = xo, uo, wo
                 else:
                     xe, ue, we = xn, un, wn
-                for i in range(6):
-                    ea[i] = meas[i] - xe[i]
-                qdot = meas[6] * xe[6] + meas[7] * xe[7] + meas[8] * xe[8] + meas[9] * xe[9]
-                sgn = -1.0 if qdot < 0.0 else 1.0
-                for i in range(6, 10):
-                    ea[i] = sgn * meas[i] - xe[i]
-                j = 10
-                if integral:
-                    for i in range(3):
-                        ea[j + i] = ctrl[b, C_XI + i]
-                    j += 3
-                if rate_lag:
-                    ea[j] = om[b, k, 0] - we[0]
-                    ea[j + 1] = om[b, k, 1] - we[1]
-                    ea[j + 2] = om[b, k, 2] - we[2]
-                u0 = ue[0]
-                u1 = ue[1]
-                u2 = ue[2]
-                u3 = ue[3]
-                for i in range(n_state):
-                    u0 -= kt[0, i] * ea[i]
-                    u1 -= kt[1, i] * ea[i]
-                    u2 -= kt[2, i] * ea[i]
-                    u3 -= kt[3, i] * ea[i]
+                game_command(kt, xe, ue, we, meas, ctrl[b, C_XI : C_XI + 3], om[b, k], integral, rate_lag, ea, ug)
+                u0, u1, u2, u3 = ug[0], ug[1], ug[2], ug[3]
                 ctrl[b, C_HAS_XIB] = 0.0
-                # integral separation: no integration while ||e_p|| > integral_engage (inf: always)
-                if integral and math.sqrt(ea[0] * ea[0] + ea[1] * ea[1] + ea[2] * ea[2]) <= integral_engage:
-                    for i in range(3):
-                        ctrl[b, C_XIB + i] = ctrl[b, C_XI + i]
-                        ctrl[b, C_XI + i] = min(
-                            max(ctrl[b, C_XI + i] + ctrl_dt * ea[i], -integral_limit), integral_limit
-                        )
-                    ctrl[b, C_HAS_XIB] = 1.0
-                elif integral:
-                    ctrl[b, C_SEPARATED] += 1.0
+                if integral:  # integral separation: no integration while ||e_p|| > integral_engage (inf: always)
+                    xi, xib = ctrl[b, C_XI : C_XI + 3], ctrl[b, C_XIB : C_XIB + 3]
+                    if integrate_xi(xi, xib, ea, ctrl_dt, integral_limit, integral_engage):
+                        ctrl[b, C_HAS_XIB] = 1.0
+                    else:
+                        ctrl[b, C_SEPARATED] += 1.0
                 if obs_on:  # DisturbanceObserver.sent: the command's tau and the attitude measured
-                    ctrl[b, C_OB_T] = tk
-                    ctrl[b, C_OB_TAU] = u0
-                    for i in range(4):
-                        ctrl[b, C_OB_Q + i] = meas[6 + i]
-                    ctrl[b, C_OB_HAS_LAST] = 1.0
+                    observer_sent(ctrl[b, C_OB : C_OB + N_OB], tk, u0, meas[6], meas[7], meas[8], meas[9])
             else:
                 u0, u1, u2, u3 = _baseline(ctrl_kind, gains, ctrl, b, tk, meas, xn, un, rmat, rdes, fvec)
             us[b, k, 0] = u0
@@ -1217,12 +628,12 @@ def run_ticks(
                 raw = h_used * u0 / fpb[F_MAP_G]
                 th = min(max(raw, fpb[F_THR_MIN]), fpb[F_THR_MAX])
                 if est_on:
-                    _map_sent(est, sent, b, tk, th, meas[6], meas[7], meas[8], meas[9])
+                    map_sent(est[b, E_MS:], sent[b], tk, th, meas[7], meas[8])
                 h_true = min(fpb[F_HOVER0] + fpb[F_SAG] * max(tk, 0.0), 1.0)
                 thr[b, k, 0] = th
                 thr[b, k, 1] = h_used
                 thr[b, k, 2] = h_true
-                status[b, k] = _est_status(fpb, est, b) if est_on else 0
+                status[b, k] = hover_status(est[b], fpb[F_HP : F_HP + N_HP]) if est_on else 0
                 tau_cmd = th * g / h_true
                 tc, wxc, wyc, wzc = _clip(fpb, tau_cmd, u1, u2, u3, flags)
                 sat[b, k, 0] = raw < fpb[F_THR_MIN]

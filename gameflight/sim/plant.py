@@ -36,8 +36,15 @@ import numpy as np
 
 from gameflight.config.plant import PlantConfig
 from gameflight.config.vehicle import Vehicle
-from gameflight.core.dynamics import Disturbance, Dynamics
+from gameflight.core.dynamics import (
+    Disturbance,
+    Dynamics,
+    pack_forms,
+    plant_record,
+    rk4_substeps_with,
+)
 from gameflight.core.state import G_STANDARD, N_STATE, Command, P, Q, State, V
+from gameflight.sim.compiled import rk4_substeps
 
 __all__ = ["PlantConfig", "Plant", "SATURATION_CHANNELS"]
 
@@ -46,6 +53,16 @@ SATURATION_CHANNELS = ("tau_low", "tau_high", "rate_x", "rate_y", "rate_z")
 #: the plant's internal state after X (N_STATE numbers): omega_a at _WX.._WX+2, tau_a at _TAU
 _WX = N_STATE
 _TAU = N_STATE + 3
+
+
+def _python_rhs(rhs):
+    """:meth:`Dynamics.rhs` with the signature of :func:`~gameflight.core.dynamics.forms_rhs` (the packed
+    arguments unused: the terms are in ``rhs``)."""
+
+    def packed(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz, g, pp, drag, gw, nd, osc, no):
+        return rhs(t, vx, vy, vz, qw, qx, qy, qz, tau, wx, wy, wz)
+
+    return packed
 
 
 class Plant:
@@ -93,7 +110,7 @@ class Plant:
         q = q / np.linalg.norm(q)
         # internal state: X = [p, v, q] (core.state layout), then omega_a (3) and tau_a
         # (omega_a starts at rest, tau_a at hover)
-        self._x = [float(c) for c in np.concatenate([initial.p, initial.v, q])] + [0.0, 0.0, 0.0, self.g]
+        self._x = np.concatenate([initial.p, initial.v, q, [0.0, 0.0, 0.0, self.g]]).astype(float)
         if vehicle is not None and config.saturate:
             lo, hi = vehicle.thrust.tau_limits(self.g)
             self._tau_lim: Optional[tuple[float, float]] = (float(lo), float(hi))
@@ -104,6 +121,25 @@ class Plant:
         self.saturation_time_s = {name: 0.0 for name in SATURATION_CHANNELS}
         self.saturated = (False,) * len(SATURATION_CHANNELS)
         self.dynamics = Dynamics(self.g, self.disturbance)
+        forms = tuple(term.acceleration_forms() for term in self.disturbance.terms)
+        if all(f is not None for f in forms):
+            #: the disturbance's forms as the arrays of :func:`~gameflight.core.dynamics.forms_rhs`
+            self.forms = pack_forms(tuple(f for group in forms for f in group))
+            self._substeps = rk4_substeps
+        else:  # a term the compiled family does not know: the same RK4 in Python on the terms' own functions
+            self.forms = pack_forms(())
+            self._substeps = rk4_substeps_with(_python_rhs(self.dynamics.rhs))
+        #: the plant's record (core.dynamics.plant_record; the engine's rows start with it)
+        self.record = plant_record(
+            config.physics_rate_hz,
+            self._rate_tc,
+            config.thrust_time_constant_s,
+            config.ground,
+            self.disturbance,
+            self.forms.force,
+        )
+        self._gbuf = np.zeros((3, self.forms.drag.shape[0], 3))
+        self._gsc = np.zeros((4, self.forms.gust.shape[0], 3, self.forms.gust.shape[2]))
         if config.ground and self._x[2] < 0.0:
             self._x[2] = 0.0
 
@@ -180,104 +216,16 @@ class Plant:
                 self.saturation_time_s[name] += dt
         self.saturated = flags
         n = max(1, math.ceil(dt * self.config.physics_rate_hz - 1e-9))
-        self._x = self._rk4(self._x, n, dt / n, tau_c, wxc, wyc, wzc)
+        self._rk4(self._x, n, dt / n, tau_c, wxc, wyc, wzc)
         self.t = self.t + dt
         return self.state
 
-    def _rk4(self, x: list, n: int, h: float, tau_c: float, wxc: float, wyc: float, wzc: float) -> list:
-        """``n`` RK4 substeps of length ``h`` of eq. (1) (:attr:`dynamics`) and the actuator lags.
-
-        The lags are linear with a held input, so their stage values are
-        computed alongside; without a lag the actual value is the command.
-        """
-        cfg = self.config
-        rhs = self.dynamics.rhs
-        t_wx, t_wy, t_wz = self._rate_tc
-        t_t = cfg.thrust_time_constant_s
-        lag_w = t_wx > 0.0 or t_wy > 0.0 or t_wz > 0.0
-        lag_t = t_t > 0.0
-        # per axis; an axis without a lag has inv 0 and starts at its command, so it stays there
-        inv_x = 1.0 / t_wx if t_wx > 0.0 else 0.0
-        inv_y = 1.0 / t_wy if t_wy > 0.0 else 0.0
-        inv_z = 1.0 / t_wz if t_wz > 0.0 else 0.0
-        inv_t = 1.0 / t_t if lag_t else 0.0
-        ground = cfg.ground
-        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, ta = x
-        if not t_wx > 0.0:
-            wx = wxc
-        if not t_wy > 0.0:
-            wy = wyc
-        if not t_wz > 0.0:
-            wz = wzc
-        if not lag_t:
-            ta = tau_c
-        # stage values of the actuators; constant (the command) without lags
-        wx2 = wx3 = wx4 = wx
-        wy2 = wy3 = wy4 = wy
-        wz2 = wz3 = wz4 = wz
-        ta2 = ta3 = ta4 = ta
-        t = self.t
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        for _ in range(n):
-            if lag_w:
-                e1x, e1y, e1z = (wxc - wx) * inv_x, (wyc - wy) * inv_y, (wzc - wz) * inv_z
-                wx2, wy2, wz2 = wx + h2 * e1x, wy + h2 * e1y, wz + h2 * e1z
-                e2x, e2y, e2z = (wxc - wx2) * inv_x, (wyc - wy2) * inv_y, (wzc - wz2) * inv_z
-                wx3, wy3, wz3 = wx + h2 * e2x, wy + h2 * e2y, wz + h2 * e2z
-                e3x, e3y, e3z = (wxc - wx3) * inv_x, (wyc - wy3) * inv_y, (wzc - wz3) * inv_z
-                wx4, wy4, wz4 = wx + h * e3x, wy + h * e3y, wz + h * e3z
-            if lag_t:
-                f1 = (tau_c - ta) * inv_t
-                ta2 = ta + h2 * f1
-                f2 = (tau_c - ta2) * inv_t
-                ta3 = ta + h2 * f2
-                f3 = (tau_c - ta3) * inv_t
-                ta4 = ta + h * f3
-            # stage 1
-            a1x, a1y, a1z, d1w, d1x, d1y, d1z = rhs(t, vx, vy, vz, qw, qx, qy, qz, ta, wx, wy, wz)
-            # stage 2
-            v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
-            a2x, a2y, a2z, d2w, d2x, d2y, d2z = rhs(
-                t + h2, v2x, v2y, v2z, qw + h2 * d1w, qx + h2 * d1x, qy + h2 * d1y, qz + h2 * d1z, ta2, wx2, wy2, wz2
-            )
-            # stage 3
-            v3x, v3y, v3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
-            a3x, a3y, a3z, d3w, d3x, d3y, d3z = rhs(
-                t + h2, v3x, v3y, v3z, qw + h2 * d2w, qx + h2 * d2x, qy + h2 * d2y, qz + h2 * d2z, ta3, wx3, wy3, wz3
-            )
-            # stage 4
-            v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-            a4x, a4y, a4z, d4w, d4x, d4y, d4z = rhs(
-                t + h, v4x, v4y, v4z, qw + h * d3w, qx + h * d3x, qy + h * d3y, qz + h * d3z, ta4, wx4, wy4, wz4
-            )
-            # combine (p' = v at each stage)
-            px += h6 * (vx + 2.0 * (v2x + v3x) + v4x)
-            py += h6 * (vy + 2.0 * (v2y + v3y) + v4y)
-            pz += h6 * (vz + 2.0 * (v2z + v3z) + v4z)
-            vx += h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
-            vy += h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
-            vz += h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
-            qw += h6 * (d1w + 2.0 * (d2w + d3w) + d4w)
-            qx += h6 * (d1x + 2.0 * (d2x + d3x) + d4x)
-            qy += h6 * (d1y + 2.0 * (d2y + d3y) + d4y)
-            qz += h6 * (d1z + 2.0 * (d2z + d3z) + d4z)
-            if lag_w:
-                e4x, e4y, e4z = (wxc - wx4) * inv_x, (wyc - wy4) * inv_y, (wzc - wz4) * inv_z
-                wx += h6 * (e1x + 2.0 * (e2x + e3x) + e4x)
-                wy += h6 * (e1y + 2.0 * (e2y + e3y) + e4y)
-                wz += h6 * (e1z + 2.0 * (e2z + e3z) + e4z)
-            if lag_t:
-                f4 = (tau_c - ta4) * inv_t
-                ta += h6 * (f1 + 2.0 * (f2 + f3) + f4)
-            qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-            qw *= qn
-            qx *= qn
-            qy *= qn
-            qz *= qn
-            if ground and pz < 0.0:
-                pz = 0.0
-                if vz < 0.0:
-                    vz = 0.0
-            t += h
-        return [px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, ta]
+    def _rk4(self, x: np.ndarray, n: int, h: float, tau_c: float, wxc: float, wyc: float, wzc: float) -> None:
+        """``n`` RK4 substeps of length ``h`` of eq. (1) and the actuator lags, x in place:
+        :func:`gameflight.core.dynamics.rk4_substeps` (compiled; in Python with :attr:`dynamics` for a term
+        without compiled forms)."""
+        f = self.forms
+        self._substeps(
+            x, self.t, n, h, tau_c, wxc, wyc, wzc, self.record, self.g, f.drag, f.gust, f.ngust, f.nd, f.osc, f.no,
+            self._gbuf, self._gsc,
+        )  # fmt: skip

@@ -8,7 +8,7 @@ from typing import Optional
 
 import numpy as np
 
-from gameflight.core.dynamics import AccelerationFn, DragForm, Term
+from gameflight.core.dynamics import AccelerationFn, DragForm, Term, drag_acceleration
 from gameflight.core.quat import quat_to_rot
 
 __all__ = ["GustField", "WindField", "RotorDrag"]
@@ -113,23 +113,6 @@ class RotorDrag(Term):
                     uy -= amp * sin(om * t + ph)
                 for amp, om, ph in g2:
                     uz -= amp * sin(om * t + ph)
-            r00 = qw * qw + qx * qx - qy * qy - qz * qz
-            r01 = 2.0 * (qx * qy - qw * qz)
-            r02 = 2.0 * (qx * qz + qw * qy)
-            r10 = 2.0 * (qx * qy + qw * qz)
-            r11 = qw * qw - qx * qx + qy * qy - qz * qz
-            r12 = 2.0 * (qy * qz - qw * qx)
-            r20 = 2.0 * (qx * qz - qw * qy)
-            r21 = 2.0 * (qy * qz + qw * qx)
-            r22 = qw * qw - qx * qx - qy * qy + qz * qz
-            # body-frame air velocity R^T u, scaled by D, rotated back
-            b0 = d0 * (r00 * ux + r10 * uy + r20 * uz)
-            b1 = d1 * (r01 * ux + r11 * uy + r21 * uz)
-            b2 = d2 * (r02 * ux + r12 * uy + r22 * uz)
-            return (
-                -(r00 * b0 + r01 * b1 + r02 * b2),
-                -(r10 * b0 + r11 * b1 + r12 * b2),
-                -(r20 * b0 + r21 * b1 + r22 * b2),
-            )
+            return drag_acceleration(d0, d1, d2, ux, uy, uz, qw, qx, qy, qz)
 
         return a_drag

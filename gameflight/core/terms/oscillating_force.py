@@ -8,7 +8,7 @@ from typing import Annotated, ClassVar
 
 import numpy as np
 
-from gameflight.core.dynamics import AccelerationFn, OscillationForm, Term
+from gameflight.core.dynamics import AccelerationFn, OscillationForm, Term, oscillation_acceleration
 from gameflight.core.parameters import Finite, Positive, Unit, Vec3
 
 __all__ = ["OscillatingForce"]
@@ -42,11 +42,9 @@ class OscillatingForce(Term):
     def acceleration_fn(self) -> AccelerationFn:
         ax, ay, az = (float(c) for c in self.amplitude_m_s2)
         om, ph = 2.0 * math.pi * float(self.frequency_hz), math.radians(self.phase_deg)
-        sin = math.sin
 
         def a_oscillating(t, vx, vy, vz, qw, qx, qy, qz):
-            s = sin(om * t + ph)
-            return ax * s, ay * s, az * s
+            return oscillation_acceleration(t, ax, ay, az, om, ph)
 
         return a_oscillating
 
