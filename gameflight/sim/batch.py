@@ -368,55 +368,28 @@ def _schedule_arrays(schedule: Schedule, controller) -> dict:
     }
 
 
-def _run(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float, k0: int, k1: int) -> None:
+def records(arrays: dict, sched: dict, ctrl_kind: int, g: float, rate_dt: float) -> tuple:
+    """The kernel's five records (:data:`~gameflight.sim.kernel.Law`, ``Nominal``, ``World``, ``Flights``,
+    ``Records``) of a chunk's arrays (:func:`_pack`) and the schedule's (:func:`_schedule_arrays`): the one place
+    they are built."""
     a, s = arrays, sched
-    kernel.run_ticks(
-        k0,
-        k1,
-        ctrl_kind,
-        s["gains"],
-        s["integral"],
-        s["rate_lag"],
-        s["integral_limit"],
-        s["integral_engage"],
-        s["ctrl_dt"],
-        rate_dt,
-        g,
-        s["sched_t0"],
-        s["sched_dt"],
-        s["k_s"],
-        s["x_s"],
-        s["u_s"],
-        s["w_s"],
-        s["horizon"],
-        s["has_hold"],
-        s["hold_k"],
-        s["hold_x"],
-        s["hold_u"],
-        a["fp"],
-        a["ip"],
-        a["drag"],
-        a["gust"],
-        a["ngust"],
-        a["osc"],
-        a["noise"],
-        a["x"],
-        a["pt"],
-        a["ctrl"],
-        a["est"],
-        a["win"],
-        a["sent"],
-        a["sens"],
-        a["smp"],
-        a["sg"],
-        a["xs"],
-        a["us"],
-        a["sat"],
-        a["thr"],
-        a["status"],
-        a["om"],
-        a["abort"],
-    )
+    return (
+        kernel.Law(
+            ctrl_kind, s["gains"], s["integral"], s["rate_lag"], s["integral_limit"], s["integral_engage"],
+            s["ctrl_dt"], rate_dt, g,
+        ),
+        kernel.Nominal(
+            s["sched_t0"], s["sched_dt"], s["horizon"], s["has_hold"], s["k_s"], s["x_s"], s["u_s"], s["w_s"],
+            s["hold_k"], s["hold_x"], s["hold_u"],
+        ),
+        kernel.World(a["fp"], a["ip"], a["drag"], a["gust"], a["ngust"], a["osc"], a["noise"]),
+        kernel.Flights(a["x"], a["pt"], a["ctrl"], a["est"], a["win"], a["sent"], a["sens"], a["smp"], a["sg"]),
+        kernel.Records(a["xs"], a["us"], a["sat"], a["thr"], a["status"], a["om"], a["abort"]),
+    )  # fmt: skip
+
+
+def _run(recs: tuple, k0: int, k1: int) -> None:
+    kernel.run_ticks(k0, k1, *recs)
 
 
 def _meta(mission, schedule: Schedule, controller, fl: _Flight, engine: str) -> dict:
@@ -541,16 +514,17 @@ def fly_engine(
         chunk = flights[c0 : c0 + CHUNK_FLIGHTS]
         arrays = _pack(chunk, mission, ctrl_kind)
         n_max = arrays["n_max"]
+        recs = records(arrays, sched, ctrl_kind, g, rate_dt)
         wall0 = time.perf_counter()
         if progress is None:
-            _run(arrays, sched, ctrl_kind, g, rate_dt, 0, n_max + 1)
+            _run(recs, 0, n_max + 1)
         else:
             every = max(1, int(round(rate)))
             duration = chunk[0].duration
             k = 0
             while k <= n_max:
                 k1 = min(n_max + 1, k + 1 if k == 0 else k + every)
-                _run(arrays, sched, ctrl_kind, g, rate_dt, k, k1)
+                _run(recs, k, k1)
                 last = k1 - 1
                 if last % every == 0 and arrays["abort"][0] < 0:
                     progress(last * rate_dt, duration)

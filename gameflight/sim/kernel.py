@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -84,6 +85,11 @@ from gameflight.sim.compiled import (
 
 __all__ = [
     "run_ticks",
+    "Law",
+    "Nominal",
+    "World",
+    "Flights",
+    "Records",
     "N_GAINS",
     "CTRL_CASCADE",
     "N_F",
@@ -471,66 +477,36 @@ def _baseline(ctrl_kind, gains, ctrl, b, t, meas, xn, un, r, rd, f):
 
 
 # ---------------------------------------------------------------------------------------- the loop
+#: the kernel's interface, five records (built once per chunk by :func:`gameflight.sim.batch.records`; numba
+#: takes a namedtuple of arrays and numbers as one argument):
+#: the law shared by the batch (the controller's kind and numbers, the tick, gravity)
+Law = namedtuple("Law", "ctrl_kind gains integral rate_lag integral_limit integral_engage ctrl_dt rate_dt g")
+#: the schedule shared by the batch: its grid, horizon, samples (k_s (Ns, 4, n), x_s (Ns, 10), u_s (Ns, 4),
+#: w_s (Ns, 3) omega*) and the end hold (hold_k (4, n), hold_x (10), hold_u (4))
+Nominal = namedtuple("Nominal", "t0 dt horizon has_hold k_s x_s u_s w_s hold_k hold_x hold_u")
+#: each flight's world: fp (B, N_F), ip (B, N_I) parameters, drag (B, ND, 6) [D, w0], gust (B, ND, 3, K, 3)
+#: [amp, omega, phase], ngust (B, ND), osc (B, NO, 5) [A, omega, phase], noise (B, R, 9)
+World = namedtuple("World", "fp ip drag gust ngust osc noise")
+#: each flight's state: x (B, 14) (plant: p, v, q, omega_a, tau_a), pt (B,) plant time, ctrl (B, N_CTRL),
+#: est (B, N_EST), win (B, W, 2), sent (B, S, 2), sens (B, N_SENS), smp (B, KEEP, 11), sg (B, SGW, 4)
+Flights = namedtuple("Flights", "x pt ctrl est win sent sens smp sg")
+#: what is recorded on the ticks: xs (B, N+1, 10), us (B, N+1, 4), sat (B, N+1, 5), thr (B, N+1, 3) [throttle,
+#: h used, h true], status (B, N+1), om (B, N+1, 3) the plant's actual body rates (rad/s, body FLU, after lag
+#: and bias: what a gyro measures), abort (B,) (the tick of a non-finite command, or -1)
+Records = namedtuple("Records", "xs us sat thr status om abort")
+
+
 @njit(cache=True)
-def run_ticks(
-    k0,
-    k1,
-    ctrl_kind,
-    gains,
-    integral,
-    rate_lag,
-    integral_limit,
-    integral_engage,
-    ctrl_dt,
-    rate_dt,
-    g,
-    sched_t0,
-    sched_dt,
-    k_s,
-    x_s,
-    u_s,
-    w_s,
-    horizon,
-    has_hold,
-    hold_k,
-    hold_x,
-    hold_u,
-    fp,
-    ip,
-    drag,
-    gust,
-    ngust,
-    osc,
-    noise,
-    x,
-    pt,
-    ctrl,
-    est,
-    win,
-    sent,
-    sens,
-    smp,
-    sg,
-    xs,
-    us,
-    sat,
-    thr,
-    status,
-    om,
-    abort,
-):
+def run_ticks(k0, k1, law, nominal, world, flights, records):
     """Fly ticks k0 <= k < k1 of every flight (module docstring); the states are updated in place.
 
-    Shared: the schedule (k_s (Ns, 4, n), x_s (Ns, 10), u_s (Ns, 4), w_s (Ns, 3) omega*), the hold
-    (hold_k (4, n), hold_x (10), hold_u (4)). Per flight b: fp (B, N_F), ip (B, N_I) parameters,
-    drag (B, ND, 6) [D, w0], gust (B, ND, 3, K, 3) [amp, omega, phase], ngust (B, ND), osc (B, NO, 5)
-    [A, omega, phase], noise (B, R, 9); states x (B, 14) (plant: p, v, q, omega_a, tau_a), pt (B,) plant
-    time, ctrl (B, N_CTRL), est (B, N_EST), win (B, W, 2), sent (B, S, 2), sens (B, N_SENS),
-    smp (B, KEEP, 11), sg (B, SGW, 4); outputs on the ticks: xs (B, N+1, 10), us (B, N+1, 4), sat
-    (B, N+1, 5), thr (B, N+1, 3) [throttle, h used, h true], status (B, N+1), om (B, N+1, 3) the plant's
-    actual body rates (rad/s, body FLU, after lag and bias: what a gyro measures) and abort (B,) (the tick
-    of a non-finite command, or -1).
+    The five records: :data:`Law`, :data:`Nominal`, :data:`World`, :data:`Flights`, :data:`Records`.
     """
+    ctrl_kind, gains, integral, rate_lag, integral_limit, integral_engage, ctrl_dt, rate_dt, g = law
+    sched_t0, sched_dt, horizon, has_hold, k_s, x_s, u_s, w_s, hold_k, hold_x, hold_u = nominal
+    fp, ip, drag, gust, ngust, osc, noise = world
+    x, pt, ctrl, est, win, sent, sens, smp, sg = flights
+    xs, us, sat, thr, status, om, abort = records
     nb = fp.shape[0]
     n_state = k_s.shape[2]
     kt = np.empty((4, n_state))
@@ -699,10 +675,19 @@ def warm_up() -> None:
     """
     f3 = np.zeros((1, 1, 1))
     run_ticks(
-        0, 0, CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, math.inf, 0.01, 0.005, 9.81, 0.0, 0.01,
-        np.zeros((2, 4, 10)), np.zeros((2, 10)), np.zeros((2, 4)), np.zeros((2, 3)), 0.01, False,
-        np.zeros((4, 10)), np.zeros(10), np.zeros(4), np.zeros((1, N_F)), np.zeros((1, N_I), dtype=np.int64),
-        f3, np.zeros((1, 1, 3, 1, 3)), np.zeros((1, 1), dtype=np.int64), f3, f3, np.zeros((1, 14)), np.zeros(1),
-        np.zeros((1, N_CTRL)), np.zeros((1, N_EST)), f3, f3, np.zeros((1, N_SENS)), f3, f3, f3, f3,
-        np.zeros((1, 1, 5), dtype=np.bool_), f3, np.zeros((1, 1), dtype=np.int8), f3, np.full(1, -1, dtype=np.int64),
+        0,
+        0,
+        Law(CTRL_GAME, np.zeros(N_GAINS), False, False, 0.0, math.inf, 0.01, 0.005, 9.81),
+        Nominal(
+            0.0, 0.01, 0.01, False, np.zeros((2, 4, 10)), np.zeros((2, 10)), np.zeros((2, 4)), np.zeros((2, 3)),
+            np.zeros((4, 10)), np.zeros(10), np.zeros(4),
+        ),
+        World(
+            np.zeros((1, N_F)), np.zeros((1, N_I), dtype=np.int64), f3, np.zeros((1, 1, 3, 1, 3)),
+            np.zeros((1, 1), dtype=np.int64), f3, f3,
+        ),
+        Flights(np.zeros((1, 14)), np.zeros(1), np.zeros((1, N_CTRL)), np.zeros((1, N_EST)), f3, f3,
+                np.zeros((1, N_SENS)), f3, f3),
+        Records(f3, f3, np.zeros((1, 1, 5), dtype=np.bool_), f3, np.zeros((1, 1), dtype=np.int8), f3,
+                np.full(1, -1, dtype=np.int64)),
     )  # fmt: skip
