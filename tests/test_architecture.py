@@ -102,6 +102,10 @@ ALLOWED_LAZY = {
     ("gameflight/sim/batch.py", "gameflight.sim.kernel_cache"): (
         "the compiled engine's once-per-environment compile: it imports the kernel (numba) at its top"
     ),
+    ("gameflight/sim/plant.py", "gameflight.sim.compiled"): (
+        "the compiled laws (numba) the plant steps with: loaded by the first plant built, so importing the sim "
+        "package (the planner's check, `plan --no-check`) loads no numba"
+    ),
 }
 
 
