@@ -164,7 +164,7 @@ class _Heartbeat:
 def test_dialect_for_chooses_px4_and_ardupilot_and_refuses_others_naming_them():
     assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4)), px4.Px4Dialect)
     assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_ARDUPILOTMEGA)), ArduPilotDialect)
-    assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4), "ardupilot"), ArduPilotDialect)  # forced
+    assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_PX4), "px4"), px4.Px4Dialect)  # forced, agrees
     assert isinstance(dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_GENERIC), "px4"), px4.Px4Dialect)
     with pytest.raises(InputError) as err:
         dialect_for(_Heartbeat(px4.MAV_AUTOPILOT_GENERIC))

@@ -56,11 +56,19 @@ def autopilot_name(autopilot_type: int) -> str:
     return f"{MAV_AUTOPILOT_NAMES.get(n, 'MAV_AUTOPILOT')} ({n})"
 
 
+def _choice_of(autopilot_type: int) -> str:
+    return next(name for name, t in AUTOPILOT_CHOICES.items() if t == autopilot_type)
+
+
 def dialect_for(heartbeat, autopilot: str = "auto") -> AutopilotDialect:
     """The dialect of the autopilot whose HEARTBEAT this is (its ``autopilot`` field).
 
-    ``autopilot`` (``fly --autopilot``) forces one by name (:data:`AUTOPILOT_CHOICES`),
-    whatever the heartbeat says; "auto" reads the heartbeat.
+    ``autopilot`` (``fly --autopilot``) forces one by name (:data:`AUTOPILOT_CHOICES`) for a heartbeat
+    whose ``autopilot`` is not one of :data:`DIALECTS` (a generic or a relabelled autopilot); "auto"
+    reads the heartbeat. A forced dialect that the heartbeat contradicts (``px4`` against a heartbeat
+    that says ArduPilot, or the reverse) is refused (:class:`InputError`, naming both): the modes would
+    be the wrong autopilot's (PX4's Hold, DO_SET_MODE 4/3, is GUIDED on ArduCopter, where the hover
+    thrust then reads as a climb rate: issue 22 item 4).
 
     Raises :class:`InputError` (exit 2) naming the autopilot type heard when
     gameflight has no dialect for it: nothing may be commanded to an
@@ -70,9 +78,16 @@ def dialect_for(heartbeat, autopilot: str = "auto") -> AutopilotDialect:
     if autopilot not in AUTOPILOT_CHOICES:
         raise InputError(f"--autopilot must be one of {', '.join(AUTOPILOT_CHOICES)}, not {autopilot!r}")
     forced = AUTOPILOT_CHOICES[autopilot]
-    if forced is not None:
-        return DIALECTS[forced]
     autopilot_type = int(heartbeat.autopilot)
+    if forced is not None:
+        heard = DIALECTS.get(autopilot_type)
+        if heard is not None and autopilot_type != forced:
+            raise InputError(
+                f"--autopilot {autopilot} ({DIALECTS[forced].name}) contradicts the heartbeat, which says "
+                f"{autopilot_name(autopilot_type)} ({heard.name}): fly with --autopilot auto or "
+                f"--autopilot {_choice_of(autopilot_type)}; nothing was commanded"
+            )
+        return DIALECTS[forced]
     dialect = DIALECTS.get(autopilot_type)
     if dialect is None:
         spoken = ", ".join(f"{d.name} = {autopilot_name(t)}" for t, d in DIALECTS.items())
