@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from gameflight.cli import campaign, fly, missions, plan, relay, report, sitl, sweep
+from gameflight.cli import campaign, fly, missions, plan, relay, report, restore_params, sitl, sweep
 from gameflight.cli.console import console, styled
 from gameflight.errors import GameflightError
 
@@ -54,6 +54,7 @@ app.command()(relay.relay)
 app.command()(report.report)
 app.command()(report.identify)
 app.command()(missions.missions)
+app.command(name="restore-params")(restore_params.restore_params)
 
 
 def main() -> None:

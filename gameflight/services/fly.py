@@ -43,7 +43,7 @@ from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
 from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, wait_for_input
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
-from gameflight.flight.preflight import check_required_params, shorten_offboard_loss
+from gameflight.flight.preflight import check_required_params, restore_previous_changes, shorten_offboard_loss
 from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection, check_url, load_signing_key, parse_url
 from gameflight.link.dialects import AUTOPILOT_CHOICES, dialect_for
@@ -73,6 +73,9 @@ class FlightSetup:
     signing_key: bytes | None = None
     autopilot: str = "auto"  #: --autopilot: "auto" (from the heartbeat), "px4" or "ardupilot"
     set_params: bool = False  #: --set-params: set the dialect's required parameters, restore them at the end
+    #: where the record of the parameters fly changes is kept (None: ``~/.local/state/gameflight``;
+    #: gameflight/flight/param_record.py)
+    param_record_dir: Path | None = None
     #: "plan": plan an entry from the measured state at the switch (:func:`prepare_flight` takes ``fly.entry.mode``,
     #: ``plan`` by default); "none": fly ``schedule`` from its own X*(0) (the paper's step start)
     entry: str = "none"
@@ -488,6 +491,14 @@ def fly_over(
     link.thrust_floor_norm = dialect.thrust_floor_norm
     mode = dialect.decode_mode(hb.custom_mode)
     on_event("info", f"autopilot system {link.target[0]} component {link.target[1]}, mode {mode.name}{link.tag}")
+    record = restore_previous_changes(  # what a killed fly left changed goes back first (docs/safety.md)
+        link,
+        hb,
+        setup.param_record_dir,
+        timeout_s=cfg.ack_timeout_s * 2,
+        retries=cfg.command_retries,
+        on_event=on_event,
+    )
     if feeds_on_link:
         for warning in link.request_telemetry(
             cfg.mavlink_pose, cfg.telemetry_rate_hz, cfg.ack_timeout_s, cfg.command_retries
@@ -512,6 +523,7 @@ def fly_over(
         timeout_s=cfg.ack_timeout_s * 2,
         retries=cfg.command_retries,
         on_event=on_event,
+        record=record,
     )
     shorten_offboard_loss(  # before the switch: a hung flyer leaves the vehicle on its last setpoint this long
         link,

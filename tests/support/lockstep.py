@@ -413,6 +413,8 @@ class Lockstep:
         wall0 = time.perf_counter()
         t_start = self.clock()
         log_dir = Path(log_dir) if log_dir is not None else Path(tempfile.mkdtemp(prefix="lockstep-"))
+        # the record of changed parameters in the flight's folder unless the test names one (two flights share it)
+        setup_options.setdefault("param_record_dir", log_dir)
         setup = FlightSetup(self.mission, self.schedule, cfg, log_dir, **setup_options)  # e.g. set_params=True
         events: list[tuple[str, str]] = []
         sessions: list[Session] = []
