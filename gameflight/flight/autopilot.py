@@ -26,6 +26,7 @@ from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
 from gameflight.link.arrival import arrival_monotonic
 from gameflight.link.connection import ack_addressed_to
+from gameflight.link.dialects import autopilot_name
 from gameflight.pose.base import Pose
 from gameflight.pose.mavlink import MavlinkPoseSource
 
@@ -131,63 +132,88 @@ class AutopilotLink:
         self.conn.drain()
 
     # ------------------------------------------------------------------ set-up (blocking, before the loop)
-    def wait_heartbeat(self, timeout_s: float, probe_timeout_s: float = 0.5, probe_tries: int = 2):
+    def wait_heartbeat(self, timeout_s: float, probe_timeout_s: float = 0.25, probe_max_s: float = 2.0):
         """Wait for an autopilot (component 1) that answers, and take its ids as the target; :class:`LinkError`
-        on timeout.
+        on timeout, naming what was heard and what did not answer.
 
         A HEARTBEAT alone proves nothing (on an unsigned link anyone can send one, e.g. system 42 before the
         vehicle): its sender is taken only once it answers a PARAM_REQUEST_READ of parameter index 0 with a
-        PARAM_VALUE from the same ids (``probe_tries`` tries of ``probe_timeout_s``). A sender that does not is
-        passed over and the next autopilot heard is asked (heartbeats that arrive meanwhile are kept).
+        PARAM_VALUE from the same ids. Each sender heard is asked in turn (the least asked first) until one
+        answers or ``timeout_s`` is over, each try waiting twice as long as the last (``probe_timeout_s``
+        doubling up to ``probe_max_s``): a lost PARAM_VALUE or a loaded machine costs a retry, not the flight.
         """
         deadline = time.monotonic() + timeout_s
-        heard: list = []
+        heard: dict[tuple[int, int], dict] = {}  # every heartbeat's sender: count, type, autopilot, probes
 
         def collect(m) -> None:
-            if (
-                m.get_type() == "HEARTBEAT"
-                and m.get_srcComponent() == px4.MAV_COMP_ID_AUTOPILOT1
-                and m.autopilot != px4.MAV_AUTOPILOT_INVALID
-            ):
-                heard.append(m)
+            if m.get_type() != "HEARTBEAT":
+                return
+            ids = (m.get_srcSystem(), m.get_srcComponent())
+            h = heard.setdefault(ids, {"count": 0, "probes": 0, "first": len(heard)})
+            h["count"] += 1
+            h["type"], h["autopilot"], h["last"] = int(m.type), int(m.autopilot), m
 
-        silent: set[tuple[int, int]] = set()
+        def candidates() -> list[tuple[int, int]]:
+            ok = [
+                ids
+                for ids, h in heard.items()
+                if ids[1] == px4.MAV_COMP_ID_AUTOPILOT1 and h["autopilot"] != px4.MAV_AUTOPILOT_INVALID
+            ]
+            return sorted(ok, key=lambda ids: (heard[ids]["probes"], heard[ids]["first"]))
+
         self.conn.listeners.append(collect)
         try:
             while True:
-                hb = next((m for m in heard if (m.get_srcSystem(), m.get_srcComponent()) not in silent), None)
-                if hb is None:
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0:
-                        quiet = ", ".join(f"system {a} component {b}" for a, b in sorted(silent))
-                        raise LinkError(
-                            f"no autopilot that answers within {timeout_s:g} s"
-                            + (f" (heard but silent to a parameter read: {quiet})" if quiet else "")
-                        )
-                    self.conn.wait_heartbeat(timeout=remaining)  # (collected by the listener)
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise LinkError(self._no_autopilot(timeout_s, heard, candidates()))
+                found = candidates()
+                if not found:
+                    self.conn.recv_match("HEARTBEAT", timeout=min(remaining, 0.1))  # (collected by the listener)
                     continue
-                ids = (hb.get_srcSystem(), hb.get_srcComponent())
-                if self._answers(ids, probe_timeout_s, probe_tries):
+                ids = found[0]
+                h = heard[ids]
+                wait_s = min(probe_max_s, probe_timeout_s * 2.0 ** h["probes"], remaining)
+                h["probes"] += 1
+                if self._answers(ids, wait_s):
                     break
-                silent.add(ids)
         finally:
             self.conn.listeners.remove(collect)
         self.target = ids
+        hb = heard[ids]["last"]
         self.last_heartbeat = (self.clock(), hb)
         return hb
 
-    def _answers(self, ids: tuple[int, int], timeout_s: float, tries: int) -> bool:
-        """Whether the system ``ids`` answers PARAM_REQUEST_READ(index 0) with a PARAM_VALUE of its own."""
-        for _ in range(max(1, tries)):
-            self.conn.mav.param_request_read_send(ids[0], ids[1], b"", 0)
-            msg = self.conn.recv_match(
-                "PARAM_VALUE",
-                timeout=timeout_s,
-                condition=lambda m: (m.get_srcSystem(), m.get_srcComponent()) == ids,
+    def _no_autopilot(self, timeout_s: float, heard: dict, found: list) -> str:
+        """The error of :meth:`wait_heartbeat`: what was heard, and which autopilot did not answer."""
+        def who(ids) -> str:
+            h = heard[ids]
+            n = h["count"]
+            return (
+                f"{n} heartbeat{'s' if n != 1 else ''} from system {ids[0]} component {ids[1]} "
+                f"(MAV_TYPE {h['type']}, {autopilot_name(h['autopilot'])})"
             )
-            if msg is not None:
-                return True
-        return False
+
+        others = [ids for ids in heard if ids not in found]
+        also = f"; also heard (not an autopilot): {', '.join(who(i) for i in others)}" if others else ""
+        if not found:
+            return f"no autopilot heartbeat on {self.conn.endpoint} within {timeout_s:g} s{also}"
+        silent = "; ".join(
+            f"{who(ids)}, which did not answer {heard[ids]['probes']} parameter read"
+            f"{'s' if heard[ids]['probes'] != 1 else ''} (PARAM_REQUEST_READ index 0)"
+            for ids in found
+        )
+        return f"no autopilot answered on {self.conn.endpoint} within {timeout_s:g} s: heard {silent}{also}"
+
+    def _answers(self, ids: tuple[int, int], timeout_s: float) -> bool:
+        """Whether the system ``ids`` answers PARAM_REQUEST_READ(index 0) with a PARAM_VALUE of its own."""
+        self.conn.mav.param_request_read_send(ids[0], ids[1], b"", 0)
+        msg = self.conn.recv_match(
+            "PARAM_VALUE",
+            timeout=timeout_s,
+            condition=lambda m: (m.get_srcSystem(), m.get_srcComponent()) == ids,
+        )
+        return msg is not None
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int = 3) -> int:
         """COMMAND_LONG and wait for its ACK (blocking): the MAV_RESULT."""

@@ -711,7 +711,12 @@ class MavConnection:
         timeout: float = 1.0,
         condition: Callable[[Any], bool] | None = None,
     ):
-        """The first message of one of ``types`` (and satisfying ``condition``) within ``timeout`` s, else None."""
+        """The first message of one of ``types`` (and satisfying ``condition``) within ``timeout`` s, else None.
+
+        The deadline holds however much else arrives: a vehicle streaming telemetry faster than it is read (a
+        loaded machine, a flood) no longer keeps this waiting past ``timeout`` (issue 22 item 8: fly hung
+        after its "no autopilot" error until SIGINT).
+        """
         wanted = {types} if isinstance(types, str) else (set(types) if types is not None else None)
         deadline = time.monotonic() + max(0.0, timeout)
         while True:
@@ -720,6 +725,8 @@ class MavConnection:
             if msg is not None:
                 if (wanted is None or msg.get_type() in wanted) and (condition is None or condition(msg)):
                     return msg
+                if time.monotonic() >= deadline:
+                    return None
                 continue
             if remaining <= 0:
                 return None
