@@ -212,8 +212,39 @@ def test_no_ack_to_arm_gives_up_without_a_mode_change():
     s = make_session(cfg)
     outs = run(s, 0.0, 1.5, heartbeat_mode=POSCTL, until=lambda s: s.done)
     cmds = [o.command for _, o in outs if o.command is not None]
-    assert [c.name for c in cmds] == ["arm", "arm"]
-    assert s.reason is EndReason.ARM_REFUSED and s.handover_mode is None
+    # no heartbeat since the arm: the vehicle may be armed, so fly disarms it (not forced), never a mode change
+    assert [c.name for c in cmds] == ["arm", "arm", "disarm", "disarm"]
+    assert cmds[-1].command == px4.MAV_CMD_COMPONENT_ARM_DISARM and cmds[-1].params == (0.0,)
+    assert s.reason is EndReason.ARM_REFUSED and s.handover_mode == "disarm" and s.handover_acked is False
+
+
+def test_arming_seen_in_the_heartbeat_counts_without_its_ack():
+    """Issue 22 item 10: the ARM's ACK never comes, but the heartbeat says armed: armed, the switch is asked."""
+    cfg = FlyConfig(rate_hz=100.0, prestream_s=0.5, command_retries=3, ack_timeout_s=0.1)
+    s = make_session(cfg)
+    run(s, 0.0, 0.55, heartbeat_mode=POSCTL)
+    assert s.phase is Phase.ARMING and s.arm_sent
+    s.on_heartbeat(0.56, ARMED, POSCTL)
+    out = s.tick(0.57)
+    assert s.phase is Phase.SWITCHING and s.reason is None
+    assert out.command.name == "offboard"
+
+
+def test_an_armed_vehicle_whose_switch_is_refused_is_disarmed_on_the_ground():
+    """fly armed it, OFFBOARD was never accepted nor seen: disarmed (not held armed on the ground)."""
+    cfg = FlyConfig(rate_hz=100.0, prestream_s=0.5, command_retries=2, ack_timeout_s=0.1)
+    s = make_session(cfg)
+    run(s, 0.0, 0.55, heartbeat_mode=POSCTL)
+    s.on_ack(0.56, px4.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    s.on_heartbeat(0.57, ARMED, POSCTL)
+    outs = run(s, 0.57, 1.2, until=lambda s: s.phase is Phase.HANDOVER)
+    assert s.reason is EndReason.OFFBOARD_REFUSED and s.handover_mode == "disarm"
+    out = s.tick(1.21)
+    assert out.command.name == "disarm" and out.command.params == (0.0,) and out.setpoint is None
+    s.on_heartbeat(1.25, 1, POSCTL)  # disarmed, its ACK lost
+    s.tick(1.26)
+    assert s.done and s.handover_acked is True
+    assert not any(o.command is not None and o.command.name == "hold" for _, o in outs)
 
 
 def test_heartbeat_loss_ends_the_flight_in_hold():

@@ -186,6 +186,7 @@ class AutopilotLink:
 
     def _no_autopilot(self, timeout_s: float, heard: dict, found: list) -> str:
         """The error of :meth:`wait_heartbeat`: what was heard, and which autopilot did not answer."""
+
         def who(ids) -> str:
             h = heard[ids]
             n = h["count"]

@@ -174,6 +174,9 @@ class Session:
         self.entry_planner = entry_planner
         self.entry_info: dict | None = None  #: what the entry planner returned (None: no entry planned)
         self._recent: deque = deque()  #: (now, position error m, saturated) over fly.divergence.window_s
+        #: fly asked the vehicle to arm (then, if the flight ends before the switch, fly disarms it on the ground)
+        self.arm_sent = False
+        self._arm_sent_t: float | None = None
 
     # ------------------------------------------------------------------ events
     def on_heartbeat(self, now: float, base_mode: int, custom_mode: int) -> None:
@@ -220,7 +223,7 @@ class Session:
                     f"{self._offboard_spec().label}: {command_result_name(result)}",
                     ask_hold=True,
                 )
-        elif name in ("hold", "land"):
+        elif name in ("hold", "land", "disarm"):
             self.handover_acked = ok
             if not ok:
                 self.detail += f"; {name} answered {command_result_name(result)}"
@@ -261,12 +264,26 @@ class Session:
         self.reason = reason
         self.detail = detail or reason.message
         self._pending = None
+        if self._disarm_on_the_ground():
+            self.handover_mode = "disarm"  # what fly armed on the ground and never switched: disarmed, not held
+            self._enter(Phase.HANDOVER, now)
+            return
         if not ask_hold:
             self._enter(Phase.DONE, now)
             return
         use_land = self.land and reason is EndReason.COMPLETED
         self.handover_mode = (self.dialect.land_mode if use_land else self.dialect.hold_mode).name
         self._enter(Phase.HANDOVER, now)
+
+    def _disarm_on_the_ground(self) -> bool:
+        """Whether an ending flight must disarm (issue 22 item 10): fly sent the arm, the vehicle is (or may be:
+        no heartbeat since) armed, and the offboard switch was never acknowledged nor seen in a heartbeat, so the
+        vehicle is still on the ground where fly's arm found it disarmed. A plain disarm (not forced): an
+        autopilot that thinks it flies refuses it."""
+        if not self.arm_sent or self.t0 is not None or self.offboard:
+            return False
+        unknown = self.last_heartbeat_t is None or self.last_heartbeat_t < self._arm_sent_t  # none since the arm
+        return self.armed or unknown
 
     def _offboard_spec(self) -> CommandSpec:
         return self.dialect.mode_request(self.dialect.offboard_mode, self.armed)
@@ -298,6 +315,10 @@ class Session:
             self._end(now, EndReason.ARM_REFUSED, f"no ACK to the arm command after {tries} tries", ask_hold=False)
         elif name == "offboard":
             self._end(now, EndReason.OFFBOARD_REFUSED, f"no ACK to {self._offboard_spec().label} after {tries} tries")
+        elif name == "disarm":
+            self.handover_acked = False
+            self.detail += f"; no ACK to disarm after {tries} tries: the vehicle may stand armed on the ground"
+            self._enter(Phase.DONE, now)
         else:
             self.handover_acked = False
             self.detail += f"; no ACK to {name} after {tries} tries (the autopilot's offboard-loss failsafe takes over)"
@@ -477,7 +498,13 @@ class Session:
                 return TickOutput(None)
             return TickOutput(self.shaper.hover())
         if ph is Phase.ARMING:
+            if self.armed and self.arm_sent:  # the heartbeat says armed: armed, whether or not its ACK reached fly
+                self._pending = None
+                self._enter(Phase.SWITCHING, now)
+                return self.tick(now)
             arm = self.dialect.arm_request()
+            if not self.arm_sent:
+                self.arm_sent, self._arm_sent_t = True, now
             req = self._want(now, CommandRequest("arm", arm.command, arm.params))
             if self.phase is Phase.DONE:
                 return TickOutput(None)
@@ -526,6 +553,15 @@ class Session:
             ):  # this setpoint is not sent: Hold instead
                 return self.tick(now)
             return out
+        if ph is Phase.HANDOVER and self.handover_mode == "disarm":
+            if self.armed is False and self.last_heartbeat_t is not None and self.last_heartbeat_t > self.phase_since:
+                self.handover_acked = True  # its heartbeat says disarmed (the ACK may be lost)
+                self._pending = None
+                self._enter(Phase.DONE, now)
+                return TickOutput(None)
+            spec = self.dialect.disarm_request()
+            req = self._want(now, CommandRequest("disarm", spec.command, spec.params))
+            return TickOutput(None, req)
         if ph is Phase.HANDOVER:
             land = self.handover_mode == self.dialect.land_mode.name
             mode = self.dialect.land_mode if land else self.dialect.hold_mode

@@ -100,6 +100,9 @@ class CommonArming:
     def force_disarm_request(self) -> CommandSpec:
         return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, float(ARM_DISARM_FORCE_MAGIC)), "force disarm")
 
+    def disarm_request(self) -> CommandSpec:
+        return CommandSpec(MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm")
+
     def target_ids(self, system: int, component: int) -> tuple[int, int]:
         return int(system), int(component)
 
@@ -204,6 +207,9 @@ class AutopilotDialect(Protocol):
 
     def force_disarm_request(self) -> CommandSpec:
         """The command that disarms at once, in flight too (motors stop)."""
+
+    def disarm_request(self) -> CommandSpec:
+        """The command that disarms on the ground (not forced: an autopilot refuses it in the air)."""
 
     def target_ids(self, system: int, component: int) -> tuple[int, int]:
         """The (system, component) to address, given the autopilot heartbeat's source ids."""
