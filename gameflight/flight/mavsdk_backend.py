@@ -26,8 +26,16 @@ embedded core, no ``mavsdk_server``) on an event loop in a background thread:
   (``foreign_acks``), one addressed to MAVSDK's ids (1, 195) for a command neither fly nor MAVSDK's own
   machinery (:data:`MAVSDK_OWN_COMMANDS`) sent ends the flight as another controller's; the armed flag and
   mode of every heartbeat are the session's, as on the pymavlink backend.
-- target: the (system, component) of the first autopilot HEARTBEAT (component 1,
-  not MAV_AUTOPILOT_INVALID) that reaches us; the set-up then asks the dialect.
+- the gate (issue 22 item 3): MAVSDK never holds the vehicle's link itself. gameflight opens it as the
+  pymavlink backend does (:class:`~gameflight.link.connection.MavConnection`: a ``udpin`` port bound
+  exclusively, so a second flyer on it is refused, exit 3; locked to the autopilot's address once its
+  heartbeat is heard, so nothing goes to anyone else and datagrams from elsewhere are dropped unparsed),
+  takes as the target the autopilot that answers a parameter read
+  (:meth:`~gameflight.flight.autopilot.AutopilotLink.wait_heartbeat`: a heartbeat from system 42 heard
+  first is not taken), and only then starts MAVSDK on a private loopback port behind it. A thread relays:
+  the target system's frames to MAVSDK (nothing from any other system: MAVSDK discovers that one vehicle),
+  MAVSDK's frames to the locked vehicle only.
+- target: the (system, component) that answered; the set-up then asks the dialect.
 - pose forwarding (``forward_odometry_hz``) is not offered: MAVSDK's Mocap
   plugin sends ODOMETRY with its own frame spelling (MOCAP_NED or LOCAL_FRD),
   not the LOCAL_NED / BODY_FRD / VISION message the pymavlink backend sends,
@@ -51,6 +59,7 @@ import asyncio
 import json
 import math
 import queue
+import select
 import socket
 import struct
 import threading
@@ -58,7 +67,7 @@ import time
 from collections import deque
 
 from gameflight.errors import LinkError
-from gameflight.flight.autopilot import TELEMETRY_MESSAGES
+from gameflight.flight.autopilot import TELEMETRY_MESSAGES, AutopilotLink
 from gameflight.flight.failsafe import Setpoint
 from gameflight.link import px4
 from gameflight.link.connection import MavConnection, ack_addressed_to, parse_url
@@ -141,6 +150,61 @@ class _Msg:
         return self._src[1]
 
 
+class _Gate:
+    """The vehicle's link held by gameflight, MAVSDK behind it on a private loopback socket (module docstring).
+
+    ``conn`` is the vehicle's :class:`MavConnection` (locked, its target chosen); a thread relays the target
+    system's frames to MAVSDK (the first address that writes to :attr:`port`, MAVSDK's own socket) and
+    MAVSDK's frames to the vehicle. Counts what it dropped (``foreign``: frames of other systems).
+    """
+
+    def __init__(self, conn: MavConnection, system: int):
+        self.conn, self.system = conn, int(system)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.mavsdk_addr: tuple[str, int] | None = None
+        self.foreign = 0  #: frames from systems other than the target, not given to MAVSDK
+        self.strangers = 0  #: datagrams to the private port from anyone but MAVSDK
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mavsdk-gate", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        fds = [self.sock] + ([self.conn.fileno()] if self.conn.fileno() is not None else [])
+        while not self._stop.is_set():
+            try:
+                select.select(fds, [], [], 0.02)
+                for m in self.conn.drain(2000):
+                    if m.get_srcSystem() != self.system:
+                        self.foreign += 1
+                        continue
+                    buf = m.get_msgbuf()
+                    if buf and self.mavsdk_addr is not None:
+                        self.sock.sendto(bytes(buf), self.mavsdk_addr)
+                for _ in range(2000):
+                    try:
+                        data, addr = self.sock.recvfrom(65535)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    if self.mavsdk_addr is None:
+                        self.mavsdk_addr = addr  # MAVSDK's udpout sends its heartbeat first
+                    if addr != self.mavsdk_addr:
+                        self.strangers += 1
+                        continue
+                    self.conn.send_raw(data)
+            except (OSError, LinkError):
+                if self._stop.is_set():
+                    return
+                time.sleep(0.02)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.sock.close()
+
+
 class MavsdkLink:
     """The link interface of :func:`run_flight` over MAVSDK (see the module docstring)."""
 
@@ -158,6 +222,8 @@ class MavsdkLink:
         mavsdk_log_path=None,
     ):
         self.url = mavsdk_url(url)
+        #: the vehicle's link, held by gameflight (the gate): bound first, a second flyer on the port is refused
+        self._vehicle = MavConnection(url, lock_peer=parse_url(url).scheme == "udpin")
         #: MAVSDK's own log lines (never printed); written to ``mavsdk_log_path`` at close once an autopilot was found
         self.mavsdk_log: deque[str] = deque(maxlen=MAVSDK_LOG_LINES)
         self.mavsdk_log_path = mavsdk_log_path
@@ -180,6 +246,7 @@ class MavsdkLink:
         self._inflight: set[str] = set()
         self._tasks: list = []
         self._tap = MavConnection("udpin:127.0.0.1:0")
+        self._gate: _Gate | None = None
         self._tlog = (
             LogSink(create_log(tlog_path, binary=True, replace=True), f"the telemetry log {tlog_path}")
             if tlog_path is not None
@@ -193,12 +260,28 @@ class MavsdkLink:
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk", daemon=True)
         _LOG_ROUTER.attach(self.mavsdk_log)  # before MAVSDK starts: its first line is its version
-        self._thread.start()
         try:
-            self._run(self._connect(connect_timeout_s), connect_timeout_s + 5.0)
+            deadline = time.monotonic() + connect_timeout_s
+            self._open_gate(connect_timeout_s)  # answered target, peer lock, the relay to MAVSDK
+            self._thread.start()
+            remaining = max(1.0, deadline - time.monotonic() + 2.0)  # the vehicle answered: MAVSDK sees it next
+            self._run(self._connect(remaining), remaining + 5.0)
         except BaseException:
             self.close()
             raise
+
+    def _open_gate(self, timeout_s: float) -> None:
+        """On the vehicle's link (opened as the pymavlink backend opens it): its answered target, then the relay
+        to MAVSDK."""
+        conn = self._vehicle
+        probe = AutopilotLink(conn)
+        try:
+            hb = probe.wait_heartbeat(timeout_s)  # LinkError naming what was heard when none answers
+        finally:
+            conn.listeners.remove(probe._dispatch)
+        self.target = probe.target
+        self.last_heartbeat = (self.clock(), hb)  # the answered autopilot's heartbeat (pymavlink's message)
+        self._gate = _Gate(conn, self.target[0])
 
     # ------------------------------------------------------------------ event-loop plumbing
     def _run(self, coro, timeout: float):
@@ -220,13 +303,13 @@ class MavsdkLink:
         self._md = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
         await self._md.__aenter__()
         try:
-            await self._md.add_any_connection(self.url, ForwardingOption.ON)
+            await self._md.add_any_connection(f"udpout://127.0.0.1:{self._gate.port}", ForwardingOption.ON)
             await self._md.add_any_connection(f"udpout://127.0.0.1:{self._tap.local_port}", ForwardingOption.ON)
         except Exception as exc:
             raise LinkError(f"MAVSDK cannot open {self.url}: {exc}") from None
         system = await self._md.first_autopilot(timeout_s=timeout_s)
         if system is None:
-            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s (MAVSDK)")
+            raise LinkError(f"the autopilot answered on {self.url} but MAVSDK did not see it within {timeout_s:g} s")
         self.system = system
         self._attitude_rate = AttitudeRate  # the setpoint type, kept for the loop (no import per period)
         self.offboard = OffboardAsync(system)
@@ -291,13 +374,7 @@ class MavsdkLink:
             msg = _Msg(item)
             if msg.get_type() == "HEARTBEAT":
                 src = (msg.get_srcSystem(), msg.get_srcComponent())
-                if (
-                    self.target is None
-                    and src[1] == px4.MAV_COMP_ID_AUTOPILOT1
-                    and getattr(msg, "autopilot", None) != px4.MAV_AUTOPILOT_INVALID
-                ):
-                    self.target = src
-                if src == self.target:
+                if src == self.target:  # the autopilot that answered (the gate's probe), nobody else
                     self.last_heartbeat = (t, msg)
                     if self.events is not None:
                         self.events.on_heartbeat(t, msg.base_mode, msg.custom_mode)
@@ -473,6 +550,8 @@ class MavsdkLink:
             if md is not None:
                 await md.__aexit__(None, None, None)
 
+        if self._gate is not None:
+            self._gate.close()
         if self._loop.is_running():
             try:
                 asyncio.run_coroutine_threadsafe(shutdown(), self._loop).result(5.0)
@@ -485,6 +564,7 @@ class MavsdkLink:
         except Exception:
             pass
         self._tap.close()
+        self._vehicle.close()
         if self._tlog is not None:
             self._tlog.close()
         self._rx.close()

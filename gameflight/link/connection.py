@@ -542,6 +542,15 @@ class MavConnection:
         self._master.clients_last_alive = {addr: time.time()}
 
     # --- sending ---------------------------------------------------------------------
+    def send_raw(self, data: bytes) -> None:
+        """Send bytes that are already MAVLink frames (another program's, e.g. MAVSDK's behind a gate) as they
+        are: a locked udpin link sends them to its peer only, and nothing before it is locked (``stats.held``)."""
+        if self._lock_peer and self.peer is None:
+            self.stats.held += 1
+            return
+        self._master_write(data) if self._datagrams else self._master.write(data)
+        self.stats.sent += 1
+
     def send(self, msg) -> None:
         """Send one pymavlink message object (from ``conn.mav.<name>_encode(...)``)."""
         self.mav.send(msg)
