@@ -132,7 +132,9 @@ class AutopilotLink:
         self.conn.drain()
 
     # ------------------------------------------------------------------ set-up (blocking, before the loop)
-    def wait_heartbeat(self, timeout_s: float, probe_timeout_s: float = 0.25, probe_max_s: float = 2.0):
+    def wait_heartbeat(
+        self, timeout_s: float, probe_timeout_s: float = 0.25, probe_max_s: float = 2.0, announce: bool = False
+    ):
         """Wait for an autopilot (component 1) that answers, and take its ids as the target; :class:`LinkError`
         on timeout, naming what was heard and what did not answer.
 
@@ -141,6 +143,8 @@ class AutopilotLink:
         PARAM_VALUE from the same ids. Each sender heard is asked in turn (the least asked first) until one
         answers or ``timeout_s`` is over, each try waiting twice as long as the last (``probe_timeout_s``
         doubling up to ``probe_max_s``): a lost PARAM_VALUE or a loaded machine costs a retry, not the flight.
+        ``announce``: send our own HEARTBEAT about once a second meanwhile (a vehicle listening on udpin
+        answers only a peer it has heard; MAVSDK does the same).
         """
         deadline = time.monotonic() + timeout_s
         heard: dict[tuple[int, int], dict] = {}  # every heartbeat's sender: count, type, autopilot, probes
@@ -162,8 +166,12 @@ class AutopilotLink:
             return sorted(ok, key=lambda ids: (heard[ids]["probes"], heard[ids]["first"]))
 
         self.conn.listeners.append(collect)
+        next_announce = time.monotonic()
         try:
             while True:
+                if announce and time.monotonic() >= next_announce:
+                    self.conn.send_heartbeat()
+                    next_announce = time.monotonic() + 1.0
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise LinkError(self._no_autopilot(timeout_s, heard, candidates()))

@@ -276,7 +276,7 @@ class MavsdkLink:
         conn = self._vehicle
         probe = AutopilotLink(conn)
         try:
-            hb = probe.wait_heartbeat(timeout_s)  # LinkError naming what was heard when none answers
+            hb = probe.wait_heartbeat(timeout_s, announce=True)  # LinkError naming what was heard if none answers
         finally:
             conn.listeners.remove(probe._dispatch)
         self.target = probe.target
