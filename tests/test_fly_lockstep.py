@@ -178,14 +178,18 @@ def test_an_autopilot_that_never_acks_is_refused_cleanly(viviani):
     run = _fly(mission, schedule, cfg, vehicle_filter=lambda msg: msg.get_type() != "COMMAND_LONG")
     _report("never acks", run)
     r = run.result
-    assert r.reason is EndReason.ARM_REFUSED and r.handover_mode is None, r
-    assert r.detail == f"no ACK to the arm command after {cfg.command_retries} tries"
+    # no heartbeat since the arm said disarmed: fly disarms what it may have armed (issue 22 item 10); the next
+    # heartbeat says disarmed (the command itself is never answered)
+    assert r.reason is EndReason.ARM_REFUSED and r.handover_mode == "disarm" and r.handover_acked is True, r
+    assert r.detail.startswith(f"no ACK to the arm command after {cfg.command_retries} tries")
     warnings = [text for level, text in run.events if level == "warning"]
     assert len(warnings) == 2 and all("no COMMAND_ACK" in w for w in warnings), run.events
     assert len(run.commands(px4.MAV_CMD_SET_MESSAGE_INTERVAL)) == 2 * cfg.command_retries
-    arms = run.commands(px4.MAV_CMD_COMPONENT_ARM_DISARM)
+    arms = [(t, m) for t, m in run.commands(px4.MAV_CMD_COMPONENT_ARM_DISARM) if m.param1 == 1.0]
     assert [m.confirmation for _, m in arms] == list(range(cfg.command_retries))
     np.testing.assert_allclose(np.diff([t for t, _ in arms]), cfg.ack_timeout_s, atol=1.0 / cfg.rate_hz + 1e-9)
+    disarms = [m for _, m in run.commands(px4.MAV_CMD_COMPONENT_ARM_DISARM) if m.param1 == 0.0]
+    assert disarms and all(m.param2 == 0.0 for m in disarms)  # not forced
     assert not run.commands(px4.MAV_CMD_DO_SET_MODE)  # never left its mode: nothing to take back
     assert not any(text.startswith("armed") for _, text in run.vehicle_events)
 

@@ -62,6 +62,8 @@ import queue
 import select
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 from collections import deque
@@ -153,35 +155,49 @@ class _Msg:
 class _Gate:
     """The vehicle's link held by gameflight, MAVSDK behind it on a private loopback socket (module docstring).
 
-    ``conn`` is the vehicle's :class:`MavConnection` (locked, its target chosen); a thread relays the target
-    system's frames to MAVSDK (the first address that writes to :attr:`port`, MAVSDK's own socket) and
-    MAVSDK's frames to the vehicle. Counts what it dropped (``foreign``: frames of other systems).
+    ``conn`` is the vehicle's :class:`MavConnection` (locked, its target chosen). On UDP a relay process
+    (:mod:`gameflight.link.gate`, the sockets inherited) moves the target system's frames to MAVSDK (the first
+    address that writes to :attr:`port`) and MAVSDK's frames to the vehicle's address only, unparsed; a thread
+    in fly would contend for the interpreter lock with the 200 Hz loop. Other links (serial, TCP) are parsed by
+    a thread here.
     """
 
     def __init__(self, conn: MavConnection, system: int):
         self.conn, self.system = conn, int(system)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.mavsdk_addr: tuple[str, int] | None = None
-        self.foreign = 0  #: frames from systems other than the target, not given to MAVSDK
-        self.strangers = 0  #: datagrams to the private port from anyone but MAVSDK
+        self._proc = None
+        self._thread = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mavsdk-gate", daemon=True)
-        self._thread.start()
+        route = conn.udp_route()
+        if route is not None:
+            vsock, peer = route
+            host, port = socket.getaddrinfo(peer[0], peer[1], socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+            strict = "1" if conn.endpoint.scheme == "udpin" else "0"
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "gameflight.link.gate", str(vsock.fileno()), str(self.sock.fileno())]
+                + [host, str(port), str(self.system), strict],
+                pass_fds=(vsock.fileno(), self.sock.fileno()),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        else:
+            self.sock.setblocking(False)
+            self._thread = threading.Thread(target=self._run, name="mavsdk-gate", daemon=True)
+            self._thread.start()
 
     def _run(self) -> None:
+        """A stream link (serial, TCP): parsed here, the target system's messages to MAVSDK."""
         fds = [self.sock] + ([self.conn.fileno()] if self.conn.fileno() is not None else [])
         while not self._stop.is_set():
             try:
                 select.select(fds, [], [], 0.02)
                 for m in self.conn.drain(2000):
-                    if m.get_srcSystem() != self.system:
-                        self.foreign += 1
-                        continue
                     buf = m.get_msgbuf()
-                    if buf and self.mavsdk_addr is not None:
+                    if m.get_srcSystem() == self.system and buf and self.mavsdk_addr is not None:
                         self.sock.sendto(bytes(buf), self.mavsdk_addr)
                 for _ in range(2000):
                     try:
@@ -190,10 +206,8 @@ class _Gate:
                         break
                     if self.mavsdk_addr is None:
                         self.mavsdk_addr = addr  # MAVSDK's udpout sends its heartbeat first
-                    if addr != self.mavsdk_addr:
-                        self.strangers += 1
-                        continue
-                    self.conn.send_raw(data)
+                    if addr == self.mavsdk_addr:
+                        self.conn.send_raw(data)
             except (OSError, LinkError):
                 if self._stop.is_set():
                     return
@@ -201,7 +215,15 @@ class _Gate:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2.0)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._proc is not None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
         self.sock.close()
 
 

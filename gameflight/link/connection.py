@@ -541,6 +541,17 @@ class MavConnection:
         self._master.clients = {addr}
         self._master.clients_last_alive = {addr: time.time()}
 
+    def udp_route(self) -> tuple[socket.socket, tuple[str, int]] | None:
+        """A UDP link's socket and the one address it talks to (udpin: the locked peer; udpout: its destination),
+        for a relay that moves datagrams without parsing them; None for other links or an unlocked udpin."""
+        if not self._datagrams:
+            return None
+        if self.endpoint.scheme == "udpout":
+            return self._master.port, self._master.destination_addr
+        if self._lock_peer and self.peer is not None:
+            return self._master.port, self.peer
+        return None
+
     # --- sending ---------------------------------------------------------------------
     def send_raw(self, data: bytes) -> None:
         """Send bytes that are already MAVLink frames (another program's, e.g. MAVSDK's behind a gate) as they
