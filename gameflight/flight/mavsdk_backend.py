@@ -11,9 +11,9 @@ embedded core, no ``mavsdk_server``) on an event loop in a background thread:
   with type_mask 128 at once and re-sends the last one at 20 Hz by itself.
 - commands: arm ``ActionAsync.arm()``, offboard ``OffboardAsync.start()``
   (MAVSDK refuses it before a setpoint was set), Hold ``ActionAsync.hold()``,
-  Land ``ActionAsync.land()``. A plugin call that returns is an ACCEPTED ACK
-  for the session; a failed ``start()`` counts as TEMPORARILY_REJECTED (the
-  session retries), any other failure as DENIED.
+  Land ``ActionAsync.land()``, the disarm on the ground ``ActionAsync.disarm()``.
+  A plugin call that returns is an ACCEPTED ACK for the session; a failed ``start()``
+  counts as TEMPORARILY_REJECTED (the session retries), any other failure as DENIED.
 - telemetry: rates asked with ``TelemetryAsync.set_rate_position_velocity_ned``
   and ``set_rate_attitude_quaternion`` (or ``set_rate_odometry``); the messages
   themselves (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ODOMETRY) come
@@ -469,6 +469,7 @@ class MavsdkLink:
             "offboard": self.offboard.start,
             "hold": self.action.hold,
             "land": self.action.land,
+            "disarm": self.action.disarm,  # what fly armed, when the flight ends before its switch
         }
         call = calls[request.name]
         self._inflight.add(request.name)
