@@ -6,6 +6,7 @@ import compileall
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -70,6 +71,9 @@ def pytest_sessionstart(session):
         if os.environ.get(_ENGINE_ERROR_ENV):
             kernel_cache.mark_failed(os.environ[_ENGINE_ERROR_ENV])
         return
+    # what fly keeps between runs (the record of the parameters it changed, signing state) goes to a folder of
+    # this session's, never the user's ~/.local/state; the workers and every subprocess inherit it
+    os.environ["XDG_STATE_HOME"] = tempfile.mkdtemp(prefix="gameflight-test-state-")
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     # the package's bytecode written once: with PYTHONDONTWRITEBYTECODE set (as on these machines) every
     # `gameflight` process of a subprocess test would otherwise compile the whole package from source again

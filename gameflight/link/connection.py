@@ -594,7 +594,27 @@ class MavConnection:
         self._master.clients = {addr}
         self._master.clients_last_alive = {addr: time.time()}
 
+    def udp_route(self) -> tuple[socket.socket, tuple[str, int]] | None:
+        """A UDP link's socket and the one address it talks to (udpin: the locked peer; udpout: its destination),
+        for a relay that moves datagrams without parsing them; None for other links or an unlocked udpin."""
+        if not self._datagrams:
+            return None
+        if self.endpoint.scheme == "udpout":
+            return self._master.port, self._master.destination_addr
+        if self._lock_peer and self.peer is not None:
+            return self._master.port, self.peer
+        return None
+
     # --- sending ---------------------------------------------------------------------
+    def send_raw(self, data: bytes) -> None:
+        """Send bytes that are already MAVLink frames (another program's, e.g. MAVSDK's behind a gate) as they
+        are: a locked udpin link sends them to its peer only, and nothing before it is locked (``stats.held``)."""
+        if self._lock_peer and self.peer is None:
+            self.stats.held += 1
+            return
+        self._master_write(data) if self._datagrams else self._master.write(data)
+        self.stats.sent += 1
+
     def send(self, msg) -> None:
         """Send one pymavlink message object (from ``conn.mav.<name>_encode(...)``)."""
         self.mav.send(msg)
@@ -764,7 +784,12 @@ class MavConnection:
         timeout: float = 1.0,
         condition: Callable[[Any], bool] | None = None,
     ):
-        """The first message of one of ``types`` (and satisfying ``condition``) within ``timeout`` s, else None."""
+        """The first message of one of ``types`` (and satisfying ``condition``) within ``timeout`` s, else None.
+
+        The deadline holds however much else arrives: a vehicle streaming telemetry faster than it is read (a
+        loaded machine, a flood) no longer keeps this waiting past ``timeout`` (issue 22 item 8: fly hung
+        after its "no autopilot" error until SIGINT).
+        """
         wanted = {types} if isinstance(types, str) else (set(types) if types is not None else None)
         deadline = time.monotonic() + max(0.0, timeout)
         while True:
@@ -773,6 +798,8 @@ class MavConnection:
             if msg is not None:
                 if (wanted is None or msg.get_type() in wanted) and (condition is None or condition(msg)):
                     return msg
+                if time.monotonic() >= deadline:
+                    return None
                 continue
             if remaining <= 0:
                 return None
