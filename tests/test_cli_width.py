@@ -8,8 +8,10 @@ import os
 import pty
 import re
 import select
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -134,7 +136,17 @@ def test_sitl_and_plan_summaries_in_an_80_column_terminal(tmp_path):
 
 @pytest.mark.realtime
 @pytest.mark.slow
-def test_report_of_two_logs_in_an_80_column_terminal(tmp_path):
+@pytest.fixture
+def short_dir():
+    """A folder whose path fits an 80-column line (pytest's tmp_path under xdist is longer, and a path longer
+    than the line wraps, as it must)."""
+    path = Path(tempfile.mkdtemp(prefix="gfw"))
+    yield path
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def test_report_of_two_logs_in_an_80_column_terminal(short_dir):
+    tmp_path = short_dir
     for name in ("a", "b"):
         r = run_gameflight("sitl", "viviani", "--log", str(tmp_path / f"{name}.csv"))
         assert r.returncode == 0, r.stderr

@@ -173,7 +173,8 @@ def parse_url(url: str) -> Endpoint:
     text = str(url).strip()
     if not text:
         raise LinkError("empty connection URL")
-    text = pymavlink_url(text)
+    if not text.startswith("serial:"):  # serial:DEVICE and MAVSDK's serial://DEVICE are parsed below as they are
+        text = pymavlink_url(text)
     m = re.match(r"^([a-z]+):(?://)?(.*)$", text)
     if m and m.group(1) in _SCHEMES:
         scheme, rest = m.group(1), m.group(2)
