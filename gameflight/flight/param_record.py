@@ -31,13 +31,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import stat
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from gameflight.errors import InputError, LinkError
+from gameflight.link.state_file import read_state_document
 
 __all__ = [
     "ParamRecord",
@@ -197,27 +197,9 @@ def _bad(path: Path, why: str) -> InputError:
 
 def _load(path: Path, vehicle: VehicleIdentity) -> list[RecordedParam]:
     """The recorded parameters at ``path`` ([] when there is no file); :class:`InputError` for a bad file."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
-    except FileNotFoundError:
+    doc = read_state_document(path, max_bytes=MAX_RECORD_BYTES, fmt=FORMAT, version=VERSION, bad=_bad)
+    if doc is None:
         return []
-    except OSError as exc:
-        raise _bad(path, f"cannot be read ({exc.strerror})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise _bad(path, "is not a regular file")
-        if st.st_size > MAX_RECORD_BYTES:
-            raise _bad(path, f"is {st.st_size} bytes, more than {MAX_RECORD_BYTES}")
-        raw = os.read(fd, MAX_RECORD_BYTES + 1)
-    finally:
-        os.close(fd)
-    try:
-        doc = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
-        raise _bad(path, "is not JSON") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT or doc.get("version") != VERSION:
-        raise _bad(path, f"is not a {FORMAT} file of version {VERSION}")
     want = {"system": vehicle.system, "component": vehicle.component, "autopilot": vehicle.autopilot}
     if doc.get("vehicle") != want:
         raise _bad(path, f"is about {doc.get('vehicle')!r:.80}, not {vehicle}")

@@ -30,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import stat
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from pathlib import Path
 
 from gameflight.errors import InputError
 from gameflight.link.signing import MAX_TIMESTAMP, TICKS_PER_S, SignatureVerifier
+from gameflight.link.state_file import read_state_document
 
 __all__ = [
     "SigningState",
@@ -83,27 +83,9 @@ def _bad(path: Path, why: str) -> InputError:
 def load_signing_state(path: str | os.PathLike) -> SigningState | None:
     """The state saved at ``path``; None when there is no file yet; :class:`InputError` when it is not a valid one."""
     path = Path(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
-    except FileNotFoundError:
+    doc = read_state_document(path, max_bytes=MAX_BYTES, fmt=FORMAT, version=VERSION, bad=_bad)
+    if doc is None:
         return None
-    except OSError as exc:
-        raise _bad(path, f"cannot be read ({exc.strerror})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise _bad(path, "is not a regular file")
-        if st.st_size > MAX_BYTES:
-            raise _bad(path, f"is {st.st_size} bytes, more than {MAX_BYTES}")
-        raw = os.read(fd, MAX_BYTES + 1)
-    finally:
-        os.close(fd)
-    try:
-        doc = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
-        raise _bad(path, "is not JSON") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT or doc.get("version") != VERSION:
-        raise _bad(path, f"is not a {FORMAT} file of version {VERSION}")
     local = doc.get("local_timestamp")
     streams = doc.get("streams")
     if not _is_timestamp(local) or not isinstance(streams, list):

@@ -1,0 +1,41 @@
+"""The small JSON documents gameflight keeps between runs (signing state, the record of changed parameters), read
+one way: a regular file (no symlink followed, no FIFO waited on), bounded in size, of a stated format and version.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from collections.abc import Callable
+from pathlib import Path
+
+__all__ = ["read_state_document"]
+
+
+def read_state_document(
+    path: Path, *, max_bytes: int, fmt: str, version: int, bad: Callable[[Path, str], Exception]
+) -> dict | None:
+    """The document at ``path`` as a dict, None when there is no file; ``bad(path, why)`` raised otherwise."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise bad(path, f"cannot be read ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise bad(path, "is not a regular file")
+        if st.st_size > max_bytes:
+            raise bad(path, f"is {st.st_size} bytes, more than {max_bytes}")
+        raw = os.read(fd, max_bytes + 1)
+    finally:
+        os.close(fd)
+    try:
+        doc = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise bad(path, "is not JSON") from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt or doc.get("version") != version:
+        raise bad(path, f"is not a {fmt} file of version {version}")
+    return doc
