@@ -18,8 +18,13 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from typing import Optional
 
+import numpy as np
+
+from gameflight.config.plant import PlantConfig
+from gameflight.core.state import State
 from gameflight.errors import EngineError
 from gameflight.sim import kernel
+from gameflight.sim.plant import Plant
 
 __all__ = ["ensure_compiled", "mark_failed", "lock_path"]
 
@@ -78,6 +83,9 @@ def _load() -> None:
     global _STATE
     try:
         kernel.warm_up()
+        # the plant's compiled RK4 too, with the plant's own argument types (the simulated vehicle's, `sitl
+        # --mavlink`): its first call must not compile inside a real-time loop
+        Plant(PlantConfig(), State(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
     except Exception as exc:  # numba's errors are many classes; what the user needs is its reason
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         mark_failed(f"the SITL engine failed to compile (numba): {type(exc).__name__}: {first}")

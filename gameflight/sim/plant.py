@@ -127,9 +127,11 @@ class Plant:
             from gameflight.sim import compiled  # numba: loaded by the first plant, not by importing this module
 
             self._substeps = compiled.rk4_substeps
+            self._warm = True  # the first step loads the machine code (the step below, of no substep, at once)
         else:  # a term the compiled family does not know: the same RK4 in Python on the terms' own functions
             self.forms = pack_forms(())
             self._substeps = rk4_substeps_with(_python_rhs(self.dynamics.rhs))
+            self._warm = False
         #: the plant's record (core.dynamics.plant_record; the engine's rows start with it)
         self.record = plant_record(
             config.physics_rate_hz,
@@ -141,6 +143,11 @@ class Plant:
         )
         self._gbuf = np.zeros((3, self.forms.drag.shape[0], 3))
         self._gsc = np.zeros((4, self.forms.gust.shape[0], 3, self.forms.gust.shape[2]))
+        if self._warm:
+            # numba loads the compiled RK4 (compiles it, in a fresh environment) at its first call: here, when the
+            # plant is built, with the step's own argument types and no substep; not at the simulated vehicle's
+            # take-off, where that pause (0.1-1 s) starved its telemetry and fly ended in a pose timeout
+            self._rk4(self._x.copy(), 0, 0.0, self.g, 0.0, 0.0, 0.0)
         if config.ground and self._x[2] < 0.0:
             self._x[2] = 0.0
 
