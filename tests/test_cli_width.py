@@ -134,8 +134,6 @@ def test_sitl_and_plan_summaries_in_an_80_column_terminal(tmp_path):
     _assert_readable(text, ["nominal body rates", "schedule file", str(tmp_path / "v.npz")])
 
 
-@pytest.mark.realtime
-@pytest.mark.slow
 @pytest.fixture
 def short_dir():
     """A folder whose path fits an 80-column line (pytest's tmp_path under xdist is longer, and a path longer
@@ -145,6 +143,8 @@ def short_dir():
     shutil.rmtree(path, ignore_errors=True)
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_report_of_two_logs_in_an_80_column_terminal(short_dir):
     tmp_path = short_dir
     for name in ("a", "b"):
