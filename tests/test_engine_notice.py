@@ -1,4 +1,4 @@
-"""The first flight in a new environment compiles the SITL engine (numba, about a minute on 2 cores): the CLI says
+"""The first flight in a new environment compiles the SITL engine (numba, about 35 s on 2 idle cores): the CLI says
 so on stderr before it starts, instead of a silent minute. Checked without compiling: a fresh numba cache folder
 (NUMBA_CACHE_DIR) is what a new environment looks like."""
 

@@ -31,7 +31,7 @@ def notice_engine_compile() -> None:
 
     if not compiled_in_cache():
         console(stderr=True).print(
-            "compiling the SITL engine once for this environment (numba; about a minute on 2 cores, "
+            "compiling the SITL engine once for this environment (numba; about 35 s on 2 idle cores, "
             "cached afterwards)...",
             style="dim",
         )
