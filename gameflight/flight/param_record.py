@@ -28,16 +28,14 @@ peer can tell of a vehicle without more requests). File, one per vehicle, at mos
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from gameflight.errors import InputError, LinkError
-from gameflight.link.state_file import read_state_document
+from gameflight.link.state_file import read_state_document, write_state_document
 
 __all__ = [
     "ParamRecord",
@@ -159,20 +157,7 @@ class ParamRecord:
             },
             "params": [vars(p) for p in self.params],
         }
-        self.path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump(doc, f, indent=1)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        write_state_document(self.path, doc, indent=1, folder_mode=0o700)
         _fsync_dir(self.path.parent)
 
 

@@ -28,16 +28,14 @@ File format (JSON, at most 1 MB)::
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from gameflight.errors import InputError
 from gameflight.link.signing import MAX_TIMESTAMP, TICKS_PER_S, SignatureVerifier
-from gameflight.link.state_file import read_state_document
+from gameflight.link.state_file import read_state_document, write_state_document
 
 __all__ = [
     "SigningState",
@@ -121,20 +119,7 @@ def save_signing_state(path: str | os.PathLike, state: SigningState) -> None:
         "local_timestamp": int(state.local_timestamp),
         "streams": [[s, c, link, int(ts)] for (s, c, link), ts in sorted(state.streams.items())],
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(doc, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_state_document(path, doc)
 
 
 def restore(verifier: SignatureVerifier, state: SigningState, reservation_s: float = RESERVATION_S) -> None:

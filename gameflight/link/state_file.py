@@ -1,5 +1,6 @@
 """The small JSON documents gameflight keeps between runs (signing state, the record of changed parameters), read
-one way: a regular file (no symlink followed, no FIFO waited on), bounded in size, of a stated format and version.
+one way: a regular file (no symlink followed, no FIFO waited on), bounded in size, of a stated format and version;
+and written one way: a temporary file beside it, fsynced, renamed over it (a crash leaves the old or the new).
 """
 
 from __future__ import annotations
@@ -7,10 +8,11 @@ from __future__ import annotations
 import json
 import os
 import stat
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["read_state_document"]
+__all__ = ["read_state_document", "write_state_document"]
 
 
 def read_state_document(
@@ -39,3 +41,22 @@ def read_state_document(
     if not isinstance(doc, dict) or doc.get("format") != fmt or doc.get("version") != version:
         raise bad(path, f"is not a {fmt} file of version {version}")
     return doc
+
+
+def write_state_document(path: Path, doc: dict, *, indent: int | None = None, folder_mode: int = 0o777) -> None:
+    """``doc`` as JSON at ``path``, atomically: written to a temporary file in the same folder (created with
+    ``folder_mode`` if missing), fsynced, renamed over ``path``; the temporary file removed on any failure."""
+    path.parent.mkdir(parents=True, exist_ok=True, mode=folder_mode)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(doc, f, indent=indent)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
