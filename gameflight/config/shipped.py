@@ -158,20 +158,12 @@ def find_mission(arg: str | Path) -> tuple[Path, bool]:
     bare name (``viviani``, ``viviani.yaml``) is a shipped mission. Anything else is
     :class:`~gameflight.errors.MissionError` (exit 2) naming the shipped missions.
     """
-    path = Path(arg)
-    text = str(arg)
-    if path.exists():
-        return path, False
-    if is_bare_name(text):
-        stem = text[: -len(path.suffix)] if path.suffix in (".yaml", ".yml") else text
-        root = shipped_root()
-        if root is not None:
-            cand = root / MISSIONS_DIR / f"{stem}.yaml"
-            if cand.is_file():
-                return cand, True
+    found = _find(arg, MISSIONS_DIR)
+    if found is not None:
+        return found, found != Path(arg)  # _find returns an existing path as given, a shipped one from the package
     names = ", ".join(m.name for m in shipped_missions()) or "none installed"
     raise MissionError(
-        f"mission file not found: {text!r} is neither a file nor a shipped mission "
+        f"mission file not found: {str(arg)!r} is neither a file nor a shipped mission "
         f"(shipped: {names}; `gameflight missions` lists them)",
-        file=text,
+        file=str(arg),
     )
