@@ -42,6 +42,16 @@ def root() -> Path:
     return ROOT
 
 
+@pytest.fixture(scope="module")
+def viviani():
+    """The shipped Viviani mission and its schedule, planned once per test module (a module may define its own)."""
+    from gameflight.config.mission import load_mission
+    from gameflight.planner import plan
+
+    mission = load_mission(ROOT / "missions" / "viviani.yaml")
+    return mission, plan(mission)
+
+
 #: the controller's compile failure, for the xdist workers (they inherit the environment and do not try again)
 _ENGINE_ERROR_ENV = "GAMEFLIGHT_TEST_ENGINE_ERROR"
 

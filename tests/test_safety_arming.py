@@ -13,31 +13,14 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import ROOT
-from gameflight.config.fly import FlyConfig
-from gameflight.config.mission import load_mission
 from gameflight.flight.failsafe import EndReason
 from gameflight.link import px4
-from gameflight.planner import plan
-from gameflight.services.fly import flight_config
-from support.lockstep import LinkFaults, Lockstep
+from support.lockstep import LinkFaults, Lockstep, short_hold_config
 
 pytestmark = pytest.mark.slow
 
-MISSION = ROOT / "missions" / "viviani.yaml"
 COMMAND_ACK = 77
 ARM = px4.MAV_CMD_COMPONENT_ARM_DISARM
-
-
-@pytest.fixture(scope="module")
-def viviani():
-    mission = load_mission(MISSION)
-    return mission, plan(mission)
-
-
-def _config(mission, **overrides) -> FlyConfig:
-    cfg = flight_config(mission, hold_s=0.5)
-    return FlyConfig.model_validate({**cfg.model_dump(), **overrides})
 
 
 def _arms(inbox) -> list:
@@ -56,7 +39,7 @@ def test_an_arm_whose_acks_are_lost_is_seen_armed_in_the_heartbeat_and_flown(viv
         switched = any(m.get_type() == "COMMAND_LONG" and m.command == px4.MAV_CMD_DO_SET_MODE for _, m in inbox)
         return direction == "down" and msg_id == COMMAND_ACK and armed and not switched
 
-    with Lockstep(mission, schedule, _config(mission), faults=LinkFaults(cut=cut)) as ls:
+    with Lockstep(mission, schedule, short_hold_config(mission), faults=LinkFaults(cut=cut)) as ls:
         box["ls"] = ls
         run = ls.fly(arm=True)
         lost = run.relay["down"]["cut"]
@@ -74,7 +57,7 @@ def test_an_armed_vehicle_that_refuses_the_switch_is_disarmed_on_the_ground(vivi
         is_switch = m.get_type() == "COMMAND_LONG" and m.command == px4.MAV_CMD_DO_SET_MODE
         return not (is_switch and int(m.param2) == px4.MainMode.OFFBOARD)
 
-    with Lockstep(mission, schedule, _config(mission), vehicle_filter=deaf_to_offboard) as ls:
+    with Lockstep(mission, schedule, short_hold_config(mission), vehicle_filter=deaf_to_offboard) as ls:
         run = ls.fly(arm=True)
         armed = ls.sim.armed
     r = run.result

@@ -13,29 +13,11 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import ROOT
-from gameflight.config.fly import FlyConfig
-from gameflight.config.mission import load_mission
 from gameflight.errors import InputError
-from gameflight.planner import plan
-from gameflight.services.fly import flight_config
 from gameflight.vehicle_sim.ardupilot import ArduCopterSimDialect
-from support.lockstep import Lockstep
+from support.lockstep import Lockstep, short_hold_config
 
 pytestmark = pytest.mark.slow
-
-MISSION = ROOT / "missions" / "viviani.yaml"
-
-
-@pytest.fixture(scope="module")
-def viviani():
-    mission = load_mission(MISSION)
-    return mission, plan(mission)
-
-
-def _config(mission, **overrides) -> FlyConfig:
-    cfg = flight_config(mission, hold_s=0.5)
-    return FlyConfig.model_validate({**cfg.model_dump(), **overrides})
 
 
 def _sent_to_vehicle(run) -> set[str]:
@@ -56,7 +38,7 @@ def test_a_forced_dialect_the_heartbeat_contradicts_is_refused_before_anything_i
 ):
     mission, schedule = viviani
     dialect = ArduCopterSimDialect(guid_options=8) if vehicle == "ardupilot" else None
-    with Lockstep(mission, schedule, _config(mission, offboard_loss_s=None), dialect=dialect) as ls:
+    with Lockstep(mission, schedule, short_hold_config(mission, offboard_loss_s=None), dialect=dialect) as ls:
         run = ls.fly(arm=True, autopilot=forced)
         armed, modes = ls.sim.armed, [text for _, text in ls.sim.events if text.startswith("mode ")]
     assert run.result is None and isinstance(run.error, InputError), (run.error, run.result)
@@ -73,7 +55,7 @@ def test_a_forced_dialect_the_heartbeat_contradicts_is_refused_before_anything_i
 def test_a_forced_dialect_still_names_a_heartbeat_it_does_not_contradict(viviani):
     """The forced dialect agrees with the heartbeat: flown as with ``auto`` (the set-up goes on to arm)."""
     mission, schedule = viviani
-    with Lockstep(mission, schedule, _config(mission)) as ls:
+    with Lockstep(mission, schedule, short_hold_config(mission)) as ls:
         run = ls.fly(arm=True, autopilot="px4")
     assert run.error is None, run.error
     assert run.result.reason.key == "completed", run.result

@@ -17,32 +17,20 @@ import os
 
 import pytest
 
-from conftest import ROOT
 from gameflight.config.fly import FlyConfig
-from gameflight.config.mission import load_mission
 from gameflight.errors import InputError, LinkError
 from gameflight.flight.param_record import ParamRecord, VehicleIdentity, restore_recorded
-from gameflight.planner import plan
-from gameflight.services.fly import flight_config
-from support.lockstep import LinkFaults, Lockstep
+from support.lockstep import LinkFaults, Lockstep, short_hold_config
 
 pytestmark = pytest.mark.slow
 
-MISSION = ROOT / "missions" / "viviani.yaml"
 PARAM_VALUE = 22
 PX4 = VehicleIdentity(1, 1, 12)
 
 
-@pytest.fixture(scope="module")
-def viviani():
-    mission = load_mission(MISSION)
-    return mission, plan(mission)
-
-
 def _config(mission, **overrides) -> FlyConfig:
-    cfg = flight_config(mission, hold_s=0.5)
     # short set-up timeouts: a request that is never answered waits in real time (the simulated clock stands)
-    return FlyConfig.model_validate({**cfg.model_dump(), "ack_timeout_s": 0.05, **overrides})
+    return short_hold_config(mission, **{"ack_timeout_s": 0.05, **overrides})
 
 
 class _LoseReadBacks:

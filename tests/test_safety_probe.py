@@ -14,29 +14,12 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import ROOT
-from gameflight.config.fly import FlyConfig
-from gameflight.config.mission import load_mission
 from gameflight.errors import LinkError
-from gameflight.planner import plan
-from gameflight.services.fly import flight_config
-from support.lockstep import LinkFaults, Lockstep
+from support.lockstep import LinkFaults, Lockstep, short_hold_config
 
 pytestmark = pytest.mark.slow
 
-MISSION = ROOT / "missions" / "viviani.yaml"
 PARAM_VALUE = 22
-
-
-@pytest.fixture(scope="module")
-def viviani():
-    mission = load_mission(MISSION)
-    return mission, plan(mission)
-
-
-def _config(mission, **overrides) -> FlyConfig:
-    cfg = flight_config(mission, hold_s=0.5)
-    return FlyConfig.model_validate({**cfg.model_dump(), **overrides})
 
 
 class _LoseFirst:
@@ -55,7 +38,8 @@ class _LoseFirst:
 def test_two_lost_answers_to_the_probe_do_not_lose_the_vehicle(viviani):
     mission, schedule = viviani
     cut = _LoseFirst(2)
-    with Lockstep(mission, schedule, _config(mission, connect_timeout_s=5.0), faults=LinkFaults(cut=cut)) as ls:
+    cfg = short_hold_config(mission, connect_timeout_s=5.0)
+    with Lockstep(mission, schedule, cfg, faults=LinkFaults(cut=cut)) as ls:
         run = ls.fly(arm=True)
         probes = [m for _, m in ls.inbox if m.get_type() == "PARAM_REQUEST_READ" and m.param_index == 0]
     assert cut.dropped == 2
@@ -68,7 +52,8 @@ def test_two_lost_answers_to_the_probe_do_not_lose_the_vehicle(viviani):
 def test_a_vehicle_that_never_answers_is_named_with_what_was_heard(viviani):
     mission, schedule = viviani
     cut = _LoseFirst(10**9)
-    with Lockstep(mission, schedule, _config(mission, connect_timeout_s=2.0), faults=LinkFaults(cut=cut)) as ls:
+    cfg = short_hold_config(mission, connect_timeout_s=2.0)
+    with Lockstep(mission, schedule, cfg, faults=LinkFaults(cut=cut)) as ls:
         run = ls.fly(arm=True)
         probes = [m for _, m in ls.inbox if m.get_type() == "PARAM_REQUEST_READ" and m.param_index == 0]
     assert isinstance(run.error, LinkError), run.error

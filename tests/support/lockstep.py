@@ -62,7 +62,7 @@ from gameflight.flight.autopilot import AutopilotLink
 from gameflight.flight.loop import FlightResult, run_in_thread
 from gameflight.flight.session import Session
 from gameflight.link.connection import MavConnection
-from gameflight.services.fly import FlightSetup, fly_over
+from gameflight.services.fly import FlightSetup, flight_config, fly_over
 from gameflight.vehicle_sim.vehicle import build_vehicle_sim
 
 __all__ = ["SimClock", "LinkFaults", "Blackout", "Relay", "Lockstep", "LockstepRun", "frame_msg_id", "UP", "DOWN"]
@@ -76,6 +76,12 @@ SETUP_TO_LOOP_S = 0.001
 
 UP = "up"  #: flyer -> vehicle
 DOWN = "down"  #: vehicle -> flyer
+
+
+def short_hold_config(mission, **overrides) -> FlyConfig:
+    """fly's configuration of ``mission`` with a 0.5 s final hold (short lockstep flights), ``overrides`` laid over."""
+    cfg = flight_config(mission, hold_s=0.5)
+    return FlyConfig.model_validate({**cfg.model_dump(), **overrides})
 
 
 def frame_msg_id(data: bytes) -> int | None:
