@@ -14,9 +14,6 @@ import pytest
 from conftest import ROOT, run_gameflight
 from gameflight import __version__
 
-#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
-pytestmark = pytest.mark.realtime
-
 MISSION = ROOT / "missions" / "viviani.yaml"
 
 

@@ -126,7 +126,6 @@ def _assert_readable(text: str, words: list[str]) -> None:
             assert w in tokens, (w, phrase, text)
 
 
-@pytest.mark.realtime
 def test_sitl_and_plan_summaries_in_an_80_column_terminal(tmp_path):
     text = _in_pty([GAMEFLIGHT, "sitl", "viviani"])
     _assert_readable(text, ["position error [6, 14] s", "max error (whole flight)", "time in saturation"])
@@ -143,7 +142,6 @@ def short_dir():
     shutil.rmtree(path, ignore_errors=True)
 
 
-@pytest.mark.realtime
 @pytest.mark.slow
 def test_report_of_two_logs_in_an_80_column_terminal(short_dir):
     tmp_path = short_dir

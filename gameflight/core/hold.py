@@ -40,11 +40,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_continuous_are
 
 from gameflight.core import game, quat
 from gameflight.core.augment import Augmentation, augment_linearization
 from gameflight.core.state import N_STATE, P, Q
+from gameflight.errors import InputError
 
 __all__ = [
     "HoldGains",
@@ -128,10 +128,45 @@ def solve_hold_game(
     b_r = t_basis.T @ b
     q_w = np.eye(n) if q_weight is None else np.asarray(q_weight, dtype=float)
     q_r = t_basis.T @ q_w @ t_basis
-    p_r = solve_continuous_are(a_r, b_r, q_r, np.eye(b.shape[1]) / s)
+    try:
+        p_r = solve_care(a_r, b_r @ b_r.T * s, q_r)
+    except np.linalg.LinAlgError as exc:  # e.g. alpha = 1e300: the weight 1/alpha underflows, nothing is controlled
+        raise InputError(
+            f"the hold at the final point has no stabilising gains for alpha = {alpha:g}, beta = {beta:g} "
+            f"(game weight {s:.3g}): choose a smaller game.alpha ({exc})"
+        ) from exc
     p = t_basis @ (0.5 * (p_r + p_r.T)) @ t_basis.T
     k = (b.T @ p) / alpha
     return k, p
+
+
+def solve_care(a: np.ndarray, g: np.ndarray, q: np.ndarray, newton_steps: int = 3) -> np.ndarray:
+    """The stabilising solution P of ``A'P + PA - P G P + Q = 0`` (G = B R^-1 B', symmetric), numpy only.
+
+    The stable invariant subspace of the Hamiltonian ``[[A, -G], [-Q, -A']]`` (its eigenvectors of the n
+    eigenvalues left of the imaginary axis, ``P = V2 V1^-1``), then Newton-Kleinman steps, each a Lyapunov
+    equation of the closed loop solved as one linear system (Kronecker form; n is 9-15 here): what
+    ``scipy.linalg.solve_continuous_are`` returns (tests/test_hold.py compares the two), without importing
+    scipy.linalg (0.3-0.7 s of every command's start). Raises ``numpy.linalg.LinAlgError`` when there is no
+    stabilising solution (an eigenvalue on the imaginary axis, or the subspace is not a graph).
+    """
+    n = a.shape[0]
+    h = np.block([[a, -g], [-q, -a.T]])
+    w, v = np.linalg.eig(h)
+    stable = np.argsort(w.real)[:n]
+    if not np.all(w.real[stable] < 0.0) or np.any(np.abs(w.real[stable]) < 1e-12 * max(1.0, np.abs(w).max())):
+        raise np.linalg.LinAlgError("the Hamiltonian has eigenvalues on the imaginary axis: no stabilising solution")
+    v1, v2 = v[:n, stable], v[n:, stable]
+    p = np.real(np.linalg.solve(v1.T, v2.T).T)
+    p = 0.5 * (p + p.T)
+    eye = np.eye(n)
+    for _ in range(newton_steps):  # (A - G P)' X + X (A - G P) = -(Q + P G P)
+        acl = a - g @ p
+        lyap = np.kron(eye, acl.T) + np.kron(acl.T, eye)
+        rhs = -(q + p @ g @ p)
+        x = np.linalg.solve(lyap, rhs.reshape(-1, order="F")).reshape(n, n, order="F")
+        p = 0.5 * (x + x.T)
+    return p
 
 
 def brake_saturation_s(k, u_h, a, b, e0, limits, horizon_s=4.0, dt=0.002) -> float:

@@ -204,7 +204,8 @@ def prepare_flight(
         sag = float(truth.hover_sag_per_s) if truth is not None else 0.0
         tmap = sitl_thrust_map(mission, sitl, hover_estimator)
         plant_vehicle = physical_vehicle(vehicle, hover0)
-    plant = Plant(sitl.plant, start, g=mission.g, vehicle=plant_vehicle, disturbance=dist, rng=rng)
+    # the engine flies this plant's record and state, never its step: its compiled RK4 is not loaded (0.6 s)
+    plant = Plant(sitl.plant, start, g=mission.g, vehicle=plant_vehicle, disturbance=dist, rng=rng, warm=False)
     noise = None
     if sitl.sensors.active:
         # the samples the flight takes (j / mocap_rate_hz <= t_N), drawn as PoseSensor draws them

@@ -71,21 +71,24 @@ def ensure_compiled(notify: Optional[Callable[[str], None]] = None) -> None:
     if isinstance(_STATE, str):
         raise EngineError(_STATE)
     if kernel.compiled_in_cache():  # the common case: load, no lock (loads need no turn-taking)
-        _load()
+        _load(plant=False)
         return
     with _exclusive(notify):
         if notify is not None and not kernel.compiled_in_cache():  # not compiled by the one we waited for
             notify("compile")
-        _load()
+        _load(plant=True)
 
 
-def _load() -> None:
+def _load(plant: bool) -> None:
     global _STATE
     try:
         kernel.warm_up()
-        # the plant's compiled RK4 too, with the plant's own argument types (the simulated vehicle's, `sitl
-        # --mavlink`): its first call must not compile inside a real-time loop
-        Plant(PlantConfig(), State(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+        if plant:
+            # compiling: the plant's compiled RK4 too, under the lock, with the plant's own argument types (the
+            # simulated vehicle's, `sitl --mavlink`). From a cache a Plant loads it itself when it is built
+            # (sim/plant.py, ``warm``), never inside a real-time loop; a command that flies only the engine
+            # does not load it (0.3 s)
+            Plant(PlantConfig(), State(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
     except Exception as exc:  # numba's errors are many classes; what the user needs is its reason
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         mark_failed(f"the SITL engine failed to compile (numba): {type(exc).__name__}: {first}")

@@ -77,6 +77,8 @@ class Plant:
     rng : Generator reserved for stochastic plant terms (the disturbance's
         gusts are realised beforehand, by :meth:`~gameflight.config.disturbance.DisturbanceConfig.build`);
         stored as :attr:`rng`.
+    warm : load the compiled RK4 now, when the plant is built (the default: a simulated vehicle must not pause
+        at its take-off), or at the first step (a plant whose state the engine flies, never stepped itself).
 
     Attributes
     ----------
@@ -97,6 +99,7 @@ class Plant:
         vehicle: Vehicle | None = None,
         disturbance: Disturbance | None = None,
         rng: np.random.Generator | None = None,
+        warm: bool = True,
     ):
         self.config = config
         self._rate_tc = config.rate_time_constants_xyz()  #: rate lag per body axis (x, y, z), s
@@ -127,7 +130,7 @@ class Plant:
             from gameflight.sim import compiled  # numba: loaded by the first plant, not by importing this module
 
             self._substeps = compiled.rk4_substeps
-            self._warm = True  # the first step loads the machine code (the step below, of no substep, at once)
+            self._warm = warm  # the first step loads the machine code (the step below, of no substep, at once)
         else:  # a term the compiled family does not know: the same RK4 in Python on the terms' own functions
             self.forms = pack_forms(())
             self._substeps = rk4_substeps_with(_python_rhs(self.dynamics.rhs))
