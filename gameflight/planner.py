@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-import gameflight
+from gameflight._version import __version__
 from gameflight.config.mission import MAX_SCHEDULE_SAMPLES
 from gameflight.core import augment, game, quat
 from gameflight.core.controller import CommandLimits
@@ -327,7 +327,7 @@ def _plan_reference(
     full_meta = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION if aug.empty else FORMAT_VERSION_AUGMENTED,
-        "gameflight_version": gameflight.__version__,
+        "gameflight_version": __version__,
         "alpha": float(alpha),
         "beta": "inf" if math.isinf(beta) else float(beta),
         "rate_hz": float(rate_hz),

@@ -67,6 +67,7 @@ __all__ = [
     "GeofenceConfig",
     "DivergenceConfig",
     "DisturbanceObserverConfig",
+    "flight_config",
 ]
 
 
@@ -536,3 +537,44 @@ class FlyConfig(_Strict):
             rigid_body=self.rigid_body,
             mocap_frame=self.mocap_frame,
         )
+
+
+# --------------------------------------------------------------------------- the mission's fly section, overridden
+
+_OPTION_OF_FIELD = {
+    "rate_hz": "--rate",
+    "hold_s": "--hold-s",
+    "pose": "--pose",
+    "end_action": "--land",
+    "entry.mode": "--entry",
+    "entry.max_distance_m": "--max-entry-distance",
+}
+
+
+def flight_config(
+    mission, *, pose=None, rate=None, hold_s=None, land=False, entry=None, max_entry_distance=None
+) -> FlyConfig:
+    """The mission's ``fly:`` section with the command-line overrides, validated (:class:`InputError` by field)."""
+    merged = mission.fly.model_dump()
+    for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
+        if value is not None:
+            merged[key] = value
+    if entry is not None:
+        merged["entry"]["mode"] = entry
+    if max_entry_distance is not None:
+        merged["entry"]["max_distance_m"] = max_entry_distance
+    if land:
+        merged["end_action"] = "land"
+    if merged.get("rate_hz") is None:
+        merged["rate_hz"] = float(mission.rate_hz)
+    try:
+        config = FlyConfig.model_validate(merged)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            field = ".".join(str(x) for x in err["loc"])
+            option = _OPTION_OF_FIELD.get(field)
+            msg = err["msg"].removeprefix("Value error, ")
+            lines.append(f"fly.{field}{f' ({option})' if option else ''}: {msg}")
+        raise InputError("; ".join(lines)) from None
+    return config

@@ -32,16 +32,14 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from pydantic import ValidationError
-
-from gameflight.config.fly import FlyConfig
+from gameflight.config.fly import FlyConfig, flight_config
 from gameflight.config.mission import load_mission
 from gameflight.config.schedule_check import check_schedule_for
-from gameflight.core.controller import GameController
 from gameflight.core.schedule import Schedule
 from gameflight.errors import FlightAborted, InputError, LinkError, ScheduleError, SetupInterrupted
 from gameflight.flight.autopilot import AutopilotLink
-from gameflight.flight.failsafe import EndReason, FailsafeMonitor, SetpointShaper
+from gameflight.flight.controller import fly_parts, game_for
+from gameflight.flight.failsafe import EndReason, FailsafeMonitor
 from gameflight.flight.loop import FLY_EXTRA_COLUMNS, FlightResult, run_flight, run_in_thread, wait_for_input
 from gameflight.flight.mavsdk_backend import MavsdkLink, mavsdk_url
 from gameflight.flight.preflight import check_required_params, restore_previous_changes, shorten_offboard_loss
@@ -161,44 +159,7 @@ class FlyResult:
         return FlightAborted(f"{r.reason.key}: {r.detail}", action=action)
 
 
-_OPTION_OF_FIELD = {
-    "rate_hz": "--rate",
-    "hold_s": "--hold-s",
-    "pose": "--pose",
-    "end_action": "--land",
-    "entry.mode": "--entry",
-    "entry.max_distance_m": "--max-entry-distance",
-}
 BACKENDS = ("pymavlink", "mavsdk")
-
-
-def flight_config(
-    mission, *, pose=None, rate=None, hold_s=None, land=False, entry=None, max_entry_distance=None
-) -> FlyConfig:
-    """The mission's ``fly:`` section with the command-line overrides, validated (:class:`InputError` by field)."""
-    merged = mission.fly.model_dump()
-    for key, value in (("pose", pose), ("rate_hz", rate), ("hold_s", hold_s)):
-        if value is not None:
-            merged[key] = value
-    if entry is not None:
-        merged["entry"]["mode"] = entry
-    if max_entry_distance is not None:
-        merged["entry"]["max_distance_m"] = max_entry_distance
-    if land:
-        merged["end_action"] = "land"
-    if merged.get("rate_hz") is None:
-        merged["rate_hz"] = float(mission.rate_hz)
-    try:
-        config = FlyConfig.model_validate(merged)
-    except ValidationError as exc:
-        lines = []
-        for err in exc.errors():
-            field = ".".join(str(x) for x in err["loc"])
-            option = _OPTION_OF_FIELD.get(field)
-            msg = err["msg"].removeprefix("Value error, ")
-            lines.append(f"fly.{field}{f' ({option})' if option else ''}: {msg}")
-        raise InputError("; ".join(lines)) from None
-    return config
 
 
 def check_cpu(config: FlyConfig) -> None:
@@ -492,9 +453,7 @@ def _entry_planner(setup: FlightSetup, on_event: EventCallback):
         except (OSError, ScheduleError) as exc:
             on_event("warning", f"entry schedule not written: {exc} ({setup.schedule_path})")
         # the entry's schedule is flown by a new controller: with its own observer, as the mission's would be
-        observer = cfg.disturbance_observer.build(mission.g)
-        controller = GameController(entry.schedule, dt=1.0 / cfg.rate_hz, disturbance_observer=observer)
-        return controller, entry.schedule.horizon, info
+        return game_for(entry.schedule, cfg, mission.g), entry.schedule.horizon, info
 
     return plan_it
 
@@ -585,18 +544,17 @@ def fly_over(
     )
     if before_loop is not None:
         before_loop()
-    seed = vehicle.thrust.hover(hover_override)
-    thrust_map = cfg.hover_estimator.build(seed, mission.g)
+    # the game with its observer, the thrust map with its hover estimate, the shaper: the Python API's too
+    controller, shaper = fly_parts(mission, cfg, setup.schedule, hover_override)
+    thrust_map = shaper.thrust_map
     if thrust_map.estimator is not None:
         lo, hi = thrust_map.estimator.th_min, thrust_map.estimator.th_max
+        seed = vehicle.thrust.hover(hover_override)
         on_event("info", f"hover throttle estimated in flight from {seed:.3f} (band [{lo:.3f}, {hi:.3f}])")
-    shaper = SetpointShaper(vehicle, hover_override, mission.g, thrust_map=thrust_map)
     monitor = FailsafeMonitor(cfg.pose_timeout_s, cfg.heartbeat_timeout_s)
-    observer = cfg.disturbance_observer.build(mission.g)  # on by default: drag, wind, thrust-map error
+    observer = controller.disturbance_observer  # on by default: drag, wind, thrust-map error
     if observer is not None:
         on_event("info", f"disturbance observer on ({observer.bandwidth_rad_s:g} rad/s): the nominal is shifted by it")
-    # dt: the integrator's step
-    controller = GameController(setup.schedule, dt=1.0 / cfg.rate_hz, disturbance_observer=observer)
     entry_planner = _entry_planner(setup, on_event) if setup.entry == "plan" else None
     session = Session(
         controller,
