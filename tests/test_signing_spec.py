@@ -117,7 +117,7 @@ def test_pymavlinks_own_checker_is_locked_out_by_one_forged_frame():
 
 def test_new_stream_more_than_a_minute_behind_is_refused_and_the_clock_follows_accepted_frames():
     now = timestamp_now()
-    v = SignatureVerifier(KEY, initial_timestamp=now)
+    v = SignatureVerifier(KEY, initial_timestamp=now, wall_clock=lambda: now)  # the wall clock held: an exact edge
     old = _heartbeat(_signer(sysid=2, timestamp=now - NEW_STREAM_WINDOW_TICKS - 1))
     assert v.check(old) is Verdict.STALE_STREAM and (2, 1, 0) not in v.streams
     edge = _heartbeat(_signer(sysid=3, timestamp=now - NEW_STREAM_WINDOW_TICKS))

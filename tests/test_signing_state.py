@@ -131,3 +131,79 @@ def test_the_default_path_names_the_fingerprint_not_the_key(monkeypatch, tmp_pat
     path = default_state_path(KEY)
     assert path.parent == tmp_path / "gameflight"
     assert KEY.hex() not in str(path) and len(path.stem.split("-")[1]) == 16
+
+
+# ---------------------------------------------------------------- issue 22 item 7: a bounded state
+
+
+class _Wall:
+    """A wall clock the test moves (signing ticks)."""
+
+    def __init__(self, ts: int):
+        self.ts = ts
+
+    def __call__(self) -> int:
+        return self.ts
+
+
+def test_a_key_holder_a_day_ahead_cannot_lock_out_correct_clock_sessions_after_a_restart(tmp_path):
+    """Before: the day-ahead frame was accepted, the local timestamp jumped a day and was saved; after a restart
+    every correct-clock session was a "stale" new stream. Now the frame is refused (AHEAD), said once, and the
+    state does not move."""
+    now = timestamp_now()
+    said = []
+    vehicle = SignatureVerifier(KEY, wall_clock=_Wall(now), on_refused=lambda v, s: said.append((v, s)))
+    ahead = _signer(sysid=200, timestamp=now + 86_400 * TICKS_PER_S)
+    assert [vehicle.check(_frame(ahead)) for _ in range(3)] == [Verdict.AHEAD] * 3
+    assert said == [(Verdict.AHEAD, (200, 190, 0))]  # once per stream and reason
+    assert vehicle.clock.timestamp < now + TICKS_PER_S and (200, 190, 0) not in vehicle.streams
+    save_signing_state(tmp_path / "state.json", state_of(vehicle))
+    restarted = SignatureVerifier(KEY, wall_clock=_Wall(now + 5 * TICKS_PER_S))
+    restore(restarted, load_signing_state(tmp_path / "state.json"))
+    assert restarted.check(_frame(_signer(sysid=255, timestamp=now + 5 * TICKS_PER_S))) is Verdict.ACCEPTED
+    # a frame at most a minute ahead is still a correct sender's (clocks differ a little): accepted
+    assert restarted.check(_frame(_signer(sysid=254, timestamp=now + 50 * TICKS_PER_S))) is Verdict.ACCEPTED
+
+
+@pytest.mark.parametrize("what", ["local", "stream"])
+def test_a_tampered_timestamp_in_the_file_is_restored_at_the_clocks_now(tmp_path, what):
+    """A file with the local timestamp a day ahead (written by the old code after a day-ahead sender), or a stream
+    at 2^48 - 1 (tampered): restored at the wall clock's now plus the reservation, said in words; fly's stream goes
+    on a second later. Before, the stream accepted nothing ever again."""
+    now = timestamp_now()
+    state = {"local": {"local_timestamp": now + 86_400 * TICKS_PER_S, "streams": []},
+             "stream": {"local_timestamp": now, "streams": [[255, 190, 0, (1 << 48) - 1]]}}[what]  # fmt: skip
+    doc = {"format": "gameflight-signing-state", "version": 1, **state}
+    (tmp_path / "state.json").write_text(json.dumps(doc))
+    os.chmod(tmp_path / "state.json", 0o600)
+    restarted = SignatureVerifier(KEY, wall_clock=_Wall(now))
+    notes = restore(restarted, load_signing_state(tmp_path / "state.json"), reservation_s=1.0)
+    assert len(notes) == 1 and "ahead of the clock" in notes[0]
+    assert restarted.check(_frame(_signer(timestamp=now - TICKS_PER_S))).name in (
+        "REPLAYED",
+        "STALE_STREAM",
+        "ACCEPTED",
+    )
+    assert restarted.check(_frame(_signer(timestamp=now + 2 * TICKS_PER_S))) is Verdict.ACCEPTED
+
+
+def test_expired_streams_make_room_and_live_ones_are_refused_with_a_word(tmp_path):
+    """64 streams heard more than a minute ago no longer fill the table (before: the 65th stream was refused
+    silently for ever); 64 live streams still refuse a 65th, and the link is told."""
+    now = timestamp_now()
+    said = []
+    v = SignatureVerifier(KEY, wall_clock=_Wall(now), on_refused=lambda verdict, s: said.append(verdict))
+    for sysid in range(64):
+        assert v.check(_frame(_signer(sysid=sysid, timestamp=now))) is Verdict.ACCEPTED
+    later = now + 61 * TICKS_PER_S  # a minute later: all 64 expired
+    v.wall_clock = _Wall(later)
+    assert v.check(_frame(_signer(sysid=100, timestamp=later))) is Verdict.ACCEPTED
+    assert len(v.streams) == 1 and said == []
+    save_signing_state(tmp_path / "state.json", state_of(v))
+    assert len(load_signing_state(tmp_path / "state.json").streams) == 1  # the file holds the live streams only
+    for sysid in range(101, 164):
+        assert v.check(_frame(_signer(sysid=sysid, timestamp=later))) is Verdict.ACCEPTED
+    assert v.check(_frame(_signer(sysid=200, timestamp=later))) is Verdict.TOO_MANY_STREAMS
+    assert said == [Verdict.TOO_MANY_STREAMS]
+    # a replay of an expired stream is a new stream more than a minute behind: refused as stale
+    assert v.check(_frame(_signer(sysid=5, timestamp=now + 1))) is Verdict.STALE_STREAM

@@ -59,6 +59,7 @@ __all__ = [
     "NEW_STREAM_WINDOW_TICKS",
     "MAX_TIMESTAMP",
     "MAX_STREAMS",
+    "MAX_AHEAD_TICKS",
     "Verdict",
     "SignatureBlock",
     "timestamp_now",
@@ -79,6 +80,10 @@ TICKS_PER_S = 100_000  #: the timestamp unit is 10 us
 NEW_STREAM_WINDOW_TICKS = 6_000_000  #: one minute: how far behind a new stream may start
 MAX_TIMESTAMP = (1 << 48) - 1  #: the timestamp is 48 bits
 MAX_STREAMS = 64  #: streams remembered per link (the C library's MAVLINK_MAX_SIGNING_STREAMS is 16)
+#: how far ahead of the local clock (and of the wall clock) a frame's timestamp may be: one frame may advance the
+#: link's state by at most this (a key holder whose clock is a day ahead would otherwise push the local timestamp a
+#: day on, and every correct-clock sender's new stream would then be "stale" for a day)
+MAX_AHEAD_TICKS = NEW_STREAM_WINDOW_TICKS
 
 
 class Verdict(enum.Enum):
@@ -90,7 +95,8 @@ class Verdict(enum.Enum):
     BAD_SIGNATURE = "signature does not match the key"
     REPLAYED = "timestamp not newer than the last one of its stream (a replay or an old frame)"
     STALE_STREAM = "a new stream whose timestamp is more than one minute behind ours"
-    TOO_MANY_STREAMS = "more streams than this link remembers"
+    AHEAD = "timestamp more than one minute ahead of our clock (a sender whose clock is wrong, or a forged frame)"
+    TOO_MANY_STREAMS = "more streams than this link remembers, none of them expired"
     MALFORMED = "not a complete MAVLink 2 frame"
 
     @property
@@ -184,8 +190,15 @@ class SignatureVerifier:
     clock : the local timestamp (see :class:`Clock`); by default its own, starting at
         :func:`timestamp_now` (or ``initial_timestamp``)
     accept_unsigned : message ids accepted *unsigned* on purpose (none by default)
-    max_streams : how many ``(sysid, compid, link_id)`` streams are remembered; a correctly
-        signed frame of one more stream is refused (only key holders can create streams)
+    max_streams : how many ``(sysid, compid, link_id)`` streams are remembered. A stream whose last timestamp is
+        more than one minute behind the local one has expired: it is forgotten when room is needed (a replay of it
+        would be a new stream more than a minute behind: refused as stale all the same). A correctly signed frame
+        of one more stream while every remembered one is live is refused (only key holders can create streams).
+    wall_clock : callable returning the signing timestamp of the wall clock now (:func:`timestamp_now`; a test's
+        own). A frame more than :data:`MAX_AHEAD_TICKS` ahead of both the local and the wall timestamp is refused
+        (:attr:`Verdict.AHEAD`), so that no frame moves the link's state further than that.
+    on_refused : callable ``(verdict, stream)``, called the first time each stream is refused for the link's state
+        (AHEAD, STALE_STREAM, TOO_MANY_STREAMS): the link says so instead of dropping frames silently.
 
     Attributes
     ----------
@@ -201,6 +214,8 @@ class SignatureVerifier:
         initial_timestamp: int | None = None,
         accept_unsigned: Iterable[int] = (),
         max_streams: int = MAX_STREAMS,
+        wall_clock=None,
+        on_refused=None,
     ):
         key = bytes(key)
         if len(key) != 32:
@@ -216,6 +231,9 @@ class SignatureVerifier:
         self.streams: dict[tuple[int, int, int], int] = {}
         self.counts: Counter = Counter()
         self.last_verdict: Verdict | None = None
+        self.wall_clock = wall_clock if wall_clock is not None else timestamp_now
+        self.on_refused = on_refused
+        self._said: set[tuple[str, tuple[int, int, int]]] = set()
 
     def check(self, frame: bytes) -> Verdict:
         """Decide about one whole MAVLink 2 frame (bytes from 0xFD to the end of the signature).
@@ -223,7 +241,9 @@ class SignatureVerifier:
         Order (the spec's "Accepting Signed Packets", in the C library's order):
         1. the 48-bit signature is compared (constant time); a mismatch changes no state;
         2. a known stream needs a timestamp strictly greater than its last one (a repeat is a replay);
-           a new stream needs one no more than 6,000,000 ticks behind the local timestamp;
+           a new stream needs one no more than 6,000,000 ticks behind the local timestamp (never taken behind the
+           wall clock); any frame more than :data:`MAX_AHEAD_TICKS` ahead of it is refused (no frame moves the
+           state further);
         3. only then the stream's timestamp is stored and the local timestamp raised to it.
         """
         verdict = self._check(bytes(frame))
@@ -244,18 +264,44 @@ class SignatureVerifier:
             return Verdict.BAD_SIGNATURE
         block = signature_block(frame)
         stream = (frame[5], frame[6], block.link_id)
+        now = self._now()
+        if block.timestamp > now + MAX_AHEAD_TICKS:
+            return self._refuse(Verdict.AHEAD, stream)
         last = self.streams.get(stream)
         if last is None:
+            if block.timestamp + NEW_STREAM_WINDOW_TICKS < now:
+                return self._refuse(Verdict.STALE_STREAM, stream)
             if len(self.streams) >= self.max_streams:
-                return Verdict.TOO_MANY_STREAMS
-            if block.timestamp + NEW_STREAM_WINDOW_TICKS < self.clock.timestamp:
-                return Verdict.STALE_STREAM
+                self.expire()
+                if len(self.streams) >= self.max_streams:
+                    return self._refuse(Verdict.TOO_MANY_STREAMS, stream)
         elif block.timestamp <= last:
             return Verdict.REPLAYED
         self.streams[stream] = block.timestamp
         if block.timestamp > self.clock.timestamp:
             self.clock.timestamp = block.timestamp
         return Verdict.ACCEPTED
+
+    def _now(self) -> int:
+        """The local timestamp as the spec means it: never behind the wall clock."""
+        return max(int(self.clock.timestamp), int(self.wall_clock()))
+
+    def expire(self) -> int:
+        """Forget the streams whose last timestamp is more than one minute behind the local one; how many.
+
+        Safe: a replay of a forgotten stream is a new stream at least that far behind, refused as stale."""
+        horizon = self._now() - NEW_STREAM_WINDOW_TICKS
+        old = [s for s, ts in self.streams.items() if ts < horizon]
+        for s in old:
+            del self.streams[s]
+        return len(old)
+
+    def _refuse(self, verdict: Verdict, stream: tuple[int, int, int]) -> Verdict:
+        key = (verdict.name, stream)
+        if self.on_refused is not None and key not in self._said:
+            self._said.add(key)
+            self.on_refused(verdict, stream)
+        return verdict
 
     def rejected(self) -> int:
         """How many frames were refused, over all reasons."""

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gameflight.errors import InputError
-from gameflight.link.signing import MAX_TIMESTAMP, TICKS_PER_S, SignatureVerifier
+from gameflight.link.signing import MAX_AHEAD_TICKS, MAX_TIMESTAMP, TICKS_PER_S, SignatureVerifier
 from gameflight.link.state_file import read_state_document, write_state_document
 
 __all__ = [
@@ -107,6 +107,9 @@ def _is_timestamp(x) -> bool:
 
 
 def state_of(verifier: SignatureVerifier) -> SigningState:
+    """What to save: the local timestamp and the live streams (expired ones are forgotten first: the file stays as
+    small as the streams heard in the last minute)."""
+    verifier.expire()
     return SigningState(local_timestamp=int(verifier.clock.timestamp), streams=dict(verifier.streams))
 
 
@@ -122,13 +125,38 @@ def save_signing_state(path: str | os.PathLike, state: SigningState) -> None:
     write_state_document(path, doc)
 
 
-def restore(verifier: SignatureVerifier, state: SigningState, reservation_s: float = RESERVATION_S) -> None:
+def restore(verifier: SignatureVerifier, state: SigningState, reservation_s: float = RESERVATION_S) -> list[str]:
     """Continue ``verifier`` from a saved state: every stream's timestamp, and the local one, raised by the
-    reservation (never lowered below what the verifier has now)."""
+    reservation (never lowered below what the verifier has now). Returns what it had to correct, in words.
+
+    A saved timestamp more than :data:`~gameflight.link.signing.MAX_AHEAD_TICKS` ahead of the wall clock (and of the
+    verifier's) is none a correct clock sent: a tampered file, or a sender whose clock was wrong. Kept, it would
+    lock out every correct-clock sender (a stream at 2^48 - 1 accepts nothing more; a local timestamp a day ahead
+    makes every new stream "stale" for a day), so it is restored as the wall clock's now instead (plus the
+    reservation: a recording made before the restart stays refused). Streams expired by then are not restored.
+    """
     r = int(reservation_s * TICKS_PER_S)
+    now = max(int(verifier.wall_clock()), 0)
+    bound = max(now, int(verifier.clock.timestamp)) + MAX_AHEAD_TICKS
+    notes = []
+    ahead = [stream for stream, ts in state.streams.items() if ts > bound]
+    if ahead:
+        notes.append(
+            f"{len(ahead)} stream timestamp{'s' if len(ahead) > 1 else ''} more than a minute ahead of the clock "
+            f"(sys/comp/link {', '.join('/'.join(map(str, s)) for s in ahead[:4])}) restored at the clock's now"
+        )
+    local = state.local_timestamp
+    if local > bound:
+        notes.append(f"the local timestamp was {(local - now) / TICKS_PER_S:.0f} s ahead of the clock: restored at now")
+        local = now
     for stream, ts in state.streams.items():
+        ts = now if ts > bound else ts
         verifier.streams[stream] = max(verifier.streams.get(stream, 0), min(MAX_TIMESTAMP, ts + r))
-    verifier.clock.timestamp = max(int(verifier.clock.timestamp), min(MAX_TIMESTAMP, state.local_timestamp + r))
+    verifier.clock.timestamp = max(int(verifier.clock.timestamp), min(MAX_TIMESTAMP, local + r))
+    expired = verifier.expire()
+    if expired:
+        notes.append(f"{expired} expired stream{'s' if expired > 1 else ''} (silent for over a minute) forgotten")
+    return notes
 
 
 class SigningStateKeeper:
@@ -154,8 +182,10 @@ class SigningStateKeeper:
         self.saves = 0
         state = load_signing_state(self.path)
         self.restored = state is not None
+        #: what restoring had to correct (timestamps ahead of the clock, expired streams), in words
+        self.notes: list[str] = []
         if state is not None:
-            restore(verifier, state, reservation_s=max(RESERVATION_S, 2.0 * self.period_s))
+            self.notes = restore(verifier, state, reservation_s=max(RESERVATION_S, 2.0 * self.period_s))
         self._last = None
         self.save()  # the file exists from the start (and a path that cannot be written is known at once)
         self._next = self.clock() + self.period_s

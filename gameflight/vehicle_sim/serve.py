@@ -86,6 +86,14 @@ def serve(
             raise
     rng = np.random.default_rng(mission.sitl.seed if seed is None else seed)
     sim = build_vehicle_sim(mission, options, conn.mav, disturbance=disturbance, rng=rng, dialect=dialect)
+    if conn.verifier is not None:  # a frame refused for the link's state is said, once per stream and reason
+        # (frames are checked in the loop below, after ``boot`` is set)
+        conn.verifier.on_refused = lambda verdict, stream: sim.events.append(
+            (time.monotonic() - boot, f"signing: refused sys {stream[0]} comp {stream[1]} link {stream[2]}: "
+             f"{verdict.value}")
+        )  # fmt: skip
+    for note in keeper.notes if keeper is not None else ():
+        sim.events.append((0.0, f"signing state: {note}"))
     stop = stop or threading.Event()
     stopped_by = ["stop"]
     old_handlers = {}
