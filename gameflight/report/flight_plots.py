@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gameflight.report import format_beta
+from gameflight.report.flight_report import axes_3d_readable
 
 __all__ = ["plot_flight", "plot_sweep", "pareto_figure", "alpha_beta_figure", "plot_error_comparison"]
 
@@ -42,9 +43,7 @@ def plot_flight(
     ax.plot(*result.p_ref.T, "k--", lw=1.0, label="reference")
     ax.plot(*result.p.T, "C0", lw=1.2, label="flown")
     ax.scatter(*result.p[0], color="C3", s=20, label="start")
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
-    ax.set_zlabel("z up (m)")
+    axes_3d_readable(ax)
     ax.legend(loc="upper left", fontsize=8)
     ax2 = fig.add_subplot(2, 2, 2)
     err = np.maximum(result.position_error, 1e-7)

@@ -95,10 +95,32 @@ def draw_path(fig, record, spec=111) -> None:
         ax.plot(*r[ok].T, "k--", lw=1.0, label="reference")
     ax.plot(*p.T, "C0", lw=1.2, label="flown")
     ax.scatter(*p[0], color="C3", s=20, label="start")
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
-    ax.set_zlabel("z up (m)")
+    axes_3d_readable(ax)
     ax.legend(loc="upper left", fontsize=8)
+
+
+def axes_3d_readable(ax) -> None:
+    """Labels and at most four ticks per axis of a 3-D path (matplotlib's default crowds a small axis's tick
+    labels into each other)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.set_xlabel("x east (m)", labelpad=6)
+    ax.set_ylabel("y north (m)", labelpad=6)
+    ax.set_zlabel("z up (m)", labelpad=6)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(nbins=4))
+    ax.tick_params(labelsize=7)
+
+
+#: readable names of the saturation channels the logs carry (gameflight's CSV: "any"; the engine's per channel)
+SATURATION_LABELS = {
+    "any": "any limit",
+    "tau_low": "thrust low",
+    "tau_high": "thrust high",
+    "rate_x": "rate x",
+    "rate_y": "rate y",
+    "rate_z": "rate z",
+}
 
 
 def draw_errors(ax_pos, ax_yaw, record) -> None:
@@ -131,11 +153,14 @@ def _draw_rates(fig, record) -> None:
         return
     for i, ax in enumerate(axes):
         _shade(ax, record, label=(i == 0))
-        if record.rates_cmd is not None:
-            ax.step(record.rates_cmd.t_s, record.rates_cmd.values[:, i], where="post", color="0.45", lw=0.9,
-                    label="commanded")  # fmt: skip
+        # measured below, commanded on top in a contrasting dashed step: where the rate loop follows its command
+        # the two coincide, and the command must still be seen (drawn under, it was hidden)
         if record.rates_meas is not None:
-            ax.plot(record.rates_meas.t_s, record.rates_meas.values[:, i], "C0", lw=0.9, label="measured")
+            ax.plot(record.rates_meas.t_s, record.rates_meas.values[:, i], "C0", lw=1.6, alpha=0.75,
+                    label="measured", zorder=2)  # fmt: skip
+        if record.rates_cmd is not None:
+            ax.step(record.rates_cmd.t_s, record.rates_cmd.values[:, i], where="post", color="C3", lw=0.9,
+                    ls=(0, (4, 2)), label="commanded", zorder=3)  # fmt: skip
         ax.set_ylabel(f"omega {'xyz'[i]} (rad/s)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
@@ -177,11 +202,15 @@ def _draw_timing(fig, record) -> None:
     else:
         _shade(ax_s, record, label=True)
         flags = np.asarray(record.saturation.values).reshape(len(record.saturation.t_s), -1)
+        names = [
+            SATURATION_LABELS.get(n, n) for n in
+            (record.saturation_names[j] if j < len(record.saturation_names) else f"channel {j}"
+             for j in range(flags.shape[1]))
+        ]  # fmt: skip
         for j in range(flags.shape[1]):
-            name = record.saturation_names[j] if j < len(record.saturation_names) else str(j)
-            ax_s.step(record.saturation.t_s, 1.1 * j + flags[:, j], where="post", lw=1.0, label=name)
-        ax_s.set_yticks([1.1 * j + 0.5 for j in range(flags.shape[1])], list(record.saturation_names))
-        ax_s.set_ylabel("saturated")
+            ax_s.step(record.saturation.t_s, 1.1 * j + flags[:, j], where="post", lw=1.0, label=names[j])
+        ax_s.set_yticks([1.1 * j + 0.5 for j in range(flags.shape[1])], names, fontsize=7)
+        ax_s.set_ylabel("clipped (1 = at the limit)")
     if record.loop_period is None:
         _missing(ax_p, "loop period")
     else:

@@ -2,22 +2,38 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_identification"]
+__all__ = ["plot_identification", "identification_figure"]
 
 
 def plot_identification(outcome, path: str | Path, *, span_s: float = 3.0) -> Path:
     """Hover-throttle line, thrust curve, and per axis the measured, fitted and commanded rates over the
     ``span_s`` seconds where the command moves most (the fit's samples). ``outcome``: an IdentifyOutcome."""
+    path = Path(path)
+    fig = identification_figure(outcome, span_s=span_s)  # selects matplotlib's Agg backend first
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+#: characters per line of the identify note at its 7 pt monospace in its third of a 12-inch figure
+NOTE_WIDTH = 58
+
+
+def identification_figure(outcome, *, span_s: float = 3.0):
+    """The figure of :func:`plot_identification` (laid out; the caller saves and closes it)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path = Path(path)
     fig = plt.figure(figsize=(12, 8))
     ax = fig.add_subplot(2, 3, 1)
     hv = outcome.hover
@@ -63,8 +79,10 @@ def plot_identification(outcome, path: str | Path, *, span_s: float = 3.0) -> Pa
             f"    delay {f.delay_s.value * 1e3:.1f} ms [{f.delay_s.low * 1e3:.1f}, {f.delay_s.high * 1e3:.1f}], "
             f"gain {f.gain.value:.3f}, rms {f.rms_rad_s:.3g} rad/s"
         )
-    lines += [n[:70] for n in outcome.notes[:6]]
-    ax.text(0.0, 1.0, "\n".join(lines), va="top", fontsize=7, family="monospace", transform=ax.transAxes)
+    for note in outcome.notes[:6]:  # wrapped, whole: a note cut at the figure's edge said half of what it meant
+        lines += textwrap.wrap(note, NOTE_WIDTH, subsequent_indent="  ")
+    ax.text(0.0, 1.0, "\n".join(lines), va="top", fontsize=7, family="monospace", transform=ax.transAxes,
+            parse_math=False)  # fmt: skip
     for i, f in enumerate(outcome.rates):
         ax = fig.add_subplot(2, 3, 4 + i)
         ax.set_title(f"body rate {'xyz'[i]}: K e^(-Ls) / (Ts + 1)", fontsize=9)
@@ -79,15 +97,12 @@ def plot_identification(outcome, path: str | Path, *, span_s: float = 3.0) -> Pa
         else:
             a = 0
         sl = slice(a, min(a + w, f.n))
-        ax.step(t[sl], f.u[sl], where="post", color="0.6", lw=1.0, label="commanded")
-        ax.plot(t[sl], f.y[sl], "C0", lw=1.2, label="measured")
+        ax.plot(t[sl], f.y[sl], "C0", lw=1.6, alpha=0.75, label="measured", zorder=2)
+        ax.step(t[sl], f.u[sl], where="post", color="C3", lw=0.9, ls=(0, (4, 2)), label="commanded", zorder=3)
         ax.plot(t[sl], f.y_fit[sl], "C3--", lw=1.0, label="model")
         ax.set_xlabel("t in the fitted stretch (s)")
         ax.set_ylabel("rad/s (FLU)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig
