@@ -263,8 +263,11 @@ def _plan_reference(
     rate_lag: float | tuple[float, float, float] | None = None,
     integral_limit: float | None = None,
     integral_engage_m: float | None = None,
+    progress=None,
 ):
-    """:func:`plan_reference`, and its Riccati solution (P on the grid: the mission's P(0) starts the entry)."""
+    """:func:`plan_reference`, and its Riccati solution (P on the grid: the mission's P(0) starts the entry).
+
+    ``progress(fraction)``: called as the Riccati equation is solved (fraction of the horizon, 0 to 1)."""
     t0 = time.perf_counter()
     horizon = float(horizon_s if horizon_s is not None else reference.duration)
     if not (math.isfinite(horizon) and horizon * rate_hz >= 1.0 and horizon * rate_hz <= MAX_SCHEDULE_SAMPLES):
@@ -285,10 +288,10 @@ def _plan_reference(
     aug = _augmentation(integral, rate_lag, integral_limit, integral_engage_m)
     u_sched, omega_nom = nom.u, None
     if aug.empty:
-        sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1)
+        sol = game.solve_game_riccati(t, lin, alpha, beta, substeps or 1, progress=progress)
         k = game.gains(sol.P, b_grid, alpha)
     else:
-        sol, k = augment.solve_augmented_game(t, lin, b_grid, alpha, beta, aug, substeps or 1)
+        sol, k = augment.solve_augmented_game(t, lin, b_grid, alpha, beta, aug, substeps or 1, progress=progress)
         a_grid, b_grid = augment.augment_linearization(a_grid, b_grid, aug)
         if aug.rate_lag:  # the command at zero error: omega_c* = omega* + T omega*_dot
             u_sched = nom.u.copy()
@@ -398,8 +401,10 @@ def _check_sampled_loop(sched: Schedule, mission) -> None:
         )
 
 
-def plan(mission) -> Schedule:
+def plan(mission, progress=None) -> Schedule:
     """Plan the gain schedule of a loaded mission (``gameflight.load_mission``).
+
+    ``progress(fraction)`` is called as the game Riccati equation is solved (0 to 1 of the horizon).
 
     Raises
     ------
@@ -412,7 +417,7 @@ def plan(mission) -> Schedule:
         At ``game.integral``: integral action without ``game.rate_lag``
         (:func:`_refuse_integral_without_lag_model`).
     """
-    return plan_mission(mission).schedule
+    return plan_mission(mission, progress=progress).schedule
 
 
 @dataclass(frozen=True)
@@ -428,16 +433,16 @@ class MissionPlan:
     rate_hz: float
 
 
-def plan_mission(mission, rate_hz: float | None = None) -> MissionPlan:
+def plan_mission(mission, rate_hz: float | None = None, progress=None) -> MissionPlan:
     """:func:`plan` keeping the Riccati solution's P(0) (and the reference), for :func:`plan_entry`.
 
-    ``rate_hz`` overrides the mission's rate (the schedule grid). Raises as :func:`plan`.
+    ``rate_hz`` overrides the mission's rate (the schedule grid); ``progress`` as :func:`plan`. Raises as :func:`plan`.
     """
     reference = mission.build_reference()
     args = _mission_plan_args(mission)
     if rate_hz is not None:
         args["rate_hz"] = float(rate_hz)
-    sched, _, sol = _plan_reference(reference, horizon_s=reference.duration, **args)
+    sched, _, sol = _plan_reference(reference, horizon_s=reference.duration, progress=progress, **args)
     _check_sampled_loop(sched, mission)
     return MissionPlan(schedule=sched, p0=sol.P[0].copy(), reference=reference, rate_hz=float(args["rate_hz"]))
 

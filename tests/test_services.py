@@ -37,7 +37,13 @@ def test_with_game_overrides_alpha_or_beta_and_validates_like_the_file():
 
 def test_plan_mission_saves_the_schedule_and_returns_its_summary(tmp_path, capsys):
     out = tmp_path / "v.npz"
-    outcome = plan_mission(MISSION, output=out)
+    said = []
+    outcome = plan_mission(MISSION, output=out, on_progress=lambda stage, f: said.append((stage, f)))
+    # issue 21: a long mission's plan says how far it is: the Riccati solve's share of the horizon, chunk by chunk
+    # (1024 steps: viviani's 3200 in four), then the check flight
+    solving = [f for stage, f in said if stage == "solving"]
+    assert len(solving) == 4 and solving == sorted(solving) and solving[-1] == 1.0 and solving[0] > 0
+    assert said[-1] == ("checking", 0.0)
     assert isinstance(outcome, PlanOutcome) and outcome.schedule_path == out and outcome.plot_path is None
     back = Schedule.load(out)
     assert back.horizon == outcome.schedule.horizon == outcome.summary["horizon_s"]

@@ -38,8 +38,9 @@ def plan(
 ) -> None:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule."""
     import io
+    from contextlib import nullcontext
 
-    from gameflight.cli.render import render_plan
+    from gameflight.cli.render import plan_progress, render_plan
     from gameflight.services.plan import plan_mission
 
     out = console()
@@ -47,7 +48,15 @@ def plan(
     def rehearse(outcome) -> None:  # rendered off-screen before the schedule is written: a failure leaves no file
         render_plan(outcome, console(file=io.StringIO(), stderr=False), json_out=json_out)
 
-    outcome = plan_mission(
-        mission, output=output, plot=plot, margin=margin, before_write=rehearse, check=check, check_lag=check_lag
-    )
+    with nullcontext(None) if json_out else plan_progress(out, mission.stem) as on_progress:
+        outcome = plan_mission(
+            mission,
+            output=output,
+            plot=plot,
+            margin=margin,
+            before_write=rehearse,
+            check=check,
+            check_lag=check_lag,
+            on_progress=on_progress,
+        )
     render_plan(outcome, out, json_out=json_out)

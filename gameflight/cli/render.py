@@ -155,6 +155,30 @@ def sitl_progress(console: Console, label: str) -> Iterator[Callable[[float, flo
         yield on_progress
 
 
+@contextmanager
+def plan_progress(console: Console, label: str) -> Iterator[Callable[[str, float], None]]:
+    """A transient bar of the plan's stages; yields the ``on_progress(stage, fraction)`` to give the service:
+    the share of the horizon the game Riccati equation is solved for, then the check flight (a long mission
+    plans for a minute; without it nothing was printed)."""
+    bar = Progress(
+        TextColumn("[bold]plan[/] {task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f} %"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+    with _started_on_first_report(bar, escape(label), float) as report:
+        words = {"solving": "solving the game Riccati equation", "checking": "flying the check flight"}
+
+        def on_progress(stage: str, fraction: float) -> None:
+            report(100.0 * fraction, 100.0)
+            for task in bar.tasks:
+                bar.update(task.id, description=escape(f"{label}: {words.get(stage, stage)}"))
+
+        yield on_progress
+
+
 def _finite_or_null(value):
     """A copy of a JSON-able value with every NaN or infinite float replaced by None (JSON null)."""
     if isinstance(value, float):

@@ -294,6 +294,7 @@ def solve_augmented_game(
     aug: Augmentation,
     substeps: int = 1,
     p_final: np.ndarray | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> tuple[game.RiccatiSolution, np.ndarray]:
     """Solve the game Riccati equation on the augmented system and return (solution, K).
 
@@ -307,6 +308,7 @@ def solve_augmented_game(
     substeps : Magnus steps per grid interval; raised so that a step is at most 2 min(T)
         (the exponential of a step then grows by at most e^2 per lag mode)
     p_final : (n, n) terminal condition P(t_f) (None: 0), as :func:`gameflight.core.game.solve_game_riccati`
+    progress : as :func:`gameflight.core.game.solve_game_riccati`
 
     Returns
     -------
@@ -322,7 +324,9 @@ def solve_augmented_game(
         dt = (t[-1] - t[0]) / (len(t) - 1)
         substeps = max(substeps, int(math.ceil(dt / (2.0 * min(aug.rate_lag_s)))))
     lin = augmented_linearization_along(linearization, aug)
-    sol = game.solve_game_riccati(t, lin, alpha, beta, substeps, q_weight=aug.state_weight(), p_final=p_final)
+    sol = game.solve_game_riccati(
+        t, lin, alpha, beta, substeps, q_weight=aug.state_weight(), p_final=p_final, progress=progress
+    )
     _, b_a = augment_linearization(np.zeros((len(t), N_STATE, N_STATE)), b_grid, aug)
     k = game.gains(sol.P, b_a, alpha)
     return sol, k

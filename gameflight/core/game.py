@@ -153,6 +153,7 @@ def solve_game_riccati(
     chunk: int = 1024,
     q_weight: np.ndarray | None = None,
     p_final: np.ndarray | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> RiccatiSolution:
     """Integrate the game Riccati equation backward from P(t_f) = 0 (or ``p_final``).
 
@@ -182,6 +183,8 @@ def solve_game_riccati(
     p_final : (n, n) symmetric terminal condition P(t_f); None is the paper's 0. A segment [t_0, t_1] of a
         longer horizon solved from the P(t_1) of the part after it is that part of the whole solution (the
         Riccati flow composes): the entry is solved this way from the mission's P(0) (planner.plan_entry).
+    progress : called with the fraction of the horizon solved (0 to 1) after each chunk (a long mission's plan
+        says how far it is).
 
     Returns
     -------
@@ -295,6 +298,8 @@ def solve_game_riccati(
         p = ps[0]
         cond_max = max(cond_max, float(np.linalg.cond(zs[0, :ns])))
         hi = lo
+        if progress is not None:
+            progress(1.0 - hi / steps_total)
     return RiccatiSolution(t=t, P=p_grid, substeps=substeps, cond_max=cond_max)
 
 

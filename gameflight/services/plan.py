@@ -78,6 +78,7 @@ def plan_mission(
     before_write: Optional[Callable[[PlanOutcome], None]] = None,
     check: bool = True,
     check_lag: Optional[float] = None,
+    on_progress: Optional[Callable[[str, float], None]] = None,
 ) -> PlanOutcome:
     """Load and validate a mission, solve the game Riccati equation, save the gain schedule.
 
@@ -96,6 +97,8 @@ def plan_mission(
         with the vehicle's limits and a rate lag); a diverging flight is refused, a long saturation is a
         warning; ``summary["flight_check"]`` says what it saw.
     check_lag : the rate lag of the check, s (default :func:`gameflight.sim.plan_check.check_lag`).
+    on_progress : called as ``on_progress(stage, fraction)``: ``("solving", f)`` as the game Riccati equation is
+        solved (f of the horizon, 0 to 1), then ``("checking", 0.0)`` before the check flight.
 
     Raises :class:`~gameflight.errors.InputError` (exit 2) for a bad suffix, mission or game, and for a
     schedule whose check flight diverges (nothing is written).
@@ -105,7 +108,7 @@ def plan_mission(
     if plot is not None and plot.suffix.lower() != ".png":
         raise InputError(f"--plot {plot}: the figure must be a .png file")
     m = load_mission(mission_path)
-    sched = plan(m)
+    sched = plan(m, progress=(lambda f: on_progress("solving", f)) if on_progress is not None else None)
     out = output or default_schedule_path(mission_path)
     summary = dict(sched.meta["plan"])
     summary.update({"mission": m.name, "schedule_file": str(out), "vehicle": m.vehicle_config.name})
@@ -115,6 +118,8 @@ def plan_mission(
         "by construction (P(t_f) = 0); the flight check flies it"
     )
     if check:
+        if on_progress is not None:
+            on_progress("checking", 0.0)
         fc = check_flight(m, sched, rate_lag_s=check_lag)
         summary["flight_check"] = fc.as_dict()
         if fc.verdict == "refused":
