@@ -23,6 +23,7 @@ import numpy as np
 from gameflight.config.plant import PlantConfig
 from gameflight.core.state import State
 from gameflight.errors import EngineError
+from gameflight.planner import warm_entry_solver
 from gameflight.sim import kernel
 from gameflight.sim.plant import Plant
 
@@ -89,6 +90,9 @@ def _load(plant: bool) -> None:
             # (sim/plant.py, ``warm``), never inside a real-time loop; a command that flies only the engine
             # does not load it (0.3 s)
             Plant(PlantConfig(), State(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+            # and fly's entry solver (planner.warm_entry_solver): compiled at the first entry otherwise, 10-20 s
+            # inside whichever flight or test plans one first (and in two processes at once)
+            warm_entry_solver()
     except Exception as exc:  # numba's errors are many classes; what the user needs is its reason
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         mark_failed(f"the SITL engine failed to compile (numba): {type(exc).__name__}: {first}")
