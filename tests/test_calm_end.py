@@ -23,14 +23,15 @@ from gameflight.services.fly import flight_config
 from gameflight.sim.flight import simulate
 from support.lockstep import Lockstep
 
-#: every shipped mission, the RotorPy one included: its aerodynamics in a 3 m/s wind left the hold (no integrator)
-#: a steady 7 cm downwind until fly's disturbance observer (on by default) shifted the hold's nominal by the push
-#: (sitl --duration horizon+3: 7.2 cm before, 0.01 cm with it; docs/robustness.md)
-#: the shipped missions whose calm end the suite flies with fly (lockstep); the three long ones (waypoints'
-#: 20 s course, viviani_thrust's sag, RotorPy's Python plant: minutes each) are flown with every other by
-#: `python benchmarks/ground_to_ground.py` (section 4)
-LONG_MISSIONS = ("waypoints", "viviani_thrust", "viviani_rotorpy")
-MISSIONS = [p for p in sorted((ROOT / "missions").glob("*.yaml")) if p.stem not in LONG_MISSIONS]
+#: the shipped missions whose calm end the suite flies with fly (lockstep), whole: two representatives, each
+#: with something for the hold to brake and hold against: viviani_drag (rotor drag and a body-rate bias, the
+#: disturbance observer's case) and viviani_px4 (the augmented game: its integral and rate-lag states in the hold).
+#: Every shipped mission (figure_eight, helix, waypoints' 20 s course, viviani_thrust's sag, RotorPy's Python plant
+#: in its 3 m/s wind, whose aerodynamics left the hold a steady 7 cm downwind until fly's disturbance observer
+#: shifted the hold's nominal by the push: docs/robustness.md) is a figure of
+#: `python benchmarks/ground_to_ground.py` (section 4; quoted in docs/testing.md)
+CALM_END_MISSIONS = ("viviani_drag", "viviani_px4")
+MISSIONS = [ROOT / "missions" / f"{name}.yaml" for name in CALM_END_MISSIONS]
 
 
 @pytest.mark.parametrize("alpha, beta, yaw", [(0.01, math.inf, 0.0), (0.0005, 0.001, 0.0), (0.002, 0.01, 1.2)])

@@ -24,7 +24,7 @@ from gameflight.flight.failsafe import EndReason
 from gameflight.flight.session import Phase
 from gameflight.planner import EntryTooFar, plan, plan_entry
 from gameflight.services.fly import FlyResult, flight_config
-from support.lockstep import Lockstep
+from support.lockstep import Lockstep, short_mission
 
 MISSIONS = ROOT / "missions"
 
@@ -112,9 +112,20 @@ def test_a_start_farther_than_the_limit_is_refused_with_its_distance():
 # ----------------------------------------------------------------------------- flights in lockstep
 
 
+#: the mission's course flown by the entry tests (s): the take-off or join, this much of the reference, the calm
+#: end. What they check is the entry and the end at rest, not the figure: whole courses are
+#: `python benchmarks/ground_to_ground.py`'s (a 4 s course ends moving, so the calm end still brakes it to rest)
+ENTRY_COURSE_S = 4.0
+
+
 def ground_start(mission, rate_lag_s: float | None = None):
     """The mission with the simulated vehicle on the ground at the origin (and a plant rate lag)."""
     return mission.with_sitl_start((0.0, 0.0, 0.0), rate_lag_s)
+
+
+def short_course(mission):
+    """The mission flown for :data:`ENTRY_COURSE_S` of its reference (its start, hence the entry, unchanged)."""
+    return short_mission(mission, ENTRY_COURSE_S, in_the_air=False)
 
 
 def fly_lockstep(mission, entry: str, **config):
@@ -134,8 +145,8 @@ def end_state(run, cfg):
     return run.truth_p[i], float(np.linalg.norm(v))
 
 
-#: two shipped missions from the ground in the suite: one under drag and a rate bias, one climbing with its yaw
-#: held; every shipped mission (the RotorPy one in its 3 m/s wind too: its end is held against the wind by the
+#: two shipped missions from the ground in the suite (their first ENTRY_COURSE_S): one under drag and a rate bias,
+#: one climbing with its yaw held; every shipped mission, whole, (the RotorPy one in its 3 m/s wind too: its end is held against the wind by the
 #: disturbance observer, which the entry's controller carries as well) is a figure of
 #: `python benchmarks/ground_to_ground.py` (minutes of lockstep flight: a benchmark, not a unit test)
 GROUND_MISSIONS = [MISSIONS / "viviani_drag.yaml", MISSIONS / "helix.yaml"]
@@ -144,7 +155,7 @@ GROUND_MISSIONS = [MISSIONS / "viviani_drag.yaml", MISSIONS / "helix.yaml"]
 @pytest.mark.slow
 @pytest.mark.parametrize("path", GROUND_MISSIONS, ids=lambda p: getattr(p, "stem", None))
 def test_shipped_missions_from_the_ground_at_the_origin_end_at_rest_at_their_end_point(path):
-    mission = ground_start(load_mission(path))
+    mission = ground_start(short_course(load_mission(path)))
     run, schedule, cfg = fly_lockstep(mission, "plan")
     r = run.result
     assert r.reason is EndReason.COMPLETED, (r.reason, r.detail)
@@ -162,7 +173,7 @@ def test_shipped_missions_from_the_ground_at_the_origin_end_at_rest_at_their_end
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["viviani_experiment"])  # the low-alpha one; the others: ground_to_ground.py
 def test_with_a_40_ms_rate_lag_the_ground_start_still_ends_at_rest_at_its_end_point(name):
-    mission = ground_start(load_mission(MISSIONS / f"{name}.yaml"), rate_lag_s=0.04)
+    mission = ground_start(short_course(load_mission(MISSIONS / f"{name}.yaml")), rate_lag_s=0.04)
     run, schedule, cfg = fly_lockstep(mission, "plan")
     r = run.result
     assert r.reason is EndReason.COMPLETED, (r.reason, r.detail)
@@ -264,7 +275,7 @@ def test_ground_to_ground_with_land_descends_and_disarms(autopilot):
     from gameflight.link import ardupilot
     from gameflight.vehicle_sim.ardupilot import ArduCopterSimDialect
 
-    mission = ground_start(load_mission(MISSIONS / "waypoints.yaml"))
+    mission = ground_start(short_course(load_mission(MISSIONS / "waypoints.yaml")))
     schedule = plan(mission)
     cfg = flight_config(mission, entry="plan", land=True)
     dialect = ArduCopterSimDialect(guid_options=ardupilot.GUID_OPTIONS_THRUST_AS_THRUST) if autopilot != "px4" else None
@@ -286,7 +297,7 @@ def test_ground_to_ground_with_land_descends_and_disarms(autopilot):
 def test_an_entry_from_the_air_joins_the_reference_and_the_flight_completes():
     """A vehicle hovering under the autopilot (the simulated PX4 starts armed, holding at [0.5, 0.5, 1.0]):
     the entry is a join (no take-off), the distance limit holds from the start, the flight completes."""
-    mission = load_mission(MISSIONS / "viviani.yaml").with_sitl_start((0.5, 0.5, 1.0))
+    mission = short_course(load_mission(MISSIONS / "viviani.yaml")).with_sitl_start((0.5, 0.5, 1.0))
     run, schedule, cfg = fly_lockstep(mission, "plan")
     r = run.result
     assert r.reason is EndReason.COMPLETED, (r.reason, r.detail)

@@ -24,7 +24,7 @@ from gameflight.link import px4
 from gameflight.link.connection import mavlink_module
 from gameflight.planner import plan
 from gameflight.services.fly import flight_config
-from support.lockstep import DOWN, UP, Blackout, LinkFaults, Lockstep, frame_msg_id
+from support.lockstep import DOWN, UP, Blackout, LinkFaults, Lockstep, frame_msg_id, short_mission
 
 pytestmark = pytest.mark.slow
 
@@ -34,11 +34,26 @@ HOLD_MODE = (int(px4.HOLD.main), int(px4.HOLD.sub))  #: DO_SET_MODE param2, para
 LAND_MODE = (int(px4.LAND.main), int(px4.LAND.sub))
 OFFBOARD_MAIN = int(px4.OFFBOARD.main)
 MSG_HEARTBEAT, MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED = 0, 31, 32
+#: the link tests' flight: 10 s of the Viviani curve from its start, in the air (no 2.5 m step from the ground), and
+#: the window they check the tracking over: past the start (the vehicle starts at rest, the reference at 0.8 m/s:
+#: 2 cm at 2 s, 0.8 cm from 3 s) and before the gains fade towards the horizon, as [6, 14] s of the whole 16 s
+LINK_HORIZON_S = 10.0
+LINK_WINDOW_S = (3.0, 8.0)
+#: the set-up's requests lost on a lossy link wait out their ACK timeout in real time (the simulated clock stands
+#: still; a reply not lost is there at once): 0.1 s instead of 0.5 s (the parameter reads: 0.2 s instead of 1 s)
+LOSSY_ACK_TIMEOUT_S = 0.1
 
 
 @pytest.fixture(scope="module")
 def viviani():
     mission = load_mission(MISSION)
+    return mission, plan(mission)
+
+
+@pytest.fixture(scope="module")
+def short_viviani():
+    """The link tests' Viviani flight (:data:`LINK_HORIZON_S` from the curve's start, in the air), planned."""
+    mission = short_mission(load_mission(MISSION), LINK_HORIZON_S)
     return mission, plan(mission)
 
 
@@ -60,17 +75,18 @@ def _report(name: str, run) -> None:
     print(f"\n[{name}] {run.sim_s:.2f} s simulated in {run.wall_s:.2f} s wall")
 
 
-def _errors_6_14(mission, run) -> tuple[float, float]:
-    """Max position error (m) over schedule time [6, 14] s against the closed-form reference:
+def _errors_6_14(mission, run, window_s: tuple[float, float] = (6.0, 14.0)) -> tuple[float, float]:
+    """Max position error (m) over schedule time ``window_s`` ([6, 14] s) against the closed-form reference:
     of the poses the flyer used (at the time each was received), and of the vehicle's true state."""
     path = mission.build_reference().path
     rows = run.rows
     t_pose = rows["t_flight"] - (rows["t"] - rows["pose_t"])
-    w = (t_pose >= 6.0) & (t_pose <= 14.0)
-    assert w.sum() >= 8.0 * 200 - 1  # a 200 Hz loop covers the window
+    lo, hi = window_s
+    w = (t_pose >= lo) & (t_pose <= hi)
+    assert w.sum() >= (hi - lo) * 200 - 1  # a 200 Hz loop covers the window
     used = np.linalg.norm(rows["p"][w] - path.derivatives(t_pose[w])[0], axis=1).max()
     t_true = run.truth_t - run.t0
-    wt = (t_true >= 6.0) & (t_true <= 14.0)
+    wt = (t_true >= lo) & (t_true <= hi)
     true = np.linalg.norm(run.truth_p[wt] - path.derivatives(t_true[wt])[0], axis=1).max()
     return float(used), float(true)
 
@@ -295,18 +311,21 @@ def _unsigned_and_wrongly_signed(seed):
     return lambda: _spoof_frames(rng, None) + _spoof_frames(rng, bytes(32))
 
 
-def test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes(viviani):
+def test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes(short_viviani):
     """tests/test_faults_signing.py::test_signed_flight_under_fuzz_completes on the simulated clock: both ends
     sign with the same key; at 50 Hz, unsigned and wrongly signed frames that would each end the flight (a
     HEARTBEAT saying POSCTL to the flyer; a zero-thrust setpoint and a forced disarm to the vehicle) are put on the
-    link. All are dropped and counted as bad, none reaches the vehicle's checks, and the flight completes."""
-    mission, schedule = viviani
+    link. All are dropped and counted as bad, none reaches the vehicle's checks, and the flight completes (10 s of
+    the curve from its start: the frames come at 50 Hz from the vehicle's boot to the end)."""
+    mission, schedule = short_viviani
     inj = Injector(_unsigned_and_wrongly_signed(1))
     run = _fly(mission, schedule, _config(mission, hold_s=0.5), signing_key=KEY, on_step=inj)
     _report("signed, spoofed frames", run)
     r = run.result
     assert r.reason is EndReason.COMPLETED and r.handover_acked is True, r
-    assert min(inj.sent.values()) > 1000, inj.sent
+    # every 20 ms of the flight 2 frames towards the flyer (a heartbeat unsigned, one wrongly signed), 4 towards the
+    # vehicle
+    assert min(inj.sent.values()) >= 2 * (run.sim_s / inj.period_s - 1) and run.sim_s > LINK_HORIZON_S, inj.sent
     # (the flyer stops reading when its loop ends: the last batch towards it may still be on the wire)
     counts = (run.flyer_link, run.vehicle_link, inj.sent)
     assert run.flyer_link["bad"] >= inj.sent[DOWN] - 2 and run.vehicle_link["bad"] >= inj.sent[UP], counts
@@ -315,8 +334,8 @@ def test_signed_flight_with_unsigned_and_wrongly_signed_frames_completes(viviani
         for _, m in run.vehicle_inbox
     )
     assert not any("disarmed" in text for _, text in run.vehicle_events)
-    used, true = _errors_6_14(mission, run)
-    print(f"max position error over [6, 14] s: poses used {100 * used:.3f} cm, vehicle truth {100 * true:.3f} cm")
+    used, true = _errors_6_14(mission, run, LINK_WINDOW_S)
+    print(f"max position error over {LINK_WINDOW_S} s: poses used {100 * used:.3f} cm, truth {100 * true:.3f} cm")
     assert true < 0.02
 
 
@@ -331,11 +350,11 @@ def test_the_same_frames_on_an_unsigned_link_end_the_flight(viviani):
     assert run.result.duration_s < 0.1  # the first spoofed heartbeat after the switch
 
 
-def test_garbage_datagrams_at_both_ends_are_dropped_and_the_flight_completes(viviani):
+def test_garbage_datagrams_at_both_ends_are_dropped_and_the_flight_completes(short_viviani):
     """Truncated, bit-flipped and random datagrams (seeded), 50 Hz each way on an unsigned link: every one is
     counted bad at its receiver and the flight completes within 2 cm (the wall-clock version:
-    tests/test_faults_wire.py::test_garbage_mavlink_during_a_flight)."""
-    mission, schedule = viviani
+    tests/test_faults_wire.py::test_garbage_mavlink_during_a_flight). 10 s of the curve from its start."""
+    mission, schedule = short_viviani
     rng = np.random.default_rng(7)
     mavlink = mavlink_module().mavlink
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -356,17 +375,19 @@ def test_garbage_datagrams_at_both_ends_are_dropped_and_the_flight_completes(viv
     assert run.result.reason is EndReason.COMPLETED and run.result.handover_acked is True, run.result
     counts = (run.flyer_link, run.vehicle_link, inj.sent)
     assert run.flyer_link["bad"] >= 0.9 * inj.sent[DOWN] and run.vehicle_link["bad"] >= 0.9 * inj.sent[UP], counts
-    used, true = _errors_6_14(mission, run)
+    assert min(inj.sent.values()) >= 3 * (run.sim_s / inj.period_s - 1), inj.sent  # 3 each way every 20 ms
+    used, true = _errors_6_14(mission, run, LINK_WINDOW_S)
     assert used < 0.02 and true < 0.02
 
 
-def test_lossy_duplicating_reordering_link_still_flies_within_3_cm(viviani):
+def test_lossy_duplicating_reordering_link_still_flies_within_3_cm(short_viviani):
     """tests/test_faults_link.py::test_lossy_duplicating_reordering_jittery_link_still_flies on the simulated clock:
     30 % of the datagrams lost, 5 % duplicated, 5 % reordered, both ways (seeded Generator), with the same
     tuning as there (8 tries per command, heartbeat timeout 6 s). The set-up's lost requests are retried
-    (their waits are real time, the clock standing still); the flight completes and tracks within 3 cm."""
-    mission, schedule = viviani
-    cfg = _config(mission, hold_s=0.5, command_retries=8, heartbeat_timeout_s=6.0)
+    (their waits are real time, the clock standing still: LOSSY_ACK_TIMEOUT_S); the flight (10 s of the curve from
+    its start) completes and tracks within 3 cm."""
+    mission, schedule = short_viviani
+    cfg = _config(mission, hold_s=0.5, command_retries=8, heartbeat_timeout_s=6.0, ack_timeout_s=LOSSY_ACK_TIMEOUT_S)
     # (seed 1: the set-up's two extra datagrams, the target's parameter probe, shift the seeded draws; with seed 5
     # every ACK to the Hold is then lost and the flight rightly ends "hand-over not acknowledged")
     faults = LinkFaults(rng=np.random.default_rng(1), loss=0.3, duplicate=0.05, reorder=0.05)
@@ -377,8 +398,8 @@ def test_lossy_duplicating_reordering_link_still_flies_within_3_cm(viviani):
     for d in (UP, DOWN):  # the faults happened, both ways (30 % +- 5 sigma of a binomial over thousands)
         st = run.relay[d]
         assert 0.25 < st["lost"] / st["received"] < 0.35 and st["duplicated"] > 0 and st["reordered"] > 0, (d, st)
-    used, true = _errors_6_14(mission, run)
-    print(f"max position error over [6, 14] s: poses used {100 * used:.3f} cm, vehicle truth {100 * true:.3f} cm")
+    used, true = _errors_6_14(mission, run, LINK_WINDOW_S)
+    print(f"max position error over {LINK_WINDOW_S} s: poses used {100 * used:.3f} cm, truth {100 * true:.3f} cm")
     print(f"relay: {run.relay}")
     assert used < 0.03 and true < 0.03
 
@@ -387,7 +408,7 @@ def test_a_lockstep_flight_is_the_same_every_time(tmp_path):
     """Determinism: the same lossy flight twice puts the same datagrams on the wire at the same simulated
     instants and gives the vehicle the same track, bit for bit."""
     mission, schedule = _hover_x500(tmp_path, duration_s=2.0)
-    cfg = _config(mission, hold_s=0.0, command_retries=8, heartbeat_timeout_s=6.0)
+    cfg = _config(mission, hold_s=0.0, command_retries=8, heartbeat_timeout_s=6.0, ack_timeout_s=LOSSY_ACK_TIMEOUT_S)
     options = VehicleSimOptions(true_hover_throttle=0.45)
     runs = []
     for _ in range(2):

@@ -17,7 +17,7 @@ from gameflight.link import px4
 from gameflight.link.connection import mavlink_module
 from gameflight.planner import plan
 from gameflight.services.fly import flight_config
-from support.lockstep import DOWN, UP, Lockstep
+from support.lockstep import DOWN, UP, Lockstep, short_mission
 
 pytestmark = pytest.mark.slow
 
@@ -30,6 +30,17 @@ FLYER = (255, 191)  #: fly's ids (fly.source_system, fly.source_component)
 @pytest.fixture(scope="module")
 def viviani():
     mission = load_mission(MISSION)
+    return mission, plan(mission)
+
+
+#: the flights whose point is at the end of the schedule (the Hold, the parameter put back) or that must simply not
+#: end early fly this much of the Viviani curve from its start, in the air, instead of the whole 16 s from the ground
+SHORT_HORIZON_S = 4.0
+
+
+@pytest.fixture(scope="module")
+def short_viviani():
+    mission = short_mission(load_mission(MISSION), SHORT_HORIZON_S)
     return mission, plan(mission)
 
 
@@ -128,10 +139,10 @@ def test_an_ack_addressed_to_fly_for_a_command_it_never_sent_stops_the_flight(vi
     assert 2.0 <= r.duration_s <= 2.01, r
 
 
-def test_a_hold_nobody_acknowledges_at_the_end_is_not_a_completed_flight(viviani):
+def test_a_hold_nobody_acknowledges_at_the_end_is_not_a_completed_flight(short_viviani):
     """The schedule is flown but the vehicle never hears the Hold: after fly.command_retries tries the flight ends
     'hand-over not acknowledged' (a failsafe: exit 4), not 'completed' (exit 0). Before: 'completed'."""
-    mission, schedule = viviani
+    mission, schedule = short_viviani
 
     def deaf_to_hold(msg):
         return not (
@@ -148,10 +159,10 @@ def test_a_hold_nobody_acknowledges_at_the_end_is_not_a_completed_flight(viviani
     assert r.duration_s >= schedule.horizon, r
 
 
-def test_a_hold_denied_at_the_end_is_not_a_completed_flight(viviani):
+def test_a_hold_denied_at_the_end_is_not_a_completed_flight(short_viviani):
     """The vehicle never hears the Hold, and a DENIED ACK for DO_SET_MODE addressed to fly arrives every 20 ms from
     just before the end: the Hold is answered DENIED: 'hand-over not acknowledged' (exit 4), the detail says so."""
-    mission, schedule = viviani
+    mission, schedule = short_viviani
 
     def deaf_to_hold(msg):
         return not (
@@ -189,11 +200,11 @@ def _stall(seconds: float):
     return action
 
 
-def test_a_stalled_loop_holds_instead_of_steering_from_old_data(viviani):
+def test_a_stalled_loop_holds_instead_of_steering_from_old_data(short_viviani):
     """The flyer stalls 0.3 s, 3 s into offboard (the vehicle keeps the last setpoint; its own offboard-loss time is
     1 s): the first period after it is 0.3 s late, past fly.max_stall_s = 0.1 s: Hold, 'stalled', exit 4.
     Before: the poses read after the stall looked fresh and fly steered on."""
-    mission, schedule = viviani
+    mission, schedule = short_viviani
     steps = AtOffboard((3.0, _stall(0.3)))
     run = _fly(mission, schedule, _config(mission), on_step=steps)
     r = run.result
@@ -201,17 +212,17 @@ def test_a_stalled_loop_holds_instead_of_steering_from_old_data(viviani):
     assert "ms late" in r.detail and 3.0 <= r.duration_s <= 3.0 + 0.3 + 0.02, r
 
 
-def test_max_stall_s_null_turns_the_stall_check_off(viviani):
-    """The control of the test above: with fly.max_stall_s null the same stall is flown through."""
-    mission, schedule = viviani
+def test_max_stall_s_null_turns_the_stall_check_off(short_viviani):
+    """The control of the test above (the same flight): with fly.max_stall_s null the same stall is flown through."""
+    mission, schedule = short_viviani
     run = _fly(mission, schedule, _config(mission, max_stall_s=None), on_step=AtOffboard((3.0, _stall(0.3))))
     assert run.result.reason is not EndReason.STALLED, run.result
 
 
-def test_the_offboard_loss_time_is_short_for_the_flight_and_restored_after(viviani):
+def test_the_offboard_loss_time_is_short_for_the_flight_and_restored_after(short_viviani):
     """fly.offboard_loss_s = 0.5: COM_OF_LOSS_T is set to 0.5 s before the switch (read back) and put back to the
     vehicle's 1 s after the Hold (0.5 is the default); null leaves it alone. Before: COM_OF_LOSS_T stayed at 1 s."""
-    mission, schedule = viviani
+    mission, schedule = short_viviani
     run = _fly(mission, schedule, _config(mission, offboard_loss_s=0.5))
     assert run.result.reason is EndReason.COMPLETED, run.result
     params = [(t, text) for t, text in run.vehicle_events if text.startswith("param COM_OF_LOSS_T")]
@@ -240,11 +251,11 @@ class _FakeHeartbeatFirst(Lockstep):
         super()._vehicle_step()
 
 
-def test_a_fake_heartbeat_heard_first_does_not_choose_the_target(viviani):
+def test_a_fake_heartbeat_heard_first_does_not_choose_the_target(short_viviani):
     """A HEARTBEAT from system 42 (nobody behind it) arrives before the vehicle's: fly asks 42 for a parameter,
     hears nothing, passes it over and targets the vehicle (system 1), which answers; the flight completes.
     Before: fly targeted system 42 and never heard its vehicle."""
-    mission, schedule = viviani
+    mission, schedule = short_viviani
     with _FakeHeartbeatFirst(mission, schedule, _config(mission)) as ls:
         run = ls.fly(arm=True)
     assert run.error is None and run.result is not None, run.error

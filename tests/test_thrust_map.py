@@ -239,11 +239,19 @@ def _lockstep(mission, schedule, cfg, options):
         return ls.fly(arm=True)
 
 
+#: the lockstep estimate's flight: the first 8 s of the Viviani curve (from the ground, as the mission starts); the
+#: estimate is valid within 2.5 s and compared with sitl's over [3, 8] s
+ESTIMATE_HORIZON_S = 8.0
+
+
 @pytest.mark.slow
-def test_fly_estimates_the_hover_throttle_and_agrees_with_sitl(viviani):
+def test_fly_estimates_the_hover_throttle_and_agrees_with_sitl():
     """Lockstep fly, true hover 0.5 / file 0.35: the estimate converges, is logged (CSV column and summary), and
-    matches the in-process sitl's estimate of the same world within 5e-5 from 3 s on."""
-    mission, schedule = viviani
+    matches the in-process sitl's estimate of the same world (the same 8 s of the curve) within 5e-5 from 3 s on."""
+    from support.lockstep import short_mission
+
+    mission = short_mission(load_mission(MISSION), ESTIMATE_HORIZON_S, in_the_air=False)
+    schedule = plan(mission)
     cfg = flight_config(mission, hold_s=0.0)
     run = _lockstep(mission, schedule, cfg, VehicleSimOptions(true_hover_throttle=0.5))
     res = run.result
@@ -260,7 +268,8 @@ def test_fly_estimates_the_hover_throttle_and_agrees_with_sitl(viviani):
     h_sitl = np.interp(t_fly, sitl.t, sitl.throttle.hover_estimate)
     late = t_fly >= 3.0
     diff = np.abs(col[late] - h_sitl[late]).max()
-    print(f"|fly - sitl| hover estimate over [3, 16] s: max {diff:.2e}")
+    assert t_fly[-1] >= ESTIMATE_HORIZON_S - 0.01 and sitl.t[-1] >= ESTIMATE_HORIZON_S - 0.01
+    print(f"|fly - sitl| hover estimate over [3, {ESTIMATE_HORIZON_S:g}] s: max {diff:.2e}")
     assert diff < 5e-5
 
 

@@ -65,7 +65,19 @@ from gameflight.link.connection import MavConnection
 from gameflight.services.fly import FlightSetup, flight_config, fly_over
 from gameflight.vehicle_sim.vehicle import build_vehicle_sim
 
-__all__ = ["SimClock", "LinkFaults", "Blackout", "Relay", "Lockstep", "LockstepRun", "frame_msg_id", "UP", "DOWN"]
+__all__ = [
+    "short_hold_config",
+    "short_mission",
+    "SimClock",
+    "LinkFaults",
+    "Blackout",
+    "Relay",
+    "Lockstep",
+    "LockstepRun",
+    "frame_msg_id",
+    "UP",
+    "DOWN",
+]
 
 #: the least simulated time the vehicle is advanced by when something is due at once (s)
 VEHICLE_MIN_STEP_S = 1e-6
@@ -82,6 +94,17 @@ def short_hold_config(mission, **overrides) -> FlyConfig:
     """fly's configuration of ``mission`` with a 0.5 s final hold (short lockstep flights), ``overrides`` laid over."""
     cfg = flight_config(mission, hold_s=0.5)
     return FlyConfig.model_validate({**cfg.model_dump(), **overrides})
+
+
+def short_mission(mission, horizon_s: float, *, in_the_air: bool = True):
+    """``mission`` flown for ``horizon_s`` only (its ``horizon_s``), the simulated vehicle starting at rest and level
+    at the reference's start (in the air: no step from the ground), for lockstep tests whose point is not the
+    whole figure: their flights last seconds instead of the mission's course (plan it with ``planner.plan``)."""
+    short = mission.model_copy(update={"horizon_s": float(horizon_s)})
+    if in_the_air:
+        start = mission.build_reference().sample(np.array([0.0])).pos[0]
+        short = short.with_sitl_start(tuple(float(x) for x in start))
+    return short
 
 
 def frame_msg_id(data: bytes) -> int | None:
