@@ -12,9 +12,12 @@
 4. The calm end: ``fly`` of every shipped mission from the mission's own start (lockstep, ``--entry none``),
    the end reason and where the vehicle is at the end of the final hold (true state).
 
-The suite flies a few of these (tests/test_entry.py, tests/test_calm_end.py); every mission is this benchmark's.
+The suite flies a few of these (tests/test_entry.py: two missions' entries with 4 s of their course;
+tests/test_calm_end.py: viviani_drag and viviani_px4 whole); every mission, whole, is this benchmark's.
+Its output is quoted in docs/testing.md.
 
-Run:  python benchmarks/ground_to_ground.py [--quick]   (--quick: only viviani and figure_eight in 1.)
+Run:  python benchmarks/ground_to_ground.py [--quick] [--sections 1 4]
+      (--quick: only viviani and figure_eight in 1. and 4.; --sections: only these sections)
 """
 
 from __future__ import annotations
@@ -80,10 +83,22 @@ def ground_row(path: Path, lag: float | None) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--sections", type=int, nargs="+", choices=(1, 2, 3, 4), default=[1, 2, 3, 4])
     args = ap.parse_args()
     missions = sorted((ROOT / "missions").glob("*.yaml"))
     if args.quick:
         missions = [p for p in missions if p.stem in ("viviani", "figure_eight")]
+    if 1 in args.sections:
+        ground_section(missions)
+    if 2 in args.sections:
+        far_section()
+    if 3 in args.sections:
+        lag_section()
+    if 4 in args.sections:
+        calm_end_section(missions)
+
+
+def ground_section(missions) -> None:
     print("1. fly --entry plan from the ground at the origin, lockstep against the simulated PX4")
     print("   (rate lag: the mission's own, then 40 ms)")
     for path in missions:
@@ -91,6 +106,8 @@ def main() -> None:
     for name in ("viviani_experiment", "figure_eight", "viviani"):
         print(ground_row(ROOT / "missions" / f"{name}.yaml", 0.04), flush=True)
 
+
+def far_section() -> None:
     print("\n2. far start: hover at (30, 0, 1.5) m, the vehicle on the ground at the origin")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "far.yaml"
@@ -105,6 +122,8 @@ def main() -> None:
                 f"(armed: {armed}; flown {r.duration_s:.2f} s, hand-over {r.handover_mode})"
             )
 
+
+def lag_section() -> None:
     print("\n3. sitl from the mission start, 33 ms rate lag")
     for name in ("figure_eight", "viviani_experiment"):
         for entry in ("none", "plan"):
@@ -115,6 +134,8 @@ def main() -> None:
                 f"saturated {s['saturation_time_s']:.2f} s"
             )
 
+
+def calm_end_section(missions) -> None:
     print("\n4. calm end: fly from each mission's own start, lockstep (--entry none)")
     for path in missions:
         mission = load_mission(path)

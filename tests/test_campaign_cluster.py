@@ -31,7 +31,16 @@ def test_unreachable_scheduler_is_a_link_error_exit_3(tmp_path):
     path = write_campaign(tmp_path, flights=1, controllers=("game",))
     with pytest.raises(LinkError, match="cannot reach the Dask scheduler"):
         run_campaign(path, output=tmp_path / "x", scheduler="tcp://127.0.0.1:9", figures=False, connect_timeout_s=2)
-    r = run_gameflight("campaign", path, "-o", tmp_path / "y", env={"GAMEFLIGHT_SCHEDULER": "tcp://127.0.0.1:9"})
+    # (--connect-timeout 0.5: the command gives up after 0.5 s of tries instead of its default 10 s, and says so)
+    r = run_gameflight(
+        "campaign",
+        path,
+        "-o",
+        tmp_path / "y",
+        "--connect-timeout",
+        "0.5",
+        env={"GAMEFLIGHT_SCHEDULER": "tcp://127.0.0.1:9"},
+    )
     assert r.returncode == 3, r.stderr
-    assert "tcp://127.0.0.1:9" in r.stderr
+    assert "tcp://127.0.0.1:9" in r.stderr and "after 0.5 s" in r.stderr, r.stderr
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

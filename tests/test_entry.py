@@ -146,9 +146,9 @@ def end_state(run, cfg):
 
 
 #: two shipped missions from the ground in the suite (their first ENTRY_COURSE_S): one under drag and a rate bias,
-#: one climbing with its yaw held; every shipped mission, whole, (the RotorPy one in its 3 m/s wind too: its end is held against the wind by the
-#: disturbance observer, which the entry's controller carries as well) is a figure of
-#: `python benchmarks/ground_to_ground.py` (minutes of lockstep flight: a benchmark, not a unit test)
+#: one climbing with its yaw held; every shipped mission flown whole (the RotorPy one in its 3 m/s wind too: its end
+#: is held against the wind by the disturbance observer, which the entry's controller carries as well) is a figure
+#: of `python benchmarks/ground_to_ground.py` (minutes of lockstep flight: a benchmark, not a unit test)
 GROUND_MISSIONS = [MISSIONS / "viviani_drag.yaml", MISSIONS / "helix.yaml"]
 
 

@@ -28,6 +28,13 @@ def campaign(
         help="Run the batches on this Dask distributed scheduler, tcp://HOST:PORT (env GAMEFLIGHT_SCHEDULER; "
         "needs the cluster extra: pip install 'gameflight[cluster]').",
     ),
+    connect_timeout: float = typer.Option(
+        10.0,
+        "--connect-timeout",
+        min=0.1,
+        max=300.0,
+        help="Seconds to try to reach the --scheduler before giving up (exit 3).",
+    ),
     resume: bool = typer.Option(
         False, "--resume", help="Continue the results in the output folder (same campaign only): rows present are kept."
     ),
@@ -59,5 +66,6 @@ worst flights and how to fly them again) and draw the figures."""
             batch_size=batch_size,
             figures=not no_figures,
             on_progress=on_progress,
+            connect_timeout_s=connect_timeout,
         )
     render_campaign(outcome, out, json_out=json_out)
