@@ -2,8 +2,9 @@
 
 The entry's polynomials are pinned to their boundary conditions and to the closed-form peaks of the
 rest-to-rest degree-7 polynomial; the planned entry is checked against the limits it was planned
-for by an independent sampling; then whole flights run in lockstep against the simulated PX4
-(tests/support/lockstep.py, fly's own assembly) from the ground at the origin.
+for by an independent sampling; then flights run in lockstep against the simulated PX4
+(tests/support/lockstep.py, fly's own assembly) from the ground at the origin: the entry, the first
+ENTRY_COURSE_S of the course and the calm end (whole courses: benchmarks/ground_to_ground.py).
 """
 
 from __future__ import annotations
