@@ -1,9 +1,10 @@
 """Issue 10: ``gameflight fly --arm`` from the ground against ``gameflight sitl --mavlink``, real processes.
 
 The simulated PX4 starts on the ground at the origin (``--initial-position 0 0 0``; the helix mission's own
-start is in the air at [1, 0, 1]); the flyer plans the entry at the switch (``--entry plan``, fly's default),
-flies take-off, join, mission and calm end, and hands over to Hold. Checked from outside the flyer: its exit
-code, the vehicle's own LOCAL_POSITION_NED in the flyer's tlog at the end (its true state), the summary file.
+start is in the air at [1, 0, 1]; one turn of it, 6 s, not the shipped two); the flyer plans the entry at the
+switch (``--entry plan``, fly's default), flies take-off, join, mission and calm end, and hands over to Hold.
+Checked from outside the flyer: its exit code, the vehicle's own LOCAL_POSITION_NED in the flyer's tlog at the
+end (its true state), the summary file.
 """
 
 from __future__ import annotations
@@ -25,15 +26,30 @@ GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
+def _one_turn_of_the_helix(folder: Path) -> Path:
+    """missions/helix.yaml with one turn (6 s) instead of two: the take-off, the join, a climbing turn and the calm
+    end are what the test flies; the second turn repeats the first."""
+    import yaml
+
+    doc = yaml.safe_load(MISSION.read_text())
+    doc["vehicle"] = str((MISSION.parent / doc["vehicle"]).resolve())
+    doc["horizon_s"] = 6.0
+    path = folder / "helix.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
 def test_fly_from_the_ground_takes_off_flies_and_ends_at_rest_at_the_end_point(tmp_path):
     from gameflight import frames
     from gameflight.config.mission import load_mission
     from gameflight.planner import plan
 
+    mission = _one_turn_of_the_helix(tmp_path)
+    log_dir = tmp_path / "log"
     port = free_udp_port()
     vehicle = subprocess.Popen(
         GAMEFLIGHT
-        + ["sitl", str(MISSION), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "60"]
+        + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "60"]
         + ["--initial-position", "0", "0", "0"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -42,23 +58,23 @@ def test_fly_from_the_ground_takes_off_flies_and_ends_at_rest_at_the_end_point(t
     )
     fly = None
     try:
-        cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--arm"]
-        cmd += ["--log-dir", str(tmp_path), "--no-dashboard", "--hold-s", "2"]
+        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--arm"]
+        cmd += ["--log-dir", str(log_dir), "--no-dashboard", "--hold-s", "2"]
         fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         out, _ = fly.communicate(timeout=120)
     finally:
         stop(*(p for p in (fly, vehicle) if p is not None))
     assert fly.returncode == 0, out
     assert "entry planned: takeoff" in out, out
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((log_dir / "summary.json").read_text())
     assert summary["reason"] == "completed" and summary["entry"]["kind"] == "takeoff"
     entry_s = summary["entry"]["entry_s"]
-    assert summary["schedule_horizon_s"] == pytest.approx(entry_s + plan(load_mission(MISSION)).horizon, abs=1e-6)
+    assert summary["schedule_horizon_s"] == pytest.approx(entry_s + plan(load_mission(mission)).horizon, abs=1e-6)
     from gameflight.core.schedule import Schedule
 
-    flown = Schedule.load(tmp_path / "schedule.npz")  # the one schedule flown, written beside the logs
+    flown = Schedule.load(log_dir / "schedule.npz")  # the one schedule flown, written beside the logs
     assert flown.horizon == pytest.approx(summary["schedule_horizon_s"]) and flown.meta["entry"]["kind"] == "takeoff"
-    msgs = tlog_messages(tmp_path / "flight.tlog")
+    msgs = tlog_messages(log_dir / "flight.tlog")
     pos = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
     p_first = frames.ned_to_enu(np.array([pos[0].x, pos[0].y, pos[0].z]))
     assert np.linalg.norm(p_first) < 0.01  # it started on the ground at the origin
@@ -71,7 +87,7 @@ def test_fly_from_the_ground_takes_off_flies_and_ends_at_rest_at_the_end_point(t
     last = [m for m in pos if hold - 0.2 <= m._timestamp <= hold]
     p_end = frames.ned_to_enu(np.array([[m.x, m.y, m.z] for m in last]))
     v_end = frames.ned_to_enu(np.array([[m.vx, m.vy, m.vz] for m in last]))
-    target = plan(load_mission(MISSION)).x_nom[-1, 0:3]
+    target = plan(load_mission(mission)).x_nom[-1, 0:3]
     err = float(np.linalg.norm(p_end.mean(axis=0) - target))
     speed = float(np.linalg.norm(v_end, axis=1).max())
     print(f"\nground start, real processes: end {100 * err:.2f} cm from the end point, speed {100 * speed:.2f} cm/s")

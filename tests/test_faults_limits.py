@@ -68,8 +68,8 @@ from gameflight.flight.session import Phase, Session  # noqa: E402
 from gameflight.link import px4  # noqa: E402
 from gameflight.pose.base import Pose  # noqa: E402
 
-#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
-pytestmark = pytest.mark.realtime
+# not ``realtime`` as a module: the plan refusals are ``gameflight plan`` as a process, the rest runs on a simulated
+# clock; only the flight below (real processes, real sockets, a reaction-time bound) is
 
 VEH = Vehicle(name="t", mass_kg=0.7, thrust=ThrustModel(hover_throttle=0.35, min_throttle=0.05, max_throttle=0.95))
 ARMED = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MAV_MODE_FLAG_SAFETY_ARMED
@@ -168,6 +168,7 @@ def test_the_limit_can_be_switched_off():
 # reaction time; logic:
 # test_far_after_convergence_holds_at_once and the gate tests (simulated clock)
 @pytest.mark.timing
+@pytest.mark.realtime
 def test_a_pose_jump_in_flight_ends_in_hold_through_the_distance_limit(tmp_path):
     """The UDP pose feed jumps 2 m and stays (a mocap glitch): the plausibility gate refuses it for
     (2 - 0.5 m) / 20 m/s = 75 ms, then it is physically possible; the distance limit ends tracking with Hold."""

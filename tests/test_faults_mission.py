@@ -35,8 +35,8 @@ from conftest import ROOT, gameflight_cmd, run_gameflight
 from gameflight.core.schedule import Schedule
 from gameflight.errors import InputError, MissionError
 
-#: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
-pytestmark = pytest.mark.realtime
+# not ``realtime``: ``gameflight plan`` as a process and the library in this one, no socket and no wall-clock bound
+# (a kill that lands late under load still finds the schedule absent or whole), so they balance on any worker
 
 VEHICLE = (ROOT / "configs" / "vehicles" / "quad_690g.yaml").as_posix()
 

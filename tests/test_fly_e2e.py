@@ -31,10 +31,10 @@ GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
 pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
-def start_vehicle(port: int, duration: float, *extra: str) -> subprocess.Popen:
+def start_vehicle(port: int, duration: float, *extra: str, mission: Path | None = None) -> subprocess.Popen:
     cmd = GAMEFLIGHT + [
         "sitl",
-        str(MISSION),
+        str(MISSION if mission is None else mission),
         "--mavlink",
         f"udpout:127.0.0.1:{port}",
         "--duration",
@@ -116,21 +116,24 @@ def vehicle_modes_on(port: int, seconds: float) -> list[tuple[float, str, bool]]
 # --------------------------------------------------------------------------- the Viviani flight
 
 
-def _check_viviani_log(log_dir: Path, min_log_rate_hz: float = 0.9 * 200) -> float:
-    """Max position error over [6, 14] s after the switch, from the fly CSV against the closed-form reference."""
+def _check_viviani_log(
+    log_dir: Path, min_log_rate_hz: float = 0.9 * 200, mission: Path | None = None, window_s=(6.0, 14.0)
+) -> float:
+    """Max position error over ``window_s`` (default [6, 14] s) after the switch, from the fly CSV against the
+    closed-form reference of ``mission`` (default the module's)."""
     from gameflight.config.mission import load_mission
     from gameflight.sim.log import read_log
 
     log = read_log(log_dir / "flight.csv")
     t = log["t"]
-    assert t[0] < 0.05 and t[-1] >= 14.0
+    assert t[0] < 0.05 and t[-1] >= window_s[1]
     # the pose logged at schedule time t was sampled pose_age_s earlier: compare with the reference then
     t_pose = t - log["pose_age_s"]
-    ref = load_mission(MISSION).build_reference()
+    ref = load_mission(MISSION if mission is None else mission).build_reference()
     pos_ref = ref.path.derivatives(t_pose)[0]
     p = log.stack("x", "y", "z")
-    window = (t_pose >= 6.0) & (t_pose <= 14.0)
-    assert window.sum() > 8.0 * min_log_rate_hz  # a 200 Hz log covers the window
+    window = (t_pose >= window_s[0]) & (t_pose <= window_s[1])
+    assert window.sum() > (window_s[1] - window_s[0]) * min_log_rate_hz  # a 200 Hz log covers the window
     err = np.linalg.norm(p[window] - pos_ref[window], axis=1)
     # the schedule's own reference agrees with the closed form
     np.testing.assert_allclose(
@@ -241,17 +244,19 @@ def test_viviani_end_to_end(tmp_path):
         stop(*(p for p in (fly, veh) if p is not None))
 
 
-def _fly_viviani_mavsdk(tmp_path):
-    """The Viviani mission flown by ``gameflight fly --backend mavsdk``: (max error over [6, 14] s, summary, tlog)."""
+def _fly_viviani_mavsdk(tmp_path, mission: Path | None = None, window_s=(6.0, 14.0)):
+    """The Viviani mission (default the module's, its planned schedule) flown by ``gameflight fly --backend
+    mavsdk``: (max error over ``window_s``, summary, tlog)."""
     port = free_udp_port()
-    veh = start_vehicle(port, 45)
+    veh = start_vehicle(port, 45, mission=mission)
     fly = None
     try:
-        fly = start_fly(port, tmp_path, "--arm", "--hold-s", "0.5", "--backend", "mavsdk")
+        extra = () if mission is None else ("--entry", "none")
+        fly = start_fly(port, tmp_path, "--arm", "--hold-s", "0.5", "--backend", "mavsdk", *extra, mission=mission)
         out, _ = fly.communicate(timeout=60)
         assert fly.returncode == 0, out
         # MAVSDK's own threads share the 2 cores: on a loaded machine its loop keeps ~150 of the 200 Hz
-        max_err = _check_viviani_log(tmp_path, min_log_rate_hz=100.0)
+        max_err = _check_viviani_log(tmp_path, min_log_rate_hz=100.0, mission=mission, window_s=window_s)
         summary = json.loads((tmp_path / "summary.json").read_text())
         assert summary["reason"] == "completed" and summary["backend"] == "mavsdk"
         # MAVSDK's own log lines never reach the terminal (issue 14): they are in mavsdk.log
@@ -265,16 +270,22 @@ def _fly_viviani_mavsdk(tmp_path):
 
 def test_viviani_flies_to_completion_with_the_mavsdk_backend(tmp_path):
     """The MAVSDK backend end to end, with bounds a loaded machine keeps: exit 0, completed, every setpoint
-    handed to MAVSDK a body-rate one, OFFBOARD seen, and tracking within 10 cm over [6, 14] s (a frame, sign or
+    handed to MAVSDK a body-rate one, OFFBOARD seen, and tracking within 10 cm over [3, 5] s (a frame, sign or
     gain error is metres off; scheduling delays on a loaded machine cost millimetres to centimetres; the 2 cm
-    figure is the timing test below)."""
+    figure over the whole curve is the timing test below). A 7 s Viviani from a vehicle started in the air at
+    the reference's start (``--entry none``: the paper's step start, from rest there): the backend's wiring is
+    the point, not the take-off nor the whole curve. The window ends 2 s before the end, as [6, 14] s of the 16 s
+    curve does: the calm end's last seconds leave the closed form."""
     from gameflight.link import px4
 
-    max_err, summary, msgs = _fly_viviani_mavsdk(tmp_path)
-    print(f"\n[mavsdk] max position error over [6, 14] s: {100 * max_err:.2f} cm")
-    assert max_err < 0.10, f"max position error over [6, 14] s is {100 * max_err:.2f} cm"
+    horizon_s = 7.0
+    (tmp_path / "mission").mkdir()
+    mission = mission_for_a_loaded_machine(tmp_path / "mission", horizon_s=horizon_s, start="air")
+    max_err, summary, msgs = _fly_viviani_mavsdk(tmp_path / "log", mission=mission, window_s=(3.0, horizon_s - 2.0))
+    print(f"\n[mavsdk] max position error over [3, 5] s: {100 * max_err:.2f} cm")
+    assert max_err < 0.10, f"max position error over [3, 5] s is {100 * max_err:.2f} cm"
     sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
-    assert len(sp) > 16 * 200 * 0.5 and all(m.type_mask == 128 for m in sp)
+    assert len(sp) > horizon_s * 200 * 0.5 and all(m.type_mask == 128 for m in sp)
     modes = [
         px4.Px4Mode.from_custom_mode(m.custom_mode).name
         for m in msgs
@@ -722,12 +733,14 @@ def test_fly_json_prints_the_summary_on_stdout(tmp_path):
     ``plan`` and ``report`` print theirs; the set-up lines go to stderr."""
     import json
 
+    # a 3 s Viviani from a vehicle started in the air at its start, the step start (what is printed is the point)
+    mission = mission_for_a_loaded_machine(tmp_path, horizon_s=3.0, start="air")
     port = free_udp_port()
-    vehicle = start_vehicle(port, 60.0)
+    vehicle = start_vehicle(port, 60.0, mission=mission)
     fly = None
     try:
-        cmd = GAMEFLIGHT + ["fly", str(MISSION), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir",
-                            str(tmp_path / "f"), "--schedule", str(SCHEDULE), "--arm", "--json",
+        cmd = GAMEFLIGHT + ["fly", str(mission), "--connection", f"udpin:127.0.0.1:{port}", "--log-dir",
+                            str(tmp_path / "f"), "--entry", "none", "--arm", "--json",
                             "--hold-s", "0.5"]  # fmt: skip
         fly = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         out, err = fly.communicate(timeout=120)

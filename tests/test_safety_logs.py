@@ -27,6 +27,7 @@ import pytest
 from gameflight.errors import InputError
 from gameflight.link.logfile import LogSink, create_log, make_log_dir, safe_name
 from gameflight.sim.log import CsvLogWriter
+from support.procs import air_start_args
 
 #: real processes, real sockets or wall-clock bounds: the xdist group "realtime" (tests/conftest.py)
 pytestmark = pytest.mark.realtime
@@ -285,7 +286,10 @@ def test_real_flight_goes_on_when_its_logs_cannot_grow(tmp_path):
     logs = tmp_path / "logs"
     limit = 64_000
     vehicle = subprocess.Popen(
-        GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "60"],
+        GAMEFLIGHT
+        + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "60"]
+        # started in the air at the reference's start: the point is the logs, not the take-off
+        + air_start_args(mission),
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

@@ -30,6 +30,13 @@ def _env(state) -> dict:
     return dict(os.environ, XDG_STATE_HOME=str(state), COLUMNS="250", NO_COLOR="1")
 
 
+def _mission(folder):
+    """A 6 s Viviani whose vehicle starts in the air at the reference's start (the point here is the parameter
+    record, not the take-off nor the curve: the second fly need only complete; 6 s, not 3, so that the first fly,
+    killed 2 s into tracking, is still flying then on a loaded machine)."""
+    return mission_for_a_loaded_machine(folder, horizon_s=6.0, start="air")
+
+
 def _vehicle(mission, port: int, env) -> subprocess.Popen:
     return subprocess.Popen(
         GAMEFLIGHT + ["sitl", str(mission), "--mavlink", f"udpout:127.0.0.1:{port}", "--duration", "150"],
@@ -72,7 +79,7 @@ def _read_param(port: int, name: str) -> float:
 
 
 def test_a_fly_killed_in_flight_is_restored_by_the_next_fly_first(tmp_path):
-    mission = mission_for_a_loaded_machine(tmp_path)
+    mission = _mission(tmp_path)
     port, env = free_udp_port(), _env(tmp_path / "state")
     vehicle = _vehicle(mission, port, env)
     second = None
@@ -96,7 +103,7 @@ def test_a_fly_killed_in_flight_is_restored_by_the_next_fly_first(tmp_path):
 
 
 def test_restore_params_puts_back_what_a_killed_fly_left(tmp_path):
-    mission = mission_for_a_loaded_machine(tmp_path)
+    mission = _mission(tmp_path)
     port, env = free_udp_port(), _env(tmp_path / "state")
     vehicle = _vehicle(mission, port, env)
     try:

@@ -78,8 +78,12 @@ def _record_a_signed_flight(tmp_path: Path, key: Path, state: str) -> tuple[Path
     return mission, recorded
 
 
-def _replay_into_a_restarted_vehicle(mission: Path, key: Path, state: str, recorded) -> tuple[list[bool], str]:
-    """Restart the vehicle, send it the recording with its original timing; its armed flags and its output."""
+def _replay_into_a_restarted_vehicle(
+    mission: Path, key: Path, state: str, recorded, until_armed: bool = False
+) -> tuple[list[bool], str]:
+    """Restart the vehicle, send it the recording with its original timing; its armed flags and its output.
+
+    ``until_armed``: stop the replay at the first heartbeat that says armed (the control needs no more)."""
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     attacker.bind(("127.0.0.1", 0))
     attacker.settimeout(0.05)
@@ -112,8 +116,11 @@ def _replay_into_a_restarted_vehicle(mission: Path, key: Path, state: str, recor
             delay = start + (t - t0) - time.monotonic()
             if delay > 0:
                 listen(time.monotonic() + delay)
+            if until_armed and any(armed):
+                break
             attacker.sendto(data, addr)
-        listen(time.monotonic() + 2.5)  # heartbeats at 1 Hz: what the replay left behind
+        else:
+            listen(time.monotonic() + 2.5)  # heartbeats at 1 Hz: what the replay left behind
     finally:
         vehicle.send_signal(signal.SIGTERM)
         out, _ = vehicle.communicate(timeout=60)
@@ -121,17 +128,36 @@ def _replay_into_a_restarted_vehicle(mission: Path, key: Path, state: str, recor
     return armed, out
 
 
-@pytest.fixture
-def key_file(tmp_path):
-    path = tmp_path / "signing.key"
-    path.write_text(KEY_HEX)
-    path.chmod(0o600)
-    return path
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """ONE signed session flown and recorded for both tests (a take-off from the ground: the recording holds the
+    arm and mode commands), the vehicle's signing state kept in a file through its crash. The two tests replay
+    the same datagrams: into a vehicle restarted with that state, and into one restarted without any."""
+    folder = tmp_path_factory.mktemp("replay")
+    key = folder / "signing.key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    state = folder / "vehicle-signing.json"
+    mission, recorded = _record_a_signed_flight(folder, key, str(state))
+    return mission, key, state, recorded, time.time()
 
 
-def test_a_recorded_session_replayed_into_a_restarted_vehicle_is_refused(tmp_path, key_file):
-    state = tmp_path / "vehicle-signing.json"
-    mission, recorded = _record_a_signed_flight(tmp_path, key_file, str(state))
+def test_without_kept_timestamps_the_same_replay_arms_the_vehicle(session):
+    """The control: the attack is real when a restarted vehicle forgets its streams (the bare spec's minute).
+
+    The very recording the test below replays, into a vehicle restarted with ``--signing-state none``; the
+    replay stops once a heartbeat says armed. Its frames must still be within the spec's minute of the clock
+    (else they would be refused as stale and the control would prove nothing): checked first, and this test runs
+    first of the two, right after the recording."""
+    mission, key_file, _, recorded, recorded_wall = session
+    oldest_s = time.time() - recorded_wall + (recorded[-1][0] - recorded[0][0])  # its first frame's age, about
+    assert oldest_s < 45.0, f"the recording is {oldest_s:.0f} s old, too near the spec's minute for a control"
+    armed, out = _replay_into_a_restarted_vehicle(mission, key_file, "none", recorded, until_armed=True)
+    assert any(armed), out
+
+
+def test_a_recorded_session_replayed_into_a_restarted_vehicle_is_refused(session):
+    mission, key_file, state, recorded, _ = session
     saved = load_signing_state(state)
     assert saved is not None and saved.streams  # fly's stream was kept through the crash
     armed, out = _replay_into_a_restarted_vehicle(mission, key_file, str(state), recorded)
@@ -139,10 +165,3 @@ def test_a_recorded_session_replayed_into_a_restarted_vehicle_is_refused(tmp_pat
     assert "timestamps restored" in out, out
     refused = int(out.split("signing: ")[1].split(" replayed")[0])
     assert refused > 500, out  # the whole recording, refused as old frames of a known stream
-
-
-def test_without_kept_timestamps_the_same_replay_arms_the_vehicle(tmp_path, key_file):
-    """The control: the attack is real when a restarted vehicle forgets its streams (the bare spec's minute)."""
-    mission, recorded = _record_a_signed_flight(tmp_path, key_file, "none")
-    armed, out = _replay_into_a_restarted_vehicle(mission, key_file, "none", recorded)
-    assert any(armed), out

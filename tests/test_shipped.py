@@ -23,7 +23,9 @@ import pytest
 
 from conftest import ROOT, run_gameflight
 
-pytestmark = [pytest.mark.realtime, pytest.mark.slow]
+# slow (a wheel built, a venv installed) but not ``realtime``: processes without sockets or wall-clock bounds (their
+# timeouts are minutes), so they balance on any worker
+pytestmark = pytest.mark.slow
 
 
 def _shipped_sources() -> dict[str, bytes]:

@@ -21,11 +21,12 @@ from support.procs import LOADED_MACHINE_FLY
 pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 
-def _scenario(name: str):
+def _scenario(name: str, **changes):
     """The campaign's scenario, with a stall check a loaded CI machine cannot trip (the point here is the link)."""
     sc = next(s for s in scenarios() if s.name == name)
     # and a pose timeout a busy scheduler cannot trip either: 100 ms pauses happen under load
-    return dataclasses.replace(sc, fly_config={**(sc.fly_config or {}), **LOADED_MACHINE_FLY, "pose_timeout_s": 0.3})
+    fly_config = {**(sc.fly_config or {}), **LOADED_MACHINE_FLY, "pose_timeout_s": 0.3}
+    return dataclasses.replace(sc, fly_config=fly_config, **changes)
 
 
 def test_a_second_ground_stations_disarm_ends_the_flight_and_its_rearm_never_restarts_it(tmp_path):
@@ -38,9 +39,12 @@ def test_a_second_ground_stations_disarm_ends_the_flight_and_its_rearm_never_res
 
 
 def test_one_forged_frame_per_side_of_a_signed_link_is_dropped_and_the_flight_completes(tmp_path):
-    r = run_scenario(_scenario("forged_timestamp"), tmp_path)
+    # 8 s of the curve, not 16: the forged frames go 3 s after the switch and 5 s of stream follow them
+    r = run_scenario(_scenario("forged_timestamp", horizon_s=8.0), tmp_path)
     assert not r["traceback"], r
     assert r["action"].get("forged_sent") == 2, r["action"]
     assert r["fly_exit"] == 0 and r["reason"] == "completed", (r.get("reason"), r.get("detail"))
     assert r["vehicle"]["dropped_bad"] == 1 and r["fly_link"]["bad"] == 1, (r["vehicle"], r["fly_link"])
-    assert r["vehicle"]["setpoints"] > 1000  # fly's stream was never locked out
+    # fly's stream was never locked out: ~1 s of prestream + 8 s + the hold at 200 Hz is ~1900 setpoints; a stream
+    # refused from the forged frame on (3 s after the switch) would have left ~800
+    assert r["vehicle"]["setpoints"] > 1400

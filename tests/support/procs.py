@@ -74,9 +74,30 @@ def stop(*procs: subprocess.Popen) -> None:
 LOADED_MACHINE_FLY = {"max_stall_s": 0.5, "pose_timeout_s": 0.3}
 
 
-def mission_for_a_loaded_machine(folder: Path, source: Path | None = None, **fly) -> Path:
+def reference_start(mission: Path) -> tuple[float, float, float]:
+    """Where ``mission``'s reference starts (m, world z up): the point a vehicle started there in the air holds."""
+    from gameflight.config.mission import load_mission
+
+    x, y, z = load_mission(Path(mission)).build_reference().sample(0.0).pos[0]
+    return float(x), float(y), float(z)
+
+
+def air_start_args(mission: Path) -> list[str]:
+    """``gameflight sitl`` options that start the simulated vehicle in the air at ``mission``'s reference start
+    (armed, holding there: fly joins in about 3 s instead of a take-off of about 9 s), for real-time tests whose
+    point is not the take-off."""
+    return ["--initial-position", *(repr(v) for v in reference_start(mission))]
+
+
+def mission_for_a_loaded_machine(
+    folder: Path, source: Path | None = None, *, horizon_s: float | None = None, start: str = "ground", **fly
+) -> Path:
     """A copy of ``source`` (default missions/viviani.yaml) in ``folder`` with an absolute vehicle path and a ``fly``
-    section with :data:`LOADED_MACHINE_FLY` (plus ``fly``): for real-time flight tests whose point is not timing."""
+    section with :data:`LOADED_MACHINE_FLY` (plus ``fly``): for real-time flight tests whose point is not timing.
+
+    ``horizon_s`` shortens the mission; ``start="air"`` writes ``sitl.initial_state`` at the reference's start (the
+    simulated vehicle then starts there armed and holding: no take-off) for tests whose point is not the take-off.
+    """
     import yaml
 
     source = source or ROOT / "missions" / "viviani.yaml"
@@ -85,6 +106,13 @@ def mission_for_a_loaded_machine(folder: Path, source: Path | None = None, **fly
     if isinstance(vehicle, str) and not Path(vehicle).is_absolute():
         doc["vehicle"] = str((source.parent / vehicle).resolve())
     doc["fly"] = {**(doc.get("fly") or {}), **LOADED_MACHINE_FLY, **fly}
+    if horizon_s is not None:
+        doc["horizon_s"] = float(horizon_s)
     path = Path(folder) / source.name
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    if start == "air":
+        doc["sitl"] = {**(doc.get("sitl") or {}), "initial_state": {"position": list(reference_start(path))}}
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    elif start != "ground":
+        raise ValueError(f"start must be 'ground' or 'air', not {start!r}")
     return path
