@@ -210,8 +210,7 @@ def _tlog_without(src: Path, dst: Path, drop: str) -> int:
     return dropped
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
+@pytest.mark.slow  # a lockstep flight (one simulated clock, as tests/test_fly_lockstep.py): not realtime
 def test_identify_on_a_fly_folder_with_attitude_quaternion_only(tmp_path):
     """A lockstep fly flight (the flyer against the simulated PX4 over loopback UDP: true hover throttle 0.5 sagging
     0.004/s, rate loop T = 40 ms); its tlog stripped of ATTITUDE, as from a PX4 streaming only what fly asks for

@@ -158,8 +158,7 @@ def planned_entry_flight(tmp_path_factory):
     return folder, summary
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
+@pytest.mark.slow  # a lockstep flight (one simulated clock, as tests/test_fly_lockstep.py): not realtime
 def test_report_of_a_planned_entry_reads_what_fly_wrote(planned_entry_flight, tmp_path):
     """Phases prestream / take-off / tracking / end at the summary's entry_s; the scored window shifted by the
     entry as ``sitl --entry plan`` shifts it (the default [6 s, end - 2 s] of mission time); the handover to
@@ -183,8 +182,7 @@ def test_report_of_a_planned_entry_reads_what_fly_wrote(planned_entry_flight, tm
         assert text in page, text
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
+@pytest.mark.slow  # a lockstep flight (one simulated clock, as tests/test_fly_lockstep.py): not realtime
 def test_report_takes_several_folders_and_a_tlog_only_one(planned_entry_flight, tmp_path):
     """``gameflight report A B``: each reported (the README's ``flights/viviani-*/`` with two flights); a folder
     with only flight.tlog (and summary.json) reads the telemetry alone."""
