@@ -47,4 +47,6 @@ def test_one_forged_frame_per_side_of_a_signed_link_is_dropped_and_the_flight_co
     assert r["vehicle"]["dropped_bad"] == 1 and r["fly_link"]["bad"] == 1, (r["vehicle"], r["fly_link"])
     # fly's stream was never locked out: ~1 s of prestream + 8 s + the hold at 200 Hz is ~1900 setpoints; a stream
     # refused from the forged frame on (3 s after the switch) would have left ~800
+    took, sent = r["vehicle"]["setpoints"], r["wire"]["setpoints_from_fly"]
+    print(f"\nforged frames: the vehicle took {took} setpoints, fly sent {sent}")
     assert r["vehicle"]["setpoints"] > 1400
