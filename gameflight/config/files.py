@@ -15,7 +15,13 @@ import os
 import stat
 from pathlib import Path
 
-__all__ = ["BoundedReadError", "read_bounded"]
+__all__ = ["BoundedReadError", "read_bounded", "check_bounded", "max_log_bytes", "MAX_LOG_BYTES", "LOG_LIMIT_ENV"]
+
+#: the largest flight log ``report`` and ``identify`` read, by kind (docs/safety.md): a CSV is parsed in memory
+#: (about 4 bytes of memory per byte of file), a ULog and a tlog are parsed by pyulog and pymavlink from the file
+MAX_LOG_BYTES = {"csv": 256_000_000, "tlog": 512_000_000, "ulog": 1_000_000_000, "summary": 4_000_000}
+#: the environment variable that sets another bound (bytes) for every log kind but ``summary``
+LOG_LIMIT_ENV = "GAMEFLIGHT_MAX_LOG_BYTES"
 
 
 class BoundedReadError(Exception):
@@ -38,12 +44,18 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-def read_bounded(path: str | os.PathLike, limit: int, what: str) -> bytes:
-    """The bytes of the regular file ``path``, at most ``limit`` of them; :class:`BoundedReadError` otherwise.
+def max_log_bytes(kind: str) -> int:
+    """The size bound of a log of ``kind`` (:data:`MAX_LOG_BYTES`), or the one :data:`LOG_LIMIT_ENV` sets."""
+    raw = os.environ.get(LOG_LIMIT_ENV, "").strip()
+    if raw and kind != "summary":
+        try:
+            return max(0, int(float(raw)))
+        except (ValueError, OverflowError):
+            raise BoundedReadError(f"{LOG_LIMIT_ENV}={raw!r} is not a number of bytes") from None
+    return MAX_LOG_BYTES[kind]
 
-    ``what`` names the file in the messages (``mission file``, ``reference CSV``).
-    """
-    path = Path(path)
+
+def _open_regular(path: Path, limit: int, what: str) -> tuple[int, os.stat_result]:
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
@@ -57,7 +69,31 @@ def read_bounded(path: str | os.PathLike, limit: int, what: str) -> bytes:
         if not stat.S_ISREG(st.st_mode):
             raise BoundedReadError(f"{what} is {_kind(st.st_mode)}, not a regular file")
         if st.st_size > limit:
-            raise BoundedReadError(f"{what} is {st.st_size} bytes, more than the {limit} allowed")
+            hint = f" (set {LOG_LIMIT_ENV} to read a larger log)" if what.lower().endswith("log") else ""
+            raise BoundedReadError(f"{what} is {st.st_size} bytes, more than the {limit} allowed{hint}")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, st
+
+
+def check_bounded(path: str | os.PathLike, limit: int, what: str) -> int:
+    """The size of ``path`` if it is a regular file of at most ``limit`` bytes; :class:`BoundedReadError` otherwise.
+
+    For a reader that opens the file itself (pyulog, pymavlink): opened ``O_NONBLOCK`` and checked, never read.
+    """
+    fd, st = _open_regular(Path(path), limit, what)
+    os.close(fd)
+    return st.st_size
+
+
+def read_bounded(path: str | os.PathLike, limit: int, what: str) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them; :class:`BoundedReadError` otherwise.
+
+    ``what`` names the file in the messages (``mission file``, ``reference CSV``).
+    """
+    fd, _ = _open_regular(Path(path), limit, what)
+    try:
         chunks, total = [], 0
         while total <= limit:
             chunk = os.read(fd, min(1 << 20, limit + 1 - total))

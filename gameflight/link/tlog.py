@@ -49,14 +49,23 @@ def read_tlog(path: str | os.PathLike, types: tuple[str, ...] | None = None) -> 
         raise InputError(f"no such telemetry log: {path}")
     from pymavlink import mavutil  # lazily: a command that reads no tlog (sitl, plan) does not load pymavlink
 
+    # mavlogfile, not mavlink_connection: that one chooses by the name (a path with "/bin/" in it is *executed*,
+    # one with a ":" becomes a UDP socket, ".bin" a dataflash log) and its mmap reader raised AttributeError on
+    # bytes appended to a tlog (issue 22 item 9); mavlogfile's robust parser skips them as BAD_DATA
+    mavutil.set_dialect("common")
     try:
-        mlog = mavutil.mavlink_connection(str(path), robust_parsing=True, dialect="common")
+        mlog = mavutil.mavlogfile(str(path), robust_parsing=True)
     except OSError as exc:
         raise InputError(f"cannot read the telemetry log {path}: {exc}") from None
     out: dict[str, TlogMessages] = {}
     try:
         while True:
-            msg = mlog.recv_match(type=list(types) if types else None)
+            try:
+                msg = mlog.recv_match(type=list(types) if types else None)
+            except Exception as exc:  # pymavlink raises bare exceptions on a corrupt file: keep what was read
+                if not out:
+                    raise InputError(f"{path}: not a readable telemetry log ({type(exc).__name__}: {exc})") from None
+                break
             if msg is None:
                 break
             kind = msg.get_type()

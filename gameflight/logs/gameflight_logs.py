@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gameflight.config.files import BoundedReadError, check_bounded, max_log_bytes, read_bounded
 from gameflight.errors import InputError
 from gameflight.frames import euler_ned_frd, frd_to_flu, ned_to_enu, yaw_ned_to_enu
 from gameflight.link.tlog import TlogMessages, mode_name, read_tlog
@@ -179,6 +180,35 @@ def timeline_from_heartbeats(hb: TlogMessages, to_flight) -> tuple[list, list, i
     return modes, armed, sysid
 
 
+def check_log(path: Path, kind: str, what: str) -> None:
+    """InputError unless ``path`` is a regular file within the bound of its ``kind`` (checked before pyulog or
+    pymavlink opens it: a FIFO would hang them, a sparse 3 GB file would keep them parsing zeros)."""
+    try:
+        check_bounded(path, max_log_bytes(kind), what)
+    except BoundedReadError as exc:
+        raise InputError(f"{path}: {exc.message}") from None
+
+
+def read_summary(folder: Path) -> tuple[dict, str | None]:
+    """The ``summary.json`` in ``folder`` ({} when there is none) and a note when it was there but not read.
+
+    Bounded (:func:`~gameflight.config.files.max_log_bytes` ``summary``), a regular file, a JSON object: a list
+    or a number there (a hand-edited or hostile file) is left out with the note, the rest of the flight is read.
+    """
+    path = Path(folder) / "summary.json"
+    if not path.exists():
+        return {}, None
+    try:
+        summary = json.loads(read_bounded(path, max_log_bytes("summary"), "summary.json").decode("utf-8"))
+    except BoundedReadError as exc:
+        return {}, f"{path} unreadable ({exc.message}): left out"
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        return {}, f"{path} unreadable (not JSON: {exc}): left out"
+    if not isinstance(summary, dict):
+        return {}, f"{path} is JSON {type(summary).__name__}, not an object (a mapping): left out"
+    return summary, None
+
+
 def read_fly_folder(folder: Path) -> FlightRecord:
     """A ``fly`` flight folder: ``flight.csv`` (required), ``flight.tlog`` and ``summary.json`` (if there)."""
     folder = Path(folder)
@@ -202,13 +232,9 @@ def read_fly_folder(folder: Path) -> FlightRecord:
     rec.pose_age = Series(t, log["pose_age_s"])
     rec.saturation = Series(t, log["saturated"][:, None])
     rec.saturation_names = ("any",)
-    summary_path = folder / "summary.json"
-    summary = {}
-    if summary_path.is_file():
-        try:
-            summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            rec.notes.append(f"summary.json unreadable ({exc})")
+    summary, note = read_summary(folder)
+    if note:
+        rec.notes.append(note)
     rec.meta = dict(log.meta) | {"summary": summary}
     _fly_phases(rec, log["phase"], t, summary)
     tlog_path = folder / "flight.tlog"
@@ -216,6 +242,7 @@ def read_fly_folder(folder: Path) -> FlightRecord:
         rec.notes.append("no flight.tlog: no measured rates, mode or armed timeline")
         _end_reason(rec, summary, float(t[-1]) if len(t) else 0.0)
         return rec
+    check_log(tlog_path, "tlog", "telemetry log")
     msgs = read_tlog(
         tlog_path,
         (
@@ -271,7 +298,8 @@ def _fly_phases(rec: FlightRecord, phase: np.ndarray, t: np.ndarray, summary: di
             runs.append(Interval(float(t[m][0]), float(t[m][-1]), name))
     for i in range(len(runs) - 1):  # a phase ends where the next begins
         runs[i] = Interval(runs[i].t0_s, runs[i + 1].t0_s, runs[i].label)
-    entry = summary.get("entry") or {}
+    entry = summary.get("entry")
+    entry = entry if isinstance(entry, dict) else {}
     entry_s = entry.get("entry_s") if entry.get("mode") == "plan" else None
     shift = 0.0
     if runs and runs[0].label == "tracking" and isinstance(entry_s, (int, float)) and entry_s > 0:
@@ -295,6 +323,7 @@ def _handover(rec: FlightRecord, msgs: dict, to_flight, summary: dict, t_end: fl
     comes after the tlog closed; the flyer's last DO_SET_MODE and its COMMAND_ACK are in it. The mode timeline
     then ends in the handover's mode from the command on (``(not acknowledged)`` without an accepting ack)."""
     mode = summary.get("handover_mode")
+    mode = str(mode) if mode else None
     cmds = msgs.get("COMMAND_LONG")
     if not mode or cmds is None or not rec.modes or rec.modes[-1].label == mode:
         return
@@ -351,6 +380,7 @@ def read_tlog_flight(tlog_path: Path) -> FlightRecord:
     (SET_ATTITUDE_TARGET: body rates, thrust), modes and arming. Time 0 is the first setpoint sent (else the first
     message). No reference: no tracking error, no phases beyond those the summary.json beside it gives none of."""
     tlog_path = Path(tlog_path)
+    check_log(tlog_path, "tlog", "telemetry log")
     msgs = read_tlog(
         tlog_path,
         ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "STATUSTEXT",
@@ -366,17 +396,7 @@ def read_tlog_flight(tlog_path: Path) -> FlightRecord:
         return np.asarray(t_unix, float) - t0_unix
 
     folder = tlog_path.parent
-    summary = {}
-    if (folder / "summary.json").is_file():
-        try:
-            summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            summary = {}
-            note = f"summary.json unreadable ({exc})"
-        else:
-            note = None
-    else:
-        note = None
+    summary, note = read_summary(folder)
     rec = FlightRecord(source="tlog", path=tlog_path, meta={"summary": summary})
     if note:
         rec.notes.append(note)
@@ -427,5 +447,6 @@ def read_tlog_flight(tlog_path: Path) -> FlightRecord:
 
 def _end_reason(rec: FlightRecord, summary: dict, t_end: float) -> None:
     reason = summary.get("reason")
+    reason = str(reason) if reason else None
     if reason and reason != "completed" and math.isfinite(t_end):
         rec.failsafes.append(Interval(t_end, t_end, f"end: {reason}"))

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from pyulog import ULog
 
+from gameflight.config.files import BoundedReadError, check_bounded, max_log_bytes
 from gameflight.core.quat import yaw_of
 from gameflight.errors import InputError
 from gameflight.frames import frd_to_flu, ned_to_enu, q_ned_frd_to_enu_flu, yaw_ned_to_enu
@@ -93,8 +94,12 @@ def _stack(d: dict, *names: str) -> np.ndarray:
 def read_ulog(path: Path) -> FlightRecord:
     """Read a PX4 ULog (module docstring); InputError for a file pyulog cannot parse."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"no such log file: {path}")
+    try:  # before pyulog opens it: a FIFO hung it, a sparse 3 GB file kept it parsing zeros
+        check_bounded(path, max_log_bytes("ulog"), "ULog")
+    except BoundedReadError as exc:
+        raise InputError(f"{path}: {exc.message}") from None
     try:
         ulog = ULog(str(path), _TOPICS)
     except Exception as exc:  # pyulog raises bare exceptions on a corrupt file

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gameflight.report import pyplot
+
 __all__ = ["plot_error_cdf", "plot_error_vs_parameters", "plot_outcomes"]
 
 #: the largest error drawn (m): a flight not flown to its end (an infinite error) is drawn here
@@ -21,12 +23,7 @@ _CAP_M = 10.0
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _save(fig, plt, path: Path) -> Path:

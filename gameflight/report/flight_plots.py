@@ -17,18 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from gameflight.report import format_beta
+from gameflight.report import format_beta, pyplot
 
 __all__ = ["plot_flight", "plot_sweep", "pareto_figure", "alpha_beta_figure", "plot_error_comparison"]
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def plot_flight(

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gameflight.report import pyplot
+
 __all__ = ["FIGURES", "draw_figure", "write_figures", "plot_overview", "html_page", "figure_png", "flight_summary_rows"]
 
 FIGURES = ("path", "errors", "rates", "thrust", "timing", "timeline")
@@ -41,16 +43,14 @@ _PHASE_COLOURS = {
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _missing(ax, what: str) -> None:
-    ax.text(0.5, 0.5, f"{what}: not in this log", ha="center", va="center", transform=ax.transAxes, color="0.4")
+    # a 3-D axes (the path) places 2-D text with text2D: its text() wants x, y, z (a ULog without position
+    # raised TypeError there, issue 22 item 9)
+    text = getattr(ax, "text2D", ax.text)
+    text(0.5, 0.5, f"{what}: not in this log", ha="center", va="center", transform=ax.transAxes, color="0.4")
     ax.set_xticks([])
     ax.set_yticks([])
 
@@ -320,9 +320,21 @@ _COLUMNS = (
 )
 
 
+def _mapping(v) -> dict:
+    return v if isinstance(v, dict) else {}
+
+
+def _fmt_num(v, spec: str) -> str:
+    """``v`` formatted with ``spec`` if it is a number, else as written (a summary.json is a file: any type)."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return format(v, spec)
+    return str(v)
+
+
 def flight_summary_rows(summary: dict) -> list[tuple[str, str]]:
     """(label, text) of a fly flight's ``summary.json``: how it ended, the handover, the loop's overruns, the hover
-    estimate, the planned entry; [] without a summary."""
+    estimate, the planned entry; [] without a summary. A field of an unexpected type is shown as written."""
+    summary = _mapping(summary)
     if not summary:
         return []
     rows = []
@@ -332,25 +344,23 @@ def flight_summary_rows(summary: dict) -> list[tuple[str, str]]:
     if summary.get("handover_mode"):
         acked = "acknowledged" if summary.get("handover_acked") else "not acknowledged"
         rows.append(("handover", f"{summary['handover_mode']} ({acked})"))
-    loop = summary.get("loop") or {}
+    loop = _mapping(summary.get("loop"))
     if "overruns" in loop:
         rows.append(("overruns", f"{loop['overruns']} of {loop.get('ticks', '?')} ticks"))
-    hov = summary.get("hover_estimate") or {}
+    hov = _mapping(summary.get("hover_estimate"))
     if hov.get("enabled"):
-        final = hov.get("final")
-        final_txt = f"{final:.4f}" if isinstance(final, (int, float)) else str(final)
+        final_txt = _fmt_num(hov.get("final"), ".4f")
         rows.append(("hover estimate", f"{final_txt} ({hov.get('status')}; seed {hov.get('seed')})"))
     elif hov:
         rows.append(("hover estimate", "off"))
-    entry = summary.get("entry") or {}
+    entry = _mapping(summary.get("entry"))
     if entry.get("mode") == "plan" and entry.get("entry_s") is not None:
-        rows.append(
-            ("entry", f"{entry.get('kind')} of {entry['entry_s']:.2f} s from {entry.get('distance_m', 0):.2f} m")
-        )
+        entry_s, distance = _fmt_num(entry["entry_s"], ".2f"), _fmt_num(entry.get("distance_m", 0), ".2f")
+        rows.append(("entry", f"{entry.get('kind')} of {entry_s} s from {distance} m"))
     elif entry:
         rows.append(("entry", str(entry.get("mode"))))
     if summary.get("flown_s") is not None:
-        rows.append(("flown", f"{summary['flown_s']:.2f} s"))
+        rows.append(("flown", f"{_fmt_num(summary['flown_s'], '.2f')} s"))
     return rows
 
 

@@ -6,16 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
+from gameflight.report import pyplot
+
 __all__ = ["plot_identification"]
 
 
 def plot_identification(outcome, path: str | Path, *, span_s: float = 3.0) -> Path:
     """Hover-throttle line, thrust curve, and per axis the measured, fitted and commanded rates over the
     ``span_s`` seconds where the command moves most (the fit's samples). ``outcome``: an IdentifyOutcome."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     path = Path(path)
     fig = plt.figure(figsize=(12, 8))

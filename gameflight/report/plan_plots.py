@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gameflight.report import format_beta
+from gameflight.report import format_beta, pyplot
 
 __all__ = ["plot_schedule", "schedule_figure", "gain_panels"]
 
@@ -46,7 +46,7 @@ def gain_panels(schedule) -> list[tuple[str, slice, str]]:
 
 def plot_schedule(schedule, path: Path) -> Path:
     """:func:`schedule_figure` written to a PNG file."""
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig = schedule_figure(schedule)
     path = Path(path)
@@ -63,10 +63,7 @@ def schedule_figure(schedule):
     for thrust, ``||K[w_i, block]||`` for each body axis i (x, y, z in the same colours everywhere),
     with the block's unit on its axis (``u = -K e``: thrust in m/s^2, body rates in rad/s).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     t = schedule.t
     k = schedule.K

@@ -30,6 +30,7 @@ from typing import IO, Optional
 
 import numpy as np
 
+from gameflight.config.files import BoundedReadError, max_log_bytes, read_bounded
 from gameflight.errors import InputError
 from gameflight.link.logfile import LogSink, create_log
 from gameflight.sim.metrics import score
@@ -242,11 +243,13 @@ class FlightLog:
 def read_log(path: str | os.PathLike) -> FlightLog:
     """Read a gameflight CSV log (any extra columns kept); empty cells become NaN."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"no such log file: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    if not path.exists() and not path.is_symlink():
+        raise InputError(f"no such log file: {path}")
+    try:  # a regular file of at most max_log_bytes("csv"): a FIFO hung, a 2 GB CSV ran out of memory
+        text = read_bounded(path, max_log_bytes("csv"), "CSV log").decode("utf-8")
+    except BoundedReadError as exc:
+        raise InputError(f"{path}: {exc.message}") from None
+    except UnicodeDecodeError as exc:
         raise InputError(f"cannot read the log {path}: {exc}") from None
     meta: dict = {}
     if text.startswith(LOG_MAGIC):
@@ -255,6 +258,10 @@ def read_log(path: str | os.PathLike) -> FlightLog:
             meta = json.loads(first[len(LOG_MAGIC) :].strip() or "{}")
         except json.JSONDecodeError:
             raise InputError(f"{path}: the metadata line is not valid JSON") from None
+        except RecursionError:
+            raise InputError(f"{path}: the metadata line is nested too deeply") from None
+        if not isinstance(meta, dict):
+            raise InputError(f"{path}: the metadata line is JSON {type(meta).__name__}, not an object (a mapping)")
     reader = csv.reader(io.StringIO(text))
     try:
         header = next(reader)
@@ -264,12 +271,17 @@ def read_log(path: str | os.PathLike) -> FlightLog:
     if missing:
         raise InputError(f"{path}: not a gameflight log, missing columns {', '.join(missing)}")
     rows = [r for r in reader if r]
+    if not rows:
+        raise InputError(f"{path}: the log has a header but no rows (nothing was logged)")
     try:
         data = np.array([[float(v) if v != "" else math.nan for v in r] for r in rows], dtype=float).reshape(
             -1, len(header)
         )
     except ValueError as exc:
         raise InputError(f"{path}: a cell is not a number ({exc})") from None
+    t = data[:, header.index("t")]
+    if not np.isfinite(t).any():
+        raise InputError(f"{path}: no row has a finite time t (all {len(t)} are NaN or Inf)")
     return FlightLog(columns={name: data[:, i].copy() for i, name in enumerate(header)}, meta=meta, path=path)
 
 

@@ -1,0 +1,225 @@
+"""Hostile files for `report` and `identify` (issue 22 item 9): each was a traceback, a hang or unbounded memory;
+each is now exit 2 naming the file and what is wrong, or a readable partial result. Small synthetic files only (a
+2-3 GB file is sparse, made with ``os.truncate``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gameflight.errors import InputError
+from gameflight.flight.loop import FLY_EXTRA_COLUMNS
+from gameflight.logs import read_flight
+from gameflight.services.report import build_report
+from gameflight.sim.log import BASE_COLUMNS, LOG_MAGIC
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+from support.ulog_writer import Topic, write_ulog  # noqa: E402
+
+#: mathtext that matplotlib cannot parse: drawn as TeX it raised ValueError (ParseFatalException) from savefig
+BAD_MATH = "$\\nope{$"
+
+
+def _rows(n: int = 60) -> np.ndarray:
+    t = np.arange(n) * 0.02
+    cols = {c: np.zeros(n) for c in BASE_COLUMNS + FLY_EXTRA_COLUMNS}
+    cols["t"] = t
+    cols["t_mono"] = 100.0 + t
+    cols["x"] = np.cos(t)
+    cols["y"] = np.sin(t)
+    cols["z"] = 1.0 + 0.1 * t
+    cols["x_ref"], cols["y_ref"], cols["z_ref"] = cols["x"] + 0.01, cols["y"], cols["z"]
+    cols["tau"] = np.full(n, 9.8)
+    cols["thrust_norm"] = np.full(n, 0.5)
+    cols["phase"] = np.ones(n)
+    return np.column_stack([cols[c] for c in BASE_COLUMNS + FLY_EXTRA_COLUMNS])
+
+
+def _csv(path: Path, rows: np.ndarray | None = None, meta: str = "{}", columns=BASE_COLUMNS + FLY_EXTRA_COLUMNS):
+    rows = _rows() if rows is None else rows
+    lines = [f"{LOG_MAGIC} {meta}", ",".join(columns)]
+    lines += [",".join(repr(float(v)) for v in r) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _fly_folder(tmp_path: Path, summary: object = None, name: str = "flight") -> Path:
+    folder = tmp_path / name
+    folder.mkdir()
+    _csv(folder / "flight.csv")
+    if summary is not None:
+        (folder / "summary.json").write_text(json.dumps(summary))
+    return folder
+
+
+def _report_cli(target: Path, out: Path, timeout: float = 30.0, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "gameflight.cli", "report", str(target), "--output", str(out)],
+        capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env,
+    )  # fmt: skip
+
+
+# ------------------------------------------------------------------ $-math drawn literally
+
+
+def test_math_in_a_file_name_a_statustext_and_the_summary_reason_is_drawn_literally(tmp_path):
+    """A `$`-pair in a text from a file was parsed as TeX: ParseFatalException out of savefig, exit 1."""
+    folder = _fly_folder(tmp_path, {"reason": BAD_MATH, "detail": BAD_MATH}, name=f"flight{BAD_MATH}")
+    out = build_report(folder, tmp_path / "rep", html=True)
+    rec = out.record
+    assert f"end: {BAD_MATH}" in [f.label for f in rec.failsafes]  # the text is there, drawn as written
+    assert set(out.figures) >= {"path", "timeline"}
+    # a ULog's STATUSTEXT-like text line and a file name with math
+    att = Topic("vehicle_attitude", [("float", "q", 4)], [(1_000_000 + i * 10_000, [1.0, 0, 0, 0]) for i in range(50)])
+    ulg = write_ulog(tmp_path / f"log{BAD_MATH}.ulg", [att], start_us=1_000_000, text=[(1_200_000, 3, BAD_MATH)])
+    build_report(ulg, tmp_path / "rep2", html=True)
+
+
+def test_a_statustext_with_math_in_a_tlog_is_drawn_literally(tmp_path):
+    from pymavlink.dialects.v20 import common as mav
+
+    folder = _fly_folder(tmp_path, {"reason": "completed"})
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    t0_us = int(time.time() * 1e6)
+    frames = []
+    for i in range(60):  # the setpoints the CSV's commands were (align_tlog matches them), then a STATUSTEXT
+        sp = mav.MAVLink_set_attitude_target_message(i, 1, 1, 7, [1, 0, 0, 0], 0.0, 0.0, 0.0, 0.5)
+        frames.append(struct.pack(">Q", t0_us + i * 20_000) + sp.pack(link))
+        hb = mav.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3)
+        frames.append(struct.pack(">Q", t0_us + i * 20_000 + 1) + hb.pack(link))
+    st = mav.MAVLink_statustext_message(2, BAD_MATH.encode())
+    frames.append(struct.pack(">Q", t0_us + 30 * 20_000 + 5) + st.pack(link))
+    (folder / "flight.tlog").write_bytes(b"".join(frames))
+    out = build_report(folder, tmp_path / "rep")
+    assert BAD_MATH in [f.label for f in out.record.failsafes], out.record.notes
+    assert "timeline" in out.figures
+
+
+# ------------------------------------------------------------------ content that is not what it should be
+
+
+@pytest.mark.parametrize("meta", ["[1, 2]", "3", '"text"', "null"])
+def test_a_csv_meta_line_that_is_not_a_mapping_is_named(tmp_path, meta):
+    path = _csv(tmp_path / "log.csv", meta=meta)
+    with pytest.raises(InputError, match=r"log\.csv: the metadata line is JSON \w+, not an object"):
+        read_flight(path)
+
+
+@pytest.mark.parametrize("summary", [[1, 2], 5, "completed"])
+def test_a_summary_json_that_is_not_a_mapping_is_left_out_with_a_note(tmp_path, summary):
+    """A partial result: the flight is read and drawn, the summary left out and said so."""
+    folder = _fly_folder(tmp_path, summary)
+    out = build_report(folder, tmp_path / "rep")
+    assert any("summary.json is JSON" in n and "left out" in n for n in out.record.notes), out.record.notes
+
+
+def test_a_summary_json_whose_fields_have_the_wrong_types_is_read(tmp_path):
+    summary = {"reason": 3, "entry": 5, "loop": [1], "hover_estimate": "x", "handover_mode": 7, "flown_s": "soon"}
+    out = build_report(_fly_folder(tmp_path, summary), tmp_path / "rep", html=True)
+    assert "end: 3" in [f.label for f in out.record.failsafes]
+
+
+def test_a_csv_with_no_rows_or_no_finite_time_is_named(tmp_path):
+    empty = _csv(tmp_path / "empty.csv", rows=np.zeros((0, len(BASE_COLUMNS + FLY_EXTRA_COLUMNS))))
+    with pytest.raises(InputError, match="empty.csv: the log has a header but no rows"):
+        read_flight(empty)
+    nan = _csv(tmp_path / "nan.csv", rows=np.full((20, len(BASE_COLUMNS + FLY_EXTRA_COLUMNS)), math.nan))
+    with pytest.raises(InputError, match=r"nan.csv: no row has a finite time t \(all 20"):
+        read_flight(nan)
+    # all NaN but the time: read, and drawn (the figures say what is missing)
+    rows = np.full((20, len(BASE_COLUMNS + FLY_EXTRA_COLUMNS)), math.nan)
+    rows[:, 0] = np.arange(20) * 0.02
+    rows[:, list(BASE_COLUMNS + FLY_EXTRA_COLUMNS).index("t_mono")] = np.arange(20) * 0.02
+    build_report(_csv(tmp_path / "nan_but_t.csv", rows=rows), tmp_path / "rep")
+
+
+def test_bytes_appended_to_a_tlog_are_skipped(tmp_path):
+    """pymavlink's mmap reader (mavlink_connection's choice for a file) raised AttributeError on them."""
+    from pymavlink.dialects.v20 import common as mav
+
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    t0_us = 1_700_000_000_000_000
+    frames = [
+        struct.pack(">Q", t0_us + i * 20_000) + mav.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3).pack(link)
+        for i in range(40)
+    ]
+    tlog = tmp_path / "flight.tlog"
+    rng = np.random.default_rng(1)
+    tlog.write_bytes(b"".join(frames) + rng.bytes(20_000))
+    rec = read_flight(tlog)
+    assert rec.source == "tlog" and rec.modes, rec.notes
+
+
+def test_a_ulog_without_position_is_drawn_with_the_path_missing(tmp_path):
+    """The path figure's "not in this log" text went to a 3-D axes' text(), which wants x, y, z: TypeError."""
+    att = Topic("vehicle_attitude", [("float", "q", 4)], [(1_000_000 + i * 10_000, [1.0, 0, 0, 0]) for i in range(50)])
+    ulg = write_ulog(tmp_path / "nopos.ulg", [att], start_us=1_000_000)
+    out = build_report(ulg, tmp_path / "rep")
+    assert out.record.position is None and "path" in out.figures
+    assert any("no vehicle_local_position" in n for n in out.record.notes)
+
+
+# ------------------------------------------------------------------ special files and sizes, before opening
+
+
+@pytest.mark.parametrize("name", ["flight.csv", "flight.ulg", "flight.tlog"])
+def test_a_fifo_log_is_refused_without_hanging(tmp_path, name):
+    fifo = tmp_path / name
+    os.mkfifo(fifo)
+    t0 = time.monotonic()
+    with pytest.raises(InputError, match=r"is a FIFO \(named pipe\), not a regular file"):
+        read_flight(fifo)
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_a_fifo_csv_on_the_cli_is_exit_2(tmp_path):
+    """Before: `report fifo.csv` hung (> 120 s, killed)."""
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    r = _report_cli(fifo, tmp_path / "rep")
+    assert r.returncode == 2 and "FIFO" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("name, size, bound", [("big.csv", 2 << 30, 256_000_000), ("big.ulg", 3 << 30, 10**9)])
+def test_a_sparse_giant_log_is_refused_before_reading(tmp_path, name, size, bound):
+    """Before: a 2 GB CSV ran out of memory (8.8 GB resident after 25 s); a 3 GB ULog kept pyulog parsing."""
+    path = tmp_path / name
+    with open(path, "wb") as f:
+        os.truncate(f.fileno(), size)
+    t0 = time.monotonic()
+    with pytest.raises(InputError, match=f"{size} bytes, more than the {bound} allowed"):
+        read_flight(path)
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_the_log_bound_is_lifted_by_the_environment(tmp_path):
+    path = _csv(tmp_path / "log.csv")
+    env = {**os.environ, "GAMEFLIGHT_MAX_LOG_BYTES": "1000"}
+    r = _report_cli(path, tmp_path / "rep", env=env)
+    assert r.returncode == 2 and "more than the 1000 allowed" in r.stderr and "GAMEFLIGHT_MAX_LOG_BYTES" in r.stderr
+    env["GAMEFLIGHT_MAX_LOG_BYTES"] = str(10**9)
+    r = _report_cli(path, tmp_path / "rep", env=env)
+    assert r.returncode == 0, r.stderr
+
+
+def test_a_tlog_path_with_bin_in_it_is_read_not_executed(tmp_path):
+    """mavlink_connection executes a file whose path holds "/bin/" (mavchildexec); read_tlog reads it as a log."""
+    folder = tmp_path / "bin"
+    folder.mkdir()
+    marker = tmp_path / "ran"
+    tlog = folder / "x.tlog"
+    tlog.write_text(f"#!/bin/sh\ntouch {marker}\n")
+    tlog.chmod(0o755)
+    with pytest.raises(InputError):
+        read_flight(tlog)
+    assert not marker.exists()
