@@ -223,3 +223,63 @@ def test_a_tlog_path_with_bin_in_it_is_read_not_executed(tmp_path):
     with pytest.raises(InputError):
         read_flight(tlog)
     assert not marker.exists()
+
+
+# ------------------------------------------------------------------ signing keys
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo", "directory", "big"])
+def test_a_signing_key_that_is_not_a_small_regular_file_is_refused_unread(tmp_path, kind):
+    """Before: `fly --signing-key /dev/zero` read until MemoryError; a FIFO hung the read."""
+    from gameflight.link.connection import load_signing_key
+
+    path = {"device": Path("/dev/zero"), "fifo": tmp_path / "key.fifo", "directory": tmp_path}.get(kind)
+    if kind == "fifo":
+        os.mkfifo(path)
+    if kind == "big":
+        path = tmp_path / "key"
+        with open(path, "wb") as f:
+            os.truncate(f.fileno(), 3 << 30)
+    t0 = time.monotonic()
+    with pytest.raises(InputError, match="signing key file .* (is not a regular file|more than 4096)"):
+        load_signing_key(path)
+    assert time.monotonic() - t0 < 2.0
+
+
+def test_fly_with_dev_zero_as_signing_key_is_exit_2(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "gameflight.cli", "fly", str(ROOT / "missions" / "viviani_thrust.yaml"),
+         "--connection", "udpin:127.0.0.1:0", "--signing-key", "/dev/zero", "--log-dir", str(tmp_path / "f")],
+        capture_output=True, text=True, timeout=60, cwd=ROOT,
+    )  # fmt: skip
+    assert r.returncode == 2 and "/dev/zero is not a regular file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sitl_takes_its_key_from_a_file_or_the_environment_and_warns_when_it_is_on_the_command_line(
+    tmp_path, monkeypatch
+):
+    from gameflight.link.connection import signing_key_from_passphrase
+    from gameflight.services.serve import key_on_command_line, parse_signing_key
+
+    hex_key = "01" * 32
+    key_file = tmp_path / "key"
+    key_file.write_text(hex_key + "\n")
+    monkeypatch.setenv("GF_TEST_KEY", hex_key)
+    assert parse_signing_key(str(key_file)) == parse_signing_key("env:GF_TEST_KEY") == bytes.fromhex(hex_key)
+    monkeypatch.setenv("GF_TEST_PASS", "correct horse")
+    assert parse_signing_key("env:GF_TEST_PASS") == signing_key_from_passphrase("correct horse")
+    with pytest.raises(InputError, match="'GF_TEST_UNSET' is not set"):
+        parse_signing_key("env:GF_TEST_UNSET")
+    with pytest.raises(InputError, match="not a regular file"):  # before: taken as the passphrase "/dev/zero"
+        parse_signing_key("/dev/zero")
+    assert key_on_command_line(hex_key) and key_on_command_line("a passphrase")
+    assert not key_on_command_line(str(key_file)) and not key_on_command_line("env:GF_TEST_KEY")
+    # the command line: the warning, and the key kept working
+    mission = str(ROOT / "missions" / "viviani_thrust.yaml")
+    cmd = [sys.executable, "-m", "gameflight.cli", "sitl", mission, "--mavlink", "udpout:127.0.0.1:9"]
+    cmd += ["--signing-state", "none", "--duration", "0.2", "--signing-key"]
+    shown = subprocess.run(cmd + [hex_key], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    hidden = subprocess.run(cmd + ["env:GF_TEST_KEY"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert shown.returncode == 0 and "visible" not in shown.stdout, shown.stderr
+    assert "every user of this machine can read in ps" in shown.stderr
+    assert hidden.returncode == 0 and "warning" not in hidden.stderr, hidden.stderr

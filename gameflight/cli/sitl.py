@@ -109,7 +109,9 @@ def sitl(
     signing_key: Optional[str] = typer.Option(
         None,
         "--signing-key",
-        help="With --mavlink: MAVLink 2 signing key (64 hex digits or a passphrase); unsigned input is then dropped.",
+        help="With --mavlink: MAVLink 2 signing key: a key file (as fly's), env:NAME (the key in the environment "
+        "variable NAME), or 64 hex digits or a passphrase (visible to other users in ps: a warning); unsigned input "
+        "is then dropped.",
     ),
     signing_state: str = typer.Option(
         "default",
@@ -194,6 +196,13 @@ def sitl(
                 "(fly.disturbance_observer of the mission gameflight fly flies)"
             )
 
+        from gameflight.services.serve import key_on_command_line
+
+        if key_on_command_line(signing_key):
+            console(stderr=True).print(
+                "warning: --signing-key holds the key itself, which every user of this machine can read in ps "
+                "(/proc/PID/cmdline); give a key file or env:NAME instead (docs/safety.md)"
+            )
         serve_command(
             mission=load_mission(mission).with_sitl_start(initial_position, rate_lag),
             url=mavlink,

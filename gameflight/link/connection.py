@@ -70,6 +70,7 @@ from gameflight.link import px4
 from gameflight.link.arrival import enable_kernel_timestamps, recv_stamped
 from gameflight.link.logfile import LogSink, create_log
 from gameflight.link.signing import MAVLINK_IFLAG_SIGNED, SIGNATURE_BLOCK_LEN, SignatureVerifier, Verdict, is_signed_v2
+from gameflight.link.state_file import read_regular
 
 __all__ = [
     "Endpoint",
@@ -240,6 +241,14 @@ def signing_key_from_passphrase(passphrase: str) -> bytes:
 SIGNING_KEY_FORMAT = "32 raw bytes, or 64 hexadecimal characters (surrounding whitespace ignored)"
 
 
+#: the largest signing key file read (a key is 32 bytes or 64 hex characters; a comment-free file is far smaller)
+MAX_SIGNING_KEY_FILE_BYTES = 4096
+
+
+def _bad_key_file(path: Path, why: str) -> InputError:
+    return InputError(f"signing key file {path} {why}")
+
+
 def load_signing_key(path: str | os.PathLike) -> bytes:
     """Read a MAVLink 2 signing key file: 32 raw bytes, or 64 hex characters (a trailing newline is fine).
 
@@ -249,12 +258,10 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
         The file is missing or unreadable, or holds anything else (exit 2).
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
+    try:  # a regular file of at most 4 kB: /dev/zero ran out of memory, a FIFO hung (issue 22 item 9)
+        raw = read_regular(path, max_bytes=MAX_SIGNING_KEY_FILE_BYTES, bad=_bad_key_file)
     except FileNotFoundError:
         raise InputError(f"signing key file not found: {path}") from None
-    except OSError as exc:
-        raise InputError(f"cannot read the signing key file {path}: {exc.strerror}") from None
     if len(raw) == 32:
         return raw
     text = raw.strip()

@@ -12,7 +12,41 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["read_state_document", "write_state_document"]
+__all__ = ["read_regular", "read_state_document", "write_state_document"]
+
+
+def read_regular(
+    path: Path, *, max_bytes: int, bad: Callable[[Path, str], Exception], follow_symlinks: bool = True
+) -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes``; FileNotFoundError when there is none,
+    ``bad(path, why)`` raised otherwise. Opened without blocking (a FIFO cannot hang the open) and checked with
+    ``fstat`` on the open descriptor (a FIFO, a device such as ``/dev/zero``, a directory: refused unread)."""
+    flags = os.O_RDONLY | os.O_NONBLOCK | (0 if follow_symlinks else os.O_NOFOLLOW)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise bad(path, f"cannot be read ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise bad(path, "is not a regular file (a FIFO, a device or a directory is not read)")
+        if st.st_size > max_bytes:
+            raise bad(path, f"is {st.st_size} bytes, more than {max_bytes}")
+        raw = b""
+        while len(raw) <= max_bytes:  # at most max_bytes + 1: a file that grows meanwhile is still bounded
+            chunk = os.read(fd, max_bytes + 1 - len(raw))
+            if not chunk:
+                break
+            raw += chunk
+        if len(raw) > max_bytes:
+            raise bad(path, f"is more than {max_bytes} bytes (it grew while read)")
+        return raw
+    except OSError as exc:
+        raise bad(path, f"cannot be read ({exc.strerror})") from None
+    finally:
+        os.close(fd)
 
 
 def read_state_document(
@@ -20,20 +54,9 @@ def read_state_document(
 ) -> dict | None:
     """The document at ``path`` as a dict, None when there is no file; ``bad(path, why)`` raised otherwise."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+        raw = read_regular(path, max_bytes=max_bytes, bad=bad, follow_symlinks=False)
     except FileNotFoundError:
         return None
-    except OSError as exc:
-        raise bad(path, f"cannot be read ({exc.strerror})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise bad(path, "is not a regular file")
-        if st.st_size > max_bytes:
-            raise bad(path, f"is {st.st_size} bytes, more than {max_bytes}")
-        raw = os.read(fd, max_bytes + 1)
-    finally:
-        os.close(fd)
     try:
         doc = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError):

@@ -47,12 +47,32 @@ class ServeStart:
     signing_state: Optional[str] = None  #: the file keeping the signing timestamps across restarts, or None
 
 
+#: ``sitl --signing-key env:NAME``: the key (64 hex digits or a passphrase) is the variable NAME's value
+KEY_ENV_PREFIX = "env:"
+
+
+def key_on_command_line(key: str | bytes | None) -> bool:
+    """Whether ``key`` is the key itself (hex digits or a passphrase), not a key file nor ``env:NAME``: on a
+    command line it is visible to every user of the machine (``ps``, ``/proc/PID/cmdline``)."""
+    if key is None or isinstance(key, bytes):
+        return False
+    text = str(key).strip()
+    return not text.startswith(KEY_ENV_PREFIX) and not (os.path.exists(text) or os.path.islink(text))
+
+
 def parse_signing_key(key: str | bytes | None) -> bytes | None:
-    """64 hex digits, a key file (the format of ``fly --signing-key``: docs/safety.md), or a passphrase (SHA-256)."""
+    """A key file (the format of ``fly --signing-key``: docs/safety.md), ``env:NAME`` (the variable's value), or
+    64 hex digits or a passphrase (SHA-256) given as they are."""
     if key is None or isinstance(key, bytes):
         return key
     text = str(key).strip()
-    if Path(text).is_file():
+    if text.startswith(KEY_ENV_PREFIX):
+        name = text[len(KEY_ENV_PREFIX) :]
+        value = os.environ.get(name)
+        if not name or value is None or not value.strip():
+            raise InputError(f"--signing-key {text}: the environment variable {name!r} is not set (or empty)")
+        text = value.strip()
+    elif os.path.exists(text) or os.path.islink(text):  # a FIFO or a device is refused there, never taken as text
         return load_signing_key(text)
     if len(text) == 64:
         try:
