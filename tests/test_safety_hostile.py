@@ -283,3 +283,62 @@ def test_sitl_takes_its_key_from_a_file_or_the_environment_and_warns_when_it_is_
     assert shown.returncode == 0 and "visible" not in shown.stdout, shown.stderr
     assert "every user of this machine can read in ps" in shown.stderr
     assert hidden.returncode == 0 and "warning" not in hidden.stderr, hidden.stderr
+
+
+# ------------------------------------------------------------------ campaign files
+
+
+def test_a_batch_size_that_would_not_fit_in_memory_is_refused_naming_it(tmp_path):
+    """Before: `batch_size: 100000` was valid and ran out of memory at 3.5 GB."""
+    from gameflight.config.campaign import MAX_BATCH_SIZE, load_campaign
+    from support.campaign_files import write_campaign
+
+    with pytest.raises(InputError, match=r"batch_size.*1000"):
+        load_campaign(write_campaign(tmp_path, batch_size=100_000))
+    assert load_campaign(write_campaign(tmp_path, batch_size=MAX_BATCH_SIZE, name="ok")).batch_size == 1000
+
+
+def test_a_normal_whose_mass_lies_outside_its_bounds_is_refused_naming_the_field(tmp_path):
+    """Before: N(0.5, 0.01^2) clipped to [-0.15, 0.15] drew 0.15 every time, silently."""
+    from gameflight.config.campaign import NormalSpec, load_campaign
+    from support.campaign_files import UNCERTAIN, write_campaign
+
+    bad = dict(UNCERTAIN, hover_throttle_error={"kind": "normal", "mean": 0.5, "std": 0.01, "low": -0.15, "high": 0.15})
+    with pytest.raises(
+        InputError, match=r"hover_throttle_error: .*only 1.12e-268 of N\(0.5, 0.01\^2\) lies in \[-0.15, 0.15\]"
+    ):
+        load_campaign(write_campaign(tmp_path, uncertain=bad))
+    # the bound: at least half the mass inside (a half-normal, low at the mean, is the edge and flies)
+    edge = NormalSpec(kind="normal", mean=0.0, std=1.0, low=0.0)
+    assert edge.mass_inside() == pytest.approx(0.5, abs=1e-15)
+    assert NormalSpec(kind="normal", mean=0.0, std=1.0, low=-1.0, high=1.0).mass_inside() == pytest.approx(
+        math.erf(1 / math.sqrt(2)), rel=1e-12
+    )
+    with pytest.raises(ValueError, match="clipped to a bound"):
+        NormalSpec(kind="normal", mean=0.0, std=1.0, low=0.01)
+
+
+def test_resume_refuses_duplicated_rows_and_a_bad_cell_naming_the_line(tmp_path):
+    """Before: a flights.csv whose rows were doubled was resumed as 12 flights of 6 worlds; a cell "abc" raised
+    ValueError out of parse_row."""
+    from gameflight.services.campaign import run_campaign
+    from support.campaign_files import write_campaign
+
+    path = write_campaign(tmp_path, flights=2, controllers=("game",), batch_size=2)
+    out = tmp_path / "out"
+    run_campaign(path, output=out, workers=1, figures=False)
+    csv_path = out / "flights.csv"
+    whole = csv_path.read_text()
+    header, *rows = whole.splitlines()
+    csv_path.write_text("\n".join([header, *rows, *rows]) + "\n")
+    with pytest.raises(InputError, match=r"flights.csv line 4: mission short, controller game, flight 0 is already"):
+        run_campaign(path, output=out, workers=1, resume=True, figures=False)
+    cells = rows[1].split(",")
+    index = header.split(",").index("rms_error_m")
+    cells[index] = "abc"
+    csv_path.write_text("\n".join([header, rows[0], ",".join(cells)]) + "\n")
+    with pytest.raises(InputError, match=r"flights.csv line 3: column rms_error_m: 'abc' is not a number"):
+        run_campaign(path, output=out, workers=1, resume=True, figures=False)
+    csv_path.write_text(whole)
+    assert run_campaign(path, output=out, workers=1, resume=True, figures=False).skipped == 2
+

@@ -72,6 +72,13 @@ class UniformSpec(_Strict):
         return dist.Uniform(self.low, self.high)
 
 
+#: a clipped normal must keep at least this much of its mass inside [low, high] (else it is refused)
+MIN_NORMAL_MASS_INSIDE = 0.5
+#: the most flights per task: a batch's results are held in memory until it ends (about 35 kB a flight:
+#: ``batch_size: 100000`` ran out of memory at 3.5 GB); more flights need more tasks, not bigger ones
+MAX_BATCH_SIZE = 1000
+
+
 class NormalSpec(_Strict):
     """``{kind: normal, mean: M, std: S, low: A, high: B}``: N(M, S^2) clipped to [A, B] (bounds optional)."""
 
@@ -85,7 +92,22 @@ class NormalSpec(_Strict):
     def _order(self):
         if self.low is not None and self.high is not None and not self.low < self.high:
             raise ValueError(f"low ({self.low:g}) must be below high ({self.high:g})")
+        inside = self.mass_inside()
+        if inside < MIN_NORMAL_MASS_INSIDE:  # the clip would make most draws the bound itself: a point mass
+            raise ValueError(
+                f"only {inside:.3g} of N({self.mean:g}, {self.std:g}^2) lies in [{self.low}, {self.high}]: more than"
+                f" {1 - MIN_NORMAL_MASS_INSIDE:.0%} of the draws would be clipped to a bound (move the mean inside"
+                " or widen the bounds)"
+            )
         return self
+
+    def mass_inside(self) -> float:
+        """P(low <= X <= high) for X ~ N(mean, std^2) (1 without bounds)."""
+
+        def cdf(x: Optional[float], default: float) -> float:
+            return default if x is None else 0.5 * math.erfc(-(x - self.mean) / (self.std * math.sqrt(2.0)))
+
+        return cdf(self.high, 1.0) - cdf(self.low, 0.0)
 
     def build(self) -> dist.Normal:
         return dist.Normal(self.mean, self.std, self.low, self.high)
@@ -292,7 +314,7 @@ class Campaign(_Strict):
     #: flight length, s (null: each mission's ``sitl.duration_s``, else its schedule's horizon)
     duration_s: Optional[Annotated[float, Field(gt=0.0, le=3600.0)]] = None
     #: flights per task (one process or Dask task flies one batch); the results do not depend on it
-    batch_size: Annotated[int, Field(ge=1, le=100_000)] = 25
+    batch_size: Annotated[int, Field(ge=1, le=MAX_BATCH_SIZE)] = 25
     outcome: OutcomeConfig = OutcomeConfig()
     uncertain: UncertainConfig = UncertainConfig()
 

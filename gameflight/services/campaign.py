@@ -25,6 +25,7 @@ from typing import Any, Optional
 
 from gameflight.config.campaign import (
     CONTROLLER_VARIANTS,
+    MAX_BATCH_SIZE,
     QUANTITY_BY_KEY,
     Campaign,
     flight_sitl,
@@ -203,8 +204,10 @@ def run_campaign(
         if flights < 1:
             raise InputError(f"--flights {flights}: at least 1")
         campaign = campaign.model_copy(update={"flights": int(flights)})
-    if batch_size is not None and batch_size < 1:
-        raise InputError(f"--batch-size {batch_size}: at least 1")
+    if batch_size is not None and not 1 <= batch_size <= MAX_BATCH_SIZE:
+        raise InputError(
+            f"--batch-size {batch_size}: from 1 to {MAX_BATCH_SIZE} (the flights of a task are held in memory)"
+        )
     if workers < 1:
         raise InputError(f"--workers {workers}: at least 1")
     size = int(batch_size or campaign.batch_size)

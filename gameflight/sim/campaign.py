@@ -27,6 +27,7 @@ import numpy as np
 from gameflight.config.campaign import CONTROLLER_VARIANTS, Campaign, flight_sitl, variant_mission
 from gameflight.config.mission import Mission
 from gameflight.core.schedule import Schedule
+from gameflight.errors import InputError
 from gameflight.planner import plan
 from gameflight.sim.batch import simulate_batch
 from gameflight.sim.metrics import OUTCOMES, flight_outcome, wilson_interval
@@ -174,14 +175,17 @@ def parse_row(cells: dict[str, str]) -> dict[str, Any]:
     """A row read back: ints, floats and text as written (empty: None)."""
     row: dict[str, Any] = {}
     for k, v in cells.items():
+        if k is None or v is None:  # csv.DictReader: more cells than the header (k None), or fewer (v None)
+            raise ValueError("the row does not have the header's number of cells")
         if k in _TEXT_COLUMNS:
             row[k] = v
         elif v == "":
             row[k] = None
-        elif k in _INT_COLUMNS:
-            row[k] = int(v)
         else:
-            row[k] = float(v)
+            try:
+                row[k] = int(v) if k in _INT_COLUMNS else float(v)
+            except ValueError:
+                raise ValueError(f"column {k}: {v!r} is not a number") from None
     return row
 
 
@@ -222,10 +226,26 @@ class ResultsFile:
         with open(self.path, encoding="utf-8", newline="") as fh:
             text = fh.read()
         text = text[: text.rfind("\n") + 1]
-        return [parse_row(r) for r in csv.DictReader(text.splitlines())]
+        rows, seen = [], {}
+        reader = csv.DictReader(text.splitlines())
+        for cells in reader:
+            line = reader.line_num
+            try:
+                row = parse_row(cells)
+            except (ValueError, TypeError) as exc:  # a cell edited by hand, a line from another file
+                raise InputError(f"{self.path} line {line}: {exc}; the file cannot be resumed as it is") from None
+            key = (row.get("mission"), row.get("controller"), row.get("flight"))
+            if key in seen:  # a resume never writes a row twice: the file was concatenated or edited
+                raise InputError(
+                    f"{self.path} line {line}: mission {key[0]}, controller {key[1]}, flight {key[2]} is already on "
+                    f"line {seen[key]}; remove the duplicate rows (they would be counted twice)"
+                )
+            seen[key] = line
+            rows.append(row)
+        return rows
 
     def done_keys(self) -> set[tuple[str, str, int]]:
-        """(mission, controller, flight) of the rows already in the file."""
+        """(mission, controller, flight) of the rows already in the file (InputError: a duplicate or a bad cell)."""
         return {(r["mission"], r["controller"], r["flight"]) for r in self.read_rows()}
 
     def open(self, resume: bool) -> None:
