@@ -342,3 +342,61 @@ def test_resume_refuses_duplicated_rows_and_a_bad_cell_naming_the_line(tmp_path)
     csv_path.write_text(whole)
     assert run_campaign(path, output=out, workers=1, resume=True, figures=False).skipped == 2
 
+
+# ------------------------------------------------------------------ a pose sender whose clock went back
+
+
+def _udp_source():
+    from gameflight.pose.gate import PoseGate
+    from gameflight.pose.udp import UdpPoseSource
+
+    return UdpPoseSource("127.0.0.1", 0, gate=PoseGate())
+
+
+def _packet(seq: int, t_s: float, p=(0.0, 0.0, 1.0)) -> bytes:
+    from gameflight.link.pose_wire import pack_pose_packet
+
+    return pack_pose_packet(seq, int(round(t_s * 1e6)), p, (1.0, 0.0, 0.0, 0.0))
+
+
+def test_a_pose_sender_whose_clock_resets_is_re_anchored_on_a_simulated_clock():
+    """A mocap server restarted: stamps from 1000 s back to 0 s. Before: 480 of 480 later poses dropped as out of
+    order (then the pose timeout). Now the third packet in a row on the new clock re-anchors."""
+    src = _udp_source()
+    try:
+        now = 50.0  # our (simulated) monotonic clock, s
+        for k in range(100):
+            assert src.accept(_packet(k, 1000.0 + 0.02 * k), now + 0.02 * k) is not None
+        now += 2.0
+        accepted = [src.accept(_packet(100 + k, 0.02 * k), now + 0.02 * k) is not None for k in range(480)]
+        assert accepted[:2] == [False, False] and all(accepted[2:]), accepted[:5]
+        assert src.clock.resets == 1 and src.stats.dropped == {"out of order": 2}
+        assert np.isfinite(src.latest.v).all() and src.latest.t_source == pytest.approx(0.02 * 479)
+        # a reordered datagram (20 ms old) and a lone replay of the old clock are still dropped, no reset
+        t_last = src.latest.t_source
+        assert src.accept(_packet(900, t_last - 0.02), now + 10.0) is None
+        assert src.accept(_packet(901, 1005.0), now + 10.0) is None  # forward: the gate's clock jump
+        for k in range(10):  # random stamps far back that never agree with each other never reset it
+            assert src.accept(_packet(902 + k, 0.5 + 7.0 * (k % 2)), now + 10.0 + 0.02 * k) is None
+        assert src.clock.resets == 1
+    finally:
+        src.sock.close()
+
+
+def test_an_autopilot_reboot_in_the_mavlink_pose_stream_is_re_anchored():
+    from pymavlink.dialects.v20 import common as mav
+
+    from gameflight.pose.gate import PoseGate
+    from gameflight.pose.mavlink import MavlinkPoseSource
+
+    src = MavlinkPoseSource("local_position", gate=PoseGate())
+    q = mav.MAVLink_attitude_quaternion_message(0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    src.feed(q, 0.0)
+    for k in range(50):
+        pos = mav.MAVLink_local_position_ned_message(600_000 + 20 * k, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+        assert src.feed(pos, 1.0 + 0.02 * k) is not None
+    got = []
+    for k in range(100):  # rebooted: time_boot_ms from 0
+        pos = mav.MAVLink_local_position_ned_message(20 * k, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+        got.append(src.feed(pos, 3.0 + 0.02 * k) is not None)
+    assert got[:2] == [False, False] and all(got[2:]) and src.clock.resets == 1

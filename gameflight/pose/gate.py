@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PoseGate"]
+__all__ = ["PoseGate", "SourceClock"]
 
 
 class PoseGate:
@@ -87,3 +87,59 @@ class PoseGate:
 
     def accept(self, t_recv: float, t_source: float | None, p: np.ndarray) -> None:
         self._last = (float(t_recv), t_source, np.array(p, dtype=float))
+
+    def reset_clock(self) -> None:
+        """The sender's clock was reset (:class:`SourceClock`): forget its old stamp; the position check stays."""
+        if self._last is not None:
+            self._last = (self._last[0], None, self._last[2])
+        self._candidate = None
+        self._clock_jumps = 0
+
+
+class SourceClock:
+    """The order of a pose source's sender stamps, with a clock reset told from a reordered packet.
+
+    A stamp not newer than the last accepted one (``strict``; else older) is "out of order" and dropped, as a
+    reordered datagram is. But a sender whose clock went back (a restarted mocap server, an autopilot that
+    rebooted: ``time_boot_ms`` from 0) sends only such stamps from then on, and every pose was dropped until the
+    pose timeout (480 of 480, issue 22 item 9). A jump back by more than :attr:`RESET_BACK_S` that persists for
+    :attr:`RESET_AFTER` packets in a row agreeing with each other (the same offset to our clock, within
+    :attr:`RESET_AGREE_S`) is a reset: the clock re-anchors on the new stamps (``resets`` counts it; the caller
+    restarts what it derived from the old stamps). A stray old packet, or random stamps, never add up to one.
+    """
+
+    #: a jump back by more than this, s, may be a clock reset (a reordered datagram is older by milliseconds)
+    RESET_BACK_S = 1.0
+    #: packets in a row on the new clock after which it is taken
+    RESET_AFTER = 3
+    #: how well the packets of a reset must agree on their offset to our clock, s
+    RESET_AGREE_S = 0.5
+
+    def __init__(self, *, strict: bool):
+        self.strict = strict
+        self.last: float | None = None  #: the newest accepted sender stamp, s
+        self.resets = 0
+        self._candidate: tuple[float, int] | None = None  #: (offset to our clock, packets in a row)
+
+    def check(self, t_source: float, t_recv: float) -> str | None:
+        """None when ``t_source`` (s, sender's) may be used (then :meth:`accept` it), else the drop reason;
+        ``"clock reset"`` when it re-anchors (the caller restarts its estimates, then accepts)."""
+        last = self.last
+        if last is None or t_source > last or (not self.strict and t_source == last):
+            self._candidate = None
+            return None
+        if last - t_source <= self.RESET_BACK_S:
+            return "out of order"
+        offset = t_source - t_recv
+        cand = self._candidate
+        n = cand[1] + 1 if cand is not None and abs(offset - cand[0]) <= self.RESET_AGREE_S else 1
+        self._candidate = (offset, n)
+        if n < self.RESET_AFTER:
+            return "out of order"
+        self._candidate = None
+        self.resets += 1
+        self.last = None
+        return "clock reset"
+
+    def accept(self, t_source: float) -> None:
+        self.last = float(t_source)

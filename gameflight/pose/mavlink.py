@@ -9,7 +9,7 @@ from gameflight.core.quat import quat_to_rot
 from gameflight.errors import InputError
 from gameflight.link.pose_wire import is_unit_quaternion
 from gameflight.pose.base import Pose, PoseStats
-from gameflight.pose.gate import PoseGate
+from gameflight.pose.gate import PoseGate, SourceClock
 
 __all__ = ["MavlinkPoseSource"]
 
@@ -42,7 +42,7 @@ class MavlinkPoseSource:
             raise InputError(f"mavlink pose mode must be local_position or odometry, not {mode!r}")
         self.mode = mode
         self.gate = gate
-        self._last_source_t: float | None = None  #: the autopilot's stamp of the newest accepted sample (s)
+        self.clock = SourceClock(strict=False)  #: the autopilot's stamps of the accepted samples: order, resets
         self.latest: Pose | None = None
         self.stats = PoseStats()
         self._q_enu_flu: np.ndarray | None = None
@@ -92,8 +92,12 @@ class MavlinkPoseSource:
         if not pose.is_finite():
             self.stats.drop("not finite")
             return None
-        if self._last_source_t is not None and pose.t_source < self._last_source_t:
-            self.stats.drop("out of order")  # a reordered (older) sample: the newer one is already in use
+        order = self.clock.check(pose.t_source, t_recv)  # older: a reordered sample, or the clock reset
+        if order == "clock reset":  # the autopilot's clock went back for good (a reboot): its new clock from now
+            if self.gate is not None:
+                self.gate.reset_clock()
+        elif order is not None:
+            self.stats.drop(order)
             return None
         if self.gate is not None:
             reason = self.gate.check(t_recv, pose.t_source, pose.p)
@@ -101,7 +105,7 @@ class MavlinkPoseSource:
                 self.stats.drop(reason)
                 return None
             self.gate.accept(t_recv, pose.t_source, pose.p)
-        self._last_source_t = pose.t_source
+        self.clock.accept(pose.t_source)
         self.stats.received += 1
         self.latest = self._fresh = pose
         return pose

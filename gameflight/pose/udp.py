@@ -14,7 +14,7 @@ from gameflight.errors import LinkError
 from gameflight.link.arrival import arrival_monotonic, enable_kernel_timestamps, recv_stamped
 from gameflight.link.pose_wire import PacketError, parse_pose_packet
 from gameflight.pose.base import Pose, PoseStats
-from gameflight.pose.gate import PoseGate
+from gameflight.pose.gate import PoseGate, SourceClock
 
 __all__ = ["UdpPoseSource"]
 
@@ -48,7 +48,7 @@ class UdpPoseSource:
         self.latest: Pose | None = None
         self.stats = PoseStats()
         self._filter = velocity if velocity is not None else SavitzkyGolayVelocity()
-        self._last_usec: int | None = None
+        self.clock = SourceClock(strict=True)  #: the sender's stamps: order, clock resets
         self._rates = BodyRateFromAttitude()
 
     @property
@@ -80,18 +80,24 @@ class UdpPoseSource:
         except PacketError as exc:
             self.stats.drop(exc.reason)
             return None
-        if self._last_usec is not None and pkt.time_usec <= self._last_usec:
-            self.stats.drop("out of order")
+        t_src = pkt.time_usec * 1e-6
+        order = self.clock.check(t_src, t_recv)
+        if order == "clock reset":  # the sender's clock went back for good: start over on its new clock
+            self._filter.reset()
+            self._rates.reset()
+            if self.gate is not None:
+                self.gate.reset_clock()
+        elif order is not None:
+            self.stats.drop(order)
             return None
         p, v, q = pkt.to_paper()
-        t_src = pkt.time_usec * 1e-6
         if self.gate is not None:
             reason = self.gate.check(t_recv, t_src, p)
             if reason is not None:
                 self.stats.drop(reason)
                 return None
             self.gate.accept(t_recv, t_src, p)
-        self._last_usec = pkt.time_usec
+        self.clock.accept(t_src)
         measured = v is not None
         if v is None:
             v = self._filter.update(t_src, p)
