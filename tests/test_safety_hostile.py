@@ -400,3 +400,62 @@ def test_an_autopilot_reboot_in_the_mavlink_pose_stream_is_re_anchored():
         pos = mav.MAVLink_local_position_ned_message(20 * k, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
         got.append(src.feed(pos, 3.0 + 0.02 * k) is not None)
     assert got[:2] == [False, False] and all(got[2:]) and src.clock.resets == 1
+
+
+# ------------------------------------------------------------------ campaign --scheduler at something that is not Dask
+
+
+def _tcp_server(reply: bytes | None):
+    """A loopback TCP server that sends ``reply`` on each connection (None: nothing) and keeps it open."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+    conns = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            conns.append(conn)
+            if reply is not None:
+                try:
+                    conn.sendall(reply)
+                except OSError:
+                    pass
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, conns
+
+
+@pytest.mark.parametrize(
+    "reply, said",
+    [
+        (None, "sent no Dask handshake within 0.5 s"),  # before: hung past 200 s
+        (b"HTTP/1.1 200 OK\r\nContent-Length: 5\r\n\r\nhello", "not a Dask scheduler's handshake"),  # before: 3 EiB
+        (struct.pack("<Q", 58), "did not complete its handshake within 0.5 s"),  # a plausible start, then silence
+    ],
+)
+def test_a_scheduler_that_is_not_dask_is_a_link_error_within_the_timeout(tmp_path, reply, said):
+    pytest.importorskip("distributed")
+    from gameflight.errors import LinkError
+    from gameflight.services.campaign import run_campaign
+    from support.campaign_files import write_campaign
+
+    srv, conns = _tcp_server(reply)
+    try:
+        path = write_campaign(tmp_path, flights=2, controllers=("game",))
+        host, port = srv.getsockname()
+        t0 = time.monotonic()
+        with pytest.raises(LinkError, match=said):
+            run_campaign(path, output=tmp_path / "out", scheduler=f"tcp://{host}:{port}", connect_timeout_s=0.5)
+        assert time.monotonic() - t0 < 5.0
+        assert not (tmp_path / "out").exists()
+    finally:
+        srv.close()
+        for c in conns:
+            c.close()

@@ -16,6 +16,9 @@ from __future__ import annotations
 import json
 import math
 import shlex
+import socket
+import struct
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -316,10 +319,64 @@ def _dask_client(scheduler: str, timeout_s: float):
         raise InputError(
             "--scheduler needs Dask distributed: pip install 'gameflight[cluster]' (here and on the workers)"
         ) from None
+    _probe_scheduler(scheduler, timeout_s)
+    # Client's own timeout did not bound a handshake that never completes (a silent server: > 200 s), and a
+    # reply that is not Dask's made it allocate what the first 8 bytes said (3 EiB: MemoryError): it is built on
+    # a daemon thread waited for at most timeout_s, and whatever it raises is a LinkError
+    box: dict = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = Client(scheduler, timeout=f"{timeout_s}s")
+        except BaseException as exc:  # noqa: BLE001 - reported below as a LinkError
+            box["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout_s + 1.0)
+    if "client" in box:
+        return box["client"]
+    if "error" in box:
+        exc = box["error"]
+        raise LinkError(f"cannot reach the Dask scheduler {scheduler}: {type(exc).__name__}: {exc}") from None
+    raise LinkError(f"the Dask scheduler {scheduler} did not complete its handshake within {timeout_s:g} s")
+
+
+#: the largest first message a Dask scheduler is believed to send (its handshake is about 60 bytes)
+_MAX_HANDSHAKE_BYTES = 1 << 20
+
+
+def _probe_scheduler(scheduler: str, timeout_s: float) -> None:
+    """LinkError unless a TCP server at ``scheduler`` (``tcp://HOST:PORT``) sends a Dask handshake within
+    ``timeout_s``: a Dask scheduler speaks first (a frame whose 8-byte little-endian length is small); a silent
+    server or an HTTP one (which waits for a request) sends nothing, a stranger sends something else."""
+    if not scheduler.startswith("tcp://"):
+        return  # another transport (tls://, inproc://): Client's own checks, bounded by the thread above
+    host, _, port = scheduler[len("tcp://") :].rstrip("/").rpartition(":")
     try:
-        return Client(scheduler, timeout=f"{timeout_s}s")
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise LinkError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+        port_n = int(port)
+    except ValueError:
+        raise InputError(f"--scheduler {scheduler}: expected tcp://HOST:PORT") from None
+    deadline = time.monotonic() + timeout_s
+    try:
+        with socket.create_connection((host.strip("[]"), port_n), timeout=timeout_s) as sock:
+            head = b""
+            while len(head) < 8:
+                sock.settimeout(max(0.01, deadline - time.monotonic()))
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    raise LinkError(f"the server at {scheduler} closed the connection: not a Dask scheduler")
+                head += chunk
+    except TimeoutError:
+        raise LinkError(
+            f"the server at {scheduler} sent no Dask handshake within {timeout_s:g} s: not a Dask scheduler "
+            "(or not answering)"
+        ) from None
+    except OSError as exc:
+        raise LinkError(f"cannot reach the Dask scheduler {scheduler}: {exc.strerror or exc}") from None
+    (length,) = struct.unpack("<Q", head)
+    if not 0 < length <= _MAX_HANDSHAKE_BYTES:
+        raise LinkError(f"the server at {scheduler} answered {head!r}: not a Dask scheduler's handshake")
 
 
 def _run_dask(tasks: list[CampaignTask], client, finished: Callable) -> None:
