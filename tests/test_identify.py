@@ -248,3 +248,15 @@ def test_identify_on_a_fly_folder_with_attitude_quaternion_only(tmp_path):
     for fit in out.rates[:2]:
         assert fit.time_constant_s.value == pytest.approx(0.04, rel=0.15)
     assert "rate_loop" in yaml.safe_load(out.vehicle_path.read_text())
+
+
+@pytest.mark.slow
+def test_identify_draws_a_log_name_with_math_literally(log_without_measured_rates, tmp_path):
+    """A `$`-pair in the log's name reached the figure's title as TeX: ParseFatalException out of savefig after
+    the vehicle file was written (issue 22 item 9). Texts are drawn literally (gameflight.report.pyplot)."""
+    import shutil
+
+    log = tmp_path / "run$\\nope{$.csv"
+    shutil.copy(log_without_measured_rates, log)
+    out = identify(log, tmp_path / "v.yaml", base=VEHICLE)
+    assert out.vehicle_path.exists() and out.plot_path.exists() and out.plot_path.stat().st_size > 10_000
