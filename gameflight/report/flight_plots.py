@@ -17,19 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gameflight.report import format_beta
+from gameflight.report import format_beta, pyplot
 from gameflight.report.flight_report import axes_3d_readable
 
 __all__ = ["plot_flight", "plot_sweep", "pareto_figure", "alpha_beta_figure", "plot_error_comparison"]
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def plot_flight(

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gameflight.report import pyplot
+
 __all__ = ["plot_identification", "identification_figure"]
 
 
@@ -14,9 +16,8 @@ def plot_identification(outcome, path: str | Path, *, span_s: float = 3.0) -> Pa
     """Hover-throttle line, thrust curve, and per axis the measured, fitted and commanded rates over the
     ``span_s`` seconds where the command moves most (the fit's samples). ``outcome``: an IdentifyOutcome."""
     path = Path(path)
-    fig = identification_figure(outcome, span_s=span_s)  # selects matplotlib's Agg backend first
-    import matplotlib.pyplot as plt
-
+    fig = identification_figure(outcome, span_s=span_s)
+    plt = pyplot()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -29,10 +30,7 @@ NOTE_WIDTH = 58
 
 def identification_figure(outcome, *, span_s: float = 3.0):
     """The figure of :func:`plot_identification` (laid out; the caller saves and closes it)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig = plt.figure(figsize=(12, 8))
     ax = fig.add_subplot(2, 3, 1)
