@@ -31,7 +31,8 @@ def test_unreachable_scheduler_is_a_link_error_exit_3(tmp_path):
     path = write_campaign(tmp_path, flights=1, controllers=("game",))
     with pytest.raises(LinkError, match="cannot reach the Dask scheduler"):
         run_campaign(path, output=tmp_path / "x", scheduler="tcp://127.0.0.1:9", figures=False, connect_timeout_s=2)
-    # (--connect-timeout 0.5: the command gives up after 0.5 s of tries instead of its default 10 s, and says so)
+    # (--connect-timeout 0.5 bounds the tries; a port nobody listens on is refused at once, and said so: the Dask
+    # handshake comes first, tests/test_safety_hostile.py has the silent server that needs the timeout)
     r = run_gameflight(
         "campaign",
         path,
@@ -42,5 +43,5 @@ def test_unreachable_scheduler_is_a_link_error_exit_3(tmp_path):
         env={"GAMEFLIGHT_SCHEDULER": "tcp://127.0.0.1:9"},
     )
     assert r.returncode == 3, r.stderr
-    assert "tcp://127.0.0.1:9" in r.stderr and "after 0.5 s" in r.stderr, r.stderr
+    assert "cannot reach the Dask scheduler tcp://127.0.0.1:9: Connection refused" in " ".join(r.stderr.split())
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

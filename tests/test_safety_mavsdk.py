@@ -53,7 +53,7 @@ def test_a_second_mavsdk_fly_on_the_same_port_is_refused_with_exit_3(tmp_path):
     first = popen_gameflight(*_fly(port, tmp_path / "first"))
     try:
         wait_for_line(first, "waiting for an autopilot", 120)
-        _wait_bound(port, 60.0)
+        _wait_bound(port, 60.0, first)
         second = popen_gameflight(*_fly(port, tmp_path / "second"))
         out, _ = second.communicate(timeout=120)
         text = " ".join(out.split())
@@ -66,14 +66,17 @@ def test_a_second_mavsdk_fly_on_the_same_port_is_refused_with_exit_3(tmp_path):
         stop(first)
 
 
-def _wait_bound(port: int, timeout_s: float) -> None:
-    """Until some socket is bound to UDP ``port`` on 127.0.0.1 (/proc/net/udp; nothing is bound here)."""
-    want = f"0100007F:{port:04X}"
+def _wait_bound(port: int, timeout_s: float, holder: subprocess.Popen | None = None) -> None:
+    """Until some socket is bound to UDP ``port`` on 127.0.0.1 or on every address (/proc/net/udp); the
+    ``holder`` that should bind it must stay alive meanwhile (its output is the failure's message)."""
+    want = {f"0100007F:{port:04X}", f"00000000:{port:04X}"}
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         with open("/proc/net/udp") as f:
-            if any(line.split()[1] == want for line in f.readlines()[1:]):
+            if any(line.split()[1] in want for line in f.readlines()[1:]):
                 return
+        if holder is not None and holder.poll() is not None:
+            raise AssertionError(f"the first fly exited ({holder.returncode}) before binding: {holder.stdout.read()}")
         time.sleep(0.1)
     raise AssertionError(f"nothing bound UDP port {port} within {timeout_s} s")
 
