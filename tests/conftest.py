@@ -42,6 +42,15 @@ def root() -> Path:
     return ROOT
 
 
+@pytest.fixture(autouse=True)
+def _own_state_home(monkeypatch, tmp_path_factory):
+    """Each test keeps what fly keeps between runs (the record of the parameters it changed, signing state) in a
+    folder of its own, and so does every process it starts: a test that leaves a record on purpose (a killed fly)
+    must not be found by the next test the same worker runs (it was, in another order: "parameters a previous fly
+    changed ... nothing was commanded")."""
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state", numbered=True)))
+
+
 @pytest.fixture(scope="module")
 def viviani():
     """The shipped Viviani mission and its schedule, planned once per test module (a module may define its own)."""
@@ -56,13 +65,22 @@ def viviani():
 _ENGINE_ERROR_ENV = "GAMEFLIGHT_TEST_ENGINE_ERROR"
 
 
+#: xdist groups the ``realtime`` tests are dealt into: at most this many real-time modules run at once
+REALTIME_GROUPS = 2
+
+
 def pytest_collection_modifyitems(config, items):
-    """A test marked ``realtime`` (real processes, real sockets, wall-clock bounds) runs in one xdist group: all of
-    them on one worker, one after the other, so that they never compete with each other for the 2 cores; the
-    other worker takes the simulated-clock and in-process tests, which do not care about load."""
+    """A test marked ``realtime`` (real processes, real sockets, wall-clock bounds) runs in one of
+    :data:`REALTIME_GROUPS` xdist groups, whole modules dealt into them in turn: each group on one worker, one test
+    after the other, so that at most two real-time flights share the 2 cores (they pass with ``stress-ng --cpu 2``
+    beside them: docs/testing.md); the third worker (``-n 3``) and the groups' gaps take the simulated-clock and
+    in-process tests, which do not care about load. A real-time flight mostly waits on the wall clock (a vehicle and
+    a flyer use ~0.8 of a core): one group alone left a core idle for a third of the run."""
+    modules: dict[str, int] = {}
     for item in items:
         if item.get_closest_marker("realtime") is not None:
-            item.add_marker(pytest.mark.xdist_group("realtime"))
+            index = modules.setdefault(item.module.__name__, len(modules))
+            item.add_marker(pytest.mark.xdist_group(f"realtime-{index % REALTIME_GROUPS}"))
 
 
 @pytest.hookimpl(tryfirst=True)
