@@ -48,12 +48,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-import yaml
+#: set by SIGTERM in a fuzz worker process: installed before the heavy imports below, so that a worker stopped
+#: while it is still importing (a short flight on a loaded machine) still prints its figures instead of dying mute
+_FUZZ_STOP = threading.Event()
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, lambda *_: _FUZZ_STOP.set())
 
-from gameflight.config.relay import Blackout, RelayOptions
-from gameflight.link.relay import LossyRelay
-from support.fuzz import WireFuzzer
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+from gameflight.config.relay import Blackout, RelayOptions  # noqa: E402
+from gameflight.link.relay import LossyRelay  # noqa: E402
+from support.fuzz import WireFuzzer  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 GAMEFLIGHT = [sys.executable, "-m", "gameflight.cli"]
@@ -196,9 +202,6 @@ class WireWatch:
                     except OSError:
                         pass
                     self.last_pose_packet = pkt
-
-
-_FUZZ_STOP = threading.Event()  #: set by SIGTERM in a fuzz worker process
 
 
 def seed_corpus() -> dict[str, list[bytes]]:
@@ -489,7 +492,7 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
     res: dict = {"scenario": sc.name, "fault": sc.what}
     try:
         if sc.fuzz_rate_hz > 0:
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 60
             while (
                 (relay.stats.origin_s is None or relay.peer is None)
                 and fly.poll() is None
@@ -526,11 +529,11 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
         t_end_wall = time.time()
         res["timeout"] = True
     finally:
-        fuzz_out = None
+        fuzz_out = fuzz_err = None
         if fuzz is not None:
             if fuzz.poll() is None:
                 fuzz.send_signal(signal.SIGTERM)
-            fuzz_out, _ = fuzz.communicate(timeout=10)
+            fuzz_out, fuzz_err = fuzz.communicate(timeout=30)
     if action_thread is not None:
         action_thread.join(timeout=30)
         res["action"] = dict(action_done)
@@ -584,6 +587,9 @@ def run_scenario(sc: Scenario, folder: Path, timeout_s: float = 120.0) -> dict:
         res["pose_feed_sent"] = watch.pose_sent
     if fuzz_out:
         res["fuzz"] = json.loads(fuzz_out.strip().splitlines()[-1])
+    elif sc.fuzz_rate_hz > 0:  # said, not a KeyError: why no fuzz was sent
+        why = "no OFFBOARD heartbeat within 60 s" if fuzz is None else f"the worker printed nothing ({fuzz_err!r:.300})"
+        res["fuzz"] = {"total": 0, "not_sent": why}
     # time to failsafe: the first Hold (DO_SET_MODE 4/3) or nothing, against the fault's start on the wall clock
     if sc.fault_start_s is not None and relay.stats.origin_wall_s is not None and (log_dir / "flight.tlog").exists():
         fault_wall = watch.pose_offset_wall or (relay.stats.origin_wall_s + sc.fault_start_s)
@@ -956,7 +962,6 @@ def _fuzz_worker_main(argv: list[str]) -> int:
     if len(argv) != 2 or argv[0] != "--fuzz-worker":
         print("usage: python -m support.campaign --fuzz-worker JSON", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, lambda *_: _FUZZ_STOP.set())
     print(json.dumps(fuzz_worker(**json.loads(argv[1]))))
     return 0
 
